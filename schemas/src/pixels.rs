@@ -1,0 +1,392 @@
+//! From a frame's stored bytes to pixels.
+//!
+//! A frame keeps its image as it came (see [`crate::frames`]); every stage that needs pixels
+//! goes through this module so that JPEG, PNG and the raw ROS encodings are interpreted one
+//! way everywhere. JPEG is decoded with `zune-jpeg` (the decoder inside `image`), straight to
+//! luma when only grey is wanted, which is both faster and exactly the encoder's Y channel.
+
+use image::ImageFormat;
+use zune_core::bytestream::ZCursor;
+use zune_core::colorspace::ColorSpace;
+use zune_core::options::DecoderOptions;
+use zune_jpeg::JpegDecoder;
+
+use crate::error::{Result, SchemaError};
+
+/// Largest width or height accepted, so that a corrupt header cannot ask for gigabytes.
+pub const MAX_SIDE: u32 = 16_384;
+
+/// How a frame's `data` is to be read. The names are the `format` column's values (and, for the
+/// raw ones, the ROS `sensor_msgs/Image` encodings).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PixelFormat {
+    Jpeg,
+    Png,
+    Rgb8,
+    Bgr8,
+    Rgba8,
+    Bgra8,
+    Mono8,
+    /// 16-bit grey, little-endian after decoding.
+    Mono16,
+}
+
+impl PixelFormat {
+    /// Every format name, for error messages.
+    pub const NAMES: [&'static str; 8] = [
+        "jpeg", "png", "rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16",
+    ];
+
+    /// The `format` column value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PixelFormat::Jpeg => "jpeg",
+            PixelFormat::Png => "png",
+            PixelFormat::Rgb8 => "rgb8",
+            PixelFormat::Bgr8 => "bgr8",
+            PixelFormat::Rgba8 => "rgba8",
+            PixelFormat::Bgra8 => "bgra8",
+            PixelFormat::Mono8 => "mono8",
+            PixelFormat::Mono16 => "mono16",
+        }
+    }
+
+    /// Parses a `format` column value.
+    pub fn parse(name: &str) -> Option<PixelFormat> {
+        Some(match name {
+            "jpeg" => PixelFormat::Jpeg,
+            "png" => PixelFormat::Png,
+            "rgb8" => PixelFormat::Rgb8,
+            "bgr8" => PixelFormat::Bgr8,
+            "rgba8" => PixelFormat::Rgba8,
+            "bgra8" => PixelFormat::Bgra8,
+            "mono8" => PixelFormat::Mono8,
+            "mono16" => PixelFormat::Mono16,
+            _ => return None,
+        })
+    }
+
+    /// Bytes per pixel of a raw format, `None` for compressed ones.
+    pub fn bytes_per_pixel(self) -> Option<usize> {
+        match self {
+            PixelFormat::Jpeg | PixelFormat::Png => None,
+            PixelFormat::Mono8 => Some(1),
+            PixelFormat::Mono16 => Some(2),
+            PixelFormat::Rgb8 | PixelFormat::Bgr8 => Some(3),
+            PixelFormat::Rgba8 | PixelFormat::Bgra8 => Some(4),
+        }
+    }
+
+    /// Whether the data is a compressed file (JPEG or PNG).
+    pub fn is_compressed(self) -> bool {
+        self.bytes_per_pixel().is_none()
+    }
+}
+
+/// An 8-bit RGB image, rows packed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RgbImage {
+    pub width: u32,
+    pub height: u32,
+    /// `width * height * 3` bytes, R, G, B.
+    pub pixels: Vec<u8>,
+}
+
+impl RgbImage {
+    /// Whether every pixel has R = G = B (a grey frame stored as colour).
+    pub fn is_grey(&self) -> bool {
+        self.pixels
+            .chunks_exact(3)
+            .all(|p| p[0] == p[1] && p[1] == p[2])
+    }
+
+    /// The luma (ITU-R BT.601, as JPEG's Y) of every pixel; exact for grey pixels.
+    pub fn to_gray(&self) -> GrayImage {
+        GrayImage {
+            width: self.width,
+            height: self.height,
+            pixels: self
+                .pixels
+                .chunks_exact(3)
+                .map(|p| luma(p[0], p[1], p[2]))
+                .collect(),
+        }
+    }
+}
+
+/// An 8-bit grey image, rows packed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct GrayImage {
+    pub width: u32,
+    pub height: u32,
+    /// `width * height` bytes.
+    pub pixels: Vec<u8>,
+}
+
+/// BT.601 luma in fixed point, rounded; R = G = B = v gives v.
+fn luma(r: u8, g: u8, b: u8) -> u8 {
+    ((19_595 * u32::from(r) + 38_470 * u32::from(g) + 7_471 * u32::from(b) + 32_768) >> 16) as u8
+}
+
+fn err(problem: String) -> SchemaError {
+    SchemaError::Pixels { problem }
+}
+
+/// Width and height of a compressed image from its header, without decoding the pixels.
+pub fn compressed_dimensions(format: PixelFormat, data: &[u8]) -> Result<(u32, u32)> {
+    let (w, h) = match format {
+        PixelFormat::Jpeg => {
+            let mut decoder = JpegDecoder::new(ZCursor::new(data));
+            decoder
+                .decode_headers()
+                .map_err(|e| err(format!("JPEG header does not decode: {e}")))?;
+            let info = decoder
+                .info()
+                .ok_or_else(|| err("JPEG header has no frame".to_owned()))?;
+            (u32::from(info.width), u32::from(info.height))
+        }
+        PixelFormat::Png => {
+            let reader =
+                image::ImageReader::with_format(std::io::Cursor::new(data), ImageFormat::Png);
+            reader
+                .into_dimensions()
+                .map_err(|e| err(format!("PNG header does not decode: {e}")))?
+        }
+        raw => return Err(err(format!("{} is not a compressed format", raw.as_str()))),
+    };
+    check_size(w, h)?;
+    Ok((w, h))
+}
+
+fn check_size(width: u32, height: u32) -> Result<()> {
+    if width == 0 || height == 0 {
+        return Err(err(format!(
+            "image is {width}×{height}: zero-sized images have no pixels"
+        )));
+    }
+    if width > MAX_SIDE || height > MAX_SIDE {
+        return Err(err(format!(
+            "image is {width}×{height}: larger than the {MAX_SIDE}-pixel side larc accepts"
+        )));
+    }
+    Ok(())
+}
+
+fn check_raw(format: PixelFormat, width: u32, height: u32, data: &[u8], bpp: usize) -> Result<()> {
+    check_size(width, height)?;
+    let expected = width as usize * height as usize * bpp;
+    if data.len() != expected {
+        return Err(err(format!(
+            "{} image {width}×{height} needs {expected} bytes, found {}",
+            format.as_str(),
+            data.len()
+        )));
+    }
+    Ok(())
+}
+
+fn decode_jpeg(data: &[u8], colorspace: ColorSpace) -> Result<(u32, u32, Vec<u8>)> {
+    let options = DecoderOptions::default()
+        .set_max_width(MAX_SIDE as usize)
+        .set_max_height(MAX_SIDE as usize)
+        .jpeg_set_out_colorspace(colorspace);
+    let mut decoder = JpegDecoder::new_with_options(ZCursor::new(data), options);
+    let pixels = decoder
+        .decode()
+        .map_err(|e| err(format!("JPEG does not decode: {e}")))?;
+    let info = decoder
+        .info()
+        .ok_or_else(|| err("JPEG has no frame header".to_owned()))?;
+    let (w, h) = (u32::from(info.width), u32::from(info.height));
+    check_size(w, h)?;
+    let channels = if colorspace == ColorSpace::Luma { 1 } else { 3 };
+    if pixels.len() != w as usize * h as usize * channels {
+        return Err(err(format!(
+            "JPEG decoded to {} bytes for {w}×{h}",
+            pixels.len()
+        )));
+    }
+    Ok((w, h, pixels))
+}
+
+fn decode_png(data: &[u8]) -> Result<image::DynamicImage> {
+    let (w, h) = compressed_dimensions(PixelFormat::Png, data)?;
+    check_size(w, h)?;
+    image::load_from_memory_with_format(data, ImageFormat::Png)
+        .map_err(|e| err(format!("PNG does not decode: {e}")))
+}
+
+/// Decodes a frame's data to RGB. `width` and `height` are the frame's columns; for compressed
+/// data the header's size wins and must be non-zero.
+pub fn decode_rgb(format: PixelFormat, width: u32, height: u32, data: &[u8]) -> Result<RgbImage> {
+    let (width, height, pixels) = match format {
+        PixelFormat::Jpeg => decode_jpeg(data, ColorSpace::RGB)?,
+        PixelFormat::Png => {
+            let img = decode_png(data)?.into_rgb8();
+            (img.width(), img.height(), img.into_raw())
+        }
+        PixelFormat::Rgb8 => {
+            check_raw(format, width, height, data, 3)?;
+            (width, height, data.to_vec())
+        }
+        PixelFormat::Bgr8 => {
+            check_raw(format, width, height, data, 3)?;
+            (
+                width,
+                height,
+                data.chunks_exact(3)
+                    .flat_map(|p| [p[2], p[1], p[0]])
+                    .collect(),
+            )
+        }
+        PixelFormat::Rgba8 => {
+            check_raw(format, width, height, data, 4)?;
+            (
+                width,
+                height,
+                data.chunks_exact(4)
+                    .flat_map(|p| [p[0], p[1], p[2]])
+                    .collect(),
+            )
+        }
+        PixelFormat::Bgra8 => {
+            check_raw(format, width, height, data, 4)?;
+            (
+                width,
+                height,
+                data.chunks_exact(4)
+                    .flat_map(|p| [p[2], p[1], p[0]])
+                    .collect(),
+            )
+        }
+        PixelFormat::Mono8 | PixelFormat::Mono16 => {
+            let g = decode_gray(format, width, height, data)?;
+            (
+                g.width,
+                g.height,
+                g.pixels.iter().flat_map(|&v| [v, v, v]).collect(),
+            )
+        }
+    };
+    Ok(RgbImage {
+        width,
+        height,
+        pixels,
+    })
+}
+
+/// Decodes a frame's data to grey (luma). 16-bit grey keeps its high byte.
+pub fn decode_gray(format: PixelFormat, width: u32, height: u32, data: &[u8]) -> Result<GrayImage> {
+    let (width, height, pixels) = match format {
+        PixelFormat::Jpeg => decode_jpeg(data, ColorSpace::Luma)?,
+        PixelFormat::Png => {
+            let img = decode_png(data)?;
+            if img.color().has_color() {
+                let rgb = img.into_rgb8();
+                let (w, h) = (rgb.width(), rgb.height());
+                return Ok(RgbImage {
+                    width: w,
+                    height: h,
+                    pixels: rgb.into_raw(),
+                }
+                .to_gray());
+            }
+            let g = img.into_luma8();
+            (g.width(), g.height(), g.into_raw())
+        }
+        PixelFormat::Mono8 => {
+            check_raw(format, width, height, data, 1)?;
+            (width, height, data.to_vec())
+        }
+        PixelFormat::Mono16 => {
+            check_raw(format, width, height, data, 2)?;
+            (width, height, data.chunks_exact(2).map(|p| p[1]).collect())
+        }
+        PixelFormat::Rgb8 | PixelFormat::Bgr8 | PixelFormat::Rgba8 | PixelFormat::Bgra8 => {
+            return Ok(decode_rgb(format, width, height, data)?.to_gray());
+        }
+    };
+    Ok(GrayImage {
+        width,
+        height,
+        pixels,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn encode(img: &image::RgbImage, format: ImageFormat) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, format).unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn raw_encodings_agree() {
+        let rgb = vec![10u8, 20, 30, 200, 100, 0];
+        let bgr = vec![30u8, 20, 10, 0, 100, 200];
+        let rgba = vec![10u8, 20, 30, 255, 200, 100, 0, 255];
+        let a = decode_rgb(PixelFormat::Rgb8, 2, 1, &rgb).unwrap();
+        assert_eq!(a, decode_rgb(PixelFormat::Bgr8, 2, 1, &bgr).unwrap());
+        assert_eq!(a, decode_rgb(PixelFormat::Rgba8, 2, 1, &rgba).unwrap());
+        let mono16 = vec![0x34u8, 0x12, 0xff, 0xee];
+        assert_eq!(
+            decode_gray(PixelFormat::Mono16, 2, 1, &mono16)
+                .unwrap()
+                .pixels,
+            vec![0x12, 0xee]
+        );
+    }
+
+    #[test]
+    fn wrong_sizes_are_errors() {
+        assert!(
+            decode_rgb(PixelFormat::Rgb8, 2, 2, &[0; 11])
+                .unwrap_err()
+                .to_string()
+                .contains("needs 12 bytes, found 11")
+        );
+        assert!(
+            decode_gray(PixelFormat::Mono8, 0, 5, &[])
+                .unwrap_err()
+                .to_string()
+                .contains("zero-sized")
+        );
+        assert!(
+            decode_rgb(PixelFormat::Jpeg, 0, 0, b"not a jpeg")
+                .unwrap_err()
+                .to_string()
+                .contains("JPEG")
+        );
+    }
+
+    #[test]
+    fn grey_luma_is_exact_and_jpeg_png_decode() {
+        assert_eq!(luma(77, 77, 77), 77);
+        assert_eq!(luma(255, 255, 255), 255);
+        let img = image::RgbImage::from_fn(16, 8, |x, y| {
+            image::Rgb([(x * 16) as u8, (y * 32) as u8, 128])
+        });
+        let png = encode(&img, ImageFormat::Png);
+        let back = decode_rgb(PixelFormat::Png, 0, 0, &png).unwrap();
+        assert_eq!(back.pixels, img.as_raw().clone());
+        assert_eq!(
+            compressed_dimensions(PixelFormat::Png, &png).unwrap(),
+            (16, 8)
+        );
+        let jpeg = encode(&img, ImageFormat::Jpeg);
+        assert_eq!(
+            compressed_dimensions(PixelFormat::Jpeg, &jpeg).unwrap(),
+            (16, 8)
+        );
+        let g = decode_gray(PixelFormat::Jpeg, 0, 0, &jpeg).unwrap();
+        assert_eq!((g.width, g.height, g.pixels.len()), (16, 8, 128));
+        assert!(
+            !decode_rgb(PixelFormat::Jpeg, 0, 0, &jpeg)
+                .unwrap()
+                .is_grey()
+        );
+    }
+}

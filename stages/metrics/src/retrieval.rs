@@ -1,0 +1,1 @@
+//! LA-R retrieval metrics (thesis chapter 3).

@@ -1,0 +1,1 @@
+//! LA-RC route metrics (thesis chapter 4).
