@@ -1,1 +1,11 @@
-//! placeholder
+//! The larc pipeline: everything that moves data between stages and the `larc` command.
+//!
+//! Stages (in `stages/`) are pure computations; this crate reads recordings
+//! ([`mcap_source`]), writes and reads the Parquet tables that connect stages ([`tables`]),
+//! and implements each command of the `larc` program.
+
+pub mod decode;
+pub mod inspect;
+pub mod mcap_source;
+pub mod progress;
+pub mod tables;

@@ -1,1 +1,159 @@
-fn main() {}
+//! The `larc` command: visual location awareness for mobile robots.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use larc::decode::{DecodeRequest, TimeBound};
+use larc::progress::{Progress, Verbosity};
+
+/// larc tells a mobile robot where it is from its camera alone: build a map of a route from
+/// one traversal, localise later traversals against it.
+#[derive(Parser, Debug)]
+#[command(name = "larc", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    /// Print nothing but results and errors.
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    /// Say more about what is happening.
+    #[arg(long, short, global = true)]
+    verbose: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Recordings (MCAP) and image folders into a frames table.
+    Decode(DecodeArgs),
+    /// Describe an MCAP file, a larc table or a run folder.
+    Inspect {
+        /// The file or folder.
+        path: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct DecodeArgs {
+    /// MCAP files, folders of JPEG/PNG images, or folders of such folders.
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// The frames table to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Image topic to read (repeatable); default: the recording's only image topic.
+    #[arg(long = "topic")]
+    topics: Vec<String>,
+    /// One traversal name for all inputs (joins them in the order given).
+    #[arg(long)]
+    traversal: Option<String>,
+    /// Keep the good frames when some are bad, and report exactly which were skipped.
+    #[arg(long)]
+    skip_bad: bool,
+    /// First log time to keep: ns, seconds with `s`, or `+S` seconds after the first message.
+    #[arg(long, value_parser = TimeBound::parse)]
+    start: Option<TimeBound>,
+    /// Last log time to keep (same forms as --start).
+    #[arg(long, value_parser = TimeBound::parse)]
+    end: Option<TimeBound>,
+    /// `full`: decode every image to check it; `header`: read sizes only.
+    #[arg(long, default_value = "full")]
+    verify: String,
+    /// Frames per second assumed for image folders (their timestamps).
+    #[arg(long, default_value_t = 1.0)]
+    fps: f64,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[allow(clippy::print_stdout)]
+fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting up the worker threads")?;
+    }
+    let verbosity = if cli.quiet {
+        Verbosity::Quiet
+    } else if cli.verbose {
+        Verbosity::Verbose
+    } else {
+        Verbosity::Normal
+    };
+    let progress = Progress::new(verbosity);
+    match cli.command {
+        Command::Decode(a) => {
+            let verify = match a.verify.as_str() {
+                "full" => larc_decode::Verify::Full,
+                "header" => larc_decode::Verify::Header,
+                other => anyhow::bail!("--verify `{other}`: expected `full` or `header`"),
+            };
+            let req = DecodeRequest {
+                inputs: a.inputs,
+                out: a.out,
+                topics: a.topics,
+                traversal: a.traversal,
+                skip_bad: a.skip_bad,
+                start: a.start,
+                end: a.end,
+                params: larc_decode::Params {
+                    verify,
+                    folder_fps: a.fps,
+                },
+            };
+            let summary = larc::decode::decode(&req, &progress)?;
+            for s in &summary.skipped {
+                let at = match (&s.topic, s.message_index) {
+                    (Some(t), Some(i)) => format!("{}, topic {t}, message {i}", s.source),
+                    _ => s.source.clone(),
+                };
+                eprintln!("skipped: {at}: {}", s.reason);
+            }
+            if verbosity != Verbosity::Quiet {
+                let trav: Vec<String> = summary
+                    .traversals
+                    .iter()
+                    .map(|(k, v)| format!("{k} ({v} frames)"))
+                    .collect();
+                eprintln!(
+                    "wrote {} ({} frames, {} bytes){}: {}",
+                    summary.out.display(),
+                    summary.rows,
+                    summary.bytes,
+                    if summary.skipped.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", {} skipped", summary.skipped.len())
+                    },
+                    trav.join(", ")
+                );
+            }
+        }
+        Command::Inspect { path, json } => {
+            let v = larc::inspect::inspect(&path)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&v)?);
+            } else {
+                print!("{}", larc::inspect::render(&v));
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,761 @@
+//! `larc decode`: recordings and image folders into one `frames` table.
+//!
+//! Inputs are recognised by what they contain: a file starting with the MCAP magic is a
+//! recording; a folder of JPEG/PNG files is one traversal; a folder of such folders is one
+//! traversal per sub-folder. Each MCAP input is its own traversal (named after the file), unless
+//! `--traversal` names one traversal for all inputs (a bag split into several files).
+//!
+//! Decoding streams: messages are read one chunk at a time, decoded and verified in parallel in
+//! batches of [`BATCH`] frames, and written as they come. Memory is bounded by one MCAP chunk,
+//! the reorder window ([`REORDER_WINDOW`] messages, for recordings whose messages are slightly
+//! out of time order) and one batch of frames plus one Parquet row group.
+
+use std::collections::{BTreeMap, BinaryHeap};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use larc_decode::{DecodedImage, FramePlace, ImageSchema, Params};
+use larc_schemas::frames::{self, Frame};
+use larc_schemas::{Provenance, Table, TraversalCounts};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::mcap_source::{self, McapMessages, RawMessage};
+use crate::progress::Progress;
+use crate::tables::{self, TableWriter};
+
+/// Frames decoded and verified together.
+pub const BATCH: usize = 32;
+/// Messages held back to restore time order.
+pub const REORDER_WINDOW: usize = 64;
+
+/// What `larc decode` was asked to do.
+#[derive(Clone, Debug, Default)]
+pub struct DecodeRequest {
+    pub inputs: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub topics: Vec<String>,
+    pub traversal: Option<String>,
+    pub skip_bad: bool,
+    pub start: Option<TimeBound>,
+    pub end: Option<TimeBound>,
+    pub params: Params,
+}
+
+/// A `--start`/`--end` value: absolute nanoseconds, or seconds relative to the first message.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum TimeBound {
+    AbsoluteNs(u64),
+    RelativeNs(u64),
+}
+
+impl TimeBound {
+    /// Parses `1700000000123456789` (ns), `1700000000.5s` or `1700000000.5` (seconds since the
+    /// epoch) and `+12.5` / `+12.5s` (seconds after the first selected message).
+    pub fn parse(text: &str) -> anyhow::Result<TimeBound> {
+        let t = text.trim();
+        let (relative, t) = match t.strip_prefix('+') {
+            Some(rest) => (true, rest),
+            None => (false, t),
+        };
+        let t = t.strip_suffix('s').unwrap_or(t);
+        let ns = if !relative && !t.contains('.') && !text.trim().ends_with('s') {
+            t.parse::<u64>().ok()
+        } else {
+            t.parse::<f64>()
+                .ok()
+                .filter(|s| s.is_finite() && *s >= 0.0)
+                .map(|s| (s * 1e9).round() as u64)
+        };
+        let ns = ns.with_context(|| {
+            format!("`{text}` is not a time: give nanoseconds (1700000000123456789), seconds (1700000000.5s) or seconds after the first message (+12.5)")
+        })?;
+        Ok(if relative {
+            TimeBound::RelativeNs(ns)
+        } else {
+            TimeBound::AbsoluteNs(ns)
+        })
+    }
+
+    fn resolve(self, first_ns: u64) -> u64 {
+        match self {
+            TimeBound::AbsoluteNs(n) => n,
+            TimeBound::RelativeNs(n) => first_ns.saturating_add(n),
+        }
+    }
+}
+
+/// A message or file that was not decoded, and why.
+#[derive(Clone, Debug, Serialize, PartialEq, Eq)]
+pub struct Skipped {
+    pub traversal: String,
+    pub source: String,
+    pub topic: Option<String>,
+    pub message_index: Option<u64>,
+    pub frame_index: Option<u32>,
+    pub reason: String,
+}
+
+/// What `larc decode` did.
+#[derive(Clone, Debug, Serialize)]
+pub struct DecodeSummary {
+    pub out: PathBuf,
+    pub rows: u64,
+    pub bytes: u64,
+    pub traversals: TraversalCounts,
+    pub skipped: Vec<Skipped>,
+    pub input_bytes: u64,
+}
+
+/// One traversal to produce, from one or more inputs.
+#[derive(Clone, Debug)]
+struct TraversalPlan {
+    name: String,
+    inputs: Vec<PlannedInput>,
+}
+
+#[derive(Clone, Debug)]
+enum PlannedInput {
+    Mcap {
+        path: PathBuf,
+        topics: Vec<String>,
+    },
+    Files {
+        folder: PathBuf,
+        files: Vec<PathBuf>,
+    },
+}
+
+fn is_image_file(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png"))
+        .unwrap_or(false)
+}
+
+fn sorted_entries(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list the folder", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| !n.starts_with('.'))
+        })
+        .collect();
+    entries.sort_by(|a, b| larc_decode::natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
+    Ok(entries)
+}
+
+fn stem(path: &Path) -> String {
+    path.file_stem()
+        .or_else(|| path.file_name())
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "traversal".to_owned())
+}
+
+/// The image topics of a recording, for choosing and for error messages.
+fn image_topics(path: &Path) -> anyhow::Result<Vec<(String, String, u64)>> {
+    let summary = mcap_source::summarize(path)?;
+    Ok(summary
+        .channels
+        .iter()
+        .filter(|c| ImageSchema::is_image_name(&c.schema))
+        .map(|c| (c.topic.clone(), c.schema.clone(), c.messages))
+        .collect())
+}
+
+fn choose_topics(path: &Path, wanted: &[String]) -> anyhow::Result<Vec<String>> {
+    let topics = image_topics(path)?;
+    let listing = || {
+        topics
+            .iter()
+            .map(|(t, s, n)| format!("  {t}  ({s}, {n} messages)"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    if wanted.is_empty() {
+        return match topics.len() {
+            0 => bail!(
+                "{}: no image topics (sensor_msgs/msg/CompressedImage, sensor_msgs/msg/Image, foxglove.CompressedImage or foxglove.RawImage) in this recording; `larc inspect {}` lists what it holds",
+                path.display(),
+                path.display()
+            ),
+            1 => Ok(vec![topics[0].0.clone()]),
+            _ => bail!(
+                "{}: several image topics; choose with --topic:\n{}",
+                path.display(),
+                listing()
+            ),
+        };
+    }
+    for w in wanted {
+        if !topics.iter().any(|(t, _, _)| t == w) {
+            bail!(
+                "{}: topic `{w}` does not exist or holds no images; image topics:\n{}",
+                path.display(),
+                if topics.is_empty() {
+                    "  (none)".to_owned()
+                } else {
+                    listing()
+                }
+            );
+        }
+    }
+    Ok(wanted.to_vec())
+}
+
+fn plan(req: &DecodeRequest) -> anyhow::Result<Vec<TraversalPlan>> {
+    if req.inputs.is_empty() {
+        bail!("no inputs: give MCAP files or image folders");
+    }
+    let mut plans: Vec<TraversalPlan> = Vec::new();
+    for input in &req.inputs {
+        let meta = std::fs::metadata(input)
+            .with_context(|| format!("{}: cannot open input", input.display()))?;
+        if meta.is_dir() {
+            let entries = sorted_entries(input)?;
+            let files: Vec<PathBuf> = entries
+                .iter()
+                .filter(|p| p.is_file() && is_image_file(p))
+                .cloned()
+                .collect();
+            if !files.is_empty() {
+                plans.push(TraversalPlan {
+                    name: stem(input),
+                    inputs: vec![PlannedInput::Files {
+                        folder: input.clone(),
+                        files,
+                    }],
+                });
+                continue;
+            }
+            let mut found = false;
+            for sub in entries.iter().filter(|p| p.is_dir()) {
+                let files: Vec<PathBuf> = sorted_entries(sub)?
+                    .into_iter()
+                    .filter(|p| p.is_file() && is_image_file(p))
+                    .collect();
+                if !files.is_empty() {
+                    found = true;
+                    plans.push(TraversalPlan {
+                        name: stem(sub),
+                        inputs: vec![PlannedInput::Files {
+                            folder: sub.clone(),
+                            files,
+                        }],
+                    });
+                }
+            }
+            if !found {
+                bail!(
+                    "{}: the folder holds no JPEG or PNG images (*.jpg, *.jpeg, *.png), neither directly nor in sub-folders",
+                    input.display()
+                );
+            }
+        } else if mcap_source::is_mcap(input) {
+            let topics = choose_topics(input, &req.topics)?;
+            plans.push(TraversalPlan {
+                name: stem(input),
+                inputs: vec![PlannedInput::Mcap {
+                    path: input.clone(),
+                    topics,
+                }],
+            });
+        } else if is_image_file(input) {
+            bail!(
+                "{}: a single image is not a traversal; give its folder",
+                input.display()
+            );
+        } else {
+            bail!(
+                "{}: not an MCAP file (no MCAP magic) and not a folder of images; larc decodes MCAP recordings and folders of JPEG/PNG files",
+                input.display()
+            );
+        }
+    }
+    if let Some(name) = &req.traversal {
+        let inputs = plans.into_iter().flat_map(|p| p.inputs).collect();
+        return Ok(vec![TraversalPlan {
+            name: name.clone(),
+            inputs,
+        }]);
+    }
+    // Several topics in one recording: one traversal per topic.
+    let mut out = Vec::new();
+    for p in plans {
+        match p.inputs.as_slice() {
+            [PlannedInput::Mcap { path, topics }] if topics.len() > 1 => {
+                for t in topics {
+                    out.push(TraversalPlan {
+                        name: format!("{}:{t}", p.name),
+                        inputs: vec![PlannedInput::Mcap {
+                            path: path.clone(),
+                            topics: vec![t.clone()],
+                        }],
+                    });
+                }
+            }
+            _ => out.push(p),
+        }
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for p in &out {
+        if !seen.insert(p.name.clone()) {
+            bail!(
+                "two inputs would both be traversal `{}`; rename one or give --traversal to join them",
+                p.name
+            );
+        }
+    }
+    Ok(out)
+}
+
+/// A message waiting in the reorder window, smallest log time first.
+struct Pending {
+    log_time: u64,
+    order: u64,
+    message_index: u64,
+    message: RawMessage,
+}
+
+impl PartialEq for Pending {
+    fn eq(&self, o: &Self) -> bool {
+        (self.log_time, self.order) == (o.log_time, o.order)
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Pending {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        (o.log_time, o.order).cmp(&(self.log_time, self.order))
+    }
+}
+
+/// Work for one frame slot: what to decode and where it goes.
+enum Work {
+    Message {
+        schema: Result<ImageSchema, String>,
+        message: RawMessage,
+        place: FramePlace,
+    },
+    File {
+        path: PathBuf,
+        place: FramePlace,
+    },
+}
+
+impl Work {
+    fn run(self, params: &Params) -> Result<Frame, (FramePlace, String)> {
+        match self {
+            Work::Message {
+                schema,
+                message,
+                place,
+            } => {
+                let schema = match schema {
+                    Ok(s) => s,
+                    Err(e) => return Err((place, e)),
+                };
+                let decoded = larc_decode::decode_message(schema, &message.data)
+                    .and_then(|d| larc_decode::verify(&d, params.verify).map(|_| d));
+                match decoded {
+                    Ok(d) => Ok(d.into_frame(place)),
+                    Err(e) => Err((place, e.to_string())),
+                }
+            }
+            Work::File { path, place } => {
+                let decoded: Result<DecodedImage, String> = std::fs::read(&path)
+                    .map_err(|e| e.to_string())
+                    .and_then(|bytes| larc_decode::decode_file(&bytes).map_err(|e| e.to_string()))
+                    .and_then(|d| {
+                        larc_decode::verify(&d, params.verify)
+                            .map(|_| d)
+                            .map_err(|e| e.to_string())
+                    });
+                match decoded {
+                    Ok(d) => Ok(d.into_frame(place)),
+                    Err(e) => Err((place, e)),
+                }
+            }
+        }
+    }
+}
+
+/// Decodes the work items of one batch in parallel and writes the good frames; in order, so
+/// the output does not depend on the thread count.
+struct BatchSink<'a> {
+    writer: TableWriter,
+    work: Vec<Work>,
+    params: &'a Params,
+    skip_bad: bool,
+    skipped: Vec<Skipped>,
+    progress: &'a Progress,
+}
+
+impl BatchSink<'_> {
+    fn push(&mut self, w: Work) -> anyhow::Result<()> {
+        self.work.push(w);
+        if self.work.len() >= BATCH {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        let work = std::mem::take(&mut self.work);
+        let n = work.len() as u64;
+        let params = self.params;
+        let results: Vec<Result<Frame, (FramePlace, String)>> =
+            work.into_par_iter().map(|w| w.run(params)).collect();
+        let mut good = Vec::with_capacity(results.len());
+        for r in results {
+            match r {
+                Ok(f) => good.push(f),
+                Err((place, reason)) => {
+                    let where_ = match &place.topic {
+                        Some(t) => format!(
+                            "{}, topic {t}, message {}",
+                            place.source, place.message_index
+                        ),
+                        None => place.source.clone(),
+                    };
+                    if !self.skip_bad {
+                        bail!(
+                            "{where_}: {reason}\n(--skip-bad keeps the other frames and reports the bad ones; nothing was written)"
+                        );
+                    }
+                    self.skipped.push(Skipped {
+                        traversal: place.traversal.clone(),
+                        source: place.source.clone(),
+                        topic: place.topic.clone(),
+                        message_index: place.topic.as_ref().map(|_| place.message_index),
+                        frame_index: Some(place.frame_index),
+                        reason,
+                    });
+                }
+            }
+        }
+        if !good.is_empty() {
+            self.writer.write(&frames::to_batch(&good)?)?;
+        }
+        self.progress.inc(n);
+        Ok(())
+    }
+}
+
+/// Runs `larc decode`.
+pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<DecodeSummary> {
+    req.params.validate()?;
+    let plans = plan(req)?;
+    let out_dir = req
+        .out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
+    if !out_dir.is_dir() {
+        bail!("{}: the output folder does not exist", out_dir.display());
+    }
+    let total: u64 = plans
+        .iter()
+        .flat_map(|p| &p.inputs)
+        .map(|i| match i {
+            PlannedInput::Files { files, .. } => files.len() as u64,
+            PlannedInput::Mcap { path, topics } => mcap_source::summarize(path)
+                .map(|s| {
+                    s.channels
+                        .iter()
+                        .filter(|c| topics.contains(&c.topic))
+                        .map(|c| c.messages)
+                        .sum()
+                })
+                .unwrap_or(0),
+        })
+        .sum();
+    progress.start("decode", total);
+
+    // Inputs are hashed up front (a second read, from the page cache for small inputs);
+    // the identity goes into the footer with the frame counts when the table is complete.
+    let mut inputs = Vec::new();
+    let mut input_bytes = 0;
+    for p in &plans {
+        for i in &p.inputs {
+            match i {
+                PlannedInput::Mcap { path, .. } => {
+                    input_bytes += std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+                    inputs.push((path.display().to_string(), tables::hash_file(path)?));
+                }
+                PlannedInput::Files { folder, files } => {
+                    let mut h = blake3::Hasher::new();
+                    for f in files {
+                        let bytes = std::fs::read(f)
+                            .with_context(|| format!("{}: cannot read", f.display()))?;
+                        input_bytes += bytes.len() as u64;
+                        h.update(
+                            f.file_name()
+                                .map(|n| n.to_string_lossy().into_owned())
+                                .unwrap_or_default()
+                                .as_bytes(),
+                        );
+                        h.update(&(bytes.len() as u64).to_le_bytes());
+                        h.update(&bytes);
+                    }
+                    inputs.push((folder.display().to_string(), tables::identity(h.finalize())));
+                }
+            }
+        }
+    }
+
+    let params_json = serde_json::json!({
+        "topics": req.topics,
+        "traversal": req.traversal,
+        "skip_bad": req.skip_bad,
+        "start": req.start,
+        "end": req.end,
+        "verify": req.params.verify,
+        "folder_fps": req.params.folder_fps,
+    });
+    let mut prov = Provenance::new(Table::Frames, "decode", params_json);
+    for (name, hash) in &inputs {
+        prov = prov.with_input(name.clone(), hash.clone());
+    }
+    let mut counts = TraversalCounts::new();
+    let mut fatal_skips = Vec::new();
+    let mut sink = BatchSink {
+        writer: TableWriter::create(&req.out, Table::Frames)?,
+        work: Vec::new(),
+        params: &req.params,
+        skip_bad: req.skip_bad,
+        skipped: Vec::new(),
+        progress,
+    };
+    for p in &plans {
+        let mut frame_index: u32 = 0;
+        for input in &p.inputs {
+            match input {
+                PlannedInput::Files { files, .. } => {
+                    for (i, f) in files.iter().enumerate() {
+                        let period_ns = 1e9 / req.params.folder_fps;
+                        let place = FramePlace {
+                            traversal: p.name.clone(),
+                            frame_index,
+                            fallback_time_ns: (f64::from(frame_index) * period_ns).round() as i64,
+                            source: f.display().to_string(),
+                            topic: None,
+                            message_index: i as u64,
+                        };
+                        sink.push(Work::File {
+                            path: f.clone(),
+                            place,
+                        })?;
+                        frame_index += 1;
+                    }
+                }
+                PlannedInput::Mcap { path, topics } => {
+                    frame_index = decode_mcap(
+                        req,
+                        &p.name,
+                        path,
+                        topics,
+                        frame_index,
+                        &mut sink,
+                        &mut fatal_skips,
+                    )?;
+                }
+            }
+        }
+        sink.flush()?;
+        counts.insert(p.name.clone(), frame_index);
+    }
+    sink.flush()?;
+    let mut skipped = sink.skipped;
+    skipped.extend(fatal_skips);
+    let rows = sink.writer.rows();
+    if rows == 0 {
+        bail!(
+            "no frame could be decoded{}; nothing was written",
+            if skipped.is_empty() {
+                String::new()
+            } else {
+                format!(" ({} skipped: first: {})", skipped.len(), skipped[0].reason)
+            }
+        );
+    }
+    let mut prov = prov.with_traversals(counts.clone());
+    if !skipped.is_empty() {
+        prov = prov.with_extra("skipped", serde_json::to_string(&skipped)?);
+    }
+    let written = sink.writer.finish(&prov)?;
+    progress.finish();
+    Ok(DecodeSummary {
+        out: written.path,
+        rows: written.rows,
+        bytes: written.bytes,
+        traversals: counts,
+        skipped,
+        input_bytes,
+    })
+}
+
+/// Streams one recording's selected topics into the sink; returns the next frame index.
+fn decode_mcap(
+    req: &DecodeRequest,
+    traversal: &str,
+    path: &Path,
+    topics: &[String],
+    mut frame_index: u32,
+    sink: &mut BatchSink<'_>,
+    fatal: &mut Vec<Skipped>,
+) -> anyhow::Result<u32> {
+    let mut reader = McapMessages::open(path)?;
+    let mut per_topic: BTreeMap<u16, u64> = BTreeMap::new();
+    let mut schemas: BTreeMap<u16, Result<ImageSchema, String>> = BTreeMap::new();
+    let mut heap: BinaryHeap<Pending> = BinaryHeap::new();
+    let mut order = 0u64;
+    let mut first_ns: Option<u64> = None;
+    let mut last_emitted: Option<u64> = None;
+    let source = path.display().to_string();
+
+    let emit = |p: Pending,
+                sink: &mut BatchSink<'_>,
+                frame_index: &mut u32,
+                last: &mut Option<u64>,
+                schemas: &BTreeMap<u16, Result<ImageSchema, String>>|
+     -> anyhow::Result<()> {
+        if let Some(l) = *last
+            && p.log_time < l
+        {
+            bail!(
+                "{source}: topic {} message {} (log time {} ns) is earlier than a message {REORDER_WINDOW} or more messages before it: the recording is out of time order beyond what larc reorders; re-index it with `mcap sort`",
+                p.message.channel.topic,
+                p.message_index,
+                p.log_time
+            );
+        }
+        *last = Some(p.log_time);
+        let schema = schemas
+            .get(&p.message.channel.id)
+            .cloned()
+            .unwrap_or_else(|| Err("channel has no schema".to_owned()));
+        let place = FramePlace {
+            traversal: traversal.to_owned(),
+            frame_index: *frame_index,
+            fallback_time_ns: i64::try_from(p.log_time).unwrap_or(i64::MAX),
+            source: source.clone(),
+            topic: Some(p.message.channel.topic.clone()),
+            message_index: p.message_index,
+        };
+        *frame_index = frame_index
+            .checked_add(1)
+            .context("more than 4 billion frames in one traversal")?;
+        sink.push(Work::Message {
+            schema,
+            message: p.message,
+            place,
+        })
+    };
+
+    while let Some(next) = reader.next_message() {
+        let message = match next {
+            Ok(m) => m,
+            Err(e) if e.is_skippable() && req.skip_bad => {
+                fatal.push(Skipped { traversal: traversal.to_owned(), source: source.clone(), topic: None, message_index: None, frame_index: None, reason: e.to_string() });
+                continue;
+            }
+            Err(e @ mcap_source::McapError::Truncated { .. }) if req.skip_bad => {
+                fatal.push(Skipped { traversal: traversal.to_owned(), source: source.clone(), topic: None, message_index: None, frame_index: None, reason: e.to_string() });
+                break;
+            }
+            Err(e) => return Err(anyhow::Error::new(e).context("(--skip-bad keeps what can be read and reports what was lost; nothing was written)")),
+        };
+        if !topics.contains(&message.channel.topic) {
+            continue;
+        }
+        let id = message.channel.id;
+        schemas.entry(id).or_insert_with(|| {
+            let c = &message.channel;
+            match ImageSchema::recognise(
+                &c.schema_name,
+                &c.schema_encoding,
+                &c.schema_data,
+                &c.message_encoding,
+            ) {
+                Ok(Some(s)) => Ok(s),
+                Ok(None) => Err(format!("schema `{}` is not an image schema", c.schema_name)),
+                Err(e) => Err(e.to_string()),
+            }
+        });
+        if let Some(Err(e)) = schemas.get(&id)
+            && !req.skip_bad
+        {
+            bail!("{source}: topic {}: {e}", message.channel.topic);
+        }
+        let index = per_topic.entry(id).or_insert(0);
+        let message_index = *index;
+        *index += 1;
+        let first = *first_ns.get_or_insert(message.log_time);
+        if let Some(s) = req.start
+            && message.log_time < s.resolve(first)
+        {
+            continue;
+        }
+        if let Some(e) = req.end
+            && message.log_time > e.resolve(first)
+        {
+            continue;
+        }
+        heap.push(Pending {
+            log_time: message.log_time,
+            order,
+            message_index,
+            message,
+        });
+        order += 1;
+        if heap.len() > REORDER_WINDOW
+            && let Some(p) = heap.pop()
+        {
+            emit(p, sink, &mut frame_index, &mut last_emitted, &schemas)?;
+        }
+    }
+    while let Some(p) = heap.pop() {
+        emit(p, sink, &mut frame_index, &mut last_emitted, &schemas)?;
+    }
+    Ok(frame_index)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_bounds_parse() {
+        assert_eq!(
+            TimeBound::parse("1700000000123456789").unwrap(),
+            TimeBound::AbsoluteNs(1_700_000_000_123_456_789)
+        );
+        assert_eq!(
+            TimeBound::parse("1700000000.5s").unwrap(),
+            TimeBound::AbsoluteNs(1_700_000_000_500_000_000)
+        );
+        assert_eq!(
+            TimeBound::parse("+2.5").unwrap(),
+            TimeBound::RelativeNs(2_500_000_000)
+        );
+        assert_eq!(
+            TimeBound::parse("+3s").unwrap(),
+            TimeBound::RelativeNs(3_000_000_000)
+        );
+        assert!(
+            TimeBound::parse("yesterday")
+                .unwrap_err()
+                .to_string()
+                .contains("not a time")
+        );
+        assert_eq!(TimeBound::RelativeNs(5).resolve(10), 15);
+    }
+}

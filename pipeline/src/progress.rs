@@ -1,0 +1,131 @@
+//! Progress reporting: a bar with counts and rate on a terminal, a few plain log lines
+//! otherwise, nothing with `--quiet`.
+
+use std::io::IsTerminal;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// How much to say.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Verbosity {
+    Quiet,
+    Normal,
+    Verbose,
+}
+
+/// Progress of one stage at a time. Cheap to call from many threads.
+pub struct Progress {
+    verbosity: Verbosity,
+    terminal: bool,
+    state: Mutex<Option<Stage>>,
+}
+
+struct Stage {
+    name: String,
+    bar: Option<ProgressBar>,
+    total: u64,
+    done: u64,
+    started: Instant,
+    next_log: u64,
+}
+
+impl Progress {
+    /// Progress on stderr, drawn as a bar when stderr is a terminal.
+    pub fn new(verbosity: Verbosity) -> Progress {
+        Progress {
+            verbosity,
+            terminal: std::io::stderr().is_terminal(),
+            state: Mutex::new(None),
+        }
+    }
+
+    /// No output at all (tests, library use).
+    pub fn hidden() -> Progress {
+        Progress::new(Verbosity::Quiet)
+    }
+
+    /// Whether messages for the user are printed.
+    pub fn verbosity(&self) -> Verbosity {
+        self.verbosity
+    }
+
+    /// A line for the user (not in quiet mode), above the bar if there is one.
+    pub fn note(&self, text: &str) {
+        if self.verbosity == Verbosity::Quiet {
+            return;
+        }
+        let state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        match state.as_ref().and_then(|s| s.bar.as_ref()) {
+            Some(bar) => bar.println(text),
+            None => eprintln!("{text}"),
+        }
+    }
+
+    /// Starts a stage of `total` items (0 if unknown).
+    pub fn start(&self, name: &str, total: u64) {
+        let bar = (self.terminal && self.verbosity != Verbosity::Quiet).then(|| {
+            let bar = ProgressBar::with_draw_target(
+                Some(total).filter(|&t| t > 0),
+                ProgressDrawTarget::stderr(),
+            );
+            let style = ProgressStyle::with_template(
+                "{prefix:>12} [{bar:30}] {pos}/{len} {per_sec} eta {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+            bar.set_style(style);
+            bar.set_prefix(name.to_owned());
+            bar
+        });
+        if bar.is_none() && self.verbosity != Verbosity::Quiet {
+            eprintln!("{name}: started ({total} items)");
+        }
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        *state = Some(Stage {
+            name: name.to_owned(),
+            bar,
+            total,
+            done: 0,
+            started: Instant::now(),
+            next_log: total / 4,
+        });
+    }
+
+    /// Marks `n` more items done.
+    pub fn inc(&self, n: u64) {
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(s) = state.as_mut() {
+            s.done += n;
+            if let Some(bar) = &s.bar {
+                bar.inc(n);
+            } else if self.verbosity == Verbosity::Verbose
+                && s.total > 0
+                && s.done >= s.next_log.max(1)
+            {
+                eprintln!("{}: {}/{}", s.name, s.done, s.total);
+                s.next_log = s.done + s.total / 4;
+            }
+        }
+    }
+
+    /// Ends the current stage.
+    pub fn finish(&self) {
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(s) = state.take() {
+            if let Some(bar) = s.bar {
+                bar.finish_and_clear();
+            }
+            if self.verbosity != Verbosity::Quiet {
+                let secs = s.started.elapsed().as_secs_f64();
+                let rate = if secs > 0.0 {
+                    s.done as f64 / secs
+                } else {
+                    0.0
+                };
+                eprintln!("{}: {} items in {secs:.1} s ({rate:.1}/s)", s.name, s.done);
+            }
+        }
+    }
+}

@@ -1,0 +1,446 @@
+//! Parquet files of larc tables: written atomically with provenance, read back through schema
+//! validation.
+//!
+//! A [`TableWriter`] writes into a hidden temporary file in the destination folder and renames
+//! it into place only when the table is complete and synced, so an interrupted stage (an error,
+//! Ctrl-C, a kill, a full disk) never leaves a half-written table under the real name. The file
+//! is hashed while it is written; the hash is the table's identity for provenance and reruns.
+//!
+//! Layout choices are for scans with DuckDB, Polars or pyarrow: zstd compression, statistics
+//! on, dictionary encoding for the repeated strings, and row groups of a fixed number of rows
+//! per table (so that the bytes do not depend on how the writer was fed, which keeps outputs
+//! byte-identical across thread counts).
+
+use std::fs::File;
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use arrow_array::RecordBatch;
+use arrow_schema::SchemaRef;
+use larc_schemas::{Provenance, SchemaError, Table};
+use parquet::arrow::ArrowWriter;
+use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+
+/// `Result` with [`TableError`].
+pub type Result<T, E = TableError> = std::result::Result<T, E>;
+
+/// What can go wrong reading or writing a table file. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum TableError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{path}: not a readable Parquet file: {source}")]
+    Parquet {
+        path: String,
+        #[source]
+        source: parquet::errors::ParquetError,
+    },
+    #[error(transparent)]
+    Schema(#[from] SchemaError),
+    #[error(
+        "{path}: writing a `{table}` batch whose columns are not the table's schema (a larc bug)"
+    )]
+    WrongBatch { path: String, table: Table },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> TableError + '_ {
+    move |source| TableError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn pq_err(path: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> TableError + '_ {
+    move |source| TableError::Parquet {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Rows per row group, by table: frames carry whole images, so their groups are small.
+fn row_group_rows(table: Table) -> usize {
+    match table {
+        Table::Frames => 64,
+        Table::Metrics => 1 << 16,
+        _ => 1 << 17,
+    }
+}
+
+/// The BLAKE3 identity of some bytes, as written in provenance.
+pub fn identity(hash: blake3::Hash) -> String {
+    format!("blake3:{}", hash.to_hex())
+}
+
+/// The identity of a file's content.
+pub fn hash_file(path: &Path) -> Result<String> {
+    let mut hasher = blake3::Hasher::new();
+    let file = File::open(path).map_err(io_err(path))?;
+    hasher
+        .update_reader(io::BufReader::with_capacity(1 << 20, file))
+        .map_err(io_err(path))?;
+    Ok(identity(hasher.finalize()))
+}
+
+/// A file handle that hashes everything written through it.
+struct HashingFile {
+    file: io::BufWriter<File>,
+    hasher: blake3::Hasher,
+}
+
+impl Write for HashingFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.file.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        Ok(n)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.file.flush()
+    }
+}
+
+/// What a finished table file is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WrittenTable {
+    pub path: PathBuf,
+    pub rows: u64,
+    pub bytes: u64,
+    /// Content identity (`blake3:…`).
+    pub hash: String,
+}
+
+/// Writes one table file atomically.
+pub struct TableWriter {
+    table: Table,
+    path: PathBuf,
+    schema: SchemaRef,
+    temp: tempfile::TempPath,
+    writer: ArrowWriter<HashingFile>,
+    rows: u64,
+}
+
+impl TableWriter {
+    /// Starts writing `table` to `path`. The folder must exist. The provenance is given at
+    /// [`TableWriter::finish`], when everything it records (counts, skipped inputs) is known;
+    /// it goes into the Parquet footer's key-value metadata.
+    pub fn create(path: &Path, table: Table) -> Result<TableWriter> {
+        let dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "table".to_owned());
+        let temp = tempfile::Builder::new()
+            .prefix(&format!(".{name}."))
+            .suffix(".tmp")
+            .tempfile_in(&dir)
+            .map_err(io_err(path))?;
+        let file = temp.as_file().try_clone().map_err(io_err(path))?;
+        let temp = temp.into_temp_path();
+        let schema = table.schema();
+        let props = WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::default()))
+            .set_statistics_enabled(EnabledStatistics::Page)
+            .set_max_row_group_row_count(Some(row_group_rows(table)))
+            .set_created_by(format!("larc {}", larc_schemas::LARC_VERSION))
+            .build();
+        let sink = HashingFile {
+            file: io::BufWriter::with_capacity(1 << 20, file),
+            hasher: blake3::Hasher::new(),
+        };
+        let writer =
+            ArrowWriter::try_new(sink, schema.clone(), Some(props)).map_err(pq_err(path))?;
+        Ok(TableWriter {
+            table,
+            path: path.to_path_buf(),
+            schema,
+            temp,
+            writer,
+            rows: 0,
+        })
+    }
+
+    /// Appends a batch of the table (built by the table's `to_batch`).
+    pub fn write(&mut self, batch: &RecordBatch) -> Result<()> {
+        if batch.schema().fields() != self.schema.fields() {
+            return Err(TableError::WrongBatch {
+                path: self.path.display().to_string(),
+                table: self.table,
+            });
+        }
+        let batch = batch
+            .clone()
+            .with_schema(self.schema.clone())
+            .map_err(|_| TableError::WrongBatch {
+                path: self.path.display().to_string(),
+                table: self.table,
+            })?;
+        self.writer.write(&batch).map_err(pq_err(&self.path))?;
+        self.rows += batch.num_rows() as u64;
+        Ok(())
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Completes the file with its provenance, syncs it and renames it into place.
+    pub fn finish(mut self, provenance: &Provenance) -> Result<WrittenTable> {
+        let path = self.path;
+        if provenance.table != self.table {
+            return Err(TableError::WrongBatch {
+                path: path.display().to_string(),
+                table: self.table,
+            });
+        }
+        for (key, value) in provenance.to_metadata() {
+            self.writer
+                .append_key_value_metadata(parquet::file::metadata::KeyValue::new(key, value));
+        }
+        let mut sink = self.writer.into_inner().map_err(pq_err(&path))?;
+        sink.flush().map_err(io_err(&path))?;
+        let hash = identity(sink.hasher.finalize());
+        let file = sink
+            .file
+            .into_inner()
+            .map_err(|e| io_err(&path)(e.into_error()))?;
+        file.sync_all().map_err(io_err(&path))?;
+        let bytes = file.metadata().map_err(io_err(&path))?.len();
+        drop(file);
+        self.temp
+            .persist(&path)
+            .map_err(|e| io_err(&path)(e.error))?;
+        sync_parent(&path);
+        Ok(WrittenTable {
+            path,
+            rows: self.rows,
+            bytes,
+            hash,
+        })
+    }
+}
+
+/// Makes a rename durable; failure only weakens durability, so it is ignored.
+fn sync_parent(path: &Path) {
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
+        && let Ok(d) = File::open(dir)
+    {
+        let _ = d.sync_all();
+    }
+}
+
+/// Writes a whole table from rows already built into batches.
+pub fn write_table(
+    path: &Path,
+    provenance: &Provenance,
+    batches: &[RecordBatch],
+) -> Result<WrittenTable> {
+    let mut writer = TableWriter::create(path, provenance.table)?;
+    for b in batches {
+        writer.write(b)?;
+    }
+    writer.finish(provenance)
+}
+
+/// A table file opened for reading, after its schema was validated.
+pub struct TableReader {
+    pub path: PathBuf,
+    pub table: Table,
+    /// `None` for files written by other tools without larc metadata.
+    pub provenance: Option<Provenance>,
+    pub rows: u64,
+    reader: ParquetRecordBatchReader,
+}
+
+impl TableReader {
+    /// Opens `path` as a `table`, validating its schema and metadata.
+    pub fn open(path: &Path, table: Table) -> Result<TableReader> {
+        Self::open_with_batch_size(path, table, 8192)
+    }
+
+    /// Like [`TableReader::open`], with the number of rows per batch.
+    pub fn open_with_batch_size(
+        path: &Path,
+        table: Table,
+        batch_size: usize,
+    ) -> Result<TableReader> {
+        let origin = path.display().to_string();
+        let file = File::open(path).map_err(io_err(path))?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq_err(path))?;
+        let schema = builder.schema().clone();
+        larc_schemas::validate(table, &schema, &origin)?;
+        let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
+        let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
+        let reader = builder
+            .with_batch_size(batch_size.max(1))
+            .build()
+            .map_err(pq_err(path))?;
+        Ok(TableReader {
+            path: path.to_path_buf(),
+            table,
+            provenance,
+            rows,
+            reader,
+        })
+    }
+
+    /// The provenance, or an empty one for files without larc metadata.
+    pub fn provenance_or_default(&self) -> Provenance {
+        self.provenance
+            .clone()
+            .unwrap_or_else(|| Provenance::new(self.table, "external", serde_json::Value::Null))
+    }
+
+    /// How errors name this file.
+    pub fn origin(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    /// Reads every remaining batch and converts it with a table's `from_batch`.
+    pub fn read_rows<T>(
+        &mut self,
+        from_batch: impl Fn(&RecordBatch, &str) -> larc_schemas::Result<Vec<T>>,
+    ) -> Result<Vec<T>> {
+        let origin = self.origin();
+        let mut out = Vec::new();
+        for batch in self.by_ref() {
+            out.extend(from_batch(&batch?, &origin)?);
+        }
+        Ok(out)
+    }
+}
+
+impl Iterator for TableReader {
+    type Item = Result<RecordBatch>;
+    fn next(&mut self) -> Option<Self::Item> {
+        let path = self.path.clone();
+        self.reader
+            .next()
+            .map(|r| r.map_err(|e| pq_err(&path)(e.into())))
+    }
+}
+
+/// Reads a whole table into rows, with its provenance.
+pub fn read_rows<T>(
+    path: &Path,
+    table: Table,
+    from_batch: impl Fn(&RecordBatch, &str) -> larc_schemas::Result<Vec<T>>,
+) -> Result<(Provenance, Vec<T>)> {
+    let mut reader = TableReader::open(path, table)?;
+    let rows = reader.read_rows(from_batch)?;
+    Ok((reader.provenance_or_default(), rows))
+}
+
+/// Only the provenance and row count of a table file, without reading its rows.
+pub fn peek(path: &Path) -> Result<(Option<Provenance>, u64, SchemaRef)> {
+    let origin = path.display().to_string();
+    let file = File::open(path).map_err(io_err(path))?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq_err(path))?;
+    let schema = builder.schema().clone();
+    let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
+    let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
+    Ok((provenance, rows, schema))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use larc_schemas::keypoints::{self, KeypointRow};
+
+    fn rows(n: u32) -> Vec<KeypointRow> {
+        (0..n)
+            .map(|i| KeypointRow {
+                traversal: "t".into(),
+                frame_index: i / 20,
+                keypoint: i % 20,
+                x: i as f32,
+                y: 2.0,
+                sigma: 1.6,
+                octave: 0,
+                layer: 1,
+                response: 0.1,
+                orientation: 0.0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn written_tables_read_back_with_provenance_and_no_temp_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("k.parquet");
+        let prov = Provenance::new(
+            Table::Keypoints,
+            "keypoints",
+            serde_json::json!({"keypoints": 20}),
+        )
+        .with_traversals([("t".to_owned(), 5)].into());
+        let data = rows(100);
+        let written = write_table(&path, &prov, &[keypoints::to_batch(&data).unwrap()]).unwrap();
+        assert_eq!(written.rows, 100);
+        assert_eq!(written.hash, hash_file(&path).unwrap());
+        let (back_prov, back) = read_rows(&path, Table::Keypoints, keypoints::from_batch).unwrap();
+        assert_eq!(back, data);
+        assert_eq!(back_prov, prov);
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+    }
+
+    #[test]
+    fn same_rows_fed_differently_give_identical_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let prov = Provenance::new(Table::Keypoints, "keypoints", serde_json::Value::Null);
+        let data = rows(300);
+        let a = write_table(
+            &dir.path().join("a.parquet"),
+            &prov,
+            &[keypoints::to_batch(&data).unwrap()],
+        )
+        .unwrap();
+        let chunks: Vec<_> = data
+            .chunks(7)
+            .map(|c| keypoints::to_batch(c).unwrap())
+            .collect();
+        let b = write_table(&dir.path().join("b.parquet"), &prov, &chunks).unwrap();
+        assert_eq!(a.hash, b.hash);
+    }
+
+    #[test]
+    fn a_table_of_another_kind_is_rejected_naming_file_and_column() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("k.parquet");
+        let prov = Provenance::new(Table::Keypoints, "keypoints", serde_json::Value::Null);
+        write_table(&path, &prov, &[keypoints::to_batch(&rows(3)).unwrap()]).unwrap();
+        let err = TableReader::open(&path, Table::Frames)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("k.parquet")
+                && err.contains("`frames` table")
+                && err.contains("`keypoints`"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn an_abandoned_writer_leaves_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("k.parquet");
+        let prov = Provenance::new(Table::Keypoints, "keypoints", serde_json::Value::Null);
+        let mut w = TableWriter::create(&path, prov.table).unwrap();
+        w.write(&keypoints::to_batch(&rows(3)).unwrap()).unwrap();
+        drop(w);
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+}
