@@ -225,11 +225,11 @@ fn describe_refs(
         .iter()
         .map(|kp| spot(kp, image.width, image.height, params))
         .collect::<Result<Vec<_>>>()?;
-    let grey = image.is_grey();
     if spots.is_empty() {
-        return Ok((Vec::new(), grey));
+        return Ok((Vec::new(), image.is_grey()));
     }
-    let mut ctx = FrameContext::new(image, grey);
+    let mut ctx = FrameContext::new(image);
+    let grey = ctx.grey();
     let mut rows = Vec::with_capacity(3 * spots.len());
     for (kp, spot) in keypoints.iter().zip(spots) {
         let hist = patch::describe_spot(&mut ctx, spot, params);
@@ -273,7 +273,7 @@ pub fn describe_patch(
     };
     params.validate()?;
     let spot = spot(&kp, image.width, image.height, params)?;
-    let mut ctx = FrameContext::new(image, image.is_grey());
+    let mut ctx = FrameContext::new(image);
     Ok(patch::describe_spot(&mut ctx, spot, params))
 }
 

@@ -28,7 +28,7 @@ pub struct Params {
     /// about π·`max_sample_radius`² samples and keeps gradients and LBP at the keypoint's scale.
     pub max_sample_radius: u32,
     /// Standard deviation of the Gaussian weighting of samples, as a fraction of the patch
-    /// radius; 0 weights the whole disc equally.
+    /// radius (0.05 to 10); 0 weights the whole disc equally.
     pub window: f32,
     /// Hue bins of the colour channel (the first is centred on red).
     pub hue_bins: u32,
@@ -126,11 +126,11 @@ impl Params {
                 "a radius in samples from 2 to 256",
             ));
         }
-        if !(self.window.is_finite() && (0.0..=10.0).contains(&self.window)) {
+        if !(self.window == 0.0 || (0.05..=10.0).contains(&self.window)) {
             return Err(bad(
                 "window",
                 self.window,
-                "a fraction of the radius from 0 (flat) to 10",
+                "0 (flat) or a fraction of the radius from 0.05 to 10",
             ));
         }
         bins("hue_bins", self.hue_bins)?;
@@ -220,6 +220,13 @@ mod tests {
             (
                 Params {
                     window: -1.0,
+                    ..Params::default()
+                },
+                "window",
+            ),
+            (
+                Params {
+                    window: 0.01,
                     ..Params::default()
                 },
                 "window",

@@ -58,15 +58,34 @@ pub struct FrameContext<'a> {
 }
 
 impl<'a> FrameContext<'a> {
-    pub fn new(image: &'a RgbImage, grey: bool) -> Self {
+    pub fn new(image: &'a RgbImage) -> Self {
+        let (pyramid, grey) = Pyramid::new(image);
         FrameContext {
             image,
             grey,
-            pyramid: Pyramid::new(image),
+            pyramid,
             scratch: Scratch::default(),
         }
     }
+
+    /// Whether the image is grey (R = G = B everywhere).
+    pub fn grey(&self) -> bool {
+        self.grey
+    }
 }
+
+const fn reciprocals() -> [f32; 256] {
+    let mut t = [0.0f32; 256];
+    let mut v = 1;
+    while v < 256 {
+        t[v] = 1.0 / v as f32;
+        v += 1;
+    }
+    t
+}
+
+/// 1 / v for every byte value (0 for 0): the colour channel's divisions.
+static RECIPROCAL: [f32; 256] = reciprocals();
 
 /// Divides by the sum; a histogram with nothing in it (a patch without any gradient, or
 /// without samples) becomes uniform: it carries no information, and uniform is the one
@@ -74,8 +93,8 @@ impl<'a> FrameContext<'a> {
 pub fn normalise(h: &mut [f32]) {
     let sum: f32 = h.iter().sum();
     if sum > 0.0 && sum.is_finite() {
-        let inv = 1.0 / sum;
-        h.iter_mut().for_each(|v| *v *= inv);
+        // Division, not a reciprocal: a sum of underflowing weights has no finite reciprocal.
+        h.iter_mut().for_each(|v| *v /= sum);
     } else {
         let u = 1.0 / h.len().max(1) as f32;
         h.iter_mut().for_each(|v| *v = u);
@@ -124,12 +143,29 @@ fn clamped(pos: f32, n: usize) -> (usize, f32, usize, f32) {
 }
 
 /// Linear interpolation between circular bins with centres at 0, 1, ..., n − 1 (n ≡ 0).
+/// Positions within two turns of [0, n) take the fast path (every caller's do).
 #[inline]
 fn circular(pos: f32, n: usize) -> (usize, f32, usize, f32) {
-    let p = pos.rem_euclid(n as f32);
+    let nf = n as f32;
+    let mut p = pos;
+    if p < 0.0 {
+        p += nf;
+        if p < 0.0 {
+            p += nf;
+        }
+    } else if p >= nf {
+        p -= nf;
+    }
+    if !(0.0..nf).contains(&p) {
+        if !pos.is_finite() {
+            return (0, 1.0, 0, 0.0);
+        }
+        p = pos.rem_euclid(nf);
+    }
     let b = (p as usize).min(n - 1);
     let f = (p - b as f32).clamp(0.0, 1.0);
-    (b, 1.0 - f, (b + 1) % n, f)
+    let next = if b + 1 == n { 0 } else { b + 1 };
+    (b, 1.0 - f, next, f)
 }
 
 /// Constants of the colour channel (see [`Params`] for their meaning).
@@ -139,6 +175,12 @@ struct ColourBins {
     grey: usize,
     threshold: f32,
     min_max: f32,
+    /// Saturation bin position = `sat_scale` × saturation + `sat_offset`.
+    sat_scale: f32,
+    sat_offset: f32,
+    /// Grey bins per value level (1/255), hue bins per sextant.
+    grey_scale: f32,
+    hue_scale: f32,
 }
 
 impl ColourBins {
@@ -150,25 +192,25 @@ impl ColourBins {
         let min = r.min(g).min(b);
         let (maxf, chroma) = (f32::from(max), f32::from(max - min));
         if grey_frame || maxf < self.min_max || chroma < self.threshold * maxf || chroma == 0.0 {
-            let (b0, w0, b1, w1) = clamped(maxf * (self.grey as f32 / 255.0) - 0.5, self.grey);
+            let (b0, w0, b1, w1) = clamped(maxf * self.grey_scale - 0.5, self.grey);
             let base = self.hue * self.sat;
             add(h, base + b0, w * w0);
             add(h, base + b1, w * w1);
             return;
         }
         let (rf, gf, bf) = (f32::from(r), f32::from(g), f32::from(b));
-        // Hue in sextants [0, 6): red 0, yellow 1, green 2, cyan 3, blue 4, magenta 5.
+        let inv_chroma = RECIPROCAL[usize::from(max - min)];
+        // Hue in sextants [-1, 6): red 0, yellow 1, green 2, cyan 3, blue 4, magenta 5.
         let sextant = if max == r {
-            (gf - bf) / chroma
+            (gf - bf) * inv_chroma
         } else if max == g {
-            2.0 + (bf - rf) / chroma
+            2.0 + (bf - rf) * inv_chroma
         } else {
-            4.0 + (rf - gf) / chroma
+            4.0 + (rf - gf) * inv_chroma
         };
-        let (h0, hw0, h1, hw1) = circular(sextant * (self.hue as f32 / 6.0), self.hue);
-        let sat = chroma / maxf;
-        let spos = (sat - self.threshold) / (1.0 - self.threshold) * self.sat as f32 - 0.5;
-        let (s0, sw0, s1, sw1) = clamped(spos, self.sat);
+        let (h0, hw0, h1, hw1) = circular(sextant * self.hue_scale, self.hue);
+        let sat = chroma * RECIPROCAL[usize::from(max)];
+        let (s0, sw0, s1, sw1) = clamped(sat * self.sat_scale + self.sat_offset, self.sat);
         add(h, h0 * self.sat + s0, w * hw0 * sw0);
         add(h, h0 * self.sat + s1, w * hw0 * sw1);
         add(h, h1 * self.sat + s0, w * hw1 * sw0);
@@ -232,6 +274,13 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
         grey: params.grey_bins as usize,
         threshold: params.saturation_threshold,
         min_max: params.min_value * 255.0,
+        // (saturation − threshold) / (1 − threshold) × bins − 0.5
+        sat_scale: params.saturation_bins as f32 / (1.0 - params.saturation_threshold),
+        sat_offset: -params.saturation_threshold * params.saturation_bins as f32
+            / (1.0 - params.saturation_threshold)
+            - 0.5,
+        grey_scale: params.grey_bins as f32 / 255.0,
+        hue_scale: params.hue_bins as f32 / 6.0,
     };
     let cells = params.edge_cells as usize;
     let orients = params.orientation_bins as usize;

@@ -16,11 +16,20 @@ pub struct Plane {
 }
 
 /// BT.601 luma in fixed point, rounded: the same integers as `RgbImage::to_gray`, so that
-/// keypoints and histograms see the same grey image.
-#[inline]
-fn luma(r: u8, g: u8, b: u8) -> u8 {
-    ((19_595 * u32::from(r) + 38_470 * u32::from(g) + 7_471 * u32::from(b) + 32_768) >> 16) as u8
+/// keypoints and histograms see the same grey image. Per-channel tables of the weighted
+/// values (the rounding constant folded into blue) are faster than the multiplications.
+const fn weights(weight: u32, bias: u32) -> [u32; 256] {
+    let mut t = [0u32; 256];
+    let mut v = 0;
+    while v < 256 {
+        t[v] = weight * v as u32 + bias;
+        v += 1;
+    }
+    t
 }
+static LUMA_R: [u32; 256] = weights(19_595, 0);
+static LUMA_G: [u32; 256] = weights(38_470, 0);
+static LUMA_B: [u32; 256] = weights(7_471, 32_768);
 
 impl Plane {
     fn empty(width: usize, height: usize) -> Plane {
@@ -54,21 +63,26 @@ impl Plane {
         bottom.copy_from_slice(&rest[h * s..]);
     }
 
-    /// The luma of an image.
-    pub fn luma(image: &RgbImage) -> Plane {
+    /// The luma of an image, and whether the image is grey (R = G = B everywhere, as
+    /// `RgbImage::is_grey`), found in the same pass.
+    pub fn luma(image: &RgbImage) -> (Plane, bool) {
         let (w, h) = (image.width as usize, image.height as usize);
         let mut p = Plane::empty(w, h);
         if w == 0 || h == 0 {
-            return p;
+            return (p, true);
         }
+        let mut colour = 0u8;
         let rows = image.pixels.chunks_exact(3 * w).take(h);
         for (dst, src) in p.data.chunks_exact_mut(w + 2).skip(1).zip(rows) {
             for (d, px) in dst[1..=w].iter_mut().zip(src.chunks_exact(3)) {
-                *d = luma(px[0], px[1], px[2]);
+                let (r, g, b) = (px[0], px[1], px[2]);
+                colour |= (r ^ g) | (g ^ b);
+                let y = LUMA_R[usize::from(r)] + LUMA_G[usize::from(g)] + LUMA_B[usize::from(b)];
+                *d = (y >> 16) as u8;
             }
         }
         p.replicate_border();
-        p
+        (p, colour == 0)
     }
 
     /// The next pyramid level: each sample the rounded mean of a 2 × 2 block (an odd last row
@@ -104,10 +118,15 @@ pub struct Pyramid {
 }
 
 impl Pyramid {
-    pub fn new(image: &RgbImage) -> Pyramid {
-        Pyramid {
-            levels: vec![Plane::luma(image)],
-        }
+    /// The pyramid's first level, and whether the image is grey.
+    pub fn new(image: &RgbImage) -> (Pyramid, bool) {
+        let (plane, grey) = Plane::luma(image);
+        (
+            Pyramid {
+                levels: vec![plane],
+            },
+            grey,
+        )
     }
 
     /// Level `level`, or the coarsest one that exists if the image cannot be halved that often.
@@ -151,7 +170,8 @@ mod tests {
         let img = image(5, 3, |x, y| {
             [(x * 50) as u8, (y * 90) as u8, (x * y * 17) as u8]
         });
-        let p = Plane::luma(&img);
+        let (p, grey) = Plane::luma(&img);
+        assert!(!grey);
         let g = img.to_gray();
         for y in 0..3 {
             for x in 0..5 {
@@ -165,12 +185,31 @@ mod tests {
     }
 
     #[test]
+    fn luma_is_exact_for_every_grey_and_primary() {
+        for v in 0..=255u8 {
+            for rgb in [
+                [v, v, v],
+                [v, 0, 0],
+                [0, v, 0],
+                [0, 0, v],
+                [v, 255 - v, v / 3],
+            ] {
+                let img = image(1, 1, |_, _| rgb);
+                let (p, grey) = Plane::luma(&img);
+                assert_eq!(at(&p, 0, 0), img.to_gray().pixels[0], "{rgb:?}");
+                assert_eq!(grey, img.is_grey());
+            }
+        }
+    }
+
+    #[test]
     fn halving_averages_blocks_and_stops_at_one_sample() {
         let img = image(5, 4, |x, y| {
             let v = (x + 4 * y) as u8 * 10;
             [v, v, v]
         });
-        let mut pyr = Pyramid::new(&img);
+        let (mut pyr, grey) = Pyramid::new(&img);
+        assert!(grey);
         let (l, p1) = pyr.level(1);
         assert_eq!((l, p1.width, p1.height), (1, 2, 2));
         // (0 + 10 + 40 + 50) / 4 = 25

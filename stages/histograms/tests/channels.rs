@@ -1,5 +1,7 @@
 //! Each channel on synthetic patches whose histogram is known.
 
+#![allow(clippy::unwrap_used)] // helpers outside #[test] fns are test code too
+
 use larc_histograms::lbp::{self, FLAT_BIN, NON_UNIFORM_BIN};
 use larc_histograms::{CHANNELS, Error, Params, TEXTURE_BINS, describe, describe_patch};
 use larc_schemas::keypoints::KeypointRow;
@@ -435,7 +437,12 @@ fn arb_params() -> impl Strategy<Value = Params> {
     (
         (1u32..10, 1u32..6, 1u32..6),
         (1u32..4, 1u32..12),
-        (0.5f32..4.0, 1.0f32..3.0, 2u32..20, 0.0f32..2.0),
+        (
+            0.5f32..4.0,
+            1.0f32..3.0,
+            2u32..20,
+            prop_oneof![Just(0.0f32), 0.05f32..2.0],
+        ),
         (0.0f32..0.9, 0.0f32..0.9, any::<bool>()),
     )
         .prop_map(
