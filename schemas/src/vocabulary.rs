@@ -4,8 +4,11 @@
 //! For the vocabulary tree (`larc.method` = `tree`) nodes form a tree: the root (level 0, no
 //! centroid used) and k children per node down to the depth. For residual clustering
 //! (`residual`), level `l` holds k centroids of the residuals left after subtracting the winners
-//! of levels `1..l`; those nodes have no parent, and the term of a descriptor at level `l` is
-//! its path of winners up to `l` (see [`crate::words`]).
+//! of levels `1..l`; those nodes have no parent and there is no root row: centroid `j` of level
+//! `l` is node `(l − 1)·k + j`, `leaf` marks the last level, and the term of a descriptor at
+//! level `l` is its path of winners up to `l` (see [`crate::words`]). Tree node ids are
+//! breadth-first from the root (0), each node's children consecutive; a level may hold fewer
+//! than k nodes per parent where the data has fewer distinct descriptors.
 //!
 //! Metadata: `larc.method`, `larc.k`, `larc.depth`, `larc.seed`, and the training descriptors'
 //! identity in `larc.inputs`.

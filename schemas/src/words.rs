@@ -3,7 +3,9 @@
 //!
 //! `path[l-1]` is the term id at level `l`. For the vocabulary tree it is the id of the node the
 //! descriptor reached at that level; for residual clustering it is the winners' path up to
-//! level `l`, encoded in base k (`w1·k^(l-1) + … + wl`). Either way a *term* is
+//! level `l`, encoded in base k (`w1·k^(l-1) + … + wl`, winners 0-based, so ids at level `l`
+//! are below k^l and distinct paths of the same length get distinct ids; ids of different levels
+//! may coincide, which is why the level is part of the term). Either way a *term* is
 //! (channel, level, id), and two descriptors share the term at level `l` exactly when they share
 //! the path down to `l`. A path may be shorter than the depth where the tree has a leaf early.
 //!

@@ -453,6 +453,53 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn sums_and_inertia_are_bit_identical_for_any_thread_count() {
+        // f64 sums rounded to f32 centroids hide most order effects, so compare the f64
+        // partials themselves: they are only equal if the summation order is fixed.
+        let mut state = 1u64;
+        let data: Vec<f32> = (0..30_000 * 7)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let u = (state >> 40) as f32 / (1u64 << 24) as f32;
+                u * 10f32.powi((state >> 20) as i32 % 9 - 4)
+            })
+            .collect();
+        let rows = Flat {
+            data: &data,
+            dim: 7,
+        };
+        let centroids: Vec<f32> = data[..5 * 7].to_vec();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut labels = vec![u32::MAX; 30_000];
+                let mut dist = vec![0.0; 30_000];
+                let p = assign_step(&rows, &centroids, &mut labels, &mut dist);
+                let sums: Vec<u64> = p.sums.iter().map(|s| s.to_bits()).collect();
+                (sums, p.inertia.to_bits(), p.counts, labels)
+            })
+        };
+        let one = run(1);
+        for threads in [2, 3] {
+            let other = run(threads);
+            assert!(
+                one.0 == other.0,
+                "centroid sums differ on {threads} threads"
+            );
+            assert_eq!(one.1, other.1, "inertia differs on {threads} threads");
+            assert!(
+                one.2 == other.2 && one.3 == other.3,
+                "counts or labels differ"
+            );
+        }
+    }
+
+    #[test]
     fn huge_values_terminate() {
         let data: Vec<f32> = (0..300)
             .map(|i| if i % 2 == 0 { 3e38 } else { -3e38 })

@@ -10,7 +10,7 @@
 //! - [`Method::Tree`]: hierarchical k-means, the vocabulary tree of Nistér & Stewénius (2006)
 //!   as DBoW2 builds it. Each node's descriptors are clustered into at most k children, down
 //!   to depth L; a label path is the sequence of nodes reached by greedy nearest-centroid
-//!   descent. Node ids are breadth-first (see [`tree`](crate#node-ids)).
+//!   descent. Node ids are breadth-first (see [Node ids](crate#node-ids)).
 //! - [`Method::Residual`]: the thalamocortical clustering SeeAsYou used (Rodriguez, Whitson &
 //!   Granger 2004): cluster all descriptors into k, subtract each one's winning centroid,
 //!   cluster the residuals with one global set of k centroids per level, and so on; the label
@@ -30,8 +30,8 @@
 //!
 //! **Memory.** Training works on a channel's flat row-major `&[f32]` (`n × dim`) and never
 //! copies it: a tree node is a run of a row-index permutation, a residual is recomputed from
-//! the data and the winners. Extra memory is about 12 bytes per descriptor and level plus the
-//! vocabulary.
+//! the data and the winners. Extra memory is about 16 bytes per descriptor (tree) or 8 bytes
+//! plus 4 per level (residual), plus the vocabulary.
 //!
 //! # Node ids
 //!

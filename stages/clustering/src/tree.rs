@@ -27,6 +27,10 @@ use crate::kmeans::{Rows, Settings, kmeans};
 use crate::progress::Reporter;
 use crate::rng::derive_seed;
 
+/// The deepest tree read from a table (label paths store their length in a byte; training
+/// itself is bounded far lower by 32-bit node ids).
+const MAX_DEPTH: u32 = 64;
+
 /// A trained or loaded tree, nodes in breadth-first order with consecutive children.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct Tree {
@@ -322,6 +326,13 @@ impl Tree {
         let Some((_, dim)) = dim else {
             return fail(Some(root), "the root has no children".into());
         };
+        let depth = by_id.values().map(|r| r.level).max().unwrap_or(0);
+        if depth > MAX_DEPTH {
+            return fail(
+                None,
+                format!("{depth} levels; at most {MAX_DEPTH} are supported"),
+            );
+        }
         for (&id, r) in &by_id {
             let n = children.get(&id).map_or(0, Vec::len);
             if n > k as usize {

@@ -168,6 +168,32 @@ fn malformed_tree_tables_are_rejected_with_the_node_at_fault() {
     assert!(e.contains("did you mean --method residual?"), "{e}");
 
     assert!(rejected(&[], Method::Tree).contains("no rows"));
+
+    // A chain deeper than paths can hold.
+    let mut chain = vec![VocabularyNode {
+        channel: "c".into(),
+        node: 0,
+        parent: None,
+        level: 0,
+        centroid: vec![],
+        count: 1,
+        leaf: false,
+    }];
+    for l in 1..=65 {
+        chain.push(VocabularyNode {
+            channel: "c".into(),
+            node: l,
+            parent: Some(l - 1),
+            level: l,
+            centroid: vec![0.0],
+            count: 1,
+            leaf: l == 65,
+        });
+    }
+    assert!(rejected(&chain, Method::Tree).contains("65 levels; at most 64"));
+    chain.truncate(65);
+    chain[64].leaf = true;
+    Vocabulary::from_rows(&chain, Method::Tree, 5).unwrap();
 }
 
 #[test]

@@ -80,6 +80,22 @@ pub fn histograms(n: usize, dim: usize, branching: usize, levels: usize, seed: u
     data
 }
 
+/// Histogram-like descriptors without cluster structure: every bin exponential, normalised
+/// (a flat Dirichlet), the worst case for k-means convergence.
+pub fn flat_histograms(n: usize, dim: usize, seed: u64) -> Vec<f32> {
+    let mut rng = Rng(seed);
+    let mut data = Vec::with_capacity(n * dim);
+    let mut row = vec![0.0f64; dim];
+    for _ in 0..n {
+        for v in row.iter_mut() {
+            *v = -rng.uniform().max(1e-12).ln();
+        }
+        let sum: f64 = row.iter().sum();
+        data.extend(row.iter().map(|v| (v / sum) as f32));
+    }
+    data
+}
+
 /// Descriptor rows of one traversal from per-channel flat data.
 pub fn rows(channels: &[(&str, &[f32], usize)]) -> Vec<DescriptorRow> {
     let mut out = Vec::new();
