@@ -46,6 +46,7 @@ pub struct ForwardFilter {
     stamp: u32,
     log_evidence: f64,
     log_normaliser: f64,
+    obs_total: f64,
     steps: u64,
 }
 
@@ -134,6 +135,7 @@ impl ForwardFilter {
             stamp: 0,
             log_evidence: 0.0,
             log_normaliser: 0.0,
+            obs_total: 0.0,
             steps: 0,
         };
         f.reset();
@@ -181,6 +183,17 @@ impl ForwardFilter {
         self.log_evidence
     }
 
+    /// ln of the last step's normaliser: Σ_i o_i · prediction_i, with the calibrated
+    /// observation in units of the floor (an unscored location has o = 1).
+    pub(crate) fn log_normaliser(&self) -> f64 {
+        self.log_normaliser
+    }
+
+    /// Σ_i o_i of the last step's calibrated observation, in units of the floor.
+    pub(crate) fn observation_total(&self) -> f64 {
+        self.obs_total
+    }
+
     /// Replaces the belief (forward–backward restarts from its checkpoints).
     pub(crate) fn set_posterior(&mut self, p: &[f64]) {
         self.p.copy_from_slice(p);
@@ -214,6 +227,7 @@ impl ForwardFilter {
         }
         normalise_into(&self.next, z, &mut self.p);
         self.log_normaliser = z.ln();
+        self.obs_total = obs_total;
         self.log_evidence = self.log_normaliser - obs_total.ln();
         self.steps += 1;
         Ok(&self.p)

@@ -9,13 +9,23 @@
 //! `o_i = max(s_i / max, floor)^beta`. The learned [`Params`] put `B` in `transition` and set
 //! `observation = [1.0]`.
 //!
-//! **The likelihood.** TF-IDF scores are not a density, so the calibrated score vector of a
-//! step is read as a distribution over locations, `q_t(i) = o_i / Σ_j o_j`, and EM maximises
-//! ℓ = Σ_t ln Σ_i P(L_t = i | O_1..O_{t−1}) · q_t(i): how well each prediction agrees with the
-//! next observation. This is the likelihood of an HMM whose emission of step t in state i is
-//! `q_t(i)`, so EM is monotone in it. It cannot be gamed: flattening the observation
-//! (`beta → 0` or `floor → 1`) gives `−ln N` per step, over-sharpening it punishes every step
-//! whose best score is not where the dynamics say.
+//! **The likelihood.** TF-IDF scores are not a density, so EM reads a step the two-class way:
+//! the location the robot is at draws its (max-normalised) score from a foreground
+//! distribution f, every other location from a background b, independently. Then
+//! P(O_t | L = i) = f(r_i)/b(r_i) · Π_j b(r_j), the calibrated observation
+//! `o(r) = max(r, floor)^beta` is the likelihood ratio f/b, and f = b·o / E_b[o] keeps f a
+//! distribution. The robot is at one location of N, so b is, up to 1/N, the distribution of
+//! all locations' scores over all steps. EM maximises
+//! ℓ = Σ_t ln Σ_i P(L_t = i | O_1..O_{t−1}) · o_t(i) − T · ln E_b[o]
+//! (plus a constant), which is monotone under EM and cannot be gamed by flattening
+//! (`beta → 0` or `floor → 1` gives 0) or by sharpening the observation without agreement.
+//!
+//! **When calibration learning misleads.** The model assumes each location's score is
+//! independent given the true location. Real scores are not: neighbours score alike, and a wrong
+//! match tends to be followed by the next wrong match. On Gardens Point (thumbnail scores, see
+//! `tests/gardens_point.rs`) learning `beta` raises ℓ by sharpening the observation until the
+//! filter follows single-frame matches, and Recall@1 falls; learning the band alone raises it.
+//! So `learn_beta` and `learn_floor` are off by default, and the band and jump are learned.
 //!
 //! **Cost.** Forward–backward is banded like the filter, O(N · band · T) per iteration, with
 //! √T checkpoints so memory is O(N · √T) rather than O(N · T). Sequences run in parallel and
@@ -116,12 +126,15 @@ pub fn learn_sequences(
     let steps: u64 = seqs.iter().map(|s| s.len() as u64).sum();
 
     let original = ForwardFilter::with_routes(routes, n, params)?;
-    let initial_log_likelihood = seqs
+    let mut initial = Evidence::default();
+    for e in seqs
         .par_iter()
-        .map(|s| forward_log_likelihood(original.clone(), s))
-        .collect::<Result<Vec<f64>>>()?
-        .iter()
-        .sum();
+        .map(|s| forward_evidence(original.clone(), s))
+        .collect::<Result<Vec<Evidence>>>()?
+    {
+        initial.add(&e);
+    }
+    let initial_log_likelihood = initial.log_likelihood(n as f64);
 
     let composed = params
         .observation_band()?
@@ -202,21 +215,52 @@ pub fn learn_sequences(
     })
 }
 
-/// ℓ of one sequence under a filter's model.
-fn forward_log_likelihood(mut f: ForwardFilter, seq: &QuerySequence) -> Result<f64> {
+/// The parts of ℓ: Σ_t ln c_t (each step's normaliser, observation in floor units), the
+/// calibrated observation summed over all steps and locations, and the number of steps.
+#[derive(Clone, Copy, Debug, Default)]
+struct Evidence {
+    log_c: f64,
+    z: f64,
+    steps: f64,
+}
+
+impl Evidence {
+    fn step(&mut self, f: &ForwardFilter) {
+        self.log_c += f.log_normaliser();
+        self.z += f.observation_total();
+        self.steps += 1.0;
+    }
+    fn add(&mut self, o: &Evidence) {
+        self.log_c += o.log_c;
+        self.z += o.z;
+        self.steps += o.steps;
+    }
+    /// ℓ = Σ_t ln c_t − T · ln E_b[o]: the likelihood ratio of each step against the mean
+    /// calibrated observation over all steps and locations (the background).
+    fn log_likelihood(&self, n: f64) -> f64 {
+        if self.steps == 0.0 {
+            return 0.0;
+        }
+        self.log_c - self.steps * (self.z / (self.steps * n)).ln()
+    }
+}
+
+/// The evidence of one sequence under a filter's model.
+fn forward_evidence(mut f: ForwardFilter, seq: &QuerySequence) -> Result<Evidence> {
     f.reset();
-    let mut ll = 0.0;
+    let mut e = Evidence::default();
     for t in 0..seq.len() {
         f.step(seq.frame(t))?;
-        ll += f.log_evidence();
+        e.step(&f);
     }
-    Ok(ll)
+    Ok(e)
 }
 
 /// Expected sufficient statistics of one E-step.
 #[derive(Clone, Debug, Default)]
 struct Stats {
     log_likelihood: f64,
+    evidence: Evidence,
     band: Vec<f64>,
     jump: f64,
     /// Per observed step: the map size and, per scored location, (ln(s / max), γ).
@@ -243,13 +287,14 @@ fn e_step(
         ..Stats::default()
     };
     for p in parts {
-        total.log_likelihood += p.log_likelihood;
+        total.evidence.add(&p.evidence);
         for (a, b) in total.band.iter_mut().zip(&p.band) {
             *a += b;
         }
         total.jump += p.jump;
         total.calib.extend(p.calib);
     }
+    total.log_likelihood = total.evidence.log_likelihood(n as f64);
     Ok(total)
 }
 
@@ -273,18 +318,19 @@ fn forward_backward(
     let block = ((t_len as f64).sqrt().ceil() as usize).max(1);
     // Forward: keep α̂_t at t = 0, block, 2·block, ... (α̂_0 is the uniform prior).
     let mut checkpoints: Vec<Vec<f64>> = Vec::with_capacity(t_len / block + 1);
-    let mut ll = 0.0;
+    let mut evidence = Evidence::default();
     for t in 0..t_len {
         if t % block == 0 {
             checkpoints.push(f.posterior().to_vec());
         }
         f.step(seq.frame(t))?;
-        ll += f.log_evidence();
+        evidence.step(&f);
     }
 
     let routes: Vec<Range<usize>> = f.routes().to_vec();
     let mut stats = Stats {
-        log_likelihood: ll,
+        log_likelihood: evidence.log_likelihood(n as f64),
+        evidence,
         band: vec![0.0; model.band.weights().len()],
         ..Stats::default()
     };
@@ -396,10 +442,14 @@ fn band_dots(band: &BandedMatrix, a: &[f64], y: &[f64], dots: &mut [f64]) {
         let shift = band.start() + b as i64;
         let lo = (-shift).clamp(0, n);
         let hi = (n - shift).clamp(lo, n);
-        let mut s = dot(
-            &a[lo as usize..hi as usize],
-            &y[(lo + shift) as usize..(hi + shift) as usize],
-        );
+        let mut s = if lo < hi {
+            dot(
+                &a[lo as usize..hi as usize],
+                &y[(lo + shift) as usize..(hi + shift) as usize],
+            )
+        } else {
+            0.0
+        };
         s += y[0] * sum(&a[..lo as usize]);
         s += y[n as usize - 1] * sum(&a[hi as usize..]);
         *d += s;
@@ -426,6 +476,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 fn m_step(model: &Model, stats: &Stats, n: usize, params: &Params) -> Model {
     let n = n as f64;
+    let steps = stats.evidence.steps;
     let lp = &params.learn;
     let band_mass: f64 = stats.band.iter().sum();
     let band = if band_mass > 0.0 {
@@ -444,12 +495,12 @@ fn m_step(model: &Model, stats: &Stats, n: usize, params: &Params) -> Model {
     let mut beta = model.beta;
     let mut floor = model.floor;
     if lp.learn_beta {
-        beta = best_beta(&stats.calib, n, floor);
+        beta = best_beta(&stats.calib, n, steps, floor);
     }
     if lp.learn_floor {
-        floor = best_floor(&stats.calib, n, beta, floor);
+        floor = best_floor(&stats.calib, n, steps, beta, floor);
         if lp.learn_beta {
-            beta = best_beta(&stats.calib, n, floor);
+            beta = best_beta(&stats.calib, n, steps, floor);
         }
     }
     Model {
@@ -460,16 +511,18 @@ fn m_step(model: &Model, stats: &Stats, n: usize, params: &Params) -> Model {
     }
 }
 
-/// The calibration part of EM's objective, Σ_t Σ_i γ_t(i) ln q_t(i), with its first and second
-/// derivative in `beta`. With `l_i = max(ln(s_i / max) − ln floor, 0)`, `ln o_i = beta · l_i`
-/// (relative to the floor); unscored locations have `l = 0` and count only through the
-/// normaliser `N + Σ_scored (o_i − 1)`.
-fn calib_q(calib: &[CalibStep], n: f64, beta: f64, floor: f64) -> (f64, f64, f64) {
+/// The calibration part of EM's objective with its first and second derivative in `beta`:
+/// Σ_t Σ_i γ_t(i) ln o_t(i) − T · ln E_b[o], where `ln o_i = beta · l_i`,
+/// `l_i = max(ln(s_i / max) − ln floor, 0)` (in units of the floor: unscored locations have
+/// `l = 0`), and E_b[o] is the mean calibrated observation over all `steps` steps and `n`
+/// locations (steps without scores have o = 1 everywhere). Concave in `beta`.
+fn calib_q(calib: &[CalibStep], n: f64, steps: f64, beta: f64, floor: f64) -> (f64, f64, f64) {
     let lf = floor.ln();
-    let (mut q, mut d1, mut d2) = (0.0, 0.0, 0.0);
+    let mut lin = 0.0;
+    let empty = (steps - calib.len() as f64).max(0.0);
+    let (mut z, mut zl, mut zll) = (empty * n, 0.0, 0.0);
     for step in calib {
-        let mut lin = 0.0;
-        let (mut z, mut zl, mut zll) = (n, 0.0, 0.0);
+        z += n;
         for &(lr, g) in &step.entries {
             let l = (lr - lf).max(0.0);
             if l > 0.0 {
@@ -480,12 +533,11 @@ fn calib_q(calib: &[CalibStep], n: f64, beta: f64, floor: f64) -> (f64, f64, f64
                 lin += g * l;
             }
         }
-        q += beta * lin - z.ln();
-        let m1 = zl / z;
-        d1 += lin - m1;
-        d2 -= zll / z - m1 * m1;
     }
-    (q, d1, d2)
+    let steps = steps.max(1.0);
+    let q = beta * lin - steps * (z / (steps * n)).ln();
+    let m1 = zl / z;
+    (q, lin - steps * m1, -steps * (zll / z - m1 * m1))
 }
 
 fn beta_range(floor: f64) -> (f64, f64) {
@@ -494,39 +546,43 @@ fn beta_range(floor: f64) -> (f64, f64) {
 }
 
 /// argmax over beta of the (concave) calibration objective: safeguarded Newton in a bracket.
-fn best_beta(calib: &[CalibStep], n: f64, floor: f64) -> f64 {
+fn best_beta(calib: &[CalibStep], n: f64, steps: f64, floor: f64) -> f64 {
     let (mut lo, mut hi) = beta_range(floor);
-    if calib_q(calib, n, hi, floor).1 >= 0.0 {
+    if calib_q(calib, n, steps, hi, floor).1 >= 0.0 {
         return hi;
     }
-    if calib_q(calib, n, lo, floor).1 <= 0.0 {
+    if calib_q(calib, n, steps, lo, floor).1 <= 0.0 {
         return lo;
     }
+    let tiny = 1e-10 * (calib.len() as f64 + 1.0);
     let mut b = 0.5 * (lo + hi);
-    for _ in 0..100 {
-        let (_, d1, d2) = calib_q(calib, n, b, floor);
+    for _ in 0..200 {
+        let (_, d1, d2) = calib_q(calib, n, steps, b, floor);
+        if d1.abs() <= tiny {
+            return b;
+        }
         if d1 > 0.0 {
             lo = b;
         } else {
             hi = b;
         }
-        let newton = if d2 < 0.0 { b - d1 / d2 } else { f64::NAN };
-        b = if newton > lo && newton < hi {
+        if hi - lo <= 1e-13 * hi {
+            break;
+        }
+        let newton = b - d1 / d2;
+        b = if d2 < 0.0 && newton > lo && newton < hi {
             newton
         } else {
             0.5 * (lo + hi)
         };
-        if hi - lo < 1e-10 * b.max(1.0) || d1.abs() < 1e-12 {
-            break;
-        }
     }
     b
 }
 
 /// A better floor for fixed beta: golden-section search over ln(floor), kept only if it
 /// raises the objective (a generalised EM step).
-fn best_floor(calib: &[CalibStep], n: f64, beta: f64, floor: f64) -> f64 {
-    let q = |lf: f64| calib_q(calib, n, beta, lf.exp()).0;
+fn best_floor(calib: &[CalibStep], n: f64, steps: f64, beta: f64, floor: f64) -> f64 {
+    let q = |lf: f64| calib_q(calib, n, steps, beta, lf.exp()).0;
     let lo = MIN_FLOOR.ln().max(-MAX_LOG_CONTRAST / beta);
     let hi = 0.5f64.ln();
     if lo >= hi {
@@ -560,5 +616,175 @@ fn best_floor(calib: &[CalibStep], n: f64, beta: f64, floor: f64) -> f64 {
         cand.exp().clamp(MIN_FLOOR, 0.5)
     } else {
         floor
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)]
+mod tests {
+    use super::*;
+
+    /// Brute-force E-step with dense matrices and unscaled-by-blocks recursions.
+    #[test]
+    fn banded_forward_backward_equals_dense_brute_force() {
+        let routes = [0..6u32, 6..10];
+        let n = 10;
+        let band = BandedMatrix::from_parts(vec![0.1, 0.3, 0.4, 0.2], -1);
+        let model = Model {
+            band: band.clone(),
+            jump: 0.05,
+            beta: 1.3,
+            floor: 0.05,
+        };
+        let frames: Vec<Vec<(u32, f64)>> = (0..11u32)
+            .map(|t| match t % 3 {
+                0 => vec![
+                    ((t * 3) % 10, 2.0),
+                    ((t * 7 + 1) % 10, 0.5),
+                    ((t + 5) % 10, 0.0),
+                ],
+                1 => vec![],
+                _ => vec![((t * 5) % 10, 1.0), ((t * 5 + 2) % 10, 0.01)],
+            })
+            .map(|mut f: Vec<(u32, f64)>| {
+                f.sort_by_key(|e| e.0);
+                f.dedup_by_key(|e| e.0);
+                f
+            })
+            .collect();
+        let seq = QuerySequence::new("q", &frames);
+        let stats = forward_backward(&seq, &routes, n, &model).unwrap();
+
+        // Dense model.
+        let mut a = vec![vec![model.jump / n as f64; n]; n];
+        for r in &routes {
+            let (s, len) = (r.start as usize, r.len());
+            let d = band.to_dense(len);
+            for i in 0..len {
+                for k in 0..len {
+                    a[s + k][s + i] += (1.0 - model.jump) * d[k][i];
+                }
+            }
+        }
+        let emis = |f: &[(u32, f64)]| -> Vec<f64> {
+            let max = f.iter().map(|e| e.1).fold(0.0, f64::max);
+            let mut e = vec![1.0; n];
+            if max > 0.0 {
+                for &(l, s) in f {
+                    e[l as usize] = ((s / max).max(model.floor) / model.floor).powf(model.beta);
+                }
+            }
+            e
+        };
+        let t_len = frames.len();
+        let mut alpha = vec![vec![1.0 / n as f64; n]];
+        let mut c = Vec::new();
+        let (mut log_c, mut z_all) = (0.0, 0.0);
+        for f in &frames {
+            let e = emis(f);
+            let prev = alpha.last().unwrap();
+            let pred: Vec<f64> = (0..n)
+                .map(|k| (0..n).map(|i| a[k][i] * prev[i]).sum())
+                .collect();
+            let un: Vec<f64> = pred.iter().zip(&e).map(|(p, e)| p * e).collect();
+            let ct: f64 = un.iter().sum();
+            log_c += ct.ln();
+            z_all += e.iter().sum::<f64>();
+            c.push(ct);
+            alpha.push(un.iter().map(|v| v / ct).collect());
+        }
+        let steps = t_len as f64;
+        let ll = log_c - steps * (z_all / (steps * n as f64)).ln();
+        let mut beta = vec![vec![1.0; n]; t_len + 1];
+        for t in (1..=t_len).rev() {
+            let e = emis(&frames[t - 1]);
+            for i in 0..n {
+                beta[t - 1][i] =
+                    (0..n).map(|k| a[k][i] * e[k] * beta[t][k]).sum::<f64>() / c[t - 1];
+            }
+        }
+        let mut band_counts = vec![0.0; 4];
+        let mut jump_count = 0.0;
+        for t in 1..=t_len {
+            let e = emis(&frames[t - 1]);
+            for r in &routes {
+                let (s, len) = (r.start as usize, r.len());
+                for i in 0..len {
+                    for b in 0..4 {
+                        let k =
+                            (i as i64 + band.start() + b as i64).clamp(0, len as i64 - 1) as usize;
+                        band_counts[b] += alpha[t - 1][s + i]
+                            * (1.0 - model.jump)
+                            * band.weights()[b]
+                            * e[s + k]
+                            * beta[t][s + k]
+                            / c[t - 1];
+                    }
+                }
+            }
+            for i in 0..n {
+                for k in 0..n {
+                    jump_count +=
+                        alpha[t - 1][i] * model.jump / n as f64 * e[k] * beta[t][k] / c[t - 1];
+                }
+            }
+        }
+        assert!(
+            (stats.log_likelihood - ll).abs() < 1e-10,
+            "{} vs {ll}",
+            stats.log_likelihood
+        );
+        for b in 0..4 {
+            assert!(
+                (stats.band[b] - band_counts[b]).abs() < 1e-10,
+                "{:?} vs {band_counts:?}",
+                stats.band
+            );
+        }
+        assert!((stats.jump - jump_count).abs() < 1e-10);
+        assert!((band_counts.iter().sum::<f64>() + jump_count - t_len as f64).abs() < 1e-9);
+        // γ at the scored locations.
+        let mut k = 0;
+        for (t, f) in frames.iter().enumerate() {
+            let max = f.iter().map(|e| e.1).fold(0.0, f64::max);
+            if max <= 0.0 {
+                continue;
+            }
+            let step = &stats.calib[k];
+            k += 1;
+            let scored: Vec<&(u32, f64)> = f.iter().filter(|e| e.1 > 0.0).collect();
+            assert_eq!(step.entries.len(), scored.len());
+            for (&(lr, g), &&(l, s)) in step.entries.iter().zip(&scored) {
+                let want = alpha[t + 1][l as usize] * beta[t + 1][l as usize];
+                assert!(
+                    (g - want).abs() < 1e-10,
+                    "frame {t} location {l}: γ {g} vs {want}"
+                );
+                assert!((lr - (s / max).ln()).abs() < 1e-12);
+            }
+        }
+        assert_eq!(k, stats.calib.len());
+    }
+
+    #[test]
+    fn beta_step_finds_the_maximum_of_the_concave_objective() {
+        let calib = vec![
+            CalibStep {
+                entries: vec![(0.0, 0.6), ((0.5f64).ln(), 0.3), ((0.1f64).ln(), 0.05)],
+            },
+            CalibStep {
+                entries: vec![(0.0, 0.2), ((0.8f64).ln(), 0.7)],
+            },
+        ];
+        let (n, steps, floor) = (20.0, 3.0, 0.01);
+        let b = best_beta(&calib, n, steps, floor);
+        let q = |b: f64| calib_q(&calib, n, steps, b, floor).0;
+        for db in [-1e-3, 1e-3] {
+            assert!(q(b) >= q(b + db), "beta {b} is not a maximum");
+        }
+        assert!(calib_q(&calib, n, steps, b, floor).1.abs() < 1e-8);
+        // The floor step never lowers the objective.
+        let f = best_floor(&calib, n, steps, b, floor);
+        assert!(calib_q(&calib, n, steps, b, f).0 >= q(b) - 1e-12);
     }
 }

@@ -92,9 +92,10 @@ pub struct LearnParams {
     pub band_mix: f64,
     /// Learn the jump probability (starting from `max(jump, 0.001)`).
     pub learn_jump: bool,
-    /// Learn the calibration exponent `beta`.
+    /// Learn the calibration exponent `beta` (off by default: see [`crate::learn`] on when
+    /// calibration learning misleads).
     pub learn_beta: bool,
-    /// Learn the observation floor.
+    /// Learn the observation floor (off by default, as `learn_beta`).
     pub learn_floor: bool,
 }
 
@@ -107,8 +108,8 @@ impl Default for LearnParams {
             band_len: None,
             band_mix: 0.05,
             learn_jump: true,
-            learn_beta: true,
-            learn_floor: true,
+            learn_beta: false,
+            learn_floor: false,
         }
     }
 }

@@ -1,7 +1,12 @@
 //! The banded forward filter against a dense implementation, hand-computed examples, the
 //! block-diagonal (several settings) case, route ends and long runs.
 
-#![allow(clippy::single_range_in_vec_init, clippy::type_complexity)]
+#![allow(
+    clippy::single_range_in_vec_init,
+    clippy::type_complexity,
+    clippy::unwrap_used,
+    clippy::panic
+)]
 
 mod common;
 
