@@ -42,10 +42,14 @@ fn reset_peak_rss() {
 }
 
 fn main() {
-    let fixtures: Vec<PathBuf> = ["gardens_point_day_left.mcap", "gardens_point_day_right.mcap", "gardens_point_night_right.mcap"]
-        .iter()
-        .map(|n| shared().join("fixtures/mcap").join(n))
-        .collect();
+    let fixtures: Vec<PathBuf> = [
+        "gardens_point_day_left.mcap",
+        "gardens_point_day_right.mcap",
+        "gardens_point_night_right.mcap",
+    ]
+    .iter()
+    .map(|n| shared().join("fixtures/mcap").join(n))
+    .collect();
     let jpegs: Vec<Vec<u8>> = ["day_left", "day_right", "night_right"]
         .iter()
         .flat_map(|t| {
@@ -53,11 +57,18 @@ fn main() {
             (0..200).map(move |i| std::fs::read(dir.join(format!("Image{i:03}.jpg"))).unwrap())
         })
         .collect();
-    let input_mb: f64 = fixtures.iter().map(|p| std::fs::metadata(p).unwrap().len() as f64).sum::<f64>() / 1e6;
+    let input_mb: f64 = fixtures
+        .iter()
+        .map(|p| std::fs::metadata(p).unwrap().len() as f64)
+        .sum::<f64>()
+        / 1e6;
     let tmp = tempfile::tempdir().unwrap();
     let threads = rayon::current_num_threads();
 
-    println!("## decode throughput: Gardens Point recordings, {} frames, {input_mb:.1} MB, {threads} threads", jpegs.len());
+    println!(
+        "## decode throughput: Gardens Point recordings, {} frames, {input_mb:.1} MB, {threads} threads",
+        jpegs.len()
+    );
     let mut larc_s = Vec::new();
     let mut jpeg_s = Vec::new();
     for round in 0..5 {
@@ -73,18 +84,34 @@ fn main() {
         std::fs::remove_file(&req.out).unwrap();
 
         let t = Instant::now();
-        let pixels: usize = jpegs.par_iter().map(|j| image::load_from_memory(j).unwrap().to_rgb8().len()).sum();
+        let pixels: usize = jpegs
+            .par_iter()
+            .map(|j| image::load_from_memory(j).unwrap().to_rgb8().len())
+            .sum();
         jpeg_s.push(t.elapsed().as_secs_f64());
         assert!(pixels > 0);
     }
     let (larc_s, jpeg_s) = (median(larc_s), median(jpeg_s));
     let n = jpegs.len() as f64;
-    println!("larc decode (full verification): {:.0} frames/s, {:.1} MB/s ({:.3} s)", n / larc_s, input_mb / larc_s, larc_s);
-    println!("image crate JPEG decode only:    {:.0} frames/s, {:.1} MB/s ({:.3} s)", n / jpeg_s, input_mb / jpeg_s, jpeg_s);
+    println!(
+        "larc decode (full verification): {:.0} frames/s, {:.1} MB/s ({:.3} s)",
+        n / larc_s,
+        input_mb / larc_s,
+        larc_s
+    );
+    println!(
+        "image crate JPEG decode only:    {:.0} frames/s, {:.1} MB/s ({:.3} s)",
+        n / jpeg_s,
+        input_mb / jpeg_s,
+        jpeg_s
+    );
     println!("ratio larc / JPEG decode: {:.2}", larc_s / jpeg_s);
 
     // ---- bounded memory on a recording far larger than the working set ----
-    let gb: f64 = std::env::var("LARC_BENCH_GB").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let gb: f64 = std::env::var("LARC_BENCH_GB")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3.0);
     let big = tmp.path().join("big.mcap");
     let schema = {
         let bytes = std::fs::read(&fixtures[0]).unwrap();
@@ -93,7 +120,10 @@ fn main() {
     };
     let messages: Vec<Vec<u8>> = {
         let bytes = std::fs::read(&fixtures[0]).unwrap();
-        mcap::MessageStream::new(&bytes).unwrap().map(|m| m.unwrap().data.into_owned()).collect()
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap().data.into_owned())
+            .collect()
     };
     let t = Instant::now();
     let mut written = 0u64;
@@ -106,26 +136,46 @@ fn main() {
             .chunk_size(Some(4 << 20))
             .create(file)
             .unwrap();
-        let sid = w.add_schema("sensor_msgs/msg/CompressedImage", "ros2msg", &schema).unwrap();
-        let ch = w.add_channel(sid, "/camera/image/compressed", "cdr", &Default::default()).unwrap();
+        let sid = w
+            .add_schema("sensor_msgs/msg/CompressedImage", "ros2msg", &schema)
+            .unwrap();
+        let ch = w
+            .add_channel(sid, "/camera/image/compressed", "cdr", &Default::default())
+            .unwrap();
         while (written as f64) < gb * 1e9 {
             let m = &messages[(count % messages.len() as u64) as usize];
             let time = 1_700_000_000_000_000_000 + count * 50_000_000;
-            w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: ch, sequence: count as u32, log_time: time, publish_time: time }, m).unwrap();
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: count as u32,
+                    log_time: time,
+                    publish_time: time,
+                },
+                m,
+            )
+            .unwrap();
             written += m.len() as u64;
             count += 1;
         }
         w.finish().unwrap();
     }
     let size = std::fs::metadata(&big).unwrap().len();
-    println!("\n## bounded memory: built a {:.2} GB recording of {count} frames in {:.1} s", size as f64 / 1e9, t.elapsed().as_secs_f64());
+    println!(
+        "\n## bounded memory: built a {:.2} GB recording of {count} frames in {:.1} s",
+        size as f64 / 1e9,
+        t.elapsed().as_secs_f64()
+    );
     drop(messages);
     reset_peak_rss();
     let before = peak_rss_mb();
     let req = DecodeRequest {
         inputs: vec![big.clone()],
         out: tmp.path().join("big.parquet"),
-        params: larc_decode::Params { verify: larc_decode::Verify::Header, ..Default::default() },
+        params: larc_decode::Params {
+            verify: larc_decode::Verify::Header,
+            ..Default::default()
+        },
         ..DecodeRequest::default()
     };
     let t = Instant::now();

@@ -8,4 +8,5 @@ pub mod decode;
 pub mod inspect;
 pub mod mcap_source;
 pub mod progress;
+pub mod run_folder;
 pub mod tables;

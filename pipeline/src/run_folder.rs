@@ -1,0 +1,311 @@
+//! Run folders: one Parquet file per table and traversal, a manifest that says how each was
+//! made, and a lock so that two runs cannot write the same folder.
+//!
+//! Layout:
+//!
+//! ```text
+//! RUN/
+//!   pipeline.toml          the resolved pipeline file (every parameter, defaults filled in)
+//!   manifest.json          per artifact: stage, table, parameters, input identities, key, hash,
+//!                          rows, schema version, wall time, larc version
+//!   frames/<traversal>.parquet, keypoints/…, descriptors/…, words/…, scores/…, posteriors/…
+//!   vocabulary.parquet, location_index.parquet, metrics.parquet, metrics.json
+//!   report/                written by `larc report`
+//!   .lock                  held while a run writes the folder
+//! ```
+//!
+//! An artifact's *key* is the hash of its stage, its parameters, the identities of its inputs
+//! and the larc version. A rerun skips an artifact whose key is unchanged and whose file still
+//! has the recorded content hash, so changing one parameter recomputes only that stage and what
+//! depends on it. Every artifact is written atomically and the manifest is rewritten atomically
+//! after each one, so a run that is killed leaves only complete artifacts, and the next run
+//! resumes from them.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+/// The manifest file's name.
+pub const MANIFEST: &str = "manifest.json";
+/// The lock file's name.
+pub const LOCK: &str = ".lock";
+
+/// How one artifact was made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArtifactRecord {
+    /// The graph node that made it (`decode`, `keypoints`, …).
+    pub stage: String,
+    /// The table it holds.
+    pub table: String,
+    pub schema_version: u32,
+    /// Path relative to the run folder.
+    pub path: String,
+    pub params: serde_json::Value,
+    /// Identities of the inputs (files or upstream artifacts).
+    pub inputs: Vec<String>,
+    /// Hash of stage, parameters, inputs and larc version: unchanged key, unchanged artifact.
+    pub key: String,
+    /// Content identity of the file.
+    pub hash: String,
+    pub rows: u64,
+    pub bytes: u64,
+    pub wall_s: f64,
+    pub larc_version: String,
+}
+
+/// The manifest: artifacts by name (`frames/day_left`, `vocabulary`, …).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub larc_version: String,
+    pub artifacts: BTreeMap<String, ArtifactRecord>,
+}
+
+/// The key of an artifact.
+pub fn artifact_key(stage: &str, params: &serde_json::Value, inputs: &[String]) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(b"larc-artifact\0");
+    h.update(larc_schemas::LARC_VERSION.as_bytes());
+    h.update(b"\0");
+    h.update(stage.as_bytes());
+    h.update(b"\0");
+    h.update(params.to_string().as_bytes());
+    for i in inputs {
+        h.update(b"\0");
+        h.update(i.as_bytes());
+    }
+    crate::tables::identity(h.finalize())
+}
+
+/// An open run folder, locked for writing.
+pub struct RunFolder {
+    pub root: PathBuf,
+    pub manifest: Manifest,
+    _lock: File,
+}
+
+impl RunFolder {
+    /// Opens (creating if needed) and locks a run folder. Fails with a clear message if another
+    /// larc holds it. Removes temporary files left by a run that was killed.
+    pub fn open(root: &Path) -> anyhow::Result<RunFolder> {
+        std::fs::create_dir_all(root)
+            .with_context(|| format!("{}: cannot create the run folder", root.display()))?;
+        let lock_path = root.join(LOCK);
+        let lock = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .with_context(|| format!("{}: cannot create the lock file", lock_path.display()))?;
+        match lock.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => bail!(
+                "{}: another larc is writing this run folder (it holds {}); wait for it to finish or use another --out",
+                root.display(),
+                lock_path.display()
+            ),
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("{}: cannot lock", lock_path.display()));
+            }
+        }
+        remove_temporaries(root)?;
+        let manifest_path = root.join(MANIFEST);
+        let manifest = if manifest_path.is_file() {
+            let text = std::fs::read_to_string(&manifest_path)
+                .with_context(|| format!("{}: cannot read", manifest_path.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a larc manifest", manifest_path.display()))?
+        } else {
+            Manifest {
+                larc_version: larc_schemas::LARC_VERSION.to_owned(),
+                artifacts: BTreeMap::new(),
+            }
+        };
+        Ok(RunFolder {
+            root: root.to_path_buf(),
+            manifest,
+            _lock: lock,
+        })
+    }
+
+    /// Reads a run folder's manifest without locking it (for `compare`, `report`, `inspect`).
+    pub fn read_manifest(root: &Path) -> anyhow::Result<Manifest> {
+        let path = root.join(MANIFEST);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("{}: not a run folder (no {MANIFEST})", root.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a larc manifest", path.display()))
+    }
+
+    /// The absolute path of an artifact file.
+    pub fn path(&self, rel: &str) -> PathBuf {
+        self.root.join(rel)
+    }
+
+    /// The record of an artifact whose key matches and whose file is intact.
+    pub fn current(&self, name: &str, key: &str) -> Option<&ArtifactRecord> {
+        let rec = self.manifest.artifacts.get(name)?;
+        (rec.key == key && file_matches(&self.root.join(&rec.path), rec)).then_some(rec)
+    }
+
+    /// Records a finished artifact and rewrites the manifest atomically.
+    pub fn record(&mut self, name: &str, rec: ArtifactRecord) -> anyhow::Result<()> {
+        self.manifest.artifacts.insert(name.to_owned(), rec);
+        self.save()
+    }
+
+    /// Removes an artifact from the manifest (its inputs changed and it was not remade).
+    pub fn forget(&mut self, name: &str) -> anyhow::Result<()> {
+        if self.manifest.artifacts.remove(name).is_some() {
+            self.save()?;
+        }
+        Ok(())
+    }
+
+    fn save(&self) -> anyhow::Result<()> {
+        let text = serde_json::to_string_pretty(&self.manifest)?;
+        write_atomic(&self.root.join(MANIFEST), text.as_bytes())
+    }
+}
+
+/// Whether a file still is what the manifest recorded (size, then content hash).
+pub fn file_matches(path: &Path, rec: &ArtifactRecord) -> bool {
+    match std::fs::metadata(path) {
+        Ok(m) if m.len() == rec.bytes => crate::tables::hash_file(path)
+            .map(|h| h == rec.hash)
+            .unwrap_or(false),
+        _ => false,
+    }
+}
+
+/// Writes a small file atomically: temporary file in the same folder, sync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .with_context(|| format!("{}: cannot create a temporary file", dir.display()))?;
+    tmp.write_all(bytes)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
+    tmp.as_file()
+        .sync_all()
+        .with_context(|| format!("{}: cannot sync", path.display()))?;
+    tmp.persist(path)
+        .map_err(|e| e.error)
+        .with_context(|| format!("{}: cannot rename into place", path.display()))?;
+    Ok(())
+}
+
+/// Deletes `.*.tmp` files a killed run left in the folder and its sub-folders.
+fn remove_temporaries(root: &Path) -> anyhow::Result<()> {
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(dir) = dirs.pop() {
+        for entry in
+            std::fs::read_dir(&dir).with_context(|| format!("{}: cannot list", dir.display()))?
+        {
+            let entry = entry?;
+            let path = entry.path();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if path.is_dir() {
+                dirs.push(path);
+            } else if name.starts_with('.') && name.ends_with(".tmp") {
+                std::fs::remove_file(&path).with_context(|| {
+                    format!("{}: cannot remove a stale temporary file", path.display())
+                })?;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_writer_is_refused_with_a_clear_message() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = RunFolder::open(dir.path()).unwrap();
+        let err = RunFolder::open(dir.path()).err().unwrap().to_string();
+        assert!(
+            err.contains("another larc is writing this run folder"),
+            "{err}"
+        );
+        drop(first);
+        RunFolder::open(dir.path()).unwrap();
+    }
+
+    #[test]
+    fn stale_temporaries_are_removed_and_records_survive_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("frames")).unwrap();
+        std::fs::write(dir.path().join("frames/.a.parquet.x1.tmp"), b"half").unwrap();
+        let mut run = RunFolder::open(dir.path()).unwrap();
+        assert!(!dir.path().join("frames/.a.parquet.x1.tmp").exists());
+        std::fs::write(dir.path().join("frames/a.parquet"), b"data").unwrap();
+        let rec = ArtifactRecord {
+            stage: "decode".into(),
+            table: "frames".into(),
+            schema_version: 1,
+            path: "frames/a.parquet".into(),
+            params: serde_json::json!({}),
+            inputs: vec![],
+            key: "k1".into(),
+            hash: crate::tables::hash_file(&dir.path().join("frames/a.parquet")).unwrap(),
+            rows: 1,
+            bytes: 4,
+            wall_s: 0.1,
+            larc_version: larc_schemas::LARC_VERSION.into(),
+        };
+        run.record("frames/a", rec).unwrap();
+        drop(run);
+        let run = RunFolder::open(dir.path()).unwrap();
+        assert!(run.current("frames/a", "k1").is_some());
+        assert!(run.current("frames/a", "k2").is_none());
+        std::fs::write(dir.path().join("frames/a.parquet"), b"DATA").unwrap();
+        assert!(
+            run.current("frames/a", "k1").is_none(),
+            "a changed file is not current"
+        );
+    }
+
+    #[test]
+    fn keys_change_with_params_and_inputs() {
+        let a = artifact_key(
+            "index",
+            &serde_json::json!({"norm": "thesis"}),
+            &["x".into()],
+        );
+        assert_ne!(
+            a,
+            artifact_key("index", &serde_json::json!({"norm": "l2"}), &["x".into()])
+        );
+        assert_ne!(
+            a,
+            artifact_key(
+                "index",
+                &serde_json::json!({"norm": "thesis"}),
+                &["y".into()]
+            )
+        );
+        assert_eq!(
+            a,
+            artifact_key(
+                "index",
+                &serde_json::json!({"norm": "thesis"}),
+                &["x".into()]
+            )
+        );
+    }
+}
