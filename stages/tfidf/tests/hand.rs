@@ -1,6 +1,8 @@
 //! The index formulas (thesis eq. 3.1–3.4), each normalisation, self-scores and groupings,
 //! checked against values computed by hand on tiny examples.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::Term;
 use larc_schemas::words::WordRow;

@@ -1,6 +1,8 @@
 //! Inverted-index scoring against a dense brute force `F_q · W_j` written straight from the
 //! formulas, for every norm; top-K against the full ranking; thread-count independence.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::{BTreeMap, BTreeSet};
 
 use larc_schemas::TraversalCounts;
@@ -67,7 +69,10 @@ fn brute(norm: Norm, counts: &[BTreeMap<u64, u32>], q: &BTreeMap<u64, u32>) -> V
 }
 
 /// A small random world: per location, a list of (channel, path) words.
-fn world() -> impl Strategy<Value = (Vec<Vec<(u8, Vec<u32>)>>, Vec<(u8, Vec<u32>)>)> {
+/// Words as (channel, path).
+type Words = Vec<(u8, Vec<u32>)>;
+
+fn world() -> impl Strategy<Value = (Vec<Words>, Words)> {
     let word = (0u8..2, prop::collection::vec(0u32..4, 1..=3));
     let location = prop::collection::vec(word.clone(), 0..8);
     (
@@ -76,7 +81,7 @@ fn world() -> impl Strategy<Value = (Vec<Vec<(u8, Vec<u32>)>>, Vec<(u8, Vec<u32>
     )
 }
 
-fn rows(traversal: &str, frames: &[Vec<(u8, Vec<u32>)>]) -> Vec<WordRow> {
+fn rows(traversal: &str, frames: &[Words]) -> Vec<WordRow> {
     let mut out = Vec::new();
     for (f, words) in frames.iter().enumerate() {
         for (k, (ch, path)) in words.iter().enumerate() {
