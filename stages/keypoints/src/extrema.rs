@@ -1,0 +1,390 @@
+//! Scale-space extrema: the 3×3×3 test, the quadratic refinement, the contrast and edge
+//! tests (Lowe 2004 §3–4) and the ranking that keeps the strongest.
+
+use std::cmp::Ordering;
+
+use crate::orientation::dominant_orientation;
+use crate::pyramid::{BORDER, DogPyramid, Octave};
+use crate::{Keypoint, Params};
+
+/// Newton steps of the refinement before a candidate that keeps moving is dropped (Lowe).
+const MAX_STEPS: usize = 5;
+
+/// A refined extremum, in octave coordinates.
+#[derive(Clone, Copy, Debug)]
+struct Extremum {
+    octave: usize,
+    layer: usize,
+    row: usize,
+    col: usize,
+    x: f64,
+    y: f64,
+    /// Layer plus sub-layer offset.
+    scale: f64,
+    response: f64,
+}
+
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
+/// Width of the blocks the 3×3×3 scan skips at once when no sample passes the threshold.
+const BLOCK: usize = 16;
+
+/// Folds the three columns around each sample of a block into its neighbour maximum and
+/// minimum; `n` holds the block's columns and one more on each side.
+#[inline(always)]
+fn neighbours3(hi: &mut [f32; BLOCK], lo: &mut [f32; BLOCK], n: &[f32; BLOCK + 2]) {
+    for i in 0..BLOCK {
+        let (a, b, c) = (n[i], n[i + 1], n[i + 2]);
+        hi[i] = fmax(hi[i], fmax(fmax(a, b), c));
+        lo[i] = fmin(lo[i], fmin(fmin(a, b), c));
+    }
+}
+
+/// Whether `v` (at column `x` of the centre row) is ≥ (if positive) or ≤ (if negative) all
+/// 26 neighbours in `rows`: rows y−1, y, y+1 of the layers below, at and above. Same-layer
+/// neighbours come first, as they reject most samples.
+#[inline]
+fn is_extremum(rows: &[&[f32]; 9], x: usize, v: f32) -> bool {
+    let order = [3usize, 4, 5, 0, 1, 2, 6, 7, 8];
+    let Some(lo) = x.checked_sub(1) else {
+        return false;
+    };
+    if v > 0.0 {
+        order.iter().all(|&r| {
+            rows[r]
+                .get(lo..lo + 3)
+                .is_some_and(|n| n[0] <= v && n[1] <= v && n[2] <= v)
+        })
+    } else {
+        order.iter().all(|&r| {
+            rows[r]
+                .get(lo..lo + 3)
+                .is_some_and(|n| n[0] >= v && n[1] >= v && n[2] >= v)
+        })
+    }
+}
+
+/// Columns of row `y` of DoG layer `mid` that are ≥ (≤) all 26 neighbours and above
+/// `threshold` in magnitude, passed to `out`. Like OpenCV, "≥ every
+/// neighbour": a plateau gives several candidates, which the refinement merges.
+///
+/// Fewer than a tenth of the samples of a real image pass the threshold, scattered, so
+/// per-sample branches would be mispredicted. The row is screened in blocks of [`BLOCK`] by
+/// the largest magnitude (a vectorised reduction); a block that passes gets the neighbour
+/// maximum and minimum of all its samples computed branch-free over fixed-size arrays, and the
+/// resulting bit mask, almost always empty, is walked bit by bit.
+pub(crate) fn scan_row(
+    lo: &[f32],
+    mid: &[f32],
+    hi: &[f32],
+    w: usize,
+    y: usize,
+    threshold: f32,
+    mut out: impl FnMut(usize),
+) {
+    fn rows(img: &[f32], w: usize, y: usize) -> Option<[&[f32]; 3]> {
+        Some([
+            img.get((y - 1) * w..y * w)?,
+            img.get(y * w..(y + 1) * w)?,
+            img.get((y + 1) * w..(y + 2) * w)?,
+        ])
+    }
+    let (Some(l), Some(m), Some(h)) = (rows(lo, w, y), rows(mid, w, y), rows(hi, w, y)) else {
+        return;
+    };
+    let all = [l[0], l[1], l[2], m[0], m[1], m[2], h[0], h[1], h[2]];
+    let (x0, x1) = (BORDER, w - BORDER);
+    let mut xs = x0;
+    while xs + BLOCK <= x1 {
+        let Some(block) = m[1]
+            .get(xs..xs + BLOCK)
+            .and_then(|b| <&[f32; BLOCK]>::try_from(b).ok())
+        else {
+            return;
+        };
+        // Largest magnitude in four lanes, so that the reduction vectorises.
+        let mut peak = [0.0f32; 4];
+        for c in block.chunks_exact(4) {
+            for (p, &v) in peak.iter_mut().zip(c) {
+                *p = fmax(*p, v.abs());
+            }
+        }
+        if fmax(fmax(peak[0], peak[1]), fmax(peak[2], peak[3])) > threshold {
+            let mut hi_n = [f32::NEG_INFINITY; BLOCK];
+            let mut lo_n = [f32::INFINITY; BLOCK];
+            // Columns xs − 1 ..= xs + BLOCK of each row: the block and one neighbour either
+            // side. Unrolled over the rows so the accumulators stay in registers.
+            fn window(row: &[f32], xs: usize) -> Option<&[f32; BLOCK + 2]> {
+                row.get(xs - 1..xs + BLOCK + 1)
+                    .and_then(|n| <&[f32; BLOCK + 2]>::try_from(n).ok())
+            }
+            let (Some(n0), Some(n1), Some(n2), Some(n3), Some(n4)) = (
+                window(all[0], xs),
+                window(all[1], xs),
+                window(all[2], xs),
+                window(all[3], xs),
+                window(all[4], xs),
+            ) else {
+                return;
+            };
+            let (Some(n5), Some(n6), Some(n7), Some(n8)) = (
+                window(all[5], xs),
+                window(all[6], xs),
+                window(all[7], xs),
+                window(all[8], xs),
+            ) else {
+                return;
+            };
+            for n in [n0, n1, n2, n3, n5, n6, n7, n8] {
+                neighbours3(&mut hi_n, &mut lo_n, n);
+            }
+            // The centre row: the sample itself is not its own neighbour.
+            for i in 0..BLOCK {
+                let (a, c) = (n4[i], n4[i + 2]);
+                hi_n[i] = fmax(hi_n[i], fmax(a, c));
+                lo_n[i] = fmin(lo_n[i], fmin(a, c));
+            }
+            let mut mask = 0u32;
+            for i in 0..BLOCK {
+                let v = block[i];
+                let hit = (v > threshold) & (v >= hi_n[i]) | (v < -threshold) & (v <= lo_n[i]);
+                mask |= u32::from(hit) << i;
+            }
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                out(xs + i);
+                mask &= mask - 1;
+            }
+        }
+        xs += BLOCK;
+    }
+    for x in xs..x1 {
+        if let Some(&v) = m[1].get(x)
+            && v.abs() > threshold
+            && is_extremum(&all, x, v)
+        {
+            out(x);
+        }
+    }
+}
+
+/// The 3×3 Hessian and gradient of `D` at a sample, by central differences (Lowe eq. 3).
+struct Fit {
+    value: f64,
+    gradient: [f64; 3],
+    hessian: [[f64; 3]; 3],
+}
+
+fn fit(oct: &Octave, layer: usize, r: usize, c: usize) -> Option<Fit> {
+    let w = oct.width;
+    let prev = oct.dog.get(layer.checked_sub(1)?)?;
+    let cur = oct.dog.get(layer)?;
+    let next = oct.dog.get(layer + 1)?;
+    let at = |img: &[f32], dr: isize, dc: isize| -> Option<f64> {
+        let rr = r.checked_add_signed(dr)?;
+        let cc = c.checked_add_signed(dc)?;
+        if cc >= w {
+            return None;
+        }
+        img.get(rr * w + cc).map(|&v| f64::from(v))
+    };
+    let v = at(cur, 0, 0)?;
+    let dx = (at(cur, 0, 1)? - at(cur, 0, -1)?) * 0.5;
+    let dy = (at(cur, 1, 0)? - at(cur, -1, 0)?) * 0.5;
+    let ds = (at(next, 0, 0)? - at(prev, 0, 0)?) * 0.5;
+    let dxx = at(cur, 0, 1)? + at(cur, 0, -1)? - 2.0 * v;
+    let dyy = at(cur, 1, 0)? + at(cur, -1, 0)? - 2.0 * v;
+    let dss = at(next, 0, 0)? + at(prev, 0, 0)? - 2.0 * v;
+    let dxy = (at(cur, 1, 1)? - at(cur, 1, -1)? - at(cur, -1, 1)? + at(cur, -1, -1)?) * 0.25;
+    let dxs = (at(next, 0, 1)? - at(next, 0, -1)? - at(prev, 0, 1)? + at(prev, 0, -1)?) * 0.25;
+    let dys = (at(next, 1, 0)? - at(next, -1, 0)? - at(prev, 1, 0)? + at(prev, -1, 0)?) * 0.25;
+    Some(Fit {
+        value: v,
+        gradient: [dx, dy, ds],
+        hessian: [[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]],
+    })
+}
+
+/// Solves `H x = g` by Cramer's rule; `None` when `H` is (numerically) singular.
+fn solve3(h: &[[f64; 3]; 3], g: &[f64; 3]) -> Option<[f64; 3]> {
+    let det3 = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let det = det3(h);
+    let scale = h.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+    if !det.is_finite() || det.abs() <= 1e-12 * scale * scale * scale {
+        return None;
+    }
+    let mut x = [0.0; 3];
+    for (col, xi) in x.iter_mut().enumerate() {
+        let mut m = *h;
+        for (row, mr) in m.iter_mut().enumerate() {
+            mr[col] = g[row];
+        }
+        *xi = det3(&m) / det;
+    }
+    Some(x)
+}
+
+/// Refines a candidate (Lowe §4): Newton steps on the quadratic Taylor expansion of `D`,
+/// moving to the neighbouring sample while an offset exceeds half a sample, then the
+/// contrast test on the interpolated value and the edge test on the 2×2 spatial Hessian.
+fn refine(
+    oct: &Octave,
+    octave: usize,
+    layer: usize,
+    row: usize,
+    col: usize,
+    scales: usize,
+    params: &Params,
+) -> Option<Extremum> {
+    let (w, h) = (oct.width, oct.height);
+    let (mut layer, mut r, mut c) = (layer, row, col);
+    let mut step = 0;
+    let (f, offset) = loop {
+        let f = fit(oct, layer, r, c)?;
+        let x = solve3(&f.hessian, &f.gradient)?.map(|v| -v);
+        if x.iter().all(|v| v.abs() < 0.5) {
+            break (f, x);
+        }
+        step += 1;
+        if step >= MAX_STEPS || x.iter().any(|v| !v.is_finite() || v.abs() > 1e6) {
+            return None;
+        }
+        let move_to = |p: usize, d: f64| p.checked_add_signed(d.round() as isize);
+        c = move_to(c, x[0])?;
+        r = move_to(r, x[1])?;
+        layer = move_to(layer, x[2])?;
+        if layer < 1
+            || layer > scales
+            || c < BORDER
+            || c >= w - BORDER
+            || r < BORDER
+            || r >= h - BORDER
+        {
+            return None;
+        }
+    };
+    let response = f.value
+        + 0.5
+            * f.gradient
+                .iter()
+                .zip(&offset)
+                .map(|(g, o)| g * o)
+                .sum::<f64>();
+    if response.abs() * (scales as f64) < params.contrast_threshold {
+        return None;
+    }
+    let [[dxx, dxy, _], [_, dyy, _], _] = f.hessian;
+    let trace = dxx + dyy;
+    let det = dxx * dyy - dxy * dxy;
+    let ratio = params.edge_ratio;
+    if det <= 0.0 || trace * trace * ratio >= (ratio + 1.0) * (ratio + 1.0) * det {
+        return None;
+    }
+    Some(Extremum {
+        octave,
+        layer,
+        row: r,
+        col: c,
+        x: c as f64 + offset[0],
+        y: r as f64 + offset[1],
+        scale: layer as f64 + offset[2],
+        response,
+    })
+}
+
+/// The order of keypoints: larger |response| first, then by position and scale so that the
+/// order (and which keypoints survive the cut to N) never depends on the scan order.
+pub(crate) fn rank(a: &Keypoint, b: &Keypoint) -> Ordering {
+    b.response
+        .abs()
+        .total_cmp(&a.response.abs())
+        .then(a.y.total_cmp(&b.y))
+        .then(a.x.total_cmp(&b.x))
+        .then(a.sigma.total_cmp(&b.sigma))
+        .then(a.octave.cmp(&b.octave))
+        .then(a.layer.cmp(&b.layer))
+        .then(a.response.total_cmp(&b.response))
+}
+
+impl DogPyramid {
+    /// All keypoints of the scale space that pass the contrast and edge tests, before the cut
+    /// to N, in no particular order, without orientation.
+    fn all_extrema(&self, params: &Params) -> Vec<(Extremum, Keypoint)> {
+        let s = self.scales;
+        let mut found: Vec<Extremum> = self
+            .candidates
+            .iter()
+            .filter_map(|c| {
+                let oct = self
+                    .octaves
+                    .get(c.octave)
+                    .filter(|_| c.octave < self.count)?;
+                refine(oct, c.octave, c.layer, c.row, c.col, s, params)
+            })
+            .collect();
+        // Neighbouring candidates can converge on the same sample; keep it once.
+        found.sort_by_key(|e| (e.octave, e.layer, e.row, e.col));
+        found.dedup_by_key(|e| (e.octave, e.layer, e.row, e.col));
+        let k_half = 2f64.powf(0.5 / s as f64);
+        found
+            .into_iter()
+            .map(|e| {
+                let (x, y) = self.to_original(e.octave, e.x, e.y);
+                let sigma_octave = self.sigma0 * 2f64.powf(e.scale / s as f64) * k_half;
+                let kp = Keypoint {
+                    x: x as f32,
+                    y: y as f32,
+                    sigma: self.sigma_to_original(e.octave, sigma_octave) as f32,
+                    octave: e.octave as i32 + self.first_octave,
+                    layer: e.layer as i32,
+                    response: e.response as f32,
+                    orientation: 0.0,
+                };
+                (e, kp)
+            })
+            .collect()
+    }
+
+    /// The `params.keypoints` strongest keypoints, strongest first, with their orientation.
+    pub fn extrema(&self, params: &Params) -> Vec<Keypoint> {
+        let mut all = self.all_extrema(params);
+        let n = params.keypoints;
+        if all.len() > n {
+            all.select_nth_unstable_by(n, |a, b| rank(&a.1, &b.1));
+            all.truncate(n);
+        }
+        all.sort_by(|a, b| rank(&a.1, &b.1));
+        let s = self.scales as f64;
+        let k_half = 2f64.powf(0.5 / s);
+        all.into_iter()
+            .map(|(e, mut kp)| {
+                if let Some(oct) = self.octaves.get(e.octave)
+                    && let Some(img) = oct.gauss.get(e.layer)
+                {
+                    let sigma_octave = self.sigma0 * 2f64.powf(e.scale / s) * k_half;
+                    kp.orientation = dominant_orientation(
+                        img,
+                        oct.width,
+                        oct.height,
+                        e.x.round() as usize,
+                        e.y.round() as usize,
+                        sigma_octave,
+                    );
+                }
+                kp
+            })
+            .collect()
+    }
+}

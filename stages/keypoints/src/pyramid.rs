@@ -1,0 +1,385 @@
+//! The Gaussian scale space and its difference-of-Gaussians images (Lowe 2004 §3).
+
+use crate::blur::{Kernel, blur_rows};
+use crate::extrema::scan_row;
+use crate::image::{GrayF32, decimate2, resize_area_into, upsample2_into};
+use crate::{Params, Result};
+
+/// Octaves stop before the shorter side would fall below this many pixels: smaller ones have
+/// no interior left once the 5-pixel border every keypoint needs is taken off.
+pub const MIN_OCTAVE_SIDE: usize = 16;
+
+/// Keypoints closer than this to an octave's border are not searched (OpenCV's
+/// `SIFT_IMG_BORDER`): their neighbourhoods would be mostly reflected pixels.
+pub(crate) const BORDER: usize = 5;
+
+/// One octave: `s + 3` Gaussian images and `s + 2` DoG images, all `width` × `height`.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Octave {
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) gauss: Vec<Vec<f32>>,
+    pub(crate) dog: Vec<Vec<f32>>,
+}
+
+/// A DoG scale space of one image, with everything needed to map its coordinates back to the
+/// original image. Build it once with [`DogPyramid::build`], or keep one and
+/// [`DogPyramid::rebuild`] it per image to reuse its buffers.
+#[derive(Clone, Debug, Default)]
+pub struct DogPyramid {
+    pub(crate) octaves: Vec<Octave>,
+    /// Octaves in use (`octaves` may hold spare buffers beyond them).
+    pub(crate) count: usize,
+    /// Octave number of `octaves[0]`: −1 with upsampling, else 0.
+    pub(crate) first_octave: i32,
+    pub(crate) scales: usize,
+    pub(crate) sigma0: f64,
+    /// Original image size, and the size the detector worked at (before any doubling).
+    pub(crate) original: (usize, usize),
+    pub(crate) working: (usize, usize),
+    /// Samples that passed the 3×3×3 test during the build, in scan order.
+    pub(crate) candidates: Vec<Candidate>,
+    work: GrayF32,
+    upsampled: GrayF32,
+    row: Vec<f32>,
+}
+
+/// A sample of a DoG layer that passed the 3×3×3 test.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Candidate {
+    /// Index into the pyramid's octaves.
+    pub(crate) octave: usize,
+    pub(crate) layer: usize,
+    pub(crate) row: usize,
+    pub(crate) col: usize,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    WithScan,
+    ScaleSpaceOnly,
+}
+
+/// Rows produced per step of the streaming build: small enough that the rows every image of
+/// the octave is working on stay in L2, large enough that the per-step bookkeeping is noise.
+const BAND: usize = 16;
+
+/// OpenCV's pre-threshold for the 3×3×3 test: half the contrast threshold on the raw sample;
+/// the refinement can only raise |D| a little, so it runs on few samples.
+fn scan_threshold(params: &Params) -> f32 {
+    (0.5 * params.contrast_threshold / f64::from(params.scales_per_octave)) as f32
+}
+
+/// Produces the octave's Gaussian images 1..s+3 (and image 0 from `source` if given; else it
+/// is already in place) with their DoG images, band by band in a pipeline: image `i` advances
+/// as far as image `i − 1` allows (its rows within the kernel radius must exist), and the
+/// 3×3×3 scan of DoG layer `l` follows as soon as layers `l ± 1` have the rows it needs. Every
+/// image is read back while its fresh rows are still in cache, instead of streaming whole
+/// images of the octave (several megabytes) through memory once per step.
+fn stream_octave(
+    oct: &mut Octave,
+    octave: usize,
+    source: Option<&[f32]>,
+    first: &Kernel,
+    increments: &[Kernel],
+    mut scan: Option<(f32, &mut Vec<Candidate>)>,
+    row: &mut Vec<f32>,
+) {
+    let (w, h) = (oct.width, oct.height);
+    let n = oct.gauss.len();
+    let s = n.saturating_sub(3);
+    // done[i]: rows of Gaussian image i computed (and of DoG i − 1).
+    let mut done = vec![0usize; n];
+    if source.is_none() {
+        done[0] = h;
+    }
+    let mut scanned = vec![BORDER; s + 1];
+    let scan_end = h.saturating_sub(BORDER);
+    let mut band_end = 0;
+    while band_end < h {
+        band_end = (band_end + BAND).min(h);
+        if let (Some(src), Some(g0)) = (source, oct.gauss.first_mut()) {
+            blur_rows(src, g0, None, w, h, first, done[0]..band_end, row);
+            done[0] = band_end;
+        }
+        for (i, kernel) in increments.iter().enumerate().map(|(i, k)| (i + 1, k)) {
+            let limit = if done[i - 1] == h {
+                band_end
+            } else {
+                done[i - 1].saturating_sub(kernel.radius()).min(band_end)
+            };
+            if limit <= done[i] {
+                continue;
+            }
+            let (lower, upper) = oct.gauss.split_at_mut(i);
+            let (Some(src), Some(dst)) = (lower.last(), upper.first_mut()) else {
+                break;
+            };
+            let dog = oct.dog.get_mut(i - 1).map(Vec::as_mut_slice);
+            blur_rows(src, dst, dog, w, h, kernel, done[i]..limit, row);
+            done[i] = limit;
+        }
+        let Some((threshold, candidates)) = scan.as_mut() else {
+            continue;
+        };
+        for layer in 1..=s {
+            // Row y of DoG layer l needs row y + 1 of DoG layer l + 1 = Gaussian l + 2.
+            let ready = done[layer + 2];
+            let limit = if ready == h {
+                scan_end
+            } else {
+                ready.saturating_sub(1).min(scan_end)
+            };
+            let (Some(lo), Some(mid), Some(hi)) = (
+                oct.dog.get(layer - 1),
+                oct.dog.get(layer),
+                oct.dog.get(layer + 1),
+            ) else {
+                continue;
+            };
+            for y in scanned[layer]..limit {
+                scan_row(lo, mid, hi, w, y, *threshold, |x| {
+                    candidates.push(Candidate {
+                        octave,
+                        layer,
+                        row: y,
+                        col: x,
+                    });
+                });
+            }
+            scanned[layer] = scanned[layer].max(limit);
+        }
+    }
+}
+
+/// The working size for an image: the longest side brought down to `working_size` (0 = keep),
+/// never up.
+pub(crate) fn working_dims(width: usize, height: usize, working_size: u32) -> (usize, usize) {
+    let longest = width.max(height);
+    let target = working_size as usize;
+    if target == 0 || longest <= target {
+        return (width, height);
+    }
+    let scale = target as f64 / longest as f64;
+    let side = |n: usize| ((n as f64 * scale).round() as usize).clamp(1, n);
+    (side(width), side(height))
+}
+
+impl DogPyramid {
+    /// Builds the scale space of `image` (the ORIGINAL image: it is brought to the working
+    /// size here).
+    pub fn build(image: &GrayF32, params: &Params) -> Result<DogPyramid> {
+        let mut p = DogPyramid::default();
+        p.rebuild(image, params)?;
+        Ok(p)
+    }
+
+    /// [`DogPyramid::build`] reusing this pyramid's buffers.
+    pub fn rebuild(&mut self, image: &GrayF32, params: &Params) -> Result<()> {
+        self.rebuild_mode(image, params, Mode::WithScan)
+    }
+
+    /// The Gaussian and DoG images only, without the 3×3×3 scan that [`DogPyramid::rebuild`]
+    /// does while they are produced: for benchmarking the split. [`DogPyramid::extrema`] then
+    /// finds nothing.
+    pub fn rebuild_scale_space(&mut self, image: &GrayF32, params: &Params) -> Result<()> {
+        self.rebuild_mode(image, params, Mode::ScaleSpaceOnly)
+    }
+
+    fn rebuild_mode(&mut self, image: &GrayF32, params: &Params, mode: Mode) -> Result<()> {
+        params.validate()?;
+        image.check()?;
+        let s = params.scales_per_octave as usize;
+        self.scales = s;
+        self.sigma0 = params.sigma0;
+        self.original = (image.width, image.height);
+        let (ww, wh) = working_dims(image.width, image.height, params.working_size);
+        self.working = (ww, wh);
+        let resized = (ww, wh) != (image.width, image.height);
+        if resized {
+            resize_area_into(image, ww, wh, &mut self.work, &mut self.row);
+        }
+        let base: &GrayF32 = if resized { &self.work } else { image };
+        let mut input_sigma = params.input_sigma;
+        let base = if params.upsample {
+            upsample2_into(base, &mut self.upsampled, &mut self.row);
+            input_sigma *= 2.0;
+            self.first_octave = -1;
+            &self.upsampled
+        } else {
+            self.first_octave = 0;
+            base
+        };
+
+        // Octave sizes, halving until the shorter side would drop below the minimum.
+        let mut sizes = Vec::new();
+        let (mut w, mut h) = (base.width, base.height);
+        while w.min(h) >= MIN_OCTAVE_SIDE {
+            sizes.push((w, h));
+            (w, h) = (w / 2, h / 2);
+        }
+        self.count = sizes.len();
+        if self.octaves.len() < self.count {
+            self.octaves.resize_with(self.count, Octave::default);
+        }
+        if self.count == 0 {
+            return Ok(());
+        }
+
+        // Blur increments: image i of an octave has σ0·k^i; it is made from image i − 1 by
+        // the Gaussian that adds the missing variance.
+        let k = 2f64.powf(1.0 / s as f64);
+        let increments: Vec<Kernel> = (1..s + 3)
+            .map(|i| {
+                let prev = params.sigma0 * k.powi(i as i32 - 1);
+                Kernel::gaussian(prev * (k * k - 1.0).sqrt())
+            })
+            .collect();
+        let first = Kernel::gaussian(
+            (params.sigma0 * params.sigma0 - input_sigma * input_sigma)
+                .max(0.01)
+                .sqrt(),
+        );
+
+        let threshold = scan_threshold(params);
+        self.candidates.clear();
+        for (o, &(w, h)) in sizes.iter().enumerate() {
+            let (done, rest) = self.octaves.split_at_mut(o);
+            let Some(oct) = rest.first_mut() else {
+                break;
+            };
+            oct.width = w;
+            oct.height = h;
+            oct.gauss.resize_with(s + 3, Vec::new);
+            oct.dog.resize_with(s + 2, Vec::new);
+            for g in oct.gauss.iter_mut().chain(oct.dog.iter_mut()) {
+                g.resize(w * h, 0.0);
+            }
+            let source = match done.last() {
+                None => Some(base.data.as_slice()),
+                Some(prev) => {
+                    if let Some((g0, src)) = oct.gauss.first_mut().zip(prev.gauss.get(s)) {
+                        decimate2(src, prev.width, prev.height, g0);
+                    }
+                    None
+                }
+            };
+            let scan = if mode == Mode::WithScan {
+                Some((threshold, &mut self.candidates))
+            } else {
+                None
+            };
+            stream_octave(oct, o, source, &first, &increments, scan, &mut self.row);
+        }
+        Ok(())
+    }
+
+    /// Number of octaves built; 0 when the image is too small for any keypoint.
+    pub fn octaves(&self) -> usize {
+        self.count
+    }
+
+    /// Size the detector worked at (after reduction to the working size, before doubling).
+    pub fn working_size(&self) -> (usize, usize) {
+        self.working
+    }
+
+    /// Size of the original image.
+    pub fn original_size(&self) -> (usize, usize) {
+        self.original
+    }
+
+    /// Gaussian image `layer` (0..s+3) of octave `octave` (counting from the first one built),
+    /// with its width and height.
+    pub fn gaussian(&self, octave: usize, layer: usize) -> Option<(usize, usize, &[f32])> {
+        let o = self.octaves.get(octave).filter(|_| octave < self.count)?;
+        Some((o.width, o.height, o.gauss.get(layer)?.as_slice()))
+    }
+
+    /// DoG image `layer` (0..s+2) of octave `octave`, with its width and height.
+    pub fn dog(&self, octave: usize, layer: usize) -> Option<(usize, usize, &[f32])> {
+        let o = self.octaves.get(octave).filter(|_| octave < self.count)?;
+        Some((o.width, o.height, o.dog.get(layer)?.as_slice()))
+    }
+
+    /// Octave-pixel coordinates (octave index into `octaves`) to original-image pixels.
+    pub(crate) fn to_original(&self, octave: usize, x: f64, y: f64) -> (f64, f64) {
+        let step = 2f64.powi(octave as i32 + self.first_octave);
+        let (xw, yw) = (x * step, y * step);
+        let (fx, fy) = self.scale_factors();
+        ((xw + 0.5) * fx - 0.5, (yw + 0.5) * fy - 0.5)
+    }
+
+    /// Original pixels per working pixel, per axis.
+    pub(crate) fn scale_factors(&self) -> (f64, f64) {
+        let (w, h) = self.working;
+        (
+            self.original.0 as f64 / w.max(1) as f64,
+            self.original.1 as f64 / h.max(1) as f64,
+        )
+    }
+
+    /// σ in pixels of octave `octave` (index) to pixels of the original image.
+    pub(crate) fn sigma_to_original(&self, octave: usize, sigma: f64) -> f64 {
+        let (fx, fy) = self.scale_factors();
+        sigma * 2f64.powi(octave as i32 + self.first_octave) * (fx * fy).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn working_size_only_shrinks() {
+        assert_eq!(working_dims(960, 540, 640), (640, 360));
+        assert_eq!(working_dims(540, 960, 640), (360, 640));
+        assert_eq!(working_dims(320, 240, 640), (320, 240));
+        assert_eq!(working_dims(960, 540, 0), (960, 540));
+    }
+
+    #[test]
+    fn octaves_halve_until_sixteen_pixels() {
+        let img = GrayF32::new(640, 480);
+        let p = DogPyramid::build(&img, &Params::default()).unwrap();
+        // 480, 240, 120, 60, 30 rows; 15 would be below the minimum.
+        assert_eq!(p.octaves(), 5);
+        assert_eq!(p.gaussian(4, 0).map(|g| (g.0, g.1)), Some((40, 30)));
+        assert!(p.gaussian(5, 0).is_none());
+        let tiny = DogPyramid::build(&GrayF32::new(40, 15), &Params::default()).unwrap();
+        assert_eq!(tiny.octaves(), 0);
+        let up = DogPyramid::build(
+            &GrayF32::new(40, 15),
+            &Params {
+                upsample: true,
+                ..Params::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(up.octaves(), 1);
+        assert_eq!(up.to_original(0, 10.0, 4.0), (5.0, 2.0));
+    }
+
+    #[test]
+    fn blur_of_the_scale_space_matches_its_sigma() {
+        // A unit impulse blurred to σ0·k^i has variance (σ0·k^i)² − σ_in² added: measure it.
+        let (w, h) = (64, 64);
+        let mut img = GrayF32::new(w, h);
+        img.data[32 * w + 32] = 1.0;
+        let params = Params::default();
+        let p = DogPyramid::build(&img, &params).unwrap();
+        let k = 2f64.powf(1.0 / 3.0);
+        for layer in 0..6 {
+            let (_, _, g) = p.gaussian(0, layer).unwrap();
+            let var: f64 = (0..w)
+                .map(|x| f64::from(g[32 * w + x]) * ((x as f64) - 32.0).powi(2))
+                .sum::<f64>()
+                / (0..w).map(|x| f64::from(g[32 * w + x])).sum::<f64>();
+            let expected = (1.6 * k.powi(layer as i32)).powi(2) - 0.25;
+            assert!(
+                (var - expected).abs() / expected < 0.01,
+                "layer {layer}: variance {var} vs {expected}"
+            );
+        }
+    }
+}
