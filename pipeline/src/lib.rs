@@ -10,3 +10,4 @@ pub mod mcap_source;
 pub mod progress;
 pub mod run_folder;
 pub mod tables;
+pub mod vocabulary;

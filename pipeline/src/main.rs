@@ -30,6 +30,9 @@ struct Cli {
 enum Command {
     /// Recordings (MCAP) and image folders into a frames table.
     Decode(DecodeArgs),
+    /// Train a visual vocabulary, or map descriptors to visual words.
+    #[command(subcommand)]
+    Vocabulary(VocabularyCommand),
     /// Describe an MCAP file, a larc table or a run folder.
     Inspect {
         /// The file or folder.
@@ -37,6 +40,44 @@ enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum VocabularyCommand {
+    /// Hierarchical clustering per channel (thesis §2.2) into a vocabulary table.
+    Train {
+        /// The descriptors table of the training traversal.
+        #[arg(long)]
+        descriptors: PathBuf,
+        /// The vocabulary table to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Branching factor: clusters per node (tree) or per level (residual).
+        #[arg(long, default_value_t = 10)]
+        k: u32,
+        /// Levels of the hierarchy.
+        #[arg(long, default_value_t = 3)]
+        depth: u32,
+        /// Seed of every random choice (k-means++ seeding).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// `tree` (hierarchical k-means) or `residual` (SeeAsYou's thalamocortical clustering).
+        #[arg(long, default_value = "tree")]
+        method: larc_clustering::Method,
+        /// Hard cap on k-means iterations per clustering.
+        #[arg(long, default_value_t = 50)]
+        max_iter: u32,
+    },
+    /// Label every descriptor with its path through the vocabulary (the words table).
+    Assign {
+        #[arg(long)]
+        vocabulary: PathBuf,
+        #[arg(long)]
+        descriptors: PathBuf,
+        /// The words table to write.
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -144,6 +185,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     },
                     trav.join(", ")
                 );
+            }
+        }
+        Command::Vocabulary(VocabularyCommand::Train {
+            descriptors,
+            out,
+            k,
+            depth,
+            seed,
+            method,
+            max_iter,
+        }) => {
+            let params = larc_clustering::Params {
+                method,
+                k,
+                depth,
+                seed,
+                max_iter,
+                ..Default::default()
+            };
+            let written = larc::vocabulary::train(&descriptors, &out, &params, &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!("wrote {} ({} nodes)", written.path.display(), written.rows);
+            }
+        }
+        Command::Vocabulary(VocabularyCommand::Assign {
+            vocabulary,
+            descriptors,
+            out,
+        }) => {
+            let written = larc::vocabulary::assign(&vocabulary, &descriptors, &out, &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!("wrote {} ({} words)", written.path.display(), written.rows);
             }
         }
         Command::Inspect { path, json } => {

@@ -110,6 +110,26 @@ impl Progress {
         }
     }
 
+    /// Sets the position to `done` of `total` if that is further than it is (callbacks from
+    /// worker threads may arrive out of order).
+    pub fn advance_to(&self, done: u64, total: u64) {
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(s) = state.as_mut() {
+            if total != s.total {
+                s.total = total;
+                if let Some(bar) = &s.bar {
+                    bar.set_length(total);
+                }
+            }
+            if done > s.done {
+                if let Some(bar) = &s.bar {
+                    bar.set_position(done);
+                }
+                s.done = done;
+            }
+        }
+    }
+
     /// Ends the current stage.
     pub fn finish(&self) {
         let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());

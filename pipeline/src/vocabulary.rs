@@ -1,0 +1,192 @@
+//! `larc vocabulary train` and `larc vocabulary assign`: descriptors tables into a vocabulary
+//! and into words, streaming where the computation allows.
+//!
+//! Training needs every descriptor of a channel at once; they are read into one flat `n × dim`
+//! matrix per channel (no per-row allocation), so memory is the descriptor data plus the tree.
+//! Assignment streams: one record batch of descriptors in, one batch of words out.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use larc_clustering::{ChannelVocabulary, Method, Params, Vocabulary};
+use larc_schemas::columns::{Columns, list_range};
+use larc_schemas::{Provenance, Table, descriptors, vocabulary, words};
+
+use crate::progress::Progress;
+use crate::tables::{self, TableReader, TableWriter, WrittenTable};
+
+/// One channel's descriptors as a flat matrix.
+struct Matrix {
+    dim: usize,
+    data: Vec<f32>,
+    rows: usize,
+}
+
+/// Reads every descriptor of a table into one flat matrix per channel.
+fn read_matrices(path: &Path) -> anyhow::Result<(Provenance, BTreeMap<String, Matrix>)> {
+    let mut reader = TableReader::open(path, Table::Descriptors)?;
+    let origin = reader.origin();
+    let provenance = reader.provenance_or_default();
+    let mut out: BTreeMap<String, Matrix> = BTreeMap::new();
+    for batch in reader.by_ref() {
+        let batch = batch?;
+        let c = Columns::new(&batch, Table::Descriptors, &origin);
+        let channel = c.utf8("channel")?;
+        let (offsets, values) = c.list_f32("values")?;
+        for i in 0..c.len() {
+            let v = &values[list_range(offsets, i)];
+            let name = channel.value(i);
+            let m = match out.get_mut(name) {
+                Some(m) => m,
+                None => out.entry(name.to_owned()).or_insert(Matrix {
+                    dim: v.len(),
+                    data: Vec::new(),
+                    rows: 0,
+                }),
+            };
+            if v.len() != m.dim {
+                bail!(
+                    "{origin}: descriptors table, row {i} of a batch: channel `{name}` has {} values here but {} before; every descriptor of a channel must have the same length",
+                    v.len(),
+                    m.dim
+                );
+            }
+            if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+                bail!("{origin}: descriptors table, channel `{name}`: value {bad} is not finite");
+            }
+            m.data.extend_from_slice(v);
+            m.rows += 1;
+        }
+    }
+    if out.is_empty() {
+        bail!(
+            "{origin}: the descriptors table has no rows: there is nothing to train a vocabulary on"
+        );
+    }
+    Ok((provenance, out))
+}
+
+/// Trains a vocabulary from a descriptors table and writes it.
+pub fn train(
+    descriptors_path: &Path,
+    out: &Path,
+    params: &Params,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    params.validate()?;
+    let input_hash = tables::hash_file(descriptors_path)?;
+    let (_, matrices) = read_matrices(descriptors_path)?;
+    let total: u64 =
+        matrices.values().map(|m| m.rows as u64).sum::<u64>() * u64::from(params.depth);
+    progress.start("vocabulary", total);
+    let mut offset = 0u64;
+    let mut channels: Vec<ChannelVocabulary> = Vec::new();
+    for (name, m) in &matrices {
+        let base = offset;
+        let callback = |p: larc_clustering::Progress<'_>| progress.advance_to(base + p.done, total);
+        let v = larc_clustering::train_channel(name, &m.data, m.dim, params, &callback)
+            .with_context(|| {
+                format!(
+                    "{}: training channel `{name}` ({} descriptors of {} values)",
+                    descriptors_path.display(),
+                    m.rows,
+                    m.dim
+                )
+            })?;
+        offset += m.rows as u64 * u64::from(params.depth);
+        channels.push(v);
+    }
+    let vocab = Vocabulary::from_channels(channels)?;
+    progress.finish();
+    let prov = Provenance::new(
+        Table::Vocabulary,
+        "vocabulary",
+        serde_json::to_value(params)?,
+    )
+    .with_input(descriptors_path.display().to_string(), input_hash)
+    .with_extra("method", params.method.as_str())
+    .with_extra("k", params.k.to_string())
+    .with_extra("depth", params.depth.to_string())
+    .with_extra("seed", params.seed.to_string());
+    Ok(tables::write_table(
+        out,
+        &prov,
+        &[vocabulary::to_batch(&vocab.to_rows())?],
+    )?)
+}
+
+/// Reads a vocabulary table back into a [`Vocabulary`].
+pub fn read_vocabulary(path: &Path) -> anyhow::Result<(Provenance, Vocabulary)> {
+    let origin = path.display().to_string();
+    let (prov, rows) = tables::read_rows(path, Table::Vocabulary, vocabulary::from_batch)?;
+    let method: Method = prov
+        .extra
+        .get("method")
+        .map(|m| m.parse())
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("{origin}: larc.method: {e}"))?
+        .unwrap_or(Method::Tree);
+    let k: u32 = match prov.extra.get("k") {
+        Some(k) => k
+            .parse()
+            .with_context(|| format!("{origin}: larc.k `{k}` is not a number"))?,
+        None => bail!(
+            "{origin}: the vocabulary table has no larc.k metadata (the branching factor); it cannot be read"
+        ),
+    };
+    let vocab = Vocabulary::from_rows(&rows, method, k)
+        .with_context(|| format!("{origin}: not a valid vocabulary"))?;
+    Ok((prov, vocab))
+}
+
+/// Assigns every descriptor of a table to its label path and writes the words table.
+pub fn assign(
+    vocabulary_path: &Path,
+    descriptors_path: &Path,
+    out: &Path,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    let (vprov, vocab) = read_vocabulary(vocabulary_path)?;
+    let vocab_hash = tables::hash_file(vocabulary_path)?;
+    let desc_hash = tables::hash_file(descriptors_path)?;
+    let mut reader = TableReader::open(descriptors_path, Table::Descriptors)?;
+    let origin = reader.origin();
+    let dprov = reader.provenance_or_default();
+    progress.start("words", reader.rows);
+    let mut writer = TableWriter::create(out, Table::Words)?;
+    for batch in reader.by_ref() {
+        let rows = descriptors::from_batch(&batch?, &origin)?;
+        let words = vocab.assign(&rows).with_context(|| {
+            format!(
+                "{origin}: applying the vocabulary {}",
+                vocabulary_path.display()
+            )
+        })?;
+        writer.write(&words::to_batch(&words)?)?;
+        progress.inc(rows.len() as u64);
+    }
+    progress.finish();
+    let prov = Provenance::new(Table::Words, "words", serde_json::json!({}))
+        .with_input(vocabulary_path.display().to_string(), vocab_hash)
+        .with_input(descriptors_path.display().to_string(), desc_hash)
+        .with_traversals(dprov.traversals)
+        .with_extra("method", vocab.method().as_str())
+        .with_extra("k", vocab.k().to_string())
+        .with_extra("depth", vocab.depth().to_string())
+        .with_extra(
+            "channels",
+            serde_json::to_string(
+                &vocab
+                    .channels()
+                    .iter()
+                    .map(|c| c.channel())
+                    .collect::<Vec<_>>(),
+            )?,
+        )
+        .with_extra(
+            "vocabulary_seed",
+            vprov.extra.get("seed").cloned().unwrap_or_default(),
+        );
+    Ok(writer.finish(&prov)?)
+}
