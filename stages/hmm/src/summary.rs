@@ -28,43 +28,92 @@ pub fn summarize(
     top_k: usize,
     peak_window: u32,
 ) -> Summary {
-    let top_k = top_k.max(1);
-    let mut top: Vec<(u32, f64)> = Vec::with_capacity(top_k + 1);
-    let mut threshold = f64::NEG_INFINITY;
-    let mut entropy = 0.0;
-    for (i, &p) in posterior.iter().enumerate() {
-        entropy += plogp(p);
-        if p > threshold || top.len() < top_k {
-            let at = top.partition_point(|&(_, q)| q >= p);
-            if at < top_k {
-                top.insert(at, (i as u32, p));
-                top.truncate(top_k);
-                if top.len() == top_k {
-                    threshold = top[top_k - 1].1;
-                }
-            }
-        }
-    }
+    let top = top_k_of(posterior, top_k.max(1));
     let (argmax, probability) = top.first().copied().unwrap_or((0, 0.0));
-    let peak_entropy = peak_entropy(posterior, routes, argmax as usize, peak_window);
     Summary {
         argmax,
         probability,
-        entropy,
-        peak_entropy,
+        entropy: entropy_bits(posterior),
+        peak_entropy: peak_entropy(posterior, routes, argmax as usize, peak_window),
         top,
     }
 }
 
-/// Positional entropy in bits, thesis eq. 4.2.
-pub fn entropy_bits(posterior: &[f64]) -> f64 {
-    posterior.iter().map(|&p| plogp(p)).sum()
+/// The `k` largest entries, largest first, ties by lowest index. A chunk is looked at
+/// element by element only when its maximum beats the current k-th value, so the scan is a
+/// vectorised max over almost all of the belief.
+fn top_k_of(p: &[f64], k: usize) -> Vec<(u32, f64)> {
+    const CHUNK: usize = 16;
+    let mut top: Vec<(u32, f64)> = Vec::with_capacity(k + 1);
+    let mut threshold = f64::NEG_INFINITY;
+    for (c, chunk) in p.chunks(CHUNK).enumerate() {
+        let max = chunk.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !(max > threshold || top.len() < k) {
+            continue;
+        }
+        for (j, &v) in chunk.iter().enumerate() {
+            if v > threshold || top.len() < k {
+                let at = top.partition_point(|&(_, q)| q >= v);
+                if at < k {
+                    top.insert(at, ((c * CHUNK + j) as u32, v));
+                    top.truncate(k);
+                    if top.len() == k {
+                        threshold = top[k - 1].1;
+                    }
+                }
+            }
+        }
+    }
+    top
 }
 
-/// −p log₂ p, 0 at p = 0.
-#[inline]
-fn plogp(p: f64) -> f64 {
-    if p > 0.0 { -p * p.log2() } else { 0.0 }
+/// Positional entropy in bits, thesis eq. 4.2: −Σ p log₂ p, with 0 log 0 = 0.
+///
+/// log₂ is computed from the float's exponent and a short series for the mantissa (relative
+/// error below 1e-13), branch-free so that the loop vectorises: a belief of a million
+/// locations is summed in about a millisecond instead of the several a libm call per entry
+/// takes, which matters for multistart runs (one summary per step of every run).
+pub fn entropy_bits(posterior: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = posterior.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &p) in acc.iter_mut().zip(c) {
+            *a += neg_p_log2_p(p);
+        }
+    }
+    let mut h = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for &p in rest {
+        h += neg_p_log2_p(p);
+    }
+    h
+}
+
+/// −p log₂ p for 0 ≤ p ≤ 1 (exactly 0 at p = 0), branch-free.
+#[inline(always)]
+fn neg_p_log2_p(p: f64) -> f64 {
+    use std::f64::consts::{LOG2_E, SQRT_2};
+    // 2^52 as a double: OR-ing an integer below 2^52 into its mantissa and subtracting 2^52
+    // gives that integer as a double, without an int → float conversion (none in SSE2).
+    const TWO52_BITS: u64 = 0x4330_0000_0000_0000;
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let bits = p.to_bits();
+    let e = f64::from_bits(TWO52_BITS | (bits >> 52)) - TWO52 - 1023.0;
+    // Mantissa in [1, 2), folded into [√½, √2) so the series below converges fast.
+    let m = f64::from_bits((bits & 0x000F_FFFF_FFFF_FFFF) | 0x3FF0_0000_0000_0000);
+    let big = m > SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let e = if big { e + 1.0 } else { e };
+    // ln m = 2 atanh t = 2t (1 + t²/3 + t⁴/5 + …), t = (m − 1)/(m + 1), |t| ≤ 0.1716.
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    let series = 1.0
+        + t2 * (1.0 / 3.0
+            + t2 * (1.0 / 5.0
+                + t2 * (1.0 / 7.0
+                    + t2 * (1.0 / 9.0
+                        + t2 * (1.0 / 11.0 + t2 * (1.0 / 13.0 + t2 * (1.0 / 15.0)))))));
+    -p * (e + 2.0 * t * series * LOG2_E)
 }
 
 /// Entropy terms of the locations within ±`window / 2` of `at`, clipped to `at`'s route.
@@ -80,16 +129,51 @@ pub fn peak_entropy(posterior: &[f64], routes: &[Range<usize>], at: usize, windo
         .saturating_add(half + 1)
         .min(route.end)
         .min(posterior.len());
-    posterior
-        .get(lo..hi)
-        .map(|w| w.iter().map(|&p| plogp(p)).sum())
-        .unwrap_or(0.0)
+    posterior.get(lo..hi).map(entropy_bits).unwrap_or(0.0)
 }
 
 #[cfg(test)]
 #[allow(clippy::single_range_in_vec_init)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_log2_matches_libm() {
+        let mut x = 1e-300f64;
+        while x < 1.0 {
+            for f in [
+                1.0,
+                1.1,
+                1.2345,
+                std::f64::consts::SQRT_2,
+                1.4143,
+                1.5,
+                1.99,
+            ] {
+                let p = (x * f).min(1.0);
+                let want = -p * p.log2();
+                let got = neg_p_log2_p(p);
+                assert!(
+                    (got - want).abs() <= 1e-13 * want.abs() + 1e-300,
+                    "{p}: {got} vs {want}"
+                );
+            }
+            x *= 3.7;
+        }
+        assert_eq!(neg_p_log2_p(0.0), 0.0);
+        assert_eq!(neg_p_log2_p(1.0), 0.0);
+        assert!(neg_p_log2_p(5e-324).abs() < 1e-300);
+    }
+
+    #[test]
+    fn top_k_matches_a_full_sort() {
+        let p: Vec<f64> = (0..1000u64).map(|i| ((i * 7919) % 101) as f64).collect();
+        let mut want: Vec<(u32, f64)> = p.iter().enumerate().map(|(i, &v)| (i as u32, v)).collect();
+        want.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        for k in [1, 3, 10, 37] {
+            assert_eq!(top_k_of(&p, k), want[..k].to_vec());
+        }
+    }
 
     #[test]
     fn uniform_over_a_power_of_two_has_that_many_bits() {
