@@ -1,1 +1,1095 @@
-//! LA-R retrieval metrics (thesis chapter 3).
+//! LA-R retrieval metrics (thesis chapter 3): how well `scores` pick the right location.
+//!
+//! Inputs: the `scores` rows (sparse: a pair without a row scored 0), the index's
+//! [`LocationCatalog`] (`larc.locations`: every location, also those no query scored), the
+//! [`QueryUniverse`] (every query that was asked: the query traversals' frame counts from
+//! `larc.traversals`, or the query groups of `larc.queries`), and a [`GroundTruth`]:
+//!
+//! - **frame-aligned** traversals with a tolerance of ±k frames: query frames `a..=b` match
+//!   location `j` of the query traversal's reference traversal when some frame of `j`'s span is
+//!   within k of some query frame, i.e. `first_j ≤ b + k` and `a ≤ last_j + k`;
+//! - **labels**: query and location match when their labels are equal (kidnapping: rooms);
+//! - an explicit **table** query → matching reference frames (RTAB-Map's `samples_GT.bmp`, a CSV):
+//!   the query matches every location whose span contains one of those frames.
+//!
+//! Metrics, each reported with its denominator, the ground truth's tolerance and the roles:
+//!
+//! - **Recall@K** (K = 1, 5, 10, 20): the fraction of *all* queries whose best-ranked true
+//!   match has rank ≤ K (ranks: score descending, ties by location id, as the score stage
+//!   writes them). A query without any true match (first visit) is a miss and is counted in
+//!   `queries_without_match`. Recall@1 is the thesis' forced-choice accuracy.
+//! - **ROC** over all `Q × N` (query, location) pairs, pairs without a row at score 0, a pair
+//!   positive when the ground truth says it matches. Thresholds are the distinct scores
+//!   (predict "match" when score ≥ threshold); equal scores form one step, drawn as a diagonal.
+//!   **ROC AUC** is the area under that curve, which equals
+//!   `P(s⁺ > s⁻) + ½ P(s⁺ = s⁻)` for a random positive and a random negative pair (the thesis'
+//!   Figure 3.6 statistic), computed exactly from integer counts without listing the `Q × N`
+//!   pairs.
+//! - **Precision–recall over single best matches**: each query's rank-1 location is its
+//!   answer, accepted when its score ≥ a threshold. Precision = correct accepted / accepted;
+//!   recall = correct accepted / queries that have a true match. **PR AUC** is the average
+//!   precision `Σ (R_i − R_{i−1}) · P_i` over the thresholds (ties accepted together), and
+//!   **Recall@100 % precision** the largest recall at which every accepted answer is correct.
+//!
+//! [`kidnap_partition`] and [`kidnap`] apply the same definitions to the thesis' forced-choice
+//! protocol (§3.2): query groups against location groups, matched by label, per partition.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+
+use larc_schemas::TraversalCounts;
+use larc_schemas::location_index::LocationCatalog;
+use larc_schemas::metrics::MetricRow;
+use larc_schemas::scores::ScoreRow;
+use serde::{Deserialize, Serialize};
+
+/// `Result` with the retrieval [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// What can be wrong with the scores, the query universe or the ground truth.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A parameter that cannot work.
+    #[error("parameter `{param}`: {problem}")]
+    Params {
+        param: &'static str,
+        problem: String,
+    },
+    /// A scores row that does not fit the catalogue or the queries.
+    #[error("scores row {row}: {problem}")]
+    BadScore { row: usize, problem: String },
+    /// Ground truth that does not fit the queries or locations.
+    #[error("ground truth: {0}")]
+    BadTruth(String),
+}
+
+/// Every query that was asked, so that queries without any score row still count.
+#[derive(Clone, Debug, PartialEq)]
+pub enum QueryUniverse {
+    /// One query per frame slot (`query` = frame index), from the query traversals' counts.
+    Frames(TraversalCounts),
+    /// Query groups (`query` = position in the catalogue), from `larc.queries`.
+    Groups(LocationCatalog),
+}
+
+/// Which (query, location) pairs are true matches.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GroundTruth {
+    /// Same route traversed again: frames within ±`tolerance` match. `reference` maps each query
+    /// traversal to the reference traversal it is aligned with (e.g. `day_right → day_left`).
+    FrameAligned {
+        tolerance: u32,
+        reference: BTreeMap<String, String>,
+    },
+    /// Equal labels match. `queries`: (query traversal, query id) → label; `locations`: one
+    /// label per location id (`None`: matches nothing). A query without a label matches nothing.
+    Labels {
+        queries: BTreeMap<(String, u32), String>,
+        locations: Vec<Option<String>>,
+    },
+    /// Explicit matches: (query traversal, query id) → reference (traversal, frame) list.
+    Table {
+        matches: BTreeMap<(String, u32), Vec<(String, u32)>>,
+    },
+}
+
+impl GroundTruth {
+    /// The tolerance in frames, for frame-aligned ground truth.
+    pub fn tolerance(&self) -> Option<u32> {
+        match self {
+            GroundTruth::FrameAligned { tolerance, .. } => Some(*tolerance),
+            _ => None,
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            GroundTruth::FrameAligned {
+                tolerance,
+                reference,
+            } => {
+                let pairs: Vec<String> = reference
+                    .iter()
+                    .map(|(q, r)| format!("{r} → {q}"))
+                    .collect();
+                format!("frame-aligned ±{tolerance} ({})", pairs.join(", "))
+            }
+            GroundTruth::Labels { .. } => "labels".to_owned(),
+            GroundTruth::Table { .. } => "table".to_owned(),
+        }
+    }
+
+    /// An explicit table from a match matrix image such as RTAB-Map's `samples_GT.bmp`: an
+    /// uncompressed 8-bit palette BMP, row = query frame, column = reference frame, a bright
+    /// pixel (grey ≥ 128) = match. Query and reference frames are 0-based row and column.
+    pub fn from_match_bmp(
+        bytes: &[u8],
+        query_traversal: &str,
+        reference_traversal: &str,
+    ) -> Result<GroundTruth> {
+        let (width, height, bright) = parse_bmp8(bytes)?;
+        let mut matches = BTreeMap::new();
+        for q in 0..height {
+            let row: Vec<(String, u32)> = (0..width)
+                .filter(|&r| bright[q * width + r])
+                .map(|r| (reference_traversal.to_owned(), r as u32))
+                .collect();
+            if !row.is_empty() {
+                matches.insert((query_traversal.to_owned(), q as u32), row);
+            }
+        }
+        Ok(GroundTruth::Table { matches })
+    }
+
+    /// An explicit table from CSV text with a header naming the columns `query_traversal`,
+    /// `query`, `reference_traversal`, `reference_frame` (in any order; other columns are
+    /// ignored), one match per line.
+    pub fn from_csv(text: &str) -> Result<GroundTruth> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let Some((_, header)) = lines.next() else {
+            return Err(Error::BadTruth("the CSV is empty".into()));
+        };
+        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        let find = |name: &str| {
+            cols.iter().position(|c| *c == name).ok_or_else(|| {
+                Error::BadTruth(format!(
+                    "the CSV header `{header}` has no column `{name}`; needed: query_traversal, query, reference_traversal, reference_frame"
+                ))
+            })
+        };
+        let (qt, q, rt, rf) = (
+            find("query_traversal")?,
+            find("query")?,
+            find("reference_traversal")?,
+            find("reference_frame")?,
+        );
+        let mut matches: BTreeMap<(String, u32), Vec<(String, u32)>> = BTreeMap::new();
+        for (n, line) in lines {
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            let get = |i: usize| {
+                fields
+                    .get(i)
+                    .copied()
+                    .ok_or_else(|| Error::BadTruth(format!("CSV line {}: too few columns", n + 1)))
+            };
+            let num = |i: usize| -> Result<u32> {
+                let f = get(i)?;
+                f.parse().map_err(|_| {
+                    Error::BadTruth(format!("CSV line {}: `{f}` is not a frame index", n + 1))
+                })
+            };
+            matches
+                .entry((get(qt)?.to_owned(), num(q)?))
+                .or_default()
+                .push((get(rt)?.to_owned(), num(rf)?));
+        }
+        Ok(GroundTruth::Table { matches })
+    }
+}
+
+/// Parameters of the retrieval metrics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// The K of the Recall@K rows.
+    pub ks: Vec<u32>,
+    /// At most this many points per curve in the metric rows (the AUCs always use every
+    /// point).
+    pub curve_points: u32,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            ks: vec![1, 5, 10, 20],
+            curve_points: 1001,
+        }
+    }
+}
+
+impl Params {
+    /// Rejects impossible values.
+    pub fn validate(&self) -> Result<()> {
+        if self.ks.contains(&0) {
+            return Err(Error::Params {
+                param: "ks",
+                problem: "Recall@0 is meaningless; K counts from 1".into(),
+            });
+        }
+        if self.curve_points < 2 {
+            return Err(Error::Params {
+                param: "curve_points",
+                problem: format!("{} points cannot draw a curve; use ≥ 2", self.curve_points),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Recall at one K.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecallAtK {
+    pub k: u32,
+    pub recall: f64,
+    /// Queries whose best true match has rank ≤ K.
+    pub hits: u64,
+    /// All queries.
+    pub queries: u64,
+}
+
+/// The retrieval metrics of one evaluation (the `--json` output of `larc metrics --scores`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RetrievalReport {
+    /// Forced-choice accuracy: queries whose rank-1 location is a true match / all queries.
+    pub recall_at_1: f64,
+    pub recall_at_5: f64,
+    pub recall_at_10: f64,
+    pub recall_at_20: f64,
+    /// Recall at every K of the parameters.
+    pub recall_at_k: Vec<RecallAtK>,
+    /// ROC AUC over all (query, location) pairs; `None` without positive or negative pairs.
+    pub roc_auc: Option<f64>,
+    /// Average precision of the single best matches; `None` when no query has a true match.
+    pub pr_auc: Option<f64>,
+    /// Largest recall at 100 % precision of the single best matches.
+    pub recall_at_100p: Option<f64>,
+    /// All queries: the denominator of Recall@K.
+    pub queries: u64,
+    /// Queries with no true match anywhere (misses for Recall@K).
+    pub queries_without_match: u64,
+    /// Queries without any score row (no location shares a term with them).
+    pub queries_without_scores: u64,
+    /// Locations `N`.
+    pub locations: u64,
+    /// Ground-truth tolerance in frames (frame-aligned ground truth only).
+    pub tolerance: Option<u32>,
+    /// How matches were decided, e.g. `frame-aligned ±2 (day_left → day_right)`.
+    pub ground_truth: String,
+    pub query_traversals: Vec<String>,
+    pub reference_traversals: Vec<String>,
+    /// Positive and negative (query, location) pairs of the ROC.
+    pub positive_pairs: u64,
+    pub negative_pairs: u64,
+    /// The most score rows any query has: with top-K scores, Recall@K for larger K and the
+    /// ROC's low-score end only see what was kept.
+    pub max_rows_per_query: u64,
+}
+
+/// One point of a curve.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub x: f64,
+    pub y: f64,
+    pub threshold: f64,
+}
+
+/// The full result: the report, both curves and the metric rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    pub report: RetrievalReport,
+    /// (false positive rate, true positive rate) from the highest threshold down, starting at
+    /// (0, 0) and ending at (1, 1).
+    pub roc: Vec<CurvePoint>,
+    /// (recall, precision) from the highest threshold down.
+    pub pr: Vec<CurvePoint>,
+    /// Every number as a `metrics` row (curves decimated to `curve_points`).
+    pub rows: Vec<MetricRow>,
+}
+
+struct QueryInfo {
+    traversal: String,
+    id: u32,
+    first: u32,
+    last: u32,
+}
+
+/// Computes every retrieval metric. `group` is written into the rows' `group` column (a
+/// partition or setting name).
+pub fn evaluate(
+    scores: &[ScoreRow],
+    locations: &LocationCatalog,
+    universe: &QueryUniverse,
+    truth: &GroundTruth,
+    params: &Params,
+    group: Option<&str>,
+) -> Result<Evaluation> {
+    params.validate()?;
+    let n = locations.len();
+    let queries = enumerate_queries(universe);
+    let q_index = QueryIndex::new(universe, &queries);
+
+    // Score rows per query, validated against the catalogue.
+    // (location, score, row) per query.
+    let mut per_query: Vec<Vec<(u32, f64, usize)>> = vec![Vec::new(); queries.len()];
+    for (row, s) in scores.iter().enumerate() {
+        let bad = |problem: String| Error::BadScore { row, problem };
+        let q = q_index.find(&s.query_traversal, s.query).ok_or_else(|| {
+            bad(format!(
+                "query `{}` {} is not one of the queries ({})",
+                s.query_traversal,
+                s.query,
+                q_index.describe()
+            ))
+        })?;
+        let span = locations.get(s.location).ok_or_else(|| {
+            bad(format!(
+                "location {} does not exist; the catalogue has {n} locations",
+                s.location
+            ))
+        })?;
+        if span.traversal != s.location_traversal || span.first_frame != s.location_frame {
+            return Err(bad(format!(
+                "location {} is `{}` frame {} here but `{}` frame {} in the catalogue: scores and catalogue come from different indexes",
+                s.location,
+                s.location_traversal,
+                s.location_frame,
+                span.traversal,
+                span.first_frame
+            )));
+        }
+        if !(s.score.is_finite() && s.score >= 0.0) {
+            return Err(bad(format!("score {} is not finite and ≥ 0", s.score)));
+        }
+        per_query[q].push((s.location, s.score, row));
+    }
+    for (q, rows) in per_query.iter_mut().enumerate() {
+        rows.sort_by_key(|r| (r.0, r.2));
+        if let Some(w) = rows.windows(2).find(|w| w[0].0 == w[1].0) {
+            return Err(Error::BadScore {
+                row: w[1].2,
+                problem: format!(
+                    "query `{}` {} already has a row for location {} (row {})",
+                    queries[q].traversal, queries[q].id, w[0].0, w[0].2
+                ),
+            });
+        }
+        // Ranks as the score stage writes them: score descending, ties by location id.
+        rows.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    }
+
+    let matcher = Matcher::new(truth, locations, &queries)?;
+    let mut best_true_rank: Vec<Option<usize>> = Vec::with_capacity(queries.len());
+    let mut positives = 0u64;
+    let mut without_match = 0u64;
+    // Scored pairs for the ROC: (score, is positive).
+    let mut scored: Vec<(f64, bool)> = Vec::with_capacity(scores.len());
+    // Each query's answer: (best score, correct), for the PR curve.
+    let mut answers: Vec<(f64, bool)> = Vec::new();
+    for (q, rows) in per_query.iter().enumerate() {
+        let m = matcher.matches(q, &queries[q]);
+        positives += m.len() as u64;
+        if m.is_empty() {
+            without_match += 1;
+        }
+        let is_match = |loc: u32| m.binary_search(&loc).is_ok();
+        best_true_rank.push(rows.iter().position(|&(loc, _, _)| is_match(loc)));
+        scored.extend(rows.iter().map(|&(loc, s, _)| (s, is_match(loc))));
+        if let Some(&(loc, s, _)) = rows.first() {
+            answers.push((s, is_match(loc)));
+        }
+    }
+    let q_total = queries.len() as u64;
+    let with_match = q_total - without_match;
+    let pairs = q_total * n as u64;
+    let negatives = pairs - positives;
+
+    let recall = |k: u32| -> RecallAtK {
+        let hits = best_true_rank
+            .iter()
+            .filter(|r| r.is_some_and(|r| r < k as usize))
+            .count() as u64;
+        RecallAtK {
+            k,
+            recall: ratio(hits, q_total),
+            hits,
+            queries: q_total,
+        }
+    };
+    let (roc, roc_auc) = roc_curve(&mut scored, positives, negatives);
+    let (pr, pr_auc, recall_at_100p) = pr_curve(&mut answers, with_match);
+
+    let query_traversals: Vec<String> = unique_in_order(queries.iter().map(|q| &q.traversal));
+    let reference_traversals: Vec<String> =
+        unique_in_order(locations.spans().iter().map(|s| &s.traversal));
+    let report = RetrievalReport {
+        recall_at_1: recall(1).recall,
+        recall_at_5: recall(5).recall,
+        recall_at_10: recall(10).recall,
+        recall_at_20: recall(20).recall,
+        recall_at_k: params.ks.iter().map(|&k| recall(k)).collect(),
+        roc_auc,
+        pr_auc,
+        recall_at_100p,
+        queries: q_total,
+        queries_without_match: without_match,
+        queries_without_scores: per_query.iter().filter(|r| r.is_empty()).count() as u64,
+        locations: n as u64,
+        tolerance: truth.tolerance(),
+        ground_truth: truth.describe(),
+        query_traversals,
+        reference_traversals,
+        positive_pairs: positives,
+        negative_pairs: negatives,
+        max_rows_per_query: per_query.iter().map(|r| r.len() as u64).max().unwrap_or(0),
+    };
+    let rows = metric_rows(&report, &roc, &pr, params, group);
+    Ok(Evaluation {
+        report,
+        roc,
+        pr,
+        rows,
+    })
+}
+
+fn ratio(a: u64, b: u64) -> f64 {
+    if b == 0 { 0.0 } else { a as f64 / b as f64 }
+}
+
+fn unique_in_order<'a>(items: impl Iterator<Item = &'a String>) -> Vec<String> {
+    let mut seen = BTreeSet::new();
+    items
+        .filter(|t| seen.insert((*t).clone()))
+        .cloned()
+        .collect()
+}
+
+fn enumerate_queries(universe: &QueryUniverse) -> Vec<QueryInfo> {
+    match universe {
+        QueryUniverse::Frames(counts) => counts
+            .iter()
+            .flat_map(|(t, &c)| {
+                (0..c).map(move |f| QueryInfo {
+                    traversal: t.clone(),
+                    id: f,
+                    first: f,
+                    last: f,
+                })
+            })
+            .collect(),
+        QueryUniverse::Groups(cat) => cat
+            .spans()
+            .iter()
+            .enumerate()
+            .map(|(i, s)| QueryInfo {
+                traversal: s.traversal.clone(),
+                id: i as u32,
+                first: s.first_frame,
+                last: s.last_frame,
+            })
+            .collect(),
+    }
+}
+
+/// (query traversal, query id) → position in the query list.
+enum QueryIndex<'a> {
+    Frames(BTreeMap<&'a str, (usize, u32)>),
+    Groups(&'a [QueryInfo]),
+}
+
+impl<'a> QueryIndex<'a> {
+    fn new(universe: &'a QueryUniverse, queries: &'a [QueryInfo]) -> Self {
+        match universe {
+            QueryUniverse::Frames(counts) => {
+                let mut offset = 0usize;
+                let mut m = BTreeMap::new();
+                for (t, &c) in counts {
+                    m.insert(t.as_str(), (offset, c));
+                    offset += c as usize;
+                }
+                QueryIndex::Frames(m)
+            }
+            QueryUniverse::Groups(_) => QueryIndex::Groups(queries),
+        }
+    }
+
+    fn find(&self, traversal: &str, id: u32) -> Option<usize> {
+        match self {
+            QueryIndex::Frames(m) => m
+                .get(traversal)
+                .filter(|(_, c)| id < *c)
+                .map(|(o, _)| o + id as usize),
+            QueryIndex::Groups(q) => q
+                .get(id as usize)
+                .filter(|q| q.traversal == traversal)
+                .map(|_| id as usize),
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            QueryIndex::Frames(m) => {
+                let v: Vec<String> = m
+                    .iter()
+                    .map(|(t, (_, c))| format!("`{t}` frames 0..{c}"))
+                    .collect();
+                v.join(", ")
+            }
+            QueryIndex::Groups(q) => format!("{} query groups", q.len()),
+        }
+    }
+}
+
+/// Locations of one traversal sorted by first frame, for interval look-ups.
+struct SpanIndex {
+    /// (first, last, location id), by first frame.
+    spans: Vec<(u32, u32, u32)>,
+    max_len: u32,
+}
+
+impl SpanIndex {
+    fn by_traversal(locations: &LocationCatalog) -> HashMap<&str, SpanIndex> {
+        let mut m: HashMap<&str, SpanIndex> = HashMap::new();
+        for (id, s) in locations.spans().iter().enumerate() {
+            let e = m.entry(s.traversal.as_str()).or_insert(SpanIndex {
+                spans: Vec::new(),
+                max_len: 0,
+            });
+            e.spans.push((s.first_frame, s.last_frame, id as u32));
+            e.max_len = e
+                .max_len
+                .max(s.last_frame.saturating_sub(s.first_frame) + 1);
+        }
+        for e in m.values_mut() {
+            e.spans.sort_unstable();
+        }
+        m
+    }
+
+    /// Locations with a frame within `k` of frames `a..=b`.
+    fn near(&self, a: u32, b: u32, k: u32, out: &mut Vec<u32>) {
+        let lo = a
+            .saturating_sub(k)
+            .saturating_sub(self.max_len.saturating_sub(1));
+        let hi = b.saturating_add(k);
+        let start = self.spans.partition_point(|s| s.0 < lo);
+        let end = self.spans.partition_point(|s| s.0 <= hi);
+        out.extend(
+            self.spans[start..end]
+                .iter()
+                .filter(|s| u64::from(s.1) + u64::from(k) >= u64::from(a))
+                .map(|s| s.2),
+        );
+    }
+}
+
+/// The true matches of each query, as sorted location ids.
+enum Matcher<'a> {
+    Frames {
+        k: u32,
+        by_traversal: HashMap<&'a str, SpanIndex>,
+        reference: &'a BTreeMap<String, String>,
+    },
+    Labels {
+        by_label: HashMap<&'a str, Vec<u32>>,
+        queries: &'a BTreeMap<(String, u32), String>,
+    },
+    Table(Vec<Vec<u32>>),
+}
+
+impl<'a> Matcher<'a> {
+    fn new(
+        truth: &'a GroundTruth,
+        locations: &'a LocationCatalog,
+        queries: &[QueryInfo],
+    ) -> Result<Matcher<'a>> {
+        match truth {
+            GroundTruth::FrameAligned {
+                tolerance,
+                reference,
+            } => {
+                let by_traversal = SpanIndex::by_traversal(locations);
+                for q in unique_in_order(queries.iter().map(|q| &q.traversal)) {
+                    let r = reference.get(&q).ok_or_else(|| {
+                        Error::BadTruth(format!(
+                            "query traversal `{q}` has no reference traversal; frame-aligned ground truth maps {}",
+                            if reference.is_empty() {
+                                "nothing".to_owned()
+                            } else {
+                                reference
+                                    .iter()
+                                    .map(|(a, b)| format!("`{a}` → `{b}`"))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            }
+                        ))
+                    })?;
+                    if !by_traversal.contains_key(r.as_str()) {
+                        return Err(Error::BadTruth(format!(
+                            "reference traversal `{r}` of query traversal `{q}` has no location in the index"
+                        )));
+                    }
+                }
+                Ok(Matcher::Frames {
+                    k: *tolerance,
+                    by_traversal,
+                    reference,
+                })
+            }
+            GroundTruth::Labels {
+                queries: qlabels,
+                locations: llabels,
+            } => {
+                if llabels.len() != locations.len() {
+                    return Err(Error::BadTruth(format!(
+                        "{} location labels for {} locations",
+                        llabels.len(),
+                        locations.len()
+                    )));
+                }
+                let mut by_label: HashMap<&str, Vec<u32>> = HashMap::new();
+                for (j, l) in llabels.iter().enumerate() {
+                    if let Some(l) = l {
+                        by_label.entry(l.as_str()).or_default().push(j as u32);
+                    }
+                }
+                Ok(Matcher::Labels {
+                    by_label,
+                    queries: qlabels,
+                })
+            }
+            GroundTruth::Table { matches } => {
+                let by_traversal = SpanIndex::by_traversal(locations);
+                let lists = queries
+                    .iter()
+                    .map(|q| {
+                        let mut out = Vec::new();
+                        if let Some(frames) = matches.get(&(q.traversal.clone(), q.id)) {
+                            for (t, f) in frames {
+                                if let Some(ix) = by_traversal.get(t.as_str()) {
+                                    ix.near(*f, *f, 0, &mut out);
+                                }
+                            }
+                        }
+                        out.sort_unstable();
+                        out.dedup();
+                        out
+                    })
+                    .collect();
+                Ok(Matcher::Table(lists))
+            }
+        }
+    }
+
+    fn matches(&self, q: usize, info: &QueryInfo) -> Vec<u32> {
+        match self {
+            Matcher::Frames {
+                k,
+                by_traversal,
+                reference,
+            } => {
+                let mut out = Vec::new();
+                if let Some(ix) = reference
+                    .get(&info.traversal)
+                    .and_then(|r| by_traversal.get(r.as_str()))
+                {
+                    ix.near(info.first, info.last, *k, &mut out);
+                }
+                out.sort_unstable();
+                out
+            }
+            Matcher::Labels { by_label, queries } => queries
+                .get(&(info.traversal.clone(), info.id))
+                .and_then(|l| by_label.get(l.as_str()))
+                .cloned()
+                .unwrap_or_default(),
+            Matcher::Table(lists) => lists.get(q).cloned().unwrap_or_default(),
+        }
+    }
+}
+
+/// ROC points and exact AUC. `scored` are the scored pairs; the other pairs score 0.
+fn roc_curve(
+    scored: &mut [(f64, bool)],
+    positives: u64,
+    negatives: u64,
+) -> (Vec<CurvePoint>, Option<f64>) {
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let scored_pos = scored.iter().filter(|s| s.1).count() as u64;
+    let scored_neg = scored.len() as u64 - scored_pos;
+    // Groups of equal score, descending: (score, positives, negatives). Unscored pairs join
+    // the group at 0.
+    let mut groups: Vec<(f64, u64, u64)> = Vec::new();
+    for &(s, pos) in scored.iter() {
+        match groups.last_mut() {
+            Some(g) if g.0 == s => {
+                if pos {
+                    g.1 += 1;
+                } else {
+                    g.2 += 1;
+                }
+            }
+            _ => groups.push((s, u64::from(pos), u64::from(!pos))),
+        }
+    }
+    let (unscored_pos, unscored_neg) = (positives - scored_pos, negatives - scored_neg);
+    if unscored_pos + unscored_neg > 0 {
+        match groups.last_mut() {
+            Some(g) if g.0 == 0.0 => {
+                g.1 += unscored_pos;
+                g.2 += unscored_neg;
+            }
+            _ => groups.push((0.0, unscored_pos, unscored_neg)),
+        }
+    }
+    let mut points = vec![CurvePoint {
+        x: 0.0,
+        y: 0.0,
+        threshold: f64::INFINITY,
+    }];
+    // 2 · Σ_g pos_g · (negatives below g + ½ negatives in g): exact in integers.
+    let mut twice_area: u128 = 0;
+    let (mut tp, mut fp) = (0u64, 0u64);
+    for &(s, pos, neg) in &groups {
+        let neg_below = negatives - fp - neg;
+        twice_area += u128::from(pos) * (2 * u128::from(neg_below) + u128::from(neg));
+        tp += pos;
+        fp += neg;
+        points.push(CurvePoint {
+            x: ratio(fp, negatives),
+            y: ratio(tp, positives),
+            threshold: s,
+        });
+    }
+    let auc = (positives > 0 && negatives > 0)
+        .then(|| twice_area as f64 / (2.0 * positives as f64 * negatives as f64));
+    (points, auc)
+}
+
+/// PR points of the single best matches, average precision and recall at 100 % precision.
+fn pr_curve(
+    answers: &mut [(f64, bool)],
+    with_match: u64,
+) -> (Vec<CurvePoint>, Option<f64>, Option<f64>) {
+    answers.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut points = Vec::new();
+    let (mut tp, mut accepted) = (0u64, 0u64);
+    let mut ap = 0.0;
+    let mut last_recall = 0.0;
+    let mut at_100p = 0.0;
+    let mut perfect = true;
+    let mut i = 0;
+    while i < answers.len() {
+        let s = answers[i].0;
+        while i < answers.len() && answers[i].0 == s {
+            tp += u64::from(answers[i].1);
+            accepted += 1;
+            i += 1;
+        }
+        let precision = ratio(tp, accepted);
+        let recall = ratio(tp, with_match);
+        ap += (recall - last_recall) * precision;
+        last_recall = recall;
+        perfect &= tp == accepted;
+        if perfect {
+            at_100p = recall;
+        }
+        points.push(CurvePoint {
+            x: recall,
+            y: precision,
+            threshold: s,
+        });
+    }
+    if with_match == 0 {
+        return (points, None, None);
+    }
+    (points, Some(ap), Some(at_100p))
+}
+
+fn decimate(points: &[CurvePoint], max: usize) -> Vec<CurvePoint> {
+    if points.len() <= max {
+        return points.to_vec();
+    }
+    let last = points.len() - 1;
+    (0..max).map(|i| points[i * last / (max - 1)]).collect()
+}
+
+fn metric_rows(
+    r: &RetrievalReport,
+    roc: &[CurvePoint],
+    pr: &[CurvePoint],
+    params: &Params,
+    group: Option<&str>,
+) -> Vec<MetricRow> {
+    let base = MetricRow {
+        group: group.map(str::to_owned),
+        query_traversal: Some(r.query_traversals.join(",")),
+        reference: Some(r.reference_traversals.join(",")),
+        tolerance: r.tolerance.map(|t| t as i32),
+        ..MetricRow::default()
+    };
+    let row = |metric: &str, value: f64| MetricRow {
+        metric: metric.to_owned(),
+        value,
+        ..base.clone()
+    };
+    let mut rows = Vec::new();
+    for rk in &r.recall_at_k {
+        rows.push(MetricRow {
+            k: Some(rk.k),
+            numerator: Some(rk.hits),
+            denominator: Some(rk.queries),
+            note: Some(format!(
+                "{}queries whose best true match ranks ≤ {} / all queries; {} queries without a match count as misses ({})",
+                if rk.k == 1 { "forced-choice accuracy: " } else { "" },
+                rk.k,
+                r.queries_without_match,
+                r.ground_truth
+            )),
+            ..row("recall_at_k", rk.recall)
+        });
+    }
+    let undefined = |what: &str| format!("undefined: {what}");
+    rows.push(MetricRow {
+        numerator: Some(r.positive_pairs),
+        denominator: Some(r.positive_pairs + r.negative_pairs),
+        note: Some(match r.roc_auc {
+            Some(_) => format!(
+                "over all {} × {} (query, location) pairs: {} positive, {} negative; pairs without a score row score 0; ties count ½",
+                r.queries, r.locations, r.positive_pairs, r.negative_pairs
+            ),
+            None => undefined("needs both positive and negative pairs"),
+        }),
+        ..row("roc_auc", r.roc_auc.unwrap_or(f64::NAN))
+    });
+    let with_match = r.queries - r.queries_without_match;
+    let answered = r.queries - r.queries_without_scores;
+    rows.push(MetricRow {
+        numerator: Some(answered),
+        denominator: Some(with_match),
+        note: Some(match r.pr_auc {
+            Some(_) => format!(
+                "average precision of each query's rank-1 location ({answered} answered queries); recall's denominator: {with_match} queries with a true match"
+            ),
+            None => undefined("no query has a true match"),
+        }),
+        ..row("pr_auc", r.pr_auc.unwrap_or(f64::NAN))
+    });
+    rows.push(MetricRow {
+        denominator: Some(with_match),
+        note: Some(
+            "largest recall of rank-1 answers at which every accepted answer is correct".into(),
+        ),
+        ..row("recall_at_100p", r.recall_at_100p.unwrap_or(f64::NAN))
+    });
+    rows.push(MetricRow {
+        numerator: Some(r.queries_without_match),
+        denominator: Some(r.queries),
+        note: Some(format!(
+            "{} queries without a match ({})",
+            r.queries_without_match, r.ground_truth
+        )),
+        ..row("queries_without_match", r.queries_without_match as f64)
+    });
+    rows.push(MetricRow {
+        numerator: Some(r.queries_without_scores),
+        denominator: Some(r.queries),
+        note: Some("queries without any score row".into()),
+        ..row("queries_without_scores", r.queries_without_scores as f64)
+    });
+    rows.push(MetricRow {
+        denominator: Some(r.locations),
+        note: Some("queries asked, against this many locations".into()),
+        ..row("queries", r.queries as f64)
+    });
+    let max = params.curve_points as usize;
+    for p in decimate(roc, max) {
+        rows.push(MetricRow {
+            x: Some(p.x),
+            y: Some(p.y),
+            note: Some("x = false positive rate, y = true positive rate, value = threshold".into()),
+            ..row("roc_curve", p.threshold)
+        });
+    }
+    for p in decimate(pr, max) {
+        rows.push(MetricRow {
+            x: Some(p.x),
+            y: Some(p.y),
+            note: Some("x = recall, y = precision of rank-1 answers, value = threshold".into()),
+            ..row("pr_curve", p.threshold)
+        });
+    }
+    rows
+}
+
+/// The forced-choice result of one partition (thesis §3.2: one set of locations known, the
+/// other used as queries).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct KidnapPartition {
+    pub partition: String,
+    /// Query groups whose best-scoring location has the query's label.
+    pub correct: u64,
+    pub queries: u64,
+    /// `correct / queries` (Recall@1).
+    pub accuracy: f64,
+    /// Correct choices expected by choosing at random: `Σ_q (locations with q's label) / N`
+    /// (the thesis' "only 4 of 32 would have matched randomly").
+    pub chance_correct: f64,
+    /// ROC AUC over all (query group, location) pairs.
+    pub roc_auc: Option<f64>,
+    pub queries_without_match: u64,
+    pub locations: u64,
+}
+
+/// All partitions and their total.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct KidnapReport {
+    pub partitions: Vec<KidnapPartition>,
+    pub correct: u64,
+    pub queries: u64,
+    pub accuracy: f64,
+    pub chance_correct: f64,
+}
+
+/// Forced choice of one partition: scores of query groups (`queries`, as in `larc.queries`)
+/// against location groups, a match when labels are equal (`location_labels[j]`,
+/// `query_labels[q]`, by position; use the catalogues' labels when the groups are named after
+/// their place). Returns the partition's numbers and its metric rows (`group` = the partition).
+pub fn kidnap_partition(
+    partition: &str,
+    scores: &[ScoreRow],
+    locations: &LocationCatalog,
+    queries: &LocationCatalog,
+    location_labels: &[String],
+    query_labels: &[String],
+) -> Result<(KidnapPartition, Vec<MetricRow>)> {
+    if query_labels.len() != queries.len() {
+        return Err(Error::BadTruth(format!(
+            "{} query labels for {} query groups",
+            query_labels.len(),
+            queries.len()
+        )));
+    }
+    let truth = GroundTruth::Labels {
+        queries: queries
+            .spans()
+            .iter()
+            .zip(query_labels)
+            .enumerate()
+            .map(|(i, (s, l))| ((s.traversal.clone(), i as u32), l.clone()))
+            .collect(),
+        locations: location_labels.iter().cloned().map(Some).collect(),
+    };
+    let eval = evaluate(
+        scores,
+        locations,
+        &QueryUniverse::Groups(queries.clone()),
+        &truth,
+        &Params::default(),
+        Some(partition),
+    )?;
+    let n = locations.len() as f64;
+    let chance_correct = query_labels
+        .iter()
+        .map(|l| location_labels.iter().filter(|x| *x == l).count() as f64 / n)
+        .sum();
+    let r = &eval.report;
+    let hits = r.recall_at_k.first().map_or(0, |x| x.hits);
+    let result = KidnapPartition {
+        partition: partition.to_owned(),
+        correct: hits,
+        queries: r.queries,
+        accuracy: r.recall_at_1,
+        chance_correct,
+        roc_auc: r.roc_auc,
+        queries_without_match: r.queries_without_match,
+        locations: r.locations,
+    };
+    let mut rows = eval.rows;
+    rows.push(MetricRow {
+        metric: "kidnap_chance_correct".into(),
+        value: chance_correct,
+        group: Some(partition.to_owned()),
+        denominator: Some(r.queries),
+        note: Some("correct forced choices expected at random".into()),
+        ..MetricRow::default()
+    });
+    Ok((result, rows))
+}
+
+/// The totals over partitions (thesis: 19 of 32 correct over both partitions).
+pub fn kidnap(partitions: Vec<KidnapPartition>) -> (KidnapReport, Vec<MetricRow>) {
+    let correct = partitions.iter().map(|p| p.correct).sum();
+    let queries = partitions.iter().map(|p| p.queries).sum();
+    let chance_correct = partitions.iter().map(|p| p.chance_correct).sum();
+    let report = KidnapReport {
+        correct,
+        queries,
+        accuracy: ratio(correct, queries),
+        chance_correct,
+        partitions,
+    };
+    let rows = vec![MetricRow {
+        metric: "kidnap_accuracy".into(),
+        value: report.accuracy,
+        group: Some("all partitions".into()),
+        numerator: Some(correct),
+        denominator: Some(queries),
+        note: Some(format!(
+            "correct forced choices over {} partitions; {chance_correct:.1} expected at random",
+            report.partitions.len()
+        )),
+        ..MetricRow::default()
+    }];
+    (report, rows)
+}
+
+/// An uncompressed 8-bit palette BMP: (width, height, bright pixels row-major top row first).
+fn parse_bmp8(b: &[u8]) -> Result<(usize, usize, Vec<bool>)> {
+    let bad = |p: &str| Error::BadTruth(format!("match matrix BMP: {p}"));
+    let u32_at = |o: usize| -> Result<u32> {
+        b.get(o..o + 4)
+            .and_then(|s| s.try_into().ok())
+            .map(u32::from_le_bytes)
+            .ok_or_else(|| bad("file too short"))
+    };
+    let u16_at = |o: usize| -> Result<u16> {
+        b.get(o..o + 2)
+            .and_then(|s| s.try_into().ok())
+            .map(u16::from_le_bytes)
+            .ok_or_else(|| bad("file too short"))
+    };
+    if b.get(0..2) != Some(b"BM") {
+        return Err(bad("does not start with `BM`"));
+    }
+    let data = u32_at(10)? as usize;
+    let header = u32_at(14)? as usize;
+    let width = u32_at(18)? as i32;
+    let height = u32_at(22)? as i32;
+    let bits = u16_at(28)?;
+    let compression = u32_at(30)?;
+    if bits != 8 || compression != 0 {
+        return Err(bad(&format!(
+            "{bits} bits per pixel, compression {compression}; only uncompressed 8-bit palette images are read"
+        )));
+    }
+    if width <= 0 || height == 0 {
+        return Err(bad("zero or negative width or zero height"));
+    }
+    let colours = match u32_at(46)? {
+        0 => 256,
+        c => c as usize,
+    };
+    let palette = 14 + header;
+    let grey: Vec<bool> = (0..colours)
+        .map(|i| {
+            let p = b.get(palette + 4 * i..palette + 4 * i + 3);
+            p.is_some_and(|p| (u32::from(p[0]) + u32::from(p[1]) + u32::from(p[2])) >= 3 * 128)
+        })
+        .collect();
+    let (w, h) = (width as usize, height.unsigned_abs() as usize);
+    let stride = w.div_ceil(4) * 4;
+    let mut out = vec![false; w * h];
+    for r in 0..h {
+        // Positive height: rows are stored bottom-up.
+        let stored = if height > 0 { h - 1 - r } else { r };
+        let row = b
+            .get(data + stored * stride..data + stored * stride + w)
+            .ok_or_else(|| bad("pixel data too short"))?;
+        for (c, &v) in row.iter().enumerate() {
+            out[r * w + c] = grey.get(usize::from(v)).copied().unwrap_or(false);
+        }
+    }
+    Ok((w, h, out))
+}
