@@ -2,8 +2,9 @@
 //!
 //! Loads 20 Gardens Point `day_left` frames (every 10th), crops them to 4:3 and area-scales
 //! them to 640×480 grey, then reports the median ms per frame of [`Detector::detect`] on one
-//! thread, its split into scale space ([`DogPyramid::rebuild`]) and extrema
-//! ([`DogPyramid::extrema`]), and `detect_frames` throughput in rayon pools of 1 and 2
+//! thread, its split into scale space ([`DogPyramid::rebuild_scale_space`]), the 3×3×3 scan
+//! (the difference to [`DogPyramid::rebuild`], which fuses it into the build) and refinement,
+//! ranking and orientation ([`DogPyramid::extrema`]), and `detect_frames` throughput in rayon pools of 1 and 2
 //! threads (frames already decoded, as raw mono8). The same images are written as PNG to a
 //! temporary folder and `benches/opencv_sift.py` times `cv2.SIFT_create().detect` on them with
 //! `cv2.setNumThreads(1)` if `python3 -c "import cv2"` works; the ratio is printed.
@@ -31,7 +32,13 @@ const GARDENS: &str = concat!(
     "/../../../shared/datasets/gardens_point_walking/day_left"
 );
 const FRAMES: u32 = 20;
-const REPEATS: usize = 7;
+/// Passes over the frames; `LARC_BENCH_REPEATS` overrides.
+fn repeats() -> usize {
+    std::env::var("LARC_BENCH_REPEATS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(7)
+}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -98,7 +105,7 @@ fn opencv(images: &[GrayImage]) -> Option<(f64, f64, String)> {
     let out = Command::new("python3")
         .arg(script)
         .arg(dir.path())
-        .arg(REPEATS.to_string())
+        .arg(repeats().to_string())
         .output()
         .unwrap();
     if !out.status.success() {
@@ -130,16 +137,20 @@ fn main() {
     for g in &images {
         detector.detect(g, &params).unwrap();
     }
-    let (mut total, mut space, mut extrema) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut total, mut space, mut built, mut extrema) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut found = 0usize;
-    for _ in 0..REPEATS {
+    for _ in 0..repeats() {
         for (g, f) in images.iter().zip(&floats) {
             let t = Instant::now();
             found += detector.detect(g, &params).unwrap().len();
             total.push(ms(t));
             let t = Instant::now();
-            pyramid.rebuild(f, &params).unwrap();
+            pyramid.rebuild_scale_space(f, &params).unwrap();
             space.push(ms(t));
+            let t = Instant::now();
+            pyramid.rebuild(f, &params).unwrap();
+            built.push(ms(t));
             let t = Instant::now();
             std::hint::black_box(pyramid.extrema(&params));
             extrema.push(ms(t));
@@ -147,13 +158,16 @@ fn main() {
     }
     let larc_ms = median(total);
     println!(
-        "larc keypoints, 640×480 grey, {FRAMES} frames × {REPEATS}, 1 thread: {larc_ms:.2} ms/frame \
+        "larc keypoints, 640×480 grey, {FRAMES} frames × {}, 1 thread: {larc_ms:.2} ms/frame \
          median ({:.1} keypoints/frame)",
-        found as f64 / (FRAMES as usize * REPEATS) as f64
+        repeats(),
+        found as f64 / (FRAMES as usize * repeats()) as f64
     );
+    let (space, built) = (median(space), median(built));
     println!(
-        "  split: scale space {:.2} ms, extrema + refinement + orientation {:.2} ms",
-        median(space),
+        "  split: scale space (blurs + DoG) {space:.2} ms, 3×3×3 scan (fused into the build) \
+         {:.2} ms, refinement + ranking + orientation {:.2} ms",
+        built - space,
         median(extrema)
     );
 
@@ -180,7 +194,7 @@ fn main() {
             .num_threads(threads)
             .build()
             .unwrap();
-        let runs: Vec<f64> = (0..REPEATS)
+        let runs: Vec<f64> = (0..repeats())
             .map(|_| {
                 let t = Instant::now();
                 let out = pool.install(|| detect_frames(&frames, &params));

@@ -143,21 +143,34 @@ pub(crate) fn scan_row(
             ) else {
                 return;
             };
-            for n in [n0, n1, n2, n3, n5, n6, n7, n8] {
+            // The same layer first (rows y ± 1, and the centre row without the sample
+            // itself): most samples fail there, and a block none of whose samples is a 3×3
+            // extremum skips the other two layers.
+            for n in [n3, n5] {
                 neighbours3(&mut hi_n, &mut lo_n, n);
             }
-            // The centre row: the sample itself is not its own neighbour.
             for i in 0..BLOCK {
                 let (a, c) = (n4[i], n4[i + 2]);
                 hi_n[i] = fmax(hi_n[i], fmax(a, c));
                 lo_n[i] = fmin(lo_n[i], fmin(a, c));
             }
-            let mut mask = 0u32;
-            for i in 0..BLOCK {
-                let v = block[i];
-                let hit = (v > threshold) & (v >= hi_n[i]) | (v < -threshold) & (v <= lo_n[i]);
-                mask |= u32::from(hit) << i;
+            let hits = |hi_n: &[f32; BLOCK], lo_n: &[f32; BLOCK]| {
+                let mut mask = 0u32;
+                for i in 0..BLOCK {
+                    let v = block[i];
+                    let hit = (v > threshold) & (v >= hi_n[i]) | (v < -threshold) & (v <= lo_n[i]);
+                    mask |= u32::from(hit) << i;
+                }
+                mask
+            };
+            if hits(&hi_n, &lo_n) == 0 {
+                xs += BLOCK;
+                continue;
             }
+            for n in [n0, n1, n2, n6, n7, n8] {
+                neighbours3(&mut hi_n, &mut lo_n, n);
+            }
+            let mut mask = hits(&hi_n, &lo_n);
             while mask != 0 {
                 let i = mask.trailing_zeros() as usize;
                 out(xs + i);
@@ -386,5 +399,63 @@ impl DogPyramid {
                 kp
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The 26-neighbour test written plainly.
+    fn naive(layers: [&[f32]; 3], w: usize, y: usize, x: usize, threshold: f32) -> bool {
+        let v = layers[1][y * w + x];
+        if v.abs() <= threshold {
+            return false;
+        }
+        let mut all_le = true;
+        let mut all_ge = true;
+        for (l, img) in layers.iter().enumerate() {
+            for dy in [-1isize, 0, 1] {
+                for dx in [-1isize, 0, 1] {
+                    if l == 1 && dy == 0 && dx == 0 {
+                        continue;
+                    }
+                    let n = img[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
+                    all_le &= n <= v;
+                    all_ge &= n >= v;
+                }
+            }
+        }
+        (v > 0.0 && all_le) || (v < 0.0 && all_ge)
+    }
+
+    #[test]
+    fn block_scan_matches_the_plain_26_neighbour_test() {
+        // 61 columns: three full blocks and a scalar tail; coarse quantisation makes plateaus.
+        let (w, h) = (61usize, 14usize);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut layer = || -> Vec<f32> {
+            (0..w * h)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    ((state >> 40) % 9) as f32 * 0.01 - 0.04
+                })
+                .collect()
+        };
+        let (lo, mid, hi) = (layer(), layer(), layer());
+        let threshold = 0.015;
+        let mut found = 0;
+        for y in BORDER..h - BORDER {
+            let mut got = Vec::new();
+            scan_row(&lo, &mid, &hi, w, y, threshold, |x| got.push(x));
+            let want: Vec<usize> = (BORDER..w - BORDER)
+                .filter(|&x| naive([&lo, &mid, &hi], w, y, x, threshold))
+                .collect();
+            assert_eq!(got, want, "row {y}");
+            found += want.len();
+        }
+        assert!(found > 3, "the test data must have extrema: {found}");
     }
 }

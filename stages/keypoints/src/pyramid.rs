@@ -331,6 +331,84 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_streaming_build_equals_whole_image_blurs_and_scans() {
+        // Odd sizes, so bands end mid-image and octaves halve with remainders.
+        let (w, h) = (93, 71);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let data: Vec<f32> = (0..w * h)
+            .map(|i| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                0.5 + 0.3 * ((i % w) as f32 * 0.3).sin() + 0.2 * (state >> 40) as f32 / 16_777_216.0
+            })
+            .collect();
+        let img = GrayF32::from_vec(w, h, data).unwrap();
+        let params = Params::default();
+        let p = DogPyramid::build(&img, &params).unwrap();
+        assert_eq!(p.octaves(), 3);
+        let s = 3;
+        let k = 2f64.powf(1.0 / 3.0);
+        let mut row = Vec::new();
+        let mut base = img.data.clone();
+        let mut candidates = Vec::new();
+        for o in 0..p.octaves() {
+            let oct = &p.octaves[o];
+            let (w, h) = (oct.width, oct.height);
+            let mut g = vec![vec![0.0f32; w * h]; s + 3];
+            if o == 0 {
+                let first = Kernel::gaussian((1.6f64 * 1.6 - 0.25).sqrt());
+                crate::blur::blur(&base, &mut g[0], w, h, &first, &mut row);
+            } else {
+                g[0] = base.clone();
+            }
+            for i in 1..s + 3 {
+                let prev = 1.6 * k.powi(i as i32 - 1);
+                let kernel = Kernel::gaussian(prev * (k * k - 1.0).sqrt());
+                let (a, b) = g.split_at_mut(i);
+                crate::blur::blur(&a[i - 1], &mut b[0], w, h, &kernel, &mut row);
+            }
+            for (i, (a, b)) in g.iter().zip(&oct.gauss).enumerate() {
+                assert_eq!(a, b, "octave {o} Gaussian {i}");
+            }
+            let dog: Vec<Vec<f32>> = (0..s + 2)
+                .map(|i| g[i + 1].iter().zip(&g[i]).map(|(a, b)| a - b).collect())
+                .collect();
+            for (i, (a, b)) in dog.iter().zip(&oct.dog).enumerate() {
+                assert_eq!(a, b, "octave {o} DoG {i}");
+            }
+            for layer in 1..=s {
+                for y in BORDER..h - BORDER {
+                    let t = scan_threshold(&params);
+                    scan_row(
+                        &dog[layer - 1],
+                        &dog[layer],
+                        &dog[layer + 1],
+                        w,
+                        y,
+                        t,
+                        |x| {
+                            candidates.push((o, layer, y, x));
+                        },
+                    );
+                }
+            }
+            let mut next = Vec::new();
+            decimate2(&g[s], w, h, &mut next);
+            base = next;
+        }
+        let mut got: Vec<_> = p
+            .candidates
+            .iter()
+            .map(|c| (c.octave, c.layer, c.row, c.col))
+            .collect();
+        got.sort_unstable();
+        candidates.sort_unstable();
+        assert_eq!(got, candidates);
+        assert!(!candidates.is_empty());
+    }
+
+    #[test]
     fn working_size_only_shrinks() {
         assert_eq!(working_dims(960, 540, 640), (640, 360));
         assert_eq!(working_dims(540, 960, 640), (360, 640));
