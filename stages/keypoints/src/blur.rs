@@ -42,7 +42,19 @@ impl Kernel {
 
 /// Mirror an index into `0..n` without repeating the edge (… 2 1 | 0 1 2 … n−1 | n−2 …),
 /// for any distance outside.
+#[inline]
 fn reflect101(i: isize, n: usize) -> usize {
+    // Inside, and one reflection either side, without the division of the general case.
+    let last = n as isize - 1;
+    if (0..=last).contains(&i) {
+        return i as usize;
+    }
+    if i < 0 && -i <= last {
+        return (-i) as usize;
+    }
+    if i > last && i - last <= last {
+        return (2 * last - i) as usize;
+    }
     if n <= 1 {
         return 0;
     }
