@@ -11,7 +11,8 @@
 //! - `learn_iteration`: one Baum–Welch iteration (forward, checkpointed backward, M-step) on a
 //!   2,000-frame sequence over 10,000 locations.
 //!
-//! - `entropy_only`: eq. 4.2 alone over 1,000,000 locations.
+//! - `entropy_only`: eq. 4.2 alone over 1,000,000 locations; `step_small` and
+//!   `summary_small`: one step and one summary at 10,000 locations (the multistart unit).
 //!
 //! Run with `cargo bench -p larc-hmm --bench hmm`.
 
@@ -180,4 +181,29 @@ fn learn_iteration(bencher: Bencher<'_, '_>) {
 fn entropy_only(bencher: Bencher<'_, '_>) {
     let p = vec![1.0f64 / N as f64; N];
     bencher.bench_local(|| larc_hmm::entropy_bits(black_box(&p)));
+}
+
+#[divan::bench(args = [10_000])]
+fn step_small(bencher: Bencher<'_, '_>, n: usize) {
+    let mut f = ForwardFilter::with_routes(&[0..n as u32], n, &Params::default()).unwrap();
+    let mut rng = Rng(1);
+    let obs: Vec<Vec<(u32, f64)>> = (0..64)
+        .map(|t| observation(n, 100 + t, 50, &mut rng))
+        .collect();
+    let mut t = 0;
+    bencher.bench_local(|| {
+        t = (t + 1) % obs.len();
+        f.step(black_box(&obs[t])).unwrap().len()
+    });
+}
+
+#[divan::bench(args = [10_000])]
+fn summary_small(bencher: Bencher<'_, '_>, n: usize) {
+    let mut f = ForwardFilter::with_routes(&[0..n as u32], n, &Params::default()).unwrap();
+    let mut rng = Rng(2);
+    for t in 0..10 {
+        f.step(&observation(n, 500 + t, 50, &mut rng)).unwrap();
+    }
+    let routes = f.routes().to_vec();
+    bencher.bench_local(|| summarize(black_box(f.posterior()), &routes, 10, 20).argmax);
 }

@@ -70,16 +70,25 @@ fn top_k_of(p: &[f64], k: usize) -> Vec<(u32, f64)> {
 /// Positional entropy in bits, thesis eq. 4.2: −Σ p log₂ p, with 0 log 0 = 0.
 ///
 /// log₂ is computed from the float's exponent and a short series for the mantissa (relative
-/// error below 1e-13), branch-free so that the loop vectorises: a belief of a million
-/// locations is summed in about a millisecond instead of the several a libm call per entry
-/// takes, which matters for multistart runs (one summary per step of every run).
+/// error below 1e-13), branch-free so that the loop vectorises, and blocks of 16 beliefs all
+/// below 1e-18 are skipped (together they add less than 1e-15 bits): a belief of a million
+/// locations is summed in one to three milliseconds instead of the several a libm call per
+/// entry takes, which matters for multistart runs (one summary per step of every run).
 pub fn entropy_bits(posterior: &[f64]) -> f64 {
+    const BLOCK: usize = 16;
+    const NEGLIGIBLE: f64 = 1e-18;
     let mut acc = [0.0f64; 8];
-    let chunks = posterior.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (a, &p) in acc.iter_mut().zip(c) {
-            *a += neg_p_log2_p(p);
+    let blocks = posterior.chunks_exact(BLOCK);
+    let rest = blocks.remainder();
+    for b in blocks {
+        let max = b.iter().fold(0.0f64, |m, &p| if p > m { p } else { m });
+        if max < NEGLIGIBLE {
+            continue;
+        }
+        for half in b.chunks_exact(8) {
+            for (a, &p) in acc.iter_mut().zip(half) {
+                *a += neg_p_log2_p(p);
+            }
         }
     }
     let mut h = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
@@ -163,6 +172,18 @@ mod tests {
         assert_eq!(neg_p_log2_p(0.0), 0.0);
         assert_eq!(neg_p_log2_p(1.0), 0.0);
         assert!(neg_p_log2_p(5e-324).abs() < 1e-300);
+    }
+
+    #[test]
+    fn entropy_skips_only_negligible_blocks() {
+        let mut p = vec![1e-19f64; 1000];
+        p[500] = 0.25;
+        p[501] = 0.75;
+        let want: f64 = p.iter().map(|&q| -q * q.log2()).sum();
+        let got = entropy_bits(&p);
+        assert!((got - want).abs() < 1e-13, "{got} vs {want}");
+        let flat = vec![1.0 / 1000.0; 1000];
+        assert!((entropy_bits(&flat) - 1000f64.log2()).abs() < 1e-12);
     }
 
     #[test]
