@@ -15,7 +15,7 @@ use crate::{Error, IndexParams, Norm, Result};
 /// A term is dense (also stored as a byte column for the top-K pre-filter) when it occurs in at
 /// least `1 / DENSE_DIVISOR` of the locations: for such terms one pass over a column of `N`
 /// bytes costs less than walking `N / DENSE_DIVISOR` scattered postings.
-const DENSE_DIVISOR: usize = 8;
+const DENSE_DIVISOR: usize = 16;
 /// Upper bound on the dense columns' memory.
 const DENSE_BUDGET_BYTES: usize = 256 << 20;
 /// The pre-filter needs `qmax = 65535 / max_j Σ_dense f_ij` quantisation steps to be useful.
@@ -56,8 +56,9 @@ pub(crate) struct Dense {
     pub col_of: Vec<u32>,
     /// Column-major, `N` bytes per column: the count of the term in each location.
     pub cols: Vec<u8>,
-    /// `Σ_dense f_ij` per location: bounds the quantisation error of location `j`.
-    pub fsum: Vec<u32>,
+    /// `Σ_dense f_ij` per location (an integer, exact in `f32`): bounds the quantisation
+    /// error of location `j`.
+    pub fsum: Vec<f32>,
     /// Quantisation steps: `qmax · max_j fsum_j ≤ 65535`, so 16-bit sums cannot overflow.
     /// 0 when the pre-filter is off.
     pub qmax: u32,
@@ -669,7 +670,7 @@ fn build_dense(
     Dense {
         col_of,
         cols,
-        fsum,
+        fsum: fsum.iter().map(|&f| f as f32).collect(),
         qmax,
     }
 }

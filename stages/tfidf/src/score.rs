@@ -19,10 +19,12 @@
 //! `Q_i = round(c_i / δ)` with `δ = max c_i / qmax`, where `qmax · max_j Σ_dense f_ij ≤ 65535`
 //! so that blocks of 16-bit sums `A_j = Σ Q_i f_ij` never overflow and vectorise well. Since
 //! `|c_i − δ Q_i| ≤ δ/2`, the dense part lies within `δ A_j ± (δ/2) Σ_dense f_ij`. Sparse terms
-//! are accumulated exactly. This brackets every location's score, `lo_j ≤ s_j ≤ hi_j` (with a
-//! relative margin of 1e-9 for rounding), and with `θ` the K-th largest `lo`, every location of
-//! the true top K has `hi_j ≥ s_j ≥ θ`. Those candidates (typically a few dozen) are scored
-//! exactly as above and ranked. If `θ ≤ 0` the bound is useless and the exact path runs.
+//! are accumulated in `f32`. This brackets every location's score, `lo_j ≤ s_j ≤ hi_j`, the
+//! bounds computed in `f32` with a slack of `(m + 32) · 2⁻²³` of their magnitude (`m` query
+//! terms), twice the rounding error of the sums and products involved. With `θ` the K-th
+//! largest `lo`, every location of the true top K has `hi_j ≥ s_j ≥ θ`. Those candidates
+//! (typically a few dozen) are scored exactly as above and ranked. If fewer than K lower
+//! bounds are positive the bound is useless and the exact path runs.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
@@ -33,11 +35,9 @@ use rayon::prelude::*;
 
 use crate::{Norm, Queries, Result, ScoreParams, TfidfIndex};
 
-/// Locations per block of the quantised pass: 16-bit sums of a block stay in L1.
-const BLOCK: usize = 2048;
-/// Relative margin added to the pre-filter's bounds for floating-point rounding (the rounding
-/// error of a sum of a few thousand non-negative terms is below 1e-12 of it).
-const MARGIN: f64 = 1e-9;
+/// Locations per block of the quantised pass: the block's 16-bit sums and `f32` bounds stay in
+/// L1 while the byte columns stream through, in runs long enough for the prefetcher.
+const BLOCK: usize = 8192;
 
 /// One scored location.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -57,7 +57,10 @@ pub struct Scorer<'a> {
     mark: Vec<u32>,
     epoch: u32,
     touched: Vec<u32>,
-    upper: Vec<f64>,
+    acc32: Vec<f32>,
+    upper: Vec<f32>,
+    lower: Vec<f32>,
+    scale32: Vec<f32>,
     block: Vec<u16>,
     lookup: Vec<f64>,
     coeffs: Vec<(u32, f64)>,
@@ -87,8 +90,11 @@ impl<'a> Scorer<'a> {
             mark: vec![0; n],
             epoch: 0,
             touched: Vec::new(),
+            acc32: Vec::new(),
             upper: Vec::new(),
-            block: Vec::new(),
+            lower: vec![0.0; BLOCK],
+            scale32: Vec::new(),
+            block: vec![0; BLOCK],
             lookup: Vec::new(),
             coeffs: Vec::new(),
             out: Vec::new(),
@@ -168,14 +174,18 @@ impl<'a> Scorer<'a> {
         }
     }
 
-    /// The quantised pre-filter; false (with the accumulator clean) when its bound is useless.
+    /// The quantised pre-filter; false (with the accumulators clean) when its bound is useless.
     fn prefiltered(&mut self) -> bool {
         let ix = self.index;
         let dense = &ix.dense;
         let n = ix.len();
         let k = self.top_k;
+        if self.scale32.len() != n {
+            self.scale32 = (0..n).map(|j| scale(ix, self.norm, j) as f32).collect();
+            self.acc32 = vec![0.0; n];
+            self.upper = vec![0.0; n];
+        }
 
-        let mut dense_terms: Vec<(usize, u16)> = Vec::new();
         let cmax = self
             .coeffs
             .iter()
@@ -187,77 +197,82 @@ impl<'a> Scorer<'a> {
         } else {
             0.0
         };
+        let mut dense_terms: Vec<(usize, u16)> = Vec::new();
         for &(t, c) in &self.coeffs {
             if c == 0.0 {
                 continue;
             }
             let col = dense.col_of[t as usize];
             if col != u32::MAX {
+                // A coefficient below δ/2 rounds to 0 and stays within the ±δ/2 bound.
                 let q = (c / delta).round().clamp(0.0, f64::from(dense.qmax)) as u16;
                 if q > 0 {
                     dense_terms.push((col as usize, q));
                 }
-                // c < δ/2 rounds to 0: still within the ±δ/2 bound.
                 continue;
             }
             let t = t as usize;
             let range = ix.post_off[t]..ix.post_off[t + 1];
+            let c = c as f32;
             for (&j, &f) in ix.post_loc[range.clone()].iter().zip(&ix.post_freq[range]) {
-                self.acc[j as usize] += c * f64::from(f);
+                self.acc32[j as usize] += c * f as f32;
             }
         }
 
-        self.upper.resize(n, 0.0);
-        self.block.resize(BLOCK, 0);
-        let half_delta = 0.5 * delta;
-        let mut heap: BinaryHeap<std::cmp::Reverse<OrdF64>> = BinaryHeap::with_capacity(k + 1);
-        let mut floor = f64::NEG_INFINITY;
+        // f32 bounds: the sparse sum of m terms and the few operations below are each off by
+        // at most m·2⁻²⁴ of their magnitude; the slack covers twice that.
+        let rel = (self.coeffs.len() as f32 + 32.0) * f32::EPSILON;
+        let (delta32, half_delta32) = (delta as f32, (0.5 * delta) as f32);
+        let mut heap: BinaryHeap<std::cmp::Reverse<u32>> = BinaryHeap::with_capacity(k + 1);
+        // Only positive lower bounds are useful, and for those the bit patterns order like the
+        // values.
+        let mut floor = 0.0f32;
         let mut start = 0;
         while start < n {
             let end = (start + BLOCK).min(n);
-            let len = end - start;
-            let block = &mut self.block[..len];
+            let block = &mut self.block[..end - start];
             block.fill(0);
-            for &(col, q) in &dense_terms {
-                let column = &dense.cols[col * n + start..col * n + end];
-                // No overflow: Σ q·f ≤ qmax · fsum_j ≤ 65535; wrapping ops keep it branch-free.
-                for (a, &f) in block.iter_mut().zip(column) {
-                    *a = a.wrapping_add(q.wrapping_mul(u16::from(f)));
-                }
+            accumulate_dense(block, &dense.cols, n, start, &dense_terms);
+            let lower = &mut self.lower[..end - start];
+            for (((((lo, hi), acc), &a), &fsum), &scale) in lower
+                .iter_mut()
+                .zip(&mut self.upper[start..end])
+                .zip(&mut self.acc32[start..end])
+                .zip(block.iter())
+                .zip(&dense.fsum[start..end])
+                .zip(&self.scale32[start..end])
+            {
+                let mid = *acc + delta32 * f32::from(a);
+                *acc = 0.0;
+                let err = half_delta32 * fsum;
+                let slack = rel * (mid + err);
+                *lo = (mid - err - slack) * scale;
+                *hi = (mid + err + slack) * scale;
             }
-            for (i, &a) in block.iter().enumerate() {
-                let j = start + i;
-                let base = self.acc[j];
-                self.acc[j] = 0.0;
-                let scale = scale(ix, self.norm, j);
-                let mid = base + delta * f64::from(a);
-                let err = half_delta * f64::from(dense.fsum[j]);
-                let slack = MARGIN * (mid + err);
-                let lo = (mid - err - slack) * scale;
-                self.upper[j] = (mid + err + slack) * scale;
+            for &lo in lower.iter() {
                 if lo > floor {
-                    heap.push(std::cmp::Reverse(OrdF64(lo)));
+                    heap.push(std::cmp::Reverse(lo.to_bits()));
                     if heap.len() > k {
                         heap.pop();
                     }
                     if heap.len() == k {
-                        floor = heap.peek().map_or(floor, |r| r.0.0);
+                        floor = heap.peek().map_or(floor, |r| f32::from_bits(r.0));
                     }
                 }
             }
             start = end;
         }
-        let theta = floor;
-        if theta.is_nan() || theta <= 0.0 {
+        if heap.len() < k {
             return false;
         }
+        let theta = floor;
 
         self.lookup.resize(ix.term_count(), 0.0);
         for &(t, c) in &self.coeffs {
             self.lookup[t as usize] = c;
         }
-        for j in 0..n {
-            if self.upper[j] >= theta {
+        for (j, &hi) in self.upper.iter().enumerate() {
+            if hi >= theta {
                 self.last_candidates += 1;
                 let mut sum = 0.0;
                 for kk in ix.loc_off[j]..ix.loc_off[j + 1] {
@@ -279,6 +294,42 @@ impl<'a> Scorer<'a> {
             self.lookup[t as usize] = 0.0;
         }
         true
+    }
+}
+
+/// `block[i] += Σ q · column[start + i]` over the query's dense terms, four columns per pass so
+/// the 16-bit block is loaded and stored once per four columns. No overflow:
+/// `Σ q·f ≤ qmax · fsum_j ≤ 65535`; the wrapping operations keep the loop branch-free.
+fn accumulate_dense(
+    block: &mut [u16],
+    cols: &[u8],
+    n: usize,
+    start: usize,
+    terms: &[(usize, u16)],
+) {
+    let len = block.len();
+    let column = |c: usize| &cols[c * n + start..c * n + start + len];
+    let mut quads = terms.chunks_exact(4);
+    for t in &mut quads {
+        let (c0, c1, c2, c3) = (
+            column(t[0].0),
+            column(t[1].0),
+            column(t[2].0),
+            column(t[3].0),
+        );
+        let (q0, q1, q2, q3) = (t[0].1, t[1].1, t[2].1, t[3].1);
+        for ((((a, &f0), &f1), &f2), &f3) in block.iter_mut().zip(c0).zip(c1).zip(c2).zip(c3) {
+            *a = a
+                .wrapping_add(q0.wrapping_mul(u16::from(f0)))
+                .wrapping_add(q1.wrapping_mul(u16::from(f1)))
+                .wrapping_add(q2.wrapping_mul(u16::from(f2)))
+                .wrapping_add(q3.wrapping_mul(u16::from(f3)));
+        }
+    }
+    for &(c, q) in quads.remainder() {
+        for (a, &f) in block.iter_mut().zip(column(c)) {
+            *a = a.wrapping_add(q.wrapping_mul(u16::from(f)));
+        }
     }
 }
 
@@ -405,20 +456,6 @@ fn rank(out: &mut Vec<Scored>, top_k: usize) {
         out.truncate(top_k);
     }
     out.sort_unstable_by(order);
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct OrdF64(f64);
-impl Eq for OrdF64 {}
-impl PartialOrd for OrdF64 {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for OrdF64 {
-    fn cmp(&self, other: &Self) -> Ordering {
-        self.0.total_cmp(&other.0)
-    }
 }
 
 impl TfidfIndex {
