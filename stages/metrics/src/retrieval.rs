@@ -377,8 +377,9 @@ pub fn evaluate(
     let mut scored: Vec<(f64, bool)> = Vec::with_capacity(scores.len());
     // Each query's answer: (best score, correct), for the PR curve.
     let mut answers: Vec<(f64, bool)> = Vec::new();
+    let mut buf = Vec::new();
     for (q, rows) in per_query.iter().enumerate() {
-        let m = matcher.matches(q, &queries[q]);
+        let m = matcher.matches(q, &queries[q], &mut buf);
         positives += m.len() as u64;
         if m.is_empty() {
             without_match += 1;
@@ -672,29 +673,29 @@ impl<'a> Matcher<'a> {
         }
     }
 
-    fn matches(&self, q: usize, info: &QueryInfo) -> Vec<u32> {
+    /// The sorted true matches of query `q`; `buf` holds computed lists.
+    fn matches<'b>(&'b self, q: usize, info: &QueryInfo, buf: &'b mut Vec<u32>) -> &'b [u32] {
         match self {
             Matcher::Frames {
                 k,
                 by_traversal,
                 reference,
             } => {
-                let mut out = Vec::new();
+                buf.clear();
                 if let Some(ix) = reference
                     .get(&info.traversal)
                     .and_then(|r| by_traversal.get(r.as_str()))
                 {
-                    ix.near(info.first, info.last, *k, &mut out);
+                    ix.near(info.first, info.last, *k, buf);
                 }
-                out.sort_unstable();
-                out
+                buf.sort_unstable();
+                buf
             }
             Matcher::Labels { by_label, queries } => queries
                 .get(&(info.traversal.clone(), info.id))
                 .and_then(|l| by_label.get(l.as_str()))
-                .cloned()
-                .unwrap_or_default(),
-            Matcher::Table(lists) => lists.get(q).cloned().unwrap_or_default(),
+                .map_or(&[], |v| v.as_slice()),
+            Matcher::Table(lists) => lists.get(q).map_or(&[], |v| v.as_slice()),
         }
     }
 }
@@ -911,6 +912,17 @@ fn metric_rows(
         });
     }
     rows
+}
+
+/// Labels naming each location's frame range (`"10-19"`): for frame-aligned traversals
+/// grouped alike (e.g. `window:10` of `day_left` as locations and of `day_right` as queries),
+/// equal labels are the same place, which is what [`kidnap_partition`] needs.
+pub fn frame_range_labels(catalog: &LocationCatalog) -> Vec<String> {
+    catalog
+        .spans()
+        .iter()
+        .map(|s| format!("{}-{}", s.first_frame, s.last_frame))
+        .collect()
 }
 
 /// The forced-choice result of one partition (thesis §3.2: one set of locations known, the

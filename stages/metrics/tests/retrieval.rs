@@ -605,3 +605,38 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn window_kidnapping_with_frame_range_labels() {
+    use larc_metrics::retrieval::frame_range_labels;
+    // Gardens Point style: windows of 10 frames of `day_left` known, the same windows of
+    // `day_right` as queries.
+    let windows = |t: &str| {
+        LocationCatalog::new(
+            (0..4)
+                .map(|w| LocationSpan {
+                    traversal: t.into(),
+                    first_frame: w * 10,
+                    last_frame: w * 10 + 9,
+                    label: None,
+                })
+                .collect(),
+        )
+    };
+    let (locs, queries) = (windows("day_left"), windows("day_right"));
+    let labels = frame_range_labels(&locs);
+    assert_eq!(labels[1], "10-19");
+    assert_eq!(frame_range_labels(&queries), labels);
+    // Queries 0, 1, 3 choose their own window; query 2 chooses window 1.
+    let scores = [(0, 0), (1, 1), (2, 1), (3, 3)]
+        .iter()
+        .map(|&(q, l)| row(&locs, "day_right", q, l, 1.0))
+        .collect::<Vec<_>>();
+    let (p, _) =
+        kidnap_partition("left known", &scores, &locs, &queries, &labels, &labels).unwrap();
+    assert_eq!((p.correct, p.queries), (3, 4));
+    assert!(close(p.chance_correct, 1.0));
+    // Positives: 3 at 1.0 and one (query 2, window 2) unscored; 12 negatives, one at 1.0.
+    // (3 · (11 + ½) + 1 · (11 · ½)) / (4 · 12).
+    assert!(close(p.roc_auc.unwrap(), (3.0 * 11.5 + 5.5) / 48.0));
+}
