@@ -5,13 +5,14 @@
 //! seeded random positions with σ log-spaced from 1.6 to 40 px (a spread at least as coarse as
 //! the DoG detector's strongest 20, so the estimate errs on the slow side), and reports:
 //!
-//! - the median ms per frame of [`describe`] on one thread (pixels already decoded);
+//! - the median (and best) ms per frame of [`describe`] on one thread (pixels already decoded);
 //! - the same with all 20 keypoints at σ = 1.6, 5, 13 and 40, showing that the pyramid keeps
 //!   the cost per keypoint bounded whatever the scale;
 //! - the fixed cost per frame (luma, pyramid, grey test), from one keypoint;
 //! - throughput over frames in rayon pools of 1 and 2 threads;
+//! - the same frames at their own size (960×540 day, 640×360 night), as the stage sees them;
 //! - as a reference measured in the same run, decoding the same frames as 640×480 JPEG
-//!   (`pixels::decode_rgb`), with the ratio.
+//!   (`pixels::decode_rgb`), alternating with the histograms in each repeat, and the ratio.
 //!
 //! A plain `harness = false` main rather than divan, as in the keypoints bench: the ratios
 //! need the measured numbers in hand. Run: `cargo bench -p larc-histograms --bench histograms`.
@@ -33,14 +34,33 @@ const GARDENS: &str = concat!(
 const REPEATS: usize = 15;
 const KEYPOINTS: usize = 20;
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// Median and best of repeated measurements. On a machine shared with other work the best
+/// is the closer estimate of the uncontended cost; both are printed.
+#[derive(Clone, Copy)]
+struct Timing {
+    median: f64,
+    best: f64,
+}
+
+impl std::fmt::Display for Timing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:.3} ms/frame median (best {:.3})",
+            self.median, self.best
+        )
+    }
+}
+
+fn timing(mut v: Vec<f64>) -> Timing {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 {
+    let median = if n % 2 == 1 {
         v[n / 2]
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    };
+    Timing { median, best: v[0] }
 }
 
 fn ms(start: Instant) -> f64 {
@@ -105,7 +125,7 @@ fn spread(k: usize) -> f32 {
 }
 
 /// Median over repeats of the mean ms per frame of `describe` on one thread.
-fn time_describe(images: &[RgbImage], kps: &[Vec<KeypointRow>], params: &Params) -> f64 {
+fn time_describe(images: &[RgbImage], kps: &[Vec<KeypointRow>], params: &Params) -> Timing {
     for (img, k) in images.iter().zip(kps) {
         std::hint::black_box(describe(img, k, params).unwrap());
     }
@@ -118,7 +138,7 @@ fn time_describe(images: &[RgbImage], kps: &[Vec<KeypointRow>], params: &Params)
             ms(t) / images.len() as f64
         })
         .collect();
-    median(runs)
+    timing(runs)
 }
 
 fn main() {
@@ -141,20 +161,20 @@ fn main() {
     let larc_ms = time_describe(&images, &spread_kps, &params);
     println!(
         "larc histograms, 640×480 RGB, {n} frames × {REPEATS}, {KEYPOINTS} keypoints (σ 1.6–40), \
-         1 thread: {larc_ms:.3} ms/frame median"
+         1 thread: {larc_ms}"
     );
     let rel = Params {
         relative_orientation: true,
         ..Params::default()
     };
     println!(
-        "  relative_orientation = true: {:.3} ms/frame",
+        "  relative_orientation = true: {}",
         time_describe(&images, &spread_kps, &rel)
     );
     for sigma in [1.6f32, 5.0, 13.0, 40.0] {
         let kps: Vec<Vec<KeypointRow>> = (0..n as u32).map(|f| keypoints(f, |_| sigma)).collect();
         println!(
-            "  all {KEYPOINTS} at σ = {sigma:>4}: {:.3} ms/frame",
+            "  all {KEYPOINTS} at σ = {sigma:>4}: {}",
             time_describe(&images, &kps, &params)
         );
     }
@@ -162,7 +182,7 @@ fn main() {
         .map(|f| keypoints(f, |_| 40.0)[..1].to_vec())
         .collect();
     let fixed = time_describe(&images, &one, &params);
-    println!("  one keypoint (σ = 40, all pyramid levels): {fixed:.3} ms/frame");
+    println!("  one keypoint (σ = 40, all pyramid levels): {fixed}");
 
     let mut per_threads = Vec::new();
     for threads in [1, 2] {
@@ -184,29 +204,70 @@ fn main() {
                 ms(t) / n as f64
             })
             .collect();
-        let m = median(runs);
-        per_threads.push(m);
+        let t = timing(runs);
+        per_threads.push(t);
         println!(
-            "describe over frames, {threads} thread(s): {m:.3} ms/frame, {:.0} frames/s",
-            1e3 / m
+            "describe over frames, {threads} thread(s): {t}, {:.0} frames/s (best {:.0})",
+            1e3 / t.median,
+            1e3 / t.best
         );
     }
     if let [one, two] = per_threads[..] {
-        println!("  speed-up 1 → 2 threads: {:.2}×", one / two);
+        println!(
+            "  speed-up 1 → 2 threads: {:.2}× median, {:.2}× best",
+            one.median / two.median,
+            one.best / two.best
+        );
     }
 
-    let runs = (0..REPEATS)
-        .map(|_| {
-            let t = Instant::now();
-            for j in &jpegs {
-                std::hint::black_box(decode_rgb(PixelFormat::Jpeg, 0, 0, j).unwrap());
-            }
-            ms(t) / n as f64
+    // At the frames' own size, as `larc histograms` sees them (960×540 day, 640×360 night).
+    let native: Vec<RgbImage> = [("day_left", 20u32), ("night_right", 10)]
+        .iter()
+        .flat_map(|&(t, count)| (0..count).map(move |i| (t, i * 200 / count)))
+        .map(|(t, i)| {
+            let path = format!("{GARDENS}/{t}/Image{i:03}.jpg");
+            decode_rgb(PixelFormat::Jpeg, 0, 0, &std::fs::read(path).unwrap()).unwrap()
         })
         .collect();
-    let decode_ms = median(runs);
+    let native_kps: Vec<Vec<KeypointRow>> = native
+        .iter()
+        .enumerate()
+        .map(|(f, img)| {
+            let mut k = keypoints(f as u32, spread);
+            for kp in &mut k {
+                kp.x *= (img.width - 1) as f32 / 639.0;
+                kp.y *= (img.height - 1) as f32 / 479.0;
+            }
+            k
+        })
+        .collect();
     println!(
-        "reference: JPEG decode of the same 640×480 frames, 1 thread: {decode_ms:.3} ms/frame"
+        "native size (20 day 960×540, 10 night 640×360), 1 thread: {}",
+        time_describe(&native, &native_kps, &params)
     );
-    println!("ratio histograms / JPEG decode: {:.2}", larc_ms / decode_ms);
+
+    // Reference and subject alternate within each repeat, so that other work on the machine
+    // weighs on both alike; the ratio is taken per repeat.
+    let (mut decode_runs, mut ratios) = (Vec::new(), Vec::new());
+    for _ in 0..REPEATS {
+        let t = Instant::now();
+        for j in &jpegs {
+            std::hint::black_box(decode_rgb(PixelFormat::Jpeg, 0, 0, j).unwrap());
+        }
+        let decode_ms = ms(t) / n as f64;
+        let t = Instant::now();
+        for (img, k) in images.iter().zip(&spread_kps) {
+            std::hint::black_box(describe(img, k, &params).unwrap());
+        }
+        let describe_ms = ms(t) / n as f64;
+        decode_runs.push(decode_ms);
+        ratios.push(describe_ms / decode_ms);
+    }
+    let decode = timing(decode_runs);
+    println!("reference: JPEG decode of the same 640×480 frames, 1 thread: {decode}");
+    let ratio = timing(ratios);
+    println!(
+        "ratio histograms / JPEG decode, per repeat: {:.2} median (lowest {:.2})",
+        ratio.median, ratio.best
+    );
 }

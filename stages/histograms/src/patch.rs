@@ -14,7 +14,7 @@ use larc_schemas::pixels::RgbImage;
 
 use crate::lbp;
 use crate::params::{Params, TEXTURE_BINS};
-use crate::pyramid::Pyramid;
+use crate::pyramid::{self, Pyramid, Region};
 
 /// Deepest pyramid level ever asked for; 2^30 pixels is far beyond any accepted image side.
 const MAX_LEVEL: usize = 30;
@@ -53,17 +53,16 @@ pub struct Scratch {
 pub struct FrameContext<'a> {
     image: &'a RgbImage,
     grey: bool,
-    pyramid: Pyramid,
+    pyramid: Pyramid<'a>,
     scratch: Scratch,
 }
 
 impl<'a> FrameContext<'a> {
     pub fn new(image: &'a RgbImage) -> Self {
-        let (pyramid, grey) = Pyramid::new(image);
         FrameContext {
             image,
-            grey,
-            pyramid,
+            grey: pyramid::is_grey(&image.pixels),
+            pyramid: Pyramid::new(image),
             scratch: Scratch::default(),
         }
     }
@@ -244,7 +243,8 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
     while want < MAX_LEVEL && r / (1u64 << want) as f32 > max_r {
         want += 1;
     }
-    let (level, plane) = ctx.pyramid.level(want);
+    let level = ctx.pyramid.level_for(want);
+    let (plane_w, plane_h) = ctx.pyramid.size(level);
     let step = 1usize << level;
     let scale = step as f32;
     // Level sample i averages pixels i·step ..= i·step + step − 1, centred at i·step + (step − 1)/2.
@@ -287,15 +287,21 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
     let orient_scale = orients as f32 / TAU;
     let cell_scale = cells as f32 * 0.5 / rl;
 
-    let last_x = plane.width as i64 - 1;
-    let last_y = plane.height as i64 - 1;
+    let last_x = plane_w as i64 - 1;
+    let last_y = plane_h as i64 - 1;
     let bx0 = ((cx - rl).ceil() as i64).max(0);
     let bx1 = ((cx + rl).floor() as i64).min(last_x);
     let by0 = ((cy - rl).ceil() as i64).max(0);
     let by1 = ((cy + rl).floor() as i64).min(last_y);
 
     let mut samples = 0usize;
-    if bx0 <= bx1 && by0 <= by1 {
+    let region = (bx0 <= bx1 && by0 <= by1).then_some(Region {
+        x0: bx0 as usize,
+        x1: bx1 as usize,
+        y0: by0 as usize,
+        y1: by1 as usize,
+    });
+    if let Some(plane) = region.and_then(|r| ctx.pyramid.plane(level, r)) {
         let weights = &mut ctx.scratch.column_weights;
         weights.clear();
         weights.extend((bx0..=bx1).map(|i| {
@@ -371,7 +377,7 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
                 let mag = (gx * gx + gy * gy).sqrt() * wgt;
                 let angle = fast_atan2(gy, gx) - theta;
                 let (o0, ow0, o1, ow1) = circular(angle * orient_scale, orients);
-                // Patch-frame position of the sample in [-1, 1]², then in cell units.
+                // The sample's offset in the patch frame (level units, within ±rl), then in cells.
                 let kf = k as f32;
                 let pu = u + cos_t * kf;
                 let pv = v - sin_t * kf;

@@ -384,3 +384,29 @@ fn the_same_place_at_half_the_resolution_is_closer_than_other_places() {
         }
     }
 }
+
+#[test]
+fn a_keypoint_is_described_the_same_alone_or_with_others() {
+    // The luma pyramid is computed lazily where patches need it: what else was asked for
+    // before must not matter.
+    let p = Params::default();
+    for (traversal, index) in [("day_right", 33), ("night_right", 33)] {
+        let img = decoded(&frame(traversal, index));
+        let f = frame(traversal, index);
+        let kps = keypoints(&f);
+        let together = describe(&img, &kps, &p).unwrap();
+        let mut reversed: Vec<KeypointRow> = kps.clone();
+        reversed.reverse();
+        let backwards = describe(&img, &reversed, &p).unwrap();
+        for (i, k) in kps.iter().enumerate() {
+            let alone = describe(&img, std::slice::from_ref(k), &p).unwrap();
+            assert_eq!(alone[..], together[3 * i..3 * i + 3], "keypoint {i}");
+            let j = kps.len() - 1 - i;
+            assert_eq!(
+                alone[..],
+                backwards[3 * j..3 * j + 3],
+                "keypoint {i} reversed"
+            );
+        }
+    }
+}
