@@ -46,6 +46,8 @@ pub struct TfidfIndex {
     /// `Σ_l freq_lj · IDF_l` and `‖freq_j ∘ IDF‖₂`: the L1 and L2 norms of `W_j` times `max_freq`.
     pub(crate) l1: Vec<f64>,
     pub(crate) l2: Vec<f64>,
+    /// `1 / l1` (0 for a zero vector): `dbow-l1` divides every shared posting by it.
+    pub(crate) inv_l1: Vec<f64>,
     pub(crate) dense: Dense,
 }
 
@@ -607,6 +609,10 @@ fn finish(
         })
         .collect();
     let max_freq = stats.iter().map(|s| s.0).collect();
+    let inv_l1 = stats
+        .iter()
+        .map(|s| if s.1 > 0.0 { 1.0 / s.1 } else { 0.0 })
+        .collect();
     let l1 = stats.iter().map(|s| s.1).collect();
     let l2 = stats.iter().map(|s| s.2).collect();
     let dense = build_dense(n, &df, &post_off, &post_loc, &post_freq);
@@ -627,6 +633,7 @@ fn finish(
         max_freq,
         l1,
         l2,
+        inv_l1,
         dense,
     }
 }

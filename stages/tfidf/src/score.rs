@@ -399,14 +399,7 @@ fn scale(ix: &TfidfIndex, norm: Norm, j: usize) -> f64 {
 #[inline]
 fn contribution(ix: &TfidfIndex, norm: Norm, c: f64, t: usize, f: u32, j: usize) -> f64 {
     match norm {
-        Norm::DbowL1 => {
-            let l1 = ix.l1[j];
-            if l1 > 0.0 {
-                c.min(f64::from(f) * ix.idf[t] / l1)
-            } else {
-                0.0
-            }
-        }
+        Norm::DbowL1 => c.min(f64::from(f) * ix.idf[t] * ix.inv_l1[j]),
         _ => c * f64::from(f),
     }
 }
