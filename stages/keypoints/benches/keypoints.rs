@@ -123,36 +123,33 @@ fn opencv(images: &[GrayImage]) -> Option<(f64, f64, String)> {
     ))
 }
 
-fn main() {
-    let images = load();
-    let params = Params::default();
-    let floats: Vec<GrayF32> = images
-        .iter()
-        .map(|g| GrayF32::from_gray(g).unwrap())
-        .collect();
-
-    // One thread, one reused detector: whole detection, and the split.
+/// One thread, one reused detector: median ms per frame of the whole detection; with `split`,
+/// the split is measured and printed too.
+fn single_thread(images: &[GrayImage], floats: &[GrayF32], params: &Params, split: bool) -> f64 {
     let mut detector = Detector::new();
     let mut pyramid = DogPyramid::default();
-    for g in &images {
-        detector.detect(g, &params).unwrap();
+    for g in images {
+        detector.detect(g, params).unwrap();
     }
     let (mut total, mut space, mut built, mut extrema) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut found = 0usize;
     for _ in 0..repeats() {
-        for (g, f) in images.iter().zip(&floats) {
+        for (g, f) in images.iter().zip(floats) {
             let t = Instant::now();
-            found += detector.detect(g, &params).unwrap().len();
+            found += detector.detect(g, params).unwrap().len();
             total.push(ms(t));
+            if !split {
+                continue;
+            }
             let t = Instant::now();
-            pyramid.rebuild_scale_space(f, &params).unwrap();
+            pyramid.rebuild_scale_space(f, params).unwrap();
             space.push(ms(t));
             let t = Instant::now();
-            pyramid.rebuild(f, &params).unwrap();
+            pyramid.rebuild(f, params).unwrap();
             built.push(ms(t));
             let t = Instant::now();
-            std::hint::black_box(pyramid.extrema(&params));
+            std::hint::black_box(pyramid.extrema(params));
             extrema.push(ms(t));
         }
     }
@@ -163,14 +160,27 @@ fn main() {
         repeats(),
         found as f64 / (FRAMES as usize * repeats()) as f64
     );
-    let (space, built) = (median(space), median(built));
-    println!(
-        "  split: scale space (blurs + DoG) {space:.2} ms, 3×3×3 scan (fused into the build) \
-         {:.2} ms, refinement + ranking + orientation {:.2} ms",
-        built - space,
-        median(extrema)
-    );
+    if split {
+        let (space, built) = (median(space), median(built));
+        println!(
+            "  split: scale space (blurs + DoG) {space:.2} ms, 3×3×3 scan (fused into the \
+             build) {:.2} ms, refinement + ranking + orientation {:.2} ms",
+            built - space,
+            median(extrema)
+        );
+    }
+    larc_ms
+}
 
+fn main() {
+    let images = load();
+    let params = Params::default();
+    let floats: Vec<GrayF32> = images
+        .iter()
+        .map(|g| GrayF32::from_gray(g).unwrap())
+        .collect();
+
+    let larc_before = single_thread(&images, &floats, &params, true);
     // Throughput over frames in rayon pools of 1 and 2 threads.
     let frames: Vec<Frame> = images
         .iter()
@@ -219,8 +229,13 @@ fn main() {
                 "OpenCV {version} SIFT detect, same images, 1 thread: {cv_ms:.2} ms/frame \
                  ({cv_kps:.0} keypoints/frame)"
             );
+            // The machine may be shared: larc is timed again after OpenCV and the mean of
+            // both is compared, so a change of load during the run biases neither side.
+            let larc_after = single_thread(&images, &floats, &params, false);
+            let larc_ms = 0.5 * (larc_before + larc_after);
             println!(
-                "ratio larc keypoints / OpenCV SIFT detect: {:.3} (1/{:.1})",
+                "ratio larc keypoints / OpenCV SIFT detect: {:.3} (1/{:.1}; larc {larc_ms:.2} \
+                 ms/frame, mean of before and after)",
                 larc_ms / cv_ms,
                 cv_ms / larc_ms
             );

@@ -36,12 +36,20 @@
 //!
 //! # Speed
 //!
-//! The blurs are separable, done row by row with a single row of scratch (vertical pass into a
-//! padded row, then horizontal pass), with inner loops of the form `acc += w · (a + b)` over
-//! whole rows, which the compiler vectorises; kernels are symmetric so each tap pair costs one
-//! multiply. All buffers live in a [`Detector`] (one per thread in [`detect_frames`]) and are
-//! reused from frame to frame. The 3×3×3 test is branch-free over whole rows; only the few
-//! candidates it leaves are refined one by one. The crate has no `unsafe`.
+//! The blurs are separable, one output row at a time (vertical pass into a padded row, then
+//! horizontal pass), with inner loops of the form `acc += w · (a + b)` over whole rows that
+//! the compiler vectorises; kernels are symmetric (one multiply per tap pair) and cut at 3σ.
+//! Each octave is built as a pipeline of bands of rows ([`DogPyramid::rebuild`]): Gaussian
+//! image `i` advances as far as image `i − 1` allows, the DoG row is taken while both rows are
+//! in L1, and the 3×3×3 scan of a DoG layer follows as soon as the layers above and below have
+//! the rows it needs, so every image is read back from cache rather than memory. The scan
+//! screens blocks of 16 samples by their largest magnitude and tests the survivors branch-free,
+//! the same layer first. Only the few hundred candidates left are refined one by one. All
+//! buffers live in a [`Detector`] (one per rayon worker in [`detect_frames`]) and are reused
+//! from frame to frame. The crate has no `unsafe`; it is compiled for the baseline x86-64 target
+//! (SSE2), so AVX is not used.
+//!
+//! Measured (`cargo bench -p larc-keypoints --bench keypoints`): see `benches/keypoints.rs`.
 
 mod blur;
 mod draw;
