@@ -50,17 +50,23 @@ pub fn is_grey(pixels: &[u8]) -> bool {
         a.copy_from_slice(b);
         u64::from_le_bytes(a)
     };
-    let chunks = pixels.chunks_exact(24);
-    let rest = chunks.remainder();
-    let mut diff = 0u64;
-    for c in chunks {
-        let (x0, x1, x2) = (word(&c[..8]), word(&c[8..16]), word(&c[16..]));
-        // Each word against itself shifted by one byte (the next word's first byte on top).
-        diff |= (x0 ^ (x0 >> 8 | x1 << 56)) & KEEP[0];
-        diff |= (x1 ^ (x1 >> 8 | x2 << 56)) & KEEP[1];
-        diff |= (x2 ^ (x2 >> 8)) & KEEP[2];
+    // Blocks of 64 chunks (512 pixels), so that a colour image is told apart in its first row.
+    let blocks = pixels.chunks_exact(24 * 64);
+    let rest = blocks.remainder();
+    for block in blocks {
+        let mut diff = 0u64;
+        for c in block.chunks_exact(24) {
+            let (x0, x1, x2) = (word(&c[..8]), word(&c[8..16]), word(&c[16..]));
+            // Each word against itself shifted by one byte (the next word's first byte on top).
+            diff |= (x0 ^ (x0 >> 8 | x1 << 56)) & KEEP[0];
+            diff |= (x1 ^ (x1 >> 8 | x2 << 56)) & KEEP[1];
+            diff |= (x2 ^ (x2 >> 8)) & KEEP[2];
+        }
+        if diff != 0 {
+            return false;
+        }
     }
-    diff == 0 && rest.chunks_exact(3).all(|p| p[0] == p[1] && p[1] == p[2])
+    rest.chunks_exact(3).all(|p| p[0] == p[1] && p[1] == p[2])
 }
 
 /// One level: `width` × `height` samples stored with a one-sample border.
@@ -403,7 +409,7 @@ mod tests {
 
     #[test]
     fn grey_test_agrees_with_the_schemas_one() {
-        for n in [0usize, 1, 7, 8, 9, 17, 64, 101] {
+        for n in [0usize, 1, 7, 8, 9, 17, 64, 101, 512, 1100] {
             let base: Vec<u8> = (0..n).flat_map(|i| [(i * 37) as u8; 3]).collect();
             assert!(is_grey(&base));
             for k in 0..base.len() {
