@@ -5,6 +5,7 @@
 //! and implements each command of the `larc` program.
 
 pub mod decode;
+pub mod frontend;
 pub mod inspect;
 pub mod mcap_source;
 pub mod progress;

@@ -30,6 +30,39 @@ struct Cli {
 enum Command {
     /// Recordings (MCAP) and image folders into a frames table.
     Decode(DecodeArgs),
+    /// Difference-of-Gaussians keypoints of every frame (thesis §2.2).
+    Keypoints {
+        /// The frames table.
+        #[arg(long)]
+        frames: PathBuf,
+        /// The keypoints table to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Keypoints kept per image, strongest first (thesis: 20).
+        #[arg(long, default_value_t = 20)]
+        keypoints: usize,
+        /// Longest side images are processed at (0: their own size).
+        #[arg(long, default_value_t = 640)]
+        working_size: u32,
+        /// Also write a PNG per frame with the keypoints drawn at their scale.
+        #[arg(long)]
+        draw: Option<PathBuf>,
+    },
+    /// Colour, edge and texture histograms around every keypoint (thesis §2.2).
+    Histograms {
+        /// The frames table.
+        #[arg(long)]
+        frames: PathBuf,
+        /// The keypoints table of those frames.
+        #[arg(long)]
+        keypoints: PathBuf,
+        /// The descriptors table to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Patch radius as a multiple of the keypoint's sigma.
+        #[arg(long, default_value_t = 3.0)]
+        radius: f32,
+    },
     /// Train a visual vocabulary, or map descriptors to visual words.
     #[command(subcommand)]
     Vocabulary(VocabularyCommand),
@@ -184,6 +217,49 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         format!(", {} skipped", summary.skipped.len())
                     },
                     trav.join(", ")
+                );
+            }
+        }
+        Command::Keypoints {
+            frames,
+            out,
+            keypoints,
+            working_size,
+            draw,
+        } => {
+            let params = larc_keypoints::Params {
+                keypoints,
+                working_size,
+                ..Default::default()
+            };
+            let (written, notes) =
+                larc::frontend::keypoints(&frames, &out, &params, draw.as_deref(), &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!(
+                    "wrote {} ({} keypoints; {} frames with fewer than {keypoints})",
+                    written.path.display(),
+                    written.rows,
+                    notes.fewer.len()
+                );
+            }
+        }
+        Command::Histograms {
+            frames,
+            keypoints,
+            out,
+            radius,
+        } => {
+            let params = larc_histograms::Params {
+                radius_factor: radius,
+                ..Default::default()
+            };
+            let written =
+                larc::frontend::histograms(&frames, &keypoints, &out, &params, &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!(
+                    "wrote {} ({} descriptors)",
+                    written.path.display(),
+                    written.rows
                 );
             }
         }
