@@ -20,6 +20,15 @@
 //! resolution proportional to the keypoint's scale, as SIFT measures them on the Gaussian level
 //! of the keypoint: the same structure seen from twice as far gives about the same edge and
 //! texture histograms. Colours are point samples of the original image at the same stride.
+//! The pyramid is computed lazily, in tiles, only where patches read it, and shared by all the
+//! keypoints of a frame; results do not depend on which keypoints came first.
+//!
+//! # Performance
+//!
+//! About 1 ms per 640×480 frame with 20 keypoints of σ 1.6–40 on one core (a third to two
+//! thirds of decoding the frame's JPEG), and much less when the keypoints are mostly fine: see
+//! `benches/histograms.rs`. Frames are independent and [`describe_frames`] runs them in
+//! parallel; the output is identical for any number of threads.
 //!
 //! # The channels
 //!
