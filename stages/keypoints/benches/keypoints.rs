@@ -163,8 +163,8 @@ fn single_thread(images: &[GrayImage], floats: &[GrayF32], params: &Params, spli
     if split {
         let (space, built) = (median(space), median(built));
         println!(
-            "  split: scale space (blurs + DoG) {space:.2} ms, 3×3×3 scan (fused into the \
-             build) {:.2} ms, refinement + ranking + orientation {:.2} ms",
+            "  split: scale space (Gaussian blurs) {space:.2} ms, DoG + 3×3×3 scan (fused into \
+             the build) {:.2} ms, refinement + ranking + orientation {:.2} ms",
             built - space,
             median(extrema)
         );

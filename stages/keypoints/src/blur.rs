@@ -123,11 +123,10 @@ pub(crate) fn blur(
     kernel: &Kernel,
     row: &mut Vec<f32>,
 ) {
-    blur_rows(src, dst, None, w, h, kernel, 0..h, row);
+    blur_rows(src, dst, w, h, kernel, 0..h, row);
 }
 
-/// Rows `rows` of the blur of `src` into the same rows of `dst`, and, if `dog` is given, the
-/// difference `dst − src` into the same rows of it while both rows are in L1.
+/// Rows `rows` of the blur of `src` into the same rows of `dst`.
 ///
 /// Only the rows of `src` within the kernel radius of `rows` are read, mirrored at the image
 /// borders, so a caller can produce an image band by band as its source becomes available
@@ -136,7 +135,6 @@ pub(crate) fn blur(
 pub(crate) fn blur_rows(
     src: &[f32],
     dst: &mut [f32],
-    mut dog: Option<&mut [f32]>,
     w: usize,
     h: usize,
     kernel: &Kernel,
@@ -173,13 +171,6 @@ pub(crate) fn blur_rows(
         accumulate(out, &padded[r..r + w], half, |k| {
             (&padded[r - k..r - k + w], &padded[r + k..r + k + w])
         });
-        if let Some(d) = dog.as_deref_mut()
-            && let Some(d) = d.get_mut(y * w..(y + 1) * w)
-        {
-            for ((d, &a), &b) in d.iter_mut().zip(out.iter()).zip(src_row(yi)) {
-                *d = a - b;
-            }
-        }
     }
 }
 

@@ -72,8 +72,9 @@ fn is_extremum(rows: &[&[f32]; 9], x: usize, v: f32) -> bool {
     }
 }
 
-/// Columns of row `y` of DoG layer `mid` that are ≥ (≤) all 26 neighbours and above
-/// `threshold` in magnitude, passed to `out`. Like OpenCV, "≥ every
+/// Columns of the centre row (`all[4]`) that are ≥ (≤) all 26 neighbours and above
+/// `threshold` in magnitude, passed to `out`. `all` holds rows y − 1, y, y + 1 of the DoG
+/// layers below, at and above, each `w` long. Like OpenCV, "≥ every
 /// neighbour": a plateau gives several candidates, which the refinement merges.
 ///
 /// Fewer than a tenth of the samples of a real image pass the threshold, scattered, so
@@ -81,26 +82,11 @@ fn is_extremum(rows: &[&[f32]; 9], x: usize, v: f32) -> bool {
 /// the largest magnitude (a vectorised reduction); a block that passes gets the neighbour
 /// maximum and minimum of all its samples computed branch-free over fixed-size arrays, and the
 /// resulting bit mask, almost always empty, is walked bit by bit.
-pub(crate) fn scan_row(
-    lo: &[f32],
-    mid: &[f32],
-    hi: &[f32],
-    w: usize,
-    y: usize,
-    threshold: f32,
-    mut out: impl FnMut(usize),
-) {
-    fn rows(img: &[f32], w: usize, y: usize) -> Option<[&[f32]; 3]> {
-        Some([
-            img.get((y - 1) * w..y * w)?,
-            img.get(y * w..(y + 1) * w)?,
-            img.get((y + 1) * w..(y + 2) * w)?,
-        ])
-    }
-    let (Some(l), Some(m), Some(h)) = (rows(lo, w, y), rows(mid, w, y), rows(hi, w, y)) else {
+pub(crate) fn scan_row(all: &[&[f32]; 9], w: usize, threshold: f32, mut out: impl FnMut(usize)) {
+    if w < 2 * BORDER + 1 || all.iter().any(|r| r.len() < w) {
         return;
-    };
-    let all = [l[0], l[1], l[2], m[0], m[1], m[2], h[0], h[1], h[2]];
+    }
+    let m = [all[3], all[4], all[5]];
     let (x0, x1) = (BORDER, w - BORDER);
     let mut xs = x0;
     while xs + BLOCK <= x1 {
@@ -182,7 +168,7 @@ pub(crate) fn scan_row(
     for x in xs..x1 {
         if let Some(&v) = m[1].get(x)
             && v.abs() > threshold
-            && is_extremum(&all, x, v)
+            && is_extremum(all, x, v)
         {
             out(x);
         }
@@ -197,17 +183,11 @@ struct Fit {
 }
 
 fn fit(oct: &Octave, layer: usize, r: usize, c: usize) -> Option<Fit> {
-    let w = oct.width;
-    let prev = oct.dog.get(layer.checked_sub(1)?)?;
-    let cur = oct.dog.get(layer)?;
-    let next = oct.dog.get(layer + 1)?;
-    let at = |img: &[f32], dr: isize, dc: isize| -> Option<f64> {
+    let (prev, cur, next) = (layer.checked_sub(1)?, layer, layer + 1);
+    let at = |l: usize, dr: isize, dc: isize| -> Option<f64> {
         let rr = r.checked_add_signed(dr)?;
         let cc = c.checked_add_signed(dc)?;
-        if cc >= w {
-            return None;
-        }
-        img.get(rr * w + cc).map(|&v| f64::from(v))
+        oct.dog_at(l, rr, cc).map(f64::from)
     };
     let v = at(cur, 0, 0)?;
     let dx = (at(cur, 0, 1)? - at(cur, 0, -1)?) * 0.5;
@@ -449,7 +429,10 @@ mod tests {
         let mut found = 0;
         for y in BORDER..h - BORDER {
             let mut got = Vec::new();
-            scan_row(&lo, &mid, &hi, w, y, threshold, |x| got.push(x));
+            let layers = [&lo, &mid, &hi];
+            let rows: [&[f32]; 9] =
+                std::array::from_fn(|j| &layers[j / 3][(y + j % 3 - 1) * w..(y + j % 3) * w]);
+            scan_row(&rows, w, threshold, |x| got.push(x));
             let want: Vec<usize> = (BORDER..w - BORDER)
                 .filter(|&x| naive([&lo, &mid, &hi], w, y, x, threshold))
                 .collect();

@@ -40,14 +40,17 @@
 //! horizontal pass), with inner loops of the form `acc += w · (a + b)` over whole rows that
 //! the compiler vectorises; kernels are symmetric (one multiply per tap pair) and cut at 3σ.
 //! Each octave is built as a pipeline of bands of rows ([`DogPyramid::rebuild`]): Gaussian
-//! image `i` advances as far as image `i − 1` allows, the DoG row is taken while both rows are
-//! in L1, and the 3×3×3 scan of a DoG layer follows as soon as the layers above and below have
-//! the rows it needs, so every image is read back from cache rather than memory. The scan
+//! image `i` advances as far as image `i − 1` allows, and the 3×3×3 scan of a DoG layer
+//! follows as soon as the Gaussian images it subtracts have the rows it needs, so every image
+//! is read back from cache rather than memory. DoG images are never stored whole: the scan
+//! keeps the last rows of each layer in a small ring, and the refinement subtracts the two
+//! Gaussian samples it needs (the same subtraction, so the same values). Building with
+//! AVX2/FMA (`-C target-cpu=x86-64-v3`) was measured at about 10 % faster only: the work is
+//! bound by memory more than by arithmetic, so the baseline target is kept. The scan
 //! screens blocks of 16 samples by their largest magnitude and tests the survivors branch-free,
 //! the same layer first. Only the few hundred candidates left are refined one by one. All
 //! buffers live in a [`Detector`] (one per rayon worker in [`detect_frames`]) and are reused
-//! from frame to frame. The crate has no `unsafe`; it is compiled for the baseline x86-64 target
-//! (SSE2), so AVX is not used.
+//! from frame to frame. The crate has no `unsafe`.
 //!
 //! Measured (`cargo bench -p larc-keypoints --bench keypoints`): see `benches/keypoints.rs`.
 

@@ -13,13 +13,79 @@ pub const MIN_OCTAVE_SIDE: usize = 16;
 /// `SIFT_IMG_BORDER`): their neighbourhoods would be mostly reflected pixels.
 pub(crate) const BORDER: usize = 5;
 
-/// One octave: `s + 3` Gaussian images and `s + 2` DoG images, all `width` × `height`.
+/// One octave: `s + 3` Gaussian images, all `width` × `height`. DoG layer `i` is
+/// `gauss[i + 1] − gauss[i]`; it is never stored whole (see [`DogRing`]).
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Octave {
     pub(crate) width: usize,
     pub(crate) height: usize,
     pub(crate) gauss: Vec<Vec<f32>>,
-    pub(crate) dog: Vec<Vec<f32>>,
+}
+
+impl Octave {
+    /// DoG layer `layer` at (`row`, `col`), the same subtraction as the scan's.
+    #[inline]
+    pub(crate) fn dog_at(&self, layer: usize, row: usize, col: usize) -> Option<f32> {
+        if col >= self.width {
+            return None;
+        }
+        let i = row.checked_mul(self.width)?.checked_add(col)?;
+        let lower = self.gauss.get(layer)?.get(i)?;
+        let upper = self.gauss.get(layer + 1)?.get(i)?;
+        Some(upper - lower)
+    }
+}
+
+/// Recent rows of one DoG layer, computed from the Gaussian images when the scan needs them.
+/// Storing whole DoG images would write (and later read) five more image-sized buffers per
+/// octave through memory; the scan needs only the rows around the one it tests. A slot that
+/// does not hold the requested row is recomputed, so the capacity affects speed only.
+#[derive(Clone, Debug, Default)]
+struct DogRing {
+    width: usize,
+    rows: Vec<f32>,
+    /// The image row each slot holds, `usize::MAX` when empty.
+    slot_row: Vec<usize>,
+}
+
+impl DogRing {
+    fn reset(&mut self, width: usize, capacity: usize) {
+        self.width = width;
+        self.rows.resize(width * capacity, 0.0);
+        self.slot_row.clear();
+        self.slot_row.resize(capacity, usize::MAX);
+    }
+
+    /// Makes row `y` of `upper − lower` present.
+    fn ensure(&mut self, y: usize, lower: &[f32], upper: &[f32]) {
+        let cap = self.slot_row.len();
+        let w = self.width;
+        let slot = y % cap;
+        if self.slot_row.get(slot) == Some(&y) {
+            return;
+        }
+        let (Some(dst), Some(a), Some(b)) = (
+            self.rows.get_mut(slot * w..(slot + 1) * w),
+            upper.get(y * w..(y + 1) * w),
+            lower.get(y * w..(y + 1) * w),
+        ) else {
+            return;
+        };
+        for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
+            *d = a - b;
+        }
+        if let Some(r) = self.slot_row.get_mut(slot) {
+            *r = y;
+        }
+    }
+
+    /// Row `y`, which [`DogRing::ensure`] made present.
+    fn row(&self, y: usize) -> &[f32] {
+        let slot = y % self.slot_row.len().max(1);
+        self.rows
+            .get(slot * self.width..(slot + 1) * self.width)
+            .unwrap_or(&[])
+    }
 }
 
 /// A DoG scale space of one image, with everything needed to map its coordinates back to the
@@ -39,6 +105,7 @@ pub struct DogPyramid {
     pub(crate) working: (usize, usize),
     /// Samples that passed the 3×3×3 test during the build, in scan order.
     pub(crate) candidates: Vec<Candidate>,
+    rings: Vec<DogRing>,
     work: GrayF32,
     upsampled: GrayF32,
     row: Vec<f32>,
@@ -71,11 +138,13 @@ fn scan_threshold(params: &Params) -> f32 {
 }
 
 /// Produces the octave's Gaussian images 1..s+3 (and image 0 from `source` if given; else it
-/// is already in place) with their DoG images, band by band in a pipeline: image `i` advances
-/// as far as image `i − 1` allows (its rows within the kernel radius must exist), and the
-/// 3×3×3 scan of DoG layer `l` follows as soon as layers `l ± 1` have the rows it needs. Every
-/// image is read back while its fresh rows are still in cache, instead of streaming whole
-/// images of the octave (several megabytes) through memory once per step.
+/// is already in place), band by band in a pipeline: image `i` advances as far as image
+/// `i − 1` allows (its rows within the kernel radius must exist), and the 3×3×3 scan of DoG
+/// layer `l` follows as soon as Gaussian `l + 2` has the rows it needs, taking the DoG rows it
+/// reads into `rings`. Every image is read back while its fresh rows are still in cache,
+/// instead of streaming whole images of the octave (several megabytes) through memory once
+/// per step.
+#[allow(clippy::too_many_arguments)]
 fn stream_octave(
     oct: &mut Octave,
     octave: usize,
@@ -83,15 +152,24 @@ fn stream_octave(
     first: &Kernel,
     increments: &[Kernel],
     mut scan: Option<(f32, &mut Vec<Candidate>)>,
+    rings: &mut Vec<DogRing>,
     row: &mut Vec<f32>,
 ) {
     let (w, h) = (oct.width, oct.height);
     let n = oct.gauss.len();
     let s = n.saturating_sub(3);
-    // done[i]: rows of Gaussian image i computed (and of DoG i − 1).
+    // done[i]: rows of Gaussian image i computed.
     let mut done = vec![0usize; n];
     if source.is_none() {
         done[0] = h;
+    }
+    // A DoG layer is read by the scans of three layers, whose fronts are apart by at most two
+    // kernel radii, each scanning up to a band at a time.
+    let widest = increments.iter().map(Kernel::radius).max().unwrap_or(0);
+    let capacity = (BAND + 2 * widest + 4).min(h).max(3);
+    rings.resize_with(s + 2, DogRing::default);
+    for ring in rings.iter_mut() {
+        ring.reset(w, capacity);
     }
     let mut scanned = vec![BORDER; s + 1];
     let scan_end = h.saturating_sub(BORDER);
@@ -99,7 +177,7 @@ fn stream_octave(
     while band_end < h {
         band_end = (band_end + BAND).min(h);
         if let (Some(src), Some(g0)) = (source, oct.gauss.first_mut()) {
-            blur_rows(src, g0, None, w, h, first, done[0]..band_end, row);
+            blur_rows(src, g0, w, h, first, done[0]..band_end, row);
             done[0] = band_end;
         }
         for (i, kernel) in increments.iter().enumerate().map(|(i, k)| (i + 1, k)) {
@@ -115,8 +193,7 @@ fn stream_octave(
             let (Some(src), Some(dst)) = (lower.last(), upper.first_mut()) else {
                 break;
             };
-            let dog = oct.dog.get_mut(i - 1).map(Vec::as_mut_slice);
-            blur_rows(src, dst, dog, w, h, kernel, done[i]..limit, row);
+            blur_rows(src, dst, w, h, kernel, done[i]..limit, row);
             done[i] = limit;
         }
         let Some((threshold, candidates)) = scan.as_mut() else {
@@ -130,15 +207,32 @@ fn stream_octave(
             } else {
                 ready.saturating_sub(1).min(scan_end)
             };
-            let (Some(lo), Some(mid), Some(hi)) = (
-                oct.dog.get(layer - 1),
-                oct.dog.get(layer),
-                oct.dog.get(layer + 1),
-            ) else {
+            let Some(three) = rings.get_mut(layer - 1..layer + 2) else {
                 continue;
             };
             for y in scanned[layer]..limit {
-                scan_row(lo, mid, hi, w, y, *threshold, |x| {
+                for (j, ring) in three.iter_mut().enumerate() {
+                    let (Some(lower), Some(upper)) =
+                        (oct.gauss.get(layer - 1 + j), oct.gauss.get(layer + j))
+                    else {
+                        continue;
+                    };
+                    for yy in y - 1..=y + 1 {
+                        ring.ensure(yy, lower, upper);
+                    }
+                }
+                let rows = [
+                    three[0].row(y - 1),
+                    three[0].row(y),
+                    three[0].row(y + 1),
+                    three[1].row(y - 1),
+                    three[1].row(y),
+                    three[1].row(y + 1),
+                    three[2].row(y - 1),
+                    three[2].row(y),
+                    three[2].row(y + 1),
+                ];
+                scan_row(&rows, w, *threshold, |x| {
                     candidates.push(Candidate {
                         octave,
                         layer,
@@ -179,9 +273,9 @@ impl DogPyramid {
         self.rebuild_mode(image, params, Mode::WithScan)
     }
 
-    /// The Gaussian and DoG images only, without the 3×3×3 scan that [`DogPyramid::rebuild`]
-    /// does while they are produced: for benchmarking the split. [`DogPyramid::extrema`] then
-    /// finds nothing.
+    /// The Gaussian images only, without the DoG rows and the 3×3×3 scan that
+    /// [`DogPyramid::rebuild`] does while they are produced: for benchmarking the split.
+    /// [`DogPyramid::extrema`] then finds nothing.
     pub fn rebuild_scale_space(&mut self, image: &GrayF32, params: &Params) -> Result<()> {
         self.rebuild_mode(image, params, Mode::ScaleSpaceOnly)
     }
@@ -251,8 +345,7 @@ impl DogPyramid {
             oct.width = w;
             oct.height = h;
             oct.gauss.resize_with(s + 3, Vec::new);
-            oct.dog.resize_with(s + 2, Vec::new);
-            for g in oct.gauss.iter_mut().chain(oct.dog.iter_mut()) {
+            for g in oct.gauss.iter_mut() {
                 g.resize(w * h, 0.0);
             }
             let source = match done.last() {
@@ -269,7 +362,16 @@ impl DogPyramid {
             } else {
                 None
             };
-            stream_octave(oct, o, source, &first, &increments, scan, &mut self.row);
+            stream_octave(
+                oct,
+                o,
+                source,
+                &first,
+                &increments,
+                scan,
+                &mut self.rings,
+                &mut self.row,
+            );
         }
         Ok(())
     }
@@ -296,10 +398,16 @@ impl DogPyramid {
         Some((o.width, o.height, o.gauss.get(layer)?.as_slice()))
     }
 
-    /// DoG image `layer` (0..s+2) of octave `octave`, with its width and height.
-    pub fn dog(&self, octave: usize, layer: usize) -> Option<(usize, usize, &[f32])> {
+    /// DoG image `layer` (0..s+2) of octave `octave`, with its width and height, computed
+    /// from the Gaussian images (the build does not store whole DoG images).
+    pub fn dog(&self, octave: usize, layer: usize) -> Option<(usize, usize, Vec<f32>)> {
         let o = self.octaves.get(octave).filter(|_| octave < self.count)?;
-        Some((o.width, o.height, o.dog.get(layer)?.as_slice()))
+        let (lower, upper) = (o.gauss.get(layer)?, o.gauss.get(layer + 1)?);
+        Some((
+            o.width,
+            o.height,
+            upper.iter().zip(lower).map(|(a, b)| a - b).collect(),
+        ))
     }
 
     /// Octave-pixel coordinates (octave index into `octaves`) to original-image pixels.
@@ -374,23 +482,21 @@ mod tests {
             let dog: Vec<Vec<f32>> = (0..s + 2)
                 .map(|i| g[i + 1].iter().zip(&g[i]).map(|(a, b)| a - b).collect())
                 .collect();
-            for (i, (a, b)) in dog.iter().zip(&oct.dog).enumerate() {
-                assert_eq!(a, b, "octave {o} DoG {i}");
+            for (i, d) in dog.iter().enumerate() {
+                assert_eq!(
+                    Some(d),
+                    p.dog(o, i).map(|d| d.2).as_ref(),
+                    "octave {o} DoG {i}"
+                );
             }
             for layer in 1..=s {
                 for y in BORDER..h - BORDER {
                     let t = scan_threshold(&params);
-                    scan_row(
-                        &dog[layer - 1],
-                        &dog[layer],
-                        &dog[layer + 1],
-                        w,
-                        y,
-                        t,
-                        |x| {
-                            candidates.push((o, layer, y, x));
-                        },
-                    );
+                    let rows: [&[f32]; 9] = std::array::from_fn(|j| {
+                        let (l, dy) = (layer - 1 + j / 3, j % 3);
+                        &dog[l][(y + dy - 1) * w..(y + dy) * w]
+                    });
+                    scan_row(&rows, w, t, |x| candidates.push((o, layer, y, x)));
                 }
             }
             let mut next = Vec::new();
