@@ -51,15 +51,39 @@ fn setup(n: u32) -> &'static Setup {
             .collect();
         let qcounts: TraversalCounts = [("q".to_owned(), n)].into();
         let q = Queries::build(&index, &qwords, &qcounts, None, &ScoreParams::default()).unwrap();
-        let queries = (0..n as usize)
+        let queries: Vec<Vec<(Term, u32)>> = (0..n as usize)
             .step_by(step)
             .take(QUERIES)
             .map(|i| q.terms(&index, i))
             .collect();
+        let shared: usize = queries
+            .iter()
+            .map(|q: &Vec<(Term, u32)>| {
+                q.iter()
+                    .map(|&(t, _)| index.document_frequency(t) as usize)
+                    .sum::<usize>()
+            })
+            .sum::<usize>()
+            / queries.len();
+        let mut scorer = Scorer::new(&index, Norm::Thesis, 20);
+        let candidates: usize = queries
+            .iter()
+            .map(|q| {
+                scorer.score_terms(q);
+                scorer.last_candidates
+            })
+            .sum::<usize>()
+            / queries.len();
+        let occurrences: u32 = queries
+            .iter()
+            .map(|q| q.iter().map(|t| t.1).sum::<u32>())
+            .sum::<u32>()
+            / queries.len() as u32;
         eprintln!(
-            "n = {n}: {} terms, {} postings",
+            "n = {n}: {} terms, {} postings; per query: {occurrences} term occurrences, {} distinct terms, {shared} shared postings, {candidates} top-20 candidates scored exactly",
             index.term_count(),
-            index.posting_count()
+            index.posting_count(),
+            queries.iter().map(Vec::len).sum::<usize>() / queries.len(),
         );
         Box::leak(Box::new(Setup {
             words,
