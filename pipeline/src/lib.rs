@@ -4,6 +4,7 @@
 //! ([`mcap_source`]), writes and reads the Parquet tables that connect stages ([`tables`]),
 //! and implements each command of the `larc` program.
 
+pub mod bench;
 pub mod decode;
 pub mod frontend;
 pub mod inspect;

@@ -66,6 +66,9 @@ enum Command {
     /// Train a visual vocabulary, or map descriptors to visual words.
     #[command(subcommand)]
     Vocabulary(VocabularyCommand),
+    /// Measure larc's speed on your data.
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Describe an MCAP file, a larc table or a run folder.
     Inspect {
         /// The file or folder.
@@ -111,6 +114,31 @@ enum VocabularyCommand {
         /// The words table to write.
         #[arg(long)]
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// Keypoints + histograms per frame at the frames' own size, decode excluded
+    /// (threads: the global --threads, default all cores).
+    Frontend {
+        #[arg(long)]
+        frames: PathBuf,
+        /// Frames measured (the first ones of the table).
+        #[arg(long, default_value_t = 50)]
+        limit: usize,
+        /// Passes over those frames.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Centre-crop and resize the frames to this size first (e.g. 640x480).
+        #[arg(long, value_parser = larc::bench::parse_size)]
+        resize: Option<(u32, u32)>,
+        /// Also time OpenCV's SIFT detector on the same images (needs python3 with cv2).
+        #[arg(long)]
+        opencv: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -293,6 +321,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let written = larc::vocabulary::assign(&vocabulary, &descriptors, &out, &progress)?;
             if verbosity != Verbosity::Quiet {
                 eprintln!("wrote {} ({} words)", written.path.display(), written.rows);
+            }
+        }
+        Command::Bench(BenchCommand::Frontend {
+            frames,
+            limit,
+            repeats,
+            resize,
+            opencv,
+            json,
+        }) => {
+            let threads = cli.threads.unwrap_or_else(rayon::current_num_threads);
+            let report = larc::bench::frontend(&frames, threads, limit, repeats, resize, opencv)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", larc::bench::render(&report));
             }
         }
         Command::Inspect { path, json } => {

@@ -87,6 +87,26 @@ where
     Run { output }
 }
 
+/// Runs `larc` with these arguments in folder `dir` (so relative paths, which tables record
+/// as their inputs' names, are the same from one folder to another).
+pub fn larc_in<I, S>(dir: &Path, args: I) -> Run
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    let output = Command::new(larc_bin())
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("run larc");
+    Run { output }
+}
+
+/// Whether two files have the same bytes (without printing them when they do not).
+pub fn same_bytes(a: &Path, b: &Path) -> bool {
+    std::fs::read(a).unwrap() == std::fs::read(b).unwrap()
+}
+
 /// The files in a folder (names), sorted.
 pub fn files_in(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
