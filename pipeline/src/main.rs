@@ -66,6 +66,78 @@ enum Command {
     /// Train a visual vocabulary, or map descriptors to visual words.
     #[command(subcommand)]
     Vocabulary(VocabularyCommand),
+    /// The TF-IDF location index of reference words (LA-R, thesis eq. 3.1–3.3).
+    Index {
+        /// Words tables of the reference traversals (several: several routes).
+        #[arg(long, required = true, num_args = 1..)]
+        words: Vec<PathBuf>,
+        /// The location index table to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// What a location is: image, group (a whole traversal), window:N frames, time:S seconds.
+        #[arg(long, default_value = "image")]
+        location: larc_tfidf::Grouping,
+        /// Vocabulary levels that count as terms (default: all), e.g. 2,3.
+        #[arg(long, value_delimiter = ',')]
+        levels: Vec<u8>,
+        /// Frames tables, for time:S windows (their timestamps).
+        #[arg(long)]
+        frames: Vec<PathBuf>,
+    },
+    /// TF-IDF scores of queries against an index (LA-R, thesis eq. 3.4).
+    Score {
+        #[arg(long)]
+        index: PathBuf,
+        /// Words of the query traversal(s).
+        #[arg(long)]
+        words: PathBuf,
+        /// The scores table to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// thesis (eq. 3.4), l1, l2, cosine or dbow-l1.
+        #[arg(long, default_value = "thesis")]
+        norm: larc_tfidf::Norm,
+        /// What a query is: image, group, window:N, time:S.
+        #[arg(long, default_value = "image")]
+        query: larc_tfidf::Grouping,
+        /// Keep the best K locations per query (0: every non-zero score).
+        #[arg(long, default_value_t = 0)]
+        top_k: u32,
+        /// Frames tables, for time:S windows.
+        #[arg(long)]
+        frames: Vec<PathBuf>,
+    },
+    /// HMM filtering of scores along the route (LA-RC, thesis eq. 4.1).
+    Filter {
+        #[arg(long)]
+        scores: PathBuf,
+        /// The posteriors table to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// T, the transition band from "stay" onwards (thesis: 0.25,0.5,0.25).
+        #[arg(long, value_delimiter = ',')]
+        transition: Option<Vec<f64>>,
+        /// Offset of the first transition weight (0: stay).
+        #[arg(long, allow_hyphen_values = true)]
+        transition_start: Option<i32>,
+        /// O, the observation band, centred (thesis: 0.25,0.5,0.25).
+        #[arg(long, value_delimiter = ',')]
+        observation: Option<Vec<f64>>,
+        /// Offset of the first observation weight (-1: centred three-band).
+        #[arg(long, allow_hyphen_values = true)]
+        observation_start: Option<i32>,
+        /// Probability per step of a jump anywhere (kidnapped robots).
+        #[arg(long)]
+        jump: Option<f64>,
+        /// Steps of each multistart run (thesis: 10).
+        #[arg(long)]
+        steps: Option<u32>,
+        /// Learn the transition band from the queries first (Baum–Welch) and filter with it.
+        #[arg(long)]
+        learn: bool,
+    },
+    /// Metrics of scores (LA-R) or posteriors (LA-RC) against ground truth.
+    Metrics(MetricsArgs),
     /// Measure larc's speed on your data.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -115,6 +187,37 @@ enum VocabularyCommand {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args, Debug)]
+struct MetricsArgs {
+    /// A scores table (LA-R metrics).
+    #[arg(long)]
+    scores: Option<PathBuf>,
+    /// A posteriors table (LA-RC metrics; with --scores also the single-image LA-R Recall@1).
+    #[arg(long)]
+    posteriors: Option<PathBuf>,
+    /// Frame-aligned ground truth: query frame i matches reference frames i±K.
+    #[arg(long)]
+    tolerance: Option<u32>,
+    /// Which reference traversal a query traversal follows (QUERY=REFERENCE), repeatable.
+    #[arg(long = "setting", value_parser = larc::localise::parse_setting)]
+    settings: Vec<(String, String)>,
+    /// Ground truth from a match matrix image (RTAB-Map samples_GT.bmp: row query, column reference).
+    #[arg(long)]
+    matches_bmp: Option<PathBuf>,
+    /// Ground truth from a CSV: query_traversal,query,reference_traversal,reference_frame.
+    #[arg(long)]
+    matches_csv: Option<PathBuf>,
+    /// Ground truth from labels: a query group matches locations with its label.
+    #[arg(long)]
+    labels: bool,
+    /// Also write the metrics table.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -182,6 +285,89 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+#[allow(clippy::print_stdout)]
+fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
+    use larc::localise::TruthSpec;
+    let mut rows = Vec::new();
+    let mut json = serde_json::Map::new();
+    if let Some(p) = &a.posteriors {
+        let tolerance = a
+            .tolerance
+            .context("route metrics need --tolerance K (frame-aligned ground truth)")?;
+        let (report, r) =
+            larc::localise::route_metrics(p, a.scores.as_deref(), tolerance, &a.settings)?;
+        rows.extend(r);
+        if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
+            json.extend(m);
+        }
+    } else if let Some(s) = &a.scores {
+        let spec = match (a.tolerance, &a.matches_bmp, &a.matches_csv, a.labels) {
+            (Some(t), None, None, false) => TruthSpec::FrameAligned {
+                tolerance: t,
+                settings: a.settings.clone(),
+            },
+            (None, Some(b), None, false) => TruthSpec::MatchBmp(b.clone()),
+            (None, None, Some(c), false) => TruthSpec::MatchCsv(c.clone()),
+            (None, None, None, true) => TruthSpec::Labels,
+            _ => anyhow::bail!(
+                "give exactly one ground truth: --tolerance K, --matches-bmp FILE, --matches-csv FILE or --labels"
+            ),
+        };
+        let (report, r) = larc::localise::retrieval_metrics(s, &spec)?;
+        rows.extend(r);
+        if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
+            json.extend(m);
+        }
+    } else {
+        anyhow::bail!(
+            "give --scores SCORES.parquet (LA-R) or --posteriors POSTERIORS.parquet (LA-RC)"
+        );
+    }
+    if let Some(out) = &a.out {
+        let prov = larc_schemas::Provenance::new(
+            larc_schemas::Table::Metrics,
+            "metrics",
+            serde_json::Value::Object(json.clone()),
+        );
+        larc::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::Value::Object(json))?
+        );
+    } else {
+        for r in rows.iter().filter(|r| r.x.is_none()) {
+            let mut ctx = Vec::new();
+            if let Some(g) = &r.group {
+                ctx.push(format!("group {g}"));
+            }
+            if let Some(q) = &r.query_traversal {
+                ctx.push(format!("queries {q}"));
+            }
+            if let Some(rf) = &r.reference {
+                ctx.push(format!("reference {rf}"));
+            }
+            if let Some(t) = r.tolerance {
+                ctx.push(format!("±{t} frames"));
+            }
+            if let Some(k) = r.k {
+                ctx.push(format!("K={k}"));
+            }
+            if let Some(s) = r.step {
+                ctx.push(format!("step {s}"));
+            }
+            if let (Some(n), Some(d)) = (r.numerator, r.denominator) {
+                ctx.push(format!("{n}/{d}"));
+            } else if let Some(d) = r.denominator {
+                ctx.push(format!("of {d}"));
+            }
+            println!("{:<28} {:>10.4}   {}", r.metric, r.value, ctx.join(", "));
+        }
+    }
+    Ok(())
 }
 
 #[allow(clippy::print_stdout)]
@@ -323,6 +509,101 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 eprintln!("wrote {} ({} words)", written.path.display(), written.rows);
             }
         }
+        Command::Index {
+            words,
+            out,
+            location,
+            levels,
+            frames,
+        } => {
+            let params = larc_tfidf::IndexParams {
+                location,
+                levels,
+                ..Default::default()
+            };
+            let ts = if frames.is_empty() {
+                None
+            } else {
+                Some(larc::localise::read_timestamps(&frames)?)
+            };
+            let written = larc::localise::index(&words, &out, &params, ts.as_ref(), &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!(
+                    "wrote {} ({} locations)",
+                    written.path.display(),
+                    written.rows
+                );
+            }
+        }
+        Command::Score {
+            index,
+            words,
+            out,
+            norm,
+            query,
+            top_k,
+            frames,
+        } => {
+            let params = larc_tfidf::ScoreParams {
+                norm,
+                query,
+                top_k,
+                ..Default::default()
+            };
+            let ts = if frames.is_empty() {
+                None
+            } else {
+                Some(larc::localise::read_timestamps(&frames)?)
+            };
+            let written =
+                larc::localise::score(&index, &words, &out, &params, ts.as_ref(), &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!("wrote {} ({} scores)", written.path.display(), written.rows);
+            }
+        }
+        Command::Filter {
+            scores,
+            out,
+            transition,
+            transition_start,
+            observation,
+            observation_start,
+            jump,
+            steps,
+            learn,
+        } => {
+            let mut params = larc_hmm::Params::default();
+            if let Some(t) = transition {
+                params.transition = t;
+            }
+            if let Some(t) = transition_start {
+                params.transition_start = t;
+            }
+            if let Some(o) = observation {
+                params.observation = o;
+            }
+            if let Some(o) = observation_start {
+                params.observation_start = o;
+            }
+            if let Some(j) = jump {
+                params.jump = j;
+            }
+            if let Some(s) = steps {
+                params.steps = s;
+            }
+            if learn {
+                let t = larc::localise::read_scores(&scores)?;
+                let model =
+                    larc_hmm::learn(&t.rows, &t.locations, &t.provenance.traversals, &params)?;
+                eprintln!("learned: {}", serde_json::to_string(&model)?);
+                params = model.params;
+            }
+            let written = larc::localise::filter(&scores, &out, &params, &progress)?;
+            if verbosity != Verbosity::Quiet {
+                eprintln!("wrote {} ({} rows)", written.path.display(), written.rows);
+            }
+        }
+        Command::Metrics(a) => metrics(a)?,
         Command::Bench(BenchCommand::Frontend {
             frames,
             limit,

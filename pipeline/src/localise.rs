@@ -1,0 +1,419 @@
+//! LA-R and LA-RC over tables: `larc index`, `larc score`, `larc filter` and `larc metrics`.
+//!
+//! The location catalogue (which frames each location covers) travels from the index to the
+//! scores and on to the posteriors as `larc.locations`, and the query frame counts as
+//! `larc.traversals`, so metrics and filters know every location and every query, including
+//! those that no score row mentions.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use larc_schemas::location_index::{self, LocationCatalog};
+use larc_schemas::metrics::MetricRow;
+use larc_schemas::scores::{self, ScoreRow};
+use larc_schemas::{Provenance, Table, TraversalCounts, frames, posteriors, words};
+use larc_tfidf::{IndexParams, Queries, ScoreParams, TfidfIndex, Timestamps};
+
+use crate::progress::Progress;
+use crate::tables::{self, TableReader, WrittenTable};
+
+/// Reads one or more words tables (several: several reference routes) with their merged frame
+/// counts and input identities.
+fn read_words(
+    paths: &[PathBuf],
+) -> anyhow::Result<(Vec<words::WordRow>, TraversalCounts, Vec<(String, String)>)> {
+    let mut rows = Vec::new();
+    let mut counts = TraversalCounts::new();
+    let mut inputs = Vec::new();
+    for p in paths {
+        let (prov, mut r) = tables::read_rows(p, Table::Words, words::from_batch)?;
+        for (t, n) in &prov.traversals {
+            if counts.insert(t.clone(), *n).is_some() {
+                bail!(
+                    "{}: traversal `{t}` is also in another words table given",
+                    p.display()
+                );
+            }
+        }
+        if prov.traversals.is_empty() {
+            // A table from another tool: frame counts from the rows themselves.
+            for w in &r {
+                let e = counts.entry(w.traversal.clone()).or_insert(0);
+                *e = (*e).max(w.frame_index + 1);
+            }
+        }
+        rows.append(&mut r);
+        inputs.push((p.display().to_string(), tables::hash_file(p)?));
+    }
+    Ok(WordsInput { rows, counts, inputs })
+}
+
+/// Frame timestamps from frames tables, for time-window groupings. Reads only the columns it
+/// needs would be nicer; frames tables are read whole here, batch by batch.
+pub fn read_timestamps(frames_paths: &[PathBuf]) -> anyhow::Result<Timestamps> {
+    let mut out = Timestamps::new();
+    for p in frames_paths {
+        let mut reader = TableReader::open_with_batch_size(p, Table::Frames, 64)?;
+        let origin = reader.origin();
+        for batch in reader.by_ref() {
+            for f in frames::from_batch(&batch?, &origin)? {
+                out.insert((f.traversal, f.frame_index), f.timestamp_ns);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Builds the TF-IDF location index (thesis eq. 3.1–3.3) from reference words.
+pub fn index(
+    words_paths: &[PathBuf],
+    out: &Path,
+    params: &IndexParams,
+    timestamps: Option<&Timestamps>,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    params.validate()?;
+    let WordsInput { rows, counts, inputs } = read_words(words_paths)?;
+    progress.start("index", counts.values().map(|&n| u64::from(n)).sum());
+    let index = TfidfIndex::build(&rows, &counts, timestamps, params)
+        .context("building the location index")?;
+    progress.finish();
+    let mut prov = Provenance::new(Table::LocationIndex, "index", serde_json::to_value(params)?)
+        .with_traversals(counts)
+        .with_extra("channels", serde_json::to_string(index.channels())?)
+        .with_extra("levels", serde_json::to_string(index.levels())?)
+        .with_extra("locations", index.catalog().to_json());
+    let under = index.under_represented(larc_tfidf::Norm::Thesis, params.under_fraction);
+    prov = prov.with_extra(
+        "under_represented",
+        serde_json::to_string(&under.iter().map(|u| u.location).collect::<Vec<_>>())?,
+    );
+    for (name, hash) in inputs {
+        prov = prov.with_input(name, hash);
+    }
+    Ok(tables::write_table(
+        out,
+        &prov,
+        &[location_index::to_batch(&index.to_rows())?],
+    )?)
+}
+
+/// Reads a location index table back.
+pub fn read_index(path: &Path) -> anyhow::Result<(Provenance, TfidfIndex)> {
+    let origin = path.display().to_string();
+    let (prov, rows) = tables::read_rows(path, Table::LocationIndex, location_index::from_batch)?;
+    let channels: Vec<String> = prov.extra_json("channels", &origin)?.with_context(|| {
+        format!("{origin}: no larc.channels metadata: the term encoding is unknown")
+    })?;
+    let levels: Vec<u8> = prov.extra_json("levels", &origin)?.unwrap_or_default();
+    let index = TfidfIndex::from_rows(&rows, &channels, &levels)
+        .with_context(|| format!("{origin}: not a valid location index"))?;
+    Ok((prov, index))
+}
+
+/// Scores every query of a words table against the index (thesis eq. 3.4).
+pub fn score(
+    index_path: &Path,
+    words_path: &Path,
+    out: &Path,
+    params: &ScoreParams,
+    timestamps: Option<&Timestamps>,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    params.validate()?;
+    let (iprov, index) = read_index(index_path)?;
+    let WordsInput { rows, counts, inputs } = read_words(&[words_path.to_path_buf()])?;
+    let queries = Queries::build(&index, &rows, &counts, timestamps, params)
+        .context("grouping the queries")?;
+    progress.start("score", queries.len() as u64);
+    let scored = index.score(&queries, params).context("scoring")?;
+    progress.finish();
+    let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
+        .with_input(
+            index_path.display().to_string(),
+            tables::hash_file(index_path)?,
+        )
+        .with_traversals(queries.counts().clone())
+        .with_extra("locations", index.catalog().to_json())
+        .with_extra("norm", params.norm.name())
+        .with_extra(
+            "reference",
+            serde_json::to_string(&iprov.traversals.keys().collect::<Vec<_>>())?,
+        );
+    if let Some(q) = queries.catalog() {
+        prov = prov.with_extra("queries", q.to_json());
+    }
+    for (name, hash) in inputs {
+        prov = prov.with_input(name, hash);
+    }
+    Ok(tables::write_table(
+        out,
+        &prov,
+        &[scores::to_batch(&scored)?],
+    )?)
+}
+
+/// A scores table with what travels with it.
+pub struct ScoresTable {
+    pub provenance: Provenance,
+    pub rows: Vec<ScoreRow>,
+    pub locations: LocationCatalog,
+    /// Query groups, for group queries.
+    pub queries: Option<LocationCatalog>,
+}
+
+/// Reads a scores table and its catalogues.
+pub fn read_scores(path: &Path) -> anyhow::Result<ScoresTable> {
+    let origin = path.display().to_string();
+    let (provenance, rows) = tables::read_rows(path, Table::Scores, scores::from_batch)?;
+    let locations = match provenance.extra.get("locations") {
+        Some(text) => LocationCatalog::from_json(text, &origin)?,
+        None => bail!(
+            "{origin}: no larc.locations metadata: the scores do not say which locations exist"
+        ),
+    };
+    let queries = provenance
+        .extra
+        .get("queries")
+        .map(|t| LocationCatalog::from_json(t, &origin))
+        .transpose()?;
+    Ok(ScoresTable {
+        provenance,
+        rows,
+        locations,
+        queries,
+    })
+}
+
+/// How query traversals are aligned with reference traversals, for frame-aligned ground truth:
+/// explicit `query=reference` pairs, else every query traversal against the only reference
+/// traversal.
+pub fn settings(
+    explicit: &[(String, String)],
+    queries: &TraversalCounts,
+    catalog: &LocationCatalog,
+) -> anyhow::Result<BTreeMap<String, String>> {
+    if !explicit.is_empty() {
+        return Ok(explicit.iter().cloned().collect());
+    }
+    let refs: std::collections::BTreeSet<&str> = catalog
+        .spans()
+        .iter()
+        .map(|s| s.traversal.as_str())
+        .collect();
+    match refs.len() {
+        1 => {
+            let r = refs
+                .iter()
+                .next()
+                .map(|s| (*s).to_owned())
+                .unwrap_or_default();
+            Ok(queries.keys().map(|q| (q.clone(), r.clone())).collect())
+        }
+        _ => bail!(
+            "the map has several reference traversals ({}); say which one each query traversal follows with --setting QUERY=REFERENCE",
+            refs.into_iter().collect::<Vec<_>>().join(", ")
+        ),
+    }
+}
+
+/// Parses `query=reference`.
+pub fn parse_setting(text: &str) -> anyhow::Result<(String, String)> {
+    let (q, r) = text
+        .split_once('=')
+        .with_context(|| format!("`{text}` is not QUERY=REFERENCE"))?;
+    Ok((q.trim().to_owned(), r.trim().to_owned()))
+}
+
+/// The ground truth of a metrics run.
+#[derive(Clone, Debug)]
+pub enum TruthSpec {
+    /// Same route again, ±tolerance frames.
+    FrameAligned {
+        tolerance: u32,
+        settings: Vec<(String, String)>,
+    },
+    /// A match matrix image such as RTAB-Map's `samples_GT.bmp` (row = query, column = reference).
+    MatchBmp(PathBuf),
+    /// A CSV of matches: query_traversal, query, reference_traversal, reference_frame.
+    MatchCsv(PathBuf),
+    /// Equal location and query labels match.
+    Labels,
+}
+
+fn truth_for(
+    spec: &TruthSpec,
+    t: &ScoresTable,
+) -> anyhow::Result<larc_metrics::retrieval::GroundTruth> {
+    use larc_metrics::retrieval::GroundTruth;
+    Ok(match spec {
+        TruthSpec::FrameAligned {
+            tolerance,
+            settings: s,
+        } => GroundTruth::FrameAligned {
+            tolerance: *tolerance,
+            reference: settings(s, &t.provenance.traversals, &t.locations)?,
+        },
+        TruthSpec::MatchBmp(path) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+            let q = single(
+                &t.provenance.traversals.keys().cloned().collect::<Vec<_>>(),
+                "query",
+            )?;
+            let r = single(
+                &t.locations
+                    .spans()
+                    .iter()
+                    .map(|s| s.traversal.clone())
+                    .collect::<Vec<_>>(),
+                "reference",
+            )?;
+            GroundTruth::from_match_bmp(&bytes, &q, &r)
+                .with_context(|| format!("{}: not a match matrix", path.display()))?
+        }
+        TruthSpec::MatchCsv(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display()))?;
+            GroundTruth::from_csv(&text).with_context(|| path.display().to_string())?
+        }
+        TruthSpec::Labels => GroundTruth::Labels {
+            queries: match &t.queries {
+                Some(q) => q
+                    .spans()
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, s)| {
+                        s.label
+                            .clone()
+                            .map(|l| ((s.traversal.clone(), i as u32), l))
+                    })
+                    .collect(),
+                None => bail!("label ground truth needs group queries (score with --query group)"),
+            },
+            locations: t
+                .locations
+                .spans()
+                .iter()
+                .map(|s| s.label.clone())
+                .collect(),
+        },
+    })
+}
+
+fn single(names: &[String], role: &str) -> anyhow::Result<String> {
+    let mut uniq: Vec<&String> = names.iter().collect();
+    uniq.sort();
+    uniq.dedup();
+    match uniq.as_slice() {
+        [one] => Ok((*one).clone()),
+        _ => bail!(
+            "a match matrix needs exactly one {role} traversal, found {}",
+            uniq.len()
+        ),
+    }
+}
+
+/// LA-R metrics of a scores table.
+pub fn retrieval_metrics(
+    scores_path: &Path,
+    spec: &TruthSpec,
+) -> anyhow::Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
+    let t = read_scores(scores_path)?;
+    let truth = truth_for(spec, &t)?;
+    let universe = match &t.queries {
+        Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
+        None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
+    };
+    let eval = larc_metrics::retrieval::evaluate(
+        &t.rows,
+        &t.locations,
+        &universe,
+        &truth,
+        &larc_metrics::retrieval::Params::default(),
+        None,
+    )
+    .with_context(|| scores_path.display().to_string())?;
+    let mut rows = eval.rows;
+    for r in &mut rows {
+        r.note.get_or_insert_with(|| {
+            format!(
+                "norm {}",
+                t.provenance.extra.get("norm").cloned().unwrap_or_default()
+            )
+        });
+    }
+    Ok((eval.report, rows))
+}
+
+/// Runs the HMM filter (thesis eq. 4.1) over a scores table and writes the posteriors.
+pub fn filter(
+    scores_path: &Path,
+    out: &Path,
+    params: &larc_hmm::Params,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    params.validate()?;
+    let t = read_scores(scores_path)?;
+    if t.queries.is_some() {
+        bail!(
+            "{}: the scores are of query groups; the filter runs over query frames in time order (score with --query image)",
+            scores_path.display()
+        );
+    }
+    progress.start(
+        "filter",
+        t.provenance
+            .traversals
+            .values()
+            .map(|&n| u64::from(n))
+            .sum(),
+    );
+    let rows = larc_hmm::filter(&t.rows, &t.locations, &t.provenance.traversals, params)
+        .with_context(|| scores_path.display().to_string())?;
+    progress.finish();
+    let prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
+        .with_input(
+            scores_path.display().to_string(),
+            tables::hash_file(scores_path)?,
+        )
+        .with_traversals(t.provenance.traversals.clone())
+        .with_extra("locations", t.locations.to_json());
+    let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
+    for chunk in rows.chunks(1 << 16) {
+        writer.write(&posteriors::to_batch(chunk)?)?;
+    }
+    Ok(writer.finish(&prov)?)
+}
+
+/// LA-RC metrics of a posteriors table, with the LA-R Recall@1 of its scores when given.
+pub fn route_metrics(
+    posteriors_path: &Path,
+    scores_path: Option<&Path>,
+    tolerance: u32,
+    explicit: &[(String, String)],
+) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
+    let origin = posteriors_path.display().to_string();
+    let (prov, rows) =
+        tables::read_rows(posteriors_path, Table::Posteriors, posteriors::from_batch)?;
+    let catalog = match prov.extra.get("locations") {
+        Some(text) => LocationCatalog::from_json(text, &origin)?,
+        None => bail!("{origin}: no larc.locations metadata"),
+    };
+    let scores = scores_path.map(read_scores).transpose()?;
+    let truth = larc_metrics::route::RouteTruth::frame_aligned(
+        tolerance,
+        settings(explicit, &prov.traversals, &catalog)?,
+    );
+    let report = larc_metrics::route::evaluate(
+        &rows,
+        scores.as_ref().map(|s| s.rows.as_slice()),
+        &catalog,
+        &prov.traversals,
+        &truth,
+    )
+    .with_context(|| origin.clone())?;
+    let metric_rows = larc_metrics::route::to_metric_rows(&report);
+    Ok((report, metric_rows))
+}
