@@ -18,11 +18,18 @@ use larc_tfidf::{IndexParams, Queries, ScoreParams, TfidfIndex, Timestamps};
 use crate::progress::Progress;
 use crate::tables::{self, TableReader, WrittenTable};
 
+/// Words read from one or more tables.
+pub struct WordsInput {
+    pub rows: Vec<words::WordRow>,
+    /// Frame slots per traversal, merged over the tables.
+    pub counts: TraversalCounts,
+    /// (path, content identity) of each table.
+    pub inputs: Vec<(String, String)>,
+}
+
 /// Reads one or more words tables (several: several reference routes) with their merged frame
 /// counts and input identities.
-fn read_words(
-    paths: &[PathBuf],
-) -> anyhow::Result<(Vec<words::WordRow>, TraversalCounts, Vec<(String, String)>)> {
+pub fn read_words(paths: &[PathBuf]) -> anyhow::Result<WordsInput> {
     let mut rows = Vec::new();
     let mut counts = TraversalCounts::new();
     let mut inputs = Vec::new();
