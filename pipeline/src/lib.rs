@@ -8,6 +8,7 @@ pub mod bench;
 pub mod decode;
 pub mod frontend;
 pub mod inspect;
+pub mod kidnap;
 pub mod localise;
 pub mod mcap_source;
 pub mod progress;

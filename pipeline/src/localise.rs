@@ -53,7 +53,11 @@ pub fn read_words(paths: &[PathBuf]) -> anyhow::Result<WordsInput> {
         rows.append(&mut r);
         inputs.push((p.display().to_string(), tables::hash_file(p)?));
     }
-    Ok(WordsInput { rows, counts, inputs })
+    Ok(WordsInput {
+        rows,
+        counts,
+        inputs,
+    })
 }
 
 /// Frame timestamps from frames tables, for time-window groupings. Reads only the columns it
@@ -81,7 +85,11 @@ pub fn index(
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
-    let WordsInput { rows, counts, inputs } = read_words(words_paths)?;
+    let WordsInput {
+        rows,
+        counts,
+        inputs,
+    } = read_words(words_paths)?;
     progress.start("index", counts.values().map(|&n| u64::from(n)).sum());
     let index = TfidfIndex::build(&rows, &counts, timestamps, params)
         .context("building the location index")?;
@@ -130,7 +138,11 @@ pub fn score(
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
     let (iprov, index) = read_index(index_path)?;
-    let WordsInput { rows, counts, inputs } = read_words(&[words_path.to_path_buf()])?;
+    let WordsInput {
+        rows,
+        counts,
+        inputs,
+    } = read_words(&[words_path.to_path_buf()])?;
     let queries = Queries::build(&index, &rows, &counts, timestamps, params)
         .context("grouping the queries")?;
     progress.start("score", queries.len() as u64);

@@ -136,6 +136,29 @@ enum Command {
         #[arg(long)]
         learn: bool,
     },
+    /// The kidnapping experiment (thesis §3.2): two sets of locations, each once known, once queried.
+    Kidnap {
+        /// Words of the first set of locations.
+        #[arg(long, required = true, num_args = 1..)]
+        a: Vec<PathBuf>,
+        /// Words of the second set.
+        #[arg(long, required = true, num_args = 1..)]
+        b: Vec<PathBuf>,
+        /// What a location (and a query) is: group (a traversal, e.g. a panorama), window:N, time:S.
+        #[arg(long, default_value = "window:10")]
+        location: larc_tfidf::Grouping,
+        #[arg(long, default_value = "thesis")]
+        norm: larc_tfidf::Norm,
+        /// CSV `traversal,label`: which place each traversal shows (e.g. panorama → room).
+        #[arg(long)]
+        label_map: Option<PathBuf>,
+        /// Write each partition's scores and the metrics table into this folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Metrics of scores (LA-R) or posteriors (LA-RC) against ground truth.
     Metrics(MetricsArgs),
     /// Measure larc's speed on your data.
@@ -604,6 +627,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Metrics(a) => metrics(a)?,
+        Command::Kidnap {
+            a,
+            b,
+            location,
+            norm,
+            label_map,
+            out,
+            json,
+        } => {
+            let map = label_map
+                .as_deref()
+                .map(larc::kidnap::read_label_map)
+                .transpose()?
+                .unwrap_or_default();
+            let (outcome, _) = larc::kidnap::kidnap(&a, &b, location, norm, &map, out.as_deref())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&outcome)?);
+            } else {
+                print!("{}", larc::kidnap::render(&outcome));
+            }
+        }
         Command::Bench(BenchCommand::Frontend {
             frames,
             limit,
