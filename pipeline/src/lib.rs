@@ -13,5 +13,6 @@ pub mod localise;
 pub mod mcap_source;
 pub mod progress;
 pub mod run_folder;
+pub mod runner;
 pub mod tables;
 pub mod vocabulary;

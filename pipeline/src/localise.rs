@@ -93,6 +93,7 @@ pub fn index(
     progress.start("index", counts.values().map(|&n| u64::from(n)).sum());
     let index = TfidfIndex::build(&rows, &counts, timestamps, params)
         .context("building the location index")?;
+    progress.inc(counts.values().map(|&n| u64::from(n)).sum());
     progress.finish();
     let mut prov = Provenance::new(Table::LocationIndex, "index", serde_json::to_value(params)?)
         .with_traversals(counts)
@@ -147,6 +148,7 @@ pub fn score(
         .context("grouping the queries")?;
     progress.start("score", queries.len() as u64);
     let scored = index.score(&queries, params).context("scoring")?;
+    progress.inc(queries.len() as u64);
     progress.finish();
     let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
         .with_input(
@@ -391,6 +393,13 @@ pub fn filter(
     );
     let rows = larc_hmm::filter(&t.rows, &t.locations, &t.provenance.traversals, params)
         .with_context(|| scores_path.display().to_string())?;
+    progress.inc(
+        t.provenance
+            .traversals
+            .values()
+            .map(|&n| u64::from(n))
+            .sum(),
+    );
     progress.finish();
     let prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
         .with_input(

@@ -6,7 +6,7 @@
 //! Assignment streams: one record batch of descriptors in, one batch of words out.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use larc_clustering::{ChannelVocabulary, Method, Params, Vocabulary};
@@ -23,12 +23,21 @@ struct Matrix {
     rows: usize,
 }
 
-/// Reads every descriptor of a table into one flat matrix per channel.
-fn read_matrices(path: &Path) -> anyhow::Result<(Provenance, BTreeMap<String, Matrix>)> {
+/// Reads every descriptor of the tables into one flat matrix per channel.
+fn read_matrices(paths: &[PathBuf]) -> anyhow::Result<BTreeMap<String, Matrix>> {
+    let mut out: BTreeMap<String, Matrix> = BTreeMap::new();
+    for path in paths {
+        read_into(path, &mut out)?;
+    }
+    if out.is_empty() {
+        bail!("the descriptors tables have no rows: there is nothing to train a vocabulary on");
+    }
+    Ok(out)
+}
+
+fn read_into(path: &Path, out: &mut BTreeMap<String, Matrix>) -> anyhow::Result<()> {
     let mut reader = TableReader::open(path, Table::Descriptors)?;
     let origin = reader.origin();
-    let provenance = reader.provenance_or_default();
-    let mut out: BTreeMap<String, Matrix> = BTreeMap::new();
     for batch in reader.by_ref() {
         let batch = batch?;
         let c = Columns::new(&batch, Table::Descriptors, &origin);
@@ -59,12 +68,7 @@ fn read_matrices(path: &Path) -> anyhow::Result<(Provenance, BTreeMap<String, Ma
             m.rows += 1;
         }
     }
-    if out.is_empty() {
-        bail!(
-            "{origin}: the descriptors table has no rows: there is nothing to train a vocabulary on"
-        );
-    }
-    Ok((provenance, out))
+    Ok(())
 }
 
 /// Trains a vocabulary from a descriptors table and writes it.
@@ -74,9 +78,18 @@ pub fn train(
     params: &Params,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
+    train_many(&[descriptors_path.to_path_buf()], out, params, progress)
+}
+
+/// Trains a vocabulary from the descriptors of several tables (several training traversals).
+pub fn train_many(
+    descriptors: &[PathBuf],
+    out: &Path,
+    params: &Params,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
     params.validate()?;
-    let input_hash = tables::hash_file(descriptors_path)?;
-    let (_, matrices) = read_matrices(descriptors_path)?;
+    let matrices = read_matrices(descriptors)?;
     let total: u64 =
         matrices.values().map(|m| m.rows as u64).sum::<u64>() * u64::from(params.depth);
     progress.start("vocabulary", total);
@@ -88,10 +101,8 @@ pub fn train(
         let v = larc_clustering::train_channel(name, &m.data, m.dim, params, &callback)
             .with_context(|| {
                 format!(
-                    "{}: training channel `{name}` ({} descriptors of {} values)",
-                    descriptors_path.display(),
-                    m.rows,
-                    m.dim
+                    "training channel `{name}` ({} descriptors of {} values)",
+                    m.rows, m.dim
                 )
             })?;
         offset += m.rows as u64 * u64::from(params.depth);
@@ -99,16 +110,19 @@ pub fn train(
     }
     let vocab = Vocabulary::from_channels(channels)?;
     progress.finish();
-    let prov = Provenance::new(
+    let mut prov = Provenance::new(
         Table::Vocabulary,
         "vocabulary",
         serde_json::to_value(params)?,
-    )
-    .with_input(descriptors_path.display().to_string(), input_hash)
-    .with_extra("method", params.method.as_str())
-    .with_extra("k", params.k.to_string())
-    .with_extra("depth", params.depth.to_string())
-    .with_extra("seed", params.seed.to_string());
+    );
+    for d in descriptors {
+        prov = prov.with_input(d.display().to_string(), tables::hash_file(d)?);
+    }
+    let prov = prov
+        .with_extra("method", params.method.as_str())
+        .with_extra("k", params.k.to_string())
+        .with_extra("depth", params.depth.to_string())
+        .with_extra("seed", params.seed.to_string());
     Ok(tables::write_table(
         out,
         &prov,

@@ -9,6 +9,30 @@ use clap::{Parser, Subcommand};
 use larc::decode::{DecodeRequest, TimeBound};
 use larc::progress::{Progress, Verbosity};
 
+/// Prints to stdout like `println!`, but a closed pipe (`larc … | head`) ends the program
+/// quietly instead of panicking.
+macro_rules! outln {
+    ($($t:tt)*) => { crate::cli::write_out(&format!("{}\n", format_args!($($t)*))) };
+}
+
+/// Like `print!` with the same handling of closed pipes.
+macro_rules! out {
+    ($($t:tt)*) => { crate::cli::write_out(&format!("{}", format_args!($($t)*))) };
+}
+
+/// Writes to stdout; exits with success when the reader went away.
+pub fn write_out(text: &str) {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    if let Err(e) = stdout.write_all(text.as_bytes()).and_then(|_| stdout.flush())
+        && e.kind() == std::io::ErrorKind::BrokenPipe
+    {
+        std::process::exit(0);
+    }
+}
+
+mod run;
+
 /// larc tells a mobile robot where it is from its camera alone: build a map of a route from
 /// one traversal, localise later traversals against it.
 #[derive(Parser, Debug)]
@@ -162,6 +186,12 @@ enum Command {
     },
     /// Metrics of scores (LA-R) or posteriors (LA-RC) against ground truth.
     Metrics(MetricsArgs),
+    /// Run a pipeline file into a run folder (incremental: only what changed is recomputed).
+    Run(run::RunArgs),
+    /// Rerun one stage of a run folder in place.
+    Stage(run::StageArgs),
+    /// Two runs side by side: every metric and the parameters that differ.
+    Compare(run::CompareArgs),
     /// Measure larc's speed on your data.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -312,7 +342,6 @@ pub fn main() -> ExitCode {
     }
 }
 
-#[allow(clippy::print_stdout)]
 fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
     use larc::localise::TruthSpec;
     let mut rows = Vec::new();
@@ -359,7 +388,7 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
         larc::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])?;
     }
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::Value::Object(json))?
         );
@@ -389,13 +418,12 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
             } else if let Some(d) = r.denominator {
                 ctx.push(format!("of {d}"));
             }
-            println!("{:<28} {:>10.4}   {}", r.metric, r.value, ctx.join(", "));
+            outln!("{:<28} {:>10.4}   {}", r.metric, r.value, ctx.join(", "));
         }
     }
     Ok(())
 }
 
-#[allow(clippy::print_stdout)]
 fn run(cli: Cli) -> anyhow::Result<()> {
     if let Some(n) = cli.threads {
         rayon::ThreadPoolBuilder::new()
@@ -629,6 +657,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Metrics(a) => metrics(a)?,
+        Command::Run(a) => run::run(a, &progress)?,
+        Command::Stage(a) => run::stage(a, &progress)?,
+        Command::Compare(a) => run::compare(a)?,
         Command::Kidnap {
             a,
             b,
@@ -645,9 +676,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .unwrap_or_default();
             let (outcome, _) = larc::kidnap::kidnap(&a, &b, location, norm, &map, out.as_deref())?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&outcome)?);
+                outln!("{}", serde_json::to_string_pretty(&outcome)?);
             } else {
-                print!("{}", larc::kidnap::render(&outcome));
+                out!("{}", larc::kidnap::render(&outcome));
             }
         }
         Command::Bench(BenchCommand::Frontend {
@@ -661,17 +692,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let threads = cli.threads.unwrap_or_else(rayon::current_num_threads);
             let report = larc::bench::frontend(&frames, threads, limit, repeats, resize, opencv)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                outln!("{}", serde_json::to_string_pretty(&report)?);
             } else {
-                print!("{}", larc::bench::render(&report));
+                out!("{}", larc::bench::render(&report));
             }
         }
         Command::Inspect { path, json } => {
             let v = larc::inspect::inspect(&path)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                outln!("{}", serde_json::to_string_pretty(&v)?);
             } else {
-                print!("{}", larc::inspect::render(&v));
+                out!("{}", larc::inspect::render(&v));
             }
         }
     }

@@ -1,0 +1,427 @@
+//! Pipeline files: which recordings go in, which role each traversal plays, the ground truth,
+//! and every stage's parameters (defaults: the thesis).
+//!
+//! ```toml
+//! [inputs.day_left]
+//! path = "../shared/fixtures/mcap/gardens_point_day_left.mcap"
+//! [inputs.day_right]
+//! path = "../shared/fixtures/mcap/gardens_point_day_right.mcap"
+//!
+//! [roles]
+//! vocabulary = ["day_left"]   # trains the visual vocabulary
+//! reference = ["day_left"]    # the map; several = several routes (block-diagonal HMM)
+//! queries = ["day_right"]     # localised against the map
+//!
+//! [ground_truth]
+//! tolerance = 2               # frame-aligned: query frame i matches reference frames i±2
+//!
+//! [tfidf]
+//! norm = "thesis"
+//! ```
+//!
+//! Every section is optional except `inputs` and `roles`; unknown keys are errors. Relative
+//! paths are resolved against the directory larc is run from, like paths on the command line.
+//! `--set section.key=value` overrides any parameter (the value is TOML: `--set
+//! hmm.transition=[0.5,0.25,0.25]`, `--set tfidf.norm=l2`; a bare word is a string).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+/// One input: a traversal, named by its key in `[inputs]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSpec {
+    /// An MCAP recording or a folder of images.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<PathBuf>,
+    /// Several files joined into one traversal in this order (a bag split into files).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub paths: Vec<PathBuf>,
+    /// Image topic(s) of the recording; default: its only image topic.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub topics: Vec<String>,
+    /// Time range, as `larc decode --start/--end` takes it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end: Option<String>,
+}
+
+impl InputSpec {
+    /// The files of the input, in order.
+    pub fn files(&self) -> Vec<PathBuf> {
+        self.path
+            .iter()
+            .cloned()
+            .chain(self.paths.iter().cloned())
+            .collect()
+    }
+}
+
+/// Which traversal plays which part.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Roles {
+    /// Traversals whose descriptors train the vocabulary.
+    pub vocabulary: Vec<String>,
+    /// The map: its images are the known locations. Several traversals are several routes.
+    pub reference: Vec<String>,
+    /// Traversals localised against the map.
+    #[serde(default)]
+    pub queries: Vec<String>,
+}
+
+/// How the right answers are known.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundTruthSpec {
+    /// Frame-aligned tolerance: query frame i matches reference frames within ±tolerance.
+    pub tolerance: u32,
+    /// Which reference traversal each query traversal follows (default: the only one).
+    pub settings: BTreeMap<String, String>,
+    /// Instead of frame alignment: a match matrix image (RTAB-Map `samples_GT.bmp`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matches_bmp: Option<PathBuf>,
+    /// Instead of frame alignment: a CSV of matches.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matches_csv: Option<PathBuf>,
+}
+
+impl Default for GroundTruthSpec {
+    fn default() -> Self {
+        GroundTruthSpec {
+            tolerance: 2,
+            settings: BTreeMap::new(),
+            matches_bmp: None,
+            matches_csv: None,
+        }
+    }
+}
+
+/// The kidnapping experiment (thesis §3.2), when wanted.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KidnapSpec {
+    /// Traversals of the first set of locations.
+    pub a: Vec<String>,
+    /// Traversals of the second set.
+    pub b: Vec<String>,
+    /// What a location is: `group` (one traversal, e.g. a panorama), `window:N`, `time:S`.
+    #[serde(default = "default_kidnap_location")]
+    pub location: String,
+    /// Which place each traversal shows (traversal → label), for group locations.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub labels: BTreeMap<String, String>,
+}
+
+fn default_kidnap_location() -> String {
+    "window:10".to_owned()
+}
+
+/// The TF-IDF stage's parameters: the index part and the scoring part in one section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TfidfSection {
+    /// What a location is: image, group, window:N, time:S.
+    pub location: larc_tfidf::Grouping,
+    /// Vocabulary levels that count as terms (empty: all).
+    pub levels: Vec<u8>,
+    /// Channels used (empty: all).
+    pub channels: Vec<String>,
+    /// Locations whose self-score is below this fraction of the median are reported as
+    /// under-represented (thesis §3.3).
+    pub under_fraction: f64,
+    /// What a query is: image, group, window:N, time:S.
+    pub query: larc_tfidf::Grouping,
+    /// thesis, l1, l2, cosine, dbow-l1.
+    pub norm: larc_tfidf::Norm,
+    /// Best K locations kept per query (0: all non-zero scores).
+    pub top_k: u32,
+}
+
+impl Default for TfidfSection {
+    fn default() -> Self {
+        let i = larc_tfidf::IndexParams::default();
+        let s = larc_tfidf::ScoreParams::default();
+        TfidfSection {
+            location: i.location,
+            levels: i.levels,
+            channels: i.channels,
+            under_fraction: i.under_fraction,
+            query: s.query,
+            norm: s.norm,
+            top_k: s.top_k,
+        }
+    }
+}
+
+impl TfidfSection {
+    pub fn index_params(&self) -> larc_tfidf::IndexParams {
+        larc_tfidf::IndexParams {
+            location: self.location,
+            levels: self.levels.clone(),
+            channels: self.channels.clone(),
+            under_fraction: self.under_fraction,
+            ..Default::default()
+        }
+    }
+    pub fn score_params(&self) -> larc_tfidf::ScoreParams {
+        larc_tfidf::ScoreParams {
+            query: self.query,
+            norm: self.norm,
+            top_k: self.top_k,
+            ..Default::default()
+        }
+    }
+}
+
+/// A whole pipeline file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineFile {
+    pub inputs: BTreeMap<String, InputSpec>,
+    pub roles: Roles,
+    #[serde(default)]
+    pub ground_truth: GroundTruthSpec,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kidnap: Option<KidnapSpec>,
+    #[serde(default)]
+    pub decode: larc_decode::Params,
+    #[serde(default)]
+    pub keypoints: larc_keypoints::Params,
+    #[serde(default)]
+    pub histograms: larc_histograms::Params,
+    #[serde(default)]
+    pub vocabulary: larc_clustering::Params,
+    #[serde(default)]
+    pub tfidf: TfidfSection,
+    #[serde(default)]
+    pub hmm: larc_hmm::Params,
+    #[serde(default)]
+    pub metrics: larc_metrics::retrieval::Params,
+}
+
+/// Applies `section.key=value` to a TOML document.
+fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
+    let (key, value) = set
+        .split_once('=')
+        .with_context(|| format!("--set `{set}`: expected section.key=value"))?;
+    let path: Vec<&str> = key.trim().split('.').collect();
+    if path.len() < 2 || path.iter().any(|p| p.is_empty()) {
+        bail!("--set `{set}`: the key must name a section and a parameter, e.g. tfidf.norm=l2");
+    }
+    let value = value.trim();
+    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(value.to_owned())),
+        Err(_) => toml::Value::String(value.to_owned()),
+    };
+    let mut table = doc;
+    for part in &path[..path.len() - 1] {
+        let entry = table
+            .entry((*part).to_owned())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        table = entry
+            .as_table_mut()
+            .with_context(|| format!("--set `{set}`: `{part}` is not a section"))?;
+    }
+    if let Some(last) = path.last() {
+        table.insert((*last).to_owned(), parsed);
+    }
+    Ok(())
+}
+
+impl PipelineFile {
+    /// Parses pipeline TOML, applying `--set` overrides; `origin` names it in errors.
+    pub fn parse(text: &str, sets: &[String], origin: &str) -> anyhow::Result<PipelineFile> {
+        let mut doc: toml::Table =
+            toml::from_str(text).with_context(|| format!("{origin}: not valid TOML"))?;
+        for s in sets {
+            apply_set(&mut doc, s)?;
+        }
+        let file: PipelineFile = doc
+            .try_into()
+            .with_context(|| format!("{origin}: not a valid pipeline file (sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, hmm, metrics)"))?;
+        file.validate().with_context(|| origin.to_owned())?;
+        Ok(file)
+    }
+
+    /// Reads a pipeline file.
+    pub fn read(path: &Path, sets: &[String]) -> anyhow::Result<PipelineFile> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read the pipeline file", path.display()))?;
+        PipelineFile::parse(&text, sets, &path.display().to_string())
+    }
+
+    /// Checks roles against inputs and every stage's parameters.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.inputs.is_empty() {
+            bail!("[inputs] names no recordings");
+        }
+        for (name, i) in &self.inputs {
+            if i.files().is_empty() {
+                bail!("[inputs.{name}] needs `path` (a recording or image folder) or `paths`");
+            }
+            if name.is_empty() || name.contains(['/', '\\', ':']) {
+                bail!("input name `{name}` cannot be a traversal name (no '/', '\\\\' or ':')");
+            }
+        }
+        let known = |role: &str, names: &[String]| -> anyhow::Result<()> {
+            for n in names {
+                if !self.inputs.contains_key(n) {
+                    bail!(
+                        "[roles] {role}: `{n}` is not one of the inputs ({})",
+                        self.inputs.keys().cloned().collect::<Vec<_>>().join(", ")
+                    );
+                }
+            }
+            Ok(())
+        };
+        if self.roles.vocabulary.is_empty() || self.roles.reference.is_empty() {
+            bail!("[roles] needs `vocabulary` and `reference` traversals");
+        }
+        known("vocabulary", &self.roles.vocabulary)?;
+        known("reference", &self.roles.reference)?;
+        known("queries", &self.roles.queries)?;
+        if let Some(k) = &self.kidnap {
+            known("kidnap.a", &k.a)?;
+            known("kidnap.b", &k.b)?;
+            let g: larc_tfidf::Grouping =
+                k.location.parse().with_context(|| "[kidnap] location")?;
+            if g == larc_tfidf::Grouping::Image {
+                bail!("[kidnap] location must group images: group, window:N or time:S");
+            }
+        }
+        for (q, r) in &self.ground_truth.settings {
+            if !self.roles.queries.contains(q) || !self.roles.reference.contains(r) {
+                bail!(
+                    "[ground_truth.settings] `{q} = \"{r}\"`: the key must be a query traversal and the value a reference traversal"
+                );
+            }
+        }
+        self.decode.validate().context("[decode]")?;
+        self.keypoints.validate().context("[keypoints]")?;
+        self.histograms.validate().context("[histograms]")?;
+        self.vocabulary.validate().context("[vocabulary]")?;
+        self.tfidf.index_params().validate().context("[tfidf]")?;
+        self.tfidf.score_params().validate().context("[tfidf]")?;
+        self.hmm.validate().context("[hmm]")?;
+        self.metrics.validate().context("[metrics]")?;
+        Ok(())
+    }
+
+    /// Every traversal some role uses, in name order.
+    pub fn used_traversals(&self) -> Vec<String> {
+        let mut v: Vec<String> = self
+            .roles
+            .vocabulary
+            .iter()
+            .chain(&self.roles.reference)
+            .chain(&self.roles.queries)
+            .chain(self.kidnap.iter().flat_map(|k| k.a.iter().chain(&k.b)))
+            .cloned()
+            .collect();
+        v.sort();
+        v.dedup();
+        v
+    }
+
+    /// Makes every path absolute (relative to `base`), so the resolved file works from anywhere.
+    pub fn resolve_paths(&mut self, base: &Path) {
+        let abs = |p: &Path| {
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                base.join(p)
+            }
+        };
+        for i in self.inputs.values_mut() {
+            i.path = i.path.as_deref().map(abs);
+            i.paths = i.paths.iter().map(|p| abs(p)).collect();
+        }
+        self.ground_truth.matches_bmp = self.ground_truth.matches_bmp.as_deref().map(abs);
+        self.ground_truth.matches_csv = self.ground_truth.matches_csv.as_deref().map(abs);
+    }
+
+    /// The resolved file as TOML.
+    pub fn to_toml(&self) -> anyhow::Result<String> {
+        Ok(toml::to_string_pretty(self)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+[inputs.a]
+path = "a.mcap"
+[inputs.b]
+path = "b.mcap"
+[roles]
+vocabulary = ["a"]
+reference = ["a"]
+queries = ["b"]
+"#;
+
+    #[test]
+    fn defaults_are_the_thesis_and_sets_override_them() {
+        let p = PipelineFile::parse(MINIMAL, &[], "p.toml").unwrap();
+        assert_eq!(p.keypoints.keypoints, 20);
+        assert_eq!(p.hmm.transition, vec![0.25, 0.5, 0.25]);
+        assert_eq!(p.ground_truth.tolerance, 2);
+        let p = PipelineFile::parse(
+            MINIMAL,
+            &[
+                "tfidf.norm=l2".into(),
+                "hmm.transition=[0.5,0.25,0.25]".into(),
+                "keypoints.keypoints=30".into(),
+            ],
+            "p.toml",
+        )
+        .unwrap();
+        assert_eq!(p.tfidf.norm, larc_tfidf::Norm::L2);
+        assert_eq!(p.hmm.transition, vec![0.5, 0.25, 0.25]);
+        assert_eq!(p.keypoints.keypoints, 30);
+        let text = p.to_toml().unwrap();
+        assert_eq!(PipelineFile::parse(&text, &[], "resolved").unwrap(), p);
+    }
+
+    #[test]
+    fn unknown_keys_and_impossible_parameters_are_errors_that_say_where() {
+        let err = format!(
+            "{:#}",
+            PipelineFile::parse(MINIMAL, &["tfidf.nrom=l2".into()], "p.toml").unwrap_err()
+        );
+        assert!(err.contains("p.toml") && err.contains("nrom"), "{err}");
+        let err = format!(
+            "{:#}",
+            PipelineFile::parse(MINIMAL, &["vocabulary.k=0".into()], "p.toml").unwrap_err()
+        );
+        assert!(err.contains("[vocabulary]"), "{err}");
+        let err = format!(
+            "{:#}",
+            PipelineFile::parse(
+                &MINIMAL.replace("queries = [\"b\"]", "queries = [\"c\"]"),
+                &[],
+                "p.toml"
+            )
+            .unwrap_err()
+        );
+        assert!(err.contains("`c` is not one of the inputs"), "{err}");
+        let err = format!(
+            "{:#}",
+            PipelineFile::parse(MINIMAL, &["norm".into()], "p.toml").unwrap_err()
+        );
+        assert!(err.contains("section.key=value"), "{err}");
+        let err = format!(
+            "{:#}",
+            PipelineFile::parse("[inputs", &[], "p.toml").unwrap_err()
+        );
+        assert!(err.contains("not valid TOML"), "{err}");
+    }
+}
