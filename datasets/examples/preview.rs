@@ -28,15 +28,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             tiles.push(render_view(&rooms[p.room_index], p.poses[k]));
         }
     }
-    for (tp, w) in plan
-        .traversals
-        .iter()
-        .zip(&traversals)
-        .filter(|(t, _)| t.name == "t1" && !small)
-    {
+    // PREVIEW_SETTING=offices shows 16 frames of each traversal of one setting instead.
+    let only = std::env::var("PREVIEW_SETTING").ok();
+    if only.is_some() {
+        tiles.clear();
+    }
+    for (tp, w) in plan.traversals.iter().zip(&traversals) {
         let n = tp.frames.len();
-        for k in 0..8 {
-            tiles.push(render_view(w, tp.frames[k * (n - 1) / 7].pose));
+        let (want, count) = match &only {
+            Some(s) => (tp.setting == s, 16),
+            None => (tp.name == "t1" && !small, 8),
+        };
+        if want {
+            for k in 0..count {
+                tiles.push(render_view(w, tp.frames[k * (n - 1) / (count - 1)].pose));
+            }
         }
     }
     let t = Instant::now();
@@ -51,6 +57,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sheet.copy_from(&small, (i as u32 % cols) * tw, (i as u32 / cols) * th)?;
     }
     sheet.save(&out)?;
+    // PREVIEW_FRAMES=3,40 also writes those views at full size next to the sheet.
+    if let Ok(list) = std::env::var("PREVIEW_FRAMES") {
+        for i in list.split(',').filter_map(|s| s.parse::<usize>().ok()) {
+            if let Some(img) = tiles.get(i) {
+                img.save(format!("{out}.{i}.png"))?;
+            }
+        }
+    }
     eprintln!("wrote {out} in {:.2} s", t.elapsed().as_secs_f64());
     Ok(())
 }

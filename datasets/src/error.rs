@@ -37,6 +37,8 @@ pub enum Error {
     },
     #[error("{}: not a supported ground-truth BMP: {problem}", path.display())]
     Bmp { path: PathBuf, problem: String },
+    #[error("`{file}` is not a file of this data set; its files are {}", files.join(", "))]
+    UnknownFile { file: String, files: Vec<String> },
 }
 
 /// Result with this crate's [`Error`].

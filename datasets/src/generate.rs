@@ -38,7 +38,7 @@ pub const GENERATOR_VERSION: u32 = 1;
 /// The `format` field of every synthetic manifest.
 pub const MANIFEST_FORMAT: &str = "larc-synthetic";
 /// JPEG quality of every frame.
-pub const JPEG_QUALITY: u8 = 85;
+pub const JPEG_QUALITY: u8 = 80;
 /// Time between frames: 5 Hz, like the shared fixtures.
 pub const FRAME_PERIOD_NS: u64 = 200_000_000;
 /// Ground-truth tolerance along the route, metres.
@@ -357,7 +357,7 @@ fn plan_with_worlds(size: Size, seed: u64) -> (Plan, Vec<WorldSpec>, Vec<WorldSp
         rng.shuffle(&mut temps);
         let pause_in = rng.below(3);
         let base_step = match size {
-            Size::Full => [0.12f32, 0.13, 0.16][si],
+            Size::Full => [0.13f32, 0.135, 0.17][si],
             Size::Small => (path.length() - 0.6) / 55.0,
         };
         for t in 0..3 {

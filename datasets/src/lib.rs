@@ -17,11 +17,14 @@
 //!   query frame to the reference frames at the same place along the route.
 //!
 //! Places share the common elements of thesis §3.1 (the same door knobs, switches, ceiling
-//! lights… everywhere) and differ in the rest (see [`scenes`](crate) in the source), and every
-//! surface carries enough fine texture for a DoG detector. [`render_view`] draws any pose of
-//! any world, for tests. Output is byte-identical for the same [`Size`] and seed whatever the
-//! rayon thread count (on one platform: the maths library's `sin`/`atan` may differ in the
-//! last bit elsewhere).
+//! lights… in every room) and differ in the rest (wall and floor materials, posters, boards,
+//! book spines, screens, furniture), and every surface carries enough fine texture for a DoG
+//! detector. [`render_view`] draws any pose of any world, for tests; [`Generator`] renders single
+//! files. Output is byte-identical for the same [`Size`] and seed whatever the rayon thread
+//! count (on one platform: the C maths library's `sin`/`atan` may differ in the last bit
+//! elsewhere, which [`GENERATOR_VERSION`] does not capture).
+//!
+//! See `datasets/README.md` for the folder layout and the manifest format.
 //!
 //! # Public datasets
 //!

@@ -102,7 +102,7 @@ impl Texture {
     pub(crate) fn pick(&self, log2_texels: f32) -> Sampler<'_> {
         Sampler {
             level: self.level(log2_texels),
-            bilinear: log2_texels < 0.5,
+            bilinear: log2_texels < -0.5,
         }
     }
 
@@ -277,45 +277,5 @@ mod tests {
         assert!((l0.sample(4.0, 1.5)[0] - 127.0).abs() <= 1.0);
         assert_eq!(lerp_rgba(0xff00_ff00, 0x00ff_00ff, 0), 0xff00_ff00);
         assert_eq!(lerp_rgba(0xff00_ff00, 0x00ff_00ff, 128), 0x7f7f_7f7f);
-    }
-}
-
-#[cfg(test)]
-mod speed {
-    use super::*;
-
-    #[test]
-    #[ignore]
-    fn sample_speed() {
-        let t = Texture::from_fn(256, 256, 1, |u, v| [u, v, (u * 7.0).sin().abs(), 1.0]);
-        let cpu = || {
-            std::fs::read_to_string("/proc/thread-self/schedstat")
-                .unwrap()
-                .split_whitespace()
-                .next()
-                .unwrap()
-                .parse::<f64>()
-                .unwrap()
-        };
-        for (name, du, dv) in [
-            ("down", 0.0f32, 0.9f32),
-            ("across", 0.9, 0.0),
-            ("diag", 0.37, 0.83),
-        ] {
-            let l = t.level(0.0);
-            let mut acc = 0.0f32;
-            let start = cpu();
-            for c in 0..640 {
-                let mut x = c as f32 * 0.7 + 3.3;
-                let mut y = 1.7 + c as f32 * 0.11;
-                for _ in 0..480 {
-                    acc += l.sample0(x, y)[1];
-                    x += du;
-                    y += dv;
-                }
-            }
-            let ns = (cpu() - start) / (640.0 * 480.0);
-            eprintln!("{name}: {ns:.1} ns/sample ({acc})");
-        }
     }
 }
