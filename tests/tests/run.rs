@@ -1,0 +1,367 @@
+//! `larc run`, `larc stage` and `larc compare` on a pipeline over the Gardens Point fixtures.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use larc_e2e::*;
+
+/// A small pipeline: the first 60 frames of day_left (map, vocabulary) and day_right (queries).
+fn pipeline_file(dir: &Path) -> PathBuf {
+    let text = format!(
+        r#"
+[inputs.day_left]
+path = "{}"
+end = "+11.8"
+[inputs.day_right]
+path = "{}"
+end = "+11.8"
+
+[roles]
+vocabulary = ["day_left"]
+reference = ["day_left"]
+queries = ["day_right"]
+
+[ground_truth]
+tolerance = 2
+
+[kidnap]
+a = ["day_left"]
+b = ["day_right"]
+location = "window:10"
+"#,
+        fixture("gardens_point_day_left.mcap").display(),
+        fixture("gardens_point_day_right.mcap").display()
+    );
+    let path = dir.join("pipeline.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn run_json(args: &[&str]) -> serde_json::Value {
+    let mut all = vec!["run"];
+    all.extend_from_slice(args);
+    all.extend(["--json", "-q"]);
+    serde_json::from_str(&larc(&all).success()).unwrap()
+}
+
+fn statuses(report: &serde_json::Value) -> BTreeMap<String, String> {
+    report["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| {
+            (
+                n["name"].as_str().unwrap().to_owned(),
+                n["status"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+/// Every Parquet artifact of a run folder, by relative path, with its bytes.
+fn artifacts(run: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut dirs = vec![run.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "parquet") {
+                out.insert(
+                    p.strip_prefix(run).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+fn manifest(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("manifest.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_run_writes_every_table_and_reruns_only_what_changed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pipeline = pipeline_file(tmp.path());
+    let run_a = tmp.path().join("a");
+    let first = run_json(&[pipeline.to_str().unwrap(), "--out", run_a.to_str().unwrap()]);
+    let s = statuses(&first);
+    assert!(s.values().all(|v| v == "computed"), "{s:?}");
+    for name in [
+        "frames/day_left",
+        "keypoints/day_right",
+        "descriptors/day_left",
+        "vocabulary",
+        "words/day_right",
+        "location_index",
+        "scores/day_right",
+        "posteriors/day_right",
+        "kidnap",
+        "metrics",
+    ] {
+        assert!(s.contains_key(name), "{name} missing from {s:?}");
+    }
+    for f in [
+        "pipeline.toml",
+        "manifest.json",
+        "metrics.json",
+        "metrics.parquet",
+        "frames/day_left.parquet",
+        "posteriors/day_right.parquet",
+        "kidnap/scores_A.parquet",
+    ] {
+        assert!(run_a.join(f).is_file(), "{f} missing");
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_a.join("metrics.json")).unwrap())
+            .unwrap();
+    assert_eq!(metrics["lar"]["day_right"]["queries"], 60);
+    assert!(
+        metrics["larc"]["day_right"]["recall_at_1"]
+            .as_f64()
+            .unwrap()
+            > 0.5
+    );
+    // The resolved pipeline file has every parameter.
+    let resolved = std::fs::read_to_string(run_a.join("pipeline.toml")).unwrap();
+    assert!(
+        resolved.contains("[keypoints]") && resolved.contains("contrast_threshold"),
+        "{resolved}"
+    );
+
+    // Nothing changed: nothing recomputed, manifest untouched.
+    let before = manifest(&run_a);
+    let again = run_json(&[pipeline.to_str().unwrap(), "--out", run_a.to_str().unwrap()]);
+    assert!(
+        statuses(&again).values().all(|v| v == "reused"),
+        "{:?}",
+        statuses(&again)
+    );
+    assert_eq!(manifest(&run_a)["artifacts"], before["artifacts"]);
+
+    // One parameter changed: only its stage and what depends on it.
+    let changed = run_json(&[
+        pipeline.to_str().unwrap(),
+        "--out",
+        run_a.to_str().unwrap(),
+        "--set",
+        "hmm.transition=[0.5,0.25,0.25]",
+    ]);
+    let s = statuses(&changed);
+    let computed: Vec<&String> = s
+        .iter()
+        .filter(|(_, v)| *v == "computed")
+        .map(|(k, _)| k)
+        .collect();
+    assert_eq!(computed, vec!["metrics", "posteriors/day_right"], "{s:?}");
+    let after = manifest(&run_a);
+    for name in [
+        "frames/day_left",
+        "vocabulary",
+        "scores/day_right",
+        "kidnap",
+    ] {
+        assert_eq!(
+            after["artifacts"][name], before["artifacts"][name],
+            "{name} must not be remade"
+        );
+    }
+    assert_ne!(
+        after["artifacts"]["posteriors/day_right"]["key"],
+        before["artifacts"]["posteriors/day_right"]["key"]
+    );
+
+    // --from another run: upstream copied, the changed stage computed, compare names the change.
+    let run_b = tmp.path().join("b");
+    let from = run_json(&[
+        "--from",
+        run_a.to_str().unwrap(),
+        "--set",
+        "tfidf.norm=cosine",
+        "--out",
+        run_b.to_str().unwrap(),
+    ]);
+    let s = statuses(&from);
+    assert_eq!(s["frames/day_left"], "copied");
+    assert_eq!(s["location_index"], "copied");
+    assert_eq!(s["scores/day_right"], "computed");
+    assert_eq!(
+        std::fs::read(run_a.join("vocabulary.parquet")).unwrap(),
+        std::fs::read(run_b.join("vocabulary.parquet")).unwrap()
+    );
+    let cmp: serde_json::Value = serde_json::from_str(
+        &larc([
+            "compare",
+            run_a.to_str().unwrap(),
+            run_b.to_str().unwrap(),
+            "--json",
+        ])
+        .success(),
+    )
+    .unwrap();
+    let params: Vec<&str> = cmp["params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["param"].as_str().unwrap())
+        .collect();
+    assert!(params.contains(&"tfidf.norm"), "{params:?}");
+    let r1 = cmp["metrics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["metric"] == "lar.day_right.recall_at_1")
+        .unwrap();
+    assert!(
+        r1["a"].is_number() && r1["b"].is_number() && r1["difference"].is_number(),
+        "{r1}"
+    );
+    let text = larc(["compare", run_a.to_str().unwrap(), run_b.to_str().unwrap()]).success();
+    assert!(
+        text.contains("tfidf.norm")
+            && text.contains("\"cosine\"")
+            && text.contains("lar.day_right.roc_auc"),
+        "{text}"
+    );
+
+    // larc stage reruns one stage in place.
+    let staged: serde_json::Value = serde_json::from_str(
+        &larc([
+            "stage",
+            "keypoints",
+            "--run",
+            run_b.to_str().unwrap(),
+            "--json",
+            "-q",
+        ])
+        .success(),
+    )
+    .unwrap();
+    let s = statuses(&staged);
+    assert_eq!(s["keypoints/day_left"], "computed");
+    assert_eq!(s["frames/day_left"], "reused");
+    assert_eq!(
+        s["descriptors/day_left"], "reused",
+        "same keypoints bytes, same key downstream"
+    );
+    let err = larc(["stage", "keypoint", "--run", run_b.to_str().unwrap()]).failure();
+    assert!(err.contains("unknown stage `keypoint`"), "{err}");
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_tables_and_a_second_writer_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pipeline = pipeline_file(tmp.path());
+    let clean = tmp.path().join("clean");
+    run_json(&[pipeline.to_str().unwrap(), "--out", clean.to_str().unwrap()]);
+
+    let killed = tmp.path().join("killed");
+    let mut child = std::process::Command::new(larc_bin())
+        .args([
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            killed.to_str().unwrap(),
+            "-q",
+        ])
+        .spawn()
+        .unwrap();
+    // Kill it once a few artifacts exist.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while std::time::Instant::now() < deadline
+        && !killed.join("descriptors/day_left.parquet").exists()
+    {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // While it runs, a second run on the same folder is refused.
+    if child.try_wait().unwrap().is_none() {
+        let err = larc([
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            killed.to_str().unwrap(),
+        ])
+        .failure();
+        assert!(
+            err.contains("another larc is writing this run folder"),
+            "{err}"
+        );
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !killed.join("metrics.parquet").exists(),
+        "the run was killed before the end"
+    );
+    let resumed = run_json(&[
+        pipeline.to_str().unwrap(),
+        "--out",
+        killed.to_str().unwrap(),
+    ]);
+    assert!(
+        statuses(&resumed).values().any(|v| v == "reused"),
+        "some work survived the kill"
+    );
+    let (a, b) = (artifacts(&clean), artifacts(&killed));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(
+            bytes == &b[name],
+            "{name} differs from the uninterrupted run"
+        );
+    }
+    let leftovers: Vec<String> = artifacts_and_temps(&killed);
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+fn artifacts_and_temps(run: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut dirs = vec![run.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if name.ends_with(".tmp") {
+                out.push(p.display().to_string());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn pipeline_files_with_unknown_keys_or_impossible_parameters_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pipeline = pipeline_file(tmp.path());
+    let out = tmp.path().join("run");
+    let err = larc([
+        "run",
+        pipeline.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "hmm.transtion=[1.0]",
+    ])
+    .failure();
+    assert!(
+        err.contains("transtion") && err.contains("pipeline.toml"),
+        "{err}"
+    );
+    let err = larc([
+        "run",
+        pipeline.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "keypoints.keypoints=0",
+    ])
+    .failure();
+    assert!(err.contains("[keypoints]"), "{err}");
+    assert!(!out.join("manifest.json").exists());
+}
