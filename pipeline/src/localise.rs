@@ -135,6 +135,7 @@ pub fn score(
     out: &Path,
     params: &ScoreParams,
     timestamps: Option<&Timestamps>,
+    exclude_recent: u32,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
@@ -147,7 +148,21 @@ pub fn score(
     let queries = Queries::build(&index, &rows, &counts, timestamps, params)
         .context("grouping the queries")?;
     progress.start("score", queries.len() as u64);
-    let scored = index.score(&queries, params).context("scoring")?;
+    let scored = if exclude_recent > 0 {
+        // Every score first, so that dropping recent locations cannot leave fewer than K.
+        let all = ScoreParams {
+            top_k: 0,
+            ..params.clone()
+        };
+        exclude_recent_locations(
+            index.score(&queries, &all).context("scoring")?,
+            &index.catalog(),
+            exclude_recent,
+            params.top_k,
+        )
+    } else {
+        index.score(&queries, params).context("scoring")?
+    };
     progress.inc(queries.len() as u64);
     progress.finish();
     let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
@@ -158,6 +173,7 @@ pub fn score(
         .with_traversals(queries.counts().clone())
         .with_extra("locations", index.catalog().to_json())
         .with_extra("norm", params.norm.name())
+        .with_extra("exclude_recent", exclude_recent.to_string())
         .with_extra(
             "reference",
             serde_json::to_string(&iprov.traversals.keys().collect::<Vec<_>>())?,
@@ -173,6 +189,54 @@ pub fn score(
         &prov,
         &[scores::to_batch(&scored)?],
     )?)
+}
+
+/// Loop closure: a query frame may only match locations of its own traversal that end at least
+/// `window` frames before it (otherwise a sequence scored against itself finds itself). Ranks are
+/// recomputed (score descending, location id ascending) and the best `top_k` kept (0: all).
+pub fn exclude_recent_locations(
+    rows: Vec<ScoreRow>,
+    catalog: &LocationCatalog,
+    window: u32,
+    top_k: u32,
+) -> Vec<ScoreRow> {
+    let mut kept: Vec<ScoreRow> = rows
+        .into_iter()
+        .filter(|r| match catalog.get(r.location) {
+            Some(span) if span.traversal == r.query_traversal => {
+                u64::from(span.last_frame) + u64::from(window) <= u64::from(r.query)
+            }
+            _ => true,
+        })
+        .collect();
+    let mut out = Vec::with_capacity(kept.len());
+    let mut start = 0;
+    while start < kept.len() {
+        let end = start
+            + kept[start..]
+                .iter()
+                .take_while(|r| {
+                    r.query_traversal == kept[start].query_traversal && r.query == kept[start].query
+                })
+                .count();
+        let group = &mut kept[start..end];
+        group.sort_by(|a, b| {
+            b.score
+                .total_cmp(&a.score)
+                .then(a.location.cmp(&b.location))
+        });
+        for (rank, r) in group.iter_mut().enumerate() {
+            r.rank = rank as u32 + 1;
+        }
+        let n = if top_k == 0 {
+            group.len()
+        } else {
+            group.len().min(top_k as usize)
+        };
+        out.extend(group[..n].iter().cloned());
+        start = end;
+    }
+    out
 }
 
 /// A scores table with what travels with it.

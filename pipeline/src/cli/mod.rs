@@ -24,7 +24,9 @@ macro_rules! out {
 pub fn write_out(text: &str) {
     use std::io::Write;
     let mut stdout = std::io::stdout().lock();
-    if let Err(e) = stdout.write_all(text.as_bytes()).and_then(|_| stdout.flush())
+    if let Err(e) = stdout
+        .write_all(text.as_bytes())
+        .and_then(|_| stdout.flush())
         && e.kind() == std::io::ErrorKind::BrokenPipe
     {
         std::process::exit(0);
@@ -131,6 +133,10 @@ enum Command {
         /// Frames tables, for time:S windows.
         #[arg(long)]
         frames: Vec<PathBuf>,
+        /// Loop closure: match only locations of the query's own traversal at least this many
+        /// frames before it (a sequence scored against itself).
+        #[arg(long, default_value_t = 0)]
+        exclude_recent: u32,
     },
     /// HMM filtering of scores along the route (LA-RC, thesis eq. 4.1).
     Filter {
@@ -596,6 +602,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             query,
             top_k,
             frames,
+            exclude_recent,
         } => {
             let params = larc_tfidf::ScoreParams {
                 norm,
@@ -608,8 +615,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 Some(larc::localise::read_timestamps(&frames)?)
             };
-            let written =
-                larc::localise::score(&index, &words, &out, &params, ts.as_ref(), &progress)?;
+            let written = larc::localise::score(
+                &index,
+                &words,
+                &out,
+                &params,
+                ts.as_ref(),
+                exclude_recent,
+                &progress,
+            )?;
             if verbosity != Verbosity::Quiet {
                 eprintln!("wrote {} ({} scores)", written.path.display(), written.rows);
             }

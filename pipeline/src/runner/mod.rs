@@ -437,7 +437,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
             &format!("scores/{q}"),
             "scores",
             &format!("scores/{q}.parquet"),
-            serde_json::to_value(&sparams)?,
+            serde_json::json!({"score": sparams, "exclude_recent": p.tfidf.exclude_recent}),
             inputs,
             |out| {
                 let ts = if needs_time(sparams.query) {
@@ -451,6 +451,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
                     out,
                     &sparams,
                     ts.as_ref(),
+                    p.tfidf.exclude_recent,
                     progress,
                 )
             },
@@ -547,7 +548,11 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
                 let (report, r) = crate::localise::retrieval_metrics(&scores, &spec)?;
                 rows.extend(r);
                 lar.insert(q.clone(), serde_json::to_value(&report)?);
-                if posterior_hashes.contains_key(q) {
+                // Route metrics need frame-aligned ground truth.
+                if posterior_hashes.contains_key(q)
+                    && gt.matches_bmp.is_none()
+                    && gt.matches_csv.is_none()
+                {
                     let post = PathBuf::from(format!("posteriors/{q}.parquet"));
                     let own: Vec<(String, String)> =
                         settings.iter().filter(|(a, _)| a == q).cloned().collect();

@@ -140,6 +140,9 @@ pub struct TfidfSection {
     pub norm: larc_tfidf::Norm,
     /// Best K locations kept per query (0: all non-zero scores).
     pub top_k: u32,
+    /// Loop closure: a query frame matches only locations of its own traversal that end at
+    /// least this many frames before it (0: off).
+    pub exclude_recent: u32,
 }
 
 impl Default for TfidfSection {
@@ -154,6 +157,7 @@ impl Default for TfidfSection {
             query: s.query,
             norm: s.norm,
             top_k: s.top_k,
+            exclude_recent: 0,
         }
     }
 }
