@@ -50,7 +50,7 @@ const EPOCH_NS: u64 = 1_700_000_000_000_000_000;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Size {
-    /// For tests: 8 rooms × 2 positions × 12-image panoramas, routes of about 55 frames.
+    /// For tests: 8 rooms × 2 positions × 12-image panoramas, routes of about 50 frames.
     Small,
     /// The thesis' sizes: 8 rooms × 4 positions × 69-image panoramas, routes of a few hundred
     /// frames.
@@ -358,7 +358,7 @@ fn plan_with_worlds(size: Size, seed: u64) -> (Plan, Vec<WorldSpec>, Vec<WorldSp
         let pause_in = rng.below(3);
         let base_step = match size {
             Size::Full => [0.13f32, 0.135, 0.17][si],
-            Size::Small => (path.length() - 0.6) / 55.0,
+            Size::Small => (path.length() - 0.6) / 48.0,
         };
         for t in 0..3 {
             let d = Drive {
@@ -374,7 +374,16 @@ fn plan_with_worlds(size: Size, seed: u64) -> (Plan, Vec<WorldSpec>, Vec<WorldSp
                 }),
                 seed: rng.next_u64(),
             };
-            let frames = drive(&path, &d);
+            let mut d = d;
+            let mut frames = drive(&path, &d);
+            // Traversals of a setting must differ in length; a tie is nudged apart.
+            while traversals
+                .iter()
+                .any(|o: &TraversalPlan| o.setting_index == si && o.frames.len() == frames.len())
+            {
+                d.step_m *= 0.985;
+                frames = drive(&path, &d);
+            }
             let base = spec.world.lighting;
             let lighting = Lighting {
                 brightness: brightness[t],
@@ -563,7 +572,23 @@ pub fn generate(
         progress(n, n);
         return Ok(m);
     }
-    Generator::new(size, seed).generate(out_dir, progress)
+    let previous = Manifest::read(out_dir).ok();
+    let manifest = Generator::new(size, seed).generate(out_dir, progress)?;
+    if let Some(old) = previous {
+        remove_stale(out_dir, &old, &manifest);
+    }
+    Ok(manifest)
+}
+
+/// Removes the files of an older set (another size, say) that the new one does not have.
+fn remove_stale(out_dir: &Path, old: &Manifest, new: &Manifest) {
+    let keep = manifest_files(out_dir, new);
+    for f in manifest_files(out_dir, old) {
+        if !keep.contains(&f) {
+            // Best effort: a file that cannot be removed is only clutter.
+            let _ = std::fs::remove_file(&f);
+        }
+    }
 }
 
 /// The data set ready to render: its plan and every world, textures built.
@@ -875,6 +900,92 @@ mod tests {
             }
             assert!(!t.moves.is_empty(), "{}: no object moved", t.file);
         }
+    }
+
+    fn fake_manifest(size: Size, seed: u64, files: &[(&str, u64)]) -> Manifest {
+        let cam = Camera::default();
+        Manifest {
+            format: MANIFEST_FORMAT.to_owned(),
+            generator_version: GENERATOR_VERSION,
+            size,
+            seed,
+            camera: CameraInfo {
+                width: cam.width,
+                height: cam.height,
+                hfov_deg: cam.hfov_deg,
+                height_m: cam.height_m,
+                format: "jpeg".into(),
+                jpeg_quality: JPEG_QUALITY,
+                frame_period_ns: FRAME_PERIOD_NS,
+                topic: TOPIC.into(),
+                frame_id: FRAME_ID.into(),
+            },
+            panoramas: files
+                .iter()
+                .map(|(f, bytes)| PanoramaEntry {
+                    file: (*f).to_owned(),
+                    room: "robot_lab".into(),
+                    room_index: 0,
+                    position: 0,
+                    partition: "a".into(),
+                    frames: 1,
+                    bytes: *bytes,
+                    x_m: 0.0,
+                    y_m: 0.0,
+                    start_heading_deg: 0.0,
+                })
+                .collect(),
+            traversals: Vec::new(),
+            ground_truth: Vec::new(),
+        }
+    }
+
+    /// A folder is reused only when its manifest matches and every file is there at its size.
+    #[test]
+    fn reuse_needs_a_matching_complete_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        let m = fake_manifest(
+            Size::Small,
+            5,
+            &[("kidnap/a.mcap", 3), ("kidnap/b.mcap", 2)],
+        );
+        std::fs::create_dir_all(root.join("kidnap")).unwrap();
+        std::fs::write(root.join("kidnap/a.mcap"), b"abc").unwrap();
+        std::fs::write(root.join("kidnap/b.mcap"), b"de").unwrap();
+        assert_eq!(existing(root, Size::Small, 5), None, "no manifest yet");
+        std::fs::write(
+            root.join("manifest.json"),
+            serde_json::to_string(&m).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(existing(root, Size::Small, 5), Some(m.clone()));
+        assert_eq!(existing(root, Size::Small, 6), None, "other seed");
+        assert_eq!(existing(root, Size::Full, 5), None, "other size");
+        std::fs::write(root.join("kidnap/b.mcap"), b"d").unwrap();
+        assert_eq!(existing(root, Size::Small, 5), None, "truncated file");
+        std::fs::remove_file(root.join("kidnap/b.mcap")).unwrap();
+        assert_eq!(existing(root, Size::Small, 5), None, "missing file");
+        let mut other = m.clone();
+        other.generator_version += 1;
+        std::fs::write(
+            root.join("manifest.json"),
+            serde_json::to_string(&other).unwrap(),
+        )
+        .unwrap();
+        std::fs::write(root.join("kidnap/b.mcap"), b"de").unwrap();
+        assert_eq!(
+            existing(root, Size::Small, 5),
+            None,
+            "other generator version"
+        );
+        // Files only an older manifest names are removed; shared and foreign ones stay.
+        std::fs::write(root.join("kidnap/mine.txt"), b"x").unwrap();
+        let new = fake_manifest(Size::Small, 5, &[("kidnap/a.mcap", 3)]);
+        remove_stale(root, &m, &new);
+        assert!(root.join("kidnap/a.mcap").exists());
+        assert!(!root.join("kidnap/b.mcap").exists());
+        assert!(root.join("kidnap/mine.txt").exists());
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub(crate) fn lattice(seed: u64, x: i32, y: i32) -> f32 {
 /// value (every use masks or clamps it).
 #[inline(always)]
 pub(crate) fn round_i32(x: f32) -> i32 {
-    ((x + 12_582_912.0).to_bits() & 0x007f_ffff) as i32 - 0x0040_0000
+    (((x + 12_582_912.0).to_bits() & 0x007f_ffff) as i32).wrapping_sub(0x0040_0000)
 }
 
 /// Float helpers that compile to a few instructions: without SSE4.1 in the baseline target,
@@ -119,10 +119,10 @@ pub(crate) fn value_noise(seed: u64, x: f32, y: f32, px: i32, py: i32) -> f32 {
     let yf = y.ffloor();
     let fx = smooth(x - xf);
     let fy = smooth(y - yf);
-    let x0 = (xf as i32).rem_euclid(px);
-    let y0 = (yf as i32).rem_euclid(py);
-    let x1 = (x0 + 1) % px;
-    let y1 = (y0 + 1) % py;
+    let x0 = wrap(xf as i32, px);
+    let y0 = wrap(yf as i32, py);
+    let x1 = if x0 + 1 == px { 0 } else { x0 + 1 };
+    let y1 = if y0 + 1 == py { 0 } else { y0 + 1 };
     let a = lattice(seed, x0, y0);
     let b = lattice(seed, x1, y0);
     let c = lattice(seed, x0, y1);
@@ -130,6 +130,16 @@ pub(crate) fn value_noise(seed: u64, x: f32, y: f32, px: i32, py: i32) -> f32 {
     let top = a + (b - a) * fx;
     let bottom = c + (d - c) * fx;
     top + (bottom - top) * fy
+}
+
+/// `i` modulo `n` (n > 0) without a division in the common case 0 ≤ i < n.
+#[inline]
+fn wrap(i: i32, n: i32) -> i32 {
+    if (0..n).contains(&i) {
+        i
+    } else {
+        i.rem_euclid(n)
+    }
 }
 
 fn smooth(t: f32) -> f32 {
@@ -175,8 +185,8 @@ pub(crate) fn worley(seed: u64, u: f32, v: f32, cells: i32) -> (f32, f32, u64) {
         for dx in -1..=1 {
             let gx = cx + dx;
             let gy = cy + dy;
-            let wx = gx.rem_euclid(cells);
-            let wy = gy.rem_euclid(cells);
+            let wx = wrap(gx, cells);
+            let wy = wrap(gy, cells);
             let px = gx as f32 + lattice(seed, wx, wy);
             let py = gy as f32 + lattice(seed ^ 0x5555, wx, wy);
             let d = (px - x).hyp(py - y);

@@ -107,6 +107,35 @@ impl Path {
         (b[1] - a[1]).atan2(b[0] - a[0])
     }
 
+    /// Whether `p` is within `r` of the centreline.
+    pub(crate) fn within(&self, p: V2, r: f32) -> bool {
+        const CHUNK: usize = 32;
+        for (k, chunk) in self.pts.chunks(CHUNK).enumerate() {
+            let start = k * CHUNK;
+            let (Some(first), Some(last)) = (chunk.first(), chunk.last()) else {
+                continue;
+            };
+            let c = [(first[0] + last[0]) / 2.0, (first[1] + last[1]) / 2.0];
+            // Every point of the chunk (and the joint to the next one) lies within half the
+            // chunk's arc length, plus a step, of its chord's middle.
+            let end = (start + chunk.len()).min(self.s.len() - 1);
+            let half = (self.s[end] - self.s[start]) / 2.0 + 0.1;
+            if dist(p, c) - half > r {
+                continue;
+            }
+            let joint = self.pts.get(start + chunk.len()).map(|n| (*last, *n));
+            if chunk
+                .windows(2)
+                .map(|w| (w[0], w[1]))
+                .chain(joint)
+                .any(|(a, b)| seg_dist(p, a, b) <= r)
+            {
+                return true;
+            }
+        }
+        false
+    }
+
     /// Distance from `p` to the centreline.
     pub(crate) fn distance(&self, p: V2) -> f32 {
         let mut best = f32::MAX;
@@ -278,6 +307,26 @@ mod tests {
         let b = p.beside(5.0, 0.5);
         assert!((b[1] - 0.5).abs() < 1e-3, "{b:?}");
         assert!(p.distance([5.0, 2.0]) > 1.99);
+    }
+
+    #[test]
+    fn within_agrees_with_distance() {
+        let p = Path::rounded(
+            &[
+                [3.0, 3.0],
+                [12.0, 4.0],
+                [18.0, 9.0],
+                [17.0, 15.0],
+                [24.0, 19.0],
+            ],
+            2.0,
+        );
+        let mut rng = Rng::new(4);
+        for _ in 0..3000 {
+            let q = [rng.range(0.0, 30.0), rng.range(0.0, 24.0)];
+            let r = rng.range(0.1, 3.0);
+            assert_eq!(p.within(q, r), p.distance(q) <= r, "{q:?} r {r}");
+        }
     }
 
     #[test]

@@ -292,19 +292,19 @@ impl Tex {
                 Texture::from_fn(w, h, ss, move |u, v| opaque(shelf.eval(u, v)))
             }
             Tex::Screen { seed } => {
-                let s = Shapes::screen(s64(seed), aspect);
+                let s = Shapes::screen(s64(seed), aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::Rack { seed } => {
-                let s = Shapes::rack(s64(seed), aspect);
+                let s = Shapes::rack(s64(seed), aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::Whiteboard { seed } => {
-                let s = Shapes::whiteboard(s64(seed), aspect);
+                let s = Shapes::whiteboard(s64(seed), aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::Notice { seed } => {
-                let s = Shapes::notice(s64(seed), aspect);
+                let s = Shapes::notice(s64(seed), aspect).indexed();
                 let sd = s64(seed);
                 Texture::from_fn(w, h, ss, move |u, v| {
                     let cork = cork(sd, u, v);
@@ -312,18 +312,18 @@ impl Tex {
                 })
             }
             Tex::Stickers { seed } => {
-                let s = Shapes::stickers(s64(seed), aspect);
+                let s = Shapes::stickers(s64(seed), aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::Poster { seed } => {
-                let s = Shapes::poster(s64(seed), aspect);
+                let s = Shapes::poster(s64(seed), aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::Painting { seed } => Texture::from_fn(w, h, ss, move |u, v| {
                 opaque(painting(s64(seed), aspect, u, v))
             }),
             Tex::DeskTop { rgb, seed } => {
-                let s = Shapes::desk_top(s64(seed), aspect, c3(rgb));
+                let s = Shapes::desk_top(s64(seed), aspect, c3(rgb)).indexed();
                 let sd = s64(seed);
                 Texture::from_fn(w, h, ss, move |u, v| {
                     let base = scale(c3(rgb), 0.95 + 0.08 * fbm(sd, u, v, 8, 4, 4));
@@ -339,11 +339,11 @@ impl Tex {
             Tex::Radiator => Texture::from_fn(w, h, ss, |u, v| opaque(radiator(u, v))),
             Tex::Clock => Texture::from_fn(w, h, ss, clock),
             Tex::ExitSign => {
-                let s = Shapes::exit_sign(aspect);
+                let s = Shapes::exit_sign(aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::FireSign => {
-                let s = Shapes::fire_sign();
+                let s = Shapes::fire_sign().indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u, v)))
             }
             Tex::Skirting => Texture::from_fn(w, h, ss, |u, v| opaque(skirting(u, v))),
@@ -351,7 +351,7 @@ impl Tex {
                 opaque(window(s64(seed), aspect, u, v))
             }),
             Tex::NamePlate { seed } => {
-                let s = Shapes::name_plate(s64(seed), aspect);
+                let s = Shapes::name_plate(s64(seed), aspect).indexed();
                 Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
             }
             Tex::Sky { seed } => {
@@ -575,8 +575,16 @@ fn foliage(seed: u64, holes: bool, u: f32, v: f32) -> [f32; 4] {
         for dx in -1..=1 {
             let gx = cx + dx;
             let gy = cy + dy;
-            let wx = gx.rem_euclid(cells);
-            let wy = gy.rem_euclid(cells);
+            let wx = if (0..cells).contains(&gx) {
+                gx
+            } else {
+                gx.rem_euclid(cells)
+            };
+            let wy = if (0..cells).contains(&gy) {
+                gy
+            } else {
+                gy.rem_euclid(cells)
+            };
             for j in 0..3u64 {
                 let h = mix(seed ^ (j * 0x1234_5678), (wx as u64) << 32 | wy as u64);
                 let px = gx as f32 + ((h & 0xffff) as f32 / 65536.0);
@@ -1146,7 +1154,13 @@ struct Shapes {
     background: C3,
     /// Primitive, colour, bounding box (x0, y0, x1, y1).
     items: Vec<(Prim, C3, BBox)>,
+    /// For each cell of a `GRID` × `GRID` grid over the items' extent, the items overlapping
+    /// it in painting order, so a texel looks at a few items instead of all of them.
+    cells: Vec<Vec<u32>>,
+    extent: (f32, f32),
 }
+
+const GRID: usize = 16;
 
 type BBox = (f32, f32, f32, f32);
 
@@ -1155,7 +1169,28 @@ impl Shapes {
         Shapes {
             background,
             items: Vec::new(),
+            cells: Vec::new(),
+            extent: (1.0, 1.0),
         }
+    }
+
+    /// Builds the cell index; call once all items are added.
+    fn indexed(mut self) -> Shapes {
+        let w = self.items.iter().map(|i| i.2.2).fold(1.0f32, f32::max);
+        let h = self.items.iter().map(|i| i.2.3).fold(1.0f32, f32::max);
+        self.extent = (w, h);
+        let cell =
+            |v: f32, ext: f32| ((v / ext * GRID as f32).ffloor().max(0.0) as usize).min(GRID - 1);
+        let mut cells = vec![Vec::new(); GRID * GRID];
+        for (k, (_, _, b)) in self.items.iter().enumerate() {
+            for cy in cell(b.1, h)..=cell(b.3, h) {
+                for cx in cell(b.0, w)..=cell(b.2, w) {
+                    cells[cy * GRID + cx].push(k as u32);
+                }
+            }
+        }
+        self.cells = cells;
+        self
     }
 
     fn add(&mut self, p: Prim, c: C3) {
@@ -1168,12 +1203,21 @@ impl Shapes {
     }
 
     fn eval_over(&self, x: f32, y: f32, under: C3) -> C3 {
-        for (p, c, b) in self.items.iter().rev() {
-            if x >= b.0 && x < b.2 && y >= b.1 && y < b.3 && p.contains(x, y) {
-                return *c;
-            }
+        let hit = |item: &(Prim, C3, BBox)| {
+            let (p, c, b) = item;
+            (x >= b.0 && x < b.2 && y >= b.1 && y < b.3 && p.contains(x, y)).then_some(*c)
+        };
+        if self.cells.is_empty() {
+            return self.items.iter().rev().find_map(hit).unwrap_or(under);
         }
-        under
+        let cell =
+            |v: f32, ext: f32| ((v / ext * GRID as f32).ffloor().max(0.0) as usize).min(GRID - 1);
+        let k = cell(y, self.extent.1) * GRID + cell(x, self.extent.0);
+        let list = self.cells.get(k).map_or(&[][..], Vec::as_slice);
+        list.iter()
+            .rev()
+            .find_map(|&i| self.items.get(i as usize).and_then(hit))
+            .unwrap_or(under)
     }
 
     /// Rows of "words": short bars, as text looks from a robot's distance.

@@ -164,10 +164,14 @@ impl Level {
 
     #[inline(always)]
     fn idx(&self, x: usize, y: usize) -> usize {
+        // Wrapping arithmetic: the operands are masked texel coordinates, so nothing can
+        // overflow, and the dev profile's overflow checks would sit in the innermost loop.
         if self.tiled {
-            (((y >> 2) * self.tiles_x + (x >> 2)) << 4) | ((y & 3) << 2) | (x & 3)
+            (((y >> 2).wrapping_mul(self.tiles_x).wrapping_add(x >> 2)) << 4)
+                | ((y & 3) << 2)
+                | (x & 3)
         } else {
-            y * self.w + x
+            y.wrapping_mul(self.w).wrapping_add(x)
         }
     }
 
@@ -231,8 +235,8 @@ impl Level {
         let fy = (yi & 255) as u32;
         let x0 = ((xi >> 8) as usize) & self.wmask;
         let y0 = ((yi >> 8) as usize) & self.hmask;
-        let x1 = (x0 + 1) & self.wmask;
-        let y1 = (y0 + 1) & self.hmask;
+        let x1 = x0.wrapping_add(1) & self.wmask;
+        let y1 = y0.wrapping_add(1) & self.hmask;
         let top = lerp_rgba(self.texel(x0, y0), self.texel(x1, y0), fx);
         let bottom = lerp_rgba(self.texel(x0, y1), self.texel(x1, y1), fx);
         lerp_rgba(top, bottom, fy).to_le_bytes().map(f32::from)
@@ -244,9 +248,17 @@ impl Level {
 #[inline(always)]
 fn lerp_rgba(a: u32, b: u32, f: u32) -> u32 {
     const M: u32 = 0x00ff_00ff;
-    let g = 256 - f;
-    let rb = (((a & M) * g + (b & M) * f) >> 8) & M;
-    let ga = ((((a >> 8) & M) * g + ((b >> 8) & M) * f) >> 8) & M;
+    let g = 256u32.wrapping_sub(f);
+    let rb = ((a & M)
+        .wrapping_mul(g)
+        .wrapping_add((b & M).wrapping_mul(f))
+        >> 8)
+        & M;
+    let ga = (((a >> 8) & M)
+        .wrapping_mul(g)
+        .wrapping_add(((b >> 8) & M).wrapping_mul(f))
+        >> 8)
+        & M;
     rb | (ga << 8)
 }
 

@@ -370,7 +370,7 @@ fn check_routes_and_ground_truth(root: &Path, m: &Manifest) {
             n[0] != n[1] && n[1] != n[2] && n[0] != n[2],
             "{s}: frame counts {n:?}"
         );
-        assert!(n.iter().all(|k| (45..=80).contains(k)), "{s}: {n:?}");
+        assert!(n.iter().all(|k| (38..=64).contains(k)), "{s}: {n:?}");
         assert_eq!(
             ts.iter().map(|t| t.role).collect::<Vec<_>>(),
             [Role::Train, Role::Reference, Role::Query]
@@ -451,8 +451,8 @@ fn check_reuse(root: &Path, m: &Manifest) {
 }
 
 /// The same seed on another number of threads (one more than the pool that made the set):
-/// textures, rendering and files come out byte for byte the same. A panorama and one traversal
-/// per setting are rendered again, which exercises every parallel step.
+/// textures, rendering and files come out byte for byte the same. Building the worlds and
+/// rendering two files again exercises every parallel step.
 fn check_determinism(root: &Path, m: &Manifest) {
     let other = tempfile::tempdir().unwrap();
     let threads = rayon::current_num_threads() + 1;
@@ -460,20 +460,25 @@ fn check_determinism(root: &Path, m: &Manifest) {
         .num_threads(threads)
         .build()
         .unwrap();
-    let files: Vec<String> = std::iter::once(m.panoramas[5].file.clone())
-        .chain(
-            larc_datasets::SETTINGS
-                .iter()
-                .enumerate()
-                .map(|(k, s)| format!("routes/{s}/t{}.mcap", k + 1)),
-        )
-        .collect();
+    // A panorama and the garden query traversal (sky, foliage with holes, moved benches).
+    let files = [
+        m.panoramas[5].file.clone(),
+        "routes/garden/t3.mcap".to_owned(),
+    ];
     pool.install(|| {
         let g = Generator::new(Size::Small, SEED);
         assert_eq!(g.files().len(), m.panoramas.len() + m.traversals.len());
         for f in &files {
             g.write_file(other.path(), f).unwrap();
         }
+        let e = g
+            .write_file(other.path(), "kidnap/nowhere.mcap")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("not a file of this data set") && e.contains("routes/garden/t3.mcap"),
+            "{e}"
+        );
     });
     for name in &files {
         let a = std::fs::read(root.join(name)).unwrap();

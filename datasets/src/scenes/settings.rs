@@ -324,7 +324,7 @@ fn garden() -> (WorldSpec, Vec<V2>) {
     {
         let p = path.clone();
         b.floor_where(Tex::Gravel { seed: 62 }, move |x, y| {
-            p.distance([x, y]) < 1.1 || (x - fountain_c[0]).hypot(y - fountain_c[1]) < 2.6
+            p.within([x, y], 1.1) || (x - fountain_c[0]).hypot(y - fountain_c[1]) < 2.6
         });
     }
     let hedge = b.tiled(HEDGE);
