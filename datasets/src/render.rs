@@ -502,7 +502,6 @@ impl Column<'_> {
         col: &mut [[f32; 3]],
         depth: &mut [f32],
     ) {
-        let h = col.len();
         let world = self.world;
         for hit in hits {
             let t = hit.t;
@@ -559,7 +558,6 @@ impl Column<'_> {
                 }
             }
         }
-        let _ = h;
     }
 
     fn draw_wall(

@@ -155,8 +155,7 @@ pub(crate) fn desk(b: &mut Builder, c: V2, facing: f32, top_seed: u32, screen: O
     );
     if let Some(seed) = screen {
         let back = add(c, dir(facing), -0.2);
-        let stand = furniture(b, back, 0.08, 0.08, facing, 0.74, 0.86, DARK, DARK);
-        let _ = stand;
+        furniture(b, back, 0.08, 0.08, facing, 0.74, 0.86, DARK, DARK);
         let m = furniture(
             b,
             add(back, dir(facing), 0.03),

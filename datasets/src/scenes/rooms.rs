@@ -451,9 +451,8 @@ pub(crate) fn room(index: usize, seed: u64) -> (WorldSpec, [V2; 4]) {
             );
             r.window(N, 2.3, 2061);
             r.workstation(N, 1.0, 1161, Some(31));
-            for (k, y) in [1.0f32, 1.55, 2.1].iter().enumerate() {
-                let _ = k;
-                r.cabinet(E, *y, [170, 170, 165]);
+            for y in [1.0f32, 1.55, 2.1] {
+                r.cabinet(E, y, [170, 170, 165]);
             }
             r.picture(E, 3.2, 0.8, 0.6, 1.3, Tex::Painting { seed: 5061 });
             r.bookshelf(W, 1.5, 1361, 1.0);
