@@ -73,6 +73,9 @@ pub enum Error {
     },
 }
 
+/// Explicit matches: (query traversal, query frame) → the (reference traversal, frame)s it shows.
+pub type MatchTable = BTreeMap<(String, u32), Vec<(String, u32)>>;
+
 /// Frame-aligned ground truth for route runs.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RouteTruth {
@@ -80,6 +83,11 @@ pub struct RouteTruth {
     pub tolerance: u32,
     /// Query traversal → the reference traversal it was recorded along (its setting).
     pub settings: BTreeMap<String, String>,
+    /// Explicit matches instead of frame alignment: (query traversal, query frame) → the
+    /// (reference traversal, frame)s it shows, for traversals that are not frame-aligned
+    /// (different speeds, as in the synthetic routes). `tolerance` is then not used.
+    #[serde(skip)]
+    pub table: Option<MatchTable>,
 }
 
 impl RouteTruth {
@@ -94,6 +102,26 @@ impl RouteTruth {
                 .into_iter()
                 .map(|(q, r)| (q.into(), r.into()))
                 .collect(),
+            table: None,
+        }
+    }
+
+    /// Ground truth from an explicit table of matches, with each query traversal's setting.
+    pub fn table<Q: Into<String>, R: Into<String>>(
+        settings: impl IntoIterator<Item = (Q, R)>,
+        matches: MatchTable,
+    ) -> RouteTruth {
+        RouteTruth {
+            table: Some(matches),
+            ..RouteTruth::frame_aligned(0, settings)
+        }
+    }
+
+    /// Whether query frame `q` of `query` has any true match.
+    fn has_match(&self, coverage: &Coverage, query: &str, reference: &str, q: u32) -> bool {
+        match &self.table {
+            Some(t) => t.get(&(query.to_owned(), q)).is_some_and(|m| !m.is_empty()),
+            None => coverage.has_match(reference, q),
         }
     }
 
@@ -107,8 +135,16 @@ impl RouteTruth {
             })
     }
 
-    /// Whether `span` (a location) matches query frame `q` recorded along `reference`.
-    pub fn matches(&self, reference: &str, q: u32, span: &LocationSpan) -> bool {
+    /// Whether `span` (a location) matches frame `q` of query traversal `query`, recorded
+    /// along `reference`.
+    pub fn matches(&self, query: &str, reference: &str, q: u32, span: &LocationSpan) -> bool {
+        if let Some(t) = &self.table {
+            return t.get(&(query.to_owned(), q)).is_some_and(|m| {
+                m.iter().any(|(rt, r)| {
+                    *rt == span.traversal && span.first_frame <= *r && *r <= span.last_frame
+                })
+            });
+        }
         let (q, t) = (u64::from(q), u64::from(self.tolerance));
         span.traversal == reference
             && u64::from(span.first_frame) <= q + t
@@ -381,9 +417,14 @@ pub fn evaluate(
                 ))
             })?;
             Ok(Outcome {
-                correct: truth.matches(reference, row.query, span),
+                correct: truth.matches(&row.query_traversal, reference, row.query, span),
                 miss: span.traversal != reference,
-                without_match: !coverage.has_match(reference, row.query),
+                without_match: !truth.has_match(
+                    &coverage,
+                    &row.query_traversal,
+                    reference,
+                    row.query,
+                ),
                 entropy: row.entropy,
                 peak_entropy: row.peak_entropy,
             })
@@ -449,7 +490,7 @@ pub fn evaluate(
             None => None,
         };
         let without_match = (0..frames)
-            .filter(|&q| !coverage.has_match(reference, q))
+            .filter(|&q| !truth.has_match(&coverage, name, reference, q))
             .count() as u64;
         traversals.push(summarise(
             Some(name.to_owned()),
@@ -519,7 +560,7 @@ fn lar_hits(
         .enumerate()
         .filter(|(q, b)| {
             b.and_then(|(_, l)| catalog.get(l))
-                .is_some_and(|span| truth.matches(reference, *q as u32, span))
+                .is_some_and(|span| truth.matches(name, reference, *q as u32, span))
         })
         .count() as u64)
 }
@@ -614,9 +655,9 @@ fn pool(
             continue;
         };
         let o = Outcome {
-            correct: truth.matches(reference, row.query, span),
+            correct: truth.matches(&row.query_traversal, reference, row.query, span),
             miss: span.traversal != reference,
-            without_match: !coverage.has_match(reference, row.query),
+            without_match: !truth.has_match(coverage, &row.query_traversal, reference, row.query),
             entropy: row.entropy,
             peak_entropy: row.peak_entropy,
         };
@@ -673,7 +714,7 @@ pub fn maxima_map(
                 argmax: r.argmax,
                 argmax_traversal: span.traversal.clone(),
                 argmax_frame: span.first_frame,
-                correct: truth.matches(reference, r.query, span),
+                correct: truth.matches(&r.query_traversal, reference, r.query, span),
                 miss: span.traversal != reference,
             })
         })

@@ -276,9 +276,39 @@ fn window_locations_match_within_the_tolerance_of_their_frames() {
         last_frame: 19,
         label: None,
     };
-    assert!(truth.matches("R", 8, &span) && truth.matches("R", 21, &span));
-    assert!(!truth.matches("R", 7, &span) && !truth.matches("R", 22, &span));
-    assert!(!truth.matches("S", 12, &span));
+    assert!(truth.matches("Q", "R", 8, &span) && truth.matches("Q", "R", 21, &span));
+    assert!(!truth.matches("Q", "R", 7, &span) && !truth.matches("Q", "R", 22, &span));
+    assert!(!truth.matches("Q", "S", 12, &span));
+}
+
+#[test]
+fn a_table_of_matches_replaces_frame_alignment() {
+    let mut matches = std::collections::BTreeMap::new();
+    matches.insert(
+        ("q".to_owned(), 5),
+        vec![("R".to_owned(), 12), ("R".to_owned(), 13)],
+    );
+    matches.insert(("q".to_owned(), 6), vec![("R".to_owned(), 30)]);
+    let truth = RouteTruth::table([("q", "R")], matches);
+    let span = LocationSpan {
+        traversal: "R".into(),
+        first_frame: 10,
+        last_frame: 19,
+        label: None,
+    };
+    assert!(
+        truth.matches("q", "R", 5, &span),
+        "frame 5 shows frames 12-13"
+    );
+    assert!(
+        !truth.matches("q", "R", 6, &span),
+        "frame 6 shows frame 30 only"
+    );
+    assert!(
+        !truth.matches("q", "R", 12, &span),
+        "no entry: no match, whatever the frame numbers"
+    );
+    assert!(!truth.matches("other", "R", 5, &span));
 }
 
 #[test]
