@@ -6,13 +6,16 @@
 
 pub mod bench;
 pub mod decode;
+pub mod demo;
 pub mod frontend;
 pub mod inspect;
 pub mod kidnap;
 pub mod localise;
 pub mod mcap_source;
 pub mod progress;
+pub mod report;
 pub mod run_folder;
 pub mod runner;
 pub mod tables;
 pub mod vocabulary;
+pub mod zenoh;

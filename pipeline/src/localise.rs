@@ -483,8 +483,7 @@ pub fn filter(
 pub fn route_metrics(
     posteriors_path: &Path,
     scores_path: Option<&Path>,
-    tolerance: u32,
-    explicit: &[(String, String)],
+    spec: &TruthSpec,
 ) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
     let origin = posteriors_path.display().to_string();
     let (prov, rows) =
@@ -494,10 +493,57 @@ pub fn route_metrics(
         None => bail!("{origin}: no larc.locations metadata"),
     };
     let scores = scores_path.map(read_scores).transpose()?;
-    let truth = larc_metrics::route::RouteTruth::frame_aligned(
-        tolerance,
-        settings(explicit, &prov.traversals, &catalog)?,
-    );
+    let truth = match spec {
+        TruthSpec::FrameAligned {
+            tolerance,
+            settings: explicit,
+        } => larc_metrics::route::RouteTruth::frame_aligned(
+            *tolerance,
+            settings(explicit, &prov.traversals, &catalog)?,
+        ),
+        TruthSpec::MatchCsv(path) | TruthSpec::MatchBmp(path) => {
+            let table = match spec {
+                TruthSpec::MatchCsv(_) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("{}: cannot read", path.display()))?;
+                    larc_metrics::retrieval::GroundTruth::from_csv(&text)
+                        .with_context(|| path.display().to_string())?
+                }
+                _ => {
+                    let bytes = std::fs::read(path)
+                        .with_context(|| format!("{}: cannot read", path.display()))?;
+                    let q = single(
+                        &prov.traversals.keys().cloned().collect::<Vec<_>>(),
+                        "query",
+                    )?;
+                    let r = single(
+                        &catalog
+                            .spans()
+                            .iter()
+                            .map(|s| s.traversal.clone())
+                            .collect::<Vec<_>>(),
+                        "reference",
+                    )?;
+                    larc_metrics::retrieval::GroundTruth::from_match_bmp(&bytes, &q, &r)
+                        .with_context(|| path.display().to_string())?
+                }
+            };
+            let larc_metrics::retrieval::GroundTruth::Table { matches } = table else {
+                bail!("{}: not a table of matches", path.display());
+            };
+            // Each query traversal's setting: the reference traversal its matches are on.
+            let mut own: BTreeMap<String, String> = BTreeMap::new();
+            for ((qt, _), refs) in &matches {
+                if let Some((rt, _)) = refs.first() {
+                    own.entry(qt.clone()).or_insert_with(|| rt.clone());
+                }
+            }
+            larc_metrics::route::RouteTruth::table(own, matches)
+        }
+        TruthSpec::Labels => {
+            bail!("route metrics need frame-aligned ground truth or a table of matches, not labels")
+        }
+    };
     let report = larc_metrics::route::evaluate(
         &rows,
         scores.as_ref().map(|s| s.rows.as_slice()),

@@ -33,7 +33,10 @@ pub fn write_out(text: &str) {
     }
 }
 
+mod demo;
+mod report;
 mod run;
+mod zenoh;
 
 /// larc tells a mobile robot where it is from its camera alone: build a map of a route from
 /// one traversal, localise later traversals against it.
@@ -192,12 +195,26 @@ enum Command {
     },
     /// Metrics of scores (LA-R) or posteriors (LA-RC) against ground truth.
     Metrics(MetricsArgs),
+    /// The thesis' experiments end to end on synthetic data larc makes (or on a real dataset).
+    Demo(demo::DemoArgs),
     /// Run a pipeline file into a run folder (incremental: only what changed is recomputed).
     Run(run::RunArgs),
+    /// One stage as a Zenoh node: subscribes to its input tables, publishes its output table.
+    Node(zenoh::NodeArgs),
+    /// Serve distributed runs: take shards from a coordinator over Zenoh, hand back results.
+    Worker(zenoh::WorkerArgs),
+    /// Live localisation: camera frames from Zenoh in, location estimates out.
+    Localize(zenoh::LocalizeArgs),
+    /// Record what is published on Zenoh key expressions into an MCAP file.
+    Record(zenoh::RecordArgs),
+    /// A Zenoh router in this process, for nodes, workers and robots to meet at.
+    Router(zenoh::RouterArgs),
     /// Rerun one stage of a run folder in place.
     Stage(run::StageArgs),
     /// Two runs side by side: every metric and the parameters that differ.
     Compare(run::CompareArgs),
+    /// The thesis' figures and a summary page (Markdown, HTML) from a run folder.
+    Report(report::ReportArgs),
     /// Measure larc's speed on your data.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -356,8 +373,14 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
         let tolerance = a
             .tolerance
             .context("route metrics need --tolerance K (frame-aligned ground truth)")?;
-        let (report, r) =
-            larc::localise::route_metrics(p, a.scores.as_deref(), tolerance, &a.settings)?;
+        let (report, r) = larc::localise::route_metrics(
+            p,
+            a.scores.as_deref(),
+            &TruthSpec::FrameAligned {
+                tolerance,
+                settings: a.settings.clone(),
+            },
+        )?;
         rows.extend(r);
         if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
             json.extend(m);
@@ -671,9 +694,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Metrics(a) => metrics(a)?,
+        Command::Demo(a) => demo::run(a, &progress)?,
         Command::Run(a) => run::run(a, &progress)?,
+        Command::Node(a) => zenoh::node(a, &progress)?,
+        Command::Worker(a) => zenoh::worker(a, &progress)?,
+        Command::Localize(a) => zenoh::localize(a, &progress)?,
+        Command::Record(a) => zenoh::record(a, &progress)?,
+        Command::Router(a) => zenoh::router(a, &progress)?,
         Command::Stage(a) => run::stage(a, &progress)?,
         Command::Compare(a) => run::compare(a)?,
+        Command::Report(a) => report::run(a, verbosity)?,
         Command::Kidnap {
             a,
             b,

@@ -19,12 +19,14 @@ pub struct RunArgs {
     /// Override a parameter: stage.param=value (TOML value), repeatable.
     #[arg(long = "set")]
     pub sets: Vec<String>,
-    /// Reuse the artifacts of another run whose inputs and parameters are unchanged.
+    /// Reuse the artifacts of another run whose inputs and parameters are unchanged (repeatable).
     #[arg(long)]
-    pub from: Option<PathBuf>,
+    pub from: Vec<PathBuf>,
     /// Print a JSON summary.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub distributed: super::zenoh::DistributedArgs,
 }
 
 /// `larc stage NAME --run RUN_DIR`
@@ -122,7 +124,7 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
         from: a.from,
         force_stage: None,
     };
-    let report = larc::runner::run(&req, &base, progress)?;
+    let report = super::zenoh::run_pipeline(&a.distributed, &req, &base, progress)?;
     print_report(&report, a.json)
 }
 
@@ -141,7 +143,7 @@ pub fn stage(a: StageArgs, progress: &Progress) -> anyhow::Result<()> {
         pipeline: Some(pipeline),
         out: run,
         sets: a.sets,
-        from: None,
+        from: Vec::new(),
         force_stage: Some(a.name),
     };
     let report = larc::runner::run(&req, &base, progress)?;

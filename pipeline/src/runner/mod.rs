@@ -29,11 +29,13 @@ pub use pipeline_file::PipelineFile;
 /// What to run.
 #[derive(Clone, Debug, Default)]
 pub struct RunRequest {
-    /// The pipeline file; optional with `from` (then `from`'s resolved pipeline.toml is used).
+    /// The pipeline file; optional with `from` (then the first `from`'s resolved pipeline.toml
+    /// is used).
     pub pipeline: Option<PathBuf>,
     pub out: PathBuf,
     pub sets: Vec<String>,
-    pub from: Option<PathBuf>,
+    /// Runs whose current artifacts may be copied instead of recomputed.
+    pub from: Vec<PathBuf>,
     /// Recompute every node of this stage even if it is current (`larc stage NAME`).
     pub force_stage: Option<String>,
 }
@@ -100,7 +102,7 @@ pub fn stage_name(name: &str) -> anyhow::Result<&'static str> {
 /// The state of a run while its nodes execute.
 struct Exec<'a> {
     folder: RunFolder,
-    from: Option<(PathBuf, crate::run_folder::Manifest)>,
+    from: Vec<(PathBuf, crate::run_folder::Manifest)>,
     force: Option<&'static str>,
     progress: &'a Progress,
     nodes: Vec<NodeReport>,
@@ -131,18 +133,27 @@ impl Exec<'_> {
             });
             return Ok(rec.hash.clone());
         }
-        if !forced
-            && let Some((root, manifest)) = &self.from
-            && let Some(rec) = manifest.artifacts.get(name).filter(|r| r.key == key)
-            && crate::run_folder::file_matches(&root.join(&rec.path), rec)
-        {
+        let found = if forced {
+            None
+        } else {
+            self.from.iter().find_map(|(root, manifest)| {
+                manifest
+                    .artifacts
+                    .get(name)
+                    .filter(|r| {
+                        r.key == key && crate::run_folder::file_matches(&root.join(&r.path), r)
+                    })
+                    .map(|r| (root.clone(), r.clone()))
+            })
+        };
+        if let Some((root, rec)) = found {
             let src = root.join(&rec.path);
             let dst = PathBuf::from(rel);
             if let Some(dir) = dst.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)?;
             }
             copy_atomic(&src, &dst)?;
-            let mut rec = rec.clone();
+            let mut rec = rec;
             rec.path = rel.to_owned();
             let hash = rec.hash.clone();
             let (rows, wall) = (rec.rows, rec.wall_s);
@@ -245,18 +256,64 @@ fn file_identity(path: &Path) -> anyhow::Result<String> {
     }
 }
 
+/// Executes the shardable stages (decode, keypoints, histograms, words) somewhere else, e.g. on
+/// Zenoh workers ([`crate::zenoh::distributed`]). Each method must write at `out` exactly the
+/// file the local stage function would (same rows, order, batches and provenance), so that a
+/// run folder does not depend on where its artifacts were computed.
+pub trait ShardExecutor: Sync {
+    /// As [`crate::decode::decode`].
+    fn decode(
+        &self,
+        req: &crate::decode::DecodeRequest,
+        progress: &Progress,
+    ) -> anyhow::Result<WrittenTable>;
+    /// As [`crate::frontend::keypoints`] without drawing.
+    fn keypoints(
+        &self,
+        frames: &Path,
+        out: &Path,
+        params: &larc_keypoints::Params,
+        progress: &Progress,
+    ) -> anyhow::Result<WrittenTable>;
+    /// As [`crate::frontend::histograms`].
+    fn histograms(
+        &self,
+        frames: &Path,
+        keypoints: &Path,
+        out: &Path,
+        params: &larc_histograms::Params,
+        progress: &Progress,
+    ) -> anyhow::Result<WrittenTable>;
+    /// As [`crate::vocabulary::assign`].
+    fn words(
+        &self,
+        vocabulary: &Path,
+        descriptors: &Path,
+        out: &Path,
+        progress: &Progress,
+    ) -> anyhow::Result<WrittenTable>;
+}
+
 /// Runs a pipeline into a run folder. The working directory must be the run folder (the `larc
 /// run` command changes to it after resolving every path); `base` is where relative paths of
 /// the pipeline file are resolved from.
 pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result<RunReport> {
-    let from = match &req.from {
-        Some(dir) => {
-            let dir = absolute(base, dir);
-            Some((dir.clone(), RunFolder::read_manifest(&dir)?))
-        }
-        None => None,
-    };
-    let mut pipeline = match (&req.pipeline, &from) {
+    run_with(req, base, progress, None)
+}
+
+/// [`run`], with the shardable stages executed by `executor` when one is given.
+pub fn run_with(
+    req: &RunRequest,
+    base: &Path,
+    progress: &Progress,
+    executor: Option<&dyn ShardExecutor>,
+) -> anyhow::Result<RunReport> {
+    let mut from = Vec::new();
+    for dir in &req.from {
+        let dir = absolute(base, dir);
+        from.push((dir.clone(), RunFolder::read_manifest(&dir)?));
+    }
+    let mut pipeline = match (&req.pipeline, from.first()) {
         (Some(p), _) => PipelineFile::read(&absolute(base, p), &req.sets)?,
         (None, Some((dir, _))) => PipelineFile::read(&dir.join("pipeline.toml"), &req.sets)?,
         (None, None) => bail!("give a pipeline file, or --from RUN to start from a run's pipeline"),
@@ -312,6 +369,9 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
                         .transpose()?,
                     params: p.decode.clone(),
                 };
+                if let Some(x) = executor {
+                    return x.decode(&req, progress);
+                }
                 let summary = crate::decode::decode(&req, progress)?;
                 Ok(WrittenTable {
                     path: summary.out,
@@ -329,7 +389,12 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
             &format!("keypoints/{t}.parquet"),
             serde_json::to_value(&p.keypoints)?,
             vec![fh.clone()],
-            |out| Ok(crate::frontend::keypoints(&frames, out, &p.keypoints, None, progress)?.0),
+            |out| match executor {
+                Some(x) => x.keypoints(&frames, out, &p.keypoints, progress),
+                None => {
+                    Ok(crate::frontend::keypoints(&frames, out, &p.keypoints, None, progress)?.0)
+                }
+            },
         )?;
         let keypoints = PathBuf::from(format!("keypoints/{t}.parquet"));
         let dh = exec.node(
@@ -338,7 +403,12 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
             &format!("descriptors/{t}.parquet"),
             serde_json::to_value(&p.histograms)?,
             vec![fh, kh],
-            |out| crate::frontend::histograms(&frames, &keypoints, out, &p.histograms, progress),
+            |out| match executor {
+                Some(x) => x.histograms(&frames, &keypoints, out, &p.histograms, progress),
+                None => {
+                    crate::frontend::histograms(&frames, &keypoints, out, &p.histograms, progress)
+                }
+            },
         )?;
         descriptors_hash.insert(t.clone(), dh);
     }
@@ -375,7 +445,12 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
             &format!("words/{t}.parquet"),
             serde_json::json!({}),
             vec![vh.clone(), descriptors_hash[t].clone()],
-            |out| crate::vocabulary::assign(Path::new("vocabulary.parquet"), &desc, out, progress),
+            |out| match executor {
+                Some(x) => x.words(Path::new("vocabulary.parquet"), &desc, out, progress),
+                None => {
+                    crate::vocabulary::assign(Path::new("vocabulary.parquet"), &desc, out, progress)
+                }
+            },
         )?;
         words_hash.insert(t.clone(), wh);
     }
@@ -497,7 +572,12 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
             params,
             inputs,
             |out| {
-                crate::kidnap::kidnap(&a, &b, grouping, p.tfidf.norm, &k.labels, out.parent())?;
+                let (outcome, _) =
+                    crate::kidnap::kidnap(&a, &b, grouping, p.tfidf.norm, &k.labels, out.parent())?;
+                write_atomic(
+                    Path::new("kidnap/outcome.json"),
+                    serde_json::to_string_pretty(&outcome)?.as_bytes(),
+                )?;
                 Ok(WrittenTable {
                     path: out.to_path_buf(),
                     rows: crate::tables::peek(out)?.1,
@@ -548,16 +628,12 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
                 let (report, r) = crate::localise::retrieval_metrics(&scores, &spec)?;
                 rows.extend(r);
                 lar.insert(q.clone(), serde_json::to_value(&report)?);
-                // Route metrics need frame-aligned ground truth.
+                // Route metrics: frame-aligned ground truth or a table of matches.
                 if posterior_hashes.contains_key(q)
-                    && gt.matches_bmp.is_none()
-                    && gt.matches_csv.is_none()
+                    && !matches!(spec, crate::localise::TruthSpec::Labels)
                 {
                     let post = PathBuf::from(format!("posteriors/{q}.parquet"));
-                    let own: Vec<(String, String)> =
-                        settings.iter().filter(|(a, _)| a == q).cloned().collect();
-                    let (report, r) =
-                        crate::localise::route_metrics(&post, Some(&scores), gt.tolerance, &own)?;
+                    let (report, r) = crate::localise::route_metrics(&post, Some(&scores), &spec)?;
                     rows.extend(r);
                     larc.insert(q.clone(), serde_json::to_value(&report)?);
                 }
@@ -585,7 +661,9 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         },
     )?;
     if p.kidnap.is_some() && Path::new("kidnap/metrics.parquet").is_file() {
-        kidnap_json = kidnap_summary(Path::new("kidnap/metrics.parquet"))?;
+        kidnap_json = serde_json::from_str(
+            &std::fs::read_to_string("kidnap/outcome.json").context("kidnap/outcome.json")?,
+        )?;
     }
     // metrics.json is derived from the tables; rewritten on every run (cheap) so that it is there
     // even when every node was reused.
@@ -609,30 +687,6 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
 
 fn read_metrics_json() -> Option<serde_json::Value> {
     serde_json::from_str(&std::fs::read_to_string("metrics.json").ok()?).ok()
-}
-
-/// The kidnapping numbers from its metrics table, as JSON.
-fn kidnap_summary(path: &Path) -> anyhow::Result<serde_json::Value> {
-    let (_, rows) = crate::tables::read_rows(
-        path,
-        larc_schemas::Table::Metrics,
-        larc_schemas::metrics::from_batch,
-    )?;
-    let mut parts: BTreeMap<String, serde_json::Map<String, serde_json::Value>> = BTreeMap::new();
-    for r in rows.iter().filter(|r| r.x.is_none()) {
-        let g = r.group.clone().unwrap_or_else(|| "all".into());
-        let e = parts.entry(g).or_default();
-        let key = match r.k {
-            Some(k) => format!("{}_{k}", r.metric),
-            None => r.metric.clone(),
-        };
-        e.insert(key, serde_json::json!(r.value));
-        if r.metric == "recall_at_1" || r.metric.starts_with("kidnap_accuracy") {
-            e.insert("correct".into(), serde_json::json!(r.numerator));
-            e.insert("queries".into(), serde_json::json!(r.denominator));
-        }
-    }
-    Ok(serde_json::to_value(parts)?)
 }
 
 fn absolute(base: &Path, p: &Path) -> PathBuf {
