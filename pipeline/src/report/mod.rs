@@ -38,7 +38,7 @@ use larc_schemas::posteriors::{PosteriorRow, RunKind};
 use larc_schemas::{Table, frames, posteriors};
 use serde::Serialize;
 
-pub use data::{KidnapMetrics, RunMetrics};
+pub use data::RunMetrics;
 use data::{Run, Truth};
 
 use crate::localise::{ScoresTable, read_scores};
@@ -204,7 +204,11 @@ fn select_query(run: &Run, opts: &ReportOptions) -> anyhow::Result<Option<String
 
 /// The start asked for (it must be a frame of the query traversal), else the middle of the
 /// traversal, early enough for ten steps where the traversal is long enough.
-fn select_start(query: &str, scores: Option<&ScoresTable>, asked: Option<u32>) -> anyhow::Result<u32> {
+fn select_start(
+    query: &str,
+    scores: Option<&ScoresTable>,
+    asked: Option<u32>,
+) -> anyhow::Result<u32> {
     let frames = scores.and_then(|s| s.provenance.traversals.get(query).copied());
     match (asked, frames) {
         (Some(s), Some(n)) if s >= n => bail!(
@@ -226,11 +230,17 @@ struct Labels {
 
 impl Labels {
     fn of(catalog: &LocationCatalog) -> Labels {
-        let mut traversals: Vec<String> =
-            catalog.spans().iter().map(|s| s.traversal.clone()).collect();
+        let mut traversals: Vec<String> = catalog
+            .spans()
+            .iter()
+            .map(|s| s.traversal.clone())
+            .collect();
         traversals.dedup();
         Labels {
-            single_frames: catalog.spans().iter().all(|s| s.first_frame == s.last_frame),
+            single_frames: catalog
+                .spans()
+                .iter()
+                .all(|s| s.first_frame == s.last_frame),
             traversals,
             spans: catalog
                 .spans()
@@ -285,7 +295,7 @@ fn checked_truth(
     q: &str,
     queries: &[(u32, u32, u32)],
 ) -> Result<Truth, String> {
-    let truth = data::frame_truth(&run.metrics, q, &t.locations)?;
+    let truth = data::truth_of(run, q, &t.locations)?;
     if let Some(lar) = run.metrics.lar.get(q) {
         let hits = data::rank1_hits(&t.rows, q, &t.locations, &truth, queries);
         let expected = (lar.recall_at_1 * lar.queries as f64).round() as u64;
@@ -330,21 +340,31 @@ fn lar_figures(
                 .copied();
             if let Some((id, first, last)) = pick {
                 let mut v = vec![0.0; t.locations.len()];
-                for r in t.rows.iter().filter(|r| r.query_traversal == q && r.query == id) {
+                for r in t
+                    .rows
+                    .iter()
+                    .filter(|r| r.query_traversal == q && r.query == id)
+                {
                     if let Some(x) = v.get_mut(r.location as usize) {
                         *x = r.score;
                     }
                 }
                 let labels = Labels::of(&t.locations);
                 let label = |j: u32| labels.label(j);
-                let matches = truth.as_ref().ok().map(|tr| tr.matches(&t.locations, id, first, last));
+                let matches = truth
+                    .as_ref()
+                    .ok()
+                    .map(|tr| tr.matches(&t.locations, id, first, last));
                 let qname = if first == last {
                     format!("frame {first}")
                 } else {
                     format!("frames {first}-{last}")
                 };
                 let best = retrieval::best_location(&v);
-                let title = format!("Fig. 3.4 — TF-IDF scores of {q} query {qname} over {} locations", v.len());
+                let title = format!(
+                    "Fig. 3.4 — TF-IDF scores of {q} query {qname} over {} locations",
+                    v.len()
+                );
                 let png = retrieval::query_scores(&retrieval::QueryScores {
                     subtitle: match &truth {
                         Ok(tr) => format!("true matches ({}) in black", tr.describe()),
@@ -379,26 +399,44 @@ fn lar_figures(
                 }
                 match (&truth, &matches) {
                     (Ok(tr), Some(m)) => {
-                        caption += &format!("; {} true matches ({}) in black.", m.len(), tr.describe())
+                        caption +=
+                            &format!("; {} true matches ({}) in black.", m.len(), tr.describe())
                     }
                     (Err(e), _) => caption += &format!("; true matches not marked: {e}."),
                     _ => caption += ".",
                 }
-                b.add("3.4", format!("fig3_4_scores_{}.png", file_part(q)), &title, caption, png)?;
+                b.add(
+                    "3.4",
+                    format!("fig3_4_scores_{}.png", file_part(q)),
+                    &title,
+                    caption,
+                    png,
+                )?;
             } else {
-                b.skip("3.4", "TF-IDF scores of one query", format!("{q} has no queries"));
+                b.skip(
+                    "3.4",
+                    "TF-IDF scores of one query",
+                    format!("{q} has no queries"),
+                );
             }
         }
         _ => b.skip(
             "3.4",
             "TF-IDF scores of one query",
-            format!("no scores table for the query traversal {}", query.unwrap_or("-")),
+            format!(
+                "no scores table for the query traversal {}",
+                query.unwrap_or("-")
+            ),
         ),
     }
 
     // Fig. 3.6: ROC curves of every query traversal.
     match &run.metric_rows {
-        None => b.skip("3.6", "ROC curves", "the run has no metrics.parquet (the curves are stored there)"),
+        None => b.skip(
+            "3.6",
+            "ROC curves",
+            "the run has no metrics.parquet (the curves are stored there)",
+        ),
         Some(rows) => {
             let curves: Vec<retrieval::RocCurve> = scores
                 .keys()
@@ -412,7 +450,11 @@ fn lar_figures(
                 })
                 .collect();
             if curves.is_empty() {
-                b.skip("3.6", "ROC curves", "metrics.parquet has no roc_curve rows of the query traversals");
+                b.skip(
+                    "3.6",
+                    "ROC curves",
+                    "metrics.parquet has no roc_curve rows of the query traversals",
+                );
             } else {
                 let title = "Fig. 3.6 — ROC of LA-R over all (query, location) pairs";
                 let png = retrieval::roc(
@@ -450,14 +492,20 @@ fn lar_figures(
         let queries = query_list(t, q);
         let (nq, nl) = (queries.len(), t.locations.len());
         if nq == 0 || nl == 0 {
-            b.skip("3.7", &format!("score matrix of {q}"), "no queries or no locations");
+            b.skip(
+                "3.7",
+                &format!("score matrix of {q}"),
+                "no queries or no locations",
+            );
             continue;
         }
         if nq.saturating_mul(nl) > MAX_MATRIX_CELLS {
             b.skip(
                 "3.7",
                 &format!("score matrix of {q}"),
-                format!("{nq} × {nl} cells is more than the {MAX_MATRIX_CELLS} a readable image holds"),
+                format!(
+                    "{nq} × {nl} cells is more than the {MAX_MATRIX_CELLS} a readable image holds"
+                ),
             );
             continue;
         }
@@ -492,7 +540,10 @@ fn lar_figures(
                     "darker = higher (each query scaled to its best); red = true matches ({})",
                     tr.describe()
                 ),
-                Err(_) => "darker = higher (each query scaled to its best); true matches not marked".to_owned(),
+                Err(_) => {
+                    "darker = higher (each query scaled to its best); true matches not marked"
+                        .to_owned()
+                }
             },
             queries: nq,
             locations: nl,
@@ -515,10 +566,18 @@ fn lar_figures(
                     fmt3(r.roc_auc)
                 )
             }
-            (Ok(tr), None) => caption += &format!("; true matches ({}) outlined in red.", tr.describe()),
+            (Ok(tr), None) => {
+                caption += &format!("; true matches ({}) outlined in red.", tr.describe())
+            }
             (Err(e), _) => caption += &format!("; true matches not marked: {e}."),
         }
-        b.add("3.7", format!("fig3_7_matrix_{}.png", file_part(q)), &title, caption, png)?;
+        b.add(
+            "3.7",
+            format!("fig3_7_matrix_{}.png", file_part(q)),
+            &title,
+            caption,
+            png,
+        )?;
     }
     Ok(())
 }
@@ -526,15 +585,21 @@ fn lar_figures(
 /// Cells above which the score matrix is not drawn (a 5000 × 5000 map).
 const MAX_MATRIX_CELLS: usize = 25_000_000;
 
-/// Labels of a kidnap partition's locations or queries, as `larc kidnap` assigns them without a
-/// label map: the traversal's name (or the span's label) for whole-traversal groups, else the
-/// frame range.
-fn kidnap_labels(catalog: &LocationCatalog, grouping: &str) -> Vec<String> {
+/// Labels of a kidnap partition's locations or queries, as `larc kidnap` assigns them: the
+/// label map's place for the traversal, else the traversal's name (or the span's label) for
+/// whole-traversal groups, else the frame range.
+fn kidnap_labels(
+    catalog: &LocationCatalog,
+    grouping: &str,
+    map: &BTreeMap<String, String>,
+) -> Vec<String> {
     catalog
         .spans()
         .iter()
         .map(|s| {
-            if grouping == "group" {
+            if let Some(l) = map.get(&s.traversal) {
+                l.clone()
+            } else if grouping == "group" {
                 s.label.clone().unwrap_or_else(|| s.traversal.clone())
             } else {
                 format!("{}-{}", s.first_frame, s.last_frame)
@@ -544,9 +609,12 @@ fn kidnap_labels(catalog: &LocationCatalog, grouping: &str) -> Vec<String> {
 }
 
 fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Result<()> {
-    let Some(dir) = &run.kidnap_dir else {
+    let Some(k) = &run.kidnap else {
         for (fig, what) in [
-            ("3.4", "kidnapping: one query group against all location groups"),
+            (
+                "3.4",
+                "kidnapping: one query group against all location groups",
+            ),
             ("3.6", "kidnapping ROC curves"),
             ("3.7", "kidnapping score matrices"),
         ] {
@@ -554,7 +622,8 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
         }
         return Ok(());
     };
-    let kidnap = run.metrics.kidnap.as_ref();
+    let dir = &k.dir;
+    let kidnap = k.report.as_ref();
     let mut parts = Vec::new();
     for name in ["A", "B"] {
         let t = read_scores(&dir.join(format!("scores_{name}.parquet")))?;
@@ -572,8 +641,8 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
             .unwrap_or("group")
             .to_owned();
         let truth = Truth::Labels {
-            queries: kidnap_labels(&qcat, &grouping),
-            locations: kidnap_labels(&t.locations, &grouping),
+            queries: kidnap_labels(&qcat, &grouping, &k.labels),
+            locations: kidnap_labels(&t.locations, &grouping, &k.labels),
         };
         let queries: Vec<(u32, u32, u32)> = qcat
             .spans()
@@ -586,14 +655,17 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
             .iter()
             .map(|tr| data::rank1_hits(&t.rows, tr, &t.locations, &truth, &queries))
             .sum();
-        let partition = kidnap.and_then(|k| k.report.partitions.iter().find(|p| p.partition == name));
+        let partition = kidnap.and_then(|r| r.partitions.iter().find(|p| p.partition == name));
         let check = match partition {
             Some(p) if p.correct == hits => Ok(truth),
             Some(p) => Err(format!(
-                "labels rebuilt from the catalogues give {hits} correct choices, metrics.json says {} (a label map given to larc kidnap is not recorded with the scores)",
+                "labels rebuilt from the catalogues and the pipeline file give {hits} correct choices, kidnap/metrics.parquet says {}",
                 p.correct
             )),
-            None => Err("metrics.json has no kidnap partition of that name to check the labels against".to_owned()),
+            None => Err(
+                "kidnap/metrics.parquet has no partition of that name to check the labels against"
+                    .to_owned(),
+            ),
         };
         parts.push((name, t, qcat, check, partition.cloned()));
     }
@@ -612,11 +684,16 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 *x = r.score;
             }
         }
-        let loc_labels = kidnap_labels(&t.locations, &grouping_of(t));
+        let loc_labels = kidnap_labels(&t.locations, &grouping_of(t), &k.labels);
         let label = |j: u32| loc_labels.get(j as usize).cloned().unwrap_or_default();
         let qspan = qcat.get(id);
         let qname = qspan
-            .map(|sp| format!("{} frames {}-{}", sp.traversal, sp.first_frame, sp.last_frame))
+            .map(|sp| {
+                format!(
+                    "{} frames {}-{}",
+                    sp.traversal, sp.first_frame, sp.last_frame
+                )
+            })
             .unwrap_or_default();
         let matches = truth
             .as_ref()
@@ -633,7 +710,11 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
             matches: matches.clone(),
             x_desc: format!(
                 "known location group ({} frames)",
-                t.locations.spans().first().map(|s| s.traversal.as_str()).unwrap_or("")
+                t.locations
+                    .spans()
+                    .first()
+                    .map(|s| s.traversal.as_str())
+                    .unwrap_or("")
             ),
             x_label: &label,
             match_label: "true location (same label)".to_owned(),
@@ -642,8 +723,12 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
         let caption = format!(
             "Thesis Fig. 3.4 (kidnapping, §3.2): query group {qname} of partition {name} scored against the {} known location groups; best: {}{}.{}",
             t.locations.len(),
-            best.map(|j| format!("{} (score {:.4})", label(j as u32), v.get(j).copied().unwrap_or(0.0)))
-                .unwrap_or_else(|| "none".to_owned()),
+            best.map(|j| format!(
+                "{} (score {:.4})",
+                label(j as u32),
+                v.get(j).copied().unwrap_or(0.0)
+            ))
+            .unwrap_or_else(|| "none".to_owned()),
             match (best, &matches) {
                 (Some(j), Some(m)) if m.contains(&(j as u32)) => ", the true location",
                 (Some(_), Some(_)) => ", not the true location",
@@ -654,13 +739,20 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 Err(e) => format!(" True locations not marked: {e}."),
             }
         );
-        b.add("3.4", format!("fig3_4_kidnap_{name}.png"), &title, caption, png)?;
+        b.add(
+            "3.4",
+            format!("fig3_4_kidnap_{name}.png"),
+            &title,
+            caption,
+            png,
+        )?;
     }
 
     // Fig. 3.6: both partitions' ROC curves.
     let kmetrics = dir.join("metrics.parquet");
     if kmetrics.is_file() {
-        let (_, rows) = tables::read_rows(&kmetrics, Table::Metrics, larc_schemas::metrics::from_batch)?;
+        let (_, rows) =
+            tables::read_rows(&kmetrics, Table::Metrics, larc_schemas::metrics::from_batch)?;
         let curves: Vec<retrieval::RocCurve> = parts
             .iter()
             .filter_map(|(name, _, _, _, p)| {
@@ -673,10 +765,18 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
             })
             .collect();
         if curves.is_empty() {
-            b.skip("3.6", "kidnapping ROC curves", "kidnap/metrics.parquet has no roc_curve rows");
+            b.skip(
+                "3.6",
+                "kidnapping ROC curves",
+                "kidnap/metrics.parquet has no roc_curve rows",
+            );
         } else {
             let title = "Fig. 3.6 — kidnapping ROC, both partitions";
-            let png = retrieval::roc(title, "every (query group, location group) pair; chance in red", &curves)?;
+            let png = retrieval::roc(
+                title,
+                "every (query group, location group) pair; chance in red",
+                &curves,
+            )?;
             let text: Vec<String> = parts
                 .iter()
                 .filter_map(|(_, _, _, _, p)| p.as_ref())
@@ -693,10 +793,16 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 .collect();
             let caption = format!(
                 "Thesis Fig. 3.6 (the thesis: AUC 74.8 % and 77.8 %): ROC of the kidnapping experiment with locations {}; {}.",
-                kidnap.map(|k| k.location.as_str()).unwrap_or("?"),
+                k.location,
                 text.join("; ")
             );
-            b.add("3.6", "fig3_6_kidnap_roc.png".to_owned(), title, caption, png)?;
+            b.add(
+                "3.6",
+                "fig3_6_kidnap_roc.png".to_owned(),
+                title,
+                caption,
+                png,
+            )?;
         }
     } else {
         b.skip("3.6", "kidnapping ROC curves", "no kidnap/metrics.parquet");
@@ -719,25 +825,34 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 .collect::<Vec<_>>()
         });
         let grouping = grouping_of(t);
-        let ql = kidnap_labels(qcat, &grouping);
-        let ll = kidnap_labels(&t.locations, &grouping);
+        let ql = kidnap_labels(qcat, &grouping, &k.labels);
+        let ll = kidnap_labels(&t.locations, &grouping, &k.labels);
         let qlabel = |i: u32| ql.get(i as usize).cloned().unwrap_or_default();
         let llabel = |j: u32| ll.get(j as usize).cloned().unwrap_or_default();
-        let title = format!("Fig. 3.7 — kidnapping, partition {name}: {nq} query groups × {nl} locations");
+        let title =
+            format!("Fig. 3.7 — kidnapping, partition {name}: {nq} query groups × {nl} locations");
         let png = retrieval::score_matrix(&retrieval::ScoreMatrix {
             title: title.clone(),
-            subtitle: "darker = higher (each query scaled to its best); red = true location".to_owned(),
+            subtitle: "darker = higher (each query scaled to its best); red = true location"
+                .to_owned(),
             queries: nq,
             locations: nl,
             scores: m,
             matches,
             x_desc: format!(
                 "query group ({} frames)",
-                qcat.spans().first().map(|s| s.traversal.as_str()).unwrap_or("")
+                qcat.spans()
+                    .first()
+                    .map(|s| s.traversal.as_str())
+                    .unwrap_or("")
             ),
             y_desc: format!(
                 "known location group ({} frames)",
-                t.locations.spans().first().map(|s| s.traversal.as_str()).unwrap_or("")
+                t.locations
+                    .spans()
+                    .first()
+                    .map(|s| s.traversal.as_str())
+                    .unwrap_or("")
             ),
             x_label: &qlabel,
             y_label: &llabel,
@@ -749,10 +864,21 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 Err(e) => format!("true locations not marked: {e}."),
             },
             p.as_ref()
-                .map(|p| format!(" {} of {} correct, AUC {}.", p.correct, p.queries, fmt3(p.roc_auc)))
+                .map(|p| format!(
+                    " {} of {} correct, AUC {}.",
+                    p.correct,
+                    p.queries,
+                    fmt3(p.roc_auc)
+                ))
                 .unwrap_or_default()
         );
-        b.add("3.7", format!("fig3_7_kidnap_{name}.png"), &title, caption, png)?;
+        b.add(
+            "3.7",
+            format!("fig3_7_kidnap_{name}.png"),
+            &title,
+            caption,
+            png,
+        )?;
     }
     Ok(())
 }
@@ -800,11 +926,15 @@ fn larc_figures(
         return Ok(());
     };
     let (pprov, prows) = tables::read_rows(ppath, Table::Posteriors, posteriors::from_batch)?;
-    let params: larc_hmm::Params = serde_json::from_value(pprov.params.clone()).with_context(|| {
-        format!("{}: the recorded parameters are not HMM parameters", ppath.display())
-    })?;
+    let params: larc_hmm::Params =
+        serde_json::from_value(pprov.params.clone()).with_context(|| {
+            format!(
+                "{}: the recorded parameters are not HMM parameters",
+                ppath.display()
+            )
+        })?;
     single_run_figures(run, scores.get(q), q, start, &params, &prows, b)?;
-    maxima_figure(run, scores.get(q), q, &params, &prows, b)?;
+    maxima_figure(run, q, &params, &prows, b)?;
     step_figures(run, b)
 }
 
@@ -821,13 +951,21 @@ fn single_run_figures(
     let single = [LARC_FIGURES[0], LARC_FIGURES[1], LARC_FIGURES[2]];
     let Some(t) = t else {
         for (fig, what) in single {
-            b.skip(fig, what, format!("no scores table of {q} to re-run the filter over"));
+            b.skip(
+                fig,
+                what,
+                format!("no scores table of {q} to re-run the filter over"),
+            );
         }
         return Ok(());
     };
     if t.queries.is_some() {
         for (fig, what) in single {
-            b.skip(fig, what, format!("the scores of {q} are of query groups; the filter runs over frames"));
+            b.skip(
+                fig,
+                what,
+                format!("the scores of {q} are of query groups; the filter runs over frames"),
+            );
         }
         return Ok(());
     }
@@ -835,7 +973,11 @@ fn single_run_figures(
         .with_context(|| format!("{}: scores", q))?;
     let Some(seq) = seqs.iter().find(|s| s.traversal == q) else {
         for (fig, what) in single {
-            b.skip(fig, what, format!("the scores table has no query traversal {q}"));
+            b.skip(
+                fig,
+                what,
+                format!("the scores table has no query traversal {q}"),
+            );
         }
         return Ok(());
     };
@@ -874,7 +1016,7 @@ fn single_run_figures(
             ));
         }
     }
-    let truth = data::frame_truth(&run.metrics, q, &t.locations).ok();
+    let truth = data::truth_of(run, q, &t.locations).ok();
     let labels = Labels::of(&t.locations);
     let label = |j: u32| labels.label(j);
     let n = t.locations.len();
@@ -897,7 +1039,10 @@ fn single_run_figures(
                     label: format!("query: {q} frame {} (step {})", last.query, last.step),
                     image: img,
                 }),
-                None => missing.push(format!("{q} frame {} is not in its frames table", last.query)),
+                None => missing.push(format!(
+                    "{q} frame {} is not in its frames table",
+                    last.query
+                )),
             },
             None => missing.push(format!("no frames table of {q}")),
         }
@@ -926,7 +1071,11 @@ fn single_run_figures(
         subtitle: format!(
             "P(L | O_t) over the {n} locations after steps 1–{} (eq. 4.1){}",
             first.len(),
-            if truth.is_some() { "; true locations shaded red" } else { "" }
+            if truth.is_some() {
+                "; true locations shaded red"
+            } else {
+                ""
+            }
         ),
         steps: first,
         truth: truth_steps.clone(),
@@ -941,7 +1090,13 @@ fn single_run_figures(
             let ok = truth_steps
                 .as_ref()
                 .and_then(|ts| ts.get(i))
-                .map(|m| if m.contains(&s.summary.argmax) { " (true)" } else { " (wrong)" })
+                .map(|m| {
+                    if m.contains(&s.summary.argmax) {
+                        " (true)"
+                    } else {
+                        " (wrong)"
+                    }
+                })
                 .unwrap_or("");
             format!(
                 "t = {}: argmax {}{ok}, p = {:.3}, H = {:.2} bits",
@@ -964,10 +1119,19 @@ fn single_run_figures(
             format!(" Images not shown: {}.", missing.join("; "))
         }
     );
-    b.add("4.3–4.5", format!("fig4_3_convergence_{}.png", file_part(q)), &title, caption, png)?;
+    b.add(
+        "4.3–4.5",
+        format!("fig4_3_convergence_{}.png", file_part(q)),
+        &title,
+        caption,
+        png,
+    )?;
 
     // Fig. 4.6: entropy of this run.
-    let line = |name: &str, marker: route::Marker, f: &dyn Fn(&route::Step) -> f64, dashed: bool| route::EntropyLine {
+    let line = |name: &str,
+                marker: route::Marker,
+                f: &dyn Fn(&route::Step) -> f64,
+                dashed: bool| route::EntropyLine {
         name: name.to_owned(),
         marker,
         points: steps.iter().map(|s| (s.step, f(s))).collect(),
@@ -976,9 +1140,17 @@ fn single_run_figures(
     let title = format!("Fig. 4.6 — positional entropy, {q} from frame {start}");
     let png = route::entropy_lines(
         &title,
-        &format!("H = −Σ p log2 p (eq. 4.2) over {n} locations, first {} steps", steps.len()),
+        &format!(
+            "H = −Σ p log2 p (eq. 4.2) over {n} locations, first {} steps",
+            steps.len()
+        ),
         &[
-            line("positional entropy H", route::Marker::Circle, &|s| s.summary.entropy, false),
+            line(
+                "positional entropy H",
+                route::Marker::Circle,
+                &|s| s.summary.entropy,
+                false,
+            ),
             line(
                 &format!("within {} frames of the peak", params.peak_window),
                 route::Marker::Square,
@@ -987,25 +1159,42 @@ fn single_run_figures(
             ),
         ],
         uniform,
+        plotters::chart::SeriesLabelPosition::LowerRight,
     )?;
-    let hs: Vec<String> = steps.iter().map(|s| format!("{:.2}", s.summary.entropy)).collect();
+    let hs: Vec<String> = steps
+        .iter()
+        .map(|s| format!("{:.2}", s.summary.entropy))
+        .collect();
     let caption = format!(
         "Thesis Fig. 4.6: positional entropy (bits) after each of the first {} steps of the run from {q} frame {start}: {} (uniform: {uniform:.2}); dashed: the part within the {}-frame peak window, {:.2} bits after the last step ({:.0} % of H).",
         steps.len(),
         hs.join(", "),
         params.peak_window,
         steps.last().map_or(0.0, |s| s.summary.peak_entropy),
-        steps
-            .last()
-            .map_or(0.0, |s| 100.0 * s.summary.peak_entropy / s.summary.entropy.max(1e-12))
+        steps.last().map_or(0.0, |s| 100.0 * s.summary.peak_entropy
+            / s.summary.entropy.max(1e-12))
     );
-    b.add("4.6", format!("fig4_6_entropy_{}.png", file_part(q)), &title, caption, png)?;
+    b.add(
+        "4.6",
+        format!("fig4_6_entropy_{}.png", file_part(q)),
+        &title,
+        caption,
+        png,
+    )?;
 
     // Fig. 4.7: the thesis' three transition matrices.
     let variants: [(&str, [f64; 3], route::Marker); 3] = [
-        ("25/50/25 (thesis)", [0.25, 0.5, 0.25], route::Marker::Triangle),
+        (
+            "25/50/25 (thesis)",
+            [0.25, 0.5, 0.25],
+            route::Marker::Triangle,
+        ),
         ("50/25/25", [0.5, 0.25, 0.25], route::Marker::Circle),
-        ("33/33/33", [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0], route::Marker::Square),
+        (
+            "33/33/33",
+            [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0],
+            route::Marker::Square,
+        ),
     ];
     let mut lines = Vec::new();
     let mut text = Vec::new();
@@ -1018,7 +1207,10 @@ fn single_run_figures(
         let s = route::run_filter(seq, &t.locations, &p, start, 10)?;
         text.push(format!(
             "{name}: {}",
-            s.iter().map(|s| format!("{:.2}", s.summary.entropy)).collect::<Vec<_>>().join(", ")
+            s.iter()
+                .map(|s| format!("{:.2}", s.summary.entropy))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
         lines.push(route::EntropyLine {
             name: format!("T = {name} (stay / +1 / +2)"),
@@ -1027,19 +1219,31 @@ fn single_run_figures(
             dashed: false,
         });
     }
-    let title = format!("Fig. 4.7 — entropy under three transition matrices, {q} from frame {start}");
-    let png = route::entropy_lines(&title, "the run of Fig. 4.6 re-filtered with each transition band", &lines, uniform)?;
+    let title =
+        format!("Fig. 4.7 — entropy under three transition matrices, {q} from frame {start}");
+    let png = route::entropy_lines(
+        &title,
+        "the run of Fig. 4.6 re-filtered with each transition band",
+        &lines,
+        uniform,
+        plotters::chart::SeriesLabelPosition::LowerLeft,
+    )?;
     let caption = format!(
         "Thesis Fig. 4.7: positional entropy (bits) per step of the same run filtered with the transition bands 25/50/25 (triangles), 50/25/25 (circles) and 33/33/33 (squares), all else as recorded: {}.",
         text.join("; ")
     );
-    b.add("4.7", format!("fig4_7_transitions_{}.png", file_part(q)), &title, caption, png)?;
+    b.add(
+        "4.7",
+        format!("fig4_7_transitions_{}.png", file_part(q)),
+        &title,
+        caption,
+        png,
+    )?;
     Ok(())
 }
 
 fn maxima_figure(
     run: &Run,
-    t: Option<&ScoresTable>,
     q: &str,
     params: &larc_hmm::Params,
     prows: &[PosteriorRow],
@@ -1051,7 +1255,11 @@ fn maxima_figure(
         .filter(|r| r.run == RunKind::Multistart && r.query_traversal == q)
         .collect();
     if multi.is_empty() {
-        b.skip(fig, what, format!("the posteriors of {q} have no multistart runs"));
+        b.skip(
+            fig,
+            what,
+            format!("the posteriors of {q} have no multistart runs"),
+        );
         return Ok(());
     }
     let ppath = run.posteriors.get(q).cloned().unwrap_or_default();
@@ -1064,14 +1272,14 @@ fn maxima_figure(
         .as_ref()
         .and_then(|p| p.traversals.get(q).copied())
         .unwrap_or_else(|| multi.iter().map(|r| r.start + 1).max().unwrap_or(1));
-    let truth = data::frame_truth(&run.metrics, q, &catalog).ok();
+    let truth = data::truth_of(run, q, &catalog).ok();
     let summary = run.metrics.larc.get(q).and_then(|r| {
         r.traversals
             .iter()
             .find(|s| s.query_traversal.as_deref() == Some(q))
             .or(Some(&r.all))
     });
-    let last = params.steps.min(10).max(1);
+    let last = params.steps.clamp(1, 10);
     let mut wanted: Vec<u32> = [1, 4, 10].into_iter().filter(|&s| s <= last).collect();
     if !wanted.contains(&last) {
         wanted.push(last);
@@ -1105,8 +1313,16 @@ fn maxima_figure(
         &title,
         &format!(
             "argmax location of each multistart run after steps {}{}",
-            wanted.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
-            if truth.is_some() { "; true locations of the frame observed shaded red" } else { "" }
+            wanted
+                .iter()
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join(", "),
+            if truth.is_some() {
+                "; true locations of the frame observed shaded red"
+            } else {
+                ""
+            }
         ),
         &panels,
         starts,
@@ -1116,17 +1332,31 @@ fn maxima_figure(
     let acc: Vec<String> = panels
         .iter()
         .map(|p| match p.accuracy {
-            Some(a) => format!("t = {}: {:.1} % of {} runs correct", p.step, 100.0 * a, p.points.len()),
+            Some(a) => format!(
+                "t = {}: {:.1} % of {} runs correct",
+                p.step,
+                100.0 * a,
+                p.points.len()
+            ),
             None => format!("t = {}: {} runs", p.step, p.points.len()),
         })
         .collect();
     let caption = format!(
         "Thesis Fig. 4.8: the maximum of P(L|O_t) (black dots) for every starting frame of {q} (x) after steps {} of the multistart runs (y: the argmax location); dots on the shaded diagonal band are correct. {}.",
-        wanted.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
+        wanted
+            .iter()
+            .map(u32::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
         acc.join("; ")
     );
-    let _ = t;
-    b.add(fig, format!("fig4_8_maxima_{}.png", file_part(q)), &title, caption, png)
+    b.add(
+        fig,
+        format!("fig4_8_maxima_{}.png", file_part(q)),
+        &title,
+        caption,
+        png,
+    )
 }
 
 /// Figs. 4.9 and 4.12 from the per-step statistics of `metrics.json`, every query traversal.
@@ -1170,15 +1400,21 @@ fn step_figures(run: &Run, b: &mut Builder) -> anyhow::Result<()> {
         .iter()
         .map(|(q, s)| {
             let at = |k: u32| {
-                s.per_step
-                    .iter()
-                    .find(|p| p.step == k)
-                    .map(|p| format!("t = {k}: mean {:.2} (sd {:.2})", p.entropy.mean, p.entropy.std))
+                s.per_step.iter().find(|p| p.step == k).map(|p| {
+                    format!(
+                        "t = {k}: mean {:.2} (sd {:.2})",
+                        p.entropy.mean, p.entropy.std
+                    )
+                })
             };
             format!(
                 "{q} ({} runs at t = 1): {}",
                 s.per_step.first().map_or(0, |p| p.runs),
-                [1, 4, 10].into_iter().filter_map(at).collect::<Vec<_>>().join(", ")
+                [1, 4, 10]
+                    .into_iter()
+                    .filter_map(at)
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )
         })
         .collect();
@@ -1186,14 +1422,28 @@ fn step_figures(run: &Run, b: &mut Builder) -> anyhow::Result<()> {
         "Thesis Fig. 4.9: the positional entropy (bits) of the multistart runs from every query frame, per step, as box plots (box: 25th–75th percentile; red: median; whiskers: the furthest values within 1.5 IQR; circles: beyond). {}. The thesis: 10.66 (sd 0.05) after step 1 and 9.15 (sd 0.59) after step 4 for the computer lab route.",
         text.join("; ")
     );
-    b.add("4.9", "fig4_9_entropy_boxes.png".to_owned(), title, caption, png)?;
+    b.add(
+        "4.9",
+        "fig4_9_entropy_boxes.png".to_owned(),
+        title,
+        caption,
+        png,
+    )?;
 
     let lines: Vec<route::MissLines> = summaries
         .iter()
         .map(|(q, s)| route::MissLines {
             name: q.clone(),
-            misses: s.per_step.iter().map(|p| (p.step, p.miss_fraction)).collect(),
-            wrong: s.per_step.iter().map(|p| (p.step, 1.0 - p.accuracy)).collect(),
+            misses: s
+                .per_step
+                .iter()
+                .map(|p| (p.step, p.miss_fraction))
+                .collect(),
+            wrong: s
+                .per_step
+                .iter()
+                .map(|p| (p.step, 1.0 - p.accuracy))
+                .collect(),
         })
         .collect();
     let title = "Fig. 4.12 — fraction of misses per step";
@@ -1207,12 +1457,22 @@ fn step_figures(run: &Run, b: &mut Builder) -> anyhow::Result<()> {
         .map(|(q, s)| {
             format!(
                 "{q}: misses {} ; wrong {}",
-                s.per_step.iter().map(|p| format!("{:.3}", p.miss_fraction)).collect::<Vec<_>>().join(", "),
-                s.per_step.iter().map(|p| format!("{:.3}", 1.0 - p.accuracy)).collect::<Vec<_>>().join(", ")
+                s.per_step
+                    .iter()
+                    .map(|p| format!("{:.3}", p.miss_fraction))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                s.per_step
+                    .iter()
+                    .map(|p| format!("{:.3}", 1.0 - p.accuracy))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )
         })
         .collect();
-    let single_ref = summaries.iter().all(|(_, s)| s.per_step.iter().all(|p| p.misses == 0));
+    let single_ref = summaries
+        .iter()
+        .all(|(_, s)| s.per_step.iter().all(|p| p.misses == 0));
     let caption = format!(
         "Thesis Fig. 4.12: per step of the multistart runs, the fraction of misses — position estimates outside the query's own reference traversal (its setting) — and, dashed, of estimates that are not a true location. {}.{}",
         text.join("; "),
@@ -1244,16 +1504,30 @@ fn load_frame(path: &Path, traversal: &str, frame: u32) -> anyhow::Result<Option
 /// A traversal name as part of a file name.
 fn file_part(name: &str) -> String {
     name.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
 /// Figures of an earlier report that this one did not draw (their inputs are gone).
 fn remove_stale_figures(dir: &Path, figures: &[Figure]) -> anyhow::Result<()> {
-    for entry in std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))? {
+    for entry in
+        std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?
+    {
         let path = entry?.path();
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        if name.starts_with("fig") && name.ends_with(".png") && !figures.iter().any(|f| f.file == name) {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if name.starts_with("fig")
+            && name.ends_with(".png")
+            && !figures.iter().any(|f| f.file == name)
+        {
             std::fs::remove_file(&path)
                 .with_context(|| format!("{}: cannot remove a stale figure", path.display()))?;
         }

@@ -70,7 +70,10 @@ impl Page {
         }
         s += "## Figures\n\n";
         for f in &self.report.figures {
-            s += &format!("### {}\n\n![{}]({})\n\n{}\n\n", f.title, f.title, f.file, f.caption);
+            s += &format!(
+                "### {}\n\n![{}]({})\n\n{}\n\n",
+                f.title, f.title, f.file, f.caption
+            );
         }
         if !self.report.notes.is_empty() {
             s += "## Checks\n\n";
@@ -242,9 +245,10 @@ fn grids(run: &Run) -> Vec<Grid> {
             note: "LA-RC Recall@1: the argmax of the filter run over the whole traversal from its first frame, against the single best score per frame (LA-R). Accuracy t=k: multistart runs from every frame whose argmax after k steps is a true location; mean H: their mean positional entropy in bits (eq. 4.2).".to_owned(),
         });
     }
-    if let Some(k) = &m.kidnap {
-        let mut rows: Vec<Vec<String>> = k
-            .report
+    if let Some(k) = &run.kidnap
+        && let Some(report) = &k.report
+    {
+        let mut rows: Vec<Vec<String>> = report
             .partitions
             .iter()
             .map(|p| {
@@ -259,9 +263,9 @@ fn grids(run: &Run) -> Vec<Grid> {
             .collect();
         rows.push(vec![
             "both".to_owned(),
-            format!("{}/{}", k.report.correct, k.report.queries),
-            fmt3(Some(k.report.accuracy)),
-            format!("{:.1}", k.report.chance_correct),
+            format!("{}/{}", report.correct, report.queries),
+            fmt3(Some(report.accuracy)),
+            format!("{:.1}", report.chance_correct),
             "–".to_owned(),
         ]);
         out.push(Grid {
@@ -315,6 +319,9 @@ mod tests {
     #[test]
     fn escaping_and_code_spans() {
         assert_eq!(esc("a<b & \"c\""), "a&lt;b &amp; &quot;c&quot;");
-        assert_eq!(code_spans("run `x` and `y`"), "run <code>x</code> and <code>y</code>");
+        assert_eq!(
+            code_spans("run `x` and `y`"),
+            "run <code>x</code> and <code>y</code>"
+        );
     }
 }

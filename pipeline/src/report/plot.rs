@@ -151,6 +151,9 @@ pub(crate) fn titled<'a>(
     Ok(rest)
 }
 
+/// Width of the y label area: room for tick labels such as `150-159` and the description.
+pub(crate) const Y_LABELS: u32 = 84;
+
 /// A chart with f64 axes over `x × y`, the label areas sized for the tick labels.
 pub(crate) fn chart<'a, 'b>(
     area: &'a Area<'b>,
@@ -161,7 +164,7 @@ pub(crate) fn chart<'a, 'b>(
         .margin(12)
         .margin_left(8)
         .x_label_area_size(46)
-        .y_label_area_size(64)
+        .y_label_area_size(Y_LABELS)
         .build_cartesian_2d(x, y)
         .drawn()
 }
@@ -194,7 +197,10 @@ pub(crate) fn axes(
 }
 
 /// A legend box at `pos`.
-pub(crate) fn legend(chart: &mut Chart<'_, '_>, pos: SeriesLabelPosition) -> anyhow::Result<()> {
+pub(crate) fn legend<'a, 'b: 'a>(
+    chart: &mut Chart<'a, 'b>,
+    pos: SeriesLabelPosition,
+) -> anyhow::Result<()> {
     chart
         .configure_series_labels()
         .position(pos)
@@ -214,19 +220,17 @@ pub(crate) fn int_ticks(v: &f64) -> String {
     }
 }
 
-/// Tick labels with as many decimals as the range needs.
-pub(crate) fn num_ticks(v: &f64) -> String {
-    let a = v.abs();
-    if a == 0.0 {
-        "0".to_owned()
-    } else if a >= 100.0 {
-        format!("{v:.0}")
-    } else if a >= 1.0 {
-        format!("{v:.1}")
-    } else if a >= 0.01 {
-        format!("{v:.2}")
-    } else {
-        format!("{v:.1e}")
+/// Tick labels for an axis from 0 (or so) to `max`: as many decimals as its tick spacing
+/// (about an eighth of the range, as plotters picks 8 labels) needs, so that neighbouring labels differ.
+pub(crate) fn ticks_for(max: f64) -> impl Fn(&f64) -> String {
+    let step = (max.abs() / 8.0).max(1e-300);
+    let decimals = (-step.log10().floor()).clamp(0.0, 12.0) as usize;
+    move |v: &f64| {
+        if v.abs() < step * 1e-6 {
+            "0".to_owned()
+        } else {
+            format!("{v:.decimals$}")
+        }
     }
 }
 

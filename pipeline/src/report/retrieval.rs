@@ -38,25 +38,37 @@ pub(crate) fn query_scores(q: &QueryScores<'_>) -> anyhow::Result<Png> {
                 String::new()
             }
         };
+        // As many tick labels as fit side by side.
+        let widest = (0..n as u32)
+            .map(|j| (q.x_label)(j).chars().count())
+            .max()
+            .unwrap_or(1);
+        let fit = (width as usize - 160) / (widest * 8 + 16);
         plot::axes(
             &mut chart,
             &q.x_desc,
             "TF-IDF score",
-            n.min(20),
+            n.min(20).min(fit.max(2)),
             &fmt,
-            &plot::num_ticks,
+            &plot::ticks_for(top),
             true,
         )?;
         let half = if n > 400 { 0.5 } else { 0.4 };
-        let is_match =
-            |j: usize| q.matches.as_ref().is_some_and(|m| m.binary_search(&(j as u32)).is_ok());
+        let is_match = |j: usize| {
+            q.matches
+                .as_ref()
+                .is_some_and(|m| m.binary_search(&(j as u32)).is_ok())
+        };
         let bars = |want: bool, colour: RGBColor| {
             q.scores
                 .iter()
                 .enumerate()
                 .filter(move |&(j, &s)| s > 0.0 && is_match(j) == want)
                 .map(move |(j, &s)| {
-                    Rectangle::new([(j as f64 - half, 0.0), (j as f64 + half, s)], colour.filled())
+                    Rectangle::new(
+                        [(j as f64 - half, 0.0), (j as f64 + half, s)],
+                        colour.filled(),
+                    )
                 })
         };
         chart
@@ -129,7 +141,9 @@ pub(crate) fn roc(title: &str, subtitle: &str, curves: &[RocCurve]) -> anyhow::R
             ))
             .drawn()?
             .label("chance (AUC 0.5)")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], plot::MATCH_RED.stroke_width(2)));
+            .legend(|(x, y)| {
+                PathElement::new([(x, y), (x + 20, y)], plot::MATCH_RED.stroke_width(2))
+            });
         for (i, c) in curves.iter().enumerate() {
             let colour = plot::series(i);
             let label = match c.auc {
@@ -137,10 +151,15 @@ pub(crate) fn roc(title: &str, subtitle: &str, curves: &[RocCurve]) -> anyhow::R
                 None => format!("{} (AUC undefined)", c.name),
             };
             chart
-                .draw_series(LineSeries::new(c.points.iter().copied(), colour.stroke_width(3)))
+                .draw_series(LineSeries::new(
+                    c.points.iter().copied(),
+                    colour.stroke_width(3),
+                ))
                 .drawn()?
                 .label(label)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(3)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(3))
+                });
         }
         plot::legend(&mut chart, SeriesLabelPosition::LowerRight)
     })
@@ -180,9 +199,14 @@ pub(crate) fn score_matrix(m: &ScoreMatrix<'_>) -> anyhow::Result<Png> {
     );
     // Header, margins and label areas as `plot::titled` and `plot::chart` lay them out, so that
     // the plotting area is (about) pw × ph.
-    let (left, right, top, bottom) = (64 + 8, 12, 54 + 12, 46 + 12);
-    plot::render(pw + left + right, ph + top + bottom, |root| {
+    let (left, right, top, bottom) = (plot::Y_LABELS + 8, 12, 54 + 12, 46 + 12);
+    // Wide enough for the title lines; the chart stays pw × ph, centred.
+    let need = pw + left + right;
+    let width = need.max(900);
+    let pad = width - need;
+    plot::render(width, ph + top + bottom, |root| {
         let area = plot::titled(root, &m.title, Some(&m.subtitle))?;
+        let area = area.margin(0, 0, pad / 2, pad - pad / 2);
         let mut chart = plot::chart(&area, -0.5..q as f64 - 0.5, -0.5..n as f64 - 0.5)?;
         let fx = |v: &f64| tick(*v, q, m.x_label);
         let fy = |v: &f64| tick(*v, n, m.y_label);
@@ -195,10 +219,21 @@ pub(crate) fn score_matrix(m: &ScoreMatrix<'_>) -> anyhow::Result<Png> {
         } else {
             image::imageops::FilterType::Triangle
         };
-        plot::blit(&pixels, image::imageops::resize(&grey, aw, ah, filter), 0, 0)?;
+        plot::blit(
+            &pixels,
+            image::imageops::resize(&grey, aw, ah, filter),
+            0,
+            0,
+        )?;
         if let Some(matches) = &m.matches {
             let cell_px = f64::from(aw) / q as f64;
-            let red = plot::MATCH_RED.stroke_width(if cell_px >= 8.0 { 3 } else { 1 });
+            let red = plot::MATCH_RED.stroke_width(if cell_px >= 8.0 {
+                3
+            } else if cell_px >= 3.0 {
+                2
+            } else {
+                1
+            });
             for (x, locs) in matches.iter().enumerate() {
                 let (x0, x1) = (x as f64 - 0.5, x as f64 + 0.5);
                 for (a, b) in runs_of(locs) {

@@ -80,13 +80,14 @@ pub(crate) fn convergence(c: &Convergence<'_>) -> anyhow::Result<Png> {
         for (i, (panel, s)) in panels.iter().zip(c.steps).enumerate() {
             let n = s.posterior.len();
             let max = s.posterior.iter().copied().fold(0.0f64, f64::max);
-            let span = c.x_label(s.summary.argmax);
+            let span = (c.x_label)(s.summary.argmax);
             let head = format!(
                 "t = {}: query frame {}, argmax {span} (p = {:.3}), H = {:.2} bits",
                 s.step, s.query, s.summary.probability, s.summary.entropy
             );
             let inner = panel_title(panel, &head)?;
-            let mut chart = plot::chart(&inner, -0.5..n as f64 - 0.5, 0.0..(max * 1.12).max(1e-12))?;
+            let mut chart =
+                plot::chart(&inner, -0.5..n as f64 - 0.5, 0.0..(max * 1.12).max(1e-12))?;
             let fmt = |v: &f64| {
                 let r = v.round();
                 if (v - r).abs() < 1e-6 && r >= 0.0 && (r as usize) < n {
@@ -102,7 +103,7 @@ pub(crate) fn convergence(c: &Convergence<'_>) -> anyhow::Result<Png> {
                 "P(L | O_t)",
                 n.min(20),
                 &fmt,
-                &plot::num_ticks,
+                &plot::ticks_for(max * 1.12),
                 true,
             )?;
             if let Some(truth) = c.truth.as_ref().and_then(|t| t.get(i)) {
@@ -124,18 +125,26 @@ pub(crate) fn convergence(c: &Convergence<'_>) -> anyhow::Result<Png> {
             // Bars too small to see are not drawn (a thousand-location map is mostly such).
             let floor = max * 1e-3;
             chart
-                .draw_series(s.posterior.iter().enumerate().filter(|(_, p)| **p > floor).map(
-                    |(j, &p)| {
-                        Rectangle::new(
-                            [(j as f64 - half, 0.0), (j as f64 + half, p)],
-                            plot::series(0).filled(),
-                        )
-                    },
-                ))
+                .draw_series(
+                    s.posterior
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, p)| **p > floor)
+                        .map(|(j, &p)| {
+                            Rectangle::new(
+                                [(j as f64 - half, 0.0), (j as f64 + half, p)],
+                                plot::series(0).filled(),
+                            )
+                        }),
+                )
                 .drawn()?
                 .label("P(L | O_t)")
-                .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], plot::series(0).filled()));
-            plot::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+                .legend(|(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 14, y + 5)], plot::series(0).filled())
+                });
+            if i == 0 {
+                plot::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+            }
         }
         if let Some(right) = right {
             let (w, h) = right.dim_in_pixel();
@@ -163,17 +172,11 @@ fn panel_title<'a>(area: &plot::Area<'a>, text: &str) -> anyhow::Result<plot::Ar
     let (head, rest) = area.split_vertically(24);
     head.draw(&Text::new(
         text.to_owned(),
-        (72, 4),
+        (plot::Y_LABELS as i32 + 8, 4),
         (plot::FONT, plot::DESC).into_font().color(&plot::INK),
     ))
     .drawn()?;
     Ok(rest)
-}
-
-impl Convergence<'_> {
-    fn x_label(&self, j: u32) -> String {
-        (self.x_label)(j)
-    }
 }
 
 /// Marker shapes of Fig. 4.7 (the thesis: triangles, circles, squares).
@@ -200,6 +203,7 @@ pub(crate) fn entropy_lines(
     subtitle: &str,
     lines: &[EntropyLine],
     uniform: f64,
+    legend_at: SeriesLabelPosition,
 ) -> anyhow::Result<Png> {
     let steps = lines
         .iter()
@@ -209,14 +213,24 @@ pub(crate) fn entropy_lines(
         .max(2);
     plot::render(900, 600, |root| {
         let area = plot::titled(root, title, Some(subtitle))?;
-        let mut chart = plot::chart(&area, 0.5..f64::from(steps) + 0.5, 0.0..uniform * 1.08)?;
+        // From just below the lowest value: the differences between lines are what matters.
+        let low = lines
+            .iter()
+            .flat_map(|l| l.points.iter().map(|p| p.1))
+            .fold(uniform, f64::min);
+        let bottom = (low - 0.1 * (uniform - low).max(0.5)).floor().max(0.0);
+        let mut chart = plot::chart(
+            &area,
+            0.5..f64::from(steps) + 0.5,
+            bottom..uniform + 0.05 * (uniform - bottom).max(0.2),
+        )?;
         plot::axes(
             &mut chart,
             "time step t",
             "positional entropy H (bits)",
             steps as usize,
             &plot::int_ticks,
-            &plot::num_ticks,
+            &plot::ticks_for(uniform - bottom),
             true,
         )?;
         let grey = RGBColor(110, 110, 110);
@@ -235,7 +249,12 @@ pub(crate) fn entropy_lines(
             let pts: Vec<(f64, f64)> = l.points.iter().map(|&(s, h)| (f64::from(s), h)).collect();
             if l.dashed {
                 chart
-                    .draw_series(DashedLineSeries::new(pts.clone(), 8, 5, colour.stroke_width(2)))
+                    .draw_series(DashedLineSeries::new(
+                        pts.clone(),
+                        8,
+                        5,
+                        colour.stroke_width(2),
+                    ))
                     .drawn()?;
             } else {
                 chart
@@ -252,20 +271,23 @@ pub(crate) fn entropy_lines(
                         .label(l.name.clone())
                         .legend(move |(x, y)| {
                             let $at = (11, 0);
-                            EmptyElement::at((x, y)) + PathElement::new([(0, 0), (22, 0)], line) + $shape
+                            EmptyElement::at((x, y))
+                                + PathElement::new([(0, 0), (22, 0)], line)
+                                + $shape
                         });
                 }};
             }
             match l.marker {
                 Marker::Triangle => markers!(p => TriangleMarker::new(p, 7, colour.filled())),
                 Marker::Circle => markers!(p => Circle::new(p, 5, colour.filled())),
-                Marker::Square => markers!(p => EmptyElement::at(p) + Rectangle::new([(-5, -5), (5, 5)], colour.filled())),
+                Marker::Square => {
+                    markers!(p => EmptyElement::at(p) + Rectangle::new([(-5, -5), (5, 5)], colour.filled()))
+                }
             }
         }
-        plot::legend(&mut chart, SeriesLabelPosition::LowerLeft)
+        plot::legend(&mut chart, legend_at)
     })
 }
-
 
 /// One panel of the maxima map (Fig. 4.8): the argmax of every multistart run after `step`.
 pub(crate) struct MaximaPanel {
@@ -293,7 +315,12 @@ pub(crate) fn maxima(
         let area = plot::titled(root, title, Some(subtitle))?;
         for (panel, p) in area.split_evenly((1, cols)).iter().zip(panels) {
             let head = match p.accuracy {
-                Some(a) => format!("t = {}: {:.1} % of {} runs correct", p.step, 100.0 * a, p.points.len()),
+                Some(a) => format!(
+                    "t = {}: {:.1} % of {} runs correct",
+                    p.step,
+                    100.0 * a,
+                    p.points.len()
+                ),
                 None => format!("t = {}: {} runs", p.step, p.points.len()),
             };
             let inner = panel_title(panel, &head)?;
@@ -314,15 +341,17 @@ pub(crate) fn maxima(
             if let Some(truth) = &p.truth {
                 chart
                     .draw_series(truth.iter().flat_map(|(s, locs)| {
-                        super::retrieval::runs_of(locs).into_iter().map(move |(a, b)| {
-                            Rectangle::new(
-                                [
-                                    (f64::from(*s) - 0.5, f64::from(a) - 0.5),
-                                    (f64::from(*s) + 0.5, f64::from(b) + 0.5),
-                                ],
-                                plot::TRUTH_BAND.filled(),
-                            )
-                        })
+                        super::retrieval::runs_of(locs)
+                            .into_iter()
+                            .map(move |(a, b)| {
+                                Rectangle::new(
+                                    [
+                                        (f64::from(*s) - 0.5, f64::from(a) - 0.5),
+                                        (f64::from(*s) + 0.5, f64::from(b) + 0.5),
+                                    ],
+                                    plot::TRUTH_BAND.filled(),
+                                )
+                            })
                     }))
                     .drawn()?
                     .label("true locations")
@@ -368,7 +397,7 @@ pub(crate) fn entropy_boxes(
                 "positional entropy H (bits)",
                 last as usize,
                 &plot::int_ticks,
-                &plot::num_ticks,
+                &plot::ticks_for(top * 1.08),
                 true,
             )?;
             let fill = plot::series(0).mix(0.35);
@@ -379,8 +408,14 @@ pub(crate) fn entropy_boxes(
                 let e = &s.entropy;
                 chart
                     .draw_series([
-                        PathElement::new([(x, e.whisker_low), (x, e.q1)], plot::INK.stroke_width(1)),
-                        PathElement::new([(x, e.q3), (x, e.whisker_high)], plot::INK.stroke_width(1)),
+                        PathElement::new(
+                            [(x, e.whisker_low), (x, e.q1)],
+                            plot::INK.stroke_width(1),
+                        ),
+                        PathElement::new(
+                            [(x, e.q3), (x, e.whisker_high)],
+                            plot::INK.stroke_width(1),
+                        ),
                         PathElement::new(
                             [(x - w / 2.0, e.whisker_low), (x + w / 2.0, e.whisker_low)],
                             plot::INK.stroke_width(1),
@@ -421,7 +456,9 @@ pub(crate) fn entropy_boxes(
                 .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
                 .drawn()?
                 .label("median")
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], plot::MATCH_RED.stroke_width(3)));
+                .legend(|(x, y)| {
+                    PathElement::new([(x, y), (x + 14, y)], plot::MATCH_RED.stroke_width(3))
+                });
             chart
                 .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
                 .drawn()?
@@ -452,14 +489,22 @@ pub(crate) fn misses(title: &str, subtitle: &str, lines: &[MissLines]) -> anyhow
         .max(2);
     plot::render(900, 600, |root| {
         let area = plot::titled(root, title, Some(subtitle))?;
-        let mut chart = plot::chart(&area, 0.5..f64::from(last) + 0.5, 0.0..1.0)?;
+        // Room above 1 for the legend: fractions never go there.
+        let top = 1.0 + (0.08 * 2.0 * lines.len() as f64).max(0.16);
+        let mut chart = plot::chart(&area, 0.5..f64::from(last) + 0.5, 0.0..top)?;
         plot::axes(
             &mut chart,
             "time step t",
             "fraction of runs",
             last as usize,
             &plot::int_ticks,
-            &|v| format!("{v:.1}"),
+            &|v| {
+                if *v <= 1.0 + 1e-9 {
+                    format!("{v:.1}")
+                } else {
+                    String::new()
+                }
+            },
             true,
         )?;
         for (i, l) in lines.iter().enumerate() {
@@ -469,22 +514,36 @@ pub(crate) fn misses(title: &str, subtitle: &str, lines: &[MissLines]) -> anyhow
             chart
                 .draw_series(LineSeries::new(miss.clone(), colour.stroke_width(3)))
                 .drawn()?
-                .label(format!("{}: misses (outside its reference traversal)", l.name))
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 22, y)], colour.stroke_width(3)));
+                .label(format!(
+                    "{}: misses (outside its reference traversal)",
+                    l.name
+                ))
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new([(0, 0), (22, 0)], colour.stroke_width(3))
+                        + Circle::new((11, 0), 5, colour.filled())
+                });
             chart
                 .draw_series(miss.iter().map(|&p| Circle::new(p, 5, colour.filled())))
                 .drawn()?;
             chart
-                .draw_series(DashedLineSeries::new(wrong.clone(), 8, 5, colour.stroke_width(2)))
+                .draw_series(DashedLineSeries::new(
+                    wrong.clone(),
+                    8,
+                    5,
+                    colour.stroke_width(2),
+                ))
                 .drawn()?
-                .label(format!("{}: wrong (not a true location)", l.name))
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 22, y)], colour.stroke_width(1)));
+                .label(format!("{}: wrong (not a true location), dashed", l.name))
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new([(0, 0), (22, 0)], colour.stroke_width(1))
+                        + Rectangle::new([(7, -4), (15, 4)], colour.filled())
+                });
             chart
-                .draw_series(
-                    wrong
-                        .iter()
-                        .map(|&p| EmptyElement::at(p) + Rectangle::new([(-4, -4), (4, 4)], colour.filled())),
-                )
+                .draw_series(wrong.iter().map(|&p| {
+                    EmptyElement::at(p) + Rectangle::new([(-4, -4), (4, 4)], colour.filled())
+                }))
                 .drawn()?;
         }
         plot::legend(&mut chart, SeriesLabelPosition::UpperRight)
