@@ -493,8 +493,14 @@ fn pooled(runs: &BTreeMap<String, serde_json::Value>) -> serde_json::Value {
 
 /// Writes a run's report when the report module can; a failed report is a note, not an error
 /// (the numbers are already in the run folder).
-fn write_report(_run: &Path, _progress: &Progress) -> Option<PathBuf> {
-    None
+fn write_report(run: &Path, progress: &Progress) -> Option<PathBuf> {
+    match crate::report::report(run, &crate::report::ReportOptions::default()) {
+        Ok(r) => Some(r.index_html),
+        Err(e) => {
+            progress.note(&format!("demo: no report for {}: {e:#}", run.display()));
+            None
+        }
+    }
 }
 
 /// The report as the short table in the thesis' terms.
