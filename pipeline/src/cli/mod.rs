@@ -207,6 +207,8 @@ enum Command {
     Localize(zenoh::LocalizeArgs),
     /// Record what is published on Zenoh key expressions into an MCAP file.
     Record(zenoh::RecordArgs),
+    /// Publish a recording's ROS 2 images on Zenoh as a robot would (rmw_zenoh or the bridge).
+    Replay(zenoh::ReplayArgs),
     /// A Zenoh router in this process, for nodes, workers and robots to meet at.
     Router(zenoh::RouterArgs),
     /// Rerun one stage of a run folder in place.
@@ -700,6 +702,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Worker(a) => zenoh::worker(a, &progress)?,
         Command::Localize(a) => zenoh::localize(a, &progress)?,
         Command::Record(a) => zenoh::record(a, &progress)?,
+        Command::Replay(a) => zenoh::replay(a, &progress)?,
         Command::Router(a) => zenoh::router(a, &progress)?,
         Command::Stage(a) => run::stage(a, &progress)?,
         Command::Compare(a) => run::compare(a)?,

@@ -1,0 +1,421 @@
+//! `larc node`, `larc worker`, `larc localize`, `larc record`, `larc router`, and the worker
+//! flags of `larc run`: larc over Zenoh.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use larc::progress::Progress;
+use larc::runner::{RunReport, RunRequest};
+use larc::zenoh::distributed::{Coordinator, CoordinatorOptions, LocalWorkers, WorkerOptions};
+use larc::zenoh::{Mode, Role, ZenohOptions};
+
+fn parse_on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" | "true" | "yes" => Ok(true),
+        "off" | "false" | "no" => Ok(false),
+        other => Err(format!("`{other}`: expected on or off")),
+    }
+}
+
+fn parse_seconds(s: &str) -> Result<Duration, String> {
+    s.trim_end_matches('s')
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v >= 0.0)
+        .map(Duration::from_secs_f64)
+        .ok_or_else(|| format!("`{s}` is not a number of seconds"))
+}
+
+/// How to join the Zenoh network (every command of this family takes these).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ZenohArgs {
+    /// A Zenoh configuration file (Zenoh's JSON5 format); the flags below override it.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Listen on this endpoint, repeatable (tcp/0.0.0.0:7447 accepts other machines).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Connect to this endpoint, repeatable (e.g. tcp/192.168.1.10:7447).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh mode: peer, client or router.
+    #[arg(long, value_name = "MODE")]
+    pub mode: Option<Mode>,
+    /// Multicast scouting on or off (default off: nothing is announced on the network).
+    #[arg(long, value_parser = parse_on_off, value_name = "on|off")]
+    pub scouting: Option<bool>,
+}
+
+impl ZenohArgs {
+    fn options(&self) -> ZenohOptions {
+        ZenohOptions {
+            config: self.zenoh_config.clone(),
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            mode: self.mode,
+            scouting: self.scouting,
+        }
+    }
+
+    fn given(&self) -> bool {
+        self.zenoh_config.is_some()
+            || !self.listen.is_empty()
+            || !self.connect.is_empty()
+            || self.mode.is_some()
+    }
+}
+
+/// The worker flags of `larc run`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct DistributedArgs {
+    /// Distribute decode, keypoints, histograms and words over Zenoh workers, starting N local
+    /// `larc worker` processes (0: only workers started elsewhere).
+    #[arg(long, value_name = "N")]
+    pub workers: Option<usize>,
+    /// Run the coordinator's Zenoh session as a router that workers and other clients join.
+    #[arg(long)]
+    pub router: bool,
+    /// The run's id in key expressions, larc/<RUN_ID>/... (default: the run folder's name).
+    #[arg(long, value_name = "RUN_ID")]
+    pub run_id: Option<String>,
+    /// Record batches per shard (32 frames, or 8192 descriptors, per batch).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub shard_batches: usize,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+impl DistributedArgs {
+    fn enabled(&self) -> bool {
+        self.workers.is_some() || self.router || self.zenoh.given()
+    }
+}
+
+/// `larc run`, locally or with Zenoh workers.
+pub fn run_pipeline(
+    d: &DistributedArgs,
+    req: &RunRequest,
+    base: &Path,
+    progress: &Progress,
+) -> anyhow::Result<RunReport> {
+    if !d.enabled() {
+        return larc::runner::run(req, base, progress);
+    }
+    let mut options = d.zenoh.options();
+    if d.router {
+        options.mode = Some(Mode::Router);
+    }
+    let resolved = options.resolve(Role::Coordinator)?;
+    let session = larc::zenoh::open(&resolved)?;
+    let run_id = d
+        .run_id
+        .clone()
+        .unwrap_or_else(|| larc::zenoh::run_id_for(&req.out));
+    let mut coordinator = Coordinator::start(
+        session,
+        CoordinatorOptions {
+            run_id: run_id.clone(),
+            batches_per_shard: d.shard_batches.max(1),
+            ..Default::default()
+        },
+    )?;
+    let endpoint = larc::zenoh::distributed::local_endpoint(&resolved)?;
+    progress.note(&format!(
+        "coordinator {} ({:?}, listen {:?}, connect {:?}); workers elsewhere: larc worker --connect {} --run {run_id}",
+        coordinator.prefix(),
+        resolved.mode,
+        resolved.listen,
+        resolved.connect,
+        endpoint.replace("127.0.0.1", "HOST"),
+    ));
+    let local = match d.workers {
+        Some(n) if n > 0 => Some(LocalWorkers::spawn(n, &endpoint, &run_id)?),
+        _ => None,
+    };
+    let started = Instant::now();
+    let report = larc::runner::run_with(req, base, progress, Some(&coordinator));
+    coordinator.finish(Duration::from_secs(5));
+    if let Some(w) = local {
+        w.wait(Duration::from_secs(5));
+    }
+    let per: Vec<String> = coordinator
+        .workers()
+        .iter()
+        .map(|(w, s)| {
+            if s.reassigned > 0 {
+                format!("{w} {} ({} taken back)", s.shards, s.reassigned)
+            } else {
+                format!("{w} {}", s.shards)
+            }
+        })
+        .collect();
+    progress.note(&format!(
+        "distributed run in {:.1} s; shards per worker: {}",
+        started.elapsed().as_secs_f64(),
+        if per.is_empty() {
+            "(none)".to_owned()
+        } else {
+            per.join(", ")
+        }
+    ));
+    report
+}
+
+/// `larc worker [--connect tcp/HOST:PORT] [--run RUN_ID] [--once]`
+#[derive(clap::Args, Debug)]
+pub struct WorkerArgs {
+    /// Serve only this run (default: the first run whose coordinator is found).
+    #[arg(long, value_name = "RUN_ID")]
+    pub run: Option<String>,
+    /// Exit when the run is finished (default: wait for the next run).
+    #[arg(long)]
+    pub once: bool,
+    /// This worker's name in progress lines (default: HOST-PID).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Give up after this many seconds without finding a coordinator.
+    #[arg(long, value_parser = parse_seconds, value_name = "S")]
+    pub wait: Option<Duration>,
+    /// Print a JSON summary at the end.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn worker(a: WorkerArgs, progress: &Progress) -> anyhow::Result<()> {
+    let (session, resolved) = a.zenoh.options().open(Role::Worker)?;
+    progress.note(&format!(
+        "worker: {:?}, connect {:?}, listen {:?}",
+        resolved.mode, resolved.connect, resolved.listen
+    ));
+    let report = larc::zenoh::distributed::run_worker(
+        &session,
+        &WorkerOptions {
+            run: a.run,
+            once: a.once,
+            name: a.name,
+            wait: a.wait,
+        },
+        progress,
+    )?;
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(())
+}
+
+/// `larc router [--listen tcp/127.0.0.1:7447] [--duration S]`
+#[derive(clap::Args, Debug)]
+pub struct RouterArgs {
+    /// Stop after this many seconds (default: run until interrupted).
+    #[arg(long, value_parser = parse_seconds, value_name = "S")]
+    pub duration: Option<Duration>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
+    let mut options = a.zenoh.options();
+    options.mode.get_or_insert(Mode::Router);
+    let (session, resolved) = options.open(Role::Router)?;
+    progress.note(&format!(
+        "router {} listening on {:?} (connect {:?})",
+        session.zid(),
+        resolved.listen,
+        resolved.connect
+    ));
+    let started = Instant::now();
+    loop {
+        std::thread::sleep(Duration::from_millis(200));
+        if a.duration.is_some_and(|d| started.elapsed() >= d) {
+            return Ok(());
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct NodeArgs {}
+pub fn node(_a: NodeArgs, _p: &Progress) -> anyhow::Result<()> {
+    anyhow::bail!("todo")
+}
+
+/// `larc localize --map RUN [--topic KEYEXPR] [--publish KEYEXPR] [--format json|arrow]`
+#[derive(clap::Args, Debug)]
+pub struct LocalizeArgs {
+    /// The run folder whose vocabulary, location index and pipeline.toml are the map.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Camera key expression: larc frames (larc/RUN/frames/**), an rmw_zenoh topic
+    /// (0/camera/image/compressed/**) or a zenoh-bridge-ros2dds topic (camera/image/compressed).
+    #[arg(long, default_value = "camera/**", value_name = "KEYEXPR")]
+    pub topic: String,
+    /// Where to publish the estimates.
+    #[arg(long, default_value = "larc/localize/estimate", value_name = "KEYEXPR")]
+    pub publish: String,
+    /// json or arrow (a one-row posteriors table per estimate).
+    #[arg(long, default_value = "json")]
+    pub format: larc::zenoh::localize::Format,
+    /// Localise only the newest frame when frames come faster than they are processed.
+    #[arg(long)]
+    pub latest: bool,
+    /// Stop after N estimates.
+    #[arg(long, value_name = "N")]
+    pub count: Option<u64>,
+    /// Stop after S seconds.
+    #[arg(long, value_parser = parse_seconds, value_name = "S")]
+    pub duration: Option<Duration>,
+    /// Also print every estimate as a JSON line on stdout.
+    #[arg(long)]
+    pub print: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn localize(a: LocalizeArgs, progress: &Progress) -> anyhow::Result<()> {
+    let (session, _) = a.zenoh.options().open(Role::Node)?;
+    let report = larc::zenoh::localize::run_live(
+        &session,
+        &larc::zenoh::localize::LiveOptions {
+            map: a.map,
+            topic: a.topic,
+            publish: a.publish,
+            format: a.format,
+            latest: a.latest,
+            count: a.count,
+            duration: a.duration,
+            print: a.print,
+        },
+        progress,
+        |line| outln!("{line}"),
+    )?;
+    let [p50, p90, p99, max] = report.processing_ms;
+    let [l50, l90, l99, lmax] = report.latency_ms;
+    progress.note(&format!(
+        "localize: {} estimates ({} messages skipped); processing ms p50 {p50:.1} p90 {p90:.1} p99 {p99:.1} max {max:.1}; arrival to publish ms p50 {l50:.1} p90 {l90:.1} p99 {l99:.1} max {lmax:.1}",
+        report.estimates, report.skipped
+    ));
+    Ok(())
+}
+
+/// `larc record --key KEYEXPR... --out FILE.mcap [--duration S | --count N]`
+#[derive(clap::Args, Debug)]
+pub struct RecordArgs {
+    /// Key expression to record, repeatable (e.g. 'camera/**', 'larc/**').
+    #[arg(long = "key", required = true, num_args = 1.., value_name = "KEYEXPR")]
+    pub keys: Vec<String>,
+    /// The MCAP file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Stop after S seconds.
+    #[arg(long, value_parser = parse_seconds, value_name = "S")]
+    pub duration: Option<Duration>,
+    /// Stop after N messages.
+    #[arg(long, value_name = "N")]
+    pub count: Option<u64>,
+    /// Print a JSON summary.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn record(a: RecordArgs, progress: &Progress) -> anyhow::Result<()> {
+    if a.duration.is_none() && a.count.is_none() {
+        anyhow::bail!("say when to stop: --duration S or --count N");
+    }
+    let (session, _) = a.zenoh.options().open(Role::Node)?;
+    let report = larc::zenoh::record::record(
+        &session,
+        &larc::zenoh::record::RecordOptions {
+            keys: a.keys,
+            out: a.out,
+            duration: a.duration,
+            count: a.count,
+        },
+        progress,
+    )?;
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        progress.note(&format!(
+            "wrote {} ({} samples, {} messages, {} bytes): {}",
+            report.out.display(),
+            report.samples,
+            report.messages,
+            report.bytes,
+            report
+                .channels
+                .iter()
+                .map(|c| format!(
+                    "{} ({} {}, {})",
+                    c.topic,
+                    c.messages,
+                    c.encoding,
+                    if c.schema.is_empty() {
+                        "no schema"
+                    } else {
+                        &c.schema
+                    }
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// `larc replay FILE.mcap [--as rmw_zenoh|bridge] [--domain 0] [--rate 1]`
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// The recording (MCAP with ROS 2 CompressedImage or Image messages).
+    pub input: PathBuf,
+    /// Topic to replay, repeatable (default: every ROS 2 image topic).
+    #[arg(long = "topic")]
+    pub topics: Vec<String>,
+    /// Key expressions as rmw_zenoh (<domain>/<topic>/<type>/<hash>) or as
+    /// zenoh-bridge-ros2dds (the topic) writes them.
+    #[arg(long = "as", default_value = "rmw_zenoh", value_name = "STYLE")]
+    pub style: larc::zenoh::record::KeyStyle,
+    /// ROS domain id (rmw_zenoh keys).
+    #[arg(long, default_value_t = 0)]
+    pub domain: u32,
+    /// Speed relative to the recording (0: as fast as the subscribers take the messages).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Seconds to wait for a subscriber before the first message.
+    #[arg(long, value_parser = parse_seconds, default_value = "10", value_name = "S")]
+    pub wait: Duration,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn replay(a: ReplayArgs, progress: &Progress) -> anyhow::Result<()> {
+    if !(a.rate.is_finite() && a.rate >= 0.0) {
+        anyhow::bail!(
+            "--rate {}: expected a speed ≥ 0 (0: as fast as possible)",
+            a.rate
+        );
+    }
+    let (session, _) = a.zenoh.options().open(Role::Node)?;
+    let report = larc::zenoh::record::replay(
+        &session,
+        &larc::zenoh::record::ReplayOptions {
+            input: a.input,
+            topics: a.topics,
+            style: a.style,
+            domain: a.domain,
+            rate: a.rate,
+            wait: a.wait,
+        },
+        progress,
+    )?;
+    progress.note(&format!(
+        "replayed {} messages on {}",
+        report.messages,
+        report.keys.join(", ")
+    ));
+    // Let the last messages leave before the session closes.
+    std::thread::sleep(Duration::from_millis(500));
+    Ok(())
+}

@@ -1,0 +1,374 @@
+//! larc over Zenoh: stages as nodes, distributed runs, live localisation and recording.
+//!
+//! Everything that crosses a machine boundary goes through Zenoh (the `zenoh` crate, 1.x):
+//! publications for table streams, queryables for handing out work, liveliness tokens for
+//! knowing who is alive. There is no private socket protocol.
+//!
+//! - [`wire`]: payloads. A table message is an Arrow IPC stream whose schema metadata carries
+//!   `larc.table` and `larc.schema_version` (so a consumer checks what it got) and the stream
+//!   position (`larc.traversal`, `larc.shard`, `larc.seq`); an end-of-stream message closes every
+//!   shard. Jobs and results of distributed runs are [`wire::Envelope`]s: a JSON header and
+//!   several such IPC streams.
+//! - [`node`]: `larc node STAGE`, one stage as a Zenoh node.
+//! - [`distributed`]: the coordinator (a [`crate::runner::ShardExecutor`]) and `larc worker`.
+//! - [`localize`]: `larc localize`, live localisation of a camera stream against a run's map.
+//! - [`record`]: `larc record`, key expressions into an MCAP file.
+//!
+//! # Key expressions
+//!
+//! | key | what |
+//! |---|---|
+//! | `larc/<run>/<table>/<traversal>/<shard>` | a table stream (node mode) |
+//! | `larc/<run>/coordinator` | liveliness token of a distributed run's coordinator |
+//! | `larc/<run>/workers/<worker>` | liveliness token of a worker serving that run |
+//! | `larc/<run>/work` | queryable: a worker asks for a job |
+//! | `larc/<run>/result` | queryable: a worker hands in a result |
+//! | `larc/<run>/blob/<hash>` | queryable: shared inputs (the vocabulary) by content hash |
+//! | `larc/localize/estimate` | default output of `larc localize` |
+//!
+//! Names that are not valid key chunks (a traversal `bag:/camera/image` holds `/`) are
+//! percent-encoded by [`key_chunk`].
+//!
+//! # Configuration
+//!
+//! [`ZenohOptions`] builds a `zenoh::Config` from Zenoh's own JSON5 file (`--zenoh-config`) or
+//! from the common flags. The defaults are a safe local setup: listeners on loopback only,
+//! multicast scouting off, so nothing leaves the machine unless asked to.
+
+pub mod camera;
+pub mod distributed;
+pub mod localize;
+pub mod node;
+pub mod record;
+pub mod wire;
+
+use std::net::TcpListener;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use zenoh::{Config, Session, Wait};
+
+/// The port larc uses on loopback when nothing else is said (Zenoh's usual router port).
+pub const DEFAULT_PORT: u16 = 7447;
+
+/// The root of every larc key expression.
+pub const ROOT: &str = "larc";
+
+/// Turns a Zenoh error (a boxed error) into an `anyhow` error with context.
+pub(crate) fn zerr(what: impl std::fmt::Display) -> impl FnOnce(zenoh::Error) -> anyhow::Error {
+    move |e| anyhow::anyhow!("{what}: {e}")
+}
+
+/// Zenoh session modes larc offers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    Peer,
+    Client,
+    Router,
+}
+
+impl Mode {
+    fn as_str(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Mode> {
+        match s {
+            "peer" => Ok(Mode::Peer),
+            "client" => Ok(Mode::Client),
+            "router" => Ok(Mode::Router),
+            other => bail!("--mode `{other}`: expected peer, client or router"),
+        }
+    }
+}
+
+/// What a process does on the Zenoh network, which decides its defaults.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// `larc node`, `larc localize`, `larc record`: a peer. Without `--listen`/`--connect` it
+    /// listens on `tcp/127.0.0.1:7447`, or connects there when another process already does.
+    Node,
+    /// `larc worker`: a client of the coordinator or router, by default at `tcp/127.0.0.1:7447`.
+    Worker,
+    /// The coordinator of `larc run --workers`: a peer (or a router with `--router`) listening
+    /// on a free loopback port unless `--listen` says where.
+    Coordinator,
+    /// `larc router`: a router listening on `tcp/127.0.0.1:7447` unless told otherwise.
+    Router,
+}
+
+/// How to join the Zenoh network: a configuration file, or the common flags. Flags given
+/// together with a file override the file's values.
+#[derive(Clone, Debug, Default)]
+pub struct ZenohOptions {
+    /// Zenoh's JSON5 configuration file.
+    pub config: Option<PathBuf>,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` or `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. `tcp/192.168.1.10:7447`.
+    pub connect: Vec<String>,
+    pub mode: Option<Mode>,
+    /// Multicast scouting (discovery of other Zenoh processes on the LAN); default off.
+    pub scouting: Option<bool>,
+}
+
+/// A configuration with the endpoints it ended up with, for messages and for workers.
+#[derive(Clone, Debug)]
+pub struct Resolved {
+    pub config: Config,
+    pub mode: Mode,
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+}
+
+/// A free TCP port on loopback, found by binding port 0 and releasing it (Zenoh listeners on
+/// port 0 cannot tell the caller which port they got).
+pub fn free_loopback_port() -> anyhow::Result<u16> {
+    let l = TcpListener::bind(("127.0.0.1", 0)).context("finding a free loopback port")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn port_is_free(port: u16) -> bool {
+    TcpListener::bind(("127.0.0.1", port)).is_ok()
+}
+
+fn insert(config: &mut Config, key: &str, value: serde_json::Value) -> anyhow::Result<()> {
+    config
+        .insert_json5(key, &value.to_string())
+        .map_err(zerr(format!("zenoh configuration `{key}` = {value}")))
+}
+
+impl ZenohOptions {
+    /// The configuration for a process of `role`.
+    pub fn resolve(&self, role: Role) -> anyhow::Result<Resolved> {
+        let from_file = self.config.is_some();
+        let mut config = match &self.config {
+            Some(path) => Config::from_file(path).map_err(zerr(format!(
+                "{}: not a Zenoh configuration",
+                path.display()
+            )))?,
+            None => Config::default(),
+        };
+        let mode = match (self.mode, role) {
+            (Some(m), _) => m,
+            (None, Role::Worker) => Mode::Client,
+            (None, Role::Router) => Mode::Router,
+            (None, _) => Mode::Peer,
+        };
+        let (mut listen, mut connect) = (self.listen.clone(), self.connect.clone());
+        if !from_file && listen.is_empty() && connect.is_empty() {
+            let local = format!("tcp/127.0.0.1:{DEFAULT_PORT}");
+            match role {
+                Role::Worker => connect.push(local),
+                Role::Router => listen.push(local),
+                Role::Coordinator => {
+                    listen.push(format!("tcp/127.0.0.1:{}", free_loopback_port()?));
+                }
+                Role::Node if mode == Mode::Client => connect.push(local),
+                Role::Node if port_is_free(DEFAULT_PORT) => listen.push(local),
+                Role::Node => connect.push(local),
+            }
+        }
+        if mode == Mode::Client && !listen.is_empty() {
+            bail!("a Zenoh client does not listen; drop --listen or use --mode peer");
+        }
+        if self.mode.is_some() || !from_file {
+            insert(&mut config, "mode", serde_json::json!(mode.as_str()))?;
+        }
+        // Without a file, the listen list is always written: Zenoh's own default for a peer is
+        // every interface (`tcp/[::]:0`), which is not a safe default.
+        if !listen.is_empty() || !from_file {
+            insert(&mut config, "listen/endpoints", serde_json::json!(listen))?;
+        }
+        if !connect.is_empty() {
+            insert(&mut config, "connect/endpoints", serde_json::json!(connect))?;
+            // A worker started before its coordinator keeps trying instead of exiting.
+            insert(
+                &mut config,
+                "connect/exit_on_failure",
+                serde_json::json!(false),
+            )?;
+            insert(&mut config, "connect/timeout_ms", serde_json::json!(-1))?;
+        }
+        if self.scouting.is_some() || !from_file {
+            insert(
+                &mut config,
+                "scouting/multicast/enabled",
+                serde_json::json!(self.scouting.unwrap_or(false)),
+            )?;
+        }
+        Ok(Resolved {
+            config,
+            mode,
+            listen,
+            connect,
+        })
+    }
+
+    /// Opens a session for `role`.
+    pub fn open(&self, role: Role) -> anyhow::Result<(Session, Resolved)> {
+        let resolved = self.resolve(role)?;
+        let session = open(&resolved)?;
+        Ok((session, resolved))
+    }
+}
+
+/// Opens a session with a resolved configuration.
+pub fn open(resolved: &Resolved) -> anyhow::Result<Session> {
+    zenoh::open(resolved.config.clone())
+        .wait()
+        .map_err(zerr(format!(
+            "opening a Zenoh session ({}; listen {:?}, connect {:?})",
+            resolved.mode.as_str(),
+            resolved.listen,
+            resolved.connect
+        )))
+}
+
+/// Encodes a name as one key-expression chunk: letters, digits and `_-.:` stay, everything
+/// else (`/`, `*`, `$`, `?`, `#`, `%`, spaces, non-ASCII) becomes `%XX` per UTF-8 byte.
+pub fn key_chunk(name: &str) -> String {
+    let mut out = String::with_capacity(name.len());
+    for b in name.bytes() {
+        if b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.' | b':') {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    if out.is_empty() {
+        out.push_str("%00");
+    }
+    out
+}
+
+/// The inverse of [`key_chunk`].
+pub fn from_key_chunk(chunk: &str) -> String {
+    let bytes = chunk.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%'
+            && let Some(hex) = chunk.get(i + 1..i + 3)
+            && let Ok(b) = u8::from_str_radix(hex, 16)
+        {
+            if b != 0 || chunk.len() != 3 {
+                out.push(b);
+            }
+            i += 3;
+            continue;
+        }
+        out.push(bytes[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// The key prefix of a run: `larc/<run>`.
+pub fn run_prefix(run: &str) -> String {
+    format!("{ROOT}/{}", key_chunk(run))
+}
+
+/// A run id from a folder name: its key-safe characters, or `run`.
+pub fn run_id_for(folder: &std::path::Path) -> String {
+    let name = folder
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let cleaned: String = name
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        .collect();
+    if cleaned.is_empty() {
+        "run".to_owned()
+    } else {
+        cleaned
+    }
+}
+
+/// Waits until a publisher has a matching subscriber (a `put` before the subscriber's
+/// declaration has propagated is silently lost) or `timeout` passes; returns whether it matched.
+pub fn wait_for_subscriber(publisher: &zenoh::pubsub::Publisher<'_>, timeout: Duration) -> bool {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if publisher
+            .matching_status()
+            .wait()
+            .map(|s| s.matching())
+            .unwrap_or(false)
+        {
+            return true;
+        }
+        if Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Nanoseconds since the Unix epoch, for latency stamps.
+pub fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+        .unwrap_or(0)
+}
+
+/// A short name of this machine, for worker ids and progress lines.
+pub fn hostname() -> String {
+    std::env::var("HOSTNAME")
+        .ok()
+        .filter(|h| !h.is_empty())
+        .or_else(|| {
+            std::fs::read_to_string("/etc/hostname")
+                .ok()
+                .map(|h| h.trim().to_owned())
+        })
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "host".to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn key_chunks_round_trip_and_are_single_chunks() {
+        for name in ["day_left", "bag:/camera/image", "a b*c$d?e#f%g", "", "ü"] {
+            let c = key_chunk(name);
+            assert!(!c.contains('/') && !c.contains('*') && !c.is_empty(), "{c}");
+            assert_eq!(from_key_chunk(&c), name, "{c}");
+            zenoh::key_expr::KeyExpr::try_from(format!("larc/{c}/x")).unwrap();
+        }
+    }
+
+    #[test]
+    fn defaults_are_loopback_and_scouting_off() {
+        let r = ZenohOptions::default().resolve(Role::Worker).unwrap();
+        assert_eq!(r.mode, Mode::Client);
+        assert_eq!(r.connect, vec![format!("tcp/127.0.0.1:{DEFAULT_PORT}")]);
+        let r = ZenohOptions::default().resolve(Role::Coordinator).unwrap();
+        assert!(r.listen[0].starts_with("tcp/127.0.0.1:"), "{:?}", r.listen);
+        assert_eq!(
+            r.config.get_json("scouting/multicast/enabled").unwrap(),
+            "false"
+        );
+        let err = ZenohOptions {
+            mode: Some(Mode::Client),
+            listen: vec!["tcp/127.0.0.1:1".into()],
+            ..Default::default()
+        }
+        .resolve(Role::Node)
+        .unwrap_err();
+        assert!(err.to_string().contains("does not listen"), "{err}");
+    }
+}

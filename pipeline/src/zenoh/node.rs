@@ -1,0 +1,1 @@
+//! `larc node STAGE`: stages as Zenoh nodes (being written; the command reports so).
