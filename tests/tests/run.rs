@@ -61,22 +61,16 @@ fn statuses(report: &serde_json::Value) -> BTreeMap<String, String> {
 
 /// Every Parquet artifact of a run folder, by relative path, with its bytes.
 fn artifacts(run: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut dirs = vec![run.to_path_buf()];
-    while let Some(d) = dirs.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                dirs.push(p);
-            } else if p.extension().is_some_and(|x| x == "parquet") {
-                out.insert(
-                    p.strip_prefix(run).unwrap().display().to_string(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    out
+    files_under(run)
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
+        .map(|p| {
+            (
+                p.strip_prefix(run).unwrap().display().to_string(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect()
 }
 
 fn manifest(run: &Path) -> serde_json::Value {
@@ -319,20 +313,11 @@ fn a_killed_run_resumes_to_the_same_tables_and_a_second_writer_is_refused() {
 }
 
 fn artifacts_and_temps(run: &Path) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut dirs = vec![run.to_path_buf()];
-    while let Some(d) = dirs.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            let name = p.file_name().unwrap().to_string_lossy().into_owned();
-            if p.is_dir() {
-                dirs.push(p);
-            } else if name.ends_with(".tmp") {
-                out.push(p.display().to_string());
-            }
-        }
-    }
-    out
+    files_under(run)
+        .into_iter()
+        .filter(|p| p.to_string_lossy().ends_with(".tmp"))
+        .map(|p| p.display().to_string())
+        .collect()
 }
 
 #[test]
