@@ -55,6 +55,10 @@ pub struct ArtifactRecord {
     pub bytes: u64,
     pub wall_s: f64,
     pub larc_version: String,
+    /// Files the stage writes besides its table (path relative to the run folder, content
+    /// identity), reused and copied with it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_files: Vec<(String, String)>,
 }
 
 /// The manifest: artifacts by name (`frames/day_left`, `vocabulary`, …).
@@ -148,7 +152,10 @@ impl RunFolder {
     /// The record of an artifact whose key matches and whose file is intact.
     pub fn current(&self, name: &str, key: &str) -> Option<&ArtifactRecord> {
         let rec = self.manifest.artifacts.get(name)?;
-        (rec.key == key && file_matches(&self.root.join(&rec.path), rec)).then_some(rec)
+        (rec.key == key
+            && file_matches(&self.root.join(&rec.path), rec)
+            && extras_match(&self.root, rec))
+        .then_some(rec)
     }
 
     /// Records a finished artifact and rewrites the manifest atomically.
@@ -179,6 +186,15 @@ pub fn file_matches(path: &Path, rec: &ArtifactRecord) -> bool {
             .unwrap_or(false),
         _ => false,
     }
+}
+
+/// Whether an artifact's extra files are all there with their recorded content.
+pub fn extras_match(root: &Path, rec: &ArtifactRecord) -> bool {
+    rec.extra_files.iter().all(|(rel, hash)| {
+        crate::tables::hash_file(&root.join(rel))
+            .map(|h| &h == hash)
+            .unwrap_or(false)
+    })
 }
 
 /// Writes a small file atomically: temporary file in the same folder, sync, rename.
@@ -267,6 +283,7 @@ mod tests {
             bytes: 4,
             wall_s: 0.1,
             larc_version: larc_schemas::LARC_VERSION.into(),
+            extra_files: Vec::new(),
         };
         run.record("frames/a", rec).unwrap();
         drop(run);

@@ -187,6 +187,33 @@ fn a_run_writes_every_table_and_reruns_only_what_changed() {
         std::fs::read(run_a.join("vocabulary.parquet")).unwrap(),
         std::fs::read(run_b.join("vocabulary.parquet")).unwrap()
     );
+    // A stage's side files travel with its table.
+    assert_eq!(
+        s["kidnap"], "computed",
+        "the norm changed, so did the kidnapping"
+    );
+    for f in [
+        "kidnap/outcome.json",
+        "kidnap/scores_A.parquet",
+        "kidnap/scores_B.parquet",
+    ] {
+        assert!(run_b.join(f).is_file(), "{f} missing after --from");
+    }
+    let run_c = tmp.path().join("c");
+    let copied = run_json(&[
+        "--from",
+        run_a.to_str().unwrap(),
+        "--out",
+        run_c.to_str().unwrap(),
+        "--set",
+        "hmm.transition=[0.5,0.25,0.25]",
+    ]);
+    assert_eq!(statuses(&copied)["kidnap"], "copied");
+    assert!(same_bytes(
+        &run_a.join("kidnap/scores_B.parquet"),
+        &run_c.join("kidnap/scores_B.parquet")
+    ));
+    assert!(run_c.join("kidnap/outcome.json").is_file());
     let cmp: serde_json::Value = serde_json::from_str(
         &larc([
             "compare",

@@ -120,7 +120,27 @@ impl Exec<'_> {
         inputs: Vec<String>,
         compute: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
     ) -> anyhow::Result<String> {
-        let key = artifact_key(stage, &params, &inputs);
+        self.node_with_extras(name, stage, rel, &[], params, inputs, compute)
+    }
+
+    /// [`Exec::node`] for a stage that also writes `extras` (paths relative to the run folder)
+    /// besides its table; they are checked, reused and copied with it.
+    #[allow(clippy::too_many_arguments)]
+    fn node_with_extras(
+        &mut self,
+        name: &str,
+        stage: &'static str,
+        rel: &str,
+        extras: &[&str],
+        params: serde_json::Value,
+        inputs: Vec<String>,
+        compute: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
+    ) -> anyhow::Result<String> {
+        // What the stage writes is part of what it is: a stage that writes other files is
+        // another stage.
+        let mut key_inputs = inputs.clone();
+        key_inputs.extend(extras.iter().map(|e| format!("writes {e}")));
+        let key = artifact_key(stage, &params, &key_inputs);
         let forced = self.force == Some(stage);
         if !forced && let Some(rec) = self.folder.current(name, &key) {
             self.progress.note(&format!("{name}: current, reused"));
@@ -141,7 +161,9 @@ impl Exec<'_> {
                     .artifacts
                     .get(name)
                     .filter(|r| {
-                        r.key == key && crate::run_folder::file_matches(&root.join(&r.path), r)
+                        r.key == key
+                            && crate::run_folder::file_matches(&root.join(&r.path), r)
+                            && crate::run_folder::extras_match(root, r)
                     })
                     .map(|r| (root.clone(), r.clone()))
             })
@@ -153,6 +175,13 @@ impl Exec<'_> {
                 std::fs::create_dir_all(dir)?;
             }
             copy_atomic(&src, &dst)?;
+            for (extra, _) in &rec.extra_files {
+                let to = PathBuf::from(extra);
+                if let Some(dir) = to.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir)?;
+                }
+                copy_atomic(&root.join(extra), &to)?;
+            }
             let mut rec = rec;
             rec.path = rel.to_owned();
             let hash = rec.hash.clone();
@@ -195,6 +224,10 @@ impl Exec<'_> {
             bytes: written.bytes,
             wall_s,
             larc_version: larc_schemas::LARC_VERSION.to_owned(),
+            extra_files: extras
+                .iter()
+                .map(|e| Ok(((*e).to_owned(), crate::tables::hash_file(Path::new(e))?)))
+                .collect::<anyhow::Result<_>>()?,
         };
         self.folder.record(name, rec)?;
         self.progress.note(&format!(
@@ -565,10 +598,15 @@ pub fn run_with(
                 .map(|t| PathBuf::from(format!("words/{t}.parquet")))
                 .collect();
         let params = serde_json::json!({"kidnap": k, "norm": p.tfidf.norm});
-        let h = exec.node(
+        let h = exec.node_with_extras(
             "kidnap",
             "kidnap",
             "kidnap/metrics.parquet",
+            &[
+                "kidnap/outcome.json",
+                "kidnap/scores_A.parquet",
+                "kidnap/scores_B.parquet",
+            ],
             params,
             inputs,
             |out| {
