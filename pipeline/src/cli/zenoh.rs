@@ -234,10 +234,98 @@ pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
     }
 }
 
+/// `larc node STAGE --run RUN_ID [INPUTS...] [--persist RUN_DIR]`
 #[derive(clap::Args, Debug)]
-pub struct NodeArgs {}
-pub fn node(_a: NodeArgs, _p: &Progress) -> anyhow::Result<()> {
-    anyhow::bail!("todo")
+pub struct NodeArgs {
+    /// decode, keypoints, histograms, words, score or filter.
+    pub stage: larc::zenoh::node::Stage,
+    /// decode: the recordings (MCAP files or image folders) to decode and publish.
+    pub inputs: Vec<PathBuf>,
+    /// The run id: tables go on larc/<RUN_ID>/<table>/<traversal>/<shard>.
+    #[arg(long, value_name = "RUN_ID")]
+    pub run: String,
+    /// decode: one traversal name for all inputs (default: one per input, named after the file);
+    /// other stages: only this traversal.
+    #[arg(long)]
+    pub traversal: Option<String>,
+    /// decode: image topic (repeatable; default: the recording's only image topic).
+    #[arg(long = "topic")]
+    pub topics: Vec<String>,
+    /// Also write every published table into this run folder (<table>/<traversal>.parquet).
+    #[arg(long, value_name = "RUN_DIR")]
+    pub persist: Option<PathBuf>,
+    /// Take the stage's parameters from this pipeline file.
+    #[arg(long, value_name = "PIPELINE.toml")]
+    pub pipeline: Option<PathBuf>,
+    /// Override a parameter: section.param=value (TOML value), repeatable.
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// words: the vocabulary table.
+    #[arg(long)]
+    pub vocabulary: Option<PathBuf>,
+    /// score: the location index table.
+    #[arg(long)]
+    pub index: Option<PathBuf>,
+    /// A run folder to take the vocabulary, index and pipeline.toml from.
+    #[arg(long, value_name = "RUN")]
+    pub map: Option<PathBuf>,
+    /// decode: frames per message (32: the batches of the local stages).
+    #[arg(long, default_value_t = 32, value_name = "N")]
+    pub frames_per_message: usize,
+    /// decode: messages per shard.
+    #[arg(long, default_value_t = 8, value_name = "N")]
+    pub shard_messages: usize,
+    /// Exit after N traversals are complete (default: run until interrupted).
+    #[arg(long, value_name = "N")]
+    pub exit_after: Option<usize>,
+    /// Fail if not done after S seconds.
+    #[arg(long, value_parser = parse_seconds, value_name = "S")]
+    pub timeout: Option<Duration>,
+    /// decode: seconds to wait for a subscriber before publishing.
+    #[arg(long, value_parser = parse_seconds, default_value = "10", value_name = "S")]
+    pub wait: Duration,
+    /// Input messages queued before the producer is slowed down.
+    #[arg(long, default_value_t = 4, value_name = "N")]
+    pub queue: usize,
+    /// Print a JSON summary.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
+    let from_map = |name: &str| a.map.as_ref().map(|m| m.join(name));
+    let options = larc::zenoh::node::NodeOptions {
+        stage: a.stage,
+        run: a.run,
+        inputs: a.inputs,
+        traversal: a.traversal,
+        topics: a.topics,
+        persist: a.persist,
+        pipeline: a.pipeline.or_else(|| from_map("pipeline.toml")),
+        sets: a.sets,
+        vocabulary: a.vocabulary.or_else(|| from_map("vocabulary.parquet")),
+        index: a.index.or_else(|| from_map("location_index.parquet")),
+        frames_per_message: a.frames_per_message,
+        shard_messages: a.shard_messages,
+        exit_after: a.exit_after,
+        timeout: a.timeout,
+        wait: a.wait,
+        queue: a.queue,
+    };
+    let (session, resolved) = a.zenoh.options().open(Role::Node)?;
+    progress.note(&format!(
+        "node {:?}: {:?}, listen {:?}, connect {:?}",
+        options.stage, resolved.mode, resolved.listen, resolved.connect
+    ));
+    let report = larc::zenoh::node::run_node(&session, &options, progress)?;
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    // Let the last messages leave before the session closes.
+    std::thread::sleep(Duration::from_millis(500));
+    Ok(())
 }
 
 /// `larc localize --map RUN [--topic KEYEXPR] [--publish KEYEXPR] [--format json|arrow]`

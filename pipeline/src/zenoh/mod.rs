@@ -94,8 +94,9 @@ impl std::str::FromStr for Mode {
 /// What a process does on the Zenoh network, which decides its defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
-    /// `larc node`, `larc localize`, `larc record`: a peer. Without `--listen`/`--connect` it
-    /// listens on `tcp/127.0.0.1:7447`, or connects there when another process already does.
+    /// `larc node`, `larc localize`, `larc record`, `larc replay`. Without `--listen` or
+    /// `--connect`, the first one on a machine is a peer listening on `tcp/127.0.0.1:7447` and
+    /// the others are its clients. A process that only connects is a client.
     Node,
     /// `larc worker`: a client of the coordinator or router, by default at `tcp/127.0.0.1:7447`.
     Worker,
@@ -158,12 +159,6 @@ impl ZenohOptions {
             )))?,
             None => Config::default(),
         };
-        let mode = match (self.mode, role) {
-            (Some(m), _) => m,
-            (None, Role::Worker) => Mode::Client,
-            (None, Role::Router) => Mode::Router,
-            (None, _) => Mode::Peer,
-        };
         let (mut listen, mut connect) = (self.listen.clone(), self.connect.clone());
         if !from_file && listen.is_empty() && connect.is_empty() {
             let local = format!("tcp/127.0.0.1:{DEFAULT_PORT}");
@@ -173,11 +168,22 @@ impl ZenohOptions {
                 Role::Coordinator => {
                     listen.push(format!("tcp/127.0.0.1:{}", free_loopback_port()?));
                 }
-                Role::Node if mode == Mode::Client => connect.push(local),
-                Role::Node if port_is_free(DEFAULT_PORT) => listen.push(local),
+                Role::Node if self.mode != Some(Mode::Client) && port_is_free(DEFAULT_PORT) => {
+                    listen.push(local)
+                }
                 Role::Node => connect.push(local),
             }
         }
+        // A process that only connects is a client: a router (or peer) relays for its clients,
+        // whereas peers are expected to reach each other directly, which peers without a
+        // listener cannot.
+        let mode = match (self.mode, role) {
+            (Some(m), _) => m,
+            (None, Role::Router) => Mode::Router,
+            (None, Role::Worker) => Mode::Client,
+            (None, _) if listen.is_empty() && !from_file => Mode::Client,
+            (None, _) => Mode::Peer,
+        };
         if mode == Mode::Client && !listen.is_empty() {
             bail!("a Zenoh client does not listen; drop --listen or use --mode peer");
         }
