@@ -127,6 +127,22 @@ fn a_run_writes_every_table_and_reruns_only_what_changed() {
         "{resolved}"
     );
 
+    // The run goes to a report with the thesis' figures.
+    let index = larc(["report", run_a.to_str().unwrap(), "-q"]).success();
+    assert!(index.trim().ends_with("index.html"), "{index}");
+    let md = std::fs::read_to_string(run_a.join("report/report.md")).unwrap();
+    for fig in ["Fig. 3.6", "Fig. 3.7", "Fig. 4.8", "Fig. 4.9"] {
+        assert!(md.contains(fig), "{fig} missing from the report");
+    }
+    assert!(
+        files_under(&run_a.join("report"))
+            .iter()
+            .filter(|p| p.extension().is_some_and(|e| e == "png"))
+            .count()
+            >= 8
+    );
+    std::fs::remove_dir_all(run_a.join("report")).unwrap();
+
     // Nothing changed: nothing recomputed, manifest untouched.
     let before = manifest(&run_a);
     let again = run_json(&[pipeline.to_str().unwrap(), "--out", run_a.to_str().unwrap()]);
