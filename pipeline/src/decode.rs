@@ -479,16 +479,16 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         .sum();
     progress.start("decode", total);
 
-    // Inputs are hashed up front (a second read, from the page cache for small inputs);
-    // the identity goes into the footer with the frame counts when the table is complete.
-    let mut inputs = Vec::new();
+    // Image folders are hashed up front; recordings while they are streamed (one read). The
+    // identities go into the footer with the frame counts when the table is complete.
+    let mut inputs: Vec<(String, Option<String>)> = Vec::new();
     let mut input_bytes = 0;
     for p in &plans {
         for i in &p.inputs {
             match i {
                 PlannedInput::Mcap { path, .. } => {
                     input_bytes += std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-                    inputs.push((path.display().to_string(), tables::hash_file(path)?));
+                    inputs.push((path.display().to_string(), None));
                 }
                 PlannedInput::Files { folder, files } => {
                     let mut h = blake3::Hasher::new();
@@ -505,7 +505,10 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                         h.update(&(bytes.len() as u64).to_le_bytes());
                         h.update(&bytes);
                     }
-                    inputs.push((folder.display().to_string(), tables::identity(h.finalize())));
+                    inputs.push((
+                        folder.display().to_string(),
+                        Some(tables::identity(h.finalize())),
+                    ));
                 }
             }
         }
@@ -521,9 +524,7 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         "folder_fps": req.params.folder_fps,
     });
     let mut prov = Provenance::new(Table::Frames, "decode", params_json);
-    for (name, hash) in &inputs {
-        prov = prov.with_input(name.clone(), hash.clone());
-    }
+    let mut input_slot = 0;
     let mut counts = TraversalCounts::new();
     let mut fatal_skips = Vec::new();
     let mut sink = BatchSink {
@@ -539,6 +540,7 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         for input in &p.inputs {
             match input {
                 PlannedInput::Files { files, .. } => {
+                    input_slot += 1;
                     for (i, f) in files.iter().enumerate() {
                         let period_ns = 1e9 / req.params.folder_fps;
                         let place = FramePlace {
@@ -557,7 +559,7 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                     }
                 }
                 PlannedInput::Mcap { path, topics } => {
-                    frame_index = decode_mcap(
+                    let (next, identity) = decode_mcap(
                         req,
                         &p.name,
                         path,
@@ -566,6 +568,16 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                         &mut sink,
                         &mut fatal_skips,
                     )?;
+                    frame_index = next;
+                    // A recording read only in part (--skip-bad) is hashed separately.
+                    let identity = match identity {
+                        Some(id) => id,
+                        None => tables::hash_file(path)?,
+                    };
+                    if let Some(slot) = inputs.get_mut(input_slot) {
+                        slot.1 = Some(identity);
+                    }
+                    input_slot += 1;
                 }
             }
         }
@@ -585,6 +597,9 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                 format!(" ({} skipped: first: {})", skipped.len(), skipped[0].reason)
             }
         );
+    }
+    for (name, hash) in inputs {
+        prov = prov.with_input(name, hash.unwrap_or_default());
     }
     let mut prov = prov.with_traversals(counts.clone());
     if !skipped.is_empty() {
@@ -611,7 +626,7 @@ fn decode_mcap(
     mut frame_index: u32,
     sink: &mut BatchSink<'_>,
     fatal: &mut Vec<Skipped>,
-) -> anyhow::Result<u32> {
+) -> anyhow::Result<(u32, Option<String>)> {
     let mut reader = McapMessages::open(path)?;
     let mut per_topic: BTreeMap<u16, u64> = BTreeMap::new();
     let mut schemas: BTreeMap<u16, Result<ImageSchema, String>> = BTreeMap::new();
@@ -725,7 +740,7 @@ fn decode_mcap(
     while let Some(p) = heap.pop() {
         emit(p, sink, &mut frame_index, &mut last_emitted, &schemas)?;
     }
-    Ok(frame_index)
+    Ok((frame_index, reader.identity()))
 }
 
 #[cfg(test)]

@@ -44,7 +44,11 @@ fn gardens_point_recordings_decode_to_the_original_jpegs_with_their_stamps() {
         let traversal = name.trim_end_matches(".mcap");
         assert_eq!(prov.traversals.get(traversal), Some(&200));
         assert_eq!(prov.stage, "decode");
-        assert!(prov.inputs[0].hash.starts_with("blake3:"));
+        assert_eq!(
+            prov.inputs[0].hash,
+            larc::tables::hash_file(&fixture(name)).unwrap(),
+            "the recording's identity is its content hash"
+        );
         for (i, (f, jpeg)) in frames.iter().zip(&jpegs).enumerate() {
             assert_eq!(f.frame_index as usize, i);
             assert_eq!(f.message_index as usize, i);
