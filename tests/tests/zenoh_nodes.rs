@@ -131,11 +131,10 @@ fn a_chain_of_nodes_persists_the_local_run_folder_and_record_replays_it() {
         );
     }
     // The recording is an ordinary ROS 2 bag of the same images.
-    larc_in(
+    larc_ok(
         dir,
-        ["decode", "frames.mcap", "--out", "replayed.parquet", "-q"],
-    )
-    .success();
+        &["decode", "frames.mcap", "--out", "replayed.parquet", "-q"],
+    );
     let (_, original) = read_frames(&dir.join("local/frames/day_right.parquet"));
     let (_, replayed) = read_frames(&dir.join("replayed.parquet"));
     assert_eq!(original.len(), 200);
@@ -240,9 +239,9 @@ fn a_slow_subscriber_loses_nothing() {
     assert_eq!(got["traversals"][0]["messages_in"], 200, "{got}");
     assert_eq!(got["traversals"][0]["messages_out"], 200, "{got}");
     // Every frame's keypoints, as the local stage finds them.
-    larc_in(
+    larc_ok(
         dir,
-        [
+        &[
             "decode".as_ref(),
             input.as_os_str(),
             "--traversal".as_ref(),
@@ -251,11 +250,10 @@ fn a_slow_subscriber_loses_nothing() {
             "f.parquet".as_ref(),
             "-q".as_ref(),
         ],
-    )
-    .success();
-    larc_in(
+    );
+    larc_ok(
         dir,
-        [
+        &[
             "keypoints",
             "--frames",
             "f.parquet",
@@ -263,8 +261,7 @@ fn a_slow_subscriber_loses_nothing() {
             "k.parquet",
             "-q",
         ],
-    )
-    .success();
+    );
     let rows = |p: &Path| {
         larc::tables::read_rows(p, Table::Keypoints, larc_schemas::keypoints::from_batch)
             .unwrap()
@@ -278,7 +275,7 @@ fn a_slow_subscriber_loses_nothing() {
     assert_eq!(report["samples"], 204, "{report}");
     assert_eq!(report["messages"], 200, "{report}");
     let (_, replayed) = {
-        larc_in(dir, ["decode", "frames.mcap", "--out", "r.parquet", "-q"]).success();
+        larc_ok(dir, &["decode", "frames.mcap", "--out", "r.parquet", "-q"]);
         read_frames(&dir.join("r.parquet"))
     };
     assert_eq!(replayed.len(), 200);

@@ -54,6 +54,7 @@ impl ZenohArgs {
             connect: self.connect.clone(),
             mode: self.mode,
             scouting: self.scouting,
+            connect_timeout: None,
         }
     }
 
@@ -75,7 +76,8 @@ pub struct DistributedArgs {
     /// Run the coordinator's Zenoh session as a router that workers and other clients join.
     #[arg(long)]
     pub router: bool,
-    /// The run's id in key expressions, larc/<RUN_ID>/... (default: the run folder's name).
+    /// The run's id in key expressions, larc/<RUN_ID>/... (default: the run folder's name and
+    /// this process's id).
     #[arg(long, value_name = "RUN_ID")]
     pub run_id: Option<String>,
     /// Record batches per shard (32 frames, or 8192 descriptors, per batch).
@@ -110,7 +112,14 @@ pub fn run_pipeline(
     let run_id = d
         .run_id
         .clone()
-        .unwrap_or_else(|| larc::zenoh::run_id_for(&req.out));
+        // Two runs into folders of the same name must not share key expressions.
+        .unwrap_or_else(|| {
+            format!(
+                "{}-{}",
+                larc::zenoh::run_id_for(&req.out),
+                std::process::id()
+            )
+        });
     let mut coordinator = Coordinator::start(
         session,
         CoordinatorOptions {
@@ -184,11 +193,14 @@ pub struct WorkerArgs {
 }
 
 pub fn worker(a: WorkerArgs, progress: &Progress) -> anyhow::Result<()> {
-    let (session, resolved) = a.zenoh.options().open(Role::Worker)?;
+    let mut options = a.zenoh.options();
+    options.connect_timeout = a.wait;
+    let resolved = options.resolve(Role::Worker)?;
     progress.note(&format!(
-        "worker: {:?}, connect {:?}, listen {:?}",
+        "worker: {:?}, connecting to {:?} (listen {:?})",
         resolved.mode, resolved.connect, resolved.listen
     ));
+    let session = larc::zenoh::open(&resolved)?;
     let report = larc::zenoh::distributed::run_worker(
         &session,
         &WorkerOptions {

@@ -1535,18 +1535,7 @@ fn compute(
 /// Where workers that run on this machine connect: the coordinator's first listener (on
 /// loopback if it listens on every interface), else the first endpoint it connects to.
 pub fn local_endpoint(resolved: &super::Resolved) -> anyhow::Result<String> {
-    let mut listen = resolved.listen.clone();
-    if listen.is_empty()
-        && let Ok(json) = resolved.config.get_json("listen/endpoints")
-        && let Ok(v) = serde_json::from_str::<serde_json::Value>(&json)
-    {
-        listen = v
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|e| e.as_str().map(str::to_owned))
-            .collect();
-    }
+    let listen = &resolved.listen;
     if let Some(l) = listen.first() {
         return Ok(l
             .replace("0.0.0.0", "127.0.0.1")

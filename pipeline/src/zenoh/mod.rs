@@ -120,6 +120,9 @@ pub struct ZenohOptions {
     pub mode: Option<Mode>,
     /// Multicast scouting (discovery of other Zenoh processes on the LAN); default off.
     pub scouting: Option<bool>,
+    /// How long opening a session may wait for the endpoints it connects to (default: until
+    /// they answer, so a worker may start before its coordinator).
+    pub connect_timeout: Option<Duration>,
 }
 
 /// A configuration with the endpoints it ended up with, for messages and for workers.
@@ -203,7 +206,10 @@ impl ZenohOptions {
                 "connect/exit_on_failure",
                 serde_json::json!(false),
             )?;
-            insert(&mut config, "connect/timeout_ms", serde_json::json!(-1))?;
+            let ms = self
+                .connect_timeout
+                .map_or(-1, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX));
+            insert(&mut config, "connect/timeout_ms", serde_json::json!(ms))?;
         }
         if self.scouting.is_some() || !from_file {
             insert(
@@ -211,6 +217,27 @@ impl ZenohOptions {
                 "scouting/multicast/enabled",
                 serde_json::json!(self.scouting.unwrap_or(false)),
             )?;
+        }
+        // What a configuration file says, for messages and for local workers.
+        let endpoints = |key: &str| -> Vec<String> {
+            config
+                .get_json(key)
+                .ok()
+                .and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
+                .and_then(|v| {
+                    v.as_array().map(|a| {
+                        a.iter()
+                            .filter_map(|e| e.as_str().map(str::to_owned))
+                            .collect()
+                    })
+                })
+                .unwrap_or_default()
+        };
+        if listen.is_empty() {
+            listen = endpoints("listen/endpoints");
+        }
+        if connect.is_empty() {
+            connect = endpoints("connect/endpoints");
         }
         Ok(Resolved {
             config,

@@ -234,17 +234,24 @@ pub fn assert_same_tables(a: &Path, b: &Path) -> usize {
     fa.len()
 }
 
+/// `larc ARGS` in `dir`, which must succeed within `LOCAL_LIMIT`.
+pub fn larc_ok<S: AsRef<std::ffi::OsStr>>(dir: &Path, args: &[S]) {
+    Proc::start("larc", dir, args).success(LOCAL_LIMIT);
+}
+
+/// How long a local (non-Zenoh) command of these tests may take.
+pub const LOCAL_LIMIT: Duration = Duration::from_secs(120);
+
 /// `larc run PIPELINE --out OUT -q` in `dir`.
 pub fn local_run(dir: &Path, pipeline: &Path, out: &str) {
-    larc_in(
+    larc_ok(
         dir,
-        [
+        &[
             "run".as_ref(),
             pipeline.as_os_str(),
             "--out".as_ref(),
             out.as_ref(),
             "-q".as_ref(),
         ],
-    )
-    .success();
+    );
 }
