@@ -96,7 +96,7 @@ pub struct RawMessage {
 /// Streams the messages of one MCAP file in file order.
 pub struct McapMessages {
     path: PathBuf,
-    file: File,
+    file: Box<dyn Read + Send>,
     reader: LinearReader,
     schemas: HashMap<u16, (String, String, Arc<Vec<u8>>)>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
@@ -116,12 +116,18 @@ impl McapMessages {
             path: path.display().to_string(),
             source,
         })?;
+        Ok(Self::from_reader(path, file))
+    }
+
+    /// Streams a recording from any reader (a pipe, bytes in memory); `path` names it in
+    /// errors.
+    pub fn from_reader(path: &Path, file: impl Read + Send + 'static) -> McapMessages {
         let options = LinearReaderOptions::default()
             .with_emit_chunks(true)
             .with_record_length_limit(RECORD_LIMIT);
-        Ok(McapMessages {
+        McapMessages {
             path: path.to_path_buf(),
-            file,
+            file: Box::new(file),
             reader: LinearReader::new_with_options(options),
             schemas: HashMap::new(),
             channels: HashMap::new(),
@@ -132,7 +138,7 @@ impl McapMessages {
             done: false,
             hasher: blake3::Hasher::new(),
             complete: false,
-        })
+        }
     }
 
     fn path_str(&self) -> String {

@@ -41,6 +41,13 @@ pub enum TableError {
         #[source]
         source: parquet::errors::ParquetError,
     },
+    /// Writing failed (a full disk, a lost device): the table was not written.
+    #[error("{path}: cannot write the table: {source}")]
+    Write {
+        path: String,
+        #[source]
+        source: parquet::errors::ParquetError,
+    },
     #[error(transparent)]
     Schema(#[from] SchemaError),
     #[error(
@@ -60,6 +67,24 @@ fn pq_err(path: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> TableErr
     move |source| TableError::Parquet {
         path: path.display().to_string(),
         source,
+    }
+}
+
+/// A Parquet error while writing: the I/O error under it when there is one (`No space left on
+/// device`), so that a failed write does not read like an unreadable file.
+fn write_err(path: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> TableError + '_ {
+    move |source| match source {
+        parquet::errors::ParquetError::External(inner) => match inner.downcast::<io::Error>() {
+            Ok(io) => io_err(path)(*io),
+            Err(other) => TableError::Write {
+                path: path.display().to_string(),
+                source: parquet::errors::ParquetError::External(other),
+            },
+        },
+        source => TableError::Write {
+            path: path.display().to_string(),
+            source,
+        },
     }
 }
 
@@ -156,7 +181,7 @@ impl TableWriter {
             hasher: blake3::Hasher::new(),
         };
         let writer =
-            ArrowWriter::try_new(sink, schema.clone(), Some(props)).map_err(pq_err(path))?;
+            ArrowWriter::try_new(sink, schema.clone(), Some(props)).map_err(write_err(path))?;
         Ok(TableWriter {
             table,
             path: path.to_path_buf(),
@@ -182,7 +207,7 @@ impl TableWriter {
                 path: self.path.display().to_string(),
                 table: self.table,
             })?;
-        self.writer.write(&batch).map_err(pq_err(&self.path))?;
+        self.writer.write(&batch).map_err(write_err(&self.path))?;
         self.rows += batch.num_rows() as u64;
         Ok(())
     }
@@ -205,7 +230,7 @@ impl TableWriter {
             self.writer
                 .append_key_value_metadata(parquet::file::metadata::KeyValue::new(key, value));
         }
-        let mut sink = self.writer.into_inner().map_err(pq_err(&path))?;
+        let mut sink = self.writer.into_inner().map_err(write_err(&path))?;
         sink.flush().map_err(io_err(&path))?;
         let hash = identity(sink.hasher.finalize());
         let file = sink
@@ -430,6 +455,26 @@ mod tests {
                 && err.contains("`frames` table")
                 && err.contains("`keypoints`"),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn a_failed_write_names_the_file_and_the_io_error_not_an_unreadable_file() {
+        // What parquet hands back when the sink fails (found by the full-disk test).
+        let full =
+            parquet::errors::ParquetError::External(Box::new(io::Error::from_raw_os_error(28)));
+        let err = write_err(Path::new("run/frames/a.parquet"))(full).to_string();
+        assert!(
+            err.starts_with("run/frames/a.parquet: ") && err.contains("No space left on device"),
+            "{err}"
+        );
+        assert!(!err.contains("readable"), "{err}");
+        let other =
+            write_err(Path::new("k.parquet"))(parquet::errors::ParquetError::General("x".into()))
+                .to_string();
+        assert!(
+            other.contains("k.parquet: cannot write the table"),
+            "{other}"
         );
     }
 

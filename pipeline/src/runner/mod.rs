@@ -641,6 +641,12 @@ pub fn run_with(
         .map(|(a, b)| (a.clone(), b.clone()))
         .collect();
     let mut metrics_json = serde_json::Map::new();
+    // metrics.json is written with the metrics table, before the node is recorded. A folder
+    // without it (its tables copied with --from, or the file deleted) computes the metrics again
+    // rather than reusing or copying the table without them.
+    if !Path::new("metrics.json").is_file() {
+        exec.force = Some("metrics");
+    }
     exec.node(
         "metrics",
         "metrics",
@@ -691,20 +697,23 @@ pub fn run_with(
                 "metrics",
                 serde_json::json!({"ground_truth": gt}),
             );
-            Ok(crate::tables::write_table(
-                out,
-                &prov,
-                &[larc_schemas::metrics::to_batch(&rows)?],
-            )?)
+            let written =
+                crate::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])?;
+            let mut m = metrics_json.clone();
+            m.insert("kidnap".into(), read_kidnap_json(p.kidnap.is_some())?);
+            write_atomic(
+                Path::new("metrics.json"),
+                serde_json::to_string_pretty(&serde_json::Value::Object(m))?.as_bytes(),
+            )?;
+            Ok(written)
         },
     )?;
-    if p.kidnap.is_some() && Path::new("kidnap/metrics.parquet").is_file() {
-        kidnap_json = serde_json::from_str(
-            &std::fs::read_to_string("kidnap/outcome.json").context("kidnap/outcome.json")?,
-        )?;
+    if Path::new("kidnap/metrics.parquet").is_file() {
+        kidnap_json = read_kidnap_json(p.kidnap.is_some())?;
     }
-    // metrics.json is derived from the tables; rewritten on every run (cheap) so that it is there
-    // even when every node was reused.
+    // metrics.json was written with the metrics table. When the table was reused it is only
+    // read back, not rewritten: serde_json's float parsing does not round-trip every value, so
+    // rewriting it changed the last digit of some metrics on reruns that recomputed nothing.
     let metrics_value = if metrics_json.is_empty() {
         read_metrics_json().unwrap_or_default()
     } else {
@@ -712,15 +721,20 @@ pub fn run_with(
         m.insert("kidnap".into(), kidnap_json);
         serde_json::Value::Object(m)
     };
-    write_atomic(
-        Path::new("metrics.json"),
-        serde_json::to_string_pretty(&metrics_value)?.as_bytes(),
-    )?;
     Ok(RunReport {
         run: root,
         nodes: exec.nodes,
         metrics: metrics_value,
     })
+}
+
+fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {
+    if !wanted {
+        return Ok(serde_json::Value::Null);
+    }
+    Ok(serde_json::from_str(
+        &std::fs::read_to_string("kidnap/outcome.json").context("kidnap/outcome.json")?,
+    )?)
 }
 
 fn read_metrics_json() -> Option<serde_json::Value> {
