@@ -332,11 +332,11 @@ pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
         options.stage, resolved.mode, resolved.listen, resolved.connect
     ));
     let report = larc::zenoh::node::run_node(&session, &options, progress)?;
+    // What was published reaches the larc nodes downstream before the session closes.
+    larc::zenoh::flush(&session, Duration::from_secs(60));
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }
-    // Let the last messages leave before the session closes.
-    std::thread::sleep(Duration::from_millis(500));
     Ok(())
 }
 
@@ -515,7 +515,5 @@ pub fn replay(a: ReplayArgs, progress: &Progress) -> anyhow::Result<()> {
         report.messages,
         report.keys.join(", ")
     ));
-    // Let the last messages leave before the session closes.
-    std::thread::sleep(Duration::from_millis(500));
     Ok(())
 }

@@ -11,8 +11,9 @@
 //! An estimate is published per frame as JSON ([`Estimate`]) or as a one-row `posteriors`
 //! message (Arrow IPC, latency stamps in its metadata).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -323,8 +324,8 @@ pub struct LiveOptions {
     /// Where estimates go.
     pub publish: String,
     pub format: Format,
-    /// Keep only the newest frame when frames come faster than they are localised (a robot
-    /// wants the present); default: every frame, in order.
+    /// Localise only the newest frame when frames come faster than they are localised (a
+    /// robot wants the present); default: every frame, in order.
     pub latest: bool,
     /// Stop after this many estimates.
     pub count: Option<u64>,
@@ -354,6 +355,67 @@ fn quantiles(mut v: Vec<f64>) -> [f64; 4] {
     [q(0.5), q(0.9), q(0.99), v[v.len() - 1]]
 }
 
+/// Frames waiting to be localised. In order, up to `capacity` (the subscriber's callback
+/// waits when it is full: nothing is lost, the publisher is slowed down), or with `latest` a
+/// single slot that a newer frame overwrites (a robot wants where it is now).
+struct Inbox {
+    queue: Mutex<(VecDeque<(i64, zenoh::sample::Sample)>, u64)>,
+    changed: Condvar,
+    capacity: usize,
+    latest: bool,
+}
+
+impl Inbox {
+    fn new(capacity: usize, latest: bool) -> Inbox {
+        Inbox {
+            queue: Mutex::new((VecDeque::new(), 0)),
+            changed: Condvar::new(),
+            capacity: capacity.max(1),
+            latest,
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, (VecDeque<(i64, zenoh::sample::Sample)>, u64)> {
+        self.queue.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn push(&self, item: (i64, zenoh::sample::Sample)) {
+        let mut q = self.lock();
+        if self.latest {
+            if q.0.pop_front().is_some() {
+                q.1 += 1;
+            }
+        } else {
+            while q.0.len() >= self.capacity {
+                q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
+            }
+        }
+        q.0.push_back(item);
+        drop(q);
+        self.changed.notify_all();
+    }
+
+    fn pop(&self, timeout: Duration) -> Option<(i64, zenoh::sample::Sample)> {
+        let mut q = self.lock();
+        if q.0.is_empty() {
+            q = self
+                .changed
+                .wait_timeout(q, timeout)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+        let item = q.0.pop_front();
+        drop(q);
+        self.changed.notify_all();
+        item
+    }
+
+    /// Frames overwritten by newer ones (`latest`).
+    fn dropped(&self) -> u64 {
+        self.lock().1
+    }
+}
+
 /// Runs live localisation until `count` estimates or `duration` (or for ever). `emit` gets
 /// every estimate's JSON line when `print` is set.
 pub fn run_live(
@@ -375,26 +437,15 @@ pub fn run_live(
         .wait()
         .map_err(zerr(format!("declaring the publisher {}", options.publish)))?;
     // Arrival is stamped in the callback, before any queueing.
-    let (tx, rx) = if options.latest {
-        std::sync::mpsc::sync_channel::<(i64, zenoh::sample::Sample)>(1)
-    } else {
-        std::sync::mpsc::sync_channel::<(i64, zenoh::sample::Sample)>(64)
-    };
-    let latest = options.latest;
-    let dropped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let dropped_cb = dropped.clone();
+    let _flush_point = super::declare_flush_point(session)?;
+    let inbox = Arc::new(Inbox::new(
+        if options.latest { 1 } else { 64 },
+        options.latest,
+    ));
+    let cb_inbox = inbox.clone();
     let _subscriber = session
         .declare_subscriber(options.topic.clone())
-        .callback(move |s| {
-            let item = (now_ns(), s);
-            if latest {
-                if tx.try_send(item).is_err() {
-                    dropped_cb.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                }
-            } else {
-                let _ = tx.send(item);
-            }
-        })
+        .callback(move |s| cb_inbox.push((now_ns(), s)))
         .wait()
         .map_err(zerr(format!("subscribing to {}", options.topic)))?;
     progress.note(&format!(
@@ -414,10 +465,8 @@ pub fn run_live(
         {
             break;
         }
-        let (receive_ns, sample) = match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(x) => x,
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        let Some((receive_ns, sample)) = inbox.pop(Duration::from_millis(100)) else {
+            continue;
         };
         let key = sample.key_expr().to_string();
         let payload = sample.payload().to_bytes();
@@ -452,7 +501,9 @@ pub fn run_live(
             report.estimates += 1;
         }
     }
-    report.skipped += dropped.load(std::sync::atomic::Ordering::Relaxed);
+    report.skipped += inbox.dropped();
+    // The last estimates reach larc subscribers (a recorder) before the session closes.
+    super::flush(session, Duration::from_secs(30));
     report.processing_ms = quantiles(proc_ms);
     report.latency_ms = quantiles(lat_ms);
     Ok(report)

@@ -348,6 +348,44 @@ pub fn wait_for_subscriber(publisher: &zenoh::pubsub::Publisher<'_>, timeout: Du
     }
 }
 
+/// Declares this session's flush point, `larc/flush/<zid>`: every larc consumer (node, worker
+/// inputs aside, `localize`, `record`) has one, so that publishers can wait for it ([`flush`]).
+pub fn declare_flush_point(session: &Session) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    let key = format!("{ROOT}/flush/{}", session.zid());
+    session
+        .declare_queryable(&key)
+        .callback(|q| {
+            let _ = q.reply(q.key_expr().clone(), Vec::<u8>::new()).wait();
+        })
+        .wait()
+        .map_err(zerr(format!("declaring the flush point {key}")))
+}
+
+/// Waits until every larc consumer on the network has been handed everything this session
+/// published before the call, or `timeout` passes; returns how many answered.
+///
+/// Zenoh flushes its queues when a session closes, but gives each batch only a keep-alive
+/// period: a publisher that exits while a slow subscriber is still catching up can lose the tail
+/// of its stream. A query travels behind the data on the same links at the same priority, and a
+/// consumer's flush point answers only after its subscriber callbacks took what came before, so
+/// an answer means delivery. (Subscribers that are not larc, e.g. ROS 2 nodes, do not answer.)
+pub fn flush(session: &Session, timeout: Duration) -> usize {
+    let Ok(replies) = session
+        .get(format!("{ROOT}/flush/*"))
+        .target(zenoh::query::QueryTarget::All)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(timeout)
+        .wait()
+    else {
+        return 0;
+    };
+    let mut answered = 0;
+    while let Ok(r) = replies.recv() {
+        answered += usize::from(r.result().is_ok());
+    }
+    answered
+}
+
 /// Nanoseconds since the Unix epoch, for latency stamps.
 pub fn now_ns() -> i64 {
     std::time::SystemTime::now()

@@ -217,6 +217,7 @@ pub fn run_node(
         return run_decode(session, options, progress);
     }
     let mut compute = Compute::new(options)?;
+    let _flush_point = super::declare_flush_point(session)?;
     let prefix = run_prefix(&options.run);
     let (tx, rx) = std::sync::mpsc::sync_channel::<(String, Vec<u8>)>(options.queue.max(1));
     let mut subscribers = Vec::new();

@@ -244,6 +244,7 @@ pub fn record(
         .library(format!("larc {}", larc_schemas::LARC_VERSION))
         .create(BufWriter::with_capacity(1 << 20, file))
         .context("starting the MCAP file")?;
+    let _flush_point = super::declare_flush_point(session)?;
     // A bounded queue: a recorder that falls behind slows the publishers down (they use
     // congestion control Block) instead of losing messages.
     let (tx, rx) = std::sync::mpsc::sync_channel::<(i64, zenoh::sample::Sample)>(256);
@@ -507,6 +508,8 @@ pub fn replay(
             report.messages += 1;
         }
     }
+    // Everything published reaches larc subscribers before the session closes.
+    super::flush(session, Duration::from_secs(60));
     if report.messages == 0 {
         bail!(
             "{}: no ROS 2 image messages (cdr) to replay{}",
