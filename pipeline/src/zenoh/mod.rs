@@ -12,7 +12,12 @@
 //! - [`node`]: `larc node STAGE`, one stage as a Zenoh node.
 //! - [`distributed`]: the coordinator (a [`crate::runner::ShardExecutor`]) and `larc worker`.
 //! - [`localize`]: `larc localize`, live localisation of a camera stream against a run's map.
-//! - [`record`]: `larc record`, key expressions into an MCAP file.
+//! - [`record`]: `larc record`, key expressions into an MCAP file, and `larc replay`, a
+//!   recording's ROS 2 images published as `rmw_zenoh` or `zenoh-bridge-ros2dds` would.
+//! - [`camera`]: camera messages as they arrive (larc frames, ROS 2 CDR images).
+//!
+//! `larc router` runs a Zenoh router in-process, for processes to meet at (no `zenohd`
+//! needed).
 //!
 //! # Key expressions
 //!
@@ -25,6 +30,7 @@
 //! | `larc/<run>/result` | queryable: a worker hands in a result |
 //! | `larc/<run>/blob/<hash>` | queryable: shared inputs (the vocabulary) by content hash |
 //! | `larc/localize/estimate` | default output of `larc localize` |
+//! | `larc/flush/<zid>` | queryable of every larc consumer: publishers wait for it before closing ([`flush`]) |
 //!
 //! Names that are not valid key chunks (a traversal `bag:/camera/image` holds `/`) are
 //! percent-encoded by [`key_chunk`].
