@@ -24,6 +24,9 @@ use mcap::sans_io::{
 /// larc allocate more.
 pub const RECORD_LIMIT: usize = 1 << 30;
 
+/// Most bytes handed to the MCAP reader per read.
+const READ_PIECE: usize = 1 << 20;
+
 /// `Result` with [`McapError`].
 pub type Result<T, E = McapError> = std::result::Result<T, E>;
 
@@ -263,6 +266,10 @@ impl McapMessages {
                         )));
                     }
                     let (body, after) = after.split_at(len as usize);
+                    if let Err(problem) = check_record(opcode, body) {
+                        self.pending.truncate(before);
+                        return Err(bad(problem));
+                    }
                     match mcap::parse_record(opcode, body) {
                         Ok(record) => {
                             if let Err(e) = self.take_record(record) {
@@ -318,7 +325,10 @@ impl McapMessages {
             };
             match event {
                 LinearReadEvent::ReadRequest(need) => {
-                    let buf = self.reader.insert(need);
+                    // In pieces: `mcap` grows its buffer (zeroed) to what is asked, and a
+                    // corrupt record length asks for up to RECORD_LIMIT; reading a piece at a
+                    // time grows it only as far as the file really goes (found by fuzzing).
+                    let buf = self.reader.insert(need.min(READ_PIECE));
                     match self.file.read(buf) {
                         Ok(n) => {
                             self.hasher.update(&buf[..n]);
@@ -339,6 +349,10 @@ impl McapMessages {
                     // before; it is read (so the file is hashed whole) but adds nothing.
                     if opcode == op::FOOTER || opcode == op::DATA_END {
                         continue;
+                    }
+                    if let Err(problem) = check_record(opcode, data) {
+                        self.done = true;
+                        return Some(Err(self.malformed(problem)));
                     }
                     let record = match mcap::parse_record(opcode, data) {
                         Ok(r) => r.into_owned(),
@@ -361,6 +375,122 @@ impl McapMessages {
     }
 }
 
+/// Checks that every length inside a record fits in the record before `mcap` parses it.
+///
+/// `mcap` reads strings with `binrw`, which reserves a string's declared length (up to 4 GiB)
+/// before reading it, so one corrupt length in a small record asked for gigabytes (found by
+/// the `mcap_source` fuzz target); an attachment shorter than its header made it index out of
+/// bounds. Walking the record's layout here, without allocating, turns both into a
+/// [`McapError::Malformed`] naming the field.
+pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
+    struct Walk<'a> {
+        body: &'a [u8],
+        pos: usize,
+        opcode: u8,
+    }
+    impl Walk<'_> {
+        fn skip(&mut self, n: u64, what: &str) -> std::result::Result<(), String> {
+            let left = (self.body.len() - self.pos) as u64;
+            if n > left {
+                return Err(format!(
+                    "record with opcode {:#04x}: `{what}` declares {n} bytes but only {left} remain in the record",
+                    self.opcode
+                ));
+            }
+            self.pos += n as usize;
+            Ok(())
+        }
+        /// A little-endian integer of `n` ≤ 8 bytes.
+        fn int(&mut self, n: usize, what: &str) -> std::result::Result<u64, String> {
+            let start = self.pos;
+            self.skip(n.min(8) as u64, what)?;
+            let n = n.min(8);
+            let mut v = [0u8; 8];
+            v[..n].copy_from_slice(&self.body[start..start + n]);
+            Ok(u64::from_le_bytes(v))
+        }
+        fn string(&mut self, what: &str) -> std::result::Result<(), String> {
+            let len = self.int(4, what)?;
+            self.skip(len, what)
+        }
+        fn string_map(&mut self, what: &str) -> std::result::Result<(), String> {
+            let len = self.int(4, what)?;
+            let end = self.pos;
+            self.skip(len, what)?;
+            let (end, stop) = (end, self.pos);
+            let mut inner = Walk {
+                body: &self.body[..stop],
+                pos: end,
+                opcode: self.opcode,
+            };
+            while inner.pos < stop {
+                inner.string(what)?;
+                inner.string(what)?;
+            }
+            Ok(())
+        }
+    }
+    let mut w = Walk {
+        body,
+        pos: 0,
+        opcode,
+    };
+    match opcode {
+        op::HEADER => {
+            w.string("profile")?;
+            w.string("library")
+        }
+        op::SCHEMA => {
+            w.skip(2, "id")?;
+            w.string("name")?;
+            w.string("encoding")?;
+            let len = w.int(4, "data")?;
+            w.skip(len, "data")
+        }
+        op::CHANNEL => {
+            w.skip(4, "id")?;
+            w.string("topic")?;
+            w.string("message_encoding")?;
+            w.string_map("metadata")
+        }
+        op::CHUNK => {
+            w.skip(28, "chunk header")?;
+            w.string("compression")?;
+            let len = w.int(8, "compressed_size")?;
+            w.skip(len, "records")
+        }
+        op::CHUNK_INDEX => {
+            w.skip(32, "chunk index")?;
+            let len = w.int(4, "message_index_offsets")?;
+            w.skip(len, "message_index_offsets")?;
+            w.skip(8, "message_index_length")?;
+            w.string("compression")
+        }
+        op::ATTACHMENT => {
+            w.skip(16, "times")?;
+            w.string("name")?;
+            w.string("media_type")?;
+            let len = w.int(8, "data")?;
+            w.skip(len, "data")?;
+            w.skip(4, "crc")
+        }
+        op::ATTACHMENT_INDEX => {
+            w.skip(40, "attachment index")?;
+            w.string("name")?;
+            w.string("media_type")
+        }
+        op::METADATA => {
+            w.string("name")?;
+            w.string_map("metadata")
+        }
+        op::METADATA_INDEX => {
+            w.skip(16, "metadata index")?;
+            w.string("name")
+        }
+        _ => Ok(()),
+    }
+}
+
 fn crc32fast_hash(data: &[u8]) -> u32 {
     let mut h = crc32fast::Hasher::new();
     h.update(data);
@@ -376,17 +506,26 @@ fn decompress(
         .ok()
         .filter(|&n| n <= RECORD_LIMIT)
         .ok_or_else(|| format!("it claims {uncompressed} uncompressed bytes, more than the {RECORD_LIMIT}-byte limit"))?;
-    let out = match compression {
-        "" => data.to_vec(),
-        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?,
+    // The output grows with what really decompresses, up to the declared size: a corrupt
+    // size cannot make larc allocate it up front (found by fuzzing). Chunks are usually a few
+    // MB, within the first allocation.
+    let mut out = Vec::with_capacity(size.min(16 << 20));
+    match compression {
+        "" => out.extend_from_slice(data),
+        "zstd" => {
+            let decoder = zstd::stream::read::Decoder::with_buffer(data)
+                .map_err(|e| format!("zstd: {e}"))?;
+            decoder
+                .take(size as u64 + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("zstd: {e}"))?;
+        }
         "lz4" => {
-            let mut out = Vec::with_capacity(size);
             let decoder = lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?;
             decoder
                 .take(size as u64 + 1)
                 .read_to_end(&mut out)
                 .map_err(|e| format!("lz4: {e}"))?;
-            out
         }
         other => {
             return Err(format!(
@@ -446,6 +585,52 @@ fn describe_channel(c: &ChannelInfo) -> String {
     }
 }
 
+/// Whether every record of the summary section passes [`check_record`] (`mcap`'s summary
+/// reader parses them without that check). `true` when there is no footer to go by: the summary
+/// reader then finds that out itself.
+fn summary_records_fit(file: &mut File, size: u64) -> io::Result<bool> {
+    // Footer record (opcode, length 20, summary start, summary offset start, CRC), then magic.
+    const TAIL: u64 = 1 + 8 + 20 + 8;
+    if size < TAIL + 8 {
+        return Ok(true);
+    }
+    let mut tail = [0u8; TAIL as usize];
+    file.seek(io::SeekFrom::Start(size - TAIL))?;
+    file.read_exact(&mut tail)?;
+    if tail[0] != op::FOOTER {
+        return Ok(true);
+    }
+    let summary_start = u64::from_le_bytes(tail[9..17].try_into().unwrap_or([0; 8]));
+    if summary_start == 0 {
+        return Ok(true);
+    }
+    let end = size - TAIL;
+    if summary_start > end {
+        return Ok(false);
+    }
+    let mut reader = io::BufReader::new(&mut *file);
+    reader.seek(io::SeekFrom::Start(summary_start))?;
+    let mut at = summary_start;
+    while at < end {
+        let mut head = [0u8; 9];
+        if end - at < 9 || reader.read_exact(&mut head).is_err() {
+            return Ok(false);
+        }
+        let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or([0; 8]));
+        if len > end - at - 9 || len > RECORD_LIMIT as u64 {
+            return Ok(false);
+        }
+        let mut body = vec![0u8; len as usize];
+        reader.read_exact(&mut body)?;
+        if check_record(head[0], &body).is_err() {
+            return Ok(false);
+        }
+        at += 9 + len;
+    }
+    file.seek(io::SeekFrom::Start(0))?;
+    Ok(true)
+}
+
 /// Reads the summary section if the file has one.
 fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
     let io = |source| McapError::Io {
@@ -454,6 +639,9 @@ fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
     };
     let mut file = File::open(path).map_err(io)?;
     let size = file.metadata().map_err(io)?.len();
+    if !summary_records_fit(&mut file, size).map_err(io)? {
+        return Ok(None);
+    }
     let mut reader = SummaryReader::new_with_options(
         mcap::sans_io::SummaryReaderOptions::default()
             .with_file_size(size)

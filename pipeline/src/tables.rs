@@ -299,7 +299,9 @@ impl TableReader {
     ) -> Result<TableReader> {
         let origin = path.display().to_string();
         let file = File::open(path).map_err(io_err(path))?;
+        let file_len = file.metadata().map_err(io_err(path))?.len();
         let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq_err(path))?;
+        check_chunks(builder.metadata(), file_len).map_err(pq_err(path))?;
         let schema = builder.schema().clone();
         larc_schemas::validate(table, &schema, &origin)?;
         let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
@@ -351,6 +353,34 @@ impl Iterator for TableReader {
             .next()
             .map(|r| r.map_err(|e| pq_err(&path)(e.into())))
     }
+}
+
+/// Checks that every column chunk the footer describes lies inside the file: the parquet reader
+/// panics on negative offsets or sizes (found by the `parquet_tables` fuzz target) and would
+/// seek past the end on others.
+fn check_chunks(
+    meta: &parquet::file::metadata::ParquetMetaData,
+    file_len: u64,
+) -> std::result::Result<(), parquet::errors::ParquetError> {
+    for (g, group) in meta.row_groups().iter().enumerate() {
+        for (c, column) in group.columns().iter().enumerate() {
+            let start = column
+                .dictionary_page_offset()
+                .unwrap_or_else(|| column.data_page_offset());
+            let len = column.compressed_size();
+            let inside = u64::try_from(start)
+                .ok()
+                .zip(u64::try_from(len).ok())
+                .and_then(|(s, l)| s.checked_add(l))
+                .is_some_and(|end| end <= file_len);
+            if !inside {
+                return Err(parquet::errors::ParquetError::General(format!(
+                    "row group {g}, column {c}: the footer puts the column chunk at byte {start}, {len} bytes long, outside the file's {file_len} bytes"
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Reads a whole table into rows, with its provenance.
