@@ -85,15 +85,7 @@ pub fn index(
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
-    let WordsInput {
-        rows,
-        counts,
-        inputs,
-    } = read_words(words_paths)?;
-    progress.start("index", counts.values().map(|&n| u64::from(n)).sum());
-    let index = TfidfIndex::build(&rows, &counts, timestamps, params)
-        .context("building the location index")?;
-    progress.inc(counts.values().map(|&n| u64::from(n)).sum());
+    let (index, counts, inputs) = build_index_streaming(words_paths, timestamps, params, progress)?;
     progress.finish();
     let mut prov = Provenance::new(Table::LocationIndex, "index", serde_json::to_value(params)?)
         .with_traversals(counts)
@@ -108,11 +100,127 @@ pub fn index(
     for (name, hash) in inputs {
         prov = prov.with_input(name, hash);
     }
-    Ok(tables::write_table(
-        out,
-        &prov,
-        &[location_index::to_batch(&index.to_rows())?],
-    )?)
+    let rows = index.to_rows();
+    drop(index);
+    let mut writer = tables::TableWriter::create(out, Table::LocationIndex)?;
+    for chunk in rows.chunks(WRITE_BATCH) {
+        writer.write(&location_index::to_batch(chunk)?)?;
+    }
+    Ok(writer.finish(&prov)?)
+}
+
+/// Rows per record batch written by the streaming stages. A multiple of parquet's 1024-row
+/// write batches, so that a table written in pieces of this size has the bytes of the same rows
+/// written at once (pages are cut on those 1024-row boundaries either way).
+const WRITE_BATCH: usize = 1 << 16;
+
+/// Rows per record batch read by the streaming stages.
+const READ_BATCH: usize = 8192;
+
+/// Collects rows and writes them as batches of exactly [`WRITE_BATCH`] rows (the last one
+/// shorter), however they arrive.
+struct Rebatch<T> {
+    rows: Vec<T>,
+}
+
+impl<T> Rebatch<T> {
+    fn new() -> Self {
+        Rebatch { rows: Vec::new() }
+    }
+
+    fn push(
+        &mut self,
+        rows: Vec<T>,
+        write: &mut impl FnMut(&[T]) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        if self.rows.is_empty() && rows.len() < WRITE_BATCH {
+            self.rows = rows;
+        } else {
+            self.rows.extend(rows);
+        }
+        if self.rows.len() >= WRITE_BATCH {
+            let full = self.rows.len() / WRITE_BATCH * WRITE_BATCH;
+            for chunk in self.rows[..full].chunks(WRITE_BATCH) {
+                write(chunk)?;
+            }
+            self.rows.drain(..full);
+        }
+        Ok(())
+    }
+
+    fn finish(self, write: &mut impl FnMut(&[T]) -> anyhow::Result<()>) -> anyhow::Result<()> {
+        if !self.rows.is_empty() {
+            write(&self.rows)?;
+        }
+        Ok(())
+    }
+}
+
+/// (path, content identity) of input tables, for provenance.
+type Inputs = Vec<(String, String)>;
+
+/// The frame counts and identities of words tables, from their provenance, checked as
+/// [`read_words`] checks them; `None` when some table has no frame counts (written by another
+/// tool), whose counts then come from its rows.
+fn words_counts(paths: &[PathBuf]) -> anyhow::Result<Option<(TraversalCounts, Inputs)>> {
+    let mut counts = TraversalCounts::new();
+    let mut inputs = Vec::new();
+    for p in paths {
+        let reader = TableReader::open(p, Table::Words)?;
+        let prov = reader.provenance_or_default();
+        if prov.traversals.is_empty() {
+            return Ok(None);
+        }
+        for (t, n) in &prov.traversals {
+            if counts.insert(t.clone(), *n).is_some() {
+                bail!(
+                    "{}: traversal `{t}` is also in another words table given",
+                    p.display()
+                );
+            }
+        }
+        inputs.push((p.display().to_string(), tables::hash_file(p)?));
+    }
+    Ok(Some((counts, inputs)))
+}
+
+/// The index of words tables read a batch at a time: memory holds the index's term counts,
+/// not the word rows (100,000 frames of 60 words are about 1 GB of rows).
+fn build_index_streaming(
+    words_paths: &[PathBuf],
+    timestamps: Option<&Timestamps>,
+    params: &IndexParams,
+    progress: &Progress,
+) -> anyhow::Result<(TfidfIndex, TraversalCounts, Inputs)> {
+    let Some((counts, inputs)) = words_counts(words_paths)? else {
+        let WordsInput {
+            rows,
+            counts,
+            inputs,
+        } = read_words(words_paths)?;
+        progress.start("index", counts.values().map(|&n| u64::from(n)).sum());
+        let index = TfidfIndex::build(&rows, &counts, timestamps, params)
+            .context("building the location index")?;
+        return Ok((index, counts, inputs));
+    };
+    let mut builder = larc_tfidf::IndexBuilder::new(&counts, timestamps, params)
+        .context("building the location index")?;
+    let total: u64 = words_paths
+        .iter()
+        .map(|p| tables::peek(p).map(|(_, rows, _)| rows).unwrap_or(0))
+        .sum();
+    progress.start("index", total);
+    for p in words_paths {
+        let mut reader = TableReader::open_with_batch_size(p, Table::Words, READ_BATCH)?;
+        let origin = reader.origin();
+        for batch in reader.by_ref() {
+            let rows = words::from_batch(&batch?, &origin)?;
+            builder.add(&rows).context("building the location index")?;
+            progress.inc(rows.len() as u64);
+        }
+    }
+    let index = builder.finish().context("building the location index")?;
+    Ok((index, counts, inputs))
 }
 
 /// Reads a location index table back.
@@ -140,30 +248,52 @@ pub fn score(
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
     let (iprov, index) = read_index(index_path)?;
-    let WordsInput {
-        rows,
-        counts,
-        inputs,
-    } = read_words(&[words_path.to_path_buf()])?;
-    let queries = Queries::build(&index, &rows, &counts, timestamps, params)
-        .context("grouping the queries")?;
+    let queries = read_queries(&index, words_path, timestamps, params)?;
+    let inputs = vec![(
+        words_path.display().to_string(),
+        tables::hash_file(words_path)?,
+    )];
     progress.start("score", queries.len() as u64);
-    let scored = if exclude_recent > 0 {
-        // Every score first, so that dropping recent locations cannot leave fewer than K.
-        let all = ScoreParams {
-            top_k: 0,
-            ..params.clone()
-        };
-        exclude_recent_locations(
-            index.score(&queries, &all).context("scoring")?,
-            &index.catalog(),
-            exclude_recent,
-            params.top_k,
-        )
-    } else {
-        index.score(&queries, params).context("scoring")?
+    // Scored and written a range of queries at a time: the rows of every query of a long
+    // traversal are not held at once.
+    let catalog = index.catalog();
+    let all = ScoreParams {
+        top_k: 0,
+        ..params.clone()
     };
-    progress.inc(queries.len() as u64);
+    let mut writer = tables::TableWriter::create(out, Table::Scores)?;
+    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
+        writer.write(&scores::to_batch(rows)?)?;
+        Ok(())
+    };
+    let mut pending = Rebatch::new();
+    let mut start = 0;
+    let mut take = SCORE_QUERIES;
+    while start < queries.len() {
+        let range = start..(start + take).min(queries.len());
+        start = range.end;
+        let n = range.len() as u64;
+        let scored = if exclude_recent > 0 {
+            // Every score first, so that dropping recent locations cannot leave fewer than K.
+            exclude_recent_locations(
+                index
+                    .score_range(&queries, &all, range)
+                    .context("scoring")?,
+                &catalog,
+                exclude_recent,
+                params.top_k,
+            )
+        } else {
+            index
+                .score_range(&queries, params, range)
+                .context("scoring")?
+        };
+        // Fewer queries at a time when they have many rows each (no top K on a large map).
+        take = (SCORE_ROWS * n as usize / scored.len().max(1)).clamp(1, SCORE_QUERIES);
+        pending.push(scored, &mut write)?;
+        progress.inc(n);
+    }
+    pending.finish(&mut write)?;
     progress.finish();
     let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
         .with_input(
@@ -184,11 +314,36 @@ pub fn score(
     for (name, hash) in inputs {
         prov = prov.with_input(name, hash);
     }
-    Ok(tables::write_table(
-        out,
-        &prov,
-        &[scores::to_batch(&scored)?],
-    )?)
+    Ok(writer.finish(&prov)?)
+}
+
+/// Queries scored together, at most.
+const SCORE_QUERIES: usize = 4096;
+/// Score rows aimed at per range of queries scored together.
+const SCORE_ROWS: usize = 1 << 20;
+
+/// The queries of a words table read a batch at a time (the word rows are not held at once).
+fn read_queries(
+    index: &TfidfIndex,
+    words_path: &Path,
+    timestamps: Option<&Timestamps>,
+    params: &ScoreParams,
+) -> anyhow::Result<Queries> {
+    let Some((counts, _)) = words_counts(&[words_path.to_path_buf()])? else {
+        let WordsInput { rows, counts, .. } = read_words(&[words_path.to_path_buf()])?;
+        return Queries::build(index, &rows, &counts, timestamps, params)
+            .context("grouping the queries");
+    };
+    let mut builder = larc_tfidf::QueriesBuilder::new(index, &counts, timestamps, params)
+        .context("grouping the queries")?;
+    let mut reader = TableReader::open_with_batch_size(words_path, Table::Words, READ_BATCH)?;
+    let origin = reader.origin();
+    for batch in reader.by_ref() {
+        builder
+            .add(&words::from_batch(&batch?, &origin)?)
+            .context("grouping the queries")?;
+    }
+    builder.finish().context("grouping the queries")
 }
 
 /// Loop closure: a query frame may only match locations of its own traversal that end at least
@@ -440,43 +595,88 @@ pub fn filter(
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
-    let t = read_scores(scores_path)?;
-    if t.queries.is_some() {
+    // The scores are read a batch at a time into the filter's observation sequences (a
+    // location and a score per row), and the posteriors written as the runs produce them.
+    let origin = scores_path.display().to_string();
+    let mut reader = TableReader::open_with_batch_size(scores_path, Table::Scores, READ_BATCH)?;
+    let provenance = reader.provenance_or_default();
+    let locations = match provenance.extra.get("locations") {
+        Some(text) => LocationCatalog::from_json(text, &origin)?,
+        None => bail!(
+            "{origin}: no larc.locations metadata: the scores do not say which locations exist"
+        ),
+    };
+    if let Some(q) = provenance.extra.get("queries") {
+        LocationCatalog::from_json(q, &origin)?;
         bail!(
             "{}: the scores are of query groups; the filter runs over query frames in time order (score with --query image)",
             scores_path.display()
         );
     }
-    progress.start(
-        "filter",
-        t.provenance
-            .traversals
-            .values()
-            .map(|&n| u64::from(n))
-            .sum(),
-    );
-    let rows = larc_hmm::filter(&t.rows, &t.locations, &t.provenance.traversals, params)
-        .with_context(|| scores_path.display().to_string())?;
-    progress.inc(
-        t.provenance
-            .traversals
-            .values()
-            .map(|&n| u64::from(n))
-            .sum(),
-    );
-    progress.finish();
+    let frames: u64 = provenance.traversals.values().map(|&n| u64::from(n)).sum();
+    progress.start("filter", frames);
+    let mut builder = larc_hmm::SequencesBuilder::new(&locations, &provenance.traversals);
+    for batch in reader.by_ref() {
+        builder
+            .add(&scores::from_batch(&batch?, &origin)?)
+            .with_context(|| origin.clone())?;
+    }
+    let seqs = builder.finish().with_context(|| origin.clone())?;
     let prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
         .with_input(
             scores_path.display().to_string(),
             tables::hash_file(scores_path)?,
         )
-        .with_traversals(t.provenance.traversals.clone())
-        .with_extra("locations", t.locations.to_json());
+        .with_traversals(provenance.traversals.clone())
+        .with_extra("locations", locations.to_json());
     let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
-    for chunk in rows.chunks(1 << 16) {
-        writer.write(&posteriors::to_batch(chunk)?)?;
-    }
+    let mut write = |rows: &[posteriors::PosteriorRow]| -> anyhow::Result<()> {
+        writer.write(&posteriors::to_batch(rows)?)?;
+        Ok(())
+    };
+    let mut pending = Rebatch::new();
+    larc_hmm::filter_sequences_with(&seqs, &locations, params, |rows| {
+        pending.push(rows, &mut write)
+    })
+    .with_context(|| origin.clone())?;
+    pending.finish(&mut write)?;
+    progress.inc(frames);
+    progress.finish();
     Ok(writer.finish(&prov)?)
+}
+
+/// What the route metrics use of a scores table (its LA-R Recall@1): the best row of every query
+/// frame (highest score, then lowest location, as ranks are given), and any row whose location is
+/// not in `catalog` (which the metrics refuse), read a batch at a time rather than every row.
+fn read_best_scores(path: &Path, catalog: &LocationCatalog) -> anyhow::Result<Vec<ScoreRow>> {
+    let mut reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
+    let origin = reader.origin();
+    let mut best: BTreeMap<String, BTreeMap<u32, ScoreRow>> = BTreeMap::new();
+    let mut refused = Vec::new();
+    for batch in reader.by_ref() {
+        for r in scores::from_batch(&batch?, &origin)? {
+            if catalog.get(r.location).is_none() {
+                refused.push(r);
+                continue;
+            }
+            let frames = match best.get_mut(r.query_traversal.as_str()) {
+                Some(f) => f,
+                None => best.entry(r.query_traversal.clone()).or_default(),
+            };
+            match frames.get_mut(&r.query) {
+                Some(b) => {
+                    if r.score > b.score || (r.score == b.score && r.location < b.location) {
+                        *b = r;
+                    }
+                }
+                None => {
+                    frames.insert(r.query, r);
+                }
+            }
+        }
+    }
+    refused.extend(best.into_values().flat_map(BTreeMap::into_values));
+    Ok(refused)
 }
 
 /// LA-RC metrics of a posteriors table, with the LA-R Recall@1 of its scores when given.
@@ -492,7 +692,9 @@ pub fn route_metrics(
         Some(text) => LocationCatalog::from_json(text, &origin)?,
         None => bail!("{origin}: no larc.locations metadata"),
     };
-    let scores = scores_path.map(read_scores).transpose()?;
+    let best_scores = scores_path
+        .map(|p| read_best_scores(p, &catalog))
+        .transpose()?;
     let truth = match spec {
         TruthSpec::FrameAligned {
             tolerance,
@@ -546,7 +748,7 @@ pub fn route_metrics(
     };
     let report = larc_metrics::route::evaluate(
         &rows,
-        scores.as_ref().map(|s| s.rows.as_slice()),
+        best_scores.as_deref(),
         &catalog,
         &prov.traversals,
         &truth,

@@ -38,7 +38,10 @@ pub use learn::{LearnStep, LearnedModel, learn, learn_sequences};
 pub use params::{
     FULL_POSTERIOR_MAX_LOCATIONS, FULL_POSTERIOR_MAX_VALUES, LearnParams, MAX_LOG_CONTRAST, Params,
 };
-pub use runs::{QuerySequence, filter, filter_sequences, sequences, summary};
+pub use runs::{
+    MULTISTART_CHUNK, QuerySequence, SequencesBuilder, filter, filter_sequences,
+    filter_sequences_with, sequences, summary,
+};
 pub use summary::{Summary, entropy_bits, peak_entropy, summarize};
 
 /// `Result` with the stage's [`Error`].

@@ -66,82 +66,110 @@ impl QuerySequence {
 
 /// Groups score rows into one observation sequence per query traversal of `queries` (in the
 /// map's order, i.e. sorted by name), checking every row against the catalogue and counts.
+/// The same as a [`SequencesBuilder`] fed all the rows at once.
 pub fn sequences(
     scores: &[ScoreRow],
     catalog: &LocationCatalog,
     queries: &TraversalCounts,
 ) -> Result<Vec<QuerySequence>> {
-    let names: Vec<&String> = queries.keys().collect();
-    let mut frames: Vec<Vec<Vec<(u32, f64)>>> = queries
-        .values()
-        .map(|&count| vec![Vec::new(); count as usize])
-        .collect();
-    for r in scores {
-        let Ok(k) = names.binary_search(&&r.query_traversal) else {
-            return Err(Error::UnknownQueryTraversal {
-                traversal: r.query_traversal.clone(),
-                known: names
-                    .iter()
-                    .map(|s| s.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            });
-        };
-        let count = frames[k].len();
-        let Some(frame) = frames[k].get_mut(r.query as usize) else {
-            return Err(Error::BadScore {
+    let mut builder = SequencesBuilder::new(catalog, queries);
+    builder.add(scores)?;
+    builder.finish()
+}
+
+/// Builds the observation sequences of [`sequences`] from score rows given in pieces (a scores
+/// table read batch by batch), keeping only `(location, score)` per row; the result is the
+/// same however the rows are split.
+pub struct SequencesBuilder<'a> {
+    catalog: &'a LocationCatalog,
+    names: Vec<String>,
+    frames: Vec<Vec<Vec<(u32, f64)>>>,
+}
+
+impl<'a> SequencesBuilder<'a> {
+    /// Starts the sequences of the query traversals `queries` (name → frame count).
+    pub fn new(catalog: &'a LocationCatalog, queries: &TraversalCounts) -> SequencesBuilder<'a> {
+        SequencesBuilder {
+            catalog,
+            names: queries.keys().cloned().collect(),
+            frames: queries
+                .values()
+                .map(|&count| vec![Vec::new(); count as usize])
+                .collect(),
+        }
+    }
+
+    /// Checks and adds some more score rows.
+    pub fn add(&mut self, scores: &[ScoreRow]) -> Result<()> {
+        let catalog = self.catalog;
+        for r in scores {
+            let Ok(k) = self.names.binary_search(&r.query_traversal) else {
+                return Err(Error::UnknownQueryTraversal {
+                    traversal: r.query_traversal.clone(),
+                    known: self.names.join(", "),
+                });
+            };
+            let count = self.frames[k].len();
+            let Some(frame) = self.frames[k].get_mut(r.query as usize) else {
+                return Err(Error::BadScore {
+                    query_traversal: r.query_traversal.clone(),
+                    query: r.query,
+                    location: r.location,
+                    problem: format!(
+                        "query frame {} is beyond the traversal's {count} frames",
+                        r.query
+                    ),
+                });
+            };
+            let bad = |problem: String| Error::BadScore {
                 query_traversal: r.query_traversal.clone(),
                 query: r.query,
                 location: r.location,
-                problem: format!(
-                    "query frame {} is beyond the traversal's {count} frames",
-                    r.query
-                ),
-            });
-        };
-        let bad = |problem: String| Error::BadScore {
-            query_traversal: r.query_traversal.clone(),
-            query: r.query,
-            location: r.location,
-            problem,
-        };
-        let Some(span) = catalog.get(r.location) else {
-            return Err(bad(format!(
-                "location {} is not in the catalogue of {} locations",
-                r.location,
-                catalog.len()
-            )));
-        };
-        if span.traversal != r.location_traversal {
-            return Err(bad(format!(
-                "the row says location {} is in `{}`, the catalogue says `{}`: scores and catalogue do not belong together",
-                r.location, r.location_traversal, span.traversal
-            )));
-        }
-        if !(r.score.is_finite() && r.score >= 0.0) {
-            return Err(bad(format!(
-                "score {} is not a finite, non-negative number",
-                r.score
-            )));
-        }
-        frame.push((r.location, r.score));
-    }
-    let mut out = Vec::with_capacity(names.len());
-    for (name, mut fs) in names.into_iter().zip(frames) {
-        for (q, f) in fs.iter_mut().enumerate() {
-            f.sort_by_key(|&(l, _)| l);
-            if let Some(w) = f.windows(2).find(|w| w[0].0 == w[1].0) {
-                return Err(Error::BadScore {
-                    query_traversal: name.clone(),
-                    query: q as u32,
-                    location: w[0].0,
-                    problem: "two score rows for the same (query, location)".to_owned(),
-                });
+                problem,
+            };
+            let Some(span) = catalog.get(r.location) else {
+                return Err(bad(format!(
+                    "location {} is not in the catalogue of {} locations",
+                    r.location,
+                    catalog.len()
+                )));
+            };
+            if span.traversal != r.location_traversal {
+                return Err(bad(format!(
+                    "the row says location {} is in `{}`, the catalogue says `{}`: scores and catalogue do not belong together",
+                    r.location, r.location_traversal, span.traversal
+                )));
             }
+            if !(r.score.is_finite() && r.score >= 0.0) {
+                return Err(bad(format!(
+                    "score {} is not a finite, non-negative number",
+                    r.score
+                )));
+            }
+            frame.push((r.location, r.score));
         }
-        out.push(QuerySequence::new(name.clone(), &fs));
+        Ok(())
     }
-    Ok(out)
+
+    /// The sequences, every frame's observation by location id.
+    pub fn finish(self) -> Result<Vec<QuerySequence>> {
+        let mut out = Vec::with_capacity(self.names.len());
+        for (name, mut fs) in self.names.into_iter().zip(self.frames) {
+            for (q, f) in fs.iter_mut().enumerate() {
+                f.sort_by_key(|&(l, _)| l);
+                if let Some(w) = f.windows(2).find(|w| w[0].0 == w[1].0) {
+                    return Err(Error::BadScore {
+                        query_traversal: name.clone(),
+                        query: q as u32,
+                        location: w[0].0,
+                        problem: "two score rows for the same (query, location)".to_owned(),
+                    });
+                }
+            }
+            out.push(QuerySequence::new(name, &fs));
+        }
+        Ok(out)
+    }
 }
 
 /// Runs the filter over every query traversal of `queries`: the `route` run (all frames from
@@ -168,6 +196,27 @@ pub fn filter_sequences(
     catalog: &LocationCatalog,
     params: &Params,
 ) -> Result<Vec<PosteriorRow>> {
+    let mut out = Vec::new();
+    filter_sequences_with(seqs, catalog, params, |rows| {
+        out.extend(rows);
+        Ok::<(), Error>(())
+    })?;
+    Ok(out)
+}
+
+/// Multistart runs computed (in parallel) and handed on together, so that memory holds the
+/// rows of this many starts at most, not those of every start of a traversal.
+pub const MULTISTART_CHUNK: usize = 4096;
+
+/// [`filter_sequences`] handing the rows to `sink` in pieces, in the same order (per traversal:
+/// its route run, then its multistart runs [`MULTISTART_CHUNK`] starts at a time), so that a
+/// long traversal's rows need not be in memory at once.
+pub fn filter_sequences_with<E: From<Error>>(
+    seqs: &[QuerySequence],
+    catalog: &LocationCatalog,
+    params: &Params,
+    mut sink: impl FnMut(Vec<PosteriorRow>) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
     let proto = ForwardFilter::new(catalog, params)?;
     if params.full_posterior {
         check_full_posterior(seqs, catalog.len(), params)?;
@@ -187,40 +236,44 @@ pub fn filter_sequences(
     } else {
         vec![Vec::new(); seqs.len()]
     };
-    let mut out = Vec::new();
     for (seq, route) in seqs.iter().zip(route_rows) {
-        out.extend(route);
+        if !route.is_empty() {
+            sink(route)?;
+        }
         if params.multistart {
             let steps = params.steps as usize;
-            let runs: Vec<Vec<PosteriorRow>> = (0..seq.len())
-                .into_par_iter()
-                .map_init(
-                    || proto.clone(),
-                    |f, start| {
-                        f.reset();
-                        let end = (start + steps).min(seq.len());
-                        let mut rows = Vec::with_capacity(end - start);
-                        for t in start..end {
-                            f.step(seq.frame(t)).map_err(|e| in_frame(e, seq, t))?;
-                            rows.push(row(
-                                seq,
-                                RunKind::Multistart,
-                                start,
-                                t - start,
-                                t,
-                                f,
-                                catalog,
-                                params,
-                            ));
-                        }
-                        Ok(rows)
-                    },
-                )
-                .collect::<Result<_>>()?;
-            out.extend(runs.into_iter().flatten());
+            for first in (0..seq.len()).step_by(MULTISTART_CHUNK) {
+                let last = (first + MULTISTART_CHUNK).min(seq.len());
+                let runs: Vec<Vec<PosteriorRow>> = (first..last)
+                    .into_par_iter()
+                    .map_init(
+                        || proto.clone(),
+                        |f, start| {
+                            f.reset();
+                            let end = (start + steps).min(seq.len());
+                            let mut rows = Vec::with_capacity(end - start);
+                            for t in start..end {
+                                f.step(seq.frame(t)).map_err(|e| in_frame(e, seq, t))?;
+                                rows.push(row(
+                                    seq,
+                                    RunKind::Multistart,
+                                    start,
+                                    t - start,
+                                    t,
+                                    f,
+                                    catalog,
+                                    params,
+                                ));
+                            }
+                            Ok(rows)
+                        },
+                    )
+                    .collect::<Result<_>>()?;
+                sink(runs.into_iter().flatten().collect())?;
+            }
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// The summary of the filter's current belief with `params`' top K and peak window.

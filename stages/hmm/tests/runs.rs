@@ -210,3 +210,50 @@ fn rows_that_do_not_fit_are_refused_with_where_and_why() {
         assert!(err.contains(what), "{what}: {err}");
     }
 }
+
+/// What the pipeline does on long traversals: score rows fed a batch at a time, posteriors
+/// taken a chunk of starts at a time. Both must be the whole-table results exactly.
+#[test]
+fn sequences_in_pieces_and_posteriors_in_chunks_are_the_whole_results() {
+    let cat = catalog(&[("map", 40), ("other", 20)]);
+    let mut rng = Rng(7);
+    let frames = larc_hmm::MULTISTART_CHUNK as u32 + 300;
+    let mut rows = scores("q", frames, &catalog(&[("map", frames + 2)]), 0, &mut rng);
+    // Point the rows at the 60-location map (the helper drew them on a longer route).
+    for r in &mut rows {
+        r.location %= 60;
+        let span = cat.get(r.location).unwrap();
+        r.location_traversal = span.traversal.clone();
+        r.location_frame = span.first_frame;
+    }
+    rows.sort_by_key(|r| (r.query, r.location));
+    rows.dedup_by_key(|r| (r.query, r.location));
+    let counts: TraversalCounts = [("q".to_owned(), frames)].into();
+    let whole = larc_hmm::sequences(&rows, &cat, &counts).unwrap();
+    let mut b = larc_hmm::SequencesBuilder::new(&cat, &counts);
+    for piece in rows.chunks(997) {
+        b.add(piece).unwrap();
+    }
+    let pieces = b.finish().unwrap();
+    assert_eq!(whole, pieces);
+    let params = Params {
+        steps: 4,
+        ..Params::default()
+    };
+    let all = larc_hmm::filter_sequences(&whole, &cat, &params).unwrap();
+    let mut chunks = Vec::new();
+    let mut sizes = Vec::new();
+    larc_hmm::filter_sequences_with(&pieces, &cat, &params, |rows| {
+        sizes.push(rows.len());
+        chunks.extend(rows);
+        Ok::<(), larc_hmm::Error>(())
+    })
+    .unwrap();
+    assert!(
+        sizes.len() >= 3,
+        "route, then two chunks of starts: {sizes:?}"
+    );
+    assert_eq!(all, chunks);
+    assert_eq!(all.len(), frames as usize + (frames as usize * 4 - 6));
+    assert!(all.iter().all(|r| r.run == RunKind::Route || r.step <= 4));
+}

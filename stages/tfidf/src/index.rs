@@ -1,8 +1,6 @@
 //! The location index: term counts per location (forward lists), posting lists per term, IDF,
 //! and the per-location factors every normalisation needs.
 
-use std::collections::HashMap;
-
 use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::{LocationCatalog, LocationRow, LocationSpan, Term};
 use larc_schemas::words::WordRow;
@@ -81,142 +79,17 @@ impl TfidfIndex {
     ///
     /// `counts` are the frame slots per traversal (from provenance), so frames without any word
     /// still get their (empty) location; every word must belong to a counted traversal.
-    /// `timestamps` are needed only for `time:S` locations.
+    /// `timestamps` are needed only for `time:S` locations. The same as an [`IndexBuilder`] fed
+    /// all the words at once.
     pub fn build(
         words: &[WordRow],
         counts: &TraversalCounts,
         timestamps: Option<&Timestamps>,
         params: &IndexParams,
     ) -> Result<TfidfIndex> {
-        params.validate()?;
-        let groups = group_frames(counts, timestamps, params.location, &params.order)?;
-        if groups.spans.is_empty() {
-            return Err(Error::NoLocations(format!("{counts:?}")));
-        }
-        let n = groups.spans.len();
-
-        let channels = resolve_channels(words, &params.channels)?;
-        let channel_pos: HashMap<&str, u8> = channels
-            .iter()
-            .enumerate()
-            .map(|(i, c)| (c.as_str(), i as u8))
-            .collect();
-        let mut level_mask = [params.levels.is_empty(); 256];
-        for &l in &params.levels {
-            level_mask[usize::from(l)] = true;
-        }
-
-        // Pass 1: each row's location and channel (u32::MAX: not used), and terms per location.
-        let mut row_loc = vec![u32::MAX; words.len()];
-        let mut row_channel = vec![0u8; words.len()];
-        let mut per_loc = vec![0usize; n + 1];
-        let mut levels_seen = [false; 256];
-        let mut last: Option<(&str, &Vec<u32>)> = None;
-        for (i, w) in words.iter().enumerate() {
-            let Some(&ch) = channel_pos.get(w.channel.as_str()) else {
-                continue;
-            };
-            let frame_group = match last {
-                Some((t, g)) if t == w.traversal => g,
-                _ => {
-                    let g = groups.frame_group.get(&w.traversal).ok_or_else(|| {
-                        Error::UnknownTraversal {
-                            role: "reference",
-                            traversal: w.traversal.clone(),
-                            known: names(counts.keys()),
-                        }
-                    })?;
-                    last = Some((w.traversal.as_str(), g));
-                    g
-                }
-            };
-            let &loc =
-                frame_group
-                    .get(w.frame_index as usize)
-                    .ok_or_else(|| Error::FrameOutOfRange {
-                        role: "reference",
-                        traversal: w.traversal.clone(),
-                        frame: w.frame_index,
-                        count: frame_group.len() as u32,
-                    })?;
-            if w.path.len() > 255 {
-                return Err(Error::PathTooDeep {
-                    traversal: w.traversal.clone(),
-                    frame: w.frame_index,
-                    keypoint: w.keypoint,
-                    channel: w.channel.clone(),
-                    depth: w.path.len(),
-                });
-            }
-            let used = (1..=w.path.len()).filter(|&l| level_mask[l]).count();
-            levels_seen[1..=w.path.len()].fill(true);
-            row_loc[i] = loc;
-            row_channel[i] = ch;
-            per_loc[loc as usize + 1] += used;
-        }
-        for j in 0..n {
-            per_loc[j + 1] += per_loc[j];
-        }
-
-        // Pass 2: every term occurrence into its location's slot.
-        let mut occ = vec![0u64; per_loc[n]];
-        let mut fill = per_loc.clone();
-        for (i, w) in words.iter().enumerate() {
-            let loc = row_loc[i];
-            if loc == u32::MAX {
-                continue;
-            }
-            let slot = &mut fill[loc as usize];
-            for (k, &id) in w.path.iter().enumerate() {
-                let level = k + 1;
-                if level_mask[level] {
-                    occ[*slot] = Term::new(row_channel[i], level as u8, id).0;
-                    *slot += 1;
-                }
-            }
-        }
-        drop(row_loc);
-        drop(row_channel);
-        let occ_slices = split_by_offsets(&mut occ, &per_loc);
-        occ_slices.into_par_iter().for_each(|s| s.sort_unstable());
-
-        // Run-length: (term, count) per location.
-        let mut loc_off = Vec::with_capacity(n + 1);
-        let mut loc_terms = Vec::new();
-        let mut loc_freq = Vec::new();
-        loc_off.push(0);
-        for j in 0..n {
-            let occ = &occ[per_loc[j]..per_loc[j + 1]];
-            let mut k = 0;
-            while k < occ.len() {
-                let t = occ[k];
-                let run = occ[k..].iter().take_while(|&&x| x == t).count();
-                loc_terms.push(t);
-                loc_freq.push(run as u32);
-                k += run;
-            }
-            loc_off.push(loc_terms.len());
-        }
-        drop(occ);
-
-        let levels = if params.levels.is_empty() {
-            (1..=255u8)
-                .filter(|&l| levels_seen[usize::from(l)])
-                .collect()
-        } else {
-            let mut l = params.levels.clone();
-            l.sort_unstable();
-            l
-        };
-        Ok(finish(
-            channels,
-            levels,
-            groups.spans,
-            groups.images,
-            loc_off,
-            loc_terms,
-            loc_freq,
-        ))
+        let mut builder = IndexBuilder::new(counts, timestamps, params)?;
+        builder.add(words)?;
+        builder.finish()
     }
 
     /// Rebuilds the index from its table: `rows` in location order, `channels` and `levels` from
@@ -500,44 +373,268 @@ pub(crate) fn median(values: &[f64]) -> f64 {
     }
 }
 
-fn resolve_channels(words: &[WordRow], requested: &[String]) -> Result<Vec<String>> {
-    let mut found: Vec<&str> = Vec::new();
-    for w in words {
-        // Words come grouped by channel or cycling through a few: check the last ones first.
-        if !found.iter().rev().any(|c| *c == w.channel) {
-            found.push(&w.channel);
-            if found.len() > 256 {
-                return Err(Error::TooManyChannels(found.len()));
-            }
-        }
-    }
-    found.sort_unstable();
-    if requested.is_empty() {
-        return Ok(found.into_iter().map(str::to_owned).collect());
-    }
-    if let Some(c) = requested.iter().find(|c| !found.contains(&c.as_str())) {
-        return Err(Error::ChannelMissing {
-            channel: c.clone(),
-            found: names(
-                found
-                    .iter()
-                    .map(|s| (*s).to_owned())
-                    .collect::<Vec<_>>()
-                    .iter(),
-            ),
-        });
-    }
-    Ok(requested.to_vec())
+/// Builds a [`TfidfIndex`] from words given in pieces (a words table read batch by batch), so
+/// that the word rows never have to be in memory together: it keeps each location's term
+/// counts, which is what the index is made of.
+///
+/// The index is the same, bit for bit, however the words are split, as long as they come in the
+/// same order; [`TfidfIndex::build`] is this builder fed once. Rows are checked as they come
+/// (unknown traversal, frame out of range, path too deep); the channels (`ChannelMissing`) at
+/// [`IndexBuilder::finish`].
+pub struct IndexBuilder {
+    groups: crate::grouping::Groups,
+    counts: TraversalCounts,
+    /// `params.channels`: when given, the channels counted, in term order.
+    requested: Vec<String>,
+    params_levels: Vec<u8>,
+    level_mask: [bool; 256],
+    levels_seen: [bool; 256],
+    /// Every channel seen, in order of appearance; terms are built with their position here and
+    /// re-encoded with the final channel order at `finish`.
+    seen: Vec<String>,
+    locations: Vec<LocationTerms>,
+    touched: Vec<u32>,
 }
 
-fn split_by_offsets<'a, T>(mut data: &'a mut [T], offsets: &[usize]) -> Vec<&'a mut [T]> {
-    let mut out = Vec::with_capacity(offsets.len().saturating_sub(1));
-    for w in offsets.windows(2) {
-        let (head, tail) = std::mem::take(&mut data).split_at_mut(w[1] - w[0]);
-        out.push(head);
-        data = tail;
+/// One location's terms: compacted `(term, count)` pairs in ascending term order, and single
+/// occurrences not yet merged into them.
+#[derive(Default)]
+struct LocationTerms {
+    pairs: Vec<(u64, u32)>,
+    pending: Vec<u64>,
+}
+
+impl LocationTerms {
+    fn compact(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        self.pending.sort_unstable();
+        let mut merged = Vec::with_capacity(self.pairs.len() + self.pending.len());
+        let mut a = self.pairs.iter().copied().peekable();
+        let mut b = self.pending.iter().copied().peekable();
+        loop {
+            let next = match (a.peek(), b.peek()) {
+                (Some(&(ta, _)), Some(&tb)) if tb < ta => b.next().map(|t| (t, 1)),
+                (Some(_), _) => a.next(),
+                (None, Some(_)) => b.next().map(|t| (t, 1)),
+                (None, None) => break,
+            };
+            if let Some((t, c)) = next {
+                match merged.last_mut() {
+                    Some((lt, lc)) if *lt == t => *lc += c,
+                    _ => merged.push((t, c)),
+                }
+            }
+        }
+        self.pairs = merged;
+        self.pending = Vec::new();
     }
-    out
+}
+
+impl IndexBuilder {
+    /// Starts an index over the frame slots of `counts`, grouped into locations as `params`
+    /// says.
+    pub fn new(
+        counts: &TraversalCounts,
+        timestamps: Option<&Timestamps>,
+        params: &IndexParams,
+    ) -> Result<IndexBuilder> {
+        params.validate()?;
+        let groups = group_frames(counts, timestamps, params.location, &params.order)?;
+        if groups.spans.is_empty() {
+            return Err(Error::NoLocations(format!("{counts:?}")));
+        }
+        let mut level_mask = [params.levels.is_empty(); 256];
+        for &l in &params.levels {
+            level_mask[usize::from(l)] = true;
+        }
+        let n = groups.spans.len();
+        Ok(IndexBuilder {
+            groups,
+            counts: counts.clone(),
+            requested: params.channels.clone(),
+            params_levels: params.levels.clone(),
+            level_mask,
+            levels_seen: [false; 256],
+            seen: Vec::new(),
+            locations: (0..n).map(|_| LocationTerms::default()).collect(),
+            touched: Vec::new(),
+        })
+    }
+
+    /// The channel id of a row's channel in the terms being built, or `None` when the channel
+    /// is not counted.
+    fn channel_id(&mut self, channel: &str) -> Result<Option<u8>> {
+        // Words come grouped by channel or cycling through a few: check the last ones first.
+        let pos = match self.seen.iter().rposition(|c| c == channel) {
+            Some(p) => p,
+            None => {
+                self.seen.push(channel.to_owned());
+                if self.seen.len() > 256 {
+                    return Err(Error::TooManyChannels(self.seen.len()));
+                }
+                self.seen.len() - 1
+            }
+        };
+        if self.requested.is_empty() {
+            return Ok(Some(pos as u8));
+        }
+        Ok(self
+            .requested
+            .iter()
+            .position(|c| c == channel)
+            .map(|p| p as u8))
+    }
+
+    /// Counts the terms of some more words.
+    pub fn add(&mut self, words: &[WordRow]) -> Result<()> {
+        let mut last: Option<&str> = None;
+        for w in words {
+            let Some(ch) = self.channel_id(&w.channel)? else {
+                continue;
+            };
+            let frame_group = match last {
+                Some(t) if t == w.traversal => &self.groups.frame_group[t],
+                _ => {
+                    let g = self.groups.frame_group.get(&w.traversal).ok_or_else(|| {
+                        Error::UnknownTraversal {
+                            role: "reference",
+                            traversal: w.traversal.clone(),
+                            known: names(self.counts.keys()),
+                        }
+                    })?;
+                    last = Some(w.traversal.as_str());
+                    g
+                }
+            };
+            let &loc =
+                frame_group
+                    .get(w.frame_index as usize)
+                    .ok_or_else(|| Error::FrameOutOfRange {
+                        role: "reference",
+                        traversal: w.traversal.clone(),
+                        frame: w.frame_index,
+                        count: frame_group.len() as u32,
+                    })?;
+            if w.path.len() > 255 {
+                return Err(Error::PathTooDeep {
+                    traversal: w.traversal.clone(),
+                    frame: w.frame_index,
+                    keypoint: w.keypoint,
+                    channel: w.channel.clone(),
+                    depth: w.path.len(),
+                });
+            }
+            self.levels_seen[1..=w.path.len()].fill(true);
+            let terms = &mut self.locations[loc as usize];
+            if terms.pending.is_empty() {
+                self.touched.push(loc);
+            }
+            for (k, &id) in w.path.iter().enumerate() {
+                let level = k + 1;
+                if self.level_mask[level] {
+                    terms.pending.push(Term::new(ch, level as u8, id).0);
+                }
+            }
+        }
+        // Merge what this piece added, so memory follows distinct terms, not occurrences.
+        let mut touched = std::mem::take(&mut self.touched);
+        touched.sort_unstable();
+        touched.dedup();
+        let mut slots: Vec<&mut LocationTerms> = Vec::with_capacity(touched.len());
+        let mut rest: &mut [LocationTerms] = &mut self.locations;
+        let mut base = 0usize;
+        for &j in &touched {
+            let (head, tail) = std::mem::take(&mut rest).split_at_mut(j as usize - base + 1);
+            if let Some(slot) = head.last_mut() {
+                slots.push(slot);
+            }
+            rest = tail;
+            base = j as usize + 1;
+        }
+        slots.into_par_iter().for_each(|t| t.compact());
+        Ok(())
+    }
+
+    /// The index of every word added.
+    pub fn finish(self) -> Result<TfidfIndex> {
+        let mut found: Vec<&str> = self.seen.iter().map(String::as_str).collect();
+        found.sort_unstable();
+        let channels: Vec<String> = if self.requested.is_empty() {
+            found.iter().map(|s| (*s).to_owned()).collect()
+        } else {
+            if let Some(c) = self.requested.iter().find(|c| !found.contains(&c.as_str())) {
+                return Err(Error::ChannelMissing {
+                    channel: c.clone(),
+                    found: names(
+                        found
+                            .iter()
+                            .map(|s| (*s).to_owned())
+                            .collect::<Vec<_>>()
+                            .iter(),
+                    ),
+                });
+            }
+            self.requested.clone()
+        };
+        // Terms were built with channels in order of appearance; re-encode them in the final
+        // order (sorted names), which changes their order within a location.
+        let remap: Option<Vec<u8>> = self.requested.is_empty().then(|| {
+            self.seen
+                .iter()
+                .map(|c| channels.iter().position(|x| x == c).unwrap_or(0) as u8)
+                .collect()
+        });
+        let n = self.locations.len();
+        let lists: Vec<Vec<(u64, u32)>> = self
+            .locations
+            .into_par_iter()
+            .map(|mut t| {
+                t.compact();
+                let mut pairs = t.pairs;
+                if let Some(remap) = &remap {
+                    for (term, _) in &mut pairs {
+                        let old = Term(*term);
+                        *term =
+                            Term::new(remap[usize::from(old.channel())], old.level(), old.id()).0;
+                    }
+                    pairs.sort_unstable_by_key(|&(term, _)| term);
+                }
+                pairs
+            })
+            .collect();
+        let total: usize = lists.iter().map(Vec::len).sum();
+        let mut loc_off = Vec::with_capacity(n + 1);
+        let mut loc_terms = Vec::with_capacity(total);
+        let mut loc_freq = Vec::with_capacity(total);
+        loc_off.push(0);
+        for list in lists {
+            for (t, c) in list {
+                loc_terms.push(t);
+                loc_freq.push(c);
+            }
+            loc_off.push(loc_terms.len());
+        }
+        let levels = if self.params_levels.is_empty() {
+            (1..=255u8)
+                .filter(|&l| self.levels_seen[usize::from(l)])
+                .collect()
+        } else {
+            let mut l = self.params_levels.clone();
+            l.sort_unstable();
+            l
+        };
+        Ok(finish(
+            channels,
+            levels,
+            self.groups.spans,
+            self.groups.images,
+            loc_off,
+            loc_terms,
+            loc_freq,
+        ))
+    }
 }
 
 /// Everything that follows from the forward lists (`loc_terms` ascending per location).
@@ -679,5 +776,300 @@ fn build_dense(
         cols,
         fsum: fsum.iter().map(|&f| f as f32).collect(),
         qmax,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The builder against the two-pass algorithm it replaced (kept here as the reference):
+    //! same index, bit for bit, however the words are split.
+    use std::collections::HashMap;
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::Grouping;
+
+    // ---- the original `TfidfIndex::build`, verbatim ----
+    fn build_reference(
+        words: &[WordRow],
+        counts: &TraversalCounts,
+        timestamps: Option<&Timestamps>,
+        params: &IndexParams,
+    ) -> Result<TfidfIndex> {
+        params.validate()?;
+        let groups = group_frames(counts, timestamps, params.location, &params.order)?;
+        if groups.spans.is_empty() {
+            return Err(Error::NoLocations(format!("{counts:?}")));
+        }
+        let n = groups.spans.len();
+
+        let channels = resolve_channels(words, &params.channels)?;
+        let channel_pos: HashMap<&str, u8> = channels
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.as_str(), i as u8))
+            .collect();
+        let mut level_mask = [params.levels.is_empty(); 256];
+        for &l in &params.levels {
+            level_mask[usize::from(l)] = true;
+        }
+
+        // Pass 1: each row's location and channel (u32::MAX: not used), and terms per location.
+        let mut row_loc = vec![u32::MAX; words.len()];
+        let mut row_channel = vec![0u8; words.len()];
+        let mut per_loc = vec![0usize; n + 1];
+        let mut levels_seen = [false; 256];
+        let mut last: Option<(&str, &Vec<u32>)> = None;
+        for (i, w) in words.iter().enumerate() {
+            let Some(&ch) = channel_pos.get(w.channel.as_str()) else {
+                continue;
+            };
+            let frame_group = match last {
+                Some((t, g)) if t == w.traversal => g,
+                _ => {
+                    let g = groups.frame_group.get(&w.traversal).ok_or_else(|| {
+                        Error::UnknownTraversal {
+                            role: "reference",
+                            traversal: w.traversal.clone(),
+                            known: names(counts.keys()),
+                        }
+                    })?;
+                    last = Some((w.traversal.as_str(), g));
+                    g
+                }
+            };
+            let &loc =
+                frame_group
+                    .get(w.frame_index as usize)
+                    .ok_or_else(|| Error::FrameOutOfRange {
+                        role: "reference",
+                        traversal: w.traversal.clone(),
+                        frame: w.frame_index,
+                        count: frame_group.len() as u32,
+                    })?;
+            if w.path.len() > 255 {
+                return Err(Error::PathTooDeep {
+                    traversal: w.traversal.clone(),
+                    frame: w.frame_index,
+                    keypoint: w.keypoint,
+                    channel: w.channel.clone(),
+                    depth: w.path.len(),
+                });
+            }
+            let used = (1..=w.path.len()).filter(|&l| level_mask[l]).count();
+            levels_seen[1..=w.path.len()].fill(true);
+            row_loc[i] = loc;
+            row_channel[i] = ch;
+            per_loc[loc as usize + 1] += used;
+        }
+        for j in 0..n {
+            per_loc[j + 1] += per_loc[j];
+        }
+
+        // Pass 2: every term occurrence into its location's slot.
+        let mut occ = vec![0u64; per_loc[n]];
+        let mut fill = per_loc.clone();
+        for (i, w) in words.iter().enumerate() {
+            let loc = row_loc[i];
+            if loc == u32::MAX {
+                continue;
+            }
+            let slot = &mut fill[loc as usize];
+            for (k, &id) in w.path.iter().enumerate() {
+                let level = k + 1;
+                if level_mask[level] {
+                    occ[*slot] = Term::new(row_channel[i], level as u8, id).0;
+                    *slot += 1;
+                }
+            }
+        }
+        drop(row_loc);
+        drop(row_channel);
+        let occ_slices = split_by_offsets(&mut occ, &per_loc);
+        occ_slices.into_par_iter().for_each(|s| s.sort_unstable());
+
+        // Run-length: (term, count) per location.
+        let mut loc_off = Vec::with_capacity(n + 1);
+        let mut loc_terms = Vec::new();
+        let mut loc_freq = Vec::new();
+        loc_off.push(0);
+        for j in 0..n {
+            let occ = &occ[per_loc[j]..per_loc[j + 1]];
+            let mut k = 0;
+            while k < occ.len() {
+                let t = occ[k];
+                let run = occ[k..].iter().take_while(|&&x| x == t).count();
+                loc_terms.push(t);
+                loc_freq.push(run as u32);
+                k += run;
+            }
+            loc_off.push(loc_terms.len());
+        }
+        drop(occ);
+
+        let levels = if params.levels.is_empty() {
+            (1..=255u8)
+                .filter(|&l| levels_seen[usize::from(l)])
+                .collect()
+        } else {
+            let mut l = params.levels.clone();
+            l.sort_unstable();
+            l
+        };
+        Ok(finish(
+            channels,
+            levels,
+            groups.spans,
+            groups.images,
+            loc_off,
+            loc_terms,
+            loc_freq,
+        ))
+    }
+
+    fn resolve_channels(words: &[WordRow], requested: &[String]) -> Result<Vec<String>> {
+        let mut found: Vec<&str> = Vec::new();
+        for w in words {
+            // Words come grouped by channel or cycling through a few: check the last ones first.
+            if !found.iter().rev().any(|c| *c == w.channel) {
+                found.push(&w.channel);
+                if found.len() > 256 {
+                    return Err(Error::TooManyChannels(found.len()));
+                }
+            }
+        }
+        found.sort_unstable();
+        if requested.is_empty() {
+            return Ok(found.into_iter().map(str::to_owned).collect());
+        }
+        if let Some(c) = requested.iter().find(|c| !found.contains(&c.as_str())) {
+            return Err(Error::ChannelMissing {
+                channel: c.clone(),
+                found: names(
+                    found
+                        .iter()
+                        .map(|s| (*s).to_owned())
+                        .collect::<Vec<_>>()
+                        .iter(),
+                ),
+            });
+        }
+        Ok(requested.to_vec())
+    }
+
+    fn split_by_offsets<'a, T>(mut data: &'a mut [T], offsets: &[usize]) -> Vec<&'a mut [T]> {
+        let mut out = Vec::with_capacity(offsets.len().saturating_sub(1));
+        for w in offsets.windows(2) {
+            let (head, tail) = std::mem::take(&mut data).split_at_mut(w[1] - w[0]);
+            out.push(head);
+            data = tail;
+        }
+        out
+    }
+
+    fn words_strategy() -> impl Strategy<Value = (Vec<WordRow>, TraversalCounts)> {
+        let row = (
+            0usize..3,
+            0u32..12,
+            0usize..4,
+            prop::collection::vec(0u32..6, 0..5),
+        );
+        prop::collection::vec(row, 0..300).prop_map(|rows| {
+            let traversals = ["a", "b", "c"];
+            let channels = ["colour", "edge", "texture", "sift"];
+            let words = rows
+                .into_iter()
+                .enumerate()
+                .map(|(i, (t, f, c, path))| WordRow {
+                    traversal: traversals[t].to_owned(),
+                    frame_index: f,
+                    keypoint: i as u32,
+                    channel: channels[c].to_owned(),
+                    path,
+                })
+                .collect();
+            let counts: TraversalCounts = [
+                ("a".to_owned(), 12),
+                ("b".to_owned(), 12),
+                ("c".to_owned(), 12),
+            ]
+            .into();
+            (words, counts)
+        })
+    }
+
+    fn params_strategy() -> impl Strategy<Value = IndexParams> {
+        (
+            prop_oneof![
+                Just(Grouping::Image),
+                Just(Grouping::Group),
+                (1u32..5).prop_map(Grouping::Window)
+            ],
+            prop_oneof![Just(vec![]), Just(vec![2u8]), Just(vec![3u8, 1])],
+            prop_oneof![
+                Just(vec![]),
+                Just(vec!["edge".to_owned()]),
+                Just(vec!["texture".to_owned(), "colour".to_owned()])
+            ],
+        )
+            .prop_map(|(location, levels, channels)| IndexParams {
+                location,
+                levels,
+                channels,
+                ..IndexParams::default()
+            })
+    }
+
+    fn same(a: &TfidfIndex, b: &TfidfIndex) -> bool {
+        a.to_rows() == b.to_rows()
+            && a.channels == b.channels
+            && a.levels == b.levels
+            && a.terms == b.terms
+            && a.post_loc == b.post_loc
+            && a.post_freq == b.post_freq
+    }
+
+    proptest! {
+        #[test]
+        fn the_builder_in_any_pieces_is_the_two_pass_build(
+            (words, counts) in words_strategy(),
+            params in params_strategy(),
+            cuts in prop::collection::vec(0usize..300, 0..6),
+        ) {
+            let reference = build_reference(&words, &counts, None, &params);
+            let mut cuts: Vec<usize> = cuts.into_iter().filter(|&c| c <= words.len()).collect();
+            cuts.push(0);
+            cuts.push(words.len());
+            cuts.sort_unstable();
+            let pieces = IndexBuilder::new(&counts, None, &params).and_then(|mut b| {
+                for w in cuts.windows(2) {
+                    b.add(&words[w[0]..w[1]])?;
+                }
+                b.finish()
+            });
+            match (reference, pieces) {
+                (Ok(a), Ok(b)) => prop_assert!(same(&a, &b)),
+                (Err(a), Err(b)) => prop_assert_eq!(a.to_string(), b.to_string()),
+                (a, b) => prop_assert!(false, "reference {:?}, builder {:?}", a.map(|_| ()), b.map(|_| ())),
+            }
+        }
+    }
+
+    #[test]
+    fn synthetic_words_give_the_same_index_in_batches_of_a_table() {
+        let p = crate::synthetic::SyntheticParams {
+            places: 400,
+            ..Default::default()
+        };
+        let words = crate::synthetic::Synthetic::new(&p).traversal("map", 0.3, 1);
+        let counts: TraversalCounts = [("map".to_owned(), 400)].into();
+        let params = IndexParams::default();
+        let reference = build_reference(&words, &counts, None, &params).unwrap();
+        let mut b = IndexBuilder::new(&counts, None, &params).unwrap();
+        for chunk in words.chunks(8192) {
+            b.add(chunk).unwrap();
+        }
+        assert!(same(&reference, &b.finish().unwrap()));
     }
 }

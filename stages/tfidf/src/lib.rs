@@ -40,10 +40,10 @@ mod score;
 pub mod synthetic;
 
 pub use grouping::Timestamps;
-pub use index::{TfidfIndex, UnderRepresented};
+pub use index::{IndexBuilder, TfidfIndex, UnderRepresented};
 pub use larc_schemas::location_index::Term;
 pub use params::{Grouping, IndexParams, Norm, ScoreParams};
-pub use query::Queries;
+pub use query::{Queries, QueriesBuilder};
 pub use score::{ScorePath, Scored, Scorer};
 
 /// `Result` with the TF-IDF [`Error`].

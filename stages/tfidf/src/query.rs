@@ -10,6 +10,155 @@ use larc_schemas::words::WordRow;
 use crate::grouping::{Timestamps, group_frames, names};
 use crate::{Error, Grouping, Result, ScoreParams, TfidfIndex};
 
+/// Builds [`Queries`] from words given in pieces (a words table read batch by batch), keeping
+/// only each query's term indices, never the word rows; the result is the same however the
+/// words are split, as long as they come in the same order.
+pub struct QueriesBuilder<'a> {
+    index: &'a TfidfIndex,
+    grouping: Grouping,
+    groups: crate::grouping::Groups,
+    counts: TraversalCounts,
+    channel_pos: HashMap<String, u8>,
+    level_ok: [bool; 256],
+    buckets: Vec<Vec<u32>>,
+    any_words: bool,
+    shared_channel: bool,
+    /// Up to 16 query channels the index does not have, for the error message.
+    query_channels: Vec<String>,
+}
+
+impl<'a> QueriesBuilder<'a> {
+    /// Starts the queries over the frame slots of `counts`, grouped as `params.query` says.
+    pub fn new(
+        index: &'a TfidfIndex,
+        counts: &TraversalCounts,
+        timestamps: Option<&Timestamps>,
+        params: &ScoreParams,
+    ) -> Result<QueriesBuilder<'a>> {
+        params.validate()?;
+        let groups = group_frames(counts, timestamps, params.query, &params.order)?;
+        let channel_pos = index
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.clone(), i as u8))
+            .collect();
+        let mut level_ok = [false; 256];
+        for &l in &index.levels {
+            level_ok[usize::from(l)] = true;
+        }
+        let buckets = vec![Vec::new(); groups.spans.len()];
+        Ok(QueriesBuilder {
+            index,
+            grouping: params.query,
+            groups,
+            counts: counts.clone(),
+            channel_pos,
+            level_ok,
+            buckets,
+            any_words: false,
+            shared_channel: false,
+            query_channels: Vec::new(),
+        })
+    }
+
+    /// Maps some more words onto their queries.
+    pub fn add(&mut self, words: &[WordRow]) -> Result<()> {
+        self.any_words |= !words.is_empty();
+        for w in words {
+            let frame_group = self.groups.frame_group.get(&w.traversal).ok_or_else(|| {
+                Error::UnknownTraversal {
+                    role: "query",
+                    traversal: w.traversal.clone(),
+                    known: names(self.counts.keys()),
+                }
+            })?;
+            let &g =
+                frame_group
+                    .get(w.frame_index as usize)
+                    .ok_or_else(|| Error::FrameOutOfRange {
+                        role: "query",
+                        traversal: w.traversal.clone(),
+                        frame: w.frame_index,
+                        count: frame_group.len() as u32,
+                    })?;
+            let Some(&ch) = self.channel_pos.get(w.channel.as_str()) else {
+                if self.query_channels.len() < 16 && !self.query_channels.contains(&w.channel) {
+                    self.query_channels.push(w.channel.clone());
+                }
+                continue;
+            };
+            self.shared_channel = true;
+            let bucket = &mut self.buckets[g as usize];
+            for (k, &id) in w.path.iter().enumerate().take(255) {
+                let level = k + 1;
+                if self.level_ok[level]
+                    && let Some(t) = self.index.term_index(Term::new(ch, level as u8, id))
+                {
+                    bucket.push(t);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The queries of every word added.
+    pub fn finish(self) -> Result<Queries> {
+        if self.any_words && !self.shared_channel {
+            return Err(Error::NoSharedChannel {
+                index: names(self.index.channels.iter()),
+                query: names(self.query_channels.iter()),
+            });
+        }
+        let groups = self.groups;
+        let traversals: Vec<String> = {
+            let mut seen: Vec<String> = Vec::new();
+            for s in &groups.spans {
+                if seen.last() != Some(&s.traversal) {
+                    seen.push(s.traversal.clone());
+                }
+            }
+            seen
+        };
+        let mut t_index = 0usize;
+        let items = groups
+            .spans
+            .iter()
+            .zip(self.buckets)
+            .enumerate()
+            .map(|(g, (span, mut bucket))| {
+                while traversals.get(t_index) != Some(&span.traversal) {
+                    t_index += 1;
+                }
+                bucket.sort_unstable();
+                let mut terms: Vec<(u32, u32)> = Vec::new();
+                for t in bucket {
+                    match terms.last_mut() {
+                        Some(last) if last.0 == t => last.1 += 1,
+                        _ => terms.push((t, 1)),
+                    }
+                }
+                QueryItem {
+                    traversal: t_index,
+                    id: if self.grouping == Grouping::Image {
+                        span.first_frame
+                    } else {
+                        g as u32
+                    },
+                    terms,
+                }
+            })
+            .collect();
+        Ok(Queries {
+            traversals,
+            items,
+            grouping: self.grouping,
+            spans: groups.spans,
+            counts: self.counts,
+        })
+    }
+}
+
 /// The queries of a score run, in query order: by traversal (sorted by name unless
 /// `ScoreParams::order` says otherwise), then by frame.
 #[derive(Clone, Debug)]
@@ -35,7 +184,7 @@ impl Queries {
     /// Groups the query words as `params.query` says and maps them onto the index's terms.
     /// Words of channels or levels the index does not count, and terms no location has, are
     /// left out (they cannot match). Every frame slot of `counts` is in some query, with or
-    /// without words.
+    /// without words. The same as a [`QueriesBuilder`] fed all the words at once.
     pub fn build(
         index: &TfidfIndex,
         words: &[WordRow],
@@ -43,114 +192,9 @@ impl Queries {
         timestamps: Option<&Timestamps>,
         params: &ScoreParams,
     ) -> Result<Queries> {
-        params.validate()?;
-        let groups = group_frames(counts, timestamps, params.query, &params.order)?;
-        let channel_pos: HashMap<&str, u8> = index
-            .channels
-            .iter()
-            .enumerate()
-            .map(|(i, c)| (c.as_str(), i as u8))
-            .collect();
-        let mut level_ok = [false; 256];
-        for &l in &index.levels {
-            level_ok[usize::from(l)] = true;
-        }
-        let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); groups.spans.len()];
-        let mut shared_channel = false;
-        let mut query_channels: Vec<&str> = Vec::new();
-        for w in words {
-            let frame_group =
-                groups
-                    .frame_group
-                    .get(&w.traversal)
-                    .ok_or_else(|| Error::UnknownTraversal {
-                        role: "query",
-                        traversal: w.traversal.clone(),
-                        known: names(counts.keys()),
-                    })?;
-            let &g =
-                frame_group
-                    .get(w.frame_index as usize)
-                    .ok_or_else(|| Error::FrameOutOfRange {
-                        role: "query",
-                        traversal: w.traversal.clone(),
-                        frame: w.frame_index,
-                        count: frame_group.len() as u32,
-                    })?;
-            let Some(&ch) = channel_pos.get(w.channel.as_str()) else {
-                if query_channels.len() < 16 && !query_channels.contains(&w.channel.as_str()) {
-                    query_channels.push(&w.channel);
-                }
-                continue;
-            };
-            shared_channel = true;
-            let bucket = &mut buckets[g as usize];
-            for (k, &id) in w.path.iter().enumerate().take(255) {
-                let level = k + 1;
-                if level_ok[level]
-                    && let Some(t) = index.term_index(Term::new(ch, level as u8, id))
-                {
-                    bucket.push(t);
-                }
-            }
-        }
-        if !words.is_empty() && !shared_channel {
-            return Err(Error::NoSharedChannel {
-                index: names(index.channels.iter()),
-                query: names(
-                    query_channels
-                        .iter()
-                        .map(|s| (*s).to_owned())
-                        .collect::<Vec<_>>()
-                        .iter(),
-                ),
-            });
-        }
-        let traversals: Vec<String> = {
-            let mut seen: Vec<String> = Vec::new();
-            for s in &groups.spans {
-                if seen.last() != Some(&s.traversal) {
-                    seen.push(s.traversal.clone());
-                }
-            }
-            seen
-        };
-        let mut t_index = 0usize;
-        let items = groups
-            .spans
-            .iter()
-            .zip(buckets)
-            .enumerate()
-            .map(|(g, (span, mut bucket))| {
-                while traversals.get(t_index) != Some(&span.traversal) {
-                    t_index += 1;
-                }
-                bucket.sort_unstable();
-                let mut terms: Vec<(u32, u32)> = Vec::new();
-                for t in bucket {
-                    match terms.last_mut() {
-                        Some(last) if last.0 == t => last.1 += 1,
-                        _ => terms.push((t, 1)),
-                    }
-                }
-                QueryItem {
-                    traversal: t_index,
-                    id: if params.query == Grouping::Image {
-                        span.first_frame
-                    } else {
-                        g as u32
-                    },
-                    terms,
-                }
-            })
-            .collect();
-        Ok(Queries {
-            traversals,
-            items,
-            grouping: params.query,
-            spans: groups.spans,
-            counts: counts.clone(),
-        })
+        let mut builder = QueriesBuilder::new(index, counts, timestamps, params)?;
+        builder.add(words)?;
+        builder.finish()
     }
 
     /// Number of queries.
@@ -182,5 +226,55 @@ impl Queries {
                 .map(|&(t, f)| (Term(index.terms[t as usize]), f))
                 .collect()
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::IndexParams;
+    use crate::synthetic::{Synthetic, SyntheticParams};
+
+    #[test]
+    fn queries_built_in_pieces_are_the_queries_built_at_once_and_score_the_same() {
+        let world = Synthetic::new(&SyntheticParams {
+            places: 300,
+            ..Default::default()
+        });
+        let map = world.traversal("map", 0.2, 1);
+        let query = world.traversal("query", 0.4, 2);
+        let counts: TraversalCounts = [("map".to_owned(), 300)].into();
+        let index = TfidfIndex::build(&map, &counts, None, &IndexParams::default()).unwrap();
+        let qcounts: TraversalCounts = [("query".to_owned(), 300)].into();
+        for params in [
+            ScoreParams::default(),
+            ScoreParams {
+                query: Grouping::Window(7),
+                top_k: 5,
+                ..Default::default()
+            },
+        ] {
+            let whole = Queries::build(&index, &query, &qcounts, None, &params).unwrap();
+            let mut b = QueriesBuilder::new(&index, &qcounts, None, &params).unwrap();
+            for piece in query.chunks(1000) {
+                b.add(piece).unwrap();
+            }
+            let pieces = b.finish().unwrap();
+            assert_eq!(whole.len(), pieces.len());
+            for i in 0..whole.len() {
+                assert_eq!(whole.items[i].id, pieces.items[i].id);
+                assert_eq!(whole.items[i].terms, pieces.items[i].terms);
+            }
+            let all = index.score(&whole, &params).unwrap();
+            let mut ranged = Vec::new();
+            for start in (0..pieces.len()).step_by(17) {
+                ranged.extend(
+                    index
+                        .score_range(&pieces, &params, start..(start + 17).min(pieces.len()))
+                        .unwrap(),
+                );
+            }
+            assert_eq!(all, ranged);
+        }
     }
 }

@@ -456,9 +456,21 @@ impl TfidfIndex {
     /// by location id), only scores > 0, all of them or the best `params.top_k`. Queries are
     /// scored in parallel; the rows are the same for any thread count.
     pub fn score(&self, queries: &Queries, params: &ScoreParams) -> Result<Vec<ScoreRow>> {
+        self.score_range(queries, params, 0..queries.len())
+    }
+
+    /// [`TfidfIndex::score`] of the queries `range` only (in query order), so that a long query
+    /// traversal can be scored and written a piece at a time; the pieces of consecutive ranges
+    /// concatenate to the rows of the whole.
+    pub fn score_range(
+        &self,
+        queries: &Queries,
+        params: &ScoreParams,
+        range: std::ops::Range<usize>,
+    ) -> Result<Vec<ScoreRow>> {
         params.validate()?;
-        let per_query: Vec<Vec<ScoreRow>> = queries
-            .items
+        let items = queries.items.get(range).unwrap_or(&[]);
+        let per_query: Vec<Vec<ScoreRow>> = items
             .par_iter()
             .map_init(
                 || Scorer::new(self, params.norm, params.top_k),
