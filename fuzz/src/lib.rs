@@ -180,6 +180,19 @@ pub fn pixels(data: &[u8]) {
 /// `from_batch`, and for the tables with catalogues or models the pipeline's own readers
 /// (location index, scores, vocabulary).
 pub fn parquet_tables(data: &[u8]) {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        // larc turns a panic inside the parquet reader into an error (`tables::guarded`);
+        // libfuzzer-sys's hook would abort before the panic got there. A panic anywhere else
+        // still ends the run (it unwinds to libfuzzer-sys, which aborts). Quiet, because the
+        // caught ones are many; LARC_FUZZ_PANICS=1 prints them.
+        let print = std::env::var_os("LARC_FUZZ_PANICS").is_some();
+        std::panic::set_hook(Box::new(move |info| {
+            if print {
+                eprintln!("panic: {info}");
+            }
+        }));
+    });
     let path = scratch("table.parquet", data);
     let _ = larc::tables::peek(&path);
     for table in Table::ALL {

@@ -283,6 +283,30 @@ pub struct TableReader {
     pub provenance: Option<Provenance>,
     pub rows: u64,
     reader: ParquetRecordBatchReader,
+    /// The parquet reader panicked: it is not used again.
+    failed: bool,
+}
+
+/// Runs parquet's reader, turning a panic into an error. The parquet crate asserts on some
+/// malformed files instead of returning an error (a data page that needs a dictionary the
+/// column chunk does not have, found by the `parquet_tables` fuzz target); a file someone
+/// else wrote must not abort larc. The reader that panicked is never used again.
+fn guarded<T>(
+    read: impl FnOnce() -> std::result::Result<T, parquet::errors::ParquetError>,
+) -> std::result::Result<T, parquet::errors::ParquetError> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)) {
+        Ok(r) => r,
+        Err(panic) => {
+            let message = panic
+                .downcast_ref::<&str>()
+                .map(|s| (*s).to_owned())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "no message".to_owned());
+            Err(parquet::errors::ParquetError::General(format!(
+                "the parquet reader failed on this file ({message}); it is malformed"
+            )))
+        }
+    }
 }
 
 impl TableReader {
@@ -300,15 +324,14 @@ impl TableReader {
         let origin = path.display().to_string();
         let file = File::open(path).map_err(io_err(path))?;
         let file_len = file.metadata().map_err(io_err(path))?.len();
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq_err(path))?;
+        let builder = guarded(|| ParquetRecordBatchReaderBuilder::try_new(file))
+            .map_err(pq_err(path))?;
         check_chunks(builder.metadata(), file_len).map_err(pq_err(path))?;
         let schema = builder.schema().clone();
         larc_schemas::validate(table, &schema, &origin)?;
         let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
         let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
-        let reader = builder
-            .with_batch_size(batch_size.max(1))
-            .build()
+        let reader = guarded(|| builder.with_batch_size(batch_size.max(1)).build())
             .map_err(pq_err(path))?;
         Ok(TableReader {
             path: path.to_path_buf(),
@@ -316,6 +339,7 @@ impl TableReader {
             provenance,
             rows,
             reader,
+            failed: false,
         })
     }
 
@@ -348,10 +372,18 @@ impl TableReader {
 impl Iterator for TableReader {
     type Item = Result<RecordBatch>;
     fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
         let path = self.path.clone();
-        self.reader
-            .next()
-            .map(|r| r.map_err(|e| pq_err(&path)(e.into())))
+        let reader = &mut self.reader;
+        match guarded(|| reader.next().transpose().map_err(Into::into)) {
+            Ok(batch) => batch.map(Ok),
+            Err(e) => {
+                self.failed = true;
+                Some(Err(pq_err(&path)(e)))
+            }
+        }
     }
 }
 
@@ -398,7 +430,8 @@ pub fn read_rows<T>(
 pub fn peek(path: &Path) -> Result<(Option<Provenance>, u64, SchemaRef)> {
     let origin = path.display().to_string();
     let file = File::open(path).map_err(io_err(path))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq_err(path))?;
+    let builder =
+        guarded(|| ParquetRecordBatchReaderBuilder::try_new(file)).map_err(pq_err(path))?;
     let schema = builder.schema().clone();
     let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
     let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;

@@ -148,3 +148,26 @@ fn a_column_chunk_outside_the_file_is_refused_when_the_table_is_opened() {
         .to_string();
     assert!(err.contains("outside the file"), "{err}");
 }
+
+/// `parquet_tables`: a scores table one of whose data pages is dictionary-encoded without a
+/// dictionary page; the parquet reader panicked ("Decoder for dict should have been set"). The
+/// panic is now an error naming the file, and the reader stops.
+#[test]
+fn a_panic_inside_the_parquet_reader_is_an_error_naming_the_file() {
+    let path = input("parquet_dictionary_page_missing.parquet");
+    let mut reader = larc::tables::TableReader::open(&path, Table::Scores).unwrap();
+    let errors: Vec<String> = reader
+        .by_ref()
+        .filter_map(|b| b.err().map(|e| e.to_string()))
+        .collect();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(
+        errors[0].contains("parquet_dictionary_page_missing.parquet")
+            && errors[0].contains("the parquet reader failed on this file"),
+        "{}",
+        errors[0]
+    );
+    assert!(reader.next().is_none());
+    let err = larc::localise::read_scores(&path).err().unwrap().to_string();
+    assert!(err.contains("failed on this file"), "{err}");
+}

@@ -827,6 +827,51 @@ fn sigkill_at_the_last_ten_of_twenty_seeded_points_then_resume_gives_the_clean_r
     kill_and_resume(KILLS / 2..KILLS);
 }
 
+/// Regressions of the kill tests' findings, made deterministic. metrics.json was written after
+/// the metrics table was recorded, and rewritten from its own parsed JSON on every run: a run
+/// killed in between resumed to `null`, `--from` with nothing changed copied the table and wrote
+/// `null`, and a rerun that recomputed nothing changed the last digit of some metrics (serde_json
+/// does not round-trip every f64).
+#[test]
+fn metrics_json_survives_a_rerun_a_copy_and_a_lost_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pipeline = pipeline_30(tmp.path());
+    let a = tmp.path().join("a");
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["run".to_owned()];
+        if extra.first() != Some(&"--from") {
+            args.push(pipeline.display().to_string());
+        }
+        args.extend(extra.iter().map(|s| (*s).to_owned()));
+        args.extend([
+            "--out".to_owned(),
+            out.display().to_string(),
+            "-q".to_owned(),
+        ]);
+        larc(&args).success();
+    };
+    run(&a, &[]);
+    let original = std::fs::read(a.join("metrics.json")).unwrap();
+    assert!(original.len() > 1000 && !original.starts_with(b"null"));
+    run(&a, &[]);
+    assert!(
+        std::fs::read(a.join("metrics.json")).unwrap() == original,
+        "a rerun changed it"
+    );
+    let b = tmp.path().join("b");
+    run(&b, &["--from", a.to_str().unwrap()]);
+    assert!(
+        std::fs::read(b.join("metrics.json")).unwrap() == original,
+        "--from lost it"
+    );
+    std::fs::remove_file(a.join("metrics.json")).unwrap();
+    run(&a, &[]);
+    assert!(
+        std::fs::read(a.join("metrics.json")).unwrap() == original,
+        "not made again"
+    );
+}
+
 // ---- full disk ----
 
 /// A tmpfs of a given size, unmounted when dropped. `None` where mounting is not permitted.
