@@ -163,7 +163,11 @@ pub fn pixels(data: &[u8]) {
     // want colour, at the same size.
     if let (Ok(g), true) = (&gray, format.is_compressed() || rgb.is_ok()) {
         match &rgb {
-            Ok(c) => assert_eq!((g.width, g.height), (c.width, c.height), "grey and colour sizes differ"),
+            Ok(c) => assert_eq!(
+                (g.width, g.height),
+                (c.width, c.height),
+                "grey and colour sizes differ"
+            ),
             Err(e) => panic!("{name}: decodes to grey but not to colour: {e}"),
         }
     }

@@ -46,7 +46,9 @@ fn shared() -> PathBuf {
 
 /// The 200 images of a Gardens Point traversal, downscaled by 3 with a margin for the crops.
 fn sources(traversal: &str) -> Vec<image::RgbImage> {
-    let dir = shared().join("datasets/gardens_point_walking").join(traversal);
+    let dir = shared()
+        .join("datasets/gardens_point_walking")
+        .join(traversal);
     (0..SOURCE_FRAMES)
         .into_par_iter()
         .map(|i| {
@@ -216,8 +218,9 @@ fn run_larc(dir: &Path, pipeline: &Path, run: &Path) -> RunResult {
         if child.try_wait().unwrap().is_some() {
             break;
         }
-        let children = std::fs::read_to_string(format!("/proc/{time_pid}/task/{time_pid}/children"))
-            .unwrap_or_default();
+        let children =
+            std::fs::read_to_string(format!("/proc/{time_pid}/task/{time_pid}/children"))
+                .unwrap_or_default();
         if let Some(pid) = children.split_whitespace().next()
             && let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status"))
             && let Some(rss) = kb_field(&status, "VmRSS:")
@@ -282,8 +285,9 @@ fn sizes() -> Vec<usize> {
 fn frames_of(name: &str, n: usize, multistart_steps: usize) -> f64 {
     let q = n as f64;
     match name {
-        "frames/train" | "keypoints/train" | "descriptors/train" | "words/train"
-        | "vocabulary" => TRAIN_FRAMES.min(n) as f64,
+        "frames/train" | "keypoints/train" | "descriptors/train" | "words/train" | "vocabulary" => {
+            TRAIN_FRAMES.min(n) as f64
+        }
         // The route run plus `steps` steps from every start.
         p if p.starts_with("posteriors/") => q + q * multistart_steps as f64,
         _ => q,
@@ -311,7 +315,12 @@ fn main() {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let t = Instant::now();
-        let train_bytes = write_route(&dir.join("train.mcap"), &map_src, TRAIN_FRAMES.min(n), &schema);
+        let train_bytes = write_route(
+            &dir.join("train.mcap"),
+            &map_src,
+            TRAIN_FRAMES.min(n),
+            &schema,
+        );
         let map_bytes = write_route(&dir.join("map.mcap"), &map_src, n, &schema);
         let query_bytes = write_route(&dir.join("query.mcap"), &query_src, n, &schema);
         println!(

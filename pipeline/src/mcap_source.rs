@@ -513,8 +513,8 @@ fn decompress(
     match compression {
         "" => out.extend_from_slice(data),
         "zstd" => {
-            let decoder = zstd::stream::read::Decoder::with_buffer(data)
-                .map_err(|e| format!("zstd: {e}"))?;
+            let decoder =
+                zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?;
             decoder
                 .take(size as u64 + 1)
                 .read_to_end(&mut out)

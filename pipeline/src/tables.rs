@@ -324,15 +324,15 @@ impl TableReader {
         let origin = path.display().to_string();
         let file = File::open(path).map_err(io_err(path))?;
         let file_len = file.metadata().map_err(io_err(path))?.len();
-        let builder = guarded(|| ParquetRecordBatchReaderBuilder::try_new(file))
-            .map_err(pq_err(path))?;
+        let builder =
+            guarded(|| ParquetRecordBatchReaderBuilder::try_new(file)).map_err(pq_err(path))?;
         check_chunks(builder.metadata(), file_len).map_err(pq_err(path))?;
         let schema = builder.schema().clone();
         larc_schemas::validate(table, &schema, &origin)?;
         let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
         let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
-        let reader = guarded(|| builder.with_batch_size(batch_size.max(1)).build())
-            .map_err(pq_err(path))?;
+        let reader =
+            guarded(|| builder.with_batch_size(batch_size.max(1)).build()).map_err(pq_err(path))?;
         Ok(TableReader {
             path: path.to_path_buf(),
             table,

@@ -168,6 +168,9 @@ fn a_panic_inside_the_parquet_reader_is_an_error_naming_the_file() {
         errors[0]
     );
     assert!(reader.next().is_none());
-    let err = larc::localise::read_scores(&path).err().unwrap().to_string();
+    let err = larc::localise::read_scores(&path)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("failed on this file"), "{err}");
 }
