@@ -79,11 +79,48 @@ pub fn keypoints(
         progress.inc(frames.len() as u64);
     }
     progress.finish();
-    let prov = Provenance::new(Table::Keypoints, "keypoints", serde_json::to_value(params)?)
-        .with_input(frames_path.display().to_string(), input)
-        .with_traversals(fprov.traversals)
-        .with_extra("fewer_keypoints", serde_json::to_string(&notes.fewer)?);
+    let prov = keypoints_provenance(
+        params,
+        (&frames_path.display().to_string(), &input),
+        fprov.traversals,
+        &notes.fewer,
+    )?;
     Ok((writer.finish(&prov)?, notes))
+}
+
+/// The provenance of a keypoints table (shared by every writer of keypoints, so that local,
+/// distributed and node runs write the same bytes).
+pub fn keypoints_provenance(
+    params: &larc_keypoints::Params,
+    (frames_name, frames_hash): (&str, &str),
+    traversals: larc_schemas::TraversalCounts,
+    fewer: &[(String, u32, usize)],
+) -> anyhow::Result<Provenance> {
+    Ok(
+        Provenance::new(Table::Keypoints, "keypoints", serde_json::to_value(params)?)
+            .with_input(frames_name, frames_hash)
+            .with_traversals(traversals)
+            .with_extra("fewer_keypoints", serde_json::to_string(fewer)?),
+    )
+}
+
+/// The provenance of a descriptors table (shared like [`keypoints_provenance`]).
+pub fn histograms_provenance(
+    params: &larc_histograms::Params,
+    (frames_name, frames_hash): (&str, &str),
+    (keypoints_name, keypoints_hash): (&str, &str),
+    traversals: larc_schemas::TraversalCounts,
+    grey_frames: u64,
+) -> anyhow::Result<Provenance> {
+    Ok(Provenance::new(
+        Table::Descriptors,
+        "histograms",
+        serde_json::to_value(params)?,
+    )
+    .with_input(frames_name, frames_hash)
+    .with_input(keypoints_name, keypoints_hash)
+    .with_traversals(traversals)
+    .with_extra("grey_frames", grey_frames.to_string()))
 }
 
 fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Result<()> {
@@ -132,15 +169,27 @@ pub fn write_png(path: &Path, img: &image::RgbImage) -> anyhow::Result<()> {
     crate::run_folder::write_atomic(path, &bytes)
 }
 
-/// Streams keypoint rows grouped by frame, in table order.
-struct KeypointStream {
+/// Streams keypoint rows grouped by frame, in table order: read in step with the frames table,
+/// neither is held whole in memory.
+pub struct KeypointStream {
     reader: TableReader,
     origin: String,
     buffer: std::collections::VecDeque<KeypointRow>,
 }
 
 impl KeypointStream {
-    fn peek(&mut self) -> anyhow::Result<Option<&KeypointRow>> {
+    /// Streams the keypoints of a table opened for reading.
+    pub fn new(reader: TableReader) -> KeypointStream {
+        let origin = reader.origin();
+        KeypointStream {
+            reader,
+            origin,
+            buffer: Default::default(),
+        }
+    }
+
+    /// The next keypoint, without taking it.
+    pub fn peek(&mut self) -> anyhow::Result<Option<&KeypointRow>> {
         while self.buffer.is_empty() {
             match self.reader.next() {
                 Some(b) => self
@@ -153,7 +202,7 @@ impl KeypointStream {
     }
 
     /// The keypoints of one frame (which must come next in the table).
-    fn take_frame(&mut self, traversal: &str, frame: u32) -> anyhow::Result<Vec<KeypointRow>> {
+    pub fn take_frame(&mut self, traversal: &str, frame: u32) -> anyhow::Result<Vec<KeypointRow>> {
         let mut out = Vec::new();
         while let Some(k) = self.peek()? {
             if k.traversal != traversal || k.frame_index != frame {
@@ -184,11 +233,7 @@ pub fn histograms(
     let fprov = frames_reader.provenance_or_default();
     let kreader = TableReader::open(keypoints_path, Table::Keypoints)?;
     let korigin = kreader.origin();
-    let mut kstream = KeypointStream {
-        reader: kreader,
-        origin: korigin.clone(),
-        buffer: Default::default(),
-    };
+    let mut kstream = KeypointStream::new(kreader);
     progress.start("histograms", frames_reader.rows);
     let mut writer = TableWriter::create(out, Table::Descriptors)?;
     let mut grey_frames = 0u64;
@@ -217,14 +262,12 @@ pub fn histograms(
         );
     }
     progress.finish();
-    let prov = Provenance::new(
-        Table::Descriptors,
-        "histograms",
-        serde_json::to_value(params)?,
-    )
-    .with_input(frames_path.display().to_string(), frames_hash)
-    .with_input(keypoints_path.display().to_string(), keypoints_hash)
-    .with_traversals(fprov.traversals)
-    .with_extra("grey_frames", grey_frames.to_string());
+    let prov = histograms_provenance(
+        params,
+        (&frames_path.display().to_string(), &frames_hash),
+        (&keypoints_path.display().to_string(), &keypoints_hash),
+        fprov.traversals,
+        grey_frames,
+    )?;
     Ok(writer.finish(&prov)?)
 }

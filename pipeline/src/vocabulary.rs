@@ -181,26 +181,42 @@ pub fn assign(
         progress.inc(rows.len() as u64);
     }
     progress.finish();
-    let prov = Provenance::new(Table::Words, "words", serde_json::json!({}))
-        .with_input(vocabulary_path.display().to_string(), vocab_hash)
-        .with_input(descriptors_path.display().to_string(), desc_hash)
-        .with_traversals(dprov.traversals)
-        .with_extra("method", vocab.method().as_str())
-        .with_extra("k", vocab.k().to_string())
-        .with_extra("depth", vocab.depth().to_string())
-        .with_extra(
-            "channels",
-            serde_json::to_string(
-                &vocab
-                    .channels()
-                    .iter()
-                    .map(|c| c.channel())
-                    .collect::<Vec<_>>(),
-            )?,
-        )
-        .with_extra(
-            "vocabulary_seed",
-            vprov.extra.get("seed").cloned().unwrap_or_default(),
-        );
+    let prov = words_provenance(
+        &vocab,
+        &vprov,
+        (&vocabulary_path.display().to_string(), &vocab_hash),
+        (&descriptors_path.display().to_string(), &desc_hash),
+        dprov.traversals,
+    )?;
     Ok(writer.finish(&prov)?)
+}
+
+/// The provenance of a words table. Every writer of words (local, distributed, node) uses it,
+/// so that their tables are byte-identical.
+pub fn words_provenance(
+    vocab: &Vocabulary,
+    vocabulary_provenance: &Provenance,
+    (vocabulary_name, vocabulary_hash): (&str, &str),
+    (descriptors_name, descriptors_hash): (&str, &str),
+    traversals: larc_schemas::TraversalCounts,
+) -> anyhow::Result<Provenance> {
+    let channels: Vec<&str> = vocab.channels().iter().map(|c| c.channel()).collect();
+    Ok(
+        Provenance::new(Table::Words, "words", serde_json::json!({}))
+            .with_input(vocabulary_name, vocabulary_hash)
+            .with_input(descriptors_name, descriptors_hash)
+            .with_traversals(traversals)
+            .with_extra("method", vocab.method().as_str())
+            .with_extra("k", vocab.k().to_string())
+            .with_extra("depth", vocab.depth().to_string())
+            .with_extra("channels", serde_json::to_string(&channels)?)
+            .with_extra(
+                "vocabulary_seed",
+                vocabulary_provenance
+                    .extra
+                    .get("seed")
+                    .cloned()
+                    .unwrap_or_default(),
+            ),
+    )
 }

@@ -42,8 +42,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use arrow_array::RecordBatch;
 use larc_schemas::columns::Columns;
-use larc_schemas::keypoints::KeypointRow;
-use larc_schemas::{Provenance, Table, descriptors, frames, keypoints, words};
+
+use larc_schemas::{Table, descriptors, frames, keypoints, words};
 use rayon::prelude::*;
 use zenoh::query::Query;
 use zenoh::sample::{Sample, SampleKind};
@@ -51,6 +51,7 @@ use zenoh::{Session, Wait};
 
 use super::wire::{Envelope, TableMessage};
 use super::{key_chunk, run_prefix, zerr};
+use crate::frontend::KeypointStream;
 use crate::progress::Progress;
 use crate::runner::ShardExecutor;
 use crate::tables::{self, TableReader, TableWriter, WrittenTable};
@@ -762,40 +763,6 @@ impl StageIo for KeypointsIo<'_> {
     }
 }
 
-/// Keypoint rows grouped by frame, in table order (as the local histograms stage reads them).
-struct KeypointStream {
-    reader: TableReader,
-    origin: String,
-    buffer: VecDeque<KeypointRow>,
-}
-
-impl KeypointStream {
-    fn peek(&mut self) -> anyhow::Result<Option<&KeypointRow>> {
-        while self.buffer.is_empty() {
-            match self.reader.next() {
-                Some(b) => self
-                    .buffer
-                    .extend(keypoints::from_batch(&b?, &self.origin)?),
-                None => return Ok(None),
-            }
-        }
-        Ok(self.buffer.front())
-    }
-
-    fn take_frame(&mut self, traversal: &str, frame: u32) -> anyhow::Result<Vec<KeypointRow>> {
-        let mut out = Vec::new();
-        while let Some(k) = self.peek()? {
-            if k.traversal != traversal || k.frame_index != frame {
-                break;
-            }
-            if let Some(k) = self.buffer.pop_front() {
-                out.push(k);
-            }
-        }
-        Ok(out)
-    }
-}
-
 struct HistogramsIo<'a> {
     frames: TableReader,
     keypoints: KeypointStream,
@@ -994,10 +961,12 @@ impl ShardExecutor for Coordinator {
             progress,
         )?;
         progress.finish();
-        let prov = Provenance::new(Table::Keypoints, "keypoints", serde_json::to_value(params)?)
-            .with_input(frames_path.display().to_string(), input)
-            .with_traversals(fprov.traversals)
-            .with_extra("fewer_keypoints", serde_json::to_string(&fewer)?);
+        let prov = crate::frontend::keypoints_provenance(
+            params,
+            (&frames_path.display().to_string(), &input),
+            fprov.traversals,
+            &fewer,
+        )?;
         Ok(writer.finish(&prov)?)
     }
 
@@ -1026,11 +995,7 @@ impl ShardExecutor for Coordinator {
         let mut grey_frames = 0u64;
         let mut io = HistogramsIo {
             frames,
-            keypoints: KeypointStream {
-                reader: kreader,
-                origin: korigin.clone(),
-                buffer: VecDeque::new(),
-            },
+            keypoints: KeypointStream::new(kreader),
             per_shard: self.options.batches_per_shard,
             params: serde_json::to_value(params)?,
             held: HashMap::new(),
@@ -1053,15 +1018,13 @@ impl ShardExecutor for Coordinator {
             );
         }
         progress.finish();
-        let prov = Provenance::new(
-            Table::Descriptors,
-            "histograms",
-            serde_json::to_value(params)?,
-        )
-        .with_input(frames_path.display().to_string(), frames_hash)
-        .with_input(keypoints_path.display().to_string(), keypoints_hash)
-        .with_traversals(fprov.traversals)
-        .with_extra("grey_frames", grey_frames.to_string());
+        let prov = crate::frontend::histograms_provenance(
+            params,
+            (&frames_path.display().to_string(), &frames_hash),
+            (&keypoints_path.display().to_string(), &keypoints_hash),
+            fprov.traversals,
+            grey_frames,
+        )?;
         Ok(writer.finish(&prov)?)
     }
 
@@ -1106,27 +1069,13 @@ impl ShardExecutor for Coordinator {
             progress,
         )?;
         progress.finish();
-        let prov = Provenance::new(Table::Words, "words", serde_json::json!({}))
-            .with_input(vocabulary_path.display().to_string(), vocab_hash)
-            .with_input(descriptors_path.display().to_string(), desc_hash)
-            .with_traversals(dprov.traversals)
-            .with_extra("method", vocab.method().as_str())
-            .with_extra("k", vocab.k().to_string())
-            .with_extra("depth", vocab.depth().to_string())
-            .with_extra(
-                "channels",
-                serde_json::to_string(
-                    &vocab
-                        .channels()
-                        .iter()
-                        .map(|c| c.channel())
-                        .collect::<Vec<_>>(),
-                )?,
-            )
-            .with_extra(
-                "vocabulary_seed",
-                vprov.extra.get("seed").cloned().unwrap_or_default(),
-            );
+        let prov = crate::vocabulary::words_provenance(
+            &vocab,
+            &vprov,
+            (&vocabulary_path.display().to_string(), &vocab_hash),
+            (&descriptors_path.display().to_string(), &desc_hash),
+            dprov.traversals,
+        )?;
         Ok(writer.finish(&prov)?)
     }
 }

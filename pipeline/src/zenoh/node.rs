@@ -747,49 +747,37 @@ impl Compute {
                 let (hash, fprov) = up(Table::Frames)?;
                 let fewer: Vec<(String, u32, usize)> =
                     acc.fewer.values().flatten().cloned().collect();
-                let prov =
-                    Provenance::new(out, "keypoints", serde_json::to_value(&self.keypoints)?)
-                        .with_input(input_name(Table::Frames), hash.clone())
-                        .with_traversals(fprov.traversals.clone())
-                        .with_extra("fewer_keypoints", serde_json::to_string(&fewer)?);
+                let prov = crate::frontend::keypoints_provenance(
+                    &self.keypoints,
+                    (&input_name(Table::Frames), hash),
+                    fprov.traversals.clone(),
+                    &fewer,
+                )?;
                 Ok((write_output(options, out, traversal, &prov, &batches)?, 0))
             }
             Stage::Histograms => {
                 let (fh, fprov) = up(Table::Frames)?;
                 let (kh, _) = up(Table::Keypoints)?;
-                let prov =
-                    Provenance::new(out, "histograms", serde_json::to_value(&self.histograms)?)
-                        .with_input(input_name(Table::Frames), fh.clone())
-                        .with_input(input_name(Table::Keypoints), kh.clone())
-                        .with_traversals(fprov.traversals.clone())
-                        .with_extra("grey_frames", acc.grey_frames.to_string());
+                let prov = crate::frontend::histograms_provenance(
+                    &self.histograms,
+                    (&input_name(Table::Frames), fh),
+                    (&input_name(Table::Keypoints), kh),
+                    fprov.traversals.clone(),
+                    acc.grey_frames,
+                )?;
                 Ok((write_output(options, out, traversal, &prov, &batches)?, 0))
             }
             Stage::Words => {
                 let (dh, dprov) = up(Table::Descriptors)?;
                 let (vpath, vhash, vprov, vocab) =
                     self.vocabulary.as_ref().context("no vocabulary")?;
-                let prov = Provenance::new(out, "words", serde_json::json!({}))
-                    .with_input(vpath.display().to_string(), vhash.clone())
-                    .with_input(input_name(Table::Descriptors), dh.clone())
-                    .with_traversals(dprov.traversals.clone())
-                    .with_extra("method", vocab.method().as_str())
-                    .with_extra("k", vocab.k().to_string())
-                    .with_extra("depth", vocab.depth().to_string())
-                    .with_extra(
-                        "channels",
-                        serde_json::to_string(
-                            &vocab
-                                .channels()
-                                .iter()
-                                .map(|c| c.channel())
-                                .collect::<Vec<_>>(),
-                        )?,
-                    )
-                    .with_extra(
-                        "vocabulary_seed",
-                        vprov.extra.get("seed").cloned().unwrap_or_default(),
-                    );
+                let prov = crate::vocabulary::words_provenance(
+                    vocab,
+                    vprov,
+                    (&vpath.display().to_string(), vhash),
+                    (&input_name(Table::Descriptors), dh),
+                    dprov.traversals.clone(),
+                )?;
                 // The local stage writes one batch per 8192 descriptors read: one word each.
                 let mut rows = Vec::new();
                 for b in &batches {
