@@ -383,6 +383,8 @@ impl McapMessages {
 /// bounds. Walking the record's layout here, without allocating, turns both into a
 /// [`McapError::Malformed`] naming the field.
 pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
+    /// A Chunk Index's `message_index_offsets` entry: channel id (u16), offset (u64).
+    const MESSAGE_INDEX_OFFSET_ENTRY: u64 = 10;
     struct Walk<'a> {
         body: &'a [u8],
         pos: usize,
@@ -462,6 +464,15 @@ pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> 
         op::CHUNK_INDEX => {
             w.skip(32, "chunk index")?;
             let len = w.int(4, "message_index_offsets")?;
+            // `mcap` reads whole (channel id, offset) entries until the map's bytes are used
+            // up, so a length that is not a multiple of an entry overran into the strings
+            // after it and met a stray length there (found by fuzzing).
+            if len % MESSAGE_INDEX_OFFSET_ENTRY != 0 {
+                return Err(format!(
+                    "record with opcode {opcode:#04x}: `message_index_offsets` declares {len} bytes, \
+                     not a whole number of {MESSAGE_INDEX_OFFSET_ENTRY}-byte entries"
+                ));
+            }
             w.skip(len, "message_index_offsets")?;
             w.skip(8, "message_index_length")?;
             w.string("compression")

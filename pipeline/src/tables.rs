@@ -329,6 +329,7 @@ impl TableReader {
         check_chunks(builder.metadata(), file_len).map_err(pq_err(path))?;
         let schema = builder.schema().clone();
         larc_schemas::validate(table, &schema, &origin)?;
+        guarded(|| check_dictionaries(path)).map_err(pq_err(path))?;
         let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
         let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
         let reader =
@@ -415,6 +416,59 @@ fn check_chunks(
     Ok(())
 }
 
+/// Checks that every dictionary page holds the values it declares. The parquet reader sizes a
+/// column's dictionary by the page header's `num_values` and fills it before decoding, so a
+/// 4 KB file declaring a billion 8-byte values made it allocate and zero 9.6 GB (found by the
+/// `parquet_tables` fuzz target). Only page headers and dictionary pages are read: data pages
+/// are skipped by their declared sizes, which `check_chunks` has kept inside the file.
+fn check_dictionaries(path: &Path) -> std::result::Result<(), parquet::errors::ParquetError> {
+    use parquet::basic::Type as Physical;
+    use parquet::column::page::Page;
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+
+    let file = File::open(path)?;
+    let reader = SerializedFileReader::new(file)?;
+    for g in 0..reader.num_row_groups() {
+        let group = reader.get_row_group(g)?;
+        for c in 0..group.num_columns() {
+            let column = group.metadata().column(c);
+            // The smallest encoding of one value, in bits: a byte array's is its length prefix.
+            let bits: u64 = match column.column_type() {
+                Physical::BOOLEAN => 1,
+                Physical::INT32 | Physical::FLOAT | Physical::BYTE_ARRAY => 32,
+                Physical::INT64 | Physical::DOUBLE => 64,
+                Physical::INT96 => 96,
+                Physical::FIXED_LEN_BYTE_ARRAY => {
+                    8 * u64::try_from(column.column_descr().type_length())
+                        .unwrap_or(0)
+                        .max(1)
+                }
+            };
+            let mut pages = group.get_column_page_reader(c)?;
+            while let Some(page) = pages.peek_next_page()? {
+                if !page.is_dict {
+                    pages.skip_next_page()?;
+                    continue;
+                }
+                if let Some(Page::DictionaryPage {
+                    buf, num_values, ..
+                }) = pages.get_next_page()?
+                {
+                    let room = 8 * buf.len() as u64;
+                    if u64::from(num_values) * bits > room {
+                        return Err(parquet::errors::ParquetError::General(format!(
+                            "row group {g}, column {c} ({}): the dictionary page declares {num_values} values but holds {} bytes",
+                            column.column_path(),
+                            buf.len()
+                        )));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Reads a whole table into rows, with its provenance.
 pub fn read_rows<T>(
     path: &Path,
@@ -442,6 +496,19 @@ pub fn peek(path: &Path) -> Result<(Option<Provenance>, u64, SchemaRef)> {
 mod tests {
     use super::*;
     use larc_schemas::keypoints::{self, KeypointRow};
+
+    #[test]
+    fn a_panic_inside_the_parquet_reader_becomes_an_error() {
+        let err = guarded::<()>(|| panic!("Decoder for dict should have been set"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("the parquet reader failed on this file")
+                && err.contains("Decoder for dict should have been set"),
+            "{err}"
+        );
+        assert_eq!(guarded(|| Ok(7)).unwrap(), 7);
+    }
 
     fn rows(n: u32) -> Vec<KeypointRow> {
         (0..n)

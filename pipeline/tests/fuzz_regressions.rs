@@ -127,6 +127,48 @@ fn every_length_field_is_checked_against_its_record() {
     );
 }
 
+/// `mcap_source`: a Chunk Index whose `message_index_offsets` map declares a byte length that
+/// is not a whole number of 10-byte entries. `mcap` reads whole entries until the length is
+/// used up, so it read past the map into the `compression` string's bytes, took a stray
+/// 2.3 GB length from them and reserved it. The map's length is now checked against its entries.
+#[test]
+fn a_chunk_index_map_of_partial_entries_is_malformed_before_mcap_overruns_it() {
+    let path = input("mcap_chunk_index_map_overruns.mcap");
+    let mut reader = McapMessages::from_reader(&path, std::fs::File::open(&path).unwrap());
+    let mut errors = Vec::new();
+    while let Some(m) = reader.next_message() {
+        if let Err(e) = m {
+            errors.push(e);
+        }
+    }
+    let last = errors.last().expect("an error");
+    assert!(matches!(last, McapError::Malformed { .. }), "{last:?}");
+    let text = last.to_string();
+    assert!(
+        text.contains("`message_index_offsets` declares")
+            && text.contains("not a whole number of 10-byte entries"),
+        "{text}"
+    );
+    // A hand-made Chunk Index: one whole entry passes, one byte more is refused.
+    let index = |map_len: u32| {
+        [
+            vec![0; 32],
+            map_len.to_le_bytes().to_vec(),
+            vec![0; map_len as usize],
+            vec![0; 8],
+            0u32.to_le_bytes().to_vec(),
+            vec![0; 16],
+        ]
+        .concat()
+    };
+    assert!(larc::mcap_source::check_record(0x08, &index(10)).is_ok());
+    assert!(
+        larc::mcap_source::check_record(0x08, &index(11))
+            .unwrap_err()
+            .contains("not a whole number")
+    );
+}
+
 /// `parquet_tables`: a scores table whose footer gives a column chunk a negative offset; the
 /// parquet reader asserted on it ("column start and length should not be negative") while
 /// reading the batches.
@@ -150,27 +192,55 @@ fn a_column_chunk_outside_the_file_is_refused_when_the_table_is_opened() {
 }
 
 /// `parquet_tables`: a scores table one of whose data pages is dictionary-encoded without a
-/// dictionary page; the parquet reader panicked ("Decoder for dict should have been set"). The
-/// panic is now an error naming the file, and the reader stops.
+/// dictionary page; the parquet reader panicked ("Decoder for dict should have been set").
+/// Opening now walks the page headers (for the dictionary check) and refuses the file there;
+/// a panic while reading batches is turned into an error naming the file by `tables::guarded`
+/// (unit-tested in `tables`).
 #[test]
-fn a_panic_inside_the_parquet_reader_is_an_error_naming_the_file() {
+fn a_data_page_without_its_dictionary_is_an_error_naming_the_file() {
     let path = input("parquet_dictionary_page_missing.parquet");
-    let mut reader = larc::tables::TableReader::open(&path, Table::Scores).unwrap();
-    let errors: Vec<String> = reader
-        .by_ref()
-        .filter_map(|b| b.err().map(|e| e.to_string()))
-        .collect();
-    assert_eq!(errors.len(), 1, "{errors:?}");
+    let err = match larc::tables::TableReader::open(&path, Table::Scores) {
+        Err(e) => e.to_string(),
+        Ok(mut reader) => {
+            let errors: Vec<String> = reader
+                .by_ref()
+                .filter_map(|b| b.err().map(|e| e.to_string()))
+                .collect();
+            assert_eq!(errors.len(), 1, "{errors:?}");
+            assert!(reader.next().is_none());
+            errors[0].clone()
+        }
+    };
     assert!(
-        errors[0].contains("parquet_dictionary_page_missing.parquet")
-            && errors[0].contains("the parquet reader failed on this file"),
-        "{}",
-        errors[0]
+        err.contains("parquet_dictionary_page_missing.parquet"),
+        "{err}"
     );
-    assert!(reader.next().is_none());
-    let err = larc::localise::read_scores(&path)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("failed on this file"), "{err}");
+    assert!(larc::localise::read_scores(&path).is_err());
+}
+
+/// `parquet_tables`: a 4.5 KB table whose dictionary page declares over a billion 8-byte
+/// values. The parquet reader sizes and zero-fills the dictionary from that count before
+/// decoding it: a 9.6 GB allocation. Dictionary pages are now checked against their bytes
+/// when the table is opened.
+#[test]
+fn a_dictionary_page_declaring_more_values_than_it_holds_is_refused_at_open() {
+    let path = input("parquet_dictionary_declares_1G_values.parquet");
+    let mut refused = 0;
+    for table in Table::ALL {
+        match larc::tables::TableReader::open(&path, table) {
+            Ok(_) => panic!("opened as {table:?}"),
+            Err(e) => {
+                let text = e.to_string();
+                if text.contains("dictionary page declares") {
+                    assert!(
+                        text.contains("parquet_dictionary_declares_1G_values.parquet")
+                            && text.contains("values but holds"),
+                        "{text}"
+                    );
+                    refused += 1;
+                }
+            }
+        }
+    }
+    assert!(refused >= 1, "no table got as far as the dictionary check");
 }
