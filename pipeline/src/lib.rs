@@ -18,4 +18,5 @@ pub mod run_folder;
 pub mod runner;
 pub mod tables;
 pub mod vocabulary;
+#[cfg(feature = "zenoh")]
 pub mod zenoh;

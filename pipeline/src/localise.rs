@@ -405,8 +405,16 @@ pub struct ScoresTable {
 
 /// Reads a scores table and its catalogues.
 pub fn read_scores(path: &Path) -> anyhow::Result<ScoresTable> {
+    let (mut table, mut reader) = open_scores(path)?;
+    table.rows = reader.read_rows(scores::from_batch)?;
+    Ok(table)
+}
+
+/// Opens a scores table: its catalogues (with no rows yet) and the reader of its rows.
+fn open_scores(path: &Path) -> anyhow::Result<(ScoresTable, TableReader)> {
     let origin = path.display().to_string();
-    let (provenance, rows) = tables::read_rows(path, Table::Scores, scores::from_batch)?;
+    let reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
+    let provenance = reader.provenance_or_default();
     let locations = match provenance.extra.get("locations") {
         Some(text) => LocationCatalog::from_json(text, &origin)?,
         None => bail!(
@@ -418,12 +426,13 @@ pub fn read_scores(path: &Path) -> anyhow::Result<ScoresTable> {
         .get("queries")
         .map(|t| LocationCatalog::from_json(t, &origin))
         .transpose()?;
-    Ok(ScoresTable {
+    let table = ScoresTable {
         provenance,
-        rows,
+        rows: Vec::new(),
         locations,
         queries,
-    })
+    };
+    Ok((table, reader))
 }
 
 /// How query traversals are aligned with reference traversals, for frame-aligned ground truth:
@@ -560,21 +569,44 @@ pub fn retrieval_metrics(
     scores_path: &Path,
     spec: &TruthSpec,
 ) -> anyhow::Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
-    let t = read_scores(scores_path)?;
+    let (t, mut reader) = open_scores(scores_path)?;
     let truth = truth_for(spec, &t)?;
     let universe = match &t.queries {
         Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
         None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
     };
-    let eval = larc_metrics::retrieval::evaluate(
-        &t.rows,
+    // Rows a batch at a time: the evaluation keeps (location, score) per row, not the rows
+    // (which are several times larger, with their traversal names), so the metrics of a
+    // large archive need a fraction of its scores table in memory.
+    let origin = reader.origin();
+    let mut failure = None;
+    let rows = reader
+        .by_ref()
+        .map_while(|batch| {
+            match batch
+                .map_err(anyhow::Error::from)
+                .and_then(|b| Ok(scores::from_batch(&b, &origin)?))
+            {
+                Ok(rows) => Some(rows),
+                Err(e) => {
+                    failure = Some(e);
+                    None
+                }
+            }
+        })
+        .flatten();
+    let eval = larc_metrics::retrieval::evaluate_rows(
+        rows,
         &t.locations,
         &universe,
         &truth,
         &larc_metrics::retrieval::Params::default(),
         None,
-    )
-    .with_context(|| scores_path.display().to_string())?;
+    );
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let eval = eval.with_context(|| scores_path.display().to_string())?;
     let mut rows = eval.rows;
     for r in &mut rows {
         r.note.get_or_insert_with(|| {
@@ -686,8 +718,19 @@ pub fn route_metrics(
     spec: &TruthSpec,
 ) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
     let origin = posteriors_path.display().to_string();
-    let (prov, rows) =
-        tables::read_rows(posteriors_path, Table::Posteriors, posteriors::from_batch)?;
+    // The route metrics read a row's run, step, query, argmax and entropies: its top-K lists,
+    // full posterior and argmax name are dropped as each batch is read, which halves what the
+    // rows of a long route hold in memory.
+    let (prov, rows) = tables::read_rows(posteriors_path, Table::Posteriors, |batch, origin| {
+        let mut rows = posteriors::from_batch(batch, origin)?;
+        for r in &mut rows {
+            r.top_locations = Vec::new();
+            r.top_probabilities = Vec::new();
+            r.posterior = None;
+            r.argmax_traversal = String::new();
+        }
+        Ok(rows)
+    })?;
     let catalog = match prov.extra.get("locations") {
         Some(text) => LocationCatalog::from_json(text, &origin)?,
         None => bail!("{origin}: no larc.locations metadata"),

@@ -315,6 +315,20 @@ pub fn evaluate(
     params: &Params,
     group: Option<&str>,
 ) -> Result<Evaluation> {
+    evaluate_rows(scores, locations, universe, truth, params, group)
+}
+
+/// [`evaluate`] over score rows as they come (e.g. a table read a batch at a time): only
+/// (location, score) per row is kept, not the rows, so a scores table of millions of rows is
+/// evaluated in a fraction of its size in memory.
+pub fn evaluate_rows<R: std::borrow::Borrow<ScoreRow>>(
+    scores: impl IntoIterator<Item = R>,
+    locations: &LocationCatalog,
+    universe: &QueryUniverse,
+    truth: &GroundTruth,
+    params: &Params,
+    group: Option<&str>,
+) -> Result<Evaluation> {
     params.validate()?;
     let n = locations.len();
     let queries = enumerate_queries(universe);
@@ -323,7 +337,8 @@ pub fn evaluate(
     // Score rows per query, validated against the catalogue.
     // (location, score, row) per query.
     let mut per_query: Vec<Vec<(u32, f64, usize)>> = vec![Vec::new(); queries.len()];
-    for (row, s) in scores.iter().enumerate() {
+    for (row, s) in scores.into_iter().enumerate() {
+        let s = s.borrow();
         let bad = |problem: String| Error::BadScore { row, problem };
         let q = q_index.find(&s.query_traversal, s.query).ok_or_else(|| {
             bad(format!(
@@ -374,7 +389,7 @@ pub fn evaluate(
     let mut positives = 0u64;
     let mut without_match = 0u64;
     // Scored pairs for the ROC: (score, is positive).
-    let mut scored: Vec<(f64, bool)> = Vec::with_capacity(scores.len());
+    let mut scored: Vec<(f64, bool)> = Vec::with_capacity(per_query.iter().map(Vec::len).sum());
     // Each query's answer: (best score, correct), for the PR curve.
     let mut answers: Vec<(f64, bool)> = Vec::new();
     let mut buf = Vec::new();
