@@ -244,3 +244,22 @@ fn a_dictionary_page_declaring_more_values_than_it_holds_is_refused_at_open() {
     }
     assert!(refused >= 1, "no table got as far as the dictionary check");
 }
+
+/// `pixels`: a 495-byte JPEG whose frame header declares 10529 × 15112. The decoder fills the
+/// missing image data, so decoding it made a 159-megapixel image of padding and took over 10 s.
+/// A JPEG with less than a bit per 8×8 block is now refused before decoding.
+#[test]
+fn a_jpeg_too_short_for_its_declared_size_is_refused_before_decoding() {
+    use larc_schemas::pixels::{PixelFormat, decode_gray, decode_rgb};
+    let data = std::fs::read(input("jpeg_500_bytes_declares_159_megapixels.jpg")).unwrap();
+    for err in [
+        decode_rgb(PixelFormat::Jpeg, 0, 0, &data).unwrap_err(),
+        decode_gray(PixelFormat::Jpeg, 0, 0, &data).unwrap_err(),
+    ] {
+        let text = err.to_string();
+        assert!(
+            text.contains("declares 10529×15112") && text.contains("truncated"),
+            "{text}"
+        );
+    }
+}

@@ -185,12 +185,33 @@ fn check_raw(format: PixelFormat, width: u32, height: u32, data: &[u8], bpp: usi
     Ok(())
 }
 
+/// Refuses a JPEG too short for the size it declares. Every 8×8 block of a Huffman-coded JPEG
+/// (baseline or progressive, the kinds larc decodes) costs at least one bit, so a complete
+/// image has at least a bit per block; the decoder fills what is missing, so a 500-byte file
+/// declaring 10529 × 15112 decoded a 159-megapixel image of padding for seconds (found by the
+/// `pixels` fuzz target).
+fn check_jpeg_payload(width: usize, height: usize, bytes: usize) -> Result<()> {
+    let blocks = width.div_ceil(8) * height.div_ceil(8);
+    if bytes.saturating_mul(8) < blocks {
+        return Err(err(format!(
+            "JPEG declares {width}×{height} ({blocks} 8×8 blocks) in {bytes} bytes, less than a bit per block: its image data is truncated"
+        )));
+    }
+    Ok(())
+}
+
 fn decode_jpeg(data: &[u8], colorspace: ColorSpace) -> Result<(u32, u32, Vec<u8>)> {
     let options = DecoderOptions::default()
         .set_max_width(MAX_SIDE as usize)
         .set_max_height(MAX_SIDE as usize)
         .jpeg_set_out_colorspace(colorspace);
     let mut decoder = JpegDecoder::new_with_options(ZCursor::new(data), options);
+    decoder
+        .decode_headers()
+        .map_err(|e| err(format!("JPEG header does not decode: {e}")))?;
+    if let Some((w, h)) = decoder.dimensions() {
+        check_jpeg_payload(w, h, data.len())?;
+    }
     let pixels = decoder
         .decode()
         .map_err(|e| err(format!("JPEG does not decode: {e}")))?;
@@ -360,6 +381,31 @@ mod tests {
                 .to_string()
                 .contains("JPEG")
         );
+    }
+
+    /// The smallest JPEG an encoder makes for its size (one colour, every block alike) passes
+    /// the bit-per-block bound with room; cut short, it is refused as truncated.
+    #[test]
+    fn uniform_jpegs_decode_and_truncated_ones_are_refused() {
+        for (w, h) in [(640u32, 480u32), (2048, 2048), (9, 3)] {
+            let img = image::GrayImage::from_pixel(w, h, image::Luma([0]));
+            let mut out = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut out, ImageFormat::Jpeg).unwrap();
+            let jpeg = out.into_inner();
+            let blocks = (w.div_ceil(8) * h.div_ceil(8)) as usize;
+            assert!(
+                jpeg.len() * 8 >= 2 * blocks,
+                "{w}×{h}: {} bytes",
+                jpeg.len()
+            );
+            let back = decode_gray(PixelFormat::Jpeg, 0, 0, &jpeg).unwrap();
+            assert_eq!((back.width, back.height), (w, h));
+            if blocks > 8 * 400 {
+                let cut = &jpeg[..400];
+                let e = decode_gray(PixelFormat::Jpeg, 0, 0, cut).unwrap_err();
+                assert!(e.to_string().contains("truncated"), "{e}");
+            }
+        }
     }
 
     #[test]
