@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# CI: build larc's fuzz targets and run each for 60 s on its committed seeds (about 6 minutes
-# after the build). A crash, a hang (> 10 s on one input) or an allocation over the target's
-# bound fails the script; the input is left in fuzz/artifacts/<target>/.
+# CI: build larc's fuzz targets and run each for 60 s (FUZZ_SECONDS) on its committed seeds.
+# A crash, a hang (> 10 s on one input) or an allocation over the target's bound fails the
+# script; the input is left in fuzz/artifacts/<target>/.
 #
 #   bash fuzz/ci.sh                 # every target, 60 s each
 #   FUZZ_SECONDS=10 bash fuzz/ci.sh mcap_source pixels
@@ -31,11 +31,16 @@ limit() {
     esac
 }
 
-cargo fuzz build -O
+# A brief run does not need the long runs' full optimisation: CI builds at opt-level 1 in its
+# own target folder (9 min instead of 10 cold on 2 cores; the bounds and oracles are the same).
+export CARGO_PROFILE_RELEASE_OPT_LEVEL="${CARGO_PROFILE_RELEASE_OPT_LEVEL:-1}"
+target_dir="${FUZZ_TARGET_DIR:-target/ci}"
+
+cargo fuzz build -O --target-dir "$target_dir"
 for t in "${targets[@]}"; do
     work="$(mktemp -d)"
     echo "== $t: ${seconds} s"
-    cargo fuzz run -O "$t" "$work" "seeds/$t" -- \
+    cargo fuzz run -O --target-dir "$target_dir" "$t" "$work" "seeds/$t" -- \
         -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb="$(limit "$t")" \
         -timeout=10 -print_final_stats=1 2>&1 | grep -E "^(stat::number_of_executed_units|SUMMARY|==[0-9]+== ERROR)|Done [0-9]+ runs" || true
     status="${PIPESTATUS[0]}"
