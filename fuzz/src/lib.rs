@@ -140,6 +140,9 @@ pub fn foxglove_image(data: &[u8]) {
 /// histograms and drawings). Input: format (1 byte, one of [`PixelFormat::NAMES`]), width and
 /// height (u16 little-endian each), then the frame's `data`.
 pub fn pixels(data: &[u8]) {
+    // larc turns a panic inside the JPEG decoder into an error (`pixels::decode_jpeg`), as the
+    // parquet target does for the parquet reader: see there.
+    quiet_panics();
     let Some((head, body)) = data.split_first_chunk::<5>() else {
         return;
     };
@@ -184,6 +187,13 @@ pub fn pixels(data: &[u8]) {
 /// `from_batch`, and for the tables with catalogues or models the pipeline's own readers
 /// (location index, scores, vocabulary).
 pub fn parquet_tables(data: &[u8]) {
+    quiet_panics();
+    let path = scratch("table.parquet", data);
+    parquet_tables_at(&path);
+}
+
+/// Lets larc catch the panics of third-party parsers it guards.
+fn quiet_panics() {
     static HOOK: std::sync::Once = std::sync::Once::new();
     HOOK.call_once(|| {
         // larc turns a panic inside the parquet reader into an error (`tables::guarded`);
@@ -197,7 +207,10 @@ pub fn parquet_tables(data: &[u8]) {
             }
         }));
     });
-    let path = scratch("table.parquet", data);
+}
+
+fn parquet_tables_at(path: &std::path::Path) {
+    let path = path.to_path_buf();
     let _ = larc::tables::peek(&path);
     for table in Table::ALL {
         let Ok(mut reader) = larc::tables::TableReader::open(&path, table) else {

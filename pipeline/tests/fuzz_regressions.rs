@@ -263,3 +263,18 @@ fn a_jpeg_too_short_for_its_declared_size_is_refused_before_decoding() {
         );
     }
 }
+
+/// `pixels`: a 1 KB JPEG on which zune-jpeg's AVX2 IDCT unwraps a `None` and panics. The
+/// decoder's panic is now an error saying the JPEG is malformed. (Where the CPU has no AVX2,
+/// zune-jpeg takes another path and the file may decode or fail otherwise: it must not panic.)
+#[test]
+fn a_jpeg_that_makes_the_decoder_panic_is_an_error() {
+    use larc_schemas::pixels::{PixelFormat, decode_gray, decode_rgb};
+    let data = std::fs::read(input("jpeg_panics_zune_idct.jpg")).unwrap();
+    let rgb = decode_rgb(PixelFormat::Jpeg, 0, 0, &data);
+    let gray = decode_gray(PixelFormat::Jpeg, 0, 0, &data);
+    if std::arch::is_x86_feature_detected!("avx2") {
+        let e = rgb.err().or(gray.err()).expect("an error on this input");
+        assert!(e.to_string().contains("JPEG"), "{e}");
+    }
+}

@@ -212,8 +212,12 @@ fn decode_jpeg(data: &[u8], colorspace: ColorSpace) -> Result<(u32, u32, Vec<u8>
     if let Some((w, h)) = decoder.dimensions() {
         check_jpeg_payload(w, h, data.len())?;
     }
-    let pixels = decoder
-        .decode()
+    // zune-jpeg panics on some malformed scans (an `unwrap` in its AVX2 IDCT, found by the
+    // `pixels` fuzz target); a frame from someone else's recording must not abort larc.
+    let pixels = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decoder.decode()))
+        .map_err(|_| {
+            err("JPEG decoder failed on this image (it panicked): the JPEG is malformed".to_owned())
+        })?
         .map_err(|e| err(format!("JPEG does not decode: {e}")))?;
     let info = decoder
         .info()
