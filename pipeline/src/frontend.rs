@@ -214,6 +214,21 @@ impl KeypointStream {
         }
         Ok(out)
     }
+
+    /// Checks that every keypoint was taken: one left over belongs to no frame of
+    /// `frames_origin` (the keypoints table came from other frames, or in another order).
+    pub fn expect_end(&mut self, frames_origin: &str) -> anyhow::Result<()> {
+        if self.peek()?.is_none() {
+            return Ok(());
+        }
+        let (origin, k) = (&self.origin, &self.buffer[0]);
+        bail!(
+            "{origin}: keypoint {} of traversal {} frame {} has no frame in {frames_origin} at its place (the keypoints table must come from these frames, in their order)",
+            k.keypoint,
+            k.traversal,
+            k.frame_index
+        )
+    }
 }
 
 /// Describes every keypoint of every frame and writes the descriptors table.
@@ -253,14 +268,7 @@ pub fn histograms(
         writer.write(&descriptors::to_batch(&rows)?)?;
         progress.inc(frames.len() as u64);
     }
-    if let Some(k) = kstream.peek()? {
-        bail!(
-            "{korigin}: keypoint {} of traversal {} frame {} has no frame in {frames_origin} at its place (the keypoints table must come from these frames, in their order)",
-            k.keypoint,
-            k.traversal,
-            k.frame_index
-        );
-    }
+    kstream.expect_end(&frames_origin)?;
     progress.finish();
     let prov = histograms_provenance(
         params,

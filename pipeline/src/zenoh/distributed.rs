@@ -985,7 +985,6 @@ impl ShardExecutor for Coordinator {
         let frames_origin = frames.origin();
         let fprov = frames.provenance_or_default();
         let kreader = TableReader::open(keypoints_path, Table::Keypoints)?;
-        let korigin = kreader.origin();
         let expected = shards_of(
             frames.rows.div_ceil(FRAME_BATCH as u64),
             self.options.batches_per_shard,
@@ -1009,14 +1008,7 @@ impl ShardExecutor for Coordinator {
             &mut io,
             progress,
         )?;
-        if let Some(k) = io.keypoints.peek()? {
-            bail!(
-                "{korigin}: keypoint {} of traversal {} frame {} has no frame in {frames_origin} at its place (the keypoints table must come from these frames, in their order)",
-                k.keypoint,
-                k.traversal,
-                k.frame_index
-            );
-        }
+        io.keypoints.expect_end(&frames_origin)?;
         progress.finish();
         let prov = crate::frontend::histograms_provenance(
             params,
