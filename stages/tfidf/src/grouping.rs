@@ -21,6 +21,45 @@ pub(crate) struct Groups {
     pub frame_group: HashMap<String, Vec<u32>>,
 }
 
+impl Groups {
+    /// The group of each frame slot of `traversal`; `role` ("reference", "query") and `counts`
+    /// word the error for a traversal without frames.
+    pub fn frames_of(
+        &self,
+        traversal: &str,
+        role: &'static str,
+        counts: &TraversalCounts,
+    ) -> Result<&[u32]> {
+        self.frame_group
+            .get(traversal)
+            .map(Vec::as_slice)
+            .ok_or_else(|| Error::UnknownTraversal {
+                role,
+                traversal: traversal.to_owned(),
+                known: names(counts.keys()),
+            })
+    }
+}
+
+/// The group of frame `frame` of a traversal whose frame slots are `frames` (from
+/// [`Groups::frames_of`]).
+pub(crate) fn group_at(
+    frames: &[u32],
+    traversal: &str,
+    frame: u32,
+    role: &'static str,
+) -> Result<u32> {
+    frames
+        .get(frame as usize)
+        .copied()
+        .ok_or_else(|| Error::FrameOutOfRange {
+            role,
+            traversal: traversal.to_owned(),
+            frame,
+            count: frames.len() as u32,
+        })
+}
+
 /// The traversals in id order: `order` if given (it must name exactly the counted
 /// traversals), else sorted by name.
 pub(crate) fn traversal_order(counts: &TraversalCounts, order: &[String]) -> Result<Vec<String>> {

@@ -7,7 +7,7 @@ use larc_schemas::words::WordRow;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::grouping::{Timestamps, group_frames, names};
+use crate::grouping::{Timestamps, group_at, group_frames, names};
 use crate::{Error, IndexParams, Norm, Result};
 
 /// A term is dense (also stored as a byte column for the top-K pre-filter) when it occurs in at
@@ -489,34 +489,14 @@ impl IndexBuilder {
 
     /// Counts the terms of some more words.
     pub fn add(&mut self, words: &[WordRow]) -> Result<()> {
-        let mut last: Option<&str> = None;
         for w in words {
             let Some(ch) = self.channel_id(&w.channel)? else {
                 continue;
             };
-            let frame_group = match last {
-                Some(t) if t == w.traversal => &self.groups.frame_group[t],
-                _ => {
-                    let g = self.groups.frame_group.get(&w.traversal).ok_or_else(|| {
-                        Error::UnknownTraversal {
-                            role: "reference",
-                            traversal: w.traversal.clone(),
-                            known: names(self.counts.keys()),
-                        }
-                    })?;
-                    last = Some(w.traversal.as_str());
-                    g
-                }
-            };
-            let &loc =
-                frame_group
-                    .get(w.frame_index as usize)
-                    .ok_or_else(|| Error::FrameOutOfRange {
-                        role: "reference",
-                        traversal: w.traversal.clone(),
-                        frame: w.frame_index,
-                        count: frame_group.len() as u32,
-                    })?;
+            let frame_group = self
+                .groups
+                .frames_of(&w.traversal, "reference", &self.counts)?;
+            let loc = group_at(frame_group, &w.traversal, w.frame_index, "reference")?;
             if w.path.len() > 255 {
                 return Err(Error::PathTooDeep {
                     traversal: w.traversal.clone(),

@@ -7,7 +7,7 @@ use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::{LocationCatalog, LocationSpan, Term};
 use larc_schemas::words::WordRow;
 
-use crate::grouping::{Timestamps, group_frames, names};
+use crate::grouping::{Timestamps, group_at, group_frames, names};
 use crate::{Error, Grouping, Result, ScoreParams, TfidfIndex};
 
 /// Builds [`Queries`] from words given in pieces (a words table read batch by batch), keeping
@@ -66,22 +66,8 @@ impl<'a> QueriesBuilder<'a> {
     pub fn add(&mut self, words: &[WordRow]) -> Result<()> {
         self.any_words |= !words.is_empty();
         for w in words {
-            let frame_group = self.groups.frame_group.get(&w.traversal).ok_or_else(|| {
-                Error::UnknownTraversal {
-                    role: "query",
-                    traversal: w.traversal.clone(),
-                    known: names(self.counts.keys()),
-                }
-            })?;
-            let &g =
-                frame_group
-                    .get(w.frame_index as usize)
-                    .ok_or_else(|| Error::FrameOutOfRange {
-                        role: "query",
-                        traversal: w.traversal.clone(),
-                        frame: w.frame_index,
-                        count: frame_group.len() as u32,
-                    })?;
+            let frame_group = self.groups.frames_of(&w.traversal, "query", &self.counts)?;
+            let g = group_at(frame_group, &w.traversal, w.frame_index, "query")?;
             let Some(&ch) = self.channel_pos.get(w.channel.as_str()) else {
                 if self.query_channels.len() < 16 && !self.query_channels.contains(&w.channel) {
                     self.query_channels.push(w.channel.clone());
