@@ -411,9 +411,27 @@ pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> 
             v[..n].copy_from_slice(&self.body[start..start + n]);
             Ok(u64::from_le_bytes(v))
         }
+        /// Bytes after a little-endian length of `width` bytes.
+        fn prefixed(&mut self, width: usize, what: &str) -> std::result::Result<u64, String> {
+            let len = self.int(width, what)?;
+            self.skip(len, what)?;
+            Ok(len)
+        }
         fn string(&mut self, what: &str) -> std::result::Result<(), String> {
-            let len = self.int(4, what)?;
-            self.skip(len, what)
+            self.prefixed(4, what).map(drop)
+        }
+        /// A map of fixed-size entries after its byte length. `mcap` reads whole entries until
+        /// the length is used up, so a length that is not a multiple of an entry overran into
+        /// the fields after it and met a stray length there (found by fuzzing).
+        fn int_map(&mut self, entry: u64, what: &str) -> std::result::Result<(), String> {
+            let len = self.prefixed(4, what)?;
+            if len % entry != 0 {
+                return Err(format!(
+                    "record with opcode {:#04x}: `{what}` declares {len} bytes, not a whole number of {entry}-byte entries",
+                    self.opcode
+                ));
+            }
+            Ok(())
         }
         fn string_map(&mut self, what: &str) -> std::result::Result<(), String> {
             let len = self.int(4, what)?;
@@ -446,8 +464,7 @@ pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> 
             w.skip(2, "id")?;
             w.string("name")?;
             w.string("encoding")?;
-            let len = w.int(4, "data")?;
-            w.skip(len, "data")
+            w.prefixed(4, "data").map(drop)
         }
         op::CHANNEL => {
             w.skip(4, "id")?;
@@ -463,17 +480,7 @@ pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> 
         }
         op::CHUNK_INDEX => {
             w.skip(32, "chunk index")?;
-            let len = w.int(4, "message_index_offsets")?;
-            // `mcap` reads whole (channel id, offset) entries until the map's bytes are used
-            // up, so a length that is not a multiple of an entry overran into the strings
-            // after it and met a stray length there (found by fuzzing).
-            if len % MESSAGE_INDEX_OFFSET_ENTRY != 0 {
-                return Err(format!(
-                    "record with opcode {opcode:#04x}: `message_index_offsets` declares {len} bytes, \
-                     not a whole number of {MESSAGE_INDEX_OFFSET_ENTRY}-byte entries"
-                ));
-            }
-            w.skip(len, "message_index_offsets")?;
+            w.int_map(MESSAGE_INDEX_OFFSET_ENTRY, "message_index_offsets")?;
             w.skip(8, "message_index_length")?;
             w.string("compression")
         }
@@ -481,8 +488,7 @@ pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> 
             w.skip(16, "times")?;
             w.string("name")?;
             w.string("media_type")?;
-            let len = w.int(8, "data")?;
-            w.skip(len, "data")?;
+            w.prefixed(8, "data")?;
             w.skip(4, "crc")
         }
         op::ATTACHMENT_INDEX => {
