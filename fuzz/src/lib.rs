@@ -106,30 +106,30 @@ pub fn mcap_source(data: &[u8]) {
 /// One ROS 2 image message in CDR; the first byte chooses `sensor_msgs/msg/CompressedImage`
 /// (even) or `sensor_msgs/msg/Image` (odd).
 pub fn cdr_image(data: &[u8]) {
-    let Some((&which, payload)) = data.split_first() else {
-        return;
-    };
-    let schema = if which % 2 == 0 {
-        ImageSchema::Ros2CompressedImage
-    } else {
-        ImageSchema::Ros2Image
-    };
-    if let Ok(img) = larc_decode::decode_message(schema, payload) {
-        check_image(&img);
-    }
+    image_message(
+        data,
+        [ImageSchema::Ros2CompressedImage, ImageSchema::Ros2Image],
+    );
 }
 
 /// One foxglove image message in protobuf; the first byte chooses `foxglove.CompressedImage`
 /// (even) or `foxglove.RawImage` (odd).
 pub fn foxglove_image(data: &[u8]) {
+    image_message(
+        data,
+        [
+            ImageSchema::FoxgloveCompressedImage,
+            ImageSchema::FoxgloveRawImage,
+        ],
+    );
+}
+
+/// One image message of the schema the first byte chooses (even: the first, odd: the second).
+fn image_message(data: &[u8], schemas: [ImageSchema; 2]) {
     let Some((&which, payload)) = data.split_first() else {
         return;
     };
-    let schema = if which % 2 == 0 {
-        ImageSchema::FoxgloveCompressedImage
-    } else {
-        ImageSchema::FoxgloveRawImage
-    };
+    let schema = schemas[usize::from(which % 2)];
     if let Ok(img) = larc_decode::decode_message(schema, payload) {
         check_image(&img);
     }
