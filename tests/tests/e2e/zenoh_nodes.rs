@@ -3,14 +3,12 @@
 //! `larc decode` reads back, and a slow subscriber loses nothing.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod zenoh_common;
-
 use std::path::Path;
 use std::time::Duration;
 
+use crate::zenoh_common::*;
 use larc_e2e::*;
 use larc_schemas::Table;
-use zenoh_common::*;
 
 const LIMIT: Duration = Duration::from_secs(150);
 

@@ -3,11 +3,9 @@
 //! clients. Each run folder must hold the local run's tables, byte for byte.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod zenoh_common;
-
 use std::time::Duration;
 
-use zenoh_common::*;
+use crate::zenoh_common::*;
 
 const RUN: Duration = Duration::from_secs(150);
 

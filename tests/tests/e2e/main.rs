@@ -1,0 +1,17 @@
+//! End-to-end tests: `larc` driven as a user drives it, on the shared recordings, real Parquet
+//! read back and Zenoh on loopback.
+//!
+//! One test binary, one module per area, so that `cargo test` runs every end-to-end test in
+//! parallel (a binary per file would run them one file after another) and links once.
+
+mod decode;
+mod demo;
+mod faults;
+mod frontend;
+mod localise;
+mod run;
+mod vocabulary;
+mod zenoh_common;
+mod zenoh_distributed;
+mod zenoh_localize;
+mod zenoh_nodes;
