@@ -97,6 +97,7 @@ fn setup() -> &'static Setup {
             histograms: hp,
             score: larc_tfidf::ScoreParams::default(),
             hmm: larc_hmm::Params::default(),
+            hmm_source: "the thesis' HMM".to_owned(),
             reference_times: Default::default(),
         };
         let payloads = query_payloads();

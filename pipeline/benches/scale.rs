@@ -60,10 +60,11 @@ fn sources(traversal: &str) -> Vec<image::RgbImage> {
         .collect()
 }
 
-/// Frame `i` of a route: source `i mod 200`, perturbed as repetition `i / 200` says.
-fn frame(sources: &[image::RgbImage], i: usize) -> Vec<u8> {
+/// Frame `i` of a route: source `i mod 200`, perturbed as repetition `i / 200` says (`dense`:
+/// every repetition the same, unperturbed).
+fn frame(sources: &[image::RgbImage], i: usize, dense: bool) -> Vec<u8> {
     let src = &sources[i % SOURCE_FRAMES];
-    let r = (i / SOURCE_FRAMES) as u32;
+    let r = if dense { 0 } else { (i / SOURCE_FRAMES) as u32 };
     let (dx, dy) = ((r * 7) % 17, (r * 5) % 10);
     let gain = 0.85 + 0.3 * f64::from((r * 37) % 100) / 100.0;
     let mut crop = image::imageops::crop_imm(src, dx, dy, W, H).to_image();
@@ -105,7 +106,13 @@ fn schema_text() -> Vec<u8> {
 }
 
 /// Writes frames `0..n` of a route as an MCAP recording at 5 frames/s; returns its size.
-fn write_route(path: &Path, sources: &[image::RgbImage], n: usize, schema: &[u8]) -> u64 {
+fn write_route(
+    path: &Path,
+    sources: &[image::RgbImage],
+    n: usize,
+    schema: &[u8],
+    dense: bool,
+) -> u64 {
     let file = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(path).unwrap());
     let mut w = mcap::WriteOptions::new()
         .compression(None)
@@ -123,7 +130,7 @@ fn write_route(path: &Path, sources: &[image::RgbImage], n: usize, schema: &[u8]
         let end = (start + 512).min(n);
         let jpegs: Vec<Vec<u8>> = (start..end)
             .into_par_iter()
-            .map(|i| frame(sources, i))
+            .map(|i| frame(sources, i, dense))
             .collect();
         for (k, jpeg) in jpegs.into_iter().enumerate() {
             let i = start + k;
@@ -266,7 +273,16 @@ fn run_larc(dir: &Path, pipeline: &Path, run: &Path) -> RunResult {
     }
 }
 
-fn sizes() -> Vec<usize> {
+fn sizes(var: &str, default: &str) -> Vec<usize> {
+    std::env::var(var)
+        .unwrap_or_else(|_| default.to_owned())
+        .split(',')
+        .filter_map(|v| v.trim().parse().ok())
+        .collect()
+}
+
+/// The sparse sizes: 1,000, 10,000 and 100,000 up to `LARC_SCALE_FRAMES`, and it.
+fn sparse_sizes() -> Vec<usize> {
     let max: usize = std::env::var("LARC_SCALE_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -294,11 +310,154 @@ fn frames_of(name: &str, n: usize, multistart_steps: usize) -> f64 {
     }
 }
 
+/// One point of a cost curve.
+struct Point {
+    n: usize,
+    score_rows: u64,
+    score_s: f64,
+    score_mb: f64,
+    filter_s: f64,
+    index_s: f64,
+    metrics_s: f64,
+    metrics_mb: f64,
+    peak_mb: f64,
+}
+
+/// A route pair of `n` frames each through `larc run`: `dense` routes repeat the 200 places
+/// unperturbed (every query shares words with most of the map); `top_k` is written into the
+/// pipeline (`None`: the default).
+#[allow(clippy::too_many_arguments)]
+fn run_point(
+    root: &Path,
+    label: &str,
+    n: usize,
+    dense: bool,
+    top_k: Option<u32>,
+    map_src: &[image::RgbImage],
+    query_src: &[image::RgbImage],
+    schema: &[u8],
+    keep: bool,
+) -> Point {
+    let steps = 10; // hmm.steps default (the thesis' R)
+    let dir = root.join(format!("{label}{n}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let t = Instant::now();
+    let train_bytes = write_route(
+        &dir.join("train.mcap"),
+        map_src,
+        TRAIN_FRAMES.min(n),
+        schema,
+        dense,
+    );
+    let map_bytes = write_route(&dir.join("map.mcap"), map_src, n, schema, dense);
+    let query_bytes = write_route(&dir.join("query.mcap"), query_src, n, schema, dense);
+    println!(
+        "\n== {label}: {n} reference frames, {n} query frames: recordings {:.0} MB + {:.0} MB (+ {:.0} MB training) written in {:.1} s",
+        map_bytes as f64 / 1e6,
+        query_bytes as f64 / 1e6,
+        train_bytes as f64 / 1e6,
+        t.elapsed().as_secs_f64()
+    );
+    let pipeline = dir.join("pipeline.toml");
+    let mut f = std::fs::File::create(&pipeline).unwrap();
+    writeln!(
+        f,
+        "[inputs.train]\npath = \"train.mcap\"\n[inputs.map]\npath = \"map.mcap\"\n[inputs.query]\npath = \"query.mcap\"\n\n[roles]\nvocabulary = [\"train\"]\nreference = [\"map\"]\nqueries = [\"query\"]\n\n[ground_truth]\ntolerance = 2\n"
+    )
+    .unwrap();
+    if let Some(k) = top_k {
+        writeln!(f, "[tfidf]\ntop_k = {k}").unwrap();
+    }
+    drop(f);
+    let r = run_larc(&dir, &pipeline, &dir.join("run"));
+    println!(
+        "{:<22} {:>9} {:>10} {:>11} {:>12}",
+        "node", "rows", "wall s", "frames/s", "peak RSS MB"
+    );
+    for node in &r.nodes {
+        let frames = frames_of(&node.name, n, steps);
+        println!(
+            "{:<22} {:>9} {:>10.2} {:>11.0} {:>12.0}",
+            node.name,
+            node.rows,
+            node.wall_s,
+            frames / node.wall_s.max(1e-9),
+            node.peak_mb
+        );
+    }
+    let lar = &r.metrics["lar"]["query"];
+    let larc = &r.metrics["larc"]["query"];
+    println!(
+        "whole run: {:.1} s, peak RSS {:.0} MB; LA-R Recall@1 {:.3}, LA-RC Recall@1 {:.3}",
+        r.wall_s,
+        r.peak_mb,
+        lar["recall_at_1"].as_f64().unwrap_or(f64::NAN),
+        larc["recall_at_1"].as_f64().unwrap_or(f64::NAN)
+    );
+    let node = |name: &str| r.nodes.iter().find(|x| x.name == name);
+    let wall = |name: &str| node(name).map_or(f64::NAN, |x| x.wall_s);
+    let peak = |name: &str| node(name).map_or(f64::NAN, |x| x.peak_mb);
+    let point = Point {
+        n,
+        score_rows: node("scores/query").map_or(0, |x| x.rows),
+        score_s: wall("scores/query"),
+        score_mb: peak("scores/query"),
+        filter_s: wall("posteriors/query"),
+        index_s: wall("location_index"),
+        metrics_s: wall("metrics"),
+        metrics_mb: peak("metrics"),
+        peak_mb: r.peak_mb,
+    };
+    if !keep {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    point
+}
+
+fn print_curve(title: &str, curve: &[Point]) {
+    let steps = 10;
+    println!("\n{title}");
+    println!(
+        "{:>8} {:>12} {:>9} {:>10} {:>13} {:>9} {:>15} {:>8} {:>10} {:>11} {:>9}",
+        "N",
+        "score rows",
+        "score s",
+        "µs/query",
+        "score RSS MB",
+        "filter s",
+        "µs/step",
+        "index s",
+        "metrics s",
+        "metrics MB",
+        "peak MB"
+    );
+    for p in curve {
+        let q = p.n as f64;
+        let filter_steps = q * (1 + steps) as f64;
+        println!(
+            "{:>8} {:>12} {:>9.2} {:>10.1} {:>13.0} {:>9.2} {:>15.1} {:>8.2} {:>10.2} {:>11.0} {:>9.0}",
+            p.n,
+            p.score_rows,
+            p.score_s,
+            p.score_s / q * 1e6,
+            p.score_mb,
+            p.filter_s,
+            p.filter_s / filter_steps * 1e6,
+            p.index_s,
+            p.metrics_s,
+            p.metrics_mb,
+            p.peak_mb
+        );
+    }
+}
+
 fn main() {
     let root = std::env::var_os("LARC_SCALE_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/scale"));
     let keep = std::env::var_os("LARC_SCALE_KEEP").is_some();
+    let cases = std::env::var("LARC_SCALE_CASES").unwrap_or_else(|_| "sparse,dense".to_owned());
     std::fs::create_dir_all(&root).unwrap();
     let t = Instant::now();
     let map_src = sources("day_left");
@@ -308,110 +467,39 @@ fn main() {
         "sources: 2 × {SOURCE_FRAMES} Gardens Point images, {W}×{H} JPEG q80 frames ({:.1} s)",
         t.elapsed().as_secs_f64()
     );
-    let steps = 10; // hmm.steps default (the thesis' R)
-    let mut curve = Vec::new();
-    for n in sizes() {
-        let dir = root.join(format!("n{n}"));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let t = Instant::now();
-        let train_bytes = write_route(
-            &dir.join("train.mcap"),
-            &map_src,
-            TRAIN_FRAMES.min(n),
-            &schema,
-        );
-        let map_bytes = write_route(&dir.join("map.mcap"), &map_src, n, &schema);
-        let query_bytes = write_route(&dir.join("query.mcap"), &query_src, n, &schema);
-        println!(
-            "\n== {n} reference frames, {n} query frames: recordings {:.0} MB + {:.0} MB (+ {:.0} MB training) written in {:.1} s",
-            map_bytes as f64 / 1e6,
-            query_bytes as f64 / 1e6,
-            train_bytes as f64 / 1e6,
-            t.elapsed().as_secs_f64()
-        );
-        let pipeline = dir.join("pipeline.toml");
-        let mut f = std::fs::File::create(&pipeline).unwrap();
-        writeln!(
-            f,
-            "[inputs.train]\npath = \"train.mcap\"\n[inputs.map]\npath = \"map.mcap\"\n[inputs.query]\npath = \"query.mcap\"\n\n[roles]\nvocabulary = [\"train\"]\nreference = [\"map\"]\nqueries = [\"query\"]\n\n[ground_truth]\ntolerance = 2\n\n[tfidf]\ntop_k = {TOP_K}\n"
+    let run = |label: &str, n: usize, dense: bool, top_k: Option<u32>| {
+        run_point(
+            &root, label, n, dense, top_k, &map_src, &query_src, &schema, keep,
         )
-        .unwrap();
-        drop(f);
-        let r = run_larc(&dir, &pipeline, &dir.join("run"));
-        println!(
-            "{:<22} {:>9} {:>10} {:>11} {:>12}",
-            "node", "rows", "wall s", "frames/s", "peak RSS MB"
+    };
+    if cases.contains("sparse") {
+        let curve: Vec<Point> = sparse_sizes()
+            .into_iter()
+            .map(|n| run("sparse", n, false, Some(TOP_K)))
+            .collect();
+        print_curve(
+            &format!(
+                "sparse cost curve (map size = query count = N, perturbed repetitions; scoring keeps the top {TOP_K} per query; filtering = route run + 10-step runs from every frame)"
+            ),
+            &curve,
         );
-        for node in &r.nodes {
-            let frames = frames_of(&node.name, n, steps);
-            println!(
-                "{:<22} {:>9} {:>10.2} {:>11.0} {:>12.0}",
-                node.name,
-                node.rows,
-                node.wall_s,
-                frames / node.wall_s.max(1e-9),
-                node.peak_mb
-            );
-        }
-        let lar = &r.metrics["lar"]["query"];
-        let larc = &r.metrics["larc"]["query"];
-        println!(
-            "whole run: {:.1} s, peak RSS {:.0} MB; LA-R Recall@1 {:.3}, LA-RC Recall@1 {:.3}",
-            r.wall_s,
-            r.peak_mb,
-            lar["recall_at_1"].as_f64().unwrap_or(f64::NAN),
-            larc["recall_at_1"].as_f64().unwrap_or(f64::NAN)
-        );
-        let wall = |name: &str| {
-            r.nodes
-                .iter()
-                .find(|x| x.name == name)
-                .map_or(f64::NAN, |x| x.wall_s)
-        };
-        curve.push((
-            n,
-            wall("scores/query"),
-            wall("posteriors/query"),
-            wall("location_index"),
-            wall("metrics"),
-            r.peak_mb,
-        ));
-        if !keep {
-            let _ = std::fs::remove_dir_all(&dir);
-        }
     }
-    println!(
-        "\ncost curve (map size = query count = N; scoring keeps the top {TOP_K} per query; filtering = route run + {steps}-step runs from every frame)"
-    );
-    println!(
-        "{:>8} {:>10} {:>13} {:>16} {:>11} {:>15} {:>17} {:>10} {:>10} {:>9}",
-        "N",
-        "score s",
-        "µs/query",
-        "ns/(query·loc)",
-        "filter s",
-        "µs/step",
-        "ns/(step·loc)",
-        "index s",
-        "metrics s",
-        "peak MB"
-    );
-    for (n, score, filter, index, metrics, peak) in curve {
-        let q = n as f64;
-        let filter_steps = q * (1 + steps) as f64;
-        println!(
-            "{:>8} {:>10.2} {:>13.1} {:>16.3} {:>11.2} {:>15.1} {:>17.3} {:>10.2} {:>10.2} {:>9.0}",
-            n,
-            score,
-            score / q * 1e6,
-            score / (q * q) * 1e9,
-            filter,
-            filter / filter_steps * 1e6,
-            filter / (filter_steps * q) * 1e9,
-            index,
-            metrics,
-            peak
+    if cases.contains("dense") {
+        let mut curve: Vec<Point> = sizes("LARC_SCALE_DENSE", "3600,20000")
+            .into_iter()
+            .map(|n| run("dense", n, true, None))
+            .collect();
+        print_curve(
+            "dense cost curve (Gardens Point day_left / day_right repeated unperturbed: every query shares words with most of the map; default parameters, tfidf.top_k = 1000)",
+            &curve,
+        );
+        curve = sizes("LARC_SCALE_DENSE_ALL", "3600")
+            .into_iter()
+            .map(|n| run("dense_all", n, true, Some(0)))
+            .collect();
+        print_curve(
+            "dense, every score kept (tfidf.top_k = 0: queries × map rows)",
+            &curve,
         );
     }
 }

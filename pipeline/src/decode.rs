@@ -274,6 +274,22 @@ fn plan(req: &DecodeRequest) -> anyhow::Result<Vec<TraversalPlan>> {
             );
         }
     }
+    // Topics and time ranges select messages of recordings: with only image folders they
+    // would be accepted and do nothing.
+    let any_recording = plans
+        .iter()
+        .flat_map(|p| &p.inputs)
+        .any(|i| matches!(i, PlannedInput::Mcap { .. }));
+    if !any_recording && (!req.topics.is_empty() || req.start.is_some() || req.end.is_some()) {
+        bail!(
+            "{}: topics and --start/--end select messages of MCAP recordings; an image folder has neither (its frame i is at i / fps seconds): decode a sub-folder, or drop them",
+            req.inputs
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     if let Some(name) = &req.traversal {
         let inputs = plans.into_iter().flat_map(|p| p.inputs).collect();
         return Ok(vec![TraversalPlan {

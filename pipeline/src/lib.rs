@@ -16,6 +16,7 @@ pub mod progress;
 pub mod report;
 pub mod run_folder;
 pub mod runner;
+pub mod spill;
 pub mod tables;
 pub mod vocabulary;
 #[cfg(feature = "zenoh")]

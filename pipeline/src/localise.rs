@@ -268,7 +268,13 @@ pub fn score(
     };
     let mut pending = Rebatch::new();
     let mut start = 0;
-    let mut take = SCORE_QUERIES;
+    // Ranges are sized for the worst case, every location scored for every query (dense
+    // scores on a large map), so that the rows in memory never exceed SCORE_ROWS.
+    let most_rows = match params.top_k {
+        k if k == 0 || exclude_recent > 0 => catalog.len(),
+        k => catalog.len().min(k as usize),
+    };
+    let take = (SCORE_ROWS / most_rows.max(1)).clamp(1, SCORE_QUERIES);
     while start < queries.len() {
         let range = start..(start + take).min(queries.len());
         start = range.end;
@@ -288,8 +294,6 @@ pub fn score(
                 .score_range(&queries, params, range)
                 .context("scoring")?
         };
-        // Fewer queries at a time when they have many rows each (no top K on a large map).
-        take = (SCORE_ROWS * n as usize / scored.len().max(1)).clamp(1, SCORE_QUERIES);
         pending.push(scored, &mut write)?;
         progress.inc(n);
     }
@@ -319,8 +323,8 @@ pub fn score(
 
 /// Queries scored together, at most.
 const SCORE_QUERIES: usize = 4096;
-/// Score rows aimed at per range of queries scored together.
-const SCORE_ROWS: usize = 1 << 20;
+/// Score rows at most per range of queries scored together (about 50 MB of rows).
+const SCORE_ROWS: usize = 1 << 19;
 
 /// The queries of a words table read a batch at a time (the word rows are not held at once).
 fn read_queries(
@@ -568,6 +572,7 @@ fn single(names: &[String], role: &str) -> anyhow::Result<String> {
 pub fn retrieval_metrics(
     scores_path: &Path,
     spec: &TruthSpec,
+    params: &larc_metrics::retrieval::Params,
 ) -> anyhow::Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
     let (t, mut reader) = open_scores(scores_path)?;
     let truth = truth_for(spec, &t)?;
@@ -575,38 +580,25 @@ pub fn retrieval_metrics(
         Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
         None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
     };
-    // Rows a batch at a time: the evaluation keeps (location, score) per row, not the rows
-    // (which are several times larger, with their traversal names), so the metrics of a
-    // large archive need a fraction of its scores table in memory.
+    // Rows a batch at a time, one query's rows in memory; the scored pairs of the ROC are
+    // sorted on disk, so that memory follows the map, not the scores table.
     let origin = reader.origin();
-    let mut failure = None;
-    let rows = reader
-        .by_ref()
-        .map_while(|batch| {
-            match batch
-                .map_err(anyhow::Error::from)
-                .and_then(|b| Ok(scores::from_batch(&b, &origin)?))
-            {
-                Ok(rows) => Some(rows),
-                Err(e) => {
-                    failure = Some(e);
-                    None
-                }
-            }
-        })
-        .flatten();
-    let eval = larc_metrics::retrieval::evaluate_rows(
-        rows,
-        &t.locations,
-        &universe,
-        &truth,
-        &larc_metrics::retrieval::Params::default(),
-        None,
-    );
-    if let Some(e) = failure {
-        return Err(e);
+    let mut acc =
+        larc_metrics::retrieval::RetrievalAccumulator::new(&t.locations, &universe, &truth, params)
+            .with_context(|| origin.clone())?;
+    let mut pairs = crate::spill::PairSort::new();
+    let mut push = |p| pairs.push(p);
+    for batch in reader.by_ref() {
+        for row in scores::from_batch(&batch?, &origin)? {
+            acc.add(&row, &mut push).with_context(|| origin.clone())?;
+        }
     }
-    let eval = eval.with_context(|| scores_path.display().to_string())?;
+    let tally = acc.finish(&mut push).with_context(|| origin.clone())?;
+    let mut groups = crate::spill::GroupFile::new()?;
+    let count = tally.group_pairs(pairs.sorted()?, &mut |g| groups.push(g))?;
+    let eval = tally
+        .evaluate(count, groups.read()?, None)
+        .with_context(|| scores_path.display().to_string())?;
     let mut rows = eval.rows;
     for r in &mut rows {
         r.note.get_or_insert_with(|| {
@@ -619,96 +611,210 @@ pub fn retrieval_metrics(
     Ok((eval.report, rows))
 }
 
-/// Runs the HMM filter (thesis eq. 4.1) over a scores table and writes the posteriors.
+/// What the filter stage wrote, and the model it learned when its parameters ask for learning.
+pub struct Filtered {
+    pub written: WrittenTable,
+    pub learned: Option<larc_hmm::LearnedModel>,
+}
+
+/// The scores table the filter reads: its catalogue and query frame counts, refused when its
+/// scores are of query groups (the filter runs over frames in time order).
+struct FilterInput {
+    path: PathBuf,
+    origin: String,
+    locations: LocationCatalog,
+    queries: TraversalCounts,
+}
+
+impl FilterInput {
+    fn open(path: &Path) -> anyhow::Result<FilterInput> {
+        let origin = path.display().to_string();
+        let (table, _) = open_scores(path)?;
+        if table.queries.is_some() {
+            bail!(
+                "{origin}: the scores are of query groups; the filter runs over query frames in time order (score with --query image)"
+            );
+        }
+        Ok(FilterInput {
+            path: path.to_path_buf(),
+            origin,
+            locations: table.locations,
+            queries: table.provenance.traversals,
+        })
+    }
+
+    /// One pass over the scores: every query frame's observation in order, to `emit`, until it
+    /// returns `false`.
+    fn frames(
+        &self,
+        mut emit: impl FnMut(&str, u32, &[(u32, f64)]) -> anyhow::Result<bool>,
+    ) -> anyhow::Result<()> {
+        let mut reader = TableReader::open_with_batch_size(&self.path, Table::Scores, READ_BATCH)?;
+        let mut frames = larc_hmm::FrameObservations::new(&self.locations, &self.queries);
+        let more = std::cell::Cell::new(true);
+        let mut sink = |t: &str, q: u32, o: &[(u32, f64)]| -> anyhow::Result<()> {
+            if more.get() {
+                more.set(emit(t, q, o)?);
+            }
+            Ok(())
+        };
+        for batch in reader.by_ref() {
+            let rows = scores::from_batch(&batch?, &self.origin)?;
+            frames
+                .add(&rows, &mut sink)
+                .with_context(|| self.origin.clone())?;
+            if !more.get() {
+                return Ok(());
+            }
+        }
+        frames
+            .finish(&mut sink)
+            .with_context(|| self.origin.clone())
+    }
+
+    /// The first frames of each query traversal, `budget` in all (in traversal order), as
+    /// observation sequences for learning.
+    fn sequences(&self, budget: usize) -> anyhow::Result<Vec<larc_hmm::QuerySequence>> {
+        let mut frames: BTreeMap<String, Vec<Vec<(u32, f64)>>> = BTreeMap::new();
+        let mut taken = 0usize;
+        self.frames(|t, _, o| {
+            if taken >= budget {
+                return Ok(false);
+            }
+            frames.entry(t.to_owned()).or_default().push(o.to_vec());
+            taken += 1;
+            Ok(true)
+        })?;
+        Ok(frames
+            .into_iter()
+            .map(|(t, f)| larc_hmm::QuerySequence::new(t, &f))
+            .collect())
+    }
+}
+
+/// Runs the HMM filter (thesis eq. 4.1) over a scores table and writes the posteriors. With
+/// `params.learn`, the model is learned from the query frames first (Baum–Welch, at most
+/// `learn.max_frames` of them) and the filter runs with the learned model; the table's
+/// `larc.params` are `params` as given and `larc.learned` the learned model.
+///
+/// Memory holds the map's beliefs and a window of observations, not the scores: each query
+/// traversal's route run and multistart runs are separate passes over the table.
 pub fn filter(
     scores_path: &Path,
     out: &Path,
     params: &larc_hmm::Params,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> anyhow::Result<Filtered> {
     params.validate()?;
-    // The scores are read a batch at a time into the filter's observation sequences (a
-    // location and a score per row), and the posteriors written as the runs produce them.
-    let origin = scores_path.display().to_string();
-    let mut reader = TableReader::open_with_batch_size(scores_path, Table::Scores, READ_BATCH)?;
-    let provenance = reader.provenance_or_default();
-    let locations = match provenance.extra.get("locations") {
-        Some(text) => LocationCatalog::from_json(text, &origin)?,
-        None => bail!(
-            "{origin}: no larc.locations metadata: the scores do not say which locations exist"
-        ),
+    let input = FilterInput::open(scores_path)?;
+    let origin = input.origin.clone();
+    let learned = match &params.learn {
+        Some(lp) => {
+            progress.start("learn", 1);
+            let seqs = input.sequences(lp.max_frames as usize)?;
+            let locations = &input.locations;
+            let model =
+                larc_hmm::learn_sequences(&seqs, &locations.routes(), locations.len(), params)
+                    .with_context(|| format!("{origin}: learning the HMM"))?;
+            progress.inc(1);
+            progress.finish();
+            Some(model)
+        }
+        None => None,
     };
-    if let Some(q) = provenance.extra.get("queries") {
-        LocationCatalog::from_json(q, &origin)?;
-        bail!(
-            "{}: the scores are of query groups; the filter runs over query frames in time order (score with --query image)",
-            scores_path.display()
-        );
+    let model = learned.as_ref().map_or(params, |m| &m.params);
+    let proto = larc_hmm::ForwardFilter::new(&input.locations, model)?;
+    if model.full_posterior {
+        let lens: Vec<usize> = input.queries.values().map(|&n| n as usize).collect();
+        larc_hmm::check_full_posterior(&lens, input.locations.len(), model)?;
     }
-    let frames: u64 = provenance.traversals.values().map(|&n| u64::from(n)).sum();
+
+    let frames: u64 = input.queries.values().map(|&n| u64::from(n)).sum();
     progress.start("filter", frames);
-    let mut builder = larc_hmm::SequencesBuilder::new(&locations, &provenance.traversals);
-    for batch in reader.by_ref() {
-        builder
-            .add(&scores::from_batch(&batch?, &origin)?)
-            .with_context(|| origin.clone())?;
+    let mut prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
+        .with_input(origin.clone(), tables::hash_file(scores_path)?)
+        .with_traversals(input.queries.clone())
+        .with_extra("locations", input.locations.to_json());
+    if let Some(m) = &learned {
+        prov = prov.with_extra("learned", serde_json::to_string(m)?);
     }
-    let seqs = builder.finish().with_context(|| origin.clone())?;
-    let prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
-        .with_input(
-            scores_path.display().to_string(),
-            tables::hash_file(scores_path)?,
-        )
-        .with_traversals(provenance.traversals.clone())
-        .with_extra("locations", locations.to_json());
     let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
     let mut write = |rows: &[posteriors::PosteriorRow]| -> anyhow::Result<()> {
         writer.write(&posteriors::to_batch(rows)?)?;
         Ok(())
     };
     let mut pending = Rebatch::new();
-    larc_hmm::filter_sequences_with(&seqs, &locations, params, |rows| {
-        pending.push(rows, &mut write)
-    })
-    .with_context(|| origin.clone())?;
-    pending.finish(&mut write)?;
-    progress.inc(frames);
-    progress.finish();
-    Ok(writer.finish(&prov)?)
-}
-
-/// What the route metrics use of a scores table (its LA-R Recall@1): the best row of every query
-/// frame (highest score, then lowest location, as ranks are given), and any row whose location is
-/// not in `catalog` (which the metrics refuse), read a batch at a time rather than every row.
-fn read_best_scores(path: &Path, catalog: &LocationCatalog) -> anyhow::Result<Vec<ScoreRow>> {
-    let mut reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
-    let origin = reader.origin();
-    let mut best: BTreeMap<String, BTreeMap<u32, ScoreRow>> = BTreeMap::new();
-    let mut refused = Vec::new();
-    for batch in reader.by_ref() {
-        for r in scores::from_batch(&batch?, &origin)? {
-            if catalog.get(r.location).is_none() {
-                refused.push(r);
-                continue;
-            }
-            let frames = match best.get_mut(r.query_traversal.as_str()) {
-                Some(f) => f,
-                None => best.entry(r.query_traversal.clone()).or_default(),
-            };
-            match frames.get_mut(&r.query) {
-                Some(b) => {
-                    if r.score > b.score || (r.score == b.score && r.location < b.location) {
-                        *b = r;
-                    }
+    let catalog = &input.locations;
+    for (traversal, &len) in &input.queries {
+        // Per traversal: the route run, then the multistart runs, as the table lists them.
+        if model.route {
+            let mut run = larc_hmm::RouteRun::new(&proto, traversal, catalog, model);
+            input.frames(|t, _, o| {
+                if t == traversal {
+                    pending.push(vec![run.step(o)?], &mut write)?;
+                    progress.inc(1);
                 }
-                None => {
-                    frames.insert(r.query, r);
+                Ok(true)
+            })?;
+        }
+        if model.multistart {
+            let mut runs =
+                larc_hmm::MultistartRuns::new(&proto, traversal, len as usize, catalog, model);
+            input.frames(|t, _, o| {
+                if t == traversal {
+                    pending.push(runs.push(o.to_vec())?, &mut write)?;
                 }
-            }
+                Ok(true)
+            })?;
+            pending.push(runs.finish()?, &mut write)?;
         }
     }
-    refused.extend(best.into_values().flat_map(BTreeMap::into_values));
-    Ok(refused)
+    pending.finish(&mut write)?;
+    progress.finish();
+    Ok(Filtered {
+        written: writer.finish(&prov)?,
+        learned,
+    })
+}
+
+/// The learned model of a posteriors table in a few numbers (no EM history): the band, jump,
+/// calibration, log-likelihood before and after, iterations and convergence. `None` when the
+/// table did not learn (or its `larc.learned` does not parse).
+pub fn learned_summary(prov: &Provenance, origin: &str) -> Option<serde_json::Value> {
+    let m: larc_hmm::LearnedModel = prov.extra_json("learned", origin).ok().flatten()?;
+    Some(learned_json(&m))
+}
+
+/// [`learned_summary`] of a model.
+pub fn learned_json(m: &larc_hmm::LearnedModel) -> serde_json::Value {
+    serde_json::json!({
+        "transition": m.params.transition,
+        "transition_start": m.params.transition_start,
+        "jump": m.params.jump,
+        "beta": m.params.beta,
+        "floor": m.params.floor,
+        "initial_log_likelihood": m.initial_log_likelihood,
+        "log_likelihood": m.log_likelihood,
+        "iterations": m.iterations,
+        "converged": m.converged,
+        "sequences": m.sequences,
+        "steps": m.steps,
+    })
+}
+
+/// The model a posteriors table was filtered with: its learned model (`larc.learned`) when it
+/// learned one, else its `larc.params`.
+pub fn filter_model(
+    prov: &Provenance,
+    origin: &str,
+) -> anyhow::Result<(larc_hmm::Params, Option<larc_hmm::LearnedModel>)> {
+    let learned: Option<larc_hmm::LearnedModel> = prov.extra_json("learned", origin)?;
+    if let Some(m) = learned {
+        return Ok((m.params.clone(), Some(m)));
+    }
+    let params: larc_hmm::Params = serde_json::from_value(prov.params.clone())
+        .with_context(|| format!("{origin}: the recorded parameters are not HMM parameters"))?;
+    Ok((params, None))
 }
 
 /// LA-RC metrics of a posteriors table, with the LA-R Recall@1 of its scores when given.
@@ -718,26 +824,13 @@ pub fn route_metrics(
     spec: &TruthSpec,
 ) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
     let origin = posteriors_path.display().to_string();
-    // The route metrics read a row's run, step, query, argmax and entropies: its top-K lists,
-    // full posterior and argmax name are dropped as each batch is read, which halves what the
-    // rows of a long route hold in memory.
-    let (prov, rows) = tables::read_rows(posteriors_path, Table::Posteriors, |batch, origin| {
-        let mut rows = posteriors::from_batch(batch, origin)?;
-        for r in &mut rows {
-            r.top_locations = Vec::new();
-            r.top_probabilities = Vec::new();
-            r.posterior = None;
-            r.argmax_traversal = String::new();
-        }
-        Ok(rows)
-    })?;
+    let mut posteriors =
+        TableReader::open_with_batch_size(posteriors_path, Table::Posteriors, READ_BATCH)?;
+    let prov = posteriors.provenance_or_default();
     let catalog = match prov.extra.get("locations") {
         Some(text) => LocationCatalog::from_json(text, &origin)?,
         None => bail!("{origin}: no larc.locations metadata"),
     };
-    let best_scores = scores_path
-        .map(|p| read_best_scores(p, &catalog))
-        .transpose()?;
     let truth = match spec {
         TruthSpec::FrameAligned {
             tolerance,
@@ -789,14 +882,29 @@ pub fn route_metrics(
             bail!("route metrics need frame-aligned ground truth or a table of matches, not labels")
         }
     };
-    let report = larc_metrics::route::evaluate(
-        &rows,
-        best_scores.as_deref(),
+    // Both tables a batch at a time: the metrics keep counts and the multistart entropies,
+    // not the rows.
+    let mut acc = larc_metrics::route::RouteAccumulator::new(
         &catalog,
         &prov.traversals,
         &truth,
-    )
-    .with_context(|| origin.clone())?;
+        scores_path.is_some(),
+    );
+    for batch in posteriors.by_ref() {
+        for row in posteriors::from_batch(&batch?, &origin)? {
+            acc.add_posterior(&row).with_context(|| origin.clone())?;
+        }
+    }
+    if let Some(path) = scores_path {
+        let mut reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
+        let sorigin = reader.origin();
+        for batch in reader.by_ref() {
+            for row in scores::from_batch(&batch?, &sorigin)? {
+                acc.add_score(&row).with_context(|| sorigin.clone())?;
+            }
+        }
+    }
+    let report = acc.finish().with_context(|| origin.clone())?;
     let metric_rows = larc_metrics::route::to_metric_rows(&report);
     Ok((report, metric_rows))
 }

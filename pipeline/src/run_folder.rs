@@ -59,6 +59,10 @@ pub struct ArtifactRecord {
     /// identity), reused and copied with it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_files: Vec<(String, String)>,
+    /// The model a filter stage learned (Baum–Welch; `larc.learned` of its table without the EM
+    /// history), so that the manifest says which model made the posteriors.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned: Option<serde_json::Value>,
 }
 
 /// The manifest: artifacts by name (`frames/day_left`, `vocabulary`, …).
@@ -207,10 +211,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".tmp")
-        .tempfile_in(dir)
+    let mut tmp = crate::tables::temporary_output(dir, &name)
         .with_context(|| format!("{}: cannot create a temporary file", dir.display()))?;
     tmp.write_all(bytes)
         .with_context(|| format!("{}: cannot write", path.display()))?;
@@ -284,6 +285,7 @@ mod tests {
             wall_s: 0.1,
             larc_version: larc_schemas::LARC_VERSION.into(),
             extra_files: Vec::new(),
+            learned: None,
         };
         run.record("frames/a", rec).unwrap();
         drop(run);

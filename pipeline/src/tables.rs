@@ -139,6 +139,23 @@ pub struct WrittenTable {
     pub hash: String,
 }
 
+/// The hidden temporary file (`.NAME.XXXX.tmp` in `dir`) an output is written to before it is
+/// renamed into place. It is created with the usual mode of a new file, 0666 less the umask (a
+/// plain temporary file would be 0600 and keep that mode through the rename, so a teammate's
+/// tools or a web server could not read the run), and the `.tmp` suffix that run folders and
+/// commands clean up after a killed writer.
+pub fn temporary_output(dir: &Path, name: &str) -> io::Result<tempfile::NamedTempFile> {
+    let prefix = format!(".{name}.");
+    let mut b = tempfile::Builder::new();
+    b.prefix(&prefix).suffix(".tmp");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        b.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    b.tempfile_in(dir)
+}
+
 /// Writes one table file atomically.
 pub struct TableWriter {
     table: Table,
@@ -162,11 +179,7 @@ impl TableWriter {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "table".to_owned());
-        let temp = tempfile::Builder::new()
-            .prefix(&format!(".{name}."))
-            .suffix(".tmp")
-            .tempfile_in(&dir)
-            .map_err(io_err(path))?;
+        let temp = temporary_output(&dir, &name).map_err(io_err(path))?;
         let file = temp.as_file().try_clone().map_err(io_err(path))?;
         let temp = temp.into_temp_path();
         let schema = table.schema();

@@ -106,6 +106,7 @@ fn build_run(root: &Path) {
             tolerance: 2,
             settings: vec![],
         },
+        &Default::default(),
     )
     .unwrap();
     let (larc_report, larc_rows) = larc::localise::route_metrics(

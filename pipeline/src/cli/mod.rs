@@ -130,8 +130,9 @@ enum Command {
         /// What a query is: image, group, window:N, time:S.
         #[arg(long, default_value = "image")]
         query: larc_tfidf::Grouping,
-        /// Keep the best K locations per query (0: every non-zero score).
-        #[arg(long, default_value_t = 0)]
+        /// Keep the best K locations per query (0: every non-zero score; the default keeps every
+        /// score of maps up to 1,000 locations).
+        #[arg(long, default_value_t = larc_tfidf::DEFAULT_TOP_K)]
         top_k: u32,
         /// Frames tables, for time:S windows.
         #[arg(long)]
@@ -169,6 +170,9 @@ enum Command {
         /// Learn the transition band from the queries first (Baum–Welch) and filter with it.
         #[arg(long)]
         learn: bool,
+        /// Print a JSON summary (with the learned model and its whole EM history).
+        #[arg(long)]
+        json: bool,
     },
     /// The kidnapping experiment (thesis §3.2): two sets of locations, each once known, once queried.
     Kidnap {
@@ -350,9 +354,9 @@ struct DecodeArgs {
     /// `full`: decode every image to check it; `header`: read sizes only.
     #[arg(long, default_value = "full")]
     verify: String,
-    /// Frames per second assumed for image folders (their timestamps).
-    #[arg(long, default_value_t = 1.0)]
-    fps: f64,
+    /// Frames per second assumed for image folders (their timestamps; default 1).
+    #[arg(long)]
+    fps: Option<f64>,
 }
 
 /// Parses the command line, runs the command, and turns an error into a message and exit code 1.
@@ -365,6 +369,33 @@ pub fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// One line on a learned HMM: the band, the jump, the log-likelihood before and after, and how
+/// EM ended.
+fn learned_line(m: &larc_hmm::LearnedModel) -> String {
+    let p = &m.params;
+    let band: Vec<String> = p
+        .transition
+        .iter()
+        .enumerate()
+        .map(|(b, w)| format!("{:+}: {w:.3}", p.transition_start + b as i32))
+        .collect();
+    format!(
+        "learned (Baum–Welch on {} frames of {} sequence(s)): moves {{{}}}, jump {:.4}; log-likelihood {:.1} → {:.1} in {} iterations ({})",
+        m.steps,
+        m.sequences,
+        band.join(", "),
+        p.jump,
+        m.initial_log_likelihood,
+        m.log_likelihood,
+        m.iterations,
+        if m.converged {
+            "converged"
+        } else {
+            "stopped at the iteration limit"
+        }
+    )
 }
 
 fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
@@ -400,7 +431,7 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
                 "give exactly one ground truth: --tolerance K, --matches-bmp FILE, --matches-csv FILE or --labels"
             ),
         };
-        let (report, r) = larc::localise::retrieval_metrics(s, &spec)?;
+        let (report, r) = larc::localise::retrieval_metrics(s, &spec, &Default::default())?;
         rows.extend(r);
         if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
             json.extend(m);
@@ -487,9 +518,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 end: a.end,
                 params: larc_decode::Params {
                     verify,
-                    folder_fps: a.fps,
+                    folder_fps: a.fps.unwrap_or(larc_decode::Params::default().folder_fps),
                 },
             };
+            if a.fps.is_some() && !req.inputs.iter().any(|p| p.is_dir()) {
+                anyhow::bail!(
+                    "--fps gives image folders their timestamps; every input here is a recording with its own"
+                );
+            }
             let summary = larc::decode::decode(&req, &progress)?;
             for s in &summary.skipped {
                 let at = match (&s.topic, s.message_index) {
@@ -663,6 +699,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             jump,
             steps,
             learn,
+            json,
         } => {
             let mut params = larc_hmm::Params::default();
             if let Some(t) = transition {
@@ -683,15 +720,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(s) = steps {
                 params.steps = s;
             }
-            if learn {
-                let t = larc::localise::read_scores(&scores)?;
-                let model =
-                    larc_hmm::learn(&t.rows, &t.locations, &t.provenance.traversals, &params)?;
-                eprintln!("learned: {}", serde_json::to_string(&model)?);
-                params = model.params;
+            if learn && params.learn.is_none() {
+                params.learn = Some(larc_hmm::LearnParams::default());
             }
-            let written = larc::localise::filter(&scores, &out, &params, &progress)?;
-            if verbosity != Verbosity::Quiet {
+            let filtered = larc::localise::filter(&scores, &out, &params, &progress)?;
+            let written = &filtered.written;
+            if json {
+                let report = serde_json::json!({
+                    "out": written.path,
+                    "rows": written.rows,
+                    "learned": filtered.learned,
+                });
+                outln!("{}", serde_json::to_string_pretty(&report)?);
+            } else if verbosity != Verbosity::Quiet {
+                if let Some(m) = &filtered.learned {
+                    eprintln!("{}", learned_line(m));
+                }
                 eprintln!("wrote {} ({} rows)", written.path.display(), written.rows);
             }
         }

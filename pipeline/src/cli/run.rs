@@ -150,7 +150,8 @@ pub fn stage(a: StageArgs, progress: &Progress) -> anyhow::Result<()> {
     print_report(&report, a.json)
 }
 
-/// Numeric leaves of a JSON value, by dotted path.
+/// Leaves of a JSON value, by dotted path: short lists of numbers element by element (so that
+/// a metric per step or a band weight compares as a number), any other list as one value.
 fn leaves(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, serde_json::Value>) {
     match v {
         serde_json::Value::Object(m) => {
@@ -171,7 +172,6 @@ fn leaves(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, serde_
                 out.insert(format!("{prefix}[{i}]"), x.clone());
             }
         }
-        serde_json::Value::Array(_) => {}
         other => {
             out.insert(prefix.to_owned(), other.clone());
         }

@@ -30,6 +30,10 @@ pub struct RunMetrics {
     /// kidnapping numbers from `kidnap/metrics.parquet`, which holds all of them).
     #[serde(default)]
     pub kidnap: serde_json::Value,
+    /// Per query traversal, the HMM model its posteriors were filtered with (`model`: `given`
+    /// or `learned`, with the band, jump and, when learned, the log-likelihoods).
+    #[serde(default)]
+    pub models: BTreeMap<String, serde_json::Value>,
 }
 
 /// The kidnapping experiment of a run, from `kidnap/`.

@@ -926,13 +926,7 @@ fn larc_figures(
         return Ok(());
     };
     let (pprov, prows) = tables::read_rows(ppath, Table::Posteriors, posteriors::from_batch)?;
-    let params: larc_hmm::Params =
-        serde_json::from_value(pprov.params.clone()).with_context(|| {
-            format!(
-                "{}: the recorded parameters are not HMM parameters",
-                ppath.display()
-            )
-        })?;
+    let (params, _) = crate::localise::filter_model(&pprov, &ppath.display().to_string())?;
     single_run_figures(run, scores.get(q), q, start, &params, &prows, b)?;
     maxima_figure(run, q, &params, &prows, b)?;
     step_figures(run, b)

@@ -160,6 +160,34 @@ impl Page {
 }
 
 /// The summary tables: LA-R, LA-RC and kidnapping, each only when its metrics exist.
+/// The HMM model of a query traversal's posteriors, in a few words: the move band as given, or
+/// learned with its log-likelihood before and after.
+fn model_cell(model: Option<&serde_json::Value>) -> String {
+    let Some(m) = model else {
+        return "–".to_owned();
+    };
+    let start = m["transition_start"].as_i64().unwrap_or(0);
+    let band: Vec<String> = m["transition"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .enumerate()
+        .filter_map(|(b, w)| w.as_f64().map(|w| (start + b as i64, w)))
+        .filter(|&(_, w)| w >= 0.005)
+        .map(|(mv, w)| format!("{mv:+} {w:.2}"))
+        .collect();
+    match m["model"].as_str() {
+        Some("learned") => format!(
+            "learned: {}; jump {:.3}; ℓ {:.1} → {:.1}",
+            band.join(", "),
+            m["jump"].as_f64().unwrap_or(0.0),
+            m["initial_log_likelihood"].as_f64().unwrap_or(f64::NAN),
+            m["log_likelihood"].as_f64().unwrap_or(f64::NAN)
+        ),
+        _ => format!("given: {}", band.join(", ")),
+    }
+}
+
 fn grids(run: &Run) -> Vec<Grid> {
     let m = &run.metrics;
     let mut out = Vec::new();
@@ -222,6 +250,7 @@ fn grids(run: &Run) -> Vec<Grid> {
                 at(1, &|p| p.entropy.mean),
                 at(4, &|p| p.entropy.mean),
                 at(10, &|p| p.entropy.mean),
+                model_cell(m.models.get(q)),
             ]);
         }
         out.push(Grid {
@@ -238,11 +267,12 @@ fn grids(run: &Run) -> Vec<Grid> {
                 "mean H t=1",
                 "mean H t=4",
                 "mean H t=10",
+                "HMM",
             ]
             .map(str::to_owned)
             .to_vec(),
             rows,
-            note: "LA-RC Recall@1: the argmax of the filter run over the whole traversal from its first frame, against the single best score per frame (LA-R). Accuracy t=k: multistart runs from every frame whose argmax after k steps is a true location; mean H: their mean positional entropy in bits (eq. 4.2).".to_owned(),
+            note: "LA-RC Recall@1: the argmax of the filter run over the whole traversal from its first frame, against the single best score per frame (LA-R). Accuracy t=k: multistart runs from every frame whose argmax after k steps is a true location; mean H: their mean positional entropy in bits (eq. 4.2). HMM: the model filtered with — the move band (probability per move of locations per frame) as given in [hmm], or learned by Baum–Welch from the query frames without ground truth ([hmm.learn]), with its log-likelihood ℓ before and after.".to_owned(),
         });
     }
     if let Some(k) = &run.kidnap

@@ -206,9 +206,11 @@ impl Exec<'_> {
         let t = Instant::now();
         let written = compute(&path).with_context(|| format!("stage {stage}, artifact {name}"))?;
         let wall_s = t.elapsed().as_secs_f64();
-        let table = crate::tables::peek(&path)
-            .ok()
-            .and_then(|(p, _, _)| p)
+        let provenance = crate::tables::peek(&path).ok().and_then(|(p, _, _)| p);
+        let learned = provenance
+            .as_ref()
+            .and_then(|p| crate::localise::learned_summary(p, rel));
+        let table = provenance
             .map(|p| (p.table.name().to_owned(), p.schema_version))
             .unwrap_or_default();
         let rec = ArtifactRecord {
@@ -228,6 +230,7 @@ impl Exec<'_> {
                 .iter()
                 .map(|e| Ok(((*e).to_owned(), crate::tables::hash_file(Path::new(e))?)))
                 .collect::<anyhow::Result<_>>()?,
+            learned,
         };
         self.folder.record(name, rec)?;
         self.progress.note(&format!(
@@ -250,11 +253,11 @@ fn copy_atomic(src: &Path, dst: &Path) -> anyhow::Result<()> {
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let tmp = tempfile::Builder::new()
-        .prefix(".copy.")
-        .suffix(".tmp")
-        .tempfile_in(dir)?;
+    let tmp = crate::tables::temporary_output(dir, "copy")?;
+    // fs::copy also copies the source's permission bits; the copy keeps a new file's mode.
+    let mode = tmp.as_file().metadata()?.permissions();
     std::fs::copy(src, tmp.path()).with_context(|| format!("copying {}", src.display()))?;
+    std::fs::set_permissions(tmp.path(), mode)?;
     tmp.as_file().sync_all()?;
     tmp.persist(dst)
         .map_err(|e| e.error)
@@ -352,6 +355,7 @@ pub fn run_with(
         (None, None) => bail!("give a pipeline file, or --from RUN to start from a run's pipeline"),
     };
     pipeline.resolve_paths(base);
+    pipeline.check_inputs()?;
     let root = std::env::current_dir()?;
     let folder = RunFolder::open(&root)?;
     write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
@@ -573,7 +577,7 @@ pub fn run_with(
                 &format!("posteriors/{q}.parquet"),
                 serde_json::to_value(&p.hmm)?,
                 vec![sh],
-                |out| crate::localise::filter(&scores, out, &p.hmm, progress),
+                |out| Ok(crate::localise::filter(&scores, out, &p.hmm, progress)?.written),
             )?;
             posterior_hashes.insert(q.clone(), ph);
         }
@@ -669,7 +673,7 @@ pub fn run_with(
                         settings: settings.iter().filter(|(a, _)| a == q).cloned().collect(),
                     },
                 };
-                let (report, r) = crate::localise::retrieval_metrics(&scores, &spec)?;
+                let (report, r) = crate::localise::retrieval_metrics(&scores, &spec, &p.metrics)?;
                 rows.extend(r);
                 lar.insert(q.clone(), serde_json::to_value(&report)?);
                 // Route metrics: frame-aligned ground truth or a table of matches.
@@ -684,6 +688,7 @@ pub fn run_with(
             }
             metrics_json.insert("lar".into(), serde_json::Value::Object(lar));
             metrics_json.insert("larc".into(), serde_json::Value::Object(larc));
+            metrics_json.insert("models".into(), filter_models(posterior_hashes.keys())?);
             if p.kidnap.is_some() {
                 let (_, krows) = crate::tables::read_rows(
                     Path::new("kidnap/metrics.parquet"),
@@ -726,6 +731,41 @@ pub fn run_with(
         nodes: exec.nodes,
         metrics: metrics_value,
     })
+}
+
+/// Per query traversal, the HMM model its posteriors were filtered with: `"learned"` with the
+/// learned band, jump, calibration and log-likelihoods, or `"given"` with the band as given.
+fn filter_models<'a>(
+    queries: impl Iterator<Item = &'a String>,
+) -> anyhow::Result<serde_json::Value> {
+    let mut models = serde_json::Map::new();
+    for q in queries {
+        let rel = format!("posteriors/{q}.parquet");
+        let prov = crate::tables::peek(Path::new(&rel))?.0.unwrap_or_else(|| {
+            larc_schemas::Provenance::new(
+                larc_schemas::Table::Posteriors,
+                "external",
+                serde_json::Value::Null,
+            )
+        });
+        let (params, learned) = crate::localise::filter_model(&prov, &rel)?;
+        let model = match learned {
+            Some(m) => {
+                let mut v = crate::localise::learned_json(&m);
+                v["model"] = "learned".into();
+                v
+            }
+            None => serde_json::json!({
+                "model": "given",
+                "transition": params.transition,
+                "transition_start": params.transition_start,
+                "observation": params.observation,
+                "jump": params.jump,
+            }),
+        };
+        models.insert(q.clone(), model);
+    }
+    Ok(serde_json::Value::Object(models))
 }
 
 fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {

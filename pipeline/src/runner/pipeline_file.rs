@@ -229,6 +229,11 @@ fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
         let entry = table
             .entry((*part).to_owned())
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        // A section written as a switch (`hmm.learn = true`) becomes its settings when one of
+        // them is set: setting one turns it on.
+        if entry.is_bool() {
+            *entry = toml::Value::Table(toml::Table::new());
+        }
         table = entry
             .as_table_mut()
             .with_context(|| format!("--set `{set}`: `{part}` is not a section"))?;
@@ -315,6 +320,97 @@ impl PipelineFile {
         self.tfidf.score_params().validate().context("[tfidf]")?;
         self.hmm.validate().context("[hmm]")?;
         self.metrics.validate().context("[metrics]")?;
+        self.refuse_unused()
+    }
+
+    /// A parameter set to something other than its default that cannot act in this pipeline is
+    /// an error, never silence: it names the parameter and what it would need.
+    fn refuse_unused(&self) -> anyhow::Result<()> {
+        let vocabulary = larc_clustering::Params::default();
+        if self.vocabulary.method == larc_clustering::Method::Residual
+            && self.vocabulary.min_split != vocabulary.min_split
+        {
+            bail!(
+                "[vocabulary] min_split limits which tree nodes are split; method = \"residual\" has no tree (use method = \"tree\" or drop min_split)"
+            );
+        }
+        let hmm = larc_hmm::Params::default();
+        if !self.hmm.multistart && self.hmm.steps != hmm.steps {
+            bail!(
+                "[hmm] steps is the length of the multistart runs, which multistart = false turns off"
+            );
+        }
+        if self.tfidf.query != larc_tfidf::Grouping::Image && self.hmm != hmm {
+            bail!(
+                "[hmm] filters image queries along the route; tfidf.query = \"{}\" makes group queries, which are not filtered",
+                self.tfidf.query
+            );
+        }
+        let gt = &self.ground_truth;
+        let table = gt.matches_bmp.is_some() || gt.matches_csv.is_some();
+        if gt.matches_bmp.is_some() && gt.matches_csv.is_some() {
+            bail!("[ground_truth] give matches_bmp or matches_csv, not both");
+        }
+        if table && gt.tolerance != GroundTruthSpec::default().tolerance {
+            bail!(
+                "[ground_truth] tolerance is for frame-aligned ground truth; a match matrix or CSV lists the matches themselves"
+            );
+        }
+        if table && !gt.settings.is_empty() {
+            bail!(
+                "[ground_truth] settings pair frame-aligned traversals; with a match matrix or CSV the matches say which reference each query follows"
+            );
+        }
+        if let Some(k) = &self.kidnap
+            && !k.labels.is_empty()
+            && k.location != "group"
+        {
+            bail!(
+                "[kidnap] labels name the place of each traversal, for location = \"group\"; location = \"{}\" has windows of frames, not traversals, as locations",
+                k.location
+            );
+        }
+        if self.tfidf.exclude_recent > 0
+            && !self
+                .roles
+                .queries
+                .iter()
+                .any(|q| self.roles.reference.contains(q))
+        {
+            bail!(
+                "[tfidf] exclude_recent keeps a traversal scored against itself (loop closure) from matching its own recent frames; no query traversal here is also a reference"
+            );
+        }
+        Ok(())
+    }
+
+    /// Checks what depends on the kind of each input (an image folder or a recording); call it
+    /// once the paths are resolved.
+    pub fn check_inputs(&self) -> anyhow::Result<()> {
+        let mut any_folder = false;
+        for (name, i) in &self.inputs {
+            let folders = i.files().iter().filter(|p| p.is_dir()).count();
+            any_folder |= folders > 0;
+            if folders > 0 && folders == i.files().len() {
+                for (key, set) in [
+                    ("topics", !i.topics.is_empty()),
+                    ("start", i.start.is_some()),
+                    ("end", i.end.is_some()),
+                ] {
+                    if set {
+                        bail!(
+                            "[inputs.{name}] {key}: selects messages of an MCAP recording; {} is an image folder (its frame i is at i / folder_fps seconds)",
+                            i.files()[0].display()
+                        );
+                    }
+                }
+            }
+        }
+        if !any_folder && self.decode.folder_fps != larc_decode::Params::default().folder_fps {
+            bail!(
+                "[decode] folder_fps gives the frames of image folders their timestamps; every input of this pipeline is a recording with its own"
+            );
+        }
         Ok(())
     }
 

@@ -39,6 +39,9 @@ pub struct Map {
     pub histograms: larc_histograms::Params,
     pub score: larc_tfidf::ScoreParams,
     pub hmm: larc_hmm::Params,
+    /// Which HMM that is: the run's `[hmm]` as given, or the model learned from one of its
+    /// query traversals.
+    pub hmm_source: String,
     /// Capture time of each reference frame, when the run has the frames tables.
     pub reference_times: BTreeMap<(String, u32), i64>,
 }
@@ -73,6 +76,7 @@ impl Map {
                 reference_times.extend(crate::localise::read_timestamps(&[path])?);
             }
         }
+        let (hmm, hmm_source) = filter_model_of(run, &pipeline)?;
         Ok(Map {
             vocabulary,
             index,
@@ -80,10 +84,46 @@ impl Map {
             keypoints: pipeline.keypoints,
             histograms: pipeline.histograms,
             score,
-            hmm: pipeline.hmm,
+            hmm,
+            hmm_source,
             reference_times,
         })
     }
+}
+
+/// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
+/// model learned from its first query traversal that has posteriors (the robot's motion along
+/// the map is what EM learns, and the run's queries are such motion).
+fn filter_model_of(
+    run: &Path,
+    pipeline: &crate::runner::PipelineFile,
+) -> anyhow::Result<(larc_hmm::Params, String)> {
+    if pipeline.hmm.learn.is_none() {
+        return Ok((
+            pipeline.hmm.clone(),
+            "the run's [hmm] parameters".to_owned(),
+        ));
+    }
+    for q in &pipeline.roles.queries {
+        let path = run.join("posteriors").join(format!("{q}.parquet"));
+        if !path.is_file() {
+            continue;
+        }
+        let origin = path.display().to_string();
+        let prov = crate::tables::TableReader::open(&path, larc_schemas::Table::Posteriors)?
+            .provenance_or_default();
+        if let (params, Some(m)) = crate::localise::filter_model(&prov, &origin)? {
+            let source = format!(
+                "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
+                m.initial_log_likelihood, m.log_likelihood
+            );
+            return Ok((params, source));
+        }
+    }
+    bail!(
+        "{}: the run learns its HMM ([hmm.learn]) but no posteriors table holds a learned model; run `larc run` to the end first",
+        run.display()
+    )
 }
 
 /// One of the most probable locations.
@@ -434,6 +474,10 @@ pub fn run_live(
     let publisher = session
         .declare_publisher(options.publish.clone())
         .congestion_control(CongestionControl::Block)
+        .encoding(match options.format {
+            Format::Json => zenoh::bytes::Encoding::APPLICATION_JSON,
+            Format::Arrow => super::arrow_encoding(),
+        })
         .wait()
         .map_err(zerr(format!("declaring the publisher {}", options.publish)))?;
     // Arrival is stamped in the callback, before any queueing.
@@ -449,8 +493,9 @@ pub fn run_live(
         .wait()
         .map_err(zerr(format!("subscribing to {}", options.topic)))?;
     progress.note(&format!(
-        "localize: {} locations; camera {} → estimates {} ({:?}); subscribed",
+        "localize: {} locations, filtering with {}; camera {} → estimates {} ({:?}); subscribed",
         map.catalog.len(),
+        map.hmm_source,
         options.topic,
         options.publish,
         options.format

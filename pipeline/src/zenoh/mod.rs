@@ -61,6 +61,28 @@ pub const DEFAULT_PORT: u16 = 7447;
 /// The root of every larc key expression.
 pub const ROOT: &str = "larc";
 
+/// The encoding of larc's Arrow IPC samples: the media type of the Arrow IPC streaming format,
+/// so that a generic Zenoh tool (the Python client, a bridge, a recorder) knows what a sample is
+/// without knowing larc.
+pub const ARROW_ENCODING: &str = "application/vnd.apache.arrow.stream";
+
+/// [`ARROW_ENCODING`] as a Zenoh encoding.
+pub fn arrow_encoding() -> zenoh::bytes::Encoding {
+    zenoh::bytes::Encoding::from(ARROW_ENCODING)
+}
+
+/// The Zenoh encoding of an MCAP message encoding (`cdr`, `json`, `arrow.ipc`, as `larc record`
+/// writes them), for samples replayed from a recording.
+pub fn encoding_of_mcap(message_encoding: &str) -> zenoh::bytes::Encoding {
+    match message_encoding {
+        "cdr" => zenoh::bytes::Encoding::APPLICATION_CDR,
+        "json" => zenoh::bytes::Encoding::APPLICATION_JSON,
+        "protobuf" => zenoh::bytes::Encoding::APPLICATION_PROTOBUF,
+        "arrow.ipc" => arrow_encoding(),
+        _ => zenoh::bytes::Encoding::ZENOH_BYTES,
+    }
+}
+
 /// Turns a Zenoh error (a boxed error) into an `anyhow` error with context.
 pub(crate) fn zerr(what: impl std::fmt::Display) -> impl FnOnce(zenoh::Error) -> anyhow::Error {
     move |e| anyhow::anyhow!("{what}: {e}")

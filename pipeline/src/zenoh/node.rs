@@ -536,6 +536,7 @@ fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) -> anyhow::Result<()
     session
         .put(key, bytes)
         .congestion_control(CongestionControl::Block)
+        .encoding(super::arrow_encoding())
         .wait()
         .map_err(zerr(format!("publishing on {key}")))
 }
@@ -822,16 +823,28 @@ impl Compute {
                     None => bail!("{origin}: no larc.locations metadata"),
                 };
                 let counts: TraversalCounts = sprov.traversals.clone();
-                let rows = larc_hmm::filter(&acc.scores, &locations, &counts, &self.hmm)
+                // As the local filter stage: learn first when the parameters ask for it.
+                let learned = match &self.hmm.learn {
+                    Some(_) => Some(
+                        larc_hmm::learn(&acc.scores, &locations, &counts, &self.hmm)
+                            .with_context(|| format!("{origin}: learning the HMM"))?,
+                    ),
+                    None => None,
+                };
+                let model = learned.as_ref().map_or(&self.hmm, |m| &m.params);
+                let rows = larc_hmm::filter(&acc.scores, &locations, &counts, model)
                     .with_context(|| origin.clone())?;
                 let batches = rows
                     .chunks(1 << 16)
                     .map(posteriors::to_batch)
                     .collect::<larc_schemas::Result<Vec<_>>>()?;
-                let prov = Provenance::new(out, "filter", serde_json::to_value(&self.hmm)?)
+                let mut prov = Provenance::new(out, "filter", serde_json::to_value(&self.hmm)?)
                     .with_input(input_name(Table::Scores), sh.clone())
                     .with_traversals(counts)
                     .with_extra("locations", locations.to_json());
+                if let Some(m) = &learned {
+                    prov = prov.with_extra("learned", serde_json::to_string(m)?);
+                }
                 let finished = write_output(options, out, traversal, &prov, &batches)?;
                 for (seq, b) in batches.iter().enumerate() {
                     let m = TableMessage::new(out, vec![b.clone()])
@@ -989,6 +1002,7 @@ fn run_decode(
         let first = session
             .declare_publisher(key(0))
             .congestion_control(CongestionControl::Block)
+            .encoding(super::arrow_encoding())
             .wait()
             .map_err(zerr(format!("declaring the publisher {}", key(0))))?;
         if !super::wait_for_subscriber(&first, options.wait) {

@@ -170,6 +170,7 @@ impl Channels {
         topic: &str,
         schema: Option<(&str, &str, &[u8])>,
         encoding: &str,
+        zenoh_encoding: &zenoh::bytes::Encoding,
     ) -> anyhow::Result<u16> {
         let name = schema.map(|s| s.0).unwrap_or_default().to_owned();
         let k = (topic.to_owned(), name.clone(), encoding.to_owned());
@@ -187,7 +188,13 @@ impl Channels {
             },
             None => 0,
         };
-        let id = w.add_channel(schema_id, topic, encoding, &BTreeMap::new())?;
+        // The sample's own Zenoh encoding, as the publisher declared it (`application/json`,
+        // `application/cdr`, larc's Arrow media type), for tools that read the recording.
+        let mut metadata = BTreeMap::new();
+        if *zenoh_encoding != zenoh::bytes::Encoding::default() {
+            metadata.insert("zenoh.encoding".to_owned(), zenoh_encoding.to_string());
+        }
+        let id = w.add_channel(schema_id, topic, encoding, &metadata)?;
         self.ids.insert(k, id);
         Ok(id)
     }
@@ -232,10 +239,7 @@ pub fn record(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "recording.mcap".into());
-    let tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".tmp")
-        .tempfile_in(&dir)
+    let tmp = crate::tables::temporary_output(&dir, &name)
         .with_context(|| format!("{}: cannot create the recording", options.out.display()))?;
     let file = tmp.as_file().try_clone()?;
     let mut writer = mcap::WriteOptions::new()
@@ -308,6 +312,7 @@ pub fn record(
         samples += 1;
         let key = sample.key_expr().to_string();
         let payload = sample.payload().to_bytes();
+        let zenc = sample.encoding().clone();
         let arrival = u64::try_from(receive_ns).unwrap_or(0);
         if is_arrow(&payload) {
             match TableMessage::decode(&payload, &key) {
@@ -321,6 +326,7 @@ pub fn record(
                                 &topic,
                                 Some(image_schema(schema)),
                                 "cdr",
+                                &zenoh::bytes::Encoding::APPLICATION_CDR,
                             )?;
                             let t = u64::try_from(f.timestamp_ns).unwrap_or(arrival);
                             write(&mut writer, &mut channels, c, t, &cdr)?;
@@ -329,7 +335,13 @@ pub fn record(
                     }
                 }
                 _ => {
-                    let c = channels.channel(&mut writer, &format!("/{key}"), None, "arrow.ipc")?;
+                    let c = channels.channel(
+                        &mut writer,
+                        &format!("/{key}"),
+                        None,
+                        "arrow.ipc",
+                        &zenc,
+                    )?;
                     write(&mut writer, &mut channels, c, arrival, &payload)?;
                     messages += 1;
                 }
@@ -339,17 +351,22 @@ pub fn record(
         if is_cdr(&payload) {
             let ros = parse_ros_key(&key);
             let c = match decode_ros(&ros, &payload) {
-                Ok((schema, _)) => {
-                    channels.channel(&mut writer, &ros.topic, Some(image_schema(schema)), "cdr")?
-                }
+                Ok((schema, _)) => channels.channel(
+                    &mut writer,
+                    &ros.topic,
+                    Some(image_schema(schema)),
+                    "cdr",
+                    &zenc,
+                )?,
                 Err(_) => match &ros.type_name {
                     Some(t) => channels.channel(
                         &mut writer,
                         &ros.topic,
                         Some((t, "ros2msg", &[])),
                         "cdr",
+                        &zenc,
                     )?,
-                    None => channels.channel(&mut writer, &ros.topic, None, "cdr")?,
+                    None => channels.channel(&mut writer, &ros.topic, None, "cdr", &zenc)?,
                 },
             };
             write(&mut writer, &mut channels, c, arrival, &payload)?;
@@ -361,7 +378,7 @@ pub fn record(
         } else {
             ""
         };
-        let c = channels.channel(&mut writer, &format!("/{key}"), None, encoding)?;
+        let c = channels.channel(&mut writer, &format!("/{key}"), None, encoding, &zenc)?;
         write(&mut writer, &mut channels, c, arrival, &payload)?;
         messages += 1;
     }
@@ -482,6 +499,7 @@ pub fn replay(
             let p = session
                 .declare_publisher(key.clone())
                 .congestion_control(zenoh::qos::CongestionControl::Block)
+                .encoding(super::encoding_of_mcap(&c.message_encoding))
                 .wait()
                 .map_err(zerr(format!("declaring the publisher {key}")))?;
             if !super::wait_for_subscriber(&p, options.wait) {

@@ -164,10 +164,10 @@ fn learn_iteration(bencher: Bencher<'_, '_>) {
         .collect();
     let seq = QuerySequence::new("query", &frames);
     let params = Params {
-        learn: LearnParams {
+        learn: Some(LearnParams {
             iterations: 1,
             ..LearnParams::default()
-        },
+        }),
         ..Params::default()
     };
     bencher.bench_local(|| {

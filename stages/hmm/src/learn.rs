@@ -116,7 +116,8 @@ pub fn learn_sequences(
     params: &Params,
 ) -> Result<LearnedModel> {
     params.validate()?;
-    let lp = &params.learn;
+    let lp = params.learn.clone().unwrap_or_default();
+    let seqs = within_budget(seqs, lp.max_frames as usize);
     let seqs: Vec<&QuerySequence> = seqs.iter().filter(|s| !s.is_empty()).collect();
     if seqs.is_empty() {
         return Err(Error::Learn {
@@ -203,6 +204,8 @@ pub fn learn_sequences(
     learned.jump = best.jump;
     learned.beta = best.beta;
     learned.floor = best.floor;
+    // The learned model filters; it does not learn again.
+    learned.learn = None;
     Ok(LearnedModel {
         params: learned,
         initial_log_likelihood,
@@ -213,6 +216,22 @@ pub fn learn_sequences(
         steps,
         history,
     })
+}
+
+/// The sequences EM learns from: the first frames of each, `budget` frames in all, shared in
+/// sequence order (see [`crate::LearnParams::max_frames`]).
+fn within_budget(seqs: &[QuerySequence], budget: usize) -> std::borrow::Cow<'_, [QuerySequence]> {
+    if seqs.iter().map(QuerySequence::len).sum::<usize>() <= budget {
+        return std::borrow::Cow::Borrowed(seqs);
+    }
+    let mut left = budget;
+    let mut out = Vec::new();
+    for s in seqs {
+        let take = s.len().min(left);
+        left -= take;
+        out.push(s.prefix(take));
+    }
+    std::borrow::Cow::Owned(out)
 }
 
 /// The parts of ℓ: Σ_t ln c_t (each step's normaliser, observation in floor units), the
@@ -477,7 +496,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 fn m_step(model: &Model, stats: &Stats, n: usize, params: &Params) -> Model {
     let n = n as f64;
     let steps = stats.evidence.steps;
-    let lp = &params.learn;
+    let lp = params.learn.clone().unwrap_or_default();
     let band_mass: f64 = stats.band.iter().sum();
     let band = if band_mass > 0.0 {
         BandedMatrix::from_parts(

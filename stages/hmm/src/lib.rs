@@ -19,6 +19,9 @@
 //! - [`filter`]: the `route` and `multistart` runs (thesis Fig. 4.8) over the query traversals
 //!   of a `scores` table, as `posteriors` rows: top K, argmax, positional entropy
 //!   (eq. 4.2, bits), peak entropy, optionally the full posterior.
+//! - [`RouteRun`], [`MultistartRuns`] and [`FrameObservations`]: the same runs fed one frame at
+//!   a time from a scores table read in pieces, so that filtering a traversal of any length
+//!   holds the map's beliefs and a window of observations, never the whole sequence.
 //! - [`learn`]: Baum–Welch estimation of the prediction band, the jump and the score
 //!   calibration from unlabelled query sequences (the thesis' future work).
 //!
@@ -39,7 +42,8 @@ pub use params::{
     FULL_POSTERIOR_MAX_LOCATIONS, FULL_POSTERIOR_MAX_VALUES, LearnParams, MAX_LOG_CONTRAST, Params,
 };
 pub use runs::{
-    MULTISTART_CHUNK, QuerySequence, SequencesBuilder, filter, filter_sequences,
+    FrameObservations, MULTISTART_CHUNK, MULTISTART_WINDOW_ENTRIES, MultistartRuns, QuerySequence,
+    RouteRun, SequencesBuilder, check_full_posterior, filter, filter_sequences,
     filter_sequences_with, sequences, summary,
 };
 pub use summary::{Summary, entropy_bits, peak_entropy, summarize};

@@ -50,8 +50,30 @@ pub struct Params {
     /// Write the full posterior in every row (small maps only, see
     /// [`FULL_POSTERIOR_MAX_LOCATIONS`]).
     pub full_posterior: bool,
-    /// Baum–Welch settings for [`crate::learn`].
-    pub learn: LearnParams,
+    /// Learn the model from the query sequences first ([`crate::learn`], Baum–Welch) and filter
+    /// with the learned one. Absent: filter with the model as given. In a pipeline file,
+    /// `[hmm.learn]` (or `learn = true`) turns learning on.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "learn_section"
+    )]
+    pub learn: Option<LearnParams>,
+}
+
+/// `learn = true | false | { ... }`: a bare boolean turns learning on with the default settings
+/// or off; a table sets them.
+fn learn_section<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Option<LearnParams>, D::Error> {
+    let value = serde_json::Value::deserialize(d)?;
+    match value {
+        serde_json::Value::Null => Ok(None),
+        serde_json::Value::Bool(on) => Ok(on.then(LearnParams::default)),
+        settings => LearnParams::deserialize(&settings)
+            .map(Some)
+            .map_err(serde::de::Error::custom),
+    }
 }
 
 impl Default for Params {
@@ -70,7 +92,7 @@ impl Default for Params {
             route: true,
             multistart: true,
             full_posterior: false,
-            learn: LearnParams::default(),
+            learn: None,
         }
     }
 }
@@ -97,6 +119,10 @@ pub struct LearnParams {
     pub learn_beta: bool,
     /// Learn the observation floor (off by default, as `learn_beta`).
     pub learn_floor: bool,
+    /// Query frames EM learns from, at most: the first ones of each query traversal, sharing
+    /// the budget in traversal order. Bounds learning's memory and time by the map, not by the
+    /// length of the queries (the parameters learned are a handful of numbers).
+    pub max_frames: u32,
 }
 
 impl Default for LearnParams {
@@ -110,6 +136,7 @@ impl Default for LearnParams {
             learn_jump: true,
             learn_beta: false,
             learn_floor: false,
+            max_frames: 4096,
         }
     }
 }
@@ -158,7 +185,15 @@ impl Params {
         if self.multistart && self.steps == 0 {
             return bad("steps", "multistart runs need at least one step".to_owned());
         }
-        let l = &self.learn;
+        let Some(l) = &self.learn else {
+            return Ok(());
+        };
+        if l.max_frames == 0 {
+            return bad(
+                "learn.max_frames",
+                "learning needs at least one query frame".to_owned(),
+            );
+        }
         if !(l.tolerance >= 0.0 && l.tolerance.is_finite()) {
             return bad(
                 "learn.tolerance",
@@ -215,6 +250,23 @@ mod tests {
         let partial: Params = serde_json::from_str(r#"{"transition": [0.5, 0.25, 0.25]}"#).unwrap();
         assert_eq!(partial.observation, p.observation);
         assert!(serde_json::from_str::<Params>(r#"{"transtion": [1.0]}"#).is_err());
+    }
+
+    #[test]
+    fn the_learn_section_is_absent_a_boolean_or_settings() {
+        let p: Params = serde_json::from_str("{}").unwrap();
+        assert_eq!(p.learn, None);
+        assert!(!serde_json::to_string(&p).unwrap().contains("learn"));
+        let on: Params = serde_json::from_str(r#"{"learn": true}"#).unwrap();
+        assert_eq!(on.learn, Some(LearnParams::default()));
+        let off: Params = serde_json::from_str(r#"{"learn": false}"#).unwrap();
+        assert_eq!(off.learn, None);
+        let set: Params = serde_json::from_str(r#"{"learn": {"iterations": 7}}"#).unwrap();
+        assert_eq!(set.learn.as_ref().map(|l| l.iterations), Some(7));
+        let text = serde_json::to_string(&set).unwrap();
+        assert_eq!(serde_json::from_str::<Params>(&text).unwrap(), set);
+        let err = serde_json::from_str::<Params>(r#"{"learn": {"iteratons": 7}}"#).unwrap_err();
+        assert!(err.to_string().contains("iteratons"), "{err}");
     }
 
     #[test]

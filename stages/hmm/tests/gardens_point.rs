@@ -139,9 +139,14 @@ fn filtering_beats_single_images_on_gardens_point() {
     let learned_r1 = route_recall(&model.params);
     // Calibration learning too: a higher likelihood, but a sharper observation that follows
     // single-frame matches (the reason it is off by default).
-    let mut with_calibration = Params::default();
-    with_calibration.learn.learn_beta = true;
-    with_calibration.learn.learn_floor = true;
+    let with_calibration = Params {
+        learn: Some(larc_hmm::LearnParams {
+            learn_beta: true,
+            learn_floor: true,
+            ..Default::default()
+        }),
+        ..Params::default()
+    };
     let calibrated = learn(&rows, &catalog, &counts, &with_calibration).unwrap();
     let calibrated_r1 = route_recall(&calibrated.params);
     println!(

@@ -106,13 +106,13 @@ fn baum_welch_recovers_a_known_band_jump_and_calibration() {
     // Start from the thesis' matrices; the floor is fixed far below every score.
     let start = Params {
         floor: 1e-12,
-        learn: LearnParams {
+        learn: Some(LearnParams {
             iterations: 80,
             tolerance: 1e-9,
             learn_beta: true,
             learn_floor: false,
             ..LearnParams::default()
-        },
+        }),
         ..Params::default()
     };
     let model = learn_sequences(&plain, &[0..n as u32], n, &start).unwrap();

@@ -257,3 +257,67 @@ fn sequences_in_pieces_and_posteriors_in_chunks_are_the_whole_results() {
     assert_eq!(all.len(), frames as usize + (frames as usize * 4 - 6));
     assert!(all.iter().all(|r| r.run == RunKind::Route || r.step <= 4));
 }
+
+/// The frame-at-a-time path (rows in pieces of any size → frames → route and multistart runs)
+/// gives the rows of the in-memory `filter`, in the same order.
+#[test]
+fn rows_fed_in_pieces_through_frame_observations_give_the_in_memory_rows() {
+    use larc_hmm::{FrameObservations, MultistartRuns, RouteRun};
+    let cat = catalog(&[("ref_a", 30), ("ref_b", 12)]);
+    let mut rng = Rng(11);
+    let mut rows = scores("qa", 25, &cat, 0, &mut rng);
+    rows.extend(scores("qb", 8, &cat, 30, &mut rng));
+    // Frame 3 of qa without any row, and qb's last frame unscored.
+    rows.retain(|r| !(r.query_traversal == "qa" && r.query == 3));
+    let queries = TraversalCounts::from([("qa".to_owned(), 25), ("qb".to_owned(), 9)]);
+    for steps in [1, 4, 30] {
+        let params = Params {
+            steps,
+            top_k: 3,
+            ..Params::default()
+        };
+        let want = filter(&rows, &cat, &queries, &params).unwrap();
+        for (piece, starts, entries) in [(1, 1, 0), (7, 3, 10), (rows.len(), 4096, 1 << 22)] {
+            let proto = ForwardFilter::new(&cat, &params).unwrap();
+            let mut got = Vec::new();
+            for (name, &len) in &queries {
+                let mut route = RouteRun::new(&proto, name, &cat, &params);
+                let mut multi = MultistartRuns::new(&proto, name, len as usize, &cat, &params)
+                    .with_limits(starts, entries);
+                let mut route_rows = Vec::new();
+                let mut multi_rows = Vec::new();
+                let mut frames = FrameObservations::new(&cat, &queries);
+                let mut emit = |t: &str, _q: u32, o: &[(u32, f64)]| -> larc_hmm::Result<()> {
+                    if t == name {
+                        route_rows.push(route.step(o)?);
+                        multi_rows.extend(multi.push(o.to_vec())?);
+                    }
+                    Ok(())
+                };
+                for chunk in rows.chunks(piece) {
+                    frames.add(chunk, &mut emit).unwrap();
+                }
+                frames.finish(&mut emit).unwrap();
+                multi_rows.extend(multi.finish().unwrap());
+                got.extend(route_rows);
+                got.extend(multi_rows);
+            }
+            assert_eq!(got, want, "steps {steps}, pieces of {piece} rows");
+        }
+    }
+}
+
+#[test]
+fn frame_observations_refuse_rows_that_go_back_in_time() {
+    use larc_hmm::FrameObservations;
+    let cat = catalog(&[("ref", 10)]);
+    let mut rng = Rng(5);
+    let mut rows = scores("q", 4, &cat, 0, &mut rng);
+    let last = rows.len() - 1;
+    rows.swap(0, last);
+    let queries = TraversalCounts::from([("q".to_owned(), 4)]);
+    let mut frames = FrameObservations::new(&cat, &queries);
+    let mut emit = |_: &str, _: u32, _: &[(u32, f64)]| -> larc_hmm::Result<()> { Ok(()) };
+    let err = frames.add(&rows, &mut emit).unwrap_err().to_string();
+    assert!(err.contains("grouped by query traversal"), "{err}");
+}

@@ -290,7 +290,8 @@ pub struct CurvePoint {
 pub struct Evaluation {
     pub report: RetrievalReport,
     /// (false positive rate, true positive rate) from the highest threshold down, starting at
-    /// (0, 0) and ending at (1, 1).
+    /// (0, 0) and ending at (1, 1): a point per distinct score, or `curve_points` of them
+    /// evenly spread when there are more.
     pub roc: Vec<CurvePoint>,
     /// (recall, precision) from the highest threshold down.
     pub pr: Vec<CurvePoint>,
@@ -318,9 +319,9 @@ pub fn evaluate(
     evaluate_rows(scores, locations, universe, truth, params, group)
 }
 
-/// [`evaluate`] over score rows as they come (e.g. a table read a batch at a time): only
-/// (location, score) per row is kept, not the rows, so a scores table of millions of rows is
-/// evaluated in a fraction of its size in memory.
+/// [`evaluate`] over score rows in any order, in memory: the rows are grouped by query and
+/// handed to a [`RetrievalAccumulator`], and the scored pairs sorted in memory. (A scores table
+/// too large for that is evaluated with the accumulator directly, its pairs sorted on disk.)
 pub fn evaluate_rows<R: std::borrow::Borrow<ScoreRow>>(
     scores: impl IntoIterator<Item = R>,
     locations: &LocationCatalog,
@@ -329,26 +330,161 @@ pub fn evaluate_rows<R: std::borrow::Borrow<ScoreRow>>(
     params: &Params,
     group: Option<&str>,
 ) -> Result<Evaluation> {
-    params.validate()?;
-    let n = locations.len();
-    let queries = enumerate_queries(universe);
-    let q_index = QueryIndex::new(universe, &queries);
+    let mut acc = RetrievalAccumulator::new(locations, universe, truth, params)?;
+    // Every row checked in row order first (the first bad row is the one reported), then the
+    // rows grouped by query, each keeping its row number.
+    let rows: Vec<R> = scores.into_iter().collect();
+    let mut order = Vec::with_capacity(rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        order.push((acc.check(r.borrow(), i)?, i));
+    }
+    order.sort_by_key(|&(q, i)| (q, i));
+    let mut pairs = Vec::new();
+    let mut sink = |p: ScoredPair| -> Result<()> {
+        pairs.push(p);
+        Ok(())
+    };
+    for &(_, i) in &order {
+        acc.add_row(rows[i].borrow(), i, &mut sink)?;
+    }
+    let tally = acc.finish(&mut sink)?;
+    pairs.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut groups = Vec::new();
+    let count = tally.group_pairs(pairs.into_iter().map(Ok::<_, Error>), &mut |g| {
+        groups.push(g);
+        Ok(())
+    })?;
+    tally.evaluate(count, groups.into_iter().map(Ok), group)
+}
 
-    // Score rows per query, validated against the catalogue.
-    // (location, score, row) per query.
-    let mut per_query: Vec<Vec<(u32, f64, usize)>> = vec![Vec::new(); queries.len()];
-    for (row, s) in scores.into_iter().enumerate() {
-        let s = s.borrow();
+/// One scored (query, location) pair of the ROC: its score and whether it is a true match.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScoredPair {
+    pub score: f64,
+    pub positive: bool,
+}
+
+/// The (query, location) pairs of one score in the ROC: scored pairs of equal score, and the
+/// unscored pairs in the group at 0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RocGroup {
+    pub score: f64,
+    pub positives: u64,
+    pub negatives: u64,
+}
+
+/// The retrieval metrics of a scores table read as it is stored: rows grouped by query (as
+/// `larc score` writes them; a query whose rows are not together is an error naming the row),
+/// one query's rows in memory at a time.
+///
+/// Per query it works out the ranks and true matches (Recall@K), the positives, the best answer
+/// (PR), and hands each scored pair to a sink, so that the caller can sort them where they fit
+/// (the ROC needs every pair in score order). Memory: the map, one query's rows and 16 bytes per
+/// query for the PR curve; never the pairs.
+pub struct RetrievalAccumulator<'a> {
+    locations: &'a LocationCatalog,
+    truth: &'a GroundTruth,
+    params: &'a Params,
+    queries: Vec<QueryInfo>,
+    q_index: QueryIndex<'a>,
+    matcher: Matcher<'a>,
+    /// The query whose rows are being collected; every query before it is counted.
+    open: usize,
+    /// (location, score, row) of the open query.
+    rows: Vec<(u32, f64, usize)>,
+    next_row: usize,
+    tally: Tally,
+    buf: Vec<u32>,
+}
+
+/// What [`RetrievalAccumulator`] counted, ready to be evaluated once the scored pairs are
+/// sorted.
+pub struct RetrievalTally {
+    tally: Tally,
+    params: Params,
+    tolerance: Option<u32>,
+    ground_truth: String,
+    query_traversals: Vec<String>,
+    reference_traversals: Vec<String>,
+    locations: u64,
+    queries: u64,
+}
+
+#[derive(Default)]
+struct Tally {
+    /// (K, queries whose best true match has rank < K).
+    hits: Vec<(u32, u64)>,
+    positives: u64,
+    without_match: u64,
+    without_scores: u64,
+    max_rows: u64,
+    scored_positives: u64,
+    scored_negatives: u64,
+    /// Each query's answer: (best score, correct), for the PR curve.
+    answers: Vec<(f64, bool)>,
+}
+
+impl<'a> RetrievalAccumulator<'a> {
+    /// Starts counting the queries of `universe` against `locations`.
+    pub fn new(
+        locations: &'a LocationCatalog,
+        universe: &'a QueryUniverse,
+        truth: &'a GroundTruth,
+        params: &'a Params,
+    ) -> Result<RetrievalAccumulator<'a>> {
+        params.validate()?;
+        let queries = enumerate_queries(universe);
+        let matcher = Matcher::new(truth, locations, &queries)?;
+        let mut ks: Vec<u32> = [1, 5, 10, 20]
+            .into_iter()
+            .chain(params.ks.clone())
+            .collect();
+        ks.sort_unstable();
+        ks.dedup();
+        Ok(RetrievalAccumulator {
+            locations,
+            truth,
+            params,
+            q_index: QueryIndex::new(universe),
+            matcher,
+            queries,
+            open: 0,
+            rows: Vec::new(),
+            next_row: 0,
+            tally: Tally {
+                hits: ks.into_iter().map(|k| (k, 0)).collect(),
+                ..Tally::default()
+            },
+            buf: Vec::new(),
+        })
+    }
+
+    /// Adds the next row of the table; scored pairs of queries it completes go to `pairs`.
+    pub fn add<E: From<Error>>(
+        &mut self,
+        row: &ScoreRow,
+        pairs: &mut impl FnMut(ScoredPair) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
+        let n = self.next_row;
+        self.add_row(row, n, pairs)
+    }
+
+    /// Checks one row against the queries and the catalogue; its query's position.
+    fn check(&self, s: &ScoreRow, row: usize) -> Result<usize> {
+        let n = self.locations.len();
         let bad = |problem: String| Error::BadScore { row, problem };
-        let q = q_index.find(&s.query_traversal, s.query).ok_or_else(|| {
-            bad(format!(
-                "query `{}` {} is not one of the queries ({})",
-                s.query_traversal,
-                s.query,
-                q_index.describe()
-            ))
-        })?;
-        let span = locations.get(s.location).ok_or_else(|| {
+        let q = self
+            .q_index
+            .find(&s.query_traversal, s.query)
+            .ok_or_else(|| {
+                bad(format!(
+                    "query `{}` {} is not one of the queries ({})",
+                    s.query_traversal,
+                    s.query,
+                    self.q_index.describe()
+                ))
+            })?;
+        let span = self.locations.get(s.location).ok_or_else(|| {
             bad(format!(
                 "location {} does not exist; the catalogue has {n} locations",
                 s.location
@@ -367,96 +503,249 @@ pub fn evaluate_rows<R: std::borrow::Borrow<ScoreRow>>(
         if !(s.score.is_finite() && s.score >= 0.0) {
             return Err(bad(format!("score {} is not finite and ≥ 0", s.score)));
         }
-        per_query[q].push((s.location, s.score, row));
+        Ok(q)
     }
-    for (q, rows) in per_query.iter_mut().enumerate() {
+
+    fn add_row<E: From<Error>>(
+        &mut self,
+        s: &ScoreRow,
+        row: usize,
+        pairs: &mut impl FnMut(ScoredPair) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
+        self.next_row = row + 1;
+        let q = self.check(s, row)?;
+        if q < self.open {
+            let open = &self.queries[self.open];
+            return Err(Error::BadScore {
+                row,
+                problem: format!(
+                    "query `{}` {} comes after rows of query `{}` {}: rows must be grouped by query, as `larc score` writes them",
+                    s.query_traversal, s.query, open.traversal, open.id
+                ),
+            }
+            .into());
+        }
+        while self.open < q {
+            self.close_open(pairs)?;
+        }
+        self.rows.push((s.location, s.score, row));
+        Ok(())
+    }
+
+    /// Counts every query not yet counted; the scored pairs of the last ones go to `pairs`.
+    pub fn finish<E: From<Error>>(
+        mut self,
+        pairs: &mut impl FnMut(ScoredPair) -> std::result::Result<(), E>,
+    ) -> std::result::Result<RetrievalTally, E> {
+        while self.open < self.queries.len() {
+            self.close_open(pairs)?;
+        }
+        let query_traversals = unique_in_order(self.queries.iter().map(|q| &q.traversal));
+        Ok(RetrievalTally {
+            tally: self.tally,
+            params: self.params.clone(),
+            tolerance: self.truth.tolerance(),
+            ground_truth: self.truth.describe(),
+            query_traversals,
+            reference_traversals: unique_in_order(
+                self.locations.spans().iter().map(|s| &s.traversal),
+            ),
+            locations: self.locations.len() as u64,
+            queries: self.queries.len() as u64,
+        })
+    }
+
+    /// Counts the open query with its rows and moves to the next.
+    fn close_open<E: From<Error>>(
+        &mut self,
+        pairs: &mut impl FnMut(ScoredPair) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
+        let q = self.open;
+        let Some(info) = self.queries.get(q) else {
+            return Ok(());
+        };
+        let rows = &mut self.rows;
         rows.sort_by_key(|r| (r.0, r.2));
         if let Some(w) = rows.windows(2).find(|w| w[0].0 == w[1].0) {
             return Err(Error::BadScore {
                 row: w[1].2,
                 problem: format!(
                     "query `{}` {} already has a row for location {} (row {})",
-                    queries[q].traversal, queries[q].id, w[0].0, w[0].2
+                    info.traversal, info.id, w[0].0, w[0].2
                 ),
-            });
+            }
+            .into());
         }
         // Ranks as the score stage writes them: score descending, ties by location id.
         rows.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    }
-
-    let matcher = Matcher::new(truth, locations, &queries)?;
-    let mut best_true_rank: Vec<Option<usize>> = Vec::with_capacity(queries.len());
-    let mut positives = 0u64;
-    let mut without_match = 0u64;
-    // Scored pairs for the ROC: (score, is positive).
-    let mut scored: Vec<(f64, bool)> = Vec::with_capacity(per_query.iter().map(Vec::len).sum());
-    // Each query's answer: (best score, correct), for the PR curve.
-    let mut answers: Vec<(f64, bool)> = Vec::new();
-    let mut buf = Vec::new();
-    for (q, rows) in per_query.iter().enumerate() {
-        let m = matcher.matches(q, &queries[q], &mut buf);
-        positives += m.len() as u64;
+        let m = self.matcher.matches(q, info, &mut self.buf);
+        let t = &mut self.tally;
+        t.positives += m.len() as u64;
         if m.is_empty() {
-            without_match += 1;
+            t.without_match += 1;
         }
+        if rows.is_empty() {
+            t.without_scores += 1;
+        }
+        t.max_rows = t.max_rows.max(rows.len() as u64);
         let is_match = |loc: u32| m.binary_search(&loc).is_ok();
-        best_true_rank.push(rows.iter().position(|&(loc, _, _)| is_match(loc)));
-        scored.extend(rows.iter().map(|&(loc, s, _)| (s, is_match(loc))));
+        if let Some(rank) = rows.iter().position(|&(loc, _, _)| is_match(loc)) {
+            for (k, hits) in &mut t.hits {
+                if rank < *k as usize {
+                    *hits += 1;
+                }
+            }
+        }
+        for &(loc, score, _) in rows.iter() {
+            let positive = is_match(loc);
+            if positive {
+                t.scored_positives += 1;
+            } else {
+                t.scored_negatives += 1;
+            }
+            pairs(ScoredPair { score, positive })?;
+        }
         if let Some(&(loc, s, _)) = rows.first() {
-            answers.push((s, is_match(loc)));
+            t.answers.push((s, is_match(loc)));
         }
+        rows.clear();
+        self.open += 1;
+        Ok(())
     }
-    let q_total = queries.len() as u64;
-    let with_match = q_total - without_match;
-    let pairs = q_total * n as u64;
-    let negatives = pairs - positives;
+}
 
-    let recall = |k: u32| -> RecallAtK {
-        let hits = best_true_rank
-            .iter()
-            .filter(|r| r.is_some_and(|r| r < k as usize))
-            .count() as u64;
-        RecallAtK {
-            k,
-            recall: ratio(hits, q_total),
-            hits,
-            queries: q_total,
+impl RetrievalTally {
+    /// Groups scored pairs sorted by score, highest first, into [`RocGroup`]s for
+    /// [`RetrievalTally::evaluate`], the unscored pairs joining the group at 0; returns the
+    /// number of groups handed to `sink`.
+    pub fn group_pairs<E: From<Error>>(
+        &self,
+        sorted: impl IntoIterator<Item = std::result::Result<ScoredPair, E>>,
+        sink: &mut impl FnMut(RocGroup) -> std::result::Result<(), E>,
+    ) -> std::result::Result<u64, E> {
+        let t = &self.tally;
+        let mut count = 0u64;
+        let mut current: Option<RocGroup> = None;
+        let mut last = f64::INFINITY;
+        for p in sorted {
+            let p = p?;
+            if p.score > last {
+                return Err(Error::BadScore {
+                    row: 0,
+                    problem: format!(
+                        "scored pairs out of order ({} after {last}): they must come highest first",
+                        p.score
+                    ),
+                }
+                .into());
+            }
+            last = p.score;
+            match &mut current {
+                Some(g) if g.score == p.score => {
+                    g.positives += u64::from(p.positive);
+                    g.negatives += u64::from(!p.positive);
+                }
+                _ => {
+                    if let Some(g) = current.take() {
+                        sink(g)?;
+                        count += 1;
+                    }
+                    current = Some(RocGroup {
+                        score: p.score,
+                        positives: u64::from(p.positive),
+                        negatives: u64::from(!p.positive),
+                    });
+                }
+            }
         }
-    };
-    let (roc, roc_auc) = roc_curve(&mut scored, positives, negatives);
-    let (pr, pr_auc, recall_at_100p) = pr_curve(&mut answers, with_match);
+        let pairs = self.queries * self.locations;
+        let negatives = pairs - t.positives;
+        let unscored_pos = t.positives.saturating_sub(t.scored_positives);
+        let unscored_neg = negatives.saturating_sub(t.scored_negatives);
+        if unscored_pos + unscored_neg > 0 {
+            match &mut current {
+                Some(g) if g.score == 0.0 => {
+                    g.positives += unscored_pos;
+                    g.negatives += unscored_neg;
+                }
+                _ => {
+                    if let Some(g) = current.take() {
+                        sink(g)?;
+                        count += 1;
+                    }
+                    current = Some(RocGroup {
+                        score: 0.0,
+                        positives: unscored_pos,
+                        negatives: unscored_neg,
+                    });
+                }
+            }
+        }
+        if let Some(g) = current {
+            sink(g)?;
+            count += 1;
+        }
+        Ok(count)
+    }
 
-    let query_traversals: Vec<String> = unique_in_order(queries.iter().map(|q| &q.traversal));
-    let reference_traversals: Vec<String> =
-        unique_in_order(locations.spans().iter().map(|s| &s.traversal));
-    let report = RetrievalReport {
-        recall_at_1: recall(1).recall,
-        recall_at_5: recall(5).recall,
-        recall_at_10: recall(10).recall,
-        recall_at_20: recall(20).recall,
-        recall_at_k: params.ks.iter().map(|&k| recall(k)).collect(),
-        roc_auc,
-        pr_auc,
-        recall_at_100p,
-        queries: q_total,
-        queries_without_match: without_match,
-        queries_without_scores: per_query.iter().filter(|r| r.is_empty()).count() as u64,
-        locations: n as u64,
-        tolerance: truth.tolerance(),
-        ground_truth: truth.describe(),
-        query_traversals,
-        reference_traversals,
-        positive_pairs: positives,
-        negative_pairs: negatives,
-        max_rows_per_query: per_query.iter().map(|r| r.len() as u64).max().unwrap_or(0),
-    };
-    let rows = metric_rows(&report, &roc, &pr, params, group);
-    Ok(Evaluation {
-        report,
-        roc,
-        pr,
-        rows,
-    })
+    /// Every metric, from the `count` groups [`RetrievalTally::group_pairs`] made, in its order.
+    pub fn evaluate<E: From<Error>>(
+        self,
+        count: u64,
+        groups: impl IntoIterator<Item = std::result::Result<RocGroup, E>>,
+        group: Option<&str>,
+    ) -> std::result::Result<Evaluation, E> {
+        let mut t = self.tally;
+        let q_total = self.queries;
+        let with_match = q_total - t.without_match;
+        let negatives = q_total * self.locations - t.positives;
+        let hits = |k: u32| t.hits.iter().find(|h| h.0 == k).map_or(0, |h| h.1);
+        let recall = |k: u32| -> RecallAtK {
+            let hits = hits(k);
+            RecallAtK {
+                k,
+                recall: ratio(hits, q_total),
+                hits,
+                queries: q_total,
+            }
+        };
+        let (roc, roc_auc) = roc_curve(
+            count,
+            groups,
+            t.positives,
+            negatives,
+            self.params.curve_points as usize,
+        )?;
+        let (pr, pr_auc, recall_at_100p) = pr_curve(&mut t.answers, with_match);
+        let report = RetrievalReport {
+            recall_at_1: recall(1).recall,
+            recall_at_5: recall(5).recall,
+            recall_at_10: recall(10).recall,
+            recall_at_20: recall(20).recall,
+            recall_at_k: self.params.ks.iter().map(|&k| recall(k)).collect(),
+            roc_auc,
+            pr_auc,
+            recall_at_100p,
+            queries: q_total,
+            queries_without_match: t.without_match,
+            queries_without_scores: t.without_scores,
+            locations: self.locations,
+            tolerance: self.tolerance,
+            ground_truth: self.ground_truth,
+            query_traversals: self.query_traversals,
+            reference_traversals: self.reference_traversals,
+            positive_pairs: t.positives,
+            negative_pairs: negatives,
+            max_rows_per_query: t.max_rows,
+        };
+        let rows = metric_rows(&report, &roc, &pr, &self.params, group);
+        Ok(Evaluation {
+            report,
+            roc,
+            pr,
+            rows,
+        })
+    }
 }
 
 fn ratio(a: u64, b: u64) -> f64 {
@@ -501,11 +790,11 @@ fn enumerate_queries(universe: &QueryUniverse) -> Vec<QueryInfo> {
 /// (query traversal, query id) → position in the query list.
 enum QueryIndex<'a> {
     Frames(BTreeMap<&'a str, (usize, u32)>),
-    Groups(&'a [QueryInfo]),
+    Groups(&'a LocationCatalog),
 }
 
 impl<'a> QueryIndex<'a> {
-    fn new(universe: &'a QueryUniverse, queries: &'a [QueryInfo]) -> Self {
+    fn new(universe: &'a QueryUniverse) -> Self {
         match universe {
             QueryUniverse::Frames(counts) => {
                 let mut offset = 0usize;
@@ -516,7 +805,7 @@ impl<'a> QueryIndex<'a> {
                 }
                 QueryIndex::Frames(m)
             }
-            QueryUniverse::Groups(_) => QueryIndex::Groups(queries),
+            QueryUniverse::Groups(cat) => QueryIndex::Groups(cat),
         }
     }
 
@@ -526,9 +815,9 @@ impl<'a> QueryIndex<'a> {
                 .get(traversal)
                 .filter(|(_, c)| id < *c)
                 .map(|(o, _)| o + id as usize),
-            QueryIndex::Groups(q) => q
-                .get(id as usize)
-                .filter(|q| q.traversal == traversal)
+            QueryIndex::Groups(cat) => cat
+                .get(id)
+                .filter(|s| s.traversal == traversal)
                 .map(|_| id as usize),
         }
     }
@@ -542,7 +831,7 @@ impl<'a> QueryIndex<'a> {
                     .collect();
                 v.join(", ")
             }
-            QueryIndex::Groups(q) => format!("{} query groups", q.len()),
+            QueryIndex::Groups(cat) => format!("{} query groups", cat.len()),
         }
     }
 }
@@ -715,62 +1004,65 @@ impl<'a> Matcher<'a> {
     }
 }
 
-/// ROC points and exact AUC. `scored` are the scored pairs; the other pairs score 0.
-fn roc_curve(
-    scored: &mut [(f64, bool)],
+/// ROC points and exact AUC from the `count` score groups, highest score first (the unscored
+/// pairs already in the group at 0, see [`RetrievalTally::group_pairs`]). The curve has a point
+/// per group after the origin; when that is more than `max` points, `max` of them evenly spread
+/// by index (the first and last always), chosen as the groups stream by.
+fn roc_curve<E>(
+    count: u64,
+    groups: impl IntoIterator<Item = std::result::Result<RocGroup, E>>,
     positives: u64,
     negatives: u64,
-) -> (Vec<CurvePoint>, Option<f64>) {
-    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let scored_pos = scored.iter().filter(|s| s.1).count() as u64;
-    let scored_neg = scored.len() as u64 - scored_pos;
-    // Groups of equal score, descending: (score, positives, negatives). Unscored pairs join
-    // the group at 0.
-    let mut groups: Vec<(f64, u64, u64)> = Vec::new();
-    for &(s, pos) in scored.iter() {
-        match groups.last_mut() {
-            Some(g) if g.0 == s => {
-                if pos {
-                    g.1 += 1;
-                } else {
-                    g.2 += 1;
-                }
-            }
-            _ => groups.push((s, u64::from(pos), u64::from(!pos))),
+    max: usize,
+) -> std::result::Result<(Vec<CurvePoint>, Option<f64>), E> {
+    // Point j (0 = the origin) is kept when it is the next of the evenly spread indices.
+    let last = count;
+    let spread = count + 1 > max as u64;
+    let wanted = |i: u64| {
+        if spread {
+            (u128::from(i) * u128::from(last) / (max as u128 - 1)) as u64
+        } else {
+            i
         }
-    }
-    let (unscored_pos, unscored_neg) = (positives - scored_pos, negatives - scored_neg);
-    if unscored_pos + unscored_neg > 0 {
-        match groups.last_mut() {
-            Some(g) if g.0 == 0.0 => {
-                g.1 += unscored_pos;
-                g.2 += unscored_neg;
-            }
-            _ => groups.push((0.0, unscored_pos, unscored_neg)),
+    };
+    let mut next = 0u64;
+    let mut points = Vec::new();
+    let mut keep = |j: u64, p: CurvePoint| {
+        if j == wanted(next) {
+            points.push(p);
+            next += 1;
         }
-    }
-    let mut points = vec![CurvePoint {
-        x: 0.0,
-        y: 0.0,
-        threshold: f64::INFINITY,
-    }];
+    };
+    keep(
+        0,
+        CurvePoint {
+            x: 0.0,
+            y: 0.0,
+            threshold: f64::INFINITY,
+        },
+    );
     // 2 · Σ_g pos_g · (negatives below g + ½ negatives in g): exact in integers.
     let mut twice_area: u128 = 0;
     let (mut tp, mut fp) = (0u64, 0u64);
-    for &(s, pos, neg) in &groups {
-        let neg_below = negatives - fp - neg;
-        twice_area += u128::from(pos) * (2 * u128::from(neg_below) + u128::from(neg));
-        tp += pos;
-        fp += neg;
-        points.push(CurvePoint {
-            x: ratio(fp, negatives),
-            y: ratio(tp, positives),
-            threshold: s,
-        });
+    for (j, g) in groups.into_iter().enumerate() {
+        let g = g?;
+        let neg_below = negatives.saturating_sub(fp + g.negatives);
+        twice_area +=
+            u128::from(g.positives) * (2 * u128::from(neg_below) + u128::from(g.negatives));
+        tp += g.positives;
+        fp += g.negatives;
+        keep(
+            j as u64 + 1,
+            CurvePoint {
+                x: ratio(fp, negatives),
+                y: ratio(tp, positives),
+                threshold: g.score,
+            },
+        );
     }
     let auc = (positives > 0 && negatives > 0)
         .then(|| twice_area as f64 / (2.0 * positives as f64 * negatives as f64));
-    (points, auc)
+    Ok((points, auc))
 }
 
 /// PR points of the single best matches, average precision and recall at 100 % precision.

@@ -308,16 +308,6 @@ pub struct MaximaPoint {
     pub miss: bool,
 }
 
-/// Per-frame facts the summaries count.
-#[derive(Clone, Copy, Debug, Default)]
-struct Outcome {
-    correct: bool,
-    miss: bool,
-    without_match: bool,
-    entropy: f64,
-    peak_entropy: f64,
-}
-
 /// Which query frames have a matching location at all: merged frame intervals of each
 /// reference traversal.
 struct Coverage {
@@ -363,7 +353,8 @@ impl Coverage {
 
 /// Evaluates route and multistart runs (and single-image LA-R when `scores` are given) against
 /// frame-aligned ground truth. Query traversals are those of the posteriors (and scores); each
-/// needs a frame count in `queries` and a setting in `truth`.
+/// needs a frame count in `queries` and a setting in `truth`. Rows may come in any order; a
+/// table read a piece at a time goes through [`RouteAccumulator`] instead.
 pub fn evaluate(
     posteriors: &[PosteriorRow],
     scores: Option<&[ScoreRow]>,
@@ -371,175 +362,200 @@ pub fn evaluate(
     queries: &TraversalCounts,
     truth: &RouteTruth,
 ) -> Result<RouteReport> {
-    let coverage = Coverage::new(catalog, truth.tolerance);
-    let known = || join(queries.iter().map(|(k, v)| format!("{k}: {v} frames")));
-    let mut names: Vec<&str> = posteriors
-        .iter()
-        .map(|r| r.query_traversal.as_str())
-        .chain(
-            scores
-                .into_iter()
-                .flatten()
-                .map(|r| r.query_traversal.as_str()),
+    let mut acc = RouteAccumulator::new(catalog, queries, truth, scores.is_some());
+    // The accumulator takes each traversal's route rows in frame order and its score rows
+    // grouped by frame, as the filter and the score stage write them.
+    let mut order: Vec<&PosteriorRow> = posteriors.iter().collect();
+    order.sort_by(|a, b| {
+        (
+            &a.query_traversal,
+            a.run == RunKind::Multistart,
+            route_frame(a),
         )
-        .collect();
-    names.sort_unstable();
-    names.dedup();
-
-    let mut traversals = Vec::with_capacity(names.len());
-    for name in names {
-        let Some(&frames) = queries.get(name) else {
-            return Err(Error::UnknownQueries {
-                traversal: name.to_owned(),
-                known: known(),
-            });
-        };
-        let reference = truth.reference(name)?;
-        let outcome = |row: &PosteriorRow| -> Result<Outcome> {
-            let bad = |problem: String| Error::BadPosterior {
-                traversal: row.query_traversal.clone(),
-                run: row.run.as_str(),
-                start: row.start,
-                step: row.step,
-                problem,
-            };
-            if row.query >= frames {
-                return Err(bad(format!(
-                    "query frame {} is beyond the traversal's {frames} frames",
-                    row.query
-                )));
-            }
-            let span = catalog.get(row.argmax).ok_or_else(|| {
-                bad(format!(
-                    "argmax location {} is not in the catalogue of {} locations",
-                    row.argmax,
-                    catalog.len()
-                ))
-            })?;
-            Ok(Outcome {
-                correct: truth.matches(&row.query_traversal, reference, row.query, span),
-                miss: span.traversal != reference,
-                without_match: !truth.has_match(
-                    &coverage,
-                    &row.query_traversal,
-                    reference,
-                    row.query,
-                ),
-                entropy: row.entropy,
-                peak_entropy: row.peak_entropy,
-            })
-        };
-
-        // The route run: one row per frame.
-        let mut route: Vec<Option<Outcome>> = vec![None; frames as usize];
-        let mut any_route = false;
-        // Multistart: by step.
-        let mut by_step: BTreeMap<u32, Vec<Outcome>> = BTreeMap::new();
-        for row in posteriors.iter().filter(|r| r.query_traversal == name) {
-            if row.step == 0 {
-                return Err(Error::BadPosterior {
-                    traversal: name.to_owned(),
-                    run: row.run.as_str(),
-                    start: row.start,
-                    step: 0,
-                    problem: "steps count from 1".to_owned(),
-                });
-            }
-            let o = outcome(row)?;
-            match row.run {
-                RunKind::Route => {
-                    any_route = true;
-                    let slot = &mut route[row.query as usize];
-                    if slot.is_some() {
-                        return Err(Error::BadPosterior {
-                            traversal: name.to_owned(),
-                            run: "route",
-                            start: row.start,
-                            step: row.step,
-                            problem: format!(
-                                "a second route-run row for query frame {}",
-                                row.query
-                            ),
-                        });
-                    }
-                    *slot = Some(o);
-                }
-                RunKind::Multistart => by_step.entry(row.step).or_default().push(o),
-            }
-        }
-        let route: Option<Vec<Outcome>> = if any_route {
-            let missing = route.iter().position(Option::is_none);
-            if let Some(q) = missing {
-                return Err(Error::BadPosterior {
-                    traversal: name.to_owned(),
-                    run: "route",
-                    start: 0,
-                    step: 0,
-                    problem: format!(
-                        "the route run has no row for query frame {q} (it must cover all {frames} frames)"
-                    ),
-                });
-            }
-            Some(route.into_iter().flatten().collect())
-        } else {
-            None
-        };
-
-        let lar = match scores {
-            Some(rows) => Some(lar_hits(rows, name, frames, reference, catalog, truth)?),
-            None => None,
-        };
-        let without_match = (0..frames)
-            .filter(|&q| !truth.has_match(&coverage, name, reference, q))
-            .count() as u64;
-        traversals.push(summarise(
-            Some(name.to_owned()),
-            Some(reference.to_owned()),
-            u64::from(frames),
-            without_match,
-            route.as_deref(),
-            lar,
-            &by_step,
-        ));
+            .cmp(&(
+                &b.query_traversal,
+                b.run == RunKind::Multistart,
+                route_frame(b),
+            ))
+    });
+    for row in order {
+        acc.add_posterior(row)?;
     }
-    let all = pool(
-        &traversals,
-        posteriors,
-        scores.is_some(),
-        catalog,
-        truth,
-        &coverage,
-    );
-    Ok(RouteReport {
-        tolerance: truth.tolerance,
-        all: all?,
-        traversals,
-    })
+    if let Some(rows) = scores {
+        let mut sorted: Vec<&ScoreRow> = rows.iter().collect();
+        sorted.sort_by(|a, b| (&a.query_traversal, a.query).cmp(&(&b.query_traversal, b.query)));
+        for r in sorted {
+            acc.add_score(r)?;
+        }
+    }
+    acc.finish()
 }
 
-/// Single-image LA-R hits of one query traversal: the best score per frame matches.
-fn lar_hits(
-    rows: &[ScoreRow],
-    name: &str,
+/// The route frame of a route-run row (multistart rows keep their order).
+fn route_frame(row: &PosteriorRow) -> u32 {
+    if row.run == RunKind::Route {
+        row.query
+    } else {
+        0
+    }
+}
+
+/// Route metrics of a posteriors table (and its scores) read a piece at a time, as the filter
+/// and the score stage write them: per query traversal, its route run in frame order and its
+/// score rows grouped by frame. It keeps counts, and the positional entropy of every multistart
+/// step for the box plots (8 bytes per run and step), never the rows.
+pub struct RouteAccumulator<'a> {
+    catalog: &'a LocationCatalog,
+    queries: &'a TraversalCounts,
+    truth: &'a RouteTruth,
+    coverage: Coverage,
+    with_scores: bool,
+    traversals: BTreeMap<String, TraversalAcc>,
+    /// Pooled over all traversals, in row order.
+    pooled_route_entropy: f64,
+    pooled_route_misses: u64,
+    pooled_peak: BTreeMap<u32, f64>,
+}
+
+/// What one query traversal has added up.
+struct TraversalAcc {
     frames: u32,
-    reference: &str,
-    catalog: &LocationCatalog,
-    truth: &RouteTruth,
-) -> Result<u64> {
-    let mut best: Vec<Option<(f64, u32)>> = vec![None; frames as usize];
-    for r in rows.iter().filter(|r| r.query_traversal == name) {
+    reference: String,
+    /// The next frame of the route run; its correct estimates, misses and entropy sum.
+    route_next: u32,
+    route_correct: u64,
+    route_misses: u64,
+    route_entropy: f64,
+    steps: BTreeMap<u32, StepAcc>,
+    /// The frame whose best score is being found, and that best (score, location).
+    lar_frame: Option<u32>,
+    lar_best: Option<(f64, u32)>,
+    lar_correct: u64,
+}
+
+#[derive(Default)]
+struct StepAcc {
+    runs: u64,
+    correct: u64,
+    misses: u64,
+    without_match: u64,
+    entropies: Vec<f64>,
+    peak: f64,
+}
+
+impl<'a> RouteAccumulator<'a> {
+    /// Starts the metrics; `with_scores`: LA-R Recall@1 is reported (from [`Self::add_score`]).
+    pub fn new(
+        catalog: &'a LocationCatalog,
+        queries: &'a TraversalCounts,
+        truth: &'a RouteTruth,
+        with_scores: bool,
+    ) -> RouteAccumulator<'a> {
+        RouteAccumulator {
+            catalog,
+            queries,
+            truth,
+            coverage: Coverage::new(catalog, truth.tolerance),
+            with_scores,
+            traversals: BTreeMap::new(),
+            pooled_route_entropy: 0.0,
+            pooled_route_misses: 0,
+            pooled_peak: BTreeMap::new(),
+        }
+    }
+
+    /// Adds one posteriors row.
+    pub fn add_posterior(&mut self, row: &PosteriorRow) -> Result<()> {
+        let (catalog, truth) = (self.catalog, self.truth);
+        let bad = |problem: String| Error::BadPosterior {
+            traversal: row.query_traversal.clone(),
+            run: row.run.as_str(),
+            start: row.start,
+            step: row.step,
+            problem,
+        };
+        let t = traversal_acc(
+            &mut self.traversals,
+            self.queries,
+            truth,
+            &row.query_traversal,
+        )?;
+        if row.step == 0 {
+            return Err(bad("steps count from 1".to_owned()));
+        }
+        if row.query >= t.frames {
+            return Err(bad(format!(
+                "query frame {} is beyond the traversal's {} frames",
+                row.query, t.frames
+            )));
+        }
+        let span = catalog.get(row.argmax).ok_or_else(|| {
+            bad(format!(
+                "argmax location {} is not in the catalogue of {} locations",
+                row.argmax,
+                catalog.len()
+            ))
+        })?;
+        let correct = truth.matches(&row.query_traversal, &t.reference, row.query, span);
+        let miss = span.traversal != t.reference;
+        match row.run {
+            RunKind::Route => {
+                if row.query < t.route_next {
+                    return Err(Error::BadPosterior {
+                        traversal: row.query_traversal.clone(),
+                        run: "route",
+                        start: row.start,
+                        step: row.step,
+                        problem: format!("a second route-run row for query frame {}", row.query),
+                    });
+                }
+                if row.query > t.route_next {
+                    return Err(missing_route_row(&row.query_traversal, t));
+                }
+                t.route_next += 1;
+                t.route_correct += u64::from(correct);
+                t.route_misses += u64::from(miss);
+                t.route_entropy += row.entropy;
+                self.pooled_route_entropy += row.entropy;
+                self.pooled_route_misses += u64::from(miss);
+            }
+            RunKind::Multistart => {
+                let without_match = !truth.has_match(
+                    &self.coverage,
+                    &row.query_traversal,
+                    &t.reference,
+                    row.query,
+                );
+                let st = t.steps.entry(row.step).or_default();
+                st.runs += 1;
+                st.correct += u64::from(correct);
+                st.misses += u64::from(miss);
+                st.without_match += u64::from(without_match);
+                st.entropies.push(row.entropy);
+                st.peak += row.peak_entropy;
+                *self.pooled_peak.entry(row.step).or_default() += row.peak_entropy;
+            }
+        }
+        Ok(())
+    }
+
+    /// Adds one scores row (for LA-R Recall@1: the best score of each frame).
+    pub fn add_score(&mut self, r: &ScoreRow) -> Result<()> {
+        let (catalog, truth) = (self.catalog, self.truth);
+        let name = r.query_traversal.clone();
+        let t = traversal_acc(&mut self.traversals, self.queries, truth, &name)?;
         let bad = |problem: String| Error::BadScore {
-            traversal: name.to_owned(),
+            traversal: name.clone(),
             query: r.query,
             location: r.location,
             problem,
         };
-        let slot = best.get_mut(r.query as usize).ok_or_else(|| {
-            bad(format!(
-                "query frame {} is beyond the traversal's {frames} frames",
-                r.query
-            ))
-        })?;
+        if r.query >= t.frames {
+            return Err(bad(format!(
+                "query frame {} is beyond the traversal's {} frames",
+                r.query, t.frames
+            )));
+        }
         if catalog.get(r.location).is_none() {
             return Err(bad(format!(
                 "location {} is not in the catalogue of {} locations",
@@ -547,22 +563,177 @@ fn lar_hits(
                 catalog.len()
             )));
         }
-        let better = match *slot {
+        match t.lar_frame {
+            Some(f) if r.query < f => {
+                return Err(bad(format!(
+                    "the row comes after rows of frame {f}: score rows must be grouped by query frame, as `larc score` writes them"
+                )));
+            }
+            Some(f) if r.query > f => {
+                t.close_lar_frame(name.as_str(), catalog, truth);
+                t.lar_frame = Some(r.query);
+            }
+            Some(_) => {}
+            None => t.lar_frame = Some(r.query),
+        }
+        let better = match t.lar_best {
             None => true,
             Some((s, l)) => r.score > s || (r.score == s && r.location < l),
         };
         if better {
-            *slot = Some((r.score, r.location));
+            t.lar_best = Some((r.score, r.location));
+        }
+        Ok(())
+    }
+
+    /// The report.
+    pub fn finish(mut self) -> Result<RouteReport> {
+        let (catalog, truth, coverage) = (self.catalog, self.truth, &self.coverage);
+        let mut parts = Vec::with_capacity(self.traversals.len());
+        let mut pooled_steps: BTreeMap<u32, StepAcc> = BTreeMap::new();
+        for (name, t) in &mut self.traversals {
+            t.close_lar_frame(name, catalog, truth);
+            let any_route = t.route_next > 0;
+            if any_route && t.route_next < t.frames {
+                return Err(missing_route_row(name, t));
+            }
+            let without_match = (0..t.frames)
+                .filter(|&q| !truth.has_match(coverage, name, &t.reference, q))
+                .count() as u64;
+            let queries = u64::from(t.frames);
+            let per_step: Vec<StepStats> =
+                t.steps.iter().map(|(&s, a)| a.stats(s, a.peak)).collect();
+            for (&s, a) in &mut t.steps {
+                let p = pooled_steps.entry(s).or_default();
+                p.runs += a.runs;
+                p.correct += a.correct;
+                p.misses += a.misses;
+                p.without_match += a.without_match;
+                p.entropies.append(&mut a.entropies);
+            }
+            parts.push(summary(
+                Some(name.clone()),
+                Some(t.reference.clone()),
+                queries,
+                without_match,
+                any_route.then_some((t.route_correct, t.route_misses, t.route_entropy)),
+                self.with_scores.then_some(t.lar_correct),
+                per_step,
+            ));
+        }
+        // Pooled: counts added over traversals, distributions over all runs.
+        let queries: u64 = parts.iter().map(|p| p.queries).sum();
+        let without: u64 = parts.iter().map(|p| p.queries_without_match).sum();
+        let with_route: Vec<&RouteSummary> = parts.iter().filter(|p| p.correct.is_some()).collect();
+        let route_queries: u64 = with_route.iter().map(|p| p.queries).sum();
+        let correct = (!with_route.is_empty())
+            .then(|| with_route.iter().filter_map(|p| p.correct).sum::<u64>());
+        let lar_correct = self
+            .with_scores
+            .then(|| parts.iter().filter_map(|p| p.lar_correct).sum::<u64>());
+        let per_step: Vec<StepStats> = pooled_steps
+            .iter()
+            .map(|(&s, a)| a.stats(s, self.pooled_peak.get(&s).copied().unwrap_or(0.0)))
+            .collect();
+        let mut all = summary(None, None, queries, without, None, lar_correct, per_step);
+        if let Some(c) = correct {
+            all.correct = Some(c);
+            all.recall_at_1 = Some(ratio(c, route_queries));
+            all.route_miss_fraction = Some(ratio(self.pooled_route_misses, route_queries));
+            all.route_mean_entropy = Some(if route_queries == 0 {
+                0.0
+            } else {
+                self.pooled_route_entropy / route_queries as f64
+            });
+        }
+        Ok(RouteReport {
+            tolerance: truth.tolerance,
+            all,
+            traversals: parts,
+        })
+    }
+}
+
+/// The state of query traversal `name`, started on its first row.
+fn traversal_acc<'m>(
+    traversals: &'m mut BTreeMap<String, TraversalAcc>,
+    queries: &TraversalCounts,
+    truth: &RouteTruth,
+    name: &str,
+) -> Result<&'m mut TraversalAcc> {
+    if !traversals.contains_key(name) {
+        let Some(&frames) = queries.get(name) else {
+            return Err(Error::UnknownQueries {
+                traversal: name.to_owned(),
+                known: join(queries.iter().map(|(k, v)| format!("{k}: {v} frames"))),
+            });
+        };
+        let reference = truth.reference(name)?.to_owned();
+        traversals.insert(
+            name.to_owned(),
+            TraversalAcc {
+                frames,
+                reference,
+                route_next: 0,
+                route_correct: 0,
+                route_misses: 0,
+                route_entropy: 0.0,
+                steps: BTreeMap::new(),
+                lar_frame: None,
+                lar_best: None,
+                lar_correct: 0,
+            },
+        );
+    }
+    traversals
+        .get_mut(name)
+        .ok_or_else(|| Error::UnknownQueries {
+            traversal: name.to_owned(),
+            known: String::new(),
+        })
+}
+
+impl TraversalAcc {
+    /// Counts the best score of the frame being read, if any.
+    fn close_lar_frame(&mut self, name: &str, catalog: &LocationCatalog, truth: &RouteTruth) {
+        if let (Some(q), Some((_, l))) = (self.lar_frame, self.lar_best.take())
+            && catalog
+                .get(l)
+                .is_some_and(|span| truth.matches(name, &self.reference, q, span))
+        {
+            self.lar_correct += 1;
         }
     }
-    Ok(best
-        .iter()
-        .enumerate()
-        .filter(|(q, b)| {
-            b.and_then(|(_, l)| catalog.get(l))
-                .is_some_and(|span| truth.matches(name, reference, *q as u32, span))
-        })
-        .count() as u64)
+}
+
+fn missing_route_row(name: &str, t: &TraversalAcc) -> Error {
+    Error::BadPosterior {
+        traversal: name.to_owned(),
+        run: "route",
+        start: 0,
+        step: 0,
+        problem: format!(
+            "the route run has no row for query frame {} (it must cover all {} frames)",
+            t.route_next, t.frames
+        ),
+    }
+}
+
+impl StepAcc {
+    fn stats(&self, step: u32, peak: f64) -> StepStats {
+        let runs = self.runs;
+        StepStats {
+            step,
+            runs,
+            correct: self.correct,
+            accuracy: ratio(self.correct, runs),
+            misses: self.misses,
+            miss_fraction: ratio(self.misses, runs),
+            queries_without_match: self.without_match,
+            entropy: BoxStats::of(&self.entropies),
+            peak_entropy_mean: if runs == 0 { 0.0 } else { peak / runs as f64 },
+        }
+    }
 }
 
 fn ratio(num: u64, den: u64) -> f64 {
@@ -573,52 +744,31 @@ fn ratio(num: u64, den: u64) -> f64 {
     }
 }
 
-fn step_stats(step: u32, outcomes: &[Outcome]) -> StepStats {
-    let runs = outcomes.len() as u64;
-    let correct = outcomes.iter().filter(|o| o.correct).count() as u64;
-    let misses = outcomes.iter().filter(|o| o.miss).count() as u64;
-    let entropies: Vec<f64> = outcomes.iter().map(|o| o.entropy).collect();
-    let peak = outcomes.iter().map(|o| o.peak_entropy).sum::<f64>();
-    StepStats {
-        step,
-        runs,
-        correct,
-        accuracy: ratio(correct, runs),
-        misses,
-        miss_fraction: ratio(misses, runs),
-        queries_without_match: outcomes.iter().filter(|o| o.without_match).count() as u64,
-        entropy: BoxStats::of(&entropies),
-        peak_entropy_mean: if runs == 0 { 0.0 } else { peak / runs as f64 },
-    }
-}
-
-fn summarise(
+/// A summary from its counts; `route` is (correct, misses, entropy sum) of the route run.
+fn summary(
     query_traversal: Option<String>,
     reference: Option<String>,
     queries: u64,
     queries_without_match: u64,
-    route: Option<&[Outcome]>,
+    route: Option<(u64, u64, f64)>,
     lar_correct: Option<u64>,
-    by_step: &BTreeMap<u32, Vec<Outcome>>,
+    per_step: Vec<StepStats>,
 ) -> RouteSummary {
-    let correct = route.map(|r| r.iter().filter(|o| o.correct).count() as u64);
-    let per_step: Vec<StepStats> = by_step.iter().map(|(&s, o)| step_stats(s, o)).collect();
     RouteSummary {
         query_traversal,
         reference,
         queries,
         queries_without_match,
-        recall_at_1: correct.map(|c| ratio(c, queries)),
-        correct,
+        recall_at_1: route.map(|(c, _, _)| ratio(c, queries)),
+        correct: route.map(|(c, _, _)| c),
         lar_recall_at_1: lar_correct.map(|c| ratio(c, queries)),
         lar_correct,
-        route_miss_fraction: route
-            .map(|r| ratio(r.iter().filter(|o| o.miss).count() as u64, r.len() as u64)),
-        route_mean_entropy: route.map(|r| {
-            if r.is_empty() {
+        route_miss_fraction: route.map(|(_, m, _)| ratio(m, queries)),
+        route_mean_entropy: route.map(|(_, _, e)| {
+            if queries == 0 {
                 0.0
             } else {
-                r.iter().map(|o| o.entropy).sum::<f64>() / r.len() as f64
+                e / queries as f64
             }
         }),
         steps: per_step.iter().map(|s| s.step).collect(),
@@ -627,60 +777,6 @@ fn summarise(
         miss_fraction: per_step.iter().map(|s| s.miss_fraction).collect(),
         per_step,
     }
-}
-
-/// The pooled summary: counts added over traversals, distributions over all runs.
-fn pool(
-    parts: &[RouteSummary],
-    posteriors: &[PosteriorRow],
-    with_scores: bool,
-    catalog: &LocationCatalog,
-    truth: &RouteTruth,
-    coverage: &Coverage,
-) -> Result<RouteSummary> {
-    let queries: u64 = parts.iter().map(|p| p.queries).sum();
-    let without: u64 = parts.iter().map(|p| p.queries_without_match).sum();
-    let with_route: Vec<&RouteSummary> = parts.iter().filter(|p| p.correct.is_some()).collect();
-    let route_queries: u64 = with_route.iter().map(|p| p.queries).sum();
-    let correct =
-        (!with_route.is_empty()).then(|| with_route.iter().filter_map(|p| p.correct).sum::<u64>());
-    let lar_correct = with_scores.then(|| parts.iter().filter_map(|p| p.lar_correct).sum::<u64>());
-    // Route entropies and misses, and multistart outcomes, over all traversals again.
-    let mut route_entropy = 0.0;
-    let mut route_misses = 0u64;
-    let mut by_step: BTreeMap<u32, Vec<Outcome>> = BTreeMap::new();
-    for row in posteriors {
-        let reference = truth.reference(&row.query_traversal)?;
-        let Some(span) = catalog.get(row.argmax) else {
-            continue;
-        };
-        let o = Outcome {
-            correct: truth.matches(&row.query_traversal, reference, row.query, span),
-            miss: span.traversal != reference,
-            without_match: !truth.has_match(coverage, &row.query_traversal, reference, row.query),
-            entropy: row.entropy,
-            peak_entropy: row.peak_entropy,
-        };
-        match row.run {
-            RunKind::Route => {
-                route_entropy += o.entropy;
-                route_misses += u64::from(o.miss);
-            }
-            RunKind::Multistart => by_step.entry(row.step).or_default().push(o),
-        }
-    }
-    let mut all = summarise(None, None, queries, without, None, lar_correct, &by_step);
-    if let Some(c) = correct {
-        all.correct = Some(c);
-        all.recall_at_1 = Some(ratio(c, route_queries));
-        all.route_miss_fraction = Some(ratio(route_misses, route_queries));
-        all.route_mean_entropy = Some(if route_queries == 0 {
-            0.0
-        } else {
-            route_entropy / route_queries as f64
-        });
-    }
-    Ok(all)
 }
 
 /// The argmax of every multistart run at every step (thesis Fig. 4.8), in the posteriors'

@@ -42,7 +42,7 @@ pub mod synthetic;
 pub use grouping::Timestamps;
 pub use index::{IndexBuilder, TfidfIndex, UnderRepresented};
 pub use larc_schemas::location_index::Term;
-pub use params::{Grouping, IndexParams, Norm, ScoreParams};
+pub use params::{DEFAULT_TOP_K, Grouping, IndexParams, Norm, ScoreParams};
 pub use query::{Queries, QueriesBuilder};
 pub use score::{ScorePath, Scored, Scorer};
 

@@ -232,6 +232,12 @@ impl IndexParams {
     }
 }
 
+/// Locations kept per query by default: every location of maps up to this size (routes of a
+/// few hundred frames, like the thesis' and the shared datasets), the best 1,000 of larger ones.
+/// Metrics count a location that is not kept as unscored (score 0), and the HMM gives it the
+/// observation floor, as for a location that shares no word with the frame.
+pub const DEFAULT_TOP_K: u32 = 1000;
+
 /// Parameters of `larc score`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -241,9 +247,11 @@ pub struct ScoreParams {
     pub query: Grouping,
     /// Score normalisation: `thesis` (default, eq. 3.4), `l1`, `l2`, `cosine`, `dbow-l1`.
     pub norm: Norm,
-    /// Keep the K best locations per query; 0 (default) keeps every non-zero score. Top-K
-    /// scoring of the dot-product norms uses a quantised pre-filter with exact bounds, so its
-    /// rows are exactly the first K rows of the full ranking.
+    /// Keep the K best locations per query; 0 keeps every non-zero score. The default,
+    /// [`DEFAULT_TOP_K`], keeps every score of a map of up to that many locations and the best
+    /// of a larger one, so that a scores table grows with the queries, not with queries × map.
+    /// Top-K scoring of the dot-product norms uses a quantised pre-filter with exact bounds, so
+    /// its rows are exactly the first K rows of the full ranking.
     pub top_k: u32,
     /// Traversal order for query group ids. Empty: query traversals sorted by name.
     pub order: Vec<String>,
@@ -254,7 +262,7 @@ impl Default for ScoreParams {
         ScoreParams {
             query: Grouping::Image,
             norm: Norm::Thesis,
-            top_k: 0,
+            top_k: DEFAULT_TOP_K,
             order: Vec::new(),
         }
     }

@@ -9,6 +9,7 @@ mod demo;
 mod faults;
 mod frontend;
 mod localise;
+mod params;
 mod run;
 mod vocabulary;
 mod zenoh_common;
