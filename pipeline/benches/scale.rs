@@ -17,8 +17,18 @@
 //! perturbation. Map images therefore repeat every 200 frames; the benchmark measures cost,
 //! and its recall is low by construction (each place appears N/200 times on the map).
 //!
-//! `LARC_SCALE_FRAMES` (default 100000) is the largest size (sizes: 1000, 10000, 100000 up to
-//! it, and it if it is none of those); `LARC_SCALE_DIR` the working folder (default
+//! **Dense case.** The same, but every repetition of the 200 places is the same, unperturbed
+//! image (Gardens Point `day_left` repeated N/200 times as the map, `day_right` as the queries):
+//! every query shares words with most of the map, the normal case for small vocabularies and
+//! long routes through similar places, and the one where scores are queries × map. It runs with
+//! the default parameters (`tfidf.top_k` = 1000) at N = 3,600 and 20,000, and with every score
+//! kept (`tfidf.top_k = 0`, 13 M rows at N = 3,600), so that the memory of `score`, `filter`,
+//! `metrics` and the whole run can be read against the map size.
+//!
+//! `LARC_SCALE_FRAMES` (default 100000) is the largest sparse size (sizes: 1000, 10000, 100000
+//! up to it, and it if it is none of those); `LARC_SCALE_DENSE` (default `3600,20000`) and
+//! `LARC_SCALE_DENSE_ALL` (default `3600`) the dense sizes; `LARC_SCALE_CASES` (default
+//! `sparse,dense`) which cases run; `LARC_SCALE_DIR` the working folder (default
 //! `target/scale`); `LARC_SCALE_KEEP=1` keeps the recordings and run folders.
 #![allow(
     clippy::unwrap_used,
