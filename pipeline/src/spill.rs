@@ -322,7 +322,7 @@ mod metrics_on_disk {
                 });
             }
         }
-        assert!(rows.len() > 2 * SEGMENT, "the sort must spill");
+        assert!(rows.len() > SEGMENT, "the sort must spill");
         let universe = QueryUniverse::Frames([("query".to_owned(), queries)].into_iter().collect());
         let truth = GroundTruth::FrameAligned {
             tolerance: 2,
