@@ -17,11 +17,13 @@ use rayon::prelude::*;
 use crate::progress::Progress;
 use crate::tables::{self, TableReader, TableWriter, WrittenTable};
 
-/// Frames decoded together.
-const FRAME_BATCH: usize = 32;
+/// Frames decoded together: the front end reads frames tables in batches of this many rows and
+/// writes one keypoints and one descriptors batch per frames batch, so a table's bytes depend
+/// on it (every writer of these tables uses it).
+pub const FRAME_BATCH: usize = 32;
 
 /// What the keypoints stage noticed about individual frames.
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct KeypointNotes {
     /// Frames with fewer keypoints than asked for: (traversal, frame, count).
     pub fewer: Vec<(String, u32, usize)>,
@@ -52,26 +54,7 @@ pub fn keypoints(
     let mut notes = KeypointNotes::default();
     for batch in reader.by_ref() {
         let frames = frames::from_batch(&batch?, &origin)?;
-        let results = larc_keypoints::detect_frames(&frames, params);
-        let mut rows = Vec::new();
-        for (frame, r) in frames.iter().zip(results) {
-            let r = r.with_context(|| {
-                format!(
-                    "{origin}: traversal {}, frame {}",
-                    frame.traversal, frame.frame_index
-                )
-            })?;
-            if let Some(w) = &r.warning {
-                progress.note(&format!("warning: {w}"));
-                notes.warnings.push(w.clone());
-            }
-            if r.rows.len() < params.keypoints {
-                notes
-                    .fewer
-                    .push((frame.traversal.clone(), frame.frame_index, r.rows.len()));
-            }
-            rows.extend(r.rows);
-        }
+        let rows = keypoints_batch(&frames, params, &origin, &mut notes, progress)?;
         if let Some(dir) = draw {
             draw_frames(dir, &frames, &rows)?;
         }
@@ -86,6 +69,40 @@ pub fn keypoints(
         &notes.fewer,
     )?;
     Ok((writer.finish(&prov)?, notes))
+}
+
+/// The keypoints stage's work on one batch of frames ([`FRAME_BATCH`] of a frames table, as
+/// every writer of keypoints reads them): DoG keypoints of each frame in parallel, rows in frame
+/// order, and what it noticed (frames with fewer keypoints than asked, warnings) added to
+/// `notes`.
+pub fn keypoints_batch(
+    frames: &[Frame],
+    params: &larc_keypoints::Params,
+    origin: &str,
+    notes: &mut KeypointNotes,
+    progress: &Progress,
+) -> anyhow::Result<Vec<KeypointRow>> {
+    let results = larc_keypoints::detect_frames(frames, params);
+    let mut rows = Vec::new();
+    for (frame, r) in frames.iter().zip(results) {
+        let r = r.with_context(|| {
+            format!(
+                "{origin}: traversal {}, frame {}",
+                frame.traversal, frame.frame_index
+            )
+        })?;
+        if let Some(w) = &r.warning {
+            progress.note(&format!("warning: {w}"));
+            notes.warnings.push(w.clone());
+        }
+        if r.rows.len() < params.keypoints {
+            notes
+                .fewer
+                .push((frame.traversal.clone(), frame.frame_index, r.rows.len()));
+        }
+        rows.extend(r.rows);
+    }
+    Ok(rows)
 }
 
 /// The provenance of a keypoints table (shared by every writer of keypoints, so that local,
@@ -231,6 +248,23 @@ impl KeypointStream {
     }
 }
 
+/// The histograms stage's work on one batch of frames and their keypoints: descriptor rows in
+/// frame order, and how many of the frames are grey.
+pub fn descriptors_batch(
+    frames: &[Frame],
+    keypoints: &[KeypointRow],
+    params: &larc_histograms::Params,
+) -> anyhow::Result<(Vec<descriptors::DescriptorRow>, u64)> {
+    let described = larc_histograms::describe_frames(frames, keypoints, params)?;
+    let mut rows = Vec::new();
+    let mut grey = 0;
+    for d in described {
+        grey += u64::from(d.grey);
+        rows.extend(d.rows);
+    }
+    Ok((rows, grey))
+}
+
 /// Describes every keypoint of every frame and writes the descriptors table.
 pub fn histograms(
     frames_path: &Path,
@@ -258,13 +292,9 @@ pub fn histograms(
         for f in &frames {
             kps.extend(kstream.take_frame(&f.traversal, f.frame_index)?);
         }
-        let described = larc_histograms::describe_frames(&frames, &kps, params)
+        let (rows, grey) = descriptors_batch(&frames, &kps, params)
             .with_context(|| format!("{frames_origin} with {korigin}"))?;
-        let mut rows = Vec::new();
-        for d in described {
-            grey_frames += u64::from(d.grey);
-            rows.extend(d.rows);
-        }
+        grey_frames += grey;
         writer.write(&descriptors::to_batch(&rows)?)?;
         progress.inc(frames.len() as u64);
     }

@@ -119,16 +119,22 @@ const READ_BATCH: usize = 8192;
 
 /// Collects rows and writes them as batches of exactly [`WRITE_BATCH`] rows (the last one
 /// shorter), however they arrive.
-struct Rebatch<T> {
+pub struct Rebatch<T> {
     rows: Vec<T>,
 }
 
+impl<T> Default for Rebatch<T> {
+    fn default() -> Self {
+        Rebatch::new()
+    }
+}
+
 impl<T> Rebatch<T> {
-    fn new() -> Self {
+    pub fn new() -> Self {
         Rebatch { rows: Vec::new() }
     }
 
-    fn push(
+    pub fn push(
         &mut self,
         rows: Vec<T>,
         write: &mut impl FnMut(&[T]) -> anyhow::Result<()>,
@@ -148,7 +154,7 @@ impl<T> Rebatch<T> {
         Ok(())
     }
 
-    fn finish(self, write: &mut impl FnMut(&[T]) -> anyhow::Result<()>) -> anyhow::Result<()> {
+    pub fn finish(self, write: &mut impl FnMut(&[T]) -> anyhow::Result<()>) -> anyhow::Result<()> {
         if !self.rows.is_empty() {
             write(&self.rows)?;
         }
@@ -246,79 +252,136 @@ pub fn score(
     exclude_recent: u32,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    params.validate()?;
-    let (iprov, index) = read_index(index_path)?;
-    let queries = read_queries(&index, words_path, timestamps, params)?;
-    let inputs = vec![(
-        words_path.display().to_string(),
-        tables::hash_file(words_path)?,
-    )];
-    progress.start("score", queries.len() as u64);
-    // Scored and written a range of queries at a time: the rows of every query of a long
-    // traversal are not held at once.
-    let catalog = index.catalog();
-    let all = ScoreParams {
-        top_k: 0,
-        ..params.clone()
-    };
+    let job = ScoreJob::open(index_path, words_path, params, timestamps, exclude_recent)?;
+    progress.start("score", job.queries.len() as u64);
     let mut writer = tables::TableWriter::create(out, Table::Scores)?;
     let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
         writer.write(&scores::to_batch(rows)?)?;
         Ok(())
     };
     let mut pending = Rebatch::new();
-    let mut start = 0;
-    // Ranges are sized for the worst case, every location scored for every query (dense
-    // scores on a large map), so that the rows in memory never exceed SCORE_ROWS.
-    let most_rows = match params.top_k {
-        k if k == 0 || exclude_recent > 0 => catalog.len(),
-        k => catalog.len().min(k as usize),
-    };
-    let take = (SCORE_ROWS / most_rows.max(1)).clamp(1, SCORE_QUERIES);
-    while start < queries.len() {
-        let range = start..(start + take).min(queries.len());
-        start = range.end;
-        let n = range.len() as u64;
-        let scored = if exclude_recent > 0 {
-            // Every score first, so that dropping recent locations cannot leave fewer than K.
-            exclude_recent_locations(
-                index
-                    .score_range(&queries, &all, range)
-                    .context("scoring")?,
-                &catalog,
-                exclude_recent,
-                params.top_k,
-            )
-        } else {
-            index
-                .score_range(&queries, params, range)
-                .context("scoring")?
-        };
-        pending.push(scored, &mut write)?;
+    job.score(0..job.queries.len(), |rows, n| {
         progress.inc(n);
-    }
+        pending.push(rows, &mut write)
+    })?;
     pending.finish(&mut write)?;
     progress.finish();
-    let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
-        .with_input(
-            index_path.display().to_string(),
-            tables::hash_file(index_path)?,
-        )
-        .with_traversals(queries.counts().clone())
-        .with_extra("locations", index.catalog().to_json())
-        .with_extra("norm", params.norm.name())
-        .with_extra("exclude_recent", exclude_recent.to_string())
-        .with_extra(
-            "reference",
-            serde_json::to_string(&iprov.traversals.keys().collect::<Vec<_>>())?,
-        );
-    if let Some(q) = queries.catalog() {
-        prov = prov.with_extra("queries", q.to_json());
+    Ok(writer.finish(&job.provenance()?)?)
+}
+
+/// The score stage's inputs, read: the index, the query traversal's queries, and what the
+/// scores table's provenance says of them. [`ScoreJob::score`] scores any range of the queries,
+/// so that a whole traversal (the local stage) and a shard of it (a distributed task) are
+/// scored, and described, the same way.
+pub struct ScoreJob {
+    index: TfidfIndex,
+    index_provenance: Provenance,
+    pub queries: Queries,
+    params: ScoreParams,
+    exclude_recent: u32,
+    inputs: [(String, String); 2],
+}
+
+impl ScoreJob {
+    /// Reads the index and the queries of a words table.
+    pub fn open(
+        index_path: &Path,
+        words_path: &Path,
+        params: &ScoreParams,
+        timestamps: Option<&Timestamps>,
+        exclude_recent: u32,
+    ) -> anyhow::Result<ScoreJob> {
+        params.validate()?;
+        let (index_provenance, index) = read_index(index_path)?;
+        let queries = read_queries(&index, words_path, timestamps, params)?;
+        let inputs = [
+            (
+                index_path.display().to_string(),
+                tables::hash_file(index_path)?,
+            ),
+            (
+                words_path.display().to_string(),
+                tables::hash_file(words_path)?,
+            ),
+        ];
+        Ok(ScoreJob {
+            index,
+            index_provenance,
+            queries,
+            params: params.clone(),
+            exclude_recent,
+            inputs,
+        })
     }
-    for (name, hash) in inputs {
-        prov = prov.with_input(name, hash);
+
+    /// Scores the queries of `range` a piece at a time, handing each piece's rows (in query
+    /// order, ranked) and its number of queries to `sink`. Pieces are sized for the worst case,
+    /// every location scored for every query (dense scores on a large map), so that the rows in
+    /// memory never exceed [`SCORE_ROWS`].
+    pub fn score(
+        &self,
+        range: std::ops::Range<usize>,
+        mut sink: impl FnMut(Vec<ScoreRow>, u64) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let (index, params) = (&self.index, &self.params);
+        let catalog = index.catalog();
+        // With loop closure every score first, so that dropping recent locations cannot leave
+        // fewer than K.
+        let all = ScoreParams {
+            top_k: 0,
+            ..params.clone()
+        };
+        let most_rows = match params.top_k {
+            k if k == 0 || self.exclude_recent > 0 => catalog.len(),
+            k => catalog.len().min(k as usize),
+        };
+        let take = (SCORE_ROWS / most_rows.max(1)).clamp(1, SCORE_QUERIES);
+        let end = range.end.min(self.queries.len());
+        let mut start = range.start;
+        while start < end {
+            let piece = start..(start + take).min(end);
+            start = piece.end;
+            let n = piece.len() as u64;
+            let scored = if self.exclude_recent > 0 {
+                exclude_recent_locations(
+                    index
+                        .score_range(&self.queries, &all, piece)
+                        .context("scoring")?,
+                    &catalog,
+                    self.exclude_recent,
+                    params.top_k,
+                )
+            } else {
+                index
+                    .score_range(&self.queries, params, piece)
+                    .context("scoring")?
+            };
+            sink(scored, n)?;
+        }
+        Ok(())
     }
-    Ok(writer.finish(&prov)?)
+
+    /// The provenance of the scores table (every writer of scores uses it).
+    pub fn provenance(&self) -> anyhow::Result<Provenance> {
+        let [(index_name, index_hash), (words_name, words_hash)] = &self.inputs;
+        let params = &self.params;
+        let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
+            .with_input(index_name.clone(), index_hash.clone())
+            .with_traversals(self.queries.counts().clone())
+            .with_extra("locations", self.index.catalog().to_json())
+            .with_extra("norm", params.norm.name())
+            .with_extra("exclude_recent", self.exclude_recent.to_string())
+            .with_extra(
+                "reference",
+                serde_json::to_string(
+                    &self.index_provenance.traversals.keys().collect::<Vec<_>>(),
+                )?,
+            );
+        if let Some(q) = self.queries.catalog() {
+            prov = prov.with_extra("queries", q.to_json());
+        }
+        Ok(prov.with_input(words_name.clone(), words_hash.clone()))
+    }
 }
 
 /// Queries scored together, at most.

@@ -54,6 +54,9 @@ pub enum TableError {
         "{path}: writing a `{table}` batch whose columns are not the table's schema (a larc bug)"
     )]
     WrongBatch { path: String, table: Table },
+    /// A shard file of a distributed run that cannot be written or read.
+    #[error("{}: shard file: {problem}", path.display())]
+    Shard { path: PathBuf, problem: String },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> TableError + '_ {
@@ -334,6 +337,27 @@ impl TableReader {
         table: Table,
         batch_size: usize,
     ) -> Result<TableReader> {
+        Self::open_range(path, table, batch_size, None)
+    }
+
+    /// The rows `rows` of a table (clipped to the table), in batches of `batch_size` from the
+    /// range's first row: batches of a range that starts at a multiple of `batch_size` are the
+    /// batches a reader of the whole table reads there.
+    pub fn open_rows(
+        path: &Path,
+        table: Table,
+        batch_size: usize,
+        rows: std::ops::Range<u64>,
+    ) -> Result<TableReader> {
+        Self::open_range(path, table, batch_size, Some(rows))
+    }
+
+    fn open_range(
+        path: &Path,
+        table: Table,
+        batch_size: usize,
+        range: Option<std::ops::Range<u64>>,
+    ) -> Result<TableReader> {
         let origin = path.display().to_string();
         let file = File::open(path).map_err(io_err(path))?;
         let file_len = file.metadata().map_err(io_err(path))?.len();
@@ -344,9 +368,17 @@ impl TableReader {
         larc_schemas::validate(table, &schema, &origin)?;
         guarded(|| check_dictionaries(path)).map_err(pq_err(path))?;
         let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
-        let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
-        let reader =
-            guarded(|| builder.with_batch_size(batch_size.max(1)).build()).map_err(pq_err(path))?;
+        let mut rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
+        let mut builder = builder.with_batch_size(batch_size.max(1));
+        if let Some(r) = range {
+            let start = r.start.min(rows);
+            let end = r.end.clamp(start, rows);
+            builder = builder
+                .with_offset(start as usize)
+                .with_limit((end - start) as usize);
+            rows = end - start;
+        }
+        let reader = guarded(|| builder.build()).map_err(pq_err(path))?;
         Ok(TableReader {
             path: path.to_path_buf(),
             table,
@@ -503,6 +535,169 @@ pub fn peek(path: &Path) -> Result<(Option<Provenance>, u64, SchemaRef)> {
     let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
     let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
     Ok((provenance, rows, schema))
+}
+
+/// A shard of a table: some of its record batches, computed by one task of a distributed run,
+/// waiting to be merged into the table.
+///
+/// A shard file is an Arrow IPC stream (schema with `larc.table` and `larc.schema_version`
+/// metadata, then the batches). IPC keeps record batch boundaries exactly, so a merge that
+/// writes the shards' batches in order through [`TableWriter`] writes the bytes the local stage
+/// writes batch by batch. Written to a hidden temporary file and renamed into place, like every
+/// output: a task that runs twice, or two copies of it at once, leave one whole shard.
+pub struct ShardWriter {
+    table: Table,
+    path: PathBuf,
+    temp: tempfile::TempPath,
+    writer: arrow_ipc::writer::StreamWriter<io::BufWriter<File>>,
+    rows: u64,
+}
+
+impl ShardWriter {
+    /// Starts the shard file `path` of `table`.
+    pub fn create(path: &Path, table: Table) -> Result<ShardWriter> {
+        let dir = path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."))
+            .to_path_buf();
+        std::fs::create_dir_all(&dir).map_err(io_err(path))?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "shard".to_owned());
+        let temp = temporary_output(&dir, &name).map_err(io_err(path))?;
+        let file = temp.as_file().try_clone().map_err(io_err(path))?;
+        let temp = temp.into_temp_path();
+        let schema = shard_schema(table);
+        let writer = arrow_ipc::writer::StreamWriter::try_new(io::BufWriter::new(file), &schema)
+            .map_err(|e| TableError::Shard {
+                path: path.to_path_buf(),
+                problem: e.to_string(),
+            })?;
+        Ok(ShardWriter {
+            table,
+            path: path.to_path_buf(),
+            temp,
+            writer,
+            rows: 0,
+        })
+    }
+
+    /// Appends one batch (of the table's schema).
+    pub fn write(&mut self, batch: &RecordBatch) -> Result<()> {
+        let bad = |problem: String| TableError::Shard {
+            path: self.path.clone(),
+            problem,
+        };
+        let batch = batch
+            .clone()
+            .with_schema(shard_schema(self.table))
+            .map_err(|e| bad(format!("a batch that is not a `{}` batch: {e}", self.table)))?;
+        self.writer.write(&batch).map_err(|e| bad(e.to_string()))?;
+        self.rows += batch.num_rows() as u64;
+        Ok(())
+    }
+
+    /// Finishes the stream and renames the shard into place; the rows written.
+    pub fn finish(mut self) -> Result<u64> {
+        let bad = |path: &Path, problem: String| TableError::Shard {
+            path: path.to_path_buf(),
+            problem,
+        };
+        self.writer
+            .finish()
+            .map_err(|e| bad(&self.path, e.to_string()))?;
+        let file = self
+            .writer
+            .into_inner()
+            .map_err(|e| bad(&self.path, e.to_string()))?
+            .into_inner()
+            .map_err(|e| bad(&self.path, e.error().to_string()))?;
+        file.sync_all().map_err(io_err(&self.path))?;
+        self.temp
+            .persist(&self.path)
+            .map_err(|e| bad(&self.path, format!("cannot rename into place: {}", e.error)))?;
+        Ok(self.rows)
+    }
+}
+
+/// The metadata keys that say what a shard holds (the same keys as a table file's).
+const SHARD_TABLE_KEY: &str = "larc.table";
+const SHARD_VERSION_KEY: &str = "larc.schema_version";
+
+fn shard_schema(table: Table) -> SchemaRef {
+    let base = table.schema();
+    let metadata = std::collections::HashMap::from([
+        (SHARD_TABLE_KEY.to_owned(), table.name().to_owned()),
+        (SHARD_VERSION_KEY.to_owned(), table.version().to_string()),
+    ]);
+    std::sync::Arc::new(arrow_schema::Schema::new_with_metadata(
+        base.fields().clone(),
+        metadata,
+    ))
+}
+
+/// Reads a shard file's batches in order, checking that it holds `table` at this larc's schema
+/// version.
+pub struct ShardReader {
+    path: PathBuf,
+    table: Table,
+    reader: arrow_ipc::reader::StreamReader<io::BufReader<File>>,
+}
+
+impl ShardReader {
+    pub fn open(path: &Path, table: Table) -> Result<ShardReader> {
+        let bad = |problem: String| TableError::Shard {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let file = File::open(path).map_err(io_err(path))?;
+        let reader = arrow_ipc::reader::StreamReader::try_new(io::BufReader::new(file), None)
+            .map_err(|e| bad(format!("not an Arrow IPC stream: {e}")))?;
+        let schema = reader.schema();
+        let md = schema.metadata();
+        let found = (
+            md.get(SHARD_TABLE_KEY).cloned(),
+            md.get(SHARD_VERSION_KEY).cloned(),
+        );
+        if found
+            != (
+                Some(table.name().to_owned()),
+                Some(table.version().to_string()),
+            )
+        {
+            return Err(bad(format!(
+                "a shard of `{}` version {} was expected, found {:?} version {:?}",
+                table.name(),
+                table.version(),
+                found.0,
+                found.1
+            )));
+        }
+        larc_schemas::validate(table, &schema, &path.display().to_string())?;
+        Ok(ShardReader {
+            path: path.to_path_buf(),
+            table,
+            reader,
+        })
+    }
+}
+
+impl Iterator for ShardReader {
+    type Item = Result<RecordBatch>;
+    fn next(&mut self) -> Option<Self::Item> {
+        let path = self.path.clone();
+        let table = self.table;
+        self.reader.next().map(|b| {
+            // As the table's own schema (without the shard's metadata), for its writer.
+            b.and_then(|b| RecordBatch::try_new(table.schema(), b.columns().to_vec()))
+                .map_err(|e| TableError::Shard {
+                    path,
+                    problem: format!("a damaged batch: {e}"),
+                })
+        })
+    }
 }
 
 #[cfg(test)]

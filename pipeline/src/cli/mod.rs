@@ -217,6 +217,8 @@ enum Command {
     Router(zenoh::RouterArgs),
     /// Rerun one stage of a run folder in place.
     Stage(run::StageArgs),
+    /// One task of a distributed run (what the Ray engine runs on each node).
+    Task(run::TaskArgs),
     /// Two runs side by side: every metric and the parameters that differ.
     Compare(run::CompareArgs),
     /// The thesis' figures and a summary page (Markdown, HTML) from a run folder.
@@ -750,6 +752,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Router(a) => zenoh::router(a, &progress)?,
         Command::Stage(a) => run::stage(a, &progress)?,
         Command::Compare(a) => run::compare(a)?,
+        Command::Task(a) => run::task(a, &progress)?,
         Command::Report(a) => report::run(a, verbosity)?,
         Command::Kidnap {
             a,

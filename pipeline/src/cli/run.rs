@@ -26,7 +26,78 @@ pub struct RunArgs {
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
+    pub engine: EngineArgs,
+    #[command(flatten)]
     pub distributed: super::zenoh::DistributedArgs,
+}
+
+/// Where a run's work is done.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engine {
+    /// Threads of this process (the default).
+    Local,
+    /// A Ray cluster: one task per shard, each running `larc task` on a node of the cluster.
+    Ray,
+}
+
+/// `--engine` and its options.
+#[derive(clap::Args, Debug)]
+pub struct EngineArgs {
+    /// Where the work is done: local (this process) or ray (a Ray cluster).
+    #[arg(long, value_enum, default_value = "local")]
+    pub engine: Engine,
+    /// Ray: the head of a running cluster (HOST:PORT); without it a local cluster is started
+    /// for the run.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub address: Option<String>,
+    /// Ray: the Python that has Ray installed (default: $LARC_RAY_PYTHON, else python3).
+    #[arg(long, value_name = "PYTHON")]
+    pub ray_python: Option<PathBuf>,
+    /// Ray: the larc binary the tasks run, at the same path on every node (default: this one).
+    #[arg(long, value_name = "PATH")]
+    pub larc_bin: Option<PathBuf>,
+    /// Ray: frames per shard of the per-frame and per-query stages (a multiple of 32).
+    #[arg(long, value_name = "N")]
+    pub shard_frames: Option<u32>,
+    /// Ray: retries of a task whose larc failed (a task whose node died is always retried).
+    #[arg(long, value_name = "N")]
+    pub retry_failed: Option<u32>,
+}
+
+impl EngineArgs {
+    /// The Ray options, or an error naming a Ray option given with the local engine.
+    fn ray(&self) -> anyhow::Result<Option<larc::runner::ray::RayOptions>> {
+        if self.engine == Engine::Local {
+            let given = [
+                ("--address", self.address.is_some()),
+                ("--ray-python", self.ray_python.is_some()),
+                ("--larc-bin", self.larc_bin.is_some()),
+                ("--shard-frames", self.shard_frames.is_some()),
+                ("--retry-failed", self.retry_failed.is_some()),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+                anyhow::bail!("{flag} is an option of the Ray engine; add --engine ray");
+            }
+            return Ok(None);
+        }
+        let d = larc::runner::ray::RayOptions::default();
+        Ok(Some(larc::runner::ray::RayOptions {
+            address: self.address.clone(),
+            python: self.ray_python.clone(),
+            larc: self.larc_bin.clone(),
+            shard_frames: self.shard_frames.unwrap_or(d.shard_frames),
+            retry_failed: self.retry_failed.unwrap_or(d.retry_failed),
+        }))
+    }
+}
+
+/// `larc task RUN_DIR TASK`
+#[derive(clap::Args, Debug)]
+pub struct TaskArgs {
+    /// The run folder (the same path on every machine of the cluster).
+    pub run: PathBuf,
+    /// The task's id in the run's plan (`RUN/.larc/plan.json`), e.g. `frontend/day_left/0`.
+    pub task: String,
 }
 
 /// `larc stage NAME --run RUN_DIR`
@@ -116,6 +187,7 @@ fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
+    let ray = a.engine.ray()?;
     let base = enter(&a.out)?;
     let req = RunRequest {
         pipeline: a.pipeline,
@@ -124,8 +196,25 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
         from: a.from,
         force_stage: None,
     };
-    let report = super::zenoh::run_pipeline(&a.distributed, &req, &base, progress)?;
+    let report = match ray {
+        Some(options) => larc::runner::ray::run(&req, &base, &options, progress)?,
+        None => super::zenoh::run_pipeline(&a.distributed, &req, &base, progress)?,
+    };
     print_report(&report, a.json)
+}
+
+/// `larc task`: one task of a distributed run, run where the engine put it. Prints what it did
+/// as one JSON line.
+pub fn task(a: TaskArgs, progress: &Progress) -> anyhow::Result<()> {
+    let run = a
+        .run
+        .canonicalize()
+        .with_context(|| format!("{}: not a run folder", a.run.display()))?;
+    std::env::set_current_dir(&run)
+        .with_context(|| format!("{}: cannot enter the run folder", run.display()))?;
+    let outcome = larc::runner::tasks::run_task(&run, &a.task, progress)?;
+    outln!("{}", serde_json::to_string(&outcome)?);
+    Ok(())
 }
 
 pub fn stage(a: StageArgs, progress: &Progress) -> anyhow::Result<()> {

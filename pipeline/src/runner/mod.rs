@@ -12,7 +12,11 @@
 //! run folder as its working directory), so the same inputs and parameters give byte-identical
 //! tables in any run folder.
 
+pub mod compute;
 pub mod pipeline_file;
+pub mod plan;
+pub mod ray;
+pub mod tasks;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -110,37 +114,18 @@ struct Exec<'a> {
 
 impl Exec<'_> {
     /// Runs one node: reuse, copy or compute. `compute` writes the artifact at `rel` (relative
-    /// to the run folder, which is the working directory) and returns what it wrote.
+    /// to the run folder, which is the working directory) and returns what it wrote; `extras`
+    /// are files (paths relative to the run folder) the stage writes besides its table, checked,
+    /// reused and copied with it.
     fn node(
         &mut self,
-        name: &str,
-        stage: &'static str,
-        rel: &str,
-        params: serde_json::Value,
+        n: &plan::Node,
         inputs: Vec<String>,
         compute: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
     ) -> anyhow::Result<String> {
-        self.node_with_extras(name, stage, rel, &[], params, inputs, compute)
-    }
-
-    /// [`Exec::node`] for a stage that also writes `extras` (paths relative to the run folder)
-    /// besides its table; they are checked, reused and copied with it.
-    #[allow(clippy::too_many_arguments)]
-    fn node_with_extras(
-        &mut self,
-        name: &str,
-        stage: &'static str,
-        rel: &str,
-        extras: &[&str],
-        params: serde_json::Value,
-        inputs: Vec<String>,
-        compute: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
-    ) -> anyhow::Result<String> {
-        // What the stage writes is part of what it is: a stage that writes other files is
-        // another stage.
-        let mut key_inputs = inputs.clone();
-        key_inputs.extend(extras.iter().map(|e| format!("writes {e}")));
-        let key = artifact_key(stage, &params, &key_inputs);
+        let (name, stage, rel) = (n.name.as_str(), n.stage, n.rel.as_str());
+        let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
+        let key = artifact_key(stage, &n.params, &key_inputs_with_extras(&inputs, &extras));
         let forced = self.force == Some(stage);
         if !forced && let Some(rec) = self.folder.current(name, &key) {
             self.progress.note(&format!("{name}: current, reused"));
@@ -206,32 +191,7 @@ impl Exec<'_> {
         let t = Instant::now();
         let written = compute(&path).with_context(|| format!("stage {stage}, artifact {name}"))?;
         let wall_s = t.elapsed().as_secs_f64();
-        let provenance = crate::tables::peek(&path).ok().and_then(|(p, _, _)| p);
-        let learned = provenance
-            .as_ref()
-            .and_then(|p| crate::localise::learned_summary(p, rel));
-        let table = provenance
-            .map(|p| (p.table.name().to_owned(), p.schema_version))
-            .unwrap_or_default();
-        let rec = ArtifactRecord {
-            stage: stage.to_owned(),
-            table: table.0,
-            schema_version: table.1,
-            path: rel.to_owned(),
-            params,
-            inputs,
-            key,
-            hash: written.hash.clone(),
-            rows: written.rows,
-            bytes: written.bytes,
-            wall_s,
-            larc_version: larc_schemas::LARC_VERSION.to_owned(),
-            extra_files: extras
-                .iter()
-                .map(|e| Ok(((*e).to_owned(), crate::tables::hash_file(Path::new(e))?)))
-                .collect::<anyhow::Result<_>>()?,
-            learned,
-        };
+        let rec = artifact_record(n, &path, inputs, key, &written, wall_s)?;
         self.folder.record(name, rec)?;
         self.progress.note(&format!(
             "{name}: computed in {wall_s:.1} s ({} rows)",
@@ -265,7 +225,7 @@ fn copy_atomic(src: &Path, dst: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn file_identity(path: &Path) -> anyhow::Result<String> {
+pub(crate) fn file_identity(path: &Path) -> anyhow::Result<String> {
     if path.is_dir() {
         // A folder of images: its files' names and contents, in natural order.
         let mut files: Vec<PathBuf> = std::fs::read_dir(path)?
@@ -290,6 +250,53 @@ fn file_identity(path: &Path) -> anyhow::Result<String> {
     } else {
         Ok(crate::tables::hash_file(path)?)
     }
+}
+
+/// A node's key inputs: its inputs' identities and the files it writes besides its table
+/// (what a stage writes is part of what it is: a stage that writes other files is another
+/// stage).
+pub(crate) fn key_inputs_with_extras(inputs: &[String], extras: &[&str]) -> Vec<String> {
+    let mut out = inputs.to_vec();
+    out.extend(extras.iter().map(|e| format!("writes {e}")));
+    out
+}
+
+/// The manifest record of node `n` just written at `path`.
+pub(crate) fn artifact_record(
+    n: &plan::Node,
+    path: &Path,
+    inputs: Vec<String>,
+    key: String,
+    written: &WrittenTable,
+    wall_s: f64,
+) -> anyhow::Result<ArtifactRecord> {
+    let provenance = crate::tables::peek(path).ok().and_then(|(p, _, _)| p);
+    let learned = provenance
+        .as_ref()
+        .and_then(|p| crate::localise::learned_summary(p, &n.rel));
+    let table = provenance
+        .map(|p| (p.table.name().to_owned(), p.schema_version))
+        .unwrap_or_default();
+    Ok(ArtifactRecord {
+        stage: n.stage.to_owned(),
+        table: table.0,
+        schema_version: table.1,
+        path: n.rel.clone(),
+        params: n.params.clone(),
+        inputs,
+        key,
+        hash: written.hash.clone(),
+        rows: written.rows,
+        bytes: written.bytes,
+        wall_s,
+        larc_version: larc_schemas::LARC_VERSION.to_owned(),
+        extra_files: n
+            .extras
+            .iter()
+            .map(|e| Ok((e.clone(), crate::tables::hash_file(Path::new(e))?)))
+            .collect::<anyhow::Result<_>>()?,
+        learned,
+    })
 }
 
 /// Executes the shardable stages (decode, keypoints, histograms, words) somewhere else, e.g. on
@@ -349,393 +356,119 @@ pub fn run_with(
         let dir = absolute(base, dir);
         from.push((dir.clone(), RunFolder::read_manifest(&dir)?));
     }
-    let mut pipeline = match (&req.pipeline, from.first()) {
+    let pipeline = resolve_pipeline(req, base, from.first().map(|(d, _)| d.as_path()))?;
+    let root = std::env::current_dir()?;
+    let folder = RunFolder::open(&root)?;
+    write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
+    let mut exec = Exec {
+        folder,
+        from,
+        force: req.force_stage.as_deref().map(stage_name).transpose()?,
+        progress,
+        nodes: Vec::new(),
+    };
+    // metrics.json is written with the metrics table, before the node is recorded. A folder
+    // without it (its tables copied with --from, or the file deleted) computes the metrics again
+    // rather than reusing or copying the table without them.
+    let metrics_json_missing = !Path::new("metrics.json").is_file();
+    let mut hashes: BTreeMap<String, String> = BTreeMap::new();
+    for node in plan::plan(&pipeline)? {
+        let mut inputs = Vec::with_capacity(node.inputs.len());
+        for i in &node.inputs {
+            inputs.push(match i {
+                plan::Input::Node(n) => hashes.get(n).cloned().with_context(|| {
+                    format!("{}: its input {n} is not in the plan before it", node.name)
+                })?,
+                plan::Input::File(f) => file_identity(f)
+                    .with_context(|| format!("{}: input {}", node.name, f.display()))?,
+            });
+        }
+        if node.kind == plan::NodeKind::Metrics && metrics_json_missing {
+            exec.force = Some("metrics");
+        }
+        let hash = exec.node(&node, inputs, |out| match executor {
+            Some(x) => compute_shardable(x, &node, &pipeline, out, progress),
+            None => compute::compute(&node, &pipeline, out, progress),
+        })?;
+        hashes.insert(node.name.clone(), hash);
+    }
+    // metrics.json was written with the metrics table; it is only read back, never rewritten:
+    // serde_json's float parsing does not round-trip every value, so rewriting it changed the
+    // last digit of some metrics on reruns that recomputed nothing.
+    Ok(RunReport {
+        run: root,
+        nodes: exec.nodes,
+        metrics: read_metrics_json().unwrap_or_default(),
+    })
+}
+
+/// The pipeline of a run request: its file (or the first `--from` run's), with `--set` applied,
+/// paths made absolute against `base`, and its inputs checked.
+pub fn resolve_pipeline(
+    req: &RunRequest,
+    base: &Path,
+    from: Option<&Path>,
+) -> anyhow::Result<PipelineFile> {
+    let mut pipeline = match (&req.pipeline, from) {
         (Some(p), _) => PipelineFile::read(&absolute(base, p), &req.sets)?,
-        (None, Some((dir, _))) => PipelineFile::read(&dir.join("pipeline.toml"), &req.sets)?,
+        (None, Some(dir)) => PipelineFile::read(&dir.join("pipeline.toml"), &req.sets)?,
         (None, None) => bail!("give a pipeline file, or --from RUN to start from a run's pipeline"),
     };
     pipeline.resolve_paths(base);
     pipeline.check_inputs()?;
-    let root = std::env::current_dir()?;
-    let folder = RunFolder::open(&root)?;
-    write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
-    let force = req.force_stage.as_deref().map(stage_name).transpose()?;
-    let mut exec = Exec {
-        folder,
-        from,
-        force,
-        progress,
-        nodes: Vec::new(),
-    };
-    let p = &pipeline;
-    let traversals = p.used_traversals();
+    Ok(pipeline)
+}
 
-    // decode, keypoints, histograms per traversal.
-    let mut descriptors_hash = BTreeMap::new();
-    let mut frames_hash = BTreeMap::new();
-    for t in &traversals {
-        let input = &p.inputs[t];
-        let files = input.files();
-        let mut ids = Vec::new();
-        for f in &files {
-            ids.push(file_identity(f).with_context(|| format!("[inputs.{t}] {}", f.display()))?);
-        }
-        let decode_params = serde_json::json!({"decode": p.decode, "input": {"topics": input.topics, "start": input.start, "end": input.end}});
-        let fh = exec.node(
-            &format!("frames/{t}"),
-            "decode",
-            &format!("frames/{t}.parquet"),
-            decode_params,
-            ids,
-            |out| {
-                let req = crate::decode::DecodeRequest {
-                    inputs: files.clone(),
-                    out: out.to_path_buf(),
-                    topics: input.topics.clone(),
-                    traversal: Some(t.clone()),
-                    skip_bad: false,
-                    start: input
-                        .start
-                        .as_deref()
-                        .map(crate::decode::TimeBound::parse)
-                        .transpose()?,
-                    end: input
-                        .end
-                        .as_deref()
-                        .map(crate::decode::TimeBound::parse)
-                        .transpose()?,
-                    params: p.decode.clone(),
-                };
-                if let Some(x) = executor {
-                    return x.decode(&req, progress);
-                }
-                let summary = crate::decode::decode(&req, progress)?;
-                Ok(WrittenTable {
-                    path: summary.out,
-                    rows: summary.rows,
-                    bytes: summary.bytes,
-                    hash: crate::tables::hash_file(out)?,
-                })
-            },
-        )?;
-        frames_hash.insert(t.clone(), fh.clone());
-        let frames = PathBuf::from(format!("frames/{t}.parquet"));
-        let kh = exec.node(
-            &format!("keypoints/{t}"),
-            "keypoints",
-            &format!("keypoints/{t}.parquet"),
-            serde_json::to_value(&p.keypoints)?,
-            vec![fh.clone()],
-            |out| match executor {
-                Some(x) => x.keypoints(&frames, out, &p.keypoints, progress),
-                None => {
-                    Ok(crate::frontend::keypoints(&frames, out, &p.keypoints, None, progress)?.0)
-                }
-            },
-        )?;
-        let keypoints = PathBuf::from(format!("keypoints/{t}.parquet"));
-        let dh = exec.node(
-            &format!("descriptors/{t}"),
-            "histograms",
-            &format!("descriptors/{t}.parquet"),
-            serde_json::to_value(&p.histograms)?,
-            vec![fh, kh],
-            |out| match executor {
-                Some(x) => x.histograms(&frames, &keypoints, out, &p.histograms, progress),
-                None => {
-                    crate::frontend::histograms(&frames, &keypoints, out, &p.histograms, progress)
-                }
-            },
-        )?;
-        descriptors_hash.insert(t.clone(), dh);
-    }
-
-    // vocabulary from the training traversals.
-    let vocab_inputs: Vec<String> = p
-        .roles
-        .vocabulary
-        .iter()
-        .map(|t| descriptors_hash[t].clone())
-        .collect();
-    let vocab_paths: Vec<PathBuf> = p
-        .roles
-        .vocabulary
-        .iter()
-        .map(|t| PathBuf::from(format!("descriptors/{t}.parquet")))
-        .collect();
-    let vh = exec.node(
-        "vocabulary",
-        "vocabulary",
-        "vocabulary.parquet",
-        serde_json::to_value(&p.vocabulary)?,
-        vocab_inputs,
-        |out| crate::vocabulary::train_many(&vocab_paths, out, &p.vocabulary, progress),
-    )?;
-
-    // words of every traversal.
-    let mut words_hash = BTreeMap::new();
-    for t in &traversals {
-        let desc = PathBuf::from(format!("descriptors/{t}.parquet"));
-        let wh = exec.node(
-            &format!("words/{t}"),
-            "words",
-            &format!("words/{t}.parquet"),
-            serde_json::json!({}),
-            vec![vh.clone(), descriptors_hash[t].clone()],
-            |out| match executor {
-                Some(x) => x.words(Path::new("vocabulary.parquet"), &desc, out, progress),
-                None => {
-                    crate::vocabulary::assign(Path::new("vocabulary.parquet"), &desc, out, progress)
-                }
-            },
-        )?;
-        words_hash.insert(t.clone(), wh);
-    }
-
-    // The time groupings need timestamps.
-    let needs_time = |g: larc_tfidf::Grouping| matches!(g, larc_tfidf::Grouping::Time(_));
-    let timestamps_of = |ts: &[String]| -> anyhow::Result<Option<larc_tfidf::Timestamps>> {
-        let paths: Vec<PathBuf> = ts
-            .iter()
-            .map(|t| PathBuf::from(format!("frames/{t}.parquet")))
-            .collect();
-        Ok(Some(crate::localise::read_timestamps(&paths)?))
-    };
-
-    // index of the reference traversals.
-    let iparams = p.tfidf.index_params();
-    let mut index_inputs: Vec<String> = p
-        .roles
-        .reference
-        .iter()
-        .map(|t| words_hash[t].clone())
-        .collect();
-    if needs_time(iparams.location) {
-        index_inputs.extend(p.roles.reference.iter().map(|t| frames_hash[t].clone()));
-    }
-    let ref_words: Vec<PathBuf> = p
-        .roles
-        .reference
-        .iter()
-        .map(|t| PathBuf::from(format!("words/{t}.parquet")))
-        .collect();
-    let ih = exec.node(
-        "location_index",
-        "index",
-        "location_index.parquet",
-        serde_json::to_value(&iparams)?,
-        index_inputs,
-        |out| {
-            let ts = if needs_time(iparams.location) {
-                timestamps_of(&p.roles.reference)?
-            } else {
-                None
+/// A node computed by a [`ShardExecutor`] where it takes that stage, locally otherwise.
+fn compute_shardable(
+    x: &dyn ShardExecutor,
+    node: &plan::Node,
+    p: &PipelineFile,
+    out: &Path,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    use plan::NodeKind;
+    match &node.kind {
+        NodeKind::Decode(t) => {
+            let input = &p.inputs[t];
+            let bound = |b: &Option<String>| {
+                b.as_deref()
+                    .map(crate::decode::TimeBound::parse)
+                    .transpose()
             };
-            crate::localise::index(&ref_words, out, &iparams, ts.as_ref(), progress)
-        },
-    )?;
-
-    // scores and posteriors per query traversal.
-    let sparams = p.tfidf.score_params();
-    let mut score_hashes = BTreeMap::new();
-    let mut posterior_hashes = BTreeMap::new();
-    for q in &p.roles.queries {
-        let words = PathBuf::from(format!("words/{q}.parquet"));
-        let mut inputs = vec![ih.clone(), words_hash[q].clone()];
-        if needs_time(sparams.query) {
-            inputs.push(frames_hash[q].clone());
+            let req = crate::decode::DecodeRequest {
+                inputs: input.files(),
+                out: out.to_path_buf(),
+                topics: input.topics.clone(),
+                traversal: Some(t.clone()),
+                skip_bad: false,
+                start: bound(&input.start)?,
+                end: bound(&input.end)?,
+                params: p.decode.clone(),
+            };
+            x.decode(&req, progress)
         }
-        let sh = exec.node(
-            &format!("scores/{q}"),
-            "scores",
-            &format!("scores/{q}.parquet"),
-            serde_json::json!({"score": sparams, "exclude_recent": p.tfidf.exclude_recent}),
-            inputs,
-            |out| {
-                let ts = if needs_time(sparams.query) {
-                    timestamps_of(std::slice::from_ref(q))?
-                } else {
-                    None
-                };
-                crate::localise::score(
-                    Path::new("location_index.parquet"),
-                    &words,
-                    out,
-                    &sparams,
-                    ts.as_ref(),
-                    p.tfidf.exclude_recent,
-                    progress,
-                )
-            },
-        )?;
-        score_hashes.insert(q.clone(), sh.clone());
-        if sparams.query == larc_tfidf::Grouping::Image {
-            let scores = PathBuf::from(format!("scores/{q}.parquet"));
-            let ph = exec.node(
-                &format!("posteriors/{q}"),
-                "posteriors",
-                &format!("posteriors/{q}.parquet"),
-                serde_json::to_value(&p.hmm)?,
-                vec![sh],
-                |out| Ok(crate::localise::filter(&scores, out, &p.hmm, progress)?.written),
-            )?;
-            posterior_hashes.insert(q.clone(), ph);
-        }
+        NodeKind::Keypoints(t) => x.keypoints(&plan::frames_of(t), out, &p.keypoints, progress),
+        NodeKind::Histograms(t) => x.histograms(
+            &plan::frames_of(t),
+            &PathBuf::from(format!("keypoints/{t}.parquet")),
+            out,
+            &p.histograms,
+            progress,
+        ),
+        NodeKind::Words(t) => x.words(
+            Path::new("vocabulary.parquet"),
+            &PathBuf::from(format!("descriptors/{t}.parquet")),
+            out,
+            progress,
+        ),
+        _ => compute::compute(node, p, out, progress),
     }
-
-    // the kidnapping experiment.
-    let mut kidnap_json = serde_json::Value::Null;
-    let mut kidnap_hash = None;
-    if let Some(k) = &p.kidnap {
-        let grouping: larc_tfidf::Grouping = k.location.parse()?;
-        let inputs: Vec<String> =
-            k.a.iter()
-                .chain(&k.b)
-                .map(|t| words_hash[t].clone())
-                .collect();
-        let a: Vec<PathBuf> =
-            k.a.iter()
-                .map(|t| PathBuf::from(format!("words/{t}.parquet")))
-                .collect();
-        let b: Vec<PathBuf> =
-            k.b.iter()
-                .map(|t| PathBuf::from(format!("words/{t}.parquet")))
-                .collect();
-        let params = serde_json::json!({"kidnap": k, "norm": p.tfidf.norm});
-        let h = exec.node_with_extras(
-            "kidnap",
-            "kidnap",
-            "kidnap/metrics.parquet",
-            &[
-                "kidnap/outcome.json",
-                "kidnap/scores_A.parquet",
-                "kidnap/scores_B.parquet",
-            ],
-            params,
-            inputs,
-            |out| {
-                let (outcome, _) =
-                    crate::kidnap::kidnap(&a, &b, grouping, p.tfidf.norm, &k.labels, out.parent())?;
-                write_atomic(
-                    Path::new("kidnap/outcome.json"),
-                    serde_json::to_string_pretty(&outcome)?.as_bytes(),
-                )?;
-                Ok(WrittenTable {
-                    path: out.to_path_buf(),
-                    rows: crate::tables::peek(out)?.1,
-                    bytes: std::fs::metadata(out)?.len(),
-                    hash: crate::tables::hash_file(out)?,
-                })
-            },
-        )?;
-        kidnap_hash = Some(h);
-    }
-
-    // metrics of everything.
-    let mut metric_inputs: Vec<String> = score_hashes
-        .values()
-        .chain(posterior_hashes.values())
-        .cloned()
-        .collect();
-    metric_inputs.extend(kidnap_hash.clone());
-    let gt = &p.ground_truth;
-    let settings: Vec<(String, String)> = gt
-        .settings
-        .iter()
-        .map(|(a, b)| (a.clone(), b.clone()))
-        .collect();
-    let mut metrics_json = serde_json::Map::new();
-    // metrics.json is written with the metrics table, before the node is recorded. A folder
-    // without it (its tables copied with --from, or the file deleted) computes the metrics again
-    // rather than reusing or copying the table without them.
-    if !Path::new("metrics.json").is_file() {
-        exec.force = Some("metrics");
-    }
-    exec.node(
-        "metrics",
-        "metrics",
-        "metrics.parquet",
-        serde_json::json!({"ground_truth": gt, "metrics": p.metrics}),
-        metric_inputs,
-        |out| {
-            let mut rows = Vec::new();
-            let (mut lar, mut larc) = (serde_json::Map::new(), serde_json::Map::new());
-            for q in &p.roles.queries {
-                let scores = PathBuf::from(format!("scores/{q}.parquet"));
-                let spec = match (&gt.matches_bmp, &gt.matches_csv) {
-                    (Some(b), _) => crate::localise::TruthSpec::MatchBmp(b.clone()),
-                    (None, Some(c)) => crate::localise::TruthSpec::MatchCsv(c.clone()),
-                    (None, None) if sparams.query != larc_tfidf::Grouping::Image => {
-                        crate::localise::TruthSpec::Labels
-                    }
-                    (None, None) => crate::localise::TruthSpec::FrameAligned {
-                        tolerance: gt.tolerance,
-                        settings: settings.iter().filter(|(a, _)| a == q).cloned().collect(),
-                    },
-                };
-                let (report, r) = crate::localise::retrieval_metrics(&scores, &spec, &p.metrics)?;
-                rows.extend(r);
-                lar.insert(q.clone(), serde_json::to_value(&report)?);
-                // Route metrics: frame-aligned ground truth or a table of matches.
-                if posterior_hashes.contains_key(q)
-                    && !matches!(spec, crate::localise::TruthSpec::Labels)
-                {
-                    let post = PathBuf::from(format!("posteriors/{q}.parquet"));
-                    let (report, r) = crate::localise::route_metrics(&post, Some(&scores), &spec)?;
-                    rows.extend(r);
-                    larc.insert(q.clone(), serde_json::to_value(&report)?);
-                }
-            }
-            metrics_json.insert("lar".into(), serde_json::Value::Object(lar));
-            metrics_json.insert("larc".into(), serde_json::Value::Object(larc));
-            metrics_json.insert("models".into(), filter_models(posterior_hashes.keys())?);
-            if p.kidnap.is_some() {
-                let (_, krows) = crate::tables::read_rows(
-                    Path::new("kidnap/metrics.parquet"),
-                    larc_schemas::Table::Metrics,
-                    larc_schemas::metrics::from_batch,
-                )?;
-                rows.extend(krows);
-            }
-            let prov = larc_schemas::Provenance::new(
-                larc_schemas::Table::Metrics,
-                "metrics",
-                serde_json::json!({"ground_truth": gt}),
-            );
-            let written =
-                crate::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])?;
-            let mut m = metrics_json.clone();
-            m.insert("kidnap".into(), read_kidnap_json(p.kidnap.is_some())?);
-            write_atomic(
-                Path::new("metrics.json"),
-                serde_json::to_string_pretty(&serde_json::Value::Object(m))?.as_bytes(),
-            )?;
-            Ok(written)
-        },
-    )?;
-    if Path::new("kidnap/metrics.parquet").is_file() {
-        kidnap_json = read_kidnap_json(p.kidnap.is_some())?;
-    }
-    // metrics.json was written with the metrics table. When the table was reused it is only
-    // read back, not rewritten: serde_json's float parsing does not round-trip every value, so
-    // rewriting it changed the last digit of some metrics on reruns that recomputed nothing.
-    let metrics_value = if metrics_json.is_empty() {
-        read_metrics_json().unwrap_or_default()
-    } else {
-        let mut m = metrics_json;
-        m.insert("kidnap".into(), kidnap_json);
-        serde_json::Value::Object(m)
-    };
-    Ok(RunReport {
-        run: root,
-        nodes: exec.nodes,
-        metrics: metrics_value,
-    })
 }
 
 /// Per query traversal, the HMM model its posteriors were filtered with: `"learned"` with the
 /// learned band, jump, calibration and log-likelihoods, or `"given"` with the band as given.
-fn filter_models<'a>(
+pub(crate) fn filter_models<'a>(
     queries: impl Iterator<Item = &'a String>,
 ) -> anyhow::Result<serde_json::Value> {
     let mut models = serde_json::Map::new();
@@ -768,7 +501,7 @@ fn filter_models<'a>(
     Ok(serde_json::Value::Object(models))
 }
 
-fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {
+pub(crate) fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {
     if !wanted {
         return Ok(serde_json::Value::Null);
     }
@@ -777,7 +510,7 @@ fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {
     )?)
 }
 
-fn read_metrics_json() -> Option<serde_json::Value> {
+pub(crate) fn read_metrics_json() -> Option<serde_json::Value> {
     serde_json::from_str(&std::fs::read_to_string("metrics.json").ok()?).ok()
 }
 
