@@ -205,8 +205,6 @@ enum Command {
     Run(run::RunArgs),
     /// One stage as a Zenoh node: subscribes to its input tables, publishes its output table.
     Node(zenoh::NodeArgs),
-    /// Serve distributed runs: take shards from a coordinator over Zenoh, hand back results.
-    Worker(zenoh::WorkerArgs),
     /// Live localisation: camera frames from Zenoh in, location estimates out.
     Localize(zenoh::LocalizeArgs),
     /// Record what is published on Zenoh key expressions into an MCAP file.
@@ -745,7 +743,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(a) => demo::run(a, &progress)?,
         Command::Run(a) => run::run(a, &progress)?,
         Command::Node(a) => zenoh::node(a, &progress)?,
-        Command::Worker(a) => zenoh::worker(a, &progress)?,
         Command::Localize(a) => zenoh::localize(a, &progress)?,
         Command::Record(a) => zenoh::record(a, &progress)?,
         Command::Replay(a) => zenoh::replay(a, &progress)?,

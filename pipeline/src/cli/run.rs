@@ -27,8 +27,6 @@ pub struct RunArgs {
     pub json: bool,
     #[command(flatten)]
     pub engine: EngineArgs,
-    #[command(flatten)]
-    pub distributed: super::zenoh::DistributedArgs,
 }
 
 /// Where a run's work is done.
@@ -198,7 +196,7 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
     };
     let report = match ray {
         Some(options) => larc::runner::ray::run(&req, &base, &options, progress)?,
-        None => super::zenoh::run_pipeline(&a.distributed, &req, &base, progress)?,
+        None => larc::runner::run(&req, &base, progress)?,
     };
     print_report(&report, a.json)
 }

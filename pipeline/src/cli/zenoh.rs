@@ -1,12 +1,9 @@
-//! `larc node`, `larc worker`, `larc localize`, `larc record`, `larc router`, and the worker
-//! flags of `larc run`: larc over Zenoh.
+//! `larc node`, `larc localize`, `larc record`, `larc replay`, `larc router`: larc over Zenoh.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use larc::progress::Progress;
-use larc::runner::{RunReport, RunRequest};
-use larc::zenoh::distributed::{Coordinator, CoordinatorOptions, LocalWorkers, WorkerOptions};
 use larc::zenoh::{Mode, Role, ZenohOptions};
 
 fn parse_on_off(s: &str) -> Result<bool, String> {
@@ -44,6 +41,19 @@ pub struct ZenohArgs {
     /// Multicast scouting on or off (default off: nothing is announced on the network).
     #[arg(long, value_parser = parse_on_off, value_name = "on|off")]
     pub scouting: Option<bool>,
+    /// TLS with mutual authentication: the certificate authority (PEM) that signed every
+    /// process's certificate. With --tls-cert and --tls-key; every endpoint is then tls/.
+    #[arg(long, value_name = "PEM", requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// This process's certificate (PEM), signed by --tls-ca.
+    #[arg(long, value_name = "PEM", requires_all = ["tls_ca", "tls_key"])]
+    pub tls_cert: Option<PathBuf>,
+    /// This process's private key (PEM).
+    #[arg(long, value_name = "PEM", requires_all = ["tls_ca", "tls_cert"])]
+    pub tls_key: Option<PathBuf>,
+    /// Give up connecting after this many seconds, naming the endpoint (default 10).
+    #[arg(long, value_parser = parse_seconds, value_name = "S")]
+    pub connect_timeout: Option<Duration>,
 }
 
 impl ZenohArgs {
@@ -54,167 +64,17 @@ impl ZenohArgs {
             connect: self.connect.clone(),
             mode: self.mode,
             scouting: self.scouting,
-            connect_timeout: None,
+            connect_timeout: self.connect_timeout,
+            tls: match (&self.tls_ca, &self.tls_cert, &self.tls_key) {
+                (Some(ca), Some(cert), Some(key)) => Some(larc::zenoh::Tls {
+                    ca: ca.clone(),
+                    cert: cert.clone(),
+                    key: key.clone(),
+                }),
+                _ => None,
+            },
         }
     }
-
-    fn given(&self) -> bool {
-        self.zenoh_config.is_some()
-            || !self.listen.is_empty()
-            || !self.connect.is_empty()
-            || self.mode.is_some()
-    }
-}
-
-/// The worker flags of `larc run`.
-#[derive(clap::Args, Debug, Clone, Default)]
-pub struct DistributedArgs {
-    /// Distribute decode, keypoints, histograms and words over Zenoh workers, starting N local
-    /// `larc worker` processes (0: only workers started elsewhere).
-    #[arg(long, value_name = "N")]
-    pub workers: Option<usize>,
-    /// Run the coordinator's Zenoh session as a router that workers and other clients join.
-    #[arg(long)]
-    pub router: bool,
-    /// The run's id in key expressions, larc/<RUN_ID>/... (default: the run folder's name and
-    /// this process's id).
-    #[arg(long, value_name = "RUN_ID")]
-    pub run_id: Option<String>,
-    /// Record batches per shard (32 frames, or 8192 descriptors, per batch).
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    pub shard_batches: usize,
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
-}
-
-impl DistributedArgs {
-    fn enabled(&self) -> bool {
-        self.workers.is_some() || self.router || self.zenoh.given()
-    }
-}
-
-/// `larc run`, locally or with Zenoh workers.
-pub fn run_pipeline(
-    d: &DistributedArgs,
-    req: &RunRequest,
-    base: &Path,
-    progress: &Progress,
-) -> anyhow::Result<RunReport> {
-    if !d.enabled() {
-        return larc::runner::run(req, base, progress);
-    }
-    let mut options = d.zenoh.options();
-    if d.router {
-        options.mode = Some(Mode::Router);
-    }
-    let resolved = options.resolve(Role::Coordinator)?;
-    let session = larc::zenoh::open(&resolved)?;
-    let run_id = d
-        .run_id
-        .clone()
-        // Two runs into folders of the same name must not share key expressions.
-        .unwrap_or_else(|| {
-            format!(
-                "{}-{}",
-                larc::zenoh::run_id_for(&req.out),
-                std::process::id()
-            )
-        });
-    let mut coordinator = Coordinator::start(
-        session,
-        CoordinatorOptions {
-            run_id: run_id.clone(),
-            batches_per_shard: d.shard_batches.max(1),
-            ..Default::default()
-        },
-    )?;
-    let endpoint = larc::zenoh::distributed::local_endpoint(&resolved)?;
-    progress.note(&format!(
-        "coordinator {} ({:?}, listen {:?}, connect {:?}); workers elsewhere: larc worker --connect {} --run {run_id}",
-        coordinator.prefix(),
-        resolved.mode,
-        resolved.listen,
-        resolved.connect,
-        endpoint.replace("127.0.0.1", "HOST"),
-    ));
-    let local = match d.workers {
-        Some(n) if n > 0 => Some(LocalWorkers::spawn(n, &endpoint, &run_id)?),
-        _ => None,
-    };
-    let started = Instant::now();
-    let report = larc::runner::run_with(req, base, progress, Some(&coordinator));
-    coordinator.finish(Duration::from_secs(5));
-    if let Some(w) = local {
-        w.wait(Duration::from_secs(5));
-    }
-    let per: Vec<String> = coordinator
-        .workers()
-        .iter()
-        .map(|(w, s)| {
-            if s.reassigned > 0 {
-                format!("{w} {} ({} taken back)", s.shards, s.reassigned)
-            } else {
-                format!("{w} {}", s.shards)
-            }
-        })
-        .collect();
-    progress.note(&format!(
-        "distributed run in {:.1} s; shards per worker: {}",
-        started.elapsed().as_secs_f64(),
-        if per.is_empty() {
-            "(none)".to_owned()
-        } else {
-            per.join(", ")
-        }
-    ));
-    report
-}
-
-/// `larc worker [--connect tcp/HOST:PORT] [--run RUN_ID] [--once]`
-#[derive(clap::Args, Debug)]
-pub struct WorkerArgs {
-    /// Serve only this run (default: the first run whose coordinator is found).
-    #[arg(long, value_name = "RUN_ID")]
-    pub run: Option<String>,
-    /// Exit when the run is finished (default: wait for the next run).
-    #[arg(long)]
-    pub once: bool,
-    /// This worker's name in progress lines (default: HOST-PID).
-    #[arg(long)]
-    pub name: Option<String>,
-    /// Give up after this many seconds without finding a coordinator.
-    #[arg(long, value_parser = parse_seconds, value_name = "S")]
-    pub wait: Option<Duration>,
-    /// Print a JSON summary at the end.
-    #[arg(long)]
-    pub json: bool,
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
-}
-
-pub fn worker(a: WorkerArgs, progress: &Progress) -> anyhow::Result<()> {
-    let mut options = a.zenoh.options();
-    options.connect_timeout = a.wait;
-    let resolved = options.resolve(Role::Worker)?;
-    progress.note(&format!(
-        "worker: {:?}, connecting to {:?} (listen {:?})",
-        resolved.mode, resolved.connect, resolved.listen
-    ));
-    let session = larc::zenoh::open(&resolved)?;
-    let report = larc::zenoh::distributed::run_worker(
-        &session,
-        &WorkerOptions {
-            run: a.run,
-            once: a.once,
-            name: a.name,
-            wait: a.wait,
-        },
-        progress,
-    )?;
-    if a.json {
-        outln!("{}", serde_json::to_string_pretty(&report)?);
-    }
-    Ok(())
 }
 
 /// `larc router [--listen tcp/127.0.0.1:7447] [--duration S]`
@@ -230,7 +90,7 @@ pub struct RouterArgs {
 pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
     let mut options = a.zenoh.options();
     options.mode.get_or_insert(Mode::Router);
-    let (session, resolved) = options.open(Role::Router)?;
+    let (session, resolved) = options.open(Role::Router, progress)?;
     progress.note(&format!(
         "router {} listening on {:?} (connect {:?})",
         session.zid(),
@@ -326,7 +186,7 @@ pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
         wait: a.wait,
         queue: a.queue,
     };
-    let (session, resolved) = a.zenoh.options().open(Role::Node)?;
+    let (session, resolved) = a.zenoh.options().open(Role::Node, progress)?;
     progress.note(&format!(
         "node {:?}: {:?}, listen {:?}, connect {:?}",
         options.stage, resolved.mode, resolved.listen, resolved.connect
@@ -373,7 +233,7 @@ pub struct LocalizeArgs {
 }
 
 pub fn localize(a: LocalizeArgs, progress: &Progress) -> anyhow::Result<()> {
-    let (session, _) = a.zenoh.options().open(Role::Node)?;
+    let (session, _) = a.zenoh.options().open(Role::Node, progress)?;
     let report = larc::zenoh::localize::run_live(
         &session,
         &larc::zenoh::localize::LiveOptions {
@@ -424,7 +284,7 @@ pub fn record(a: RecordArgs, progress: &Progress) -> anyhow::Result<()> {
     if a.duration.is_none() && a.count.is_none() {
         anyhow::bail!("say when to stop: --duration S or --count N");
     }
-    let (session, _) = a.zenoh.options().open(Role::Node)?;
+    let (session, _) = a.zenoh.options().open(Role::Node, progress)?;
     let report = larc::zenoh::record::record(
         &session,
         &larc::zenoh::record::RecordOptions {
@@ -497,7 +357,7 @@ pub fn replay(a: ReplayArgs, progress: &Progress) -> anyhow::Result<()> {
             a.rate
         );
     }
-    let (session, _) = a.zenoh.options().open(Role::Node)?;
+    let (session, _) = a.zenoh.options().open(Role::Node, progress)?;
     let report = larc::zenoh::record::replay(
         &session,
         &larc::zenoh::record::ReplayOptions {

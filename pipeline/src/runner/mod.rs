@@ -299,58 +299,10 @@ pub(crate) fn artifact_record(
     })
 }
 
-/// Executes the shardable stages (decode, keypoints, histograms, words) somewhere else, e.g. on
-/// Zenoh workers ([`crate::zenoh::distributed`]). Each method must write at `out` exactly the
-/// file the local stage function would (same rows, order, batches and provenance), so that a
-/// run folder does not depend on where its artifacts were computed.
-pub trait ShardExecutor: Sync {
-    /// As [`crate::decode::decode`].
-    fn decode(
-        &self,
-        req: &crate::decode::DecodeRequest,
-        progress: &Progress,
-    ) -> anyhow::Result<WrittenTable>;
-    /// As [`crate::frontend::keypoints`] without drawing.
-    fn keypoints(
-        &self,
-        frames: &Path,
-        out: &Path,
-        params: &larc_keypoints::Params,
-        progress: &Progress,
-    ) -> anyhow::Result<WrittenTable>;
-    /// As [`crate::frontend::histograms`].
-    fn histograms(
-        &self,
-        frames: &Path,
-        keypoints: &Path,
-        out: &Path,
-        params: &larc_histograms::Params,
-        progress: &Progress,
-    ) -> anyhow::Result<WrittenTable>;
-    /// As [`crate::vocabulary::assign`].
-    fn words(
-        &self,
-        vocabulary: &Path,
-        descriptors: &Path,
-        out: &Path,
-        progress: &Progress,
-    ) -> anyhow::Result<WrittenTable>;
-}
-
 /// Runs a pipeline into a run folder. The working directory must be the run folder (the `larc
 /// run` command changes to it after resolving every path); `base` is where relative paths of
 /// the pipeline file are resolved from.
 pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result<RunReport> {
-    run_with(req, base, progress, None)
-}
-
-/// [`run`], with the shardable stages executed by `executor` when one is given.
-pub fn run_with(
-    req: &RunRequest,
-    base: &Path,
-    progress: &Progress,
-    executor: Option<&dyn ShardExecutor>,
-) -> anyhow::Result<RunReport> {
     let mut from = Vec::new();
     for dir in &req.from {
         let dir = absolute(base, dir);
@@ -386,9 +338,8 @@ pub fn run_with(
         if node.kind == plan::NodeKind::Metrics && metrics_json_missing {
             exec.force = Some("metrics");
         }
-        let hash = exec.node(&node, inputs, |out| match executor {
-            Some(x) => compute_shardable(x, &node, &pipeline, out, progress),
-            None => compute::compute(&node, &pipeline, out, progress),
+        let hash = exec.node(&node, inputs, |out| {
+            compute::compute(&node, &pipeline, out, progress)
         })?;
         hashes.insert(node.name.clone(), hash);
     }
@@ -417,53 +368,6 @@ pub fn resolve_pipeline(
     pipeline.resolve_paths(base);
     pipeline.check_inputs()?;
     Ok(pipeline)
-}
-
-/// A node computed by a [`ShardExecutor`] where it takes that stage, locally otherwise.
-fn compute_shardable(
-    x: &dyn ShardExecutor,
-    node: &plan::Node,
-    p: &PipelineFile,
-    out: &Path,
-    progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
-    use plan::NodeKind;
-    match &node.kind {
-        NodeKind::Decode(t) => {
-            let input = &p.inputs[t];
-            let bound = |b: &Option<String>| {
-                b.as_deref()
-                    .map(crate::decode::TimeBound::parse)
-                    .transpose()
-            };
-            let req = crate::decode::DecodeRequest {
-                inputs: input.files(),
-                out: out.to_path_buf(),
-                topics: input.topics.clone(),
-                traversal: Some(t.clone()),
-                skip_bad: false,
-                start: bound(&input.start)?,
-                end: bound(&input.end)?,
-                params: p.decode.clone(),
-            };
-            x.decode(&req, progress)
-        }
-        NodeKind::Keypoints(t) => x.keypoints(&plan::frames_of(t), out, &p.keypoints, progress),
-        NodeKind::Histograms(t) => x.histograms(
-            &plan::frames_of(t),
-            &PathBuf::from(format!("keypoints/{t}.parquet")),
-            out,
-            &p.histograms,
-            progress,
-        ),
-        NodeKind::Words(t) => x.words(
-            Path::new("vocabulary.parquet"),
-            &PathBuf::from(format!("descriptors/{t}.parquet")),
-            out,
-            progress,
-        ),
-        _ => compute::compute(node, p, out, progress),
-    }
 }
 
 /// Per query traversal, the HMM model its posteriors were filtered with: `"learned"` with the

@@ -1,16 +1,15 @@
-//! larc over Zenoh: stages as nodes, distributed runs, live localisation and recording.
+//! larc over Zenoh: stages as streaming nodes, live localisation, recording and replay.
+//! (Batch runs across machines go on a cluster engine: [`crate::runner::ray`].)
 //!
-//! Everything that crosses a machine boundary goes through Zenoh (the `zenoh` crate, 1.x):
-//! publications for table streams, queryables for handing out work, liveliness tokens for
-//! knowing who is alive. There is no private socket protocol.
+//! Everything that streams between processes goes through Zenoh (the `zenoh` crate, 1.x):
+//! publications for table streams and estimates, a queryable per consumer for the flush
+//! barrier. There is no private socket protocol.
 //!
 //! - [`wire`]: payloads. A table message is an Arrow IPC stream whose schema metadata carries
 //!   `larc.table` and `larc.schema_version` (so a consumer checks what it got) and the stream
 //!   position (`larc.traversal`, `larc.shard`, `larc.seq`); an end-of-stream message closes every
-//!   shard. Jobs and results of distributed runs are [`wire::Envelope`]s: a JSON header and
-//!   several such IPC streams.
+//!   shard.
 //! - [`node`]: `larc node STAGE`, one stage as a Zenoh node.
-//! - [`distributed`]: the coordinator (a [`crate::runner::ShardExecutor`]) and `larc worker`.
 //! - [`localize`]: `larc localize`, live localisation of a camera stream against a run's map.
 //! - [`record`]: `larc record`, key expressions into an MCAP file, and `larc replay`, a
 //!   recording's ROS 2 images published as `rmw_zenoh` or `zenoh-bridge-ros2dds` would.
@@ -24,11 +23,6 @@
 //! | key | what |
 //! |---|---|
 //! | `larc/<run>/<table>/<traversal>/<shard>` | a table stream (node mode) |
-//! | `larc/<run>/coordinator` | liveliness token of a distributed run's coordinator |
-//! | `larc/<run>/workers/<worker>` | liveliness token of a worker serving that run |
-//! | `larc/<run>/work` | queryable: a worker asks for a job |
-//! | `larc/<run>/result` | queryable: a worker hands in a result |
-//! | `larc/<run>/blob/<hash>` | queryable: shared inputs (the vocabulary) by content hash |
 //! | `larc/localize/estimate` | default output of `larc localize` |
 //! | `larc/flush/<zid>` | queryable of every larc consumer: publishers wait for it before closing ([`flush`]) |
 //!
@@ -42,7 +36,6 @@
 //! multicast scouting off, so nothing leaves the machine unless asked to.
 
 pub mod camera;
-pub mod distributed;
 pub mod localize;
 pub mod node;
 pub mod record;
@@ -57,6 +50,10 @@ use zenoh::{Config, Session, Wait};
 
 /// The port larc uses on loopback when nothing else is said (Zenoh's usual router port).
 pub const DEFAULT_PORT: u16 = 7447;
+
+/// How long a command waits for the endpoints it connects to, unless told otherwise
+/// (`--connect-timeout`).
+pub const DEFAULT_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The root of every larc key expression.
 pub const ROOT: &str = "larc";
@@ -126,11 +123,6 @@ pub enum Role {
     /// `--connect`, the first one on a machine is a peer listening on `tcp/127.0.0.1:7447` and
     /// the others are its clients. A process that only connects is a client.
     Node,
-    /// `larc worker`: a client of the coordinator or router, by default at `tcp/127.0.0.1:7447`.
-    Worker,
-    /// The coordinator of `larc run --workers`: a peer (or a router with `--router`) listening
-    /// on a free loopback port unless `--listen` says where.
-    Coordinator,
     /// `larc router`: a router listening on `tcp/127.0.0.1:7447` unless told otherwise.
     Router,
 }
@@ -148,9 +140,72 @@ pub struct ZenohOptions {
     pub mode: Option<Mode>,
     /// Multicast scouting (discovery of other Zenoh processes on the LAN); default off.
     pub scouting: Option<bool>,
-    /// How long opening a session may wait for the endpoints it connects to (default: until
-    /// they answer, so a worker may start before its coordinator).
+    /// How long opening a session may wait for the endpoints it connects to before it fails
+    /// naming them (default [`DEFAULT_CONNECT_TIMEOUT`]).
     pub connect_timeout: Option<Duration>,
+    /// TLS with mutual authentication on every endpoint (which must then be `tls/`).
+    pub tls: Option<Tls>,
+}
+
+/// The certificates of a process on a TLS network: every process has its own certificate and
+/// key, signed by the network's certificate authority, and trusts only peers whose
+/// certificates that authority signed (Zenoh's mutual TLS, `transport/link/tls`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Tls {
+    /// The certificate authority (PEM) that signed every process's certificate.
+    pub ca: PathBuf,
+    /// This process's certificate (PEM); its names (or IP addresses) must match the host part
+    /// of the endpoints others use to reach it.
+    pub cert: PathBuf,
+    /// This process's private key (PEM).
+    pub key: PathBuf,
+}
+
+impl Tls {
+    /// Sets Zenoh's TLS keys for listening and connecting with mutual authentication.
+    fn configure(&self, config: &mut Config) -> anyhow::Result<()> {
+        for (what, path) in [
+            ("--tls-ca", &self.ca),
+            ("--tls-cert", &self.cert),
+            ("--tls-key", &self.key),
+        ] {
+            if !path.is_file() {
+                bail!("{what} {}: no such file", path.display());
+            }
+        }
+        let path = |p: &PathBuf| serde_json::json!(p.display().to_string());
+        let tls = "transport/link/tls";
+        insert(
+            config,
+            &format!("{tls}/root_ca_certificate"),
+            path(&self.ca),
+        )?;
+        insert(
+            config,
+            &format!("{tls}/listen_certificate"),
+            path(&self.cert),
+        )?;
+        insert(
+            config,
+            &format!("{tls}/listen_private_key"),
+            path(&self.key),
+        )?;
+        insert(
+            config,
+            &format!("{tls}/connect_certificate"),
+            path(&self.cert),
+        )?;
+        insert(
+            config,
+            &format!("{tls}/connect_private_key"),
+            path(&self.key),
+        )?;
+        insert(
+            config,
+            &format!("{tls}/enable_mtls"),
+            serde_json::json!(true),
+        )
+    }
 }
 
 /// A configuration with the endpoints it ended up with, for messages and for workers.
@@ -180,6 +235,11 @@ fn insert(config: &mut Config, key: &str, value: serde_json::Value) -> anyhow::R
 }
 
 impl ZenohOptions {
+    /// How long opening a session waits for its endpoints.
+    pub fn connect_timeout(&self) -> Duration {
+        self.connect_timeout.unwrap_or(DEFAULT_CONNECT_TIMEOUT)
+    }
+
     /// The configuration for a process of `role`.
     pub fn resolve(&self, role: Role) -> anyhow::Result<Resolved> {
         let from_file = self.config.is_some();
@@ -191,14 +251,29 @@ impl ZenohOptions {
             None => Config::default(),
         };
         let (mut listen, mut connect) = (self.listen.clone(), self.connect.clone());
+        if let Some(tls) = &self.tls {
+            // With certificates, every link is TLS: a tcp/ endpoint next to them would be an
+            // open door, and the loopback defaults below are tcp/.
+            if listen.is_empty() && connect.is_empty() {
+                bail!(
+                    "TLS certificates were given but no endpoint: say where to listen or connect, e.g. --listen tls/0.0.0.0:7447 or --connect tls/HOST:7447"
+                );
+            }
+            if let Some(e) = listen
+                .iter()
+                .chain(&connect)
+                .find(|e| !e.starts_with("tls/"))
+            {
+                bail!(
+                    "`{e}` is not a TLS endpoint: with --tls-ca/--tls-cert/--tls-key every endpoint is tls/HOST:PORT"
+                );
+            }
+            tls.configure(&mut config)?;
+        }
         if !from_file && listen.is_empty() && connect.is_empty() {
             let local = format!("tcp/127.0.0.1:{DEFAULT_PORT}");
             match role {
-                Role::Worker => connect.push(local),
                 Role::Router => listen.push(local),
-                Role::Coordinator => {
-                    listen.push(format!("tcp/127.0.0.1:{}", free_loopback_port()?));
-                }
                 Role::Node if self.mode != Some(Mode::Client) && port_is_free(DEFAULT_PORT) => {
                     listen.push(local)
                 }
@@ -211,7 +286,6 @@ impl ZenohOptions {
         let mode = match (self.mode, role) {
             (Some(m), _) => m,
             (None, Role::Router) => Mode::Router,
-            (None, Role::Worker) => Mode::Client,
             (None, _) if listen.is_empty() && !from_file => Mode::Client,
             (None, _) => Mode::Peer,
         };
@@ -228,15 +302,14 @@ impl ZenohOptions {
         }
         if !connect.is_empty() {
             insert(&mut config, "connect/endpoints", serde_json::json!(connect))?;
-            // A worker started before its coordinator keeps trying instead of exiting.
+            // Opening the session waits for the endpoints, up to the timeout, and fails naming
+            // them: a command never waits silently for a router that is not there.
             insert(
                 &mut config,
                 "connect/exit_on_failure",
-                serde_json::json!(false),
+                serde_json::json!(true),
             )?;
-            let ms = self
-                .connect_timeout
-                .map_or(-1, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX));
+            let ms = i64::try_from(self.connect_timeout().as_millis()).unwrap_or(i64::MAX);
             insert(&mut config, "connect/timeout_ms", serde_json::json!(ms))?;
         }
         if self.scouting.is_some() || !from_file {
@@ -275,9 +348,20 @@ impl ZenohOptions {
         })
     }
 
-    /// Opens a session for `role`.
-    pub fn open(&self, role: Role) -> anyhow::Result<(Session, Resolved)> {
+    /// Opens a session for `role`, saying first what it waits for.
+    pub fn open(
+        &self,
+        role: Role,
+        progress: &crate::progress::Progress,
+    ) -> anyhow::Result<(Session, Resolved)> {
         let resolved = self.resolve(role)?;
+        if !resolved.connect.is_empty() {
+            progress.note(&format!(
+                "zenoh: connecting to {} (waiting up to {:.0} s)",
+                resolved.connect.join(", "),
+                self.connect_timeout().as_secs_f64()
+            ));
+        }
         let session = open(&resolved)?;
         Ok((session, resolved))
     }
@@ -285,14 +369,20 @@ impl ZenohOptions {
 
 /// Opens a session with a resolved configuration.
 pub fn open(resolved: &Resolved) -> anyhow::Result<Session> {
-    zenoh::open(resolved.config.clone())
-        .wait()
-        .map_err(zerr(format!(
-            "opening a Zenoh session ({}; listen {:?}, connect {:?})",
-            resolved.mode.as_str(),
-            resolved.listen,
-            resolved.connect
-        )))
+    zenoh::open(resolved.config.clone()).wait().map_err(|e| {
+        if resolved.connect.is_empty() {
+            anyhow::anyhow!(
+                "opening a Zenoh session ({}; listen {:?}): {e}",
+                resolved.mode.as_str(),
+                resolved.listen
+            )
+        } else {
+            anyhow::anyhow!(
+                "cannot reach {} ({e}): is a larc router or another peer listening there, with certificates this process trusts? (--connect-timeout waits longer)",
+                resolved.connect.join(", ")
+            )
+        }
+    })
 }
 
 /// Encodes a name as one key-expression chunk: letters, digits and `_-.:` stay, everything
@@ -452,11 +542,16 @@ mod tests {
 
     #[test]
     fn defaults_are_loopback_and_scouting_off() {
-        let r = ZenohOptions::default().resolve(Role::Worker).unwrap();
+        let r = ZenohOptions {
+            mode: Some(Mode::Client),
+            ..Default::default()
+        }
+        .resolve(Role::Node)
+        .unwrap();
         assert_eq!(r.mode, Mode::Client);
         assert_eq!(r.connect, vec![format!("tcp/127.0.0.1:{DEFAULT_PORT}")]);
-        let r = ZenohOptions::default().resolve(Role::Coordinator).unwrap();
-        assert!(r.listen[0].starts_with("tcp/127.0.0.1:"), "{:?}", r.listen);
+        let r = ZenohOptions::default().resolve(Role::Router).unwrap();
+        assert_eq!(r.listen, vec![format!("tcp/127.0.0.1:{DEFAULT_PORT}")]);
         assert_eq!(
             r.config.get_json("scouting/multicast/enabled").unwrap(),
             "false"

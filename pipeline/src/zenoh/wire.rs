@@ -14,10 +14,6 @@
 //! | `larc.messages`, `larc.rows` | on an end-of-stream: what the shard held, so a consumer can tell it lost nothing |
 //! | `larc.shards` | on an end-of-stream: how many shards the traversal has |
 //! | `larc.final`, `larc.hash`, `larc.provenance` | on the last end-of-stream of a traversal: the content identity and provenance of the table as its producer persists it |
-//!
-//! An [`Envelope`] (jobs and results of distributed runs) is `LARCENV1`, a little-endian `u32`
-//! length and a JSON header, a `u32` count, then each part as a `u64` length and a
-//! [`TableMessage`].
 
 use std::collections::BTreeMap;
 use std::io::Cursor;
@@ -167,77 +163,6 @@ impl TableMessage {
     }
 }
 
-const ENVELOPE_MAGIC: &[u8; 8] = b"LARCENV1";
-
-/// A JSON header and table messages: one job or one result of a distributed run.
-#[derive(Clone, Debug)]
-pub struct Envelope {
-    pub header: serde_json::Value,
-    pub parts: Vec<TableMessage>,
-}
-
-impl Envelope {
-    /// An envelope with a header only.
-    pub fn header(header: serde_json::Value) -> Envelope {
-        Envelope {
-            header,
-            parts: Vec::new(),
-        }
-    }
-
-    pub fn encode(&self) -> anyhow::Result<Vec<u8>> {
-        let header = serde_json::to_vec(&self.header)?;
-        let mut out = Vec::with_capacity(header.len() + 64);
-        out.extend_from_slice(ENVELOPE_MAGIC);
-        out.extend_from_slice(&u32::try_from(header.len())?.to_le_bytes());
-        out.extend_from_slice(&header);
-        out.extend_from_slice(&u32::try_from(self.parts.len())?.to_le_bytes());
-        for p in &self.parts {
-            let bytes = p.encode()?;
-            out.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
-            out.extend_from_slice(&bytes);
-        }
-        Ok(out)
-    }
-
-    pub fn decode(bytes: &[u8], origin: &str) -> anyhow::Result<Envelope> {
-        let mut at = 0usize;
-        let mut take = |n: usize| -> anyhow::Result<&[u8]> {
-            let end = at
-                .checked_add(n)
-                .filter(|&e| e <= bytes.len())
-                .with_context(|| {
-                    format!(
-                        "{origin}: a larc envelope cut short ({} bytes)",
-                        bytes.len()
-                    )
-                })?;
-            let s = &bytes[at..end];
-            at = end;
-            Ok(s)
-        };
-        if take(8)? != ENVELOPE_MAGIC {
-            bail!("{origin}: not a larc envelope (no LARCENV1 magic)");
-        }
-        let u32_at = |s: &[u8]| -> u32 { u32::from_le_bytes([s[0], s[1], s[2], s[3]]) };
-        let n = u32_at(take(4)?) as usize;
-        let header: serde_json::Value = serde_json::from_slice(take(n)?)
-            .with_context(|| format!("{origin}: the envelope header is not JSON"))?;
-        let parts_n = u32_at(take(4)?) as usize;
-        let mut parts = Vec::with_capacity(parts_n.min(1024));
-        for i in 0..parts_n {
-            let l = take(8)?;
-            let len = u64::from_le_bytes([l[0], l[1], l[2], l[3], l[4], l[5], l[6], l[7]]);
-            let len = usize::try_from(len)?;
-            parts.push(TableMessage::decode(
-                take(len)?,
-                &format!("{origin} part {i}"),
-            )?);
-        }
-        Ok(Envelope { header, parts })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -296,31 +221,5 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("not an Arrow IPC stream"), "{err}");
-    }
-
-    #[test]
-    fn envelopes_round_trip_and_damage_is_an_error() {
-        let e = Envelope {
-            header: serde_json::json!({"kind": "keypoints", "shard": 3}),
-            parts: vec![
-                TableMessage::new(
-                    Table::Keypoints,
-                    vec![keypoints::to_batch(&rows(2)).unwrap()],
-                ),
-                TableMessage::new(Table::Keypoints, vec![]),
-            ],
-        };
-        let bytes = e.encode().unwrap();
-        let back = Envelope::decode(&bytes, "x").unwrap();
-        assert_eq!(back.header["shard"], 3);
-        assert_eq!(back.parts.len(), 2);
-        assert_eq!(back.parts[0].rows(), 2);
-        let err = Envelope::decode(&bytes[..bytes.len() - 5], "x")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("cut short") || err.contains("damaged"),
-            "{err}"
-        );
     }
 }

@@ -14,6 +14,6 @@ mod ray;
 mod run;
 mod vocabulary;
 mod zenoh_common;
-mod zenoh_distributed;
 mod zenoh_localize;
 mod zenoh_nodes;
+mod zenoh_tls;
