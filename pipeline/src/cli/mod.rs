@@ -56,6 +56,8 @@ struct Cli {
     command: Command,
 }
 
+// One command is parsed per process: the size of its biggest variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Recordings (MCAP) and image folders into a frames table.
