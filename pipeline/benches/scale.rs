@@ -29,7 +29,9 @@
 //! up to it, and it if it is none of those); `LARC_SCALE_DENSE` (default `3600,20000`) and
 //! `LARC_SCALE_DENSE_ALL` (default `3600`) the dense sizes; `LARC_SCALE_CASES` (default
 //! `sparse,dense`) which cases run; `LARC_SCALE_DIR` the working folder (default
-//! `target/scale`); `LARC_SCALE_KEEP=1` keeps the recordings and run folders.
+//! `target/scale`); `LARC_SCALE_KEEP=1` keeps the recordings and run folders;
+//! `LARC_SCALE_ARGS` adds arguments to every `larc run` (the Ray engine: `--engine ray --address
+//! HOST:PORT`). The peak RSS is then the coordinator's, not the tasks'.
 #![allow(
     clippy::unwrap_used,
     clippy::expect_used,
@@ -174,6 +176,16 @@ fn write_route(
     std::fs::metadata(path).unwrap().len()
 }
 
+/// `LARC_SCALE_ARGS`: more arguments for every `larc run`, split at spaces (e.g. `--engine ray
+/// --address 127.0.0.1:6390` to measure the Ray engine; see `pipeline/ray/loopback_cluster.sh`).
+fn extra_args() -> Vec<String> {
+    std::env::var("LARC_SCALE_ARGS")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect()
+}
+
 fn kb_field(status: &str, key: &str) -> Option<u64> {
     status
         .lines()
@@ -218,6 +230,7 @@ fn run_larc(dir: &Path, pipeline: &Path, run: &Path) -> RunResult {
         .arg("--out")
         .arg(run)
         .args(["--json", "-q"])
+        .args(extra_args())
         .current_dir(dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
