@@ -184,6 +184,9 @@ kill -9 $larc; wait $larc 2>/dev/null || true
 ls "$W"/resumed/.larc/records > "$W/resumed_before"
 sleep 2
 run "$W/small.toml" --out "$W/resumed" --json > "$W/resumed.json"
+
+# 4. A task that fails is a failure of the run, never a success, and what needs it does not run.
+if run "$W/bad.toml" --out "$W/bad" 2> "$W/bad.err"; then echo "a failing task passed" >&2; exit 1; fi
 "#;
 
 #[test]
@@ -200,6 +203,18 @@ fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_drive
         .unwrap();
     let gp = gardens_point(w);
     let small = small_pipeline(w);
+    // A pipeline whose second input is not a recording (it decodes only when its task runs).
+    std::fs::write(w.join("not_a_recording.mcap"), b"\x89MCAP0\r\nnot really").unwrap();
+    std::fs::write(
+        w.join("bad.toml"),
+        std::fs::read_to_string(&small).unwrap().replace(
+            &fixture("gardens_point_day_right.mcap")
+                .display()
+                .to_string(),
+            &w.join("not_a_recording.mcap").display().to_string(),
+        ),
+    )
+    .unwrap();
     let script = w.join("ray.sh");
     std::fs::write(&script, SCRIPT).unwrap();
     let out = Command::new("timeout")
@@ -247,4 +262,11 @@ fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_drive
         .count();
     assert!(reused >= 2, "the rerun reused {reused} artifacts: {report}");
     assert_same_run(&w.join("local_small"), &w.join("resumed"));
+    // The failed task is named with its error, and the tasks after it are listed as not run.
+    let err = std::fs::read_to_string(w.join("bad.err")).unwrap();
+    assert!(
+        err.contains("frames/day_right") && err.contains("not run, because"),
+        "{err}"
+    );
+    assert!(!w.join("bad/metrics.json").exists());
 }
