@@ -29,6 +29,7 @@
 //! [`columns`] has the typed column accessors the stages' Arrow adapters use, and [`pixels`]
 //! turns a frame's stored bytes (JPEG, PNG or raw ROS encodings) into pixels.
 
+pub mod budget;
 pub mod columns;
 pub mod descriptors;
 mod error;

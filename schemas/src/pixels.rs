@@ -4,6 +4,12 @@
 //! goes through this module so that JPEG, PNG and the raw ROS encodings are interpreted one
 //! way everywhere. JPEG is decoded with `zune-jpeg` (the decoder inside `image`), straight to
 //! luma when only grey is wanted, which is both faster and exactly the encoder's Y channel.
+//!
+//! **Budgets.** A frame may have at most [`MAX_FRAME_PIXELS`] pixels (64 Mi, e.g. 8192 × 8192)
+//! and neither side may exceed [`MAX_SIDE`]; both are checked from the header, before any pixel
+//! is decoded, the same way for JPEG, PNG and the raw encodings. [`decode_memory`] estimates
+//! what decoding a frame takes, so that the stages can reserve it from the process's memory
+//! budget ([`crate::budget`]) before they decode.
 
 use image::ImageFormat;
 use zune_core::bytestream::ZCursor;
@@ -15,6 +21,14 @@ use crate::error::{Result, SchemaError};
 
 /// Largest width or height accepted, so that a corrupt header cannot ask for gigabytes.
 pub const MAX_SIDE: u32 = 16_384;
+
+/// Most pixels a frame may have: 64 Mi (8192 × 8192, or a 16384 × 4096 panorama). Robot
+/// cameras stay far below it (a 4K frame is 8.3 M, the largest machine-vision sensors about
+/// 50 M); decoding a frame of this size takes at most about 770 MB (see [`decode_memory`]), so
+/// a frame at the budget still fits the default memory budget with room for the stage's own
+/// buffers. A small, highly compressible file can declare 16000 × 16000 (256 M pixels, 3 GB
+/// once decoded): it is refused from its header instead.
+pub const MAX_FRAME_PIXELS: u64 = 1 << 26;
 
 /// How a frame's `data` is to be read. The names are the `format` column's values (and, for the
 /// raw ones, the ROS `sensor_msgs/Image` encodings).
@@ -158,7 +172,8 @@ pub fn compressed_dimensions(format: PixelFormat, data: &[u8]) -> Result<(u32, u
     Ok((w, h))
 }
 
-fn check_size(width: u32, height: u32) -> Result<()> {
+/// Checks a frame's size against the side and pixel budgets (the same for every format).
+pub fn check_size(width: u32, height: u32) -> Result<()> {
     if width == 0 || height == 0 {
         return Err(err(format!(
             "image is {width}×{height}: zero-sized images have no pixels"
@@ -169,7 +184,44 @@ fn check_size(width: u32, height: u32) -> Result<()> {
             "image is {width}×{height}: larger than the {MAX_SIDE}-pixel side larc accepts"
         )));
     }
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels > MAX_FRAME_PIXELS {
+        return Err(err(format!(
+            "image is {width}×{height} = {pixels} pixels, more than the per-frame budget of {MAX_FRAME_PIXELS} pixels (64 megapixels, e.g. 8192 × 8192) larc decodes; downscale it first"
+        )));
+    }
     Ok(())
+}
+
+/// Width and height of a frame's image without decoding it: from the header of compressed
+/// data, from the columns (checked against the data's length) for raw encodings. Both budgets
+/// are checked.
+pub fn frame_dimensions(
+    format: PixelFormat,
+    width: u32,
+    height: u32,
+    data: &[u8],
+) -> Result<(u32, u32)> {
+    match format.bytes_per_pixel() {
+        None => compressed_dimensions(format, data),
+        Some(bpp) => {
+            check_raw(format, width, height, data, bpp)?;
+            Ok((width, height))
+        }
+    }
+}
+
+/// An upper bound of the bytes decoding a `width` × `height` frame of `format` allocates (to
+/// grey or to RGB), beyond the frame's own data: JPEG up to 6 bytes per pixel of coefficients
+/// (progressive scans are held whole) and 4 of output (RGB, then grey for CMYK); PNG up to 8 of
+/// native samples (16-bit RGBA), 3 of RGB and 1 of grey; raw encodings 3 and 1.
+pub fn decode_memory(format: PixelFormat, width: u32, height: u32) -> u64 {
+    let per_pixel = match format {
+        PixelFormat::Jpeg => 10,
+        PixelFormat::Png => 12,
+        _ => 4,
+    };
+    u64::from(width) * u64::from(height) * per_pixel
 }
 
 fn check_raw(format: PixelFormat, width: u32, height: u32, data: &[u8], bpp: usize) -> Result<()> {
@@ -200,6 +252,68 @@ fn check_jpeg_payload(width: usize, height: usize, bytes: usize) -> Result<()> {
     Ok(())
 }
 
+/// Checks that a JPEG's data is complete: every scan's entropy-coded data runs into a marker,
+/// and the End Of Image marker comes. The decoder fills what is missing with grey and says
+/// nothing, so a file cut to half its length decoded "fine" with its lower half grey. Segments
+/// are walked by their lengths (an EXIF thumbnail's own End Of Image inside APP1 is skipped
+/// with its segment); in entropy-coded data a 0xFF byte is followed by 0x00 (stuffing), a
+/// restart marker or the next marker. Bytes after End Of Image are ignored.
+fn check_jpeg_complete(data: &[u8]) -> Result<()> {
+    let truncated = |at: usize, what: &str| {
+        err(format!(
+            "JPEG ends at byte {} {what}, before its End Of Image marker: the file is truncated",
+            at.min(data.len())
+        ))
+    };
+    let mut i = 2;
+    let mut scans = 0usize;
+    loop {
+        // The next marker: 0xFF (possibly several, as fill) and a marker code.
+        while i < data.len() && data[i] != 0xff {
+            i += 1;
+        }
+        while i < data.len() && data[i] == 0xff {
+            i += 1;
+        }
+        let Some(&code) = data.get(i) else {
+            return Err(truncated(i, "between segments"));
+        };
+        let at = i - 1;
+        i += 1;
+        match code {
+            0xd9 => return Ok(()),
+            0xd8 | 0xd0..=0xd7 | 0x01 => continue,
+            _ => {}
+        }
+        let len = match (data.get(i), data.get(i + 1)) {
+            (Some(&hi), Some(&lo)) => usize::from(u16::from_be_bytes([hi, lo])),
+            _ => return Err(truncated(at, "in a segment header")),
+        };
+        let end = i + len;
+        if len < 2 || end > data.len() {
+            return Err(truncated(at, &format!("in a segment of {len} bytes")));
+        }
+        i = end;
+        if code == 0xda {
+            scans += 1;
+            // Entropy-coded data up to the next marker.
+            loop {
+                while i < data.len() && data[i] != 0xff {
+                    i += 1;
+                }
+                match data.get(i + 1) {
+                    None => {
+                        return Err(truncated(i, &format!("in the image data of scan {scans}")));
+                    }
+                    Some(0x00 | 0xd0..=0xd7) => i += 2,
+                    Some(0xff) => i += 1,
+                    Some(_) => break,
+                }
+            }
+        }
+    }
+}
+
 fn decode_jpeg(data: &[u8], colorspace: ColorSpace) -> Result<(u32, u32, Vec<u8>)> {
     let options = DecoderOptions::default()
         .set_max_width(MAX_SIDE as usize)
@@ -210,7 +324,28 @@ fn decode_jpeg(data: &[u8], colorspace: ColorSpace) -> Result<(u32, u32, Vec<u8>
         .decode_headers()
         .map_err(|e| err(format!("JPEG header does not decode: {e}")))?;
     if let Some((w, h)) = decoder.dimensions() {
+        check_size(
+            u32::try_from(w).unwrap_or(u32::MAX),
+            u32::try_from(h).unwrap_or(u32::MAX),
+        )?;
         check_jpeg_payload(w, h, data.len())?;
+    }
+    check_jpeg_complete(data)?;
+    // CMYK and YCCK JPEGs (Adobe's print files) decode to RGB only; grey is taken from that.
+    if colorspace == ColorSpace::Luma
+        && matches!(
+            decoder.input_colorspace(),
+            Some(ColorSpace::CMYK | ColorSpace::YCCK)
+        )
+    {
+        let (w, h, rgb) = decode_jpeg(data, ColorSpace::RGB)?;
+        let grey = RgbImage {
+            width: w,
+            height: h,
+            pixels: rgb,
+        }
+        .to_gray();
+        return Ok((w, h, grey.pixels));
     }
     // zune-jpeg panics on some malformed scans (an `unwrap` in its AVX2 IDCT, found by the
     // `pixels` fuzz target); a frame from someone else's recording must not abort larc.
@@ -235,9 +370,18 @@ fn decode_jpeg(data: &[u8], colorspace: ColorSpace) -> Result<(u32, u32, Vec<u8>
 }
 
 fn decode_png(data: &[u8]) -> Result<image::DynamicImage> {
-    let (w, h) = compressed_dimensions(PixelFormat::Png, data)?;
-    check_size(w, h)?;
-    image::load_from_memory_with_format(data, ImageFormat::Png)
+    compressed_dimensions(PixelFormat::Png, data)?;
+    // The decoder's own allocation limit (512 MiB by default) would refuse some images inside
+    // larc's budgets and not others of the same size (it counts native samples): larc's pixel
+    // budget decides, the same way as for JPEG, and the limit only backs it up.
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_SIDE);
+    limits.max_image_height = Some(MAX_SIDE);
+    limits.max_alloc = Some(MAX_FRAME_PIXELS * 8 + (64 << 20));
+    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(data), ImageFormat::Png);
+    reader.limits(limits);
+    reader
+        .decode()
         .map_err(|e| err(format!("PNG does not decode: {e}")))
 }
 
@@ -438,5 +582,52 @@ mod tests {
                 .unwrap()
                 .is_grey()
         );
+    }
+
+    /// A JPEG cut anywhere after its headers (in or between its scans) is refused as truncated;
+    /// whole, or with bytes after its End Of Image marker, it decodes.
+    #[test]
+    fn jpegs_cut_anywhere_in_their_data_are_truncated() {
+        let img = image::RgbImage::from_fn(64, 48, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5) as u8, ((x * y) % 256) as u8])
+        });
+        let jpeg = encode(&img, ImageFormat::Jpeg);
+        let sos = jpeg.windows(2).position(|w| w == [0xff, 0xda]).unwrap();
+        for cut in (sos..jpeg.len() - 1).step_by(7).chain([jpeg.len() - 1]) {
+            let e = decode_gray(PixelFormat::Jpeg, 0, 0, &jpeg[..cut]).unwrap_err();
+            assert!(e.to_string().contains("truncated"), "cut at {cut}: {e}");
+        }
+        decode_gray(PixelFormat::Jpeg, 0, 0, &jpeg).unwrap();
+        let mut trailing = jpeg.clone();
+        trailing.extend_from_slice(b"\0\0camera trailer");
+        decode_rgb(PixelFormat::Jpeg, 0, 0, &trailing).unwrap();
+    }
+
+    /// The same size of JPEG and PNG is refused the same way, from the header.
+    #[test]
+    fn the_pixel_budget_is_the_same_for_every_format() {
+        let big = image::GrayImage::new(9000, 8000);
+        let mut errors = Vec::new();
+        for format in [ImageFormat::Jpeg, ImageFormat::Png] {
+            let mut out = std::io::Cursor::new(Vec::new());
+            big.write_to(&mut out, format).unwrap();
+            let f = if format == ImageFormat::Png {
+                PixelFormat::Png
+            } else {
+                PixelFormat::Jpeg
+            };
+            let bytes = out.into_inner();
+            let e = compressed_dimensions(f, &bytes).unwrap_err().to_string();
+            assert_eq!(e, decode_gray(f, 0, 0, &bytes).unwrap_err().to_string());
+            errors.push(e);
+        }
+        errors.push(
+            decode_gray(PixelFormat::Mono8, 9000, 8000, &vec![0; 72_000_000])
+                .unwrap_err()
+                .to_string(),
+        );
+        assert!(errors.iter().all(|e| e == &errors[0]), "{errors:?}");
+        assert!(errors[0].contains("per-frame budget"), "{}", errors[0]);
+        assert!(check_size(8192, 8192).is_ok());
     }
 }

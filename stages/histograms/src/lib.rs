@@ -116,6 +116,9 @@ pub enum Error {
         frame_index: u32,
         source: Box<larc_schemas::SchemaError>,
     },
+    /// A frame needs more memory than the process's budget for frames in flight.
+    #[error("{0}")]
+    Budget(Box<larc_schemas::SchemaError>),
     #[error("frame {traversal}/{frame_index}, keypoint {keypoint}: {problem}")]
     Keypoint {
         traversal: String,
@@ -321,14 +324,32 @@ fn describe_frame_refs(
             keypoint_frame: kp.frame_index,
         });
     }
+    let decode_error = |source| Error::Decode {
+        traversal: frame.traversal.clone(),
+        frame_index: frame.frame_index,
+        source: Box::new(source),
+    };
+    // The frame's memory (decoding, the RGB image and its luma pyramid: 3 + 2 bytes per pixel)
+    // is reserved from the process's budget before decoding, so any number of threads stay
+    // within it (see larc_schemas::budget).
+    let (w, h) = larc_schemas::pixels::frame_dimensions(
+        frame.format,
+        frame.width,
+        frame.height,
+        &frame.data,
+    )
+    .map_err(decode_error)?;
+    let need =
+        larc_schemas::pixels::decode_memory(frame.format, w, h) + u64::from(w) * u64::from(h) * 5;
+    let _share = larc_schemas::budget::reserve(need, || {
+        format!(
+            "frame {}/{} ({}): histograms of a {w}×{h} image",
+            frame.traversal, frame.frame_index, frame.source
+        )
+    })
+    .map_err(|e| Error::Budget(Box::new(e)))?;
     let image =
-        decode_rgb(frame.format, frame.width, frame.height, &frame.data).map_err(|source| {
-            Error::Decode {
-                traversal: frame.traversal.clone(),
-                frame_index: frame.frame_index,
-                source: Box::new(source),
-            }
-        })?;
+        decode_rgb(frame.format, frame.width, frame.height, &frame.data).map_err(decode_error)?;
     let (rows, grey) = describe_refs(&image, keypoints, params)?;
     Ok(FrameDescriptors {
         traversal: frame.traversal.clone(),

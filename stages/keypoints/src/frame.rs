@@ -1,8 +1,9 @@
 //! The adapter to the schemas rows: frames in, `keypoints` rows out.
 
+use larc_schemas::budget;
 use larc_schemas::frames::Frame;
 use larc_schemas::keypoints::KeypointRow;
-use larc_schemas::pixels::{GrayImage, decode_gray};
+use larc_schemas::pixels::{self, GrayImage, decode_gray};
 use rayon::prelude::*;
 
 use crate::{DogPyramid, Error, GrayF32, Keypoint, MIN_OCTAVE_SIDE, Params, Result};
@@ -40,7 +41,43 @@ impl Detector {
     }
 
     /// [`detect_frame`] with this detector's buffers.
+    ///
+    /// The memory the frame needs (decoding and detection, from its header) is reserved from
+    /// the process's budget ([`larc_schemas::budget`]) first, so that any number of threads
+    /// together stay within it; buffers grown for a frame larger than [`KEEP_BYTES`] are given
+    /// back with the reservation instead of being kept for the next frame.
     pub fn detect_frame(&mut self, frame: &Frame, params: &Params) -> Result<FrameKeypoints> {
+        let decode_error = |error| Error::Decode {
+            traversal: frame.traversal.clone(),
+            frame_index: frame.frame_index,
+            source_name: frame.source.clone(),
+            error: Box::new(error),
+        };
+        let (w, h) = pixels::frame_dimensions(frame.format, frame.width, frame.height, &frame.data)
+            .map_err(decode_error)?;
+        let need = pixels::decode_memory(frame.format, w, h) + params.frame_memory(w, h);
+        let share = budget::reserve(need, || {
+            format!(
+                "frame {}/{} ({}): keypoints of a {w}×{h} image at working size {}",
+                frame.traversal,
+                frame.frame_index,
+                frame.source,
+                match params.working_size {
+                    0 => "native (0)".to_owned(),
+                    n => n.to_string(),
+                }
+            )
+        })
+        .map_err(|e| Error::Budget(Box::new(e)))?;
+        let result = self.detect_frame_reserved(frame, params);
+        if share.bytes() > KEEP_BYTES {
+            *self = Detector::new();
+        }
+        drop(share);
+        result
+    }
+
+    fn detect_frame_reserved(&mut self, frame: &Frame, params: &Params) -> Result<FrameKeypoints> {
         let gray =
             decode_gray(frame.format, frame.width, frame.height, &frame.data).map_err(|error| {
                 Error::Decode {
@@ -95,6 +132,10 @@ impl Detector {
         })
     }
 }
+
+/// A detector keeps the buffers of frames that needed at most this much (a 640×480 frame needs
+/// about 6 MB), and gives back those of larger ones with their share of the memory budget.
+pub const KEEP_BYTES: u64 = 64 << 20;
 
 /// The keypoints of one frame as `keypoints` table rows.
 #[derive(Clone, Debug, PartialEq)]

@@ -99,6 +99,9 @@ pub enum Error {
         source_name: String,
         error: Box<larc_schemas::SchemaError>,
     },
+    /// A frame needs more memory than the process's budget for frames in flight.
+    #[error("{0}")]
+    Budget(Box<larc_schemas::SchemaError>),
 }
 
 /// One DoG keypoint, in pixels of the original image.

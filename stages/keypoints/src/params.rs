@@ -53,6 +53,22 @@ fn invalid(param: &'static str, value: impl ToString, problem: impl Into<String>
 }
 
 impl Params {
+    /// An upper bound of the bytes detecting keypoints in a `width` × `height` frame takes
+    /// beyond decoding it: the grey image (1 byte per pixel) and its float copy (4), the image
+    /// at working size (4 per working pixel), the doubled image when upsampling (4 per pixel of
+    /// it) and the scale space (s + 3 Gaussian images per octave, octaves halving: at most
+    /// (s + 3) · 4 · 4/3 bytes per pixel of the first octave, plus the DoG rows).
+    pub fn frame_memory(&self, width: u32, height: u32) -> u64 {
+        let pixels = u64::from(width) * u64::from(height);
+        let (ww, wh) =
+            crate::pyramid::working_dims(width as usize, height as usize, self.working_size);
+        let working = (ww as u64) * (wh as u64);
+        let first = if self.upsample { 4 * working } else { working };
+        let gaussians = u64::from(self.scales_per_octave) + 3;
+        let scale_space = first * gaussians * 4 * 4 / 3 + first * 4;
+        pixels * 5 + working * 4 + if self.upsample { first * 4 } else { 0 } + scale_space
+    }
+
     /// Rejects values the detector cannot work with, naming the parameter and what is accepted.
     pub fn validate(&self) -> Result<()> {
         if self.keypoints == 0 {
