@@ -191,7 +191,7 @@ fn file_name(p: &Path) -> String {
 
 /// Natural order of file names: `2.jpg` before `10.jpg`, `Image009` before `Image010`.
 pub fn natural_cmp(a: &Path, b: &Path) -> Ordering {
-    natord::compare(&file_name(a), &file_name(b)).then_with(|| a.cmp(b))
+    larc_schemas::frames::natural_cmp(&file_name(a), &file_name(b)).then_with(|| a.cmp(b))
 }
 
 struct Listing {
@@ -436,7 +436,7 @@ impl Survey {
                 ),
             });
         }
-        places.sort_by(|a, b| natord::compare(&a.name, &b.name));
+        places.sort_by(|a, b| larc_schemas::frames::natural_cmp(&a.name, &b.name));
         Ok(Layout::Places {
             root: self.root,
             places,

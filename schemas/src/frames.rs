@@ -148,6 +148,44 @@ pub fn from_batch(batch: &RecordBatch, origin: &str) -> Result<Vec<Frame>> {
         .collect()
 }
 
+/// The order of an image folder's files, which is the order of its frames: digit runs compare
+/// by their value (`9.jpg` < `010.jpg` < `11.jpg`, `Image2` < `Image10`), everything else byte
+/// by byte; names equal by value (`1.jpg`, `01.jpg`) are ordered by their bytes. Every reader of
+/// image folders (decode, the dataset layouts, run identities) uses this one order, so
+/// frame-aligned ground truth lines up with the frames.
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    use std::cmp::Ordering;
+    let (mut x, mut y) = (a.as_bytes(), b.as_bytes());
+    loop {
+        match (x.first(), y.first()) {
+            (None, None) => break,
+            (None, Some(_)) => return Ordering::Less,
+            (Some(_), None) => return Ordering::Greater,
+            (Some(c), Some(d)) if c.is_ascii_digit() && d.is_ascii_digit() => {
+                let n = x.iter().take_while(|c| c.is_ascii_digit()).count();
+                let m = y.iter().take_while(|c| c.is_ascii_digit()).count();
+                let value =
+                    |digits: &[u8]| -> usize { digits.iter().take_while(|&&c| c == b'0').count() };
+                let (tx, ty) = (&x[value(&x[..n])..n], &y[value(&y[..m])..m]);
+                let ord = tx.len().cmp(&ty.len()).then_with(|| tx.cmp(ty));
+                if ord != Ordering::Equal {
+                    return ord;
+                }
+                x = &x[n..];
+                y = &y[m..];
+            }
+            (Some(c), Some(d)) => {
+                if c != d {
+                    return c.cmp(d);
+                }
+                x = &x[1..];
+                y = &y[1..];
+            }
+        }
+    }
+    a.cmp(b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,5 +221,54 @@ mod tests {
         let batch = to_batch(&rows).unwrap();
         crate::validate(Table::Frames, &batch.schema(), "t").unwrap();
         assert_eq!(from_batch(&batch, "t").unwrap(), rows);
+    }
+
+    #[test]
+    fn natural_order_compares_numbers_by_value() {
+        let mut names = vec![
+            "010.jpg",
+            "9.jpg",
+            "1.jpg",
+            "01.jpg",
+            "Image10.png",
+            "Image2.png",
+            "a.jpg",
+            "100.jpg",
+            "99.jpg",
+            "frame_000010.jpg",
+            "frame_000009.jpg",
+        ];
+        names.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(
+            names,
+            vec![
+                "01.jpg",
+                "1.jpg",
+                "9.jpg",
+                "010.jpg",
+                "99.jpg",
+                "100.jpg",
+                "Image2.png",
+                "Image10.png",
+                "a.jpg",
+                "frame_000009.jpg",
+                "frame_000010.jpg",
+            ]
+        );
+        // A total order: antisymmetric on a grid of numeric names with and without zeros.
+        let all: Vec<String> = (0..40)
+            .flat_map(|i| {
+                [
+                    format!("{i}.jpg"),
+                    format!("{i:03}.jpg"),
+                    format!("x{i}y{}", 40 - i),
+                ]
+            })
+            .collect();
+        for a in &all {
+            for b in &all {
+                assert_eq!(natural_cmp(a, b), natural_cmp(b, a).reverse(), "{a} {b}");
+            }
+        }
     }
 }

@@ -175,8 +175,28 @@ impl LocationCatalog {
         serde_json::to_string(&segments).unwrap_or_default()
     }
 
+    /// The number of locations a catalogue's JSON declares, without building it (the JSON is
+    /// as large as the text; the catalogue grows with the counts in it). `key` is the metadata
+    /// key it came from (`locations` or `queries`), for errors.
+    pub fn declared_len(text: &str, origin: &str, key: &str) -> Result<u64> {
+        let segments: Vec<Segment> =
+            serde_json::from_str(text).map_err(|e| SchemaError::BadMetadata {
+                origin: origin.to_owned(),
+                key: format!("larc.{key}"),
+                problem: e.to_string(),
+            })?;
+        Ok(segments.iter().map(|s| u64::from(s.count)).sum())
+    }
+
     /// Parses [`LocationCatalog::to_json`]; `origin` names the file in errors.
     pub fn from_json(text: &str, origin: &str) -> Result<Self> {
+        Self::from_json_at_most(text, origin, u64::from(u32::MAX))
+    }
+
+    /// [`LocationCatalog::from_json`] refusing more than `most` locations before building any
+    /// (a catalogue read from a message or file is bounded by what that holds; see
+    /// [`crate::Provenance::check_declared`]).
+    pub fn from_json_at_most(text: &str, origin: &str, most: u64) -> Result<Self> {
         let bad = |problem: String| SchemaError::BadMetadata {
             origin: origin.to_owned(),
             key: "larc.locations".to_owned(),
@@ -186,6 +206,11 @@ impl LocationCatalog {
         let total: u64 = segments.iter().map(|s| u64::from(s.count)).sum();
         if total > u64::from(u32::MAX) {
             return Err(bad(format!("{total} locations is more than larc supports")));
+        }
+        if total > most {
+            return Err(bad(format!(
+                "the catalogue declares {total} locations, more than the {most} its source can back"
+            )));
         }
         let mut spans = Vec::with_capacity(total as usize);
         for s in segments {

@@ -32,6 +32,14 @@ const KEY_VERSION: &str = "larc.version";
 const KEY_TRAVERSALS: &str = "larc.traversals";
 const PREFIX: &str = "larc.";
 
+/// Frame slots (or locations) a table may declare beyond the rows it holds. Frames without
+/// keypoints have no keypoint, descriptor or word rows, queries without scores no score rows and
+/// locations no query scored none, so declared counts may exceed the rows; but every declared
+/// slot costs memory downstream (a location of the index, a state of the filter), so a count
+/// the file cannot back is refused: one edited number in a 9 KB table must not make a stage
+/// allocate gigabytes. 1,048,576 slots cost about 100 MB at most downstream.
+pub const DECLARED_WITHOUT_ROWS: u64 = 1 << 20;
+
 /// Number of frame slots per traversal: frame indices of a traversal run over `0..n`. Tables
 /// with one row per keypoint or word lose frames that have none, so the count travels with
 /// every table and downstream stages (and metric denominators) still see every frame.
@@ -192,6 +200,84 @@ impl Provenance {
             traversals,
             extra,
         }))
+    }
+
+    /// Checks the counts this provenance declares against the `rows` its table holds, so that
+    /// no stage sizes anything by a number the file cannot back (see [`DECLARED_WITHOUT_ROWS`]).
+    /// Frames tables declare exactly their rows plus the frames skipped while decoding
+    /// (`larc.skipped`); a location index one location per row. `origin` names the file.
+    pub fn check_declared(&self, rows: u64, origin: &str) -> Result<()> {
+        let bad = |key: &str, problem: String| SchemaError::BadMetadata {
+            origin: origin.to_owned(),
+            key: key.to_owned(),
+            problem,
+        };
+        let declared: u64 = self.traversals.values().map(|&n| u64::from(n)).sum();
+        let (allowed, why) = match self.table {
+            Table::Frames => {
+                let skipped: Vec<serde_json::Value> =
+                    self.extra_json("skipped", origin)?.unwrap_or_default();
+                let slots = skipped
+                    .iter()
+                    .filter(|s| s.get("frame_index").is_some_and(|f| !f.is_null()))
+                    .count() as u64;
+                (
+                    rows + slots,
+                    format!(
+                        "a frames table has a row for every frame but the {slots} skipped ones (larc.skipped)"
+                    ),
+                )
+            }
+            _ => (
+                rows.saturating_add(DECLARED_WITHOUT_ROWS),
+                format!(
+                    "larc accepts at most {DECLARED_WITHOUT_ROWS} frames without rows (frames without keypoints or words, queries without scores)"
+                ),
+            ),
+        };
+        if declared > allowed {
+            let (name, most) = self
+                .traversals
+                .iter()
+                .max_by_key(|(_, n)| **n)
+                .map(|(t, n)| (t.as_str(), *n))
+                .unwrap_or_default();
+            return Err(bad(
+                KEY_TRAVERSALS,
+                format!(
+                    "declares {declared} frames (traversal `{name}`: {most}) but the `{}` table holds {rows} rows; {why}. The number was edited or the file is damaged",
+                    self.table
+                ),
+            ));
+        }
+        for key in ["locations", "queries"] {
+            let Some(text) = self.extra.get(key) else {
+                continue;
+            };
+            let count = crate::location_index::LocationCatalog::declared_len(text, origin, key)?;
+            let (allowed, why) = match (self.table, key) {
+                (Table::LocationIndex, "locations") => (
+                    rows,
+                    "a location index has a row for every location".to_owned(),
+                ),
+                _ => (
+                    rows.saturating_add(DECLARED_WITHOUT_ROWS),
+                    format!(
+                        "larc accepts at most {DECLARED_WITHOUT_ROWS} locations without rows (locations no query scored)"
+                    ),
+                ),
+            };
+            if count > allowed {
+                return Err(bad(
+                    &format!("{PREFIX}{key}"),
+                    format!(
+                        "the catalogue declares {count} locations but the `{}` table holds {rows} rows; {why}. The number was edited or the file is damaged",
+                        self.table
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// A table-specific entry parsed from JSON; `origin` names the file in errors.

@@ -95,6 +95,111 @@ pub fn from_batch(batch: &RecordBatch, origin: &str) -> Result<Vec<WordRow>> {
         .collect())
 }
 
+/// What a words table's vocabulary allows (its `larc.method`, `larc.k`, `larc.depth` and
+/// `larc.channels`), to refuse words that name nodes or levels the vocabulary does not have:
+/// such words would silently match nothing, or match the wrong thing.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct VocabularyShape {
+    pub method: String,
+    pub k: u64,
+    pub depth: usize,
+    pub channels: Option<Vec<String>>,
+}
+
+impl VocabularyShape {
+    /// The shape recorded in a words table's provenance; `None` for a table that records none
+    /// (written by another tool: its words are taken as they are).
+    pub fn from_provenance(prov: &crate::Provenance, origin: &str) -> Result<Option<Self>> {
+        let (Some(method), Some(k), Some(depth)) = (
+            prov.extra.get("method"),
+            prov.extra.get("k"),
+            prov.extra.get("depth"),
+        ) else {
+            return Ok(None);
+        };
+        let number = |key: &str, v: &str| -> Result<u64> {
+            v.parse().map_err(|_| SchemaError::BadMetadata {
+                origin: origin.to_owned(),
+                key: format!("larc.{key}"),
+                problem: format!("`{v}` is not a whole number"),
+            })
+        };
+        let k = number("k", k)?;
+        let depth = number("depth", depth)?;
+        if k < 2 || !(1..=255).contains(&depth) {
+            return Err(SchemaError::BadMetadata {
+                origin: origin.to_owned(),
+                key: "larc.k".to_owned(),
+                problem: format!(
+                    "a vocabulary of k = {k} and depth {depth}: k must be at least 2 and the depth 1 to 255"
+                ),
+            });
+        }
+        Ok(Some(VocabularyShape {
+            method: method.clone(),
+            k,
+            depth: depth as usize,
+            channels: prov.extra_json("channels", origin)?,
+        }))
+    }
+
+    /// Checks that every word's channel, depth and ids exist in the vocabulary: at most
+    /// `depth` levels; for the tree, breadth-first node ids, so level `l` has ids 1 ≤ id <
+    /// 1 + k + … + k^l increasing down the path; for residual clustering, level `l`'s id is
+    /// below k^l and extends the id of level `l − 1` by one base-k digit.
+    pub fn check(&self, rows: &[WordRow], origin: &str) -> Result<()> {
+        for r in rows {
+            let bad = |problem: String| SchemaError::BadValue {
+                origin: origin.to_owned(),
+                table: "words",
+                column: "path",
+                row: 0,
+                problem: format!(
+                    "traversal `{}` frame {} keypoint {} channel `{}`: {problem}",
+                    r.traversal, r.frame_index, r.keypoint, r.channel
+                ),
+            };
+            if let Some(channels) = &self.channels
+                && !channels.contains(&r.channel)
+            {
+                return Err(bad(format!(
+                    "the vocabulary has channels {channels:?} (larc.channels), not this one"
+                )));
+            }
+            if r.path.len() > self.depth {
+                return Err(bad(format!(
+                    "a path of {} levels, but the vocabulary has {} (larc.depth)",
+                    r.path.len(),
+                    self.depth
+                )));
+            }
+            let mut previous = 0u64;
+            let mut below = 1u64;
+            let mut nodes = 1u64;
+            for (l, &id) in r.path.iter().enumerate() {
+                let id = u64::from(id);
+                below = below.saturating_mul(self.k);
+                nodes = nodes.saturating_add(below);
+                let ok = if self.method == "residual" {
+                    id < below && id / self.k == previous
+                } else {
+                    id >= 1 && id < nodes && (l == 0 || id > previous)
+                };
+                if !ok {
+                    return Err(bad(format!(
+                        "id {id} at level {} is not a node of a {} vocabulary with k = {} (larc.method, larc.k)",
+                        l + 1,
+                        self.method,
+                        self.k
+                    )));
+                }
+                previous = id;
+            }
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -113,6 +113,14 @@ impl Params {
                 self.folder_fps
             )));
         }
+        // Frames are stamped in whole nanoseconds: more than 1e9 per second would give two
+        // frames the same time (the range of timestamps is checked against the folder's size).
+        if self.folder_fps > 1e9 {
+            return Err(Error::Params(format!(
+                "decode.folder_fps {} is more than 1e9 frames per second: frames would share their nanosecond timestamps",
+                self.folder_fps
+            )));
+        }
         Ok(())
     }
 }
@@ -235,6 +243,19 @@ pub fn verify(image: &DecodedImage, level: Verify) -> Result<()> {
     match (level, image.format.is_compressed()) {
         (Verify::Header, true) => Ok(()),
         _ => {
+            // Decoding takes memory with the image's size: reserved from the process's budget
+            // first, so that a batch decoded on many threads stays within it.
+            let _share = larc_schemas::budget::reserve(
+                pixels::decode_memory(image.format, image.width, image.height),
+                || {
+                    format!(
+                        "verifying a {}×{} {} image",
+                        image.width,
+                        image.height,
+                        image.format.as_str()
+                    )
+                },
+            )?;
             let decoded =
                 pixels::decode_gray(image.format, image.width, image.height, &image.data)?;
             if (decoded.width, decoded.height) != (image.width, image.height) {
@@ -250,10 +271,10 @@ pub fn verify(image: &DecodedImage, level: Verify) -> Result<()> {
     }
 }
 
-/// Natural order of file names: digit runs compare as numbers, so `Image2` < `Image10` and
-/// `2.jpg` < `10.jpg`; otherwise byte order.
+/// Natural order of file names: digit runs compare by their value, so `Image2` < `Image10`
+/// and `9.jpg` < `010.jpg`; otherwise byte order ([`larc_schemas::frames::natural_cmp`]).
 pub fn natural_cmp(a: &str, b: &str) -> Ordering {
-    natord::compare(a, b).then_with(|| a.cmp(b))
+    larc_schemas::frames::natural_cmp(a, b)
 }
 
 #[cfg(test)]

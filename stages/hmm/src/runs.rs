@@ -153,8 +153,8 @@ impl<'a> SequencesBuilder<'a> {
     }
 }
 
-/// Checks one score row against the catalogue: the location exists, lies on the traversal the
-/// row names, and the score is finite and non-negative.
+/// Checks one score row against the catalogue: the location exists, is the traversal and
+/// first frame the row names, and the score is finite and non-negative.
 fn check_row(catalog: &LocationCatalog, r: &ScoreRow) -> Result<()> {
     let bad = |problem: String| Error::BadScore {
         query_traversal: r.query_traversal.clone(),
@@ -169,10 +169,11 @@ fn check_row(catalog: &LocationCatalog, r: &ScoreRow) -> Result<()> {
             catalog.len()
         )));
     };
-    if span.traversal != r.location_traversal {
+    // The same check as the metrics': traversal and first frame must be the catalogue's.
+    if span.traversal != r.location_traversal || span.first_frame != r.location_frame {
         return Err(bad(format!(
-            "the row says location {} is in `{}`, the catalogue says `{}`: scores and catalogue do not belong together",
-            r.location, r.location_traversal, span.traversal
+            "location {} is `{}` frame {} here but `{}` frame {} in the catalogue: scores and catalogue come from different indexes",
+            r.location, r.location_traversal, r.location_frame, span.traversal, span.first_frame
         )));
     }
     if !(r.score.is_finite() && r.score >= 0.0) {

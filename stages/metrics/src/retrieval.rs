@@ -1386,9 +1386,10 @@ fn parse_bmp8(b: &[u8]) -> Result<(usize, usize, Vec<bool>)> {
     if width <= 0 || height == 0 {
         return Err(bad("zero or negative width or zero height"));
     }
+    // An 8-bit image has at most 256 palette entries, whatever the header says.
     let colours = match u32_at(46)? {
         0 => 256,
-        c => c as usize,
+        c => (c as usize).min(256),
     };
     let palette = 14 + header;
     let grey: Vec<bool> = (0..colours)
@@ -1399,6 +1400,18 @@ fn parse_bmp8(b: &[u8]) -> Result<(usize, usize, Vec<bool>)> {
         .collect();
     let (w, h) = (width as usize, height.unsigned_abs() as usize);
     let stride = w.div_ceil(4) * 4;
+    // The header's size is checked against the file before anything is sized by it: every
+    // row of `w` pixels is stored (padded to 4 bytes) after `data`.
+    let needed = stride
+        .checked_mul(h - 1)
+        .and_then(|n| n.checked_add(w))
+        .and_then(|n| n.checked_add(data));
+    if needed.is_none_or(|n| n > b.len()) {
+        return Err(bad(&format!(
+            "the header declares {w}×{h} pixels from byte {data}, but the file has {} bytes: it is truncated or the header is wrong",
+            b.len()
+        )));
+    }
     let mut out = vec![false; w * h];
     for r in 0..h {
         // Positive height: rows are stored bottom-up.

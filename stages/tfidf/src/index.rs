@@ -596,15 +596,7 @@ impl IndexBuilder {
             }
             loc_off.push(loc_terms.len());
         }
-        let levels = if self.params_levels.is_empty() {
-            (1..=255u8)
-                .filter(|&l| self.levels_seen[usize::from(l)])
-                .collect()
-        } else {
-            let mut l = self.params_levels.clone();
-            l.sort_unstable();
-            l
-        };
+        let levels = chosen_levels(&self.params_levels, &self.levels_seen)?;
         Ok(finish(
             channels,
             levels,
@@ -615,6 +607,28 @@ impl IndexBuilder {
             loc_freq,
         ))
     }
+}
+
+/// The levels that count as terms: those asked for, each of which must occur in the words
+/// (a level that is not there gives no terms, and every score 0), or every level seen.
+fn chosen_levels(asked: &[u8], seen: &[bool; 256]) -> Result<Vec<u8>> {
+    let present: Vec<u8> = (1..=255u8).filter(|&l| seen[usize::from(l)]).collect();
+    if asked.is_empty() {
+        return Ok(present);
+    }
+    if let Some(&level) = asked.iter().find(|&&l| !seen[usize::from(l)]) {
+        return Err(Error::LevelMissing {
+            level,
+            found: match (present.first(), present.last()) {
+                (Some(a), Some(b)) => format!("{a}..={b}"),
+                _ => "none (there are no words)".to_owned(),
+            },
+        });
+    }
+    let mut l = asked.to_vec();
+    l.sort_unstable();
+    l.dedup();
+    Ok(l)
 }
 
 /// Everything that follows from the forward lists (`loc_terms` ascending per location).
@@ -888,15 +902,7 @@ mod tests {
         }
         drop(occ);
 
-        let levels = if params.levels.is_empty() {
-            (1..=255u8)
-                .filter(|&l| levels_seen[usize::from(l)])
-                .collect()
-        } else {
-            let mut l = params.levels.clone();
-            l.sort_unstable();
-            l
-        };
+        let levels = chosen_levels(&params.levels, &levels_seen)?;
         Ok(finish(
             channels,
             levels,

@@ -91,6 +91,11 @@ pub enum Error {
         channel: String,
         depth: usize,
     },
+    /// A requested vocabulary level does not occur in the words.
+    #[error(
+        "parameter `levels` asks for level {level}, but the words have levels {found}: every score would be 0"
+    )]
+    LevelMissing { level: u8, found: String },
     /// A requested channel does not occur in the words.
     #[error("parameter `channels` asks for `{channel}`, but the words have channels {found}")]
     ChannelMissing { channel: String, found: String },
