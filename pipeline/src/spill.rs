@@ -322,7 +322,8 @@ mod metrics_on_disk {
                 });
             }
         }
-        assert!(rows.len() > 2 * SEGMENT, "the sort must spill");
+        // More than a segment: one run goes to disk and is merged with the one in memory.
+        assert!(rows.len() > SEGMENT, "the sort must spill");
         let universe = QueryUniverse::Frames([("query".to_owned(), queries)].into_iter().collect());
         let truth = GroundTruth::FrameAligned {
             tolerance: 2,
