@@ -105,6 +105,8 @@ pub struct DecodeSummary {
     pub traversals: TraversalCounts,
     pub skipped: Vec<Skipped>,
     pub input_bytes: u64,
+    /// Files that look like images and are not frames, stamps that ran backwards.
+    pub warnings: Vec<String>,
 }
 
 /// One traversal to produce, from one or more inputs.
@@ -133,18 +135,101 @@ fn is_image_file(p: &Path) -> bool {
         .unwrap_or(false)
 }
 
-fn sorted_entries(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("{}: cannot list the folder", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| !n.starts_with('.'))
+/// Image formats larc does not read, by extension: named in a warning rather than ignored.
+fn is_other_image_file(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| {
+            matches!(
+                e.to_ascii_lowercase().as_str(),
+                "bmp"
+                    | "tif"
+                    | "tiff"
+                    | "gif"
+                    | "webp"
+                    | "heic"
+                    | "heif"
+                    | "ppm"
+                    | "pgm"
+                    | "pnm"
+                    | "jp2"
+                    | "avif"
+                    | "exr"
+                    | "dng"
+                    | "raw"
+            )
         })
-        .collect();
-    entries.sort_by(|a, b| larc_decode::natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
-    Ok(entries)
+        .unwrap_or(false)
+}
+
+/// What a folder holds: its images (the frames, in natural order) and sub-folders, and
+/// warnings naming every file that looks like an image and is not a frame.
+struct Listing {
+    images: Vec<PathBuf>,
+    dirs: Vec<PathBuf>,
+    warnings: Vec<String>,
+}
+
+/// Lists a folder. Every entry is looked at: names that are not valid UTF-8 are frames like
+/// any other (ordered by their lossy form, stored in `source` that way); hidden images and
+/// images of formats larc does not read are named in warnings; entries that cannot be read
+/// are errors, never silently dropped.
+fn list_folder(dir: &Path) -> anyhow::Result<Listing> {
+    let mut images = Vec::new();
+    let mut dirs = Vec::new();
+    let mut warnings = Vec::new();
+    for entry in std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list the folder", dir.display()))?
+    {
+        let entry = entry.with_context(|| format!("{}: cannot list the folder", dir.display()))?;
+        let path = entry.path();
+        let hidden = entry.file_name().as_encoded_bytes().first() == Some(&b'.');
+        let is_dir = std::fs::metadata(&path)
+            .map(|m| m.is_dir())
+            .unwrap_or(false);
+        if is_dir {
+            if !hidden {
+                dirs.push(path);
+            }
+        } else if is_image_file(&path) {
+            if hidden {
+                warnings.push(format!(
+                    "{}: a hidden file (its name starts with `.`) is not a frame",
+                    path.display()
+                ));
+            } else {
+                images.push(path);
+            }
+        } else if is_other_image_file(&path) {
+            warnings.push(format!(
+                "{}: not a frame: larc decodes JPEG and PNG images (*.jpg, *.jpeg, *.png); convert it to be included",
+                path.display()
+            ));
+        }
+    }
+    let order = |a: &PathBuf, b: &PathBuf| {
+        larc_decode::natural_cmp(&a.to_string_lossy(), &b.to_string_lossy())
+            .then_with(|| a.as_os_str().cmp(b.as_os_str()))
+    };
+    images.sort_by(order);
+    dirs.sort_by(order);
+    warnings.sort();
+    Ok(Listing {
+        images,
+        dirs,
+        warnings,
+    })
+}
+
+/// Whether a folder holds images directly (for warnings about folders that are not read).
+fn holds_images(dir: &Path) -> bool {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(Result::ok)
+                .any(|e| is_image_file(&e.path()) && e.path().is_file())
+        })
+        .unwrap_or(false)
 }
 
 fn stem(path: &Path) -> String {
@@ -155,14 +240,28 @@ fn stem(path: &Path) -> String {
 }
 
 /// The image topics of a recording, for choosing and for error messages.
+/// One line per topic (its channels' schemas and messages together: a recorder makes a second
+/// channel for a topic whose publisher changed), in the order topics first appear.
 fn image_topics(path: &Path) -> anyhow::Result<Vec<(String, String, u64)>> {
     let summary = mcap_source::summarize(path)?;
-    Ok(summary
+    let mut out: Vec<(String, String, u64)> = Vec::new();
+    for c in summary
         .channels
         .iter()
         .filter(|c| ImageSchema::is_image_name(&c.schema))
-        .map(|c| (c.topic.clone(), c.schema.clone(), c.messages))
-        .collect())
+    {
+        match out.iter_mut().find(|(t, _, _)| *t == c.topic) {
+            Some((_, schema, n)) => {
+                if !schema.split(" + ").any(|s| s == c.schema) {
+                    schema.push_str(" + ");
+                    schema.push_str(&c.schema);
+                }
+                *n += c.messages;
+            }
+            None => out.push((c.topic.clone(), c.schema.clone(), c.messages)),
+        }
+    }
+    Ok(out)
 }
 
 fn choose_topics(path: &Path, wanted: &[String]) -> anyhow::Result<Vec<String>> {
@@ -205,46 +304,116 @@ fn choose_topics(path: &Path, wanted: &[String]) -> anyhow::Result<Vec<String>> 
     Ok(wanted.to_vec())
 }
 
-fn plan(req: &DecodeRequest) -> anyhow::Result<Vec<TraversalPlan>> {
+/// What to decode, and warnings about files that will not be frames.
+struct Plan {
+    traversals: Vec<TraversalPlan>,
+    warnings: Vec<String>,
+}
+
+fn plan(req: &DecodeRequest) -> anyhow::Result<Plan> {
+    let traversals_and_warnings = plan_traversals(req)?;
+    check_folder_times(req, &traversals_and_warnings.traversals)?;
+    Ok(traversals_and_warnings)
+}
+
+/// Folders carry no time: frame i is at i / fps seconds, which must fit `timestamp_ns`.
+fn check_folder_times(req: &DecodeRequest, plans: &[TraversalPlan]) -> anyhow::Result<()> {
+    for p in plans {
+        let frames: usize = p
+            .inputs
+            .iter()
+            .map(|i| match i {
+                PlannedInput::Files { files, .. } => files.len(),
+                PlannedInput::Mcap { .. } => 0,
+            })
+            .sum();
+        let last_ns = frames.saturating_sub(1) as f64 * 1e9 / req.params.folder_fps;
+        if last_ns >= i64::MAX as f64 {
+            bail!(
+                "--fps {}: frame {} of traversal `{}` would be at {:.3e} s, beyond what a timestamp in nanoseconds holds (292 years); give at least {:.3e} frames per second",
+                req.params.folder_fps,
+                frames - 1,
+                p.name,
+                last_ns / 1e9,
+                (frames - 1) as f64 * 1e9 / (i64::MAX as f64)
+            );
+        }
+    }
+    Ok(())
+}
+
+fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
     if req.inputs.is_empty() {
         bail!("no inputs: give MCAP files or image folders");
     }
     let mut plans: Vec<TraversalPlan> = Vec::new();
+    let mut warnings = Vec::new();
+    let mut seen: Vec<(&PathBuf, std::fs::Metadata)> = Vec::new();
     for input in &req.inputs {
         let meta = std::fs::metadata(input)
             .with_context(|| format!("{}: cannot open input", input.display()))?;
+        if let Some((first, _)) = seen.iter().find(|(_, m)| tables::same_file(m, &meta)) {
+            bail!(
+                "{} and {} are the same {}: given twice, its frames would be decoded twice",
+                first.display(),
+                input.display(),
+                if meta.is_dir() { "folder" } else { "file" }
+            );
+        }
+        seen.push((input, meta.clone()));
+        if !meta.is_dir() && !meta.is_file() {
+            return Err(mcap_source::McapError::NotSeekable {
+                path: input.display().to_string(),
+            }
+            .into());
+        }
         if meta.is_dir() {
-            let entries = sorted_entries(input)?;
-            let files: Vec<PathBuf> = entries
-                .iter()
-                .filter(|p| p.is_file() && is_image_file(p))
-                .cloned()
-                .collect();
-            if !files.is_empty() {
+            let listing = list_folder(input)?;
+            warnings.extend(listing.warnings);
+            if !listing.images.is_empty() {
+                for sub in &listing.dirs {
+                    if holds_images(sub) {
+                        warnings.push(format!(
+                            "{}: a folder of images next to the images of {} is not read (a folder of images is one traversal; give the sub-folder as an input of its own to decode it)",
+                            sub.display(),
+                            input.display()
+                        ));
+                    }
+                }
                 plans.push(TraversalPlan {
                     name: stem(input),
                     inputs: vec![PlannedInput::Files {
                         folder: input.clone(),
-                        files,
+                        files: listing.images,
                     }],
                 });
                 continue;
             }
             let mut found = false;
-            for sub in entries.iter().filter(|p| p.is_dir()) {
-                let files: Vec<PathBuf> = sorted_entries(sub)?
-                    .into_iter()
-                    .filter(|p| p.is_file() && is_image_file(p))
-                    .collect();
-                if !files.is_empty() {
+            for sub in &listing.dirs {
+                let inner = list_folder(sub)?;
+                warnings.extend(inner.warnings);
+                if !inner.images.is_empty() {
                     found = true;
+                    for deeper in inner.dirs.iter().filter(|d| holds_images(d)) {
+                        warnings.push(format!(
+                            "{}: a folder of images next to the images of {} is not read (a folder of images is one traversal; give the sub-folder as an input of its own to decode it)",
+                            deeper.display(),
+                            sub.display()
+                        ));
+                    }
                     plans.push(TraversalPlan {
                         name: stem(sub),
                         inputs: vec![PlannedInput::Files {
                             folder: sub.clone(),
-                            files,
+                            files: inner.images,
                         }],
                     });
+                } else if inner.dirs.iter().any(|d| holds_images(d)) {
+                    warnings.push(format!(
+                        "{}: holds no images itself, and folders of images two levels below an input are not read; give it as an input of its own",
+                        sub.display()
+                    ));
                 }
             }
             if !found {
@@ -292,10 +461,13 @@ fn plan(req: &DecodeRequest) -> anyhow::Result<Vec<TraversalPlan>> {
     }
     if let Some(name) = &req.traversal {
         let inputs = plans.into_iter().flat_map(|p| p.inputs).collect();
-        return Ok(vec![TraversalPlan {
-            name: name.clone(),
-            inputs,
-        }]);
+        return Ok(Plan {
+            traversals: vec![TraversalPlan {
+                name: name.clone(),
+                inputs,
+            }],
+            warnings,
+        });
     }
     // Several topics in one recording: one traversal per topic.
     let mut out = Vec::new();
@@ -324,7 +496,10 @@ fn plan(req: &DecodeRequest) -> anyhow::Result<Vec<TraversalPlan>> {
             );
         }
     }
-    Ok(out)
+    Ok(Plan {
+        traversals: out,
+        warnings,
+    })
 }
 
 /// A message waiting in the reorder window, smallest log time first.
@@ -411,6 +586,10 @@ struct BatchSink<'a> {
     skip_bad: bool,
     skipped: Vec<Skipped>,
     progress: &'a Progress,
+    /// The last stored time of each traversal, so that stored times follow frame order.
+    clock: BTreeMap<String, i64>,
+    /// Per traversal: frames whose header stamp ran backwards, and where it first did.
+    backwards: BTreeMap<String, (u64, String)>,
 }
 
 impl BatchSink<'_> {
@@ -431,7 +610,42 @@ impl BatchSink<'_> {
         let mut good = Vec::with_capacity(results.len());
         for r in results {
             match r {
-                Ok(f) => good.push(f),
+                Ok(mut f) => {
+                    // Frames are in log-time order (the order they were recorded in) and store
+                    // their header stamps. A stamp earlier than the previous frame's (a camera
+                    // clock stepping back, a driver restamping) is raised to it, so that stored
+                    // times follow frame order as every later stage (time windows, live
+                    // estimates) expects; the traversal is named in a warning.
+                    if let Some(&last) = self.clock.get(&f.traversal)
+                        && f.timestamp_ns < last
+                    {
+                        let e = self
+                            .backwards
+                            .entry(f.traversal.clone())
+                            .or_insert_with(|| {
+                                (
+                                    0,
+                                    format!(
+                                        "{}{}: header stamp {} ns after {} ns",
+                                        f.source,
+                                        f.topic
+                                            .as_ref()
+                                            .map(|t| format!(
+                                                ", topic {t}, message {}",
+                                                f.message_index
+                                            ))
+                                            .unwrap_or_default(),
+                                        f.timestamp_ns,
+                                        last
+                                    ),
+                                )
+                            });
+                        e.0 += 1;
+                        f.timestamp_ns = last;
+                    }
+                    self.clock.insert(f.traversal.clone(), f.timestamp_ns);
+                    good.push(f)
+                }
                 Err((place, reason)) => {
                     let where_ = match &place.topic {
                         Some(t) => format!(
@@ -467,7 +681,15 @@ impl BatchSink<'_> {
 /// Runs `larc decode`.
 pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<DecodeSummary> {
     req.params.validate()?;
-    let plans = plan(req)?;
+    let Plan {
+        traversals: plans,
+        mut warnings,
+    } = plan(req)?;
+    let inputs_given: Vec<&Path> = req.inputs.iter().map(PathBuf::as_path).collect();
+    tables::refuse_overwriting_input(&req.out, &inputs_given)?;
+    for w in &warnings {
+        progress.note(&format!("warning: {w}"));
+    }
     let out_dir = req
         .out
         .parent()
@@ -550,9 +772,16 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         skip_bad: req.skip_bad,
         skipped: Vec::new(),
         progress,
+        clock: BTreeMap::new(),
+        backwards: BTreeMap::new(),
     };
+    let mut window = Window::default();
     for p in &plans {
         let mut frame_index: u32 = 0;
+        let mut joined = Joined {
+            previous: None,
+            window: &mut window,
+        };
         for input in &p.inputs {
             match input {
                 PlannedInput::Files { files, .. } => {
@@ -583,6 +812,7 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                         frame_index,
                         &mut sink,
                         &mut fatal_skips,
+                        &mut joined,
                     )?;
                     frame_index = next;
                     // A recording read only in part (--skip-bad) is hashed separately.
@@ -603,7 +833,26 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
     sink.flush()?;
     let mut skipped = sink.skipped;
     skipped.extend(fatal_skips);
+    for (traversal, (n, first)) in &sink.backwards {
+        let w = format!(
+            "traversal {traversal}: the header stamps of {n} frame(s) run backwards against the recording's time order (first: {first}); frames are in log-time order, and those frames store the previous frame's time so that time follows frame order"
+        );
+        progress.note(&format!("warning: {w}"));
+        warnings.push(w);
+    }
     let rows = sink.writer.rows();
+    if rows == 0 && (req.start.is_some() || req.end.is_some()) && window.selected == 0 {
+        bail!(
+            "no message of the chosen topics lies between --start and --end ({}); the recordings' messages run: {}; nothing was written",
+            match (req.start, req.end) {
+                (Some(s), Some(e)) => format!("{} … {}", bound_text(s), bound_text(e)),
+                (Some(s), None) => format!("from {}", bound_text(s)),
+                (None, Some(e)) => format!("until {}", bound_text(e)),
+                (None, None) => String::new(),
+            },
+            window.ranges.join("; ")
+        );
+    }
     if rows == 0 {
         bail!(
             "no frame could be decoded{}; nothing was written",
@@ -630,10 +879,36 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         traversals: counts,
         skipped,
         input_bytes,
+        warnings,
     })
 }
 
+/// How `--start`/`--end` selected messages, for the error when they selected none.
+#[derive(Default)]
+struct Window {
+    /// Messages of the chosen topics inside the window.
+    selected: u64,
+    /// Per recording, the log times of its messages on the chosen topics.
+    ranges: Vec<String>,
+}
+
+/// Where the inputs of one traversal have got to, so that joined inputs (`--traversal`) are
+/// checked to follow one another in time.
+struct Joined<'w> {
+    /// The input before and its last log time.
+    previous: Option<(String, u64)>,
+    window: &'w mut Window,
+}
+
+fn bound_text(b: TimeBound) -> String {
+    match b {
+        TimeBound::AbsoluteNs(n) => format!("{n} ns"),
+        TimeBound::RelativeNs(n) => format!("+{} s", n as f64 / 1e9),
+    }
+}
+
 /// Streams one recording's selected topics into the sink; returns the next frame index.
+#[allow(clippy::too_many_arguments)]
 fn decode_mcap(
     req: &DecodeRequest,
     traversal: &str,
@@ -642,9 +917,15 @@ fn decode_mcap(
     mut frame_index: u32,
     sink: &mut BatchSink<'_>,
     fatal: &mut Vec<Skipped>,
+    joined: &mut Joined<'_>,
 ) -> anyhow::Result<(u32, Option<String>)> {
     let mut reader = McapMessages::open(path)?;
-    let mut per_topic: BTreeMap<u16, u64> = BTreeMap::new();
+    // Message indices count the messages of a topic in file order, over all its channels (a
+    // recorder makes a second channel for a topic whose publisher changed QoS).
+    let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
+    let mut topic_range: Option<(u64, u64)> = None;
+    let previous = joined.previous.take();
+    let mut checked_join = false;
     let mut schemas: BTreeMap<u16, Result<ImageSchema, String>> = BTreeMap::new();
     let mut heap: BinaryHeap<Pending> = BinaryHeap::new();
     let mut order = 0u64;
@@ -652,12 +933,24 @@ fn decode_mcap(
     let mut last_emitted: Option<u64> = None;
     let source = path.display().to_string();
 
-    let emit = |p: Pending,
-                sink: &mut BatchSink<'_>,
-                frame_index: &mut u32,
-                last: &mut Option<u64>,
-                schemas: &BTreeMap<u16, Result<ImageSchema, String>>|
+    let mut emit = |p: Pending,
+                    sink: &mut BatchSink<'_>,
+                    frame_index: &mut u32,
+                    last: &mut Option<u64>,
+                    schemas: &BTreeMap<u16, Result<ImageSchema, String>>|
      -> anyhow::Result<()> {
+        if !checked_join {
+            checked_join = true;
+            if let Some((before, end)) = &previous
+                && p.log_time < *end
+            {
+                bail!(
+                    "{source}: its first frame (topic {}, log time {} ns) is earlier than the last frame of {before} ({end} ns): --traversal `{traversal}` joins inputs in the order given, and time would run backwards or frames repeat; give the parts of a split recording in time order",
+                    p.message.channel.topic,
+                    p.log_time
+                );
+            }
+        }
         if let Some(l) = *last
             && p.log_time < l
         {
@@ -726,9 +1019,13 @@ fn decode_mcap(
         {
             bail!("{source}: topic {}: {e}", message.channel.topic);
         }
-        let index = per_topic.entry(id).or_insert(0);
+        let index = per_topic.entry(message.channel.topic.clone()).or_insert(0);
         let message_index = *index;
         *index += 1;
+        topic_range = Some(match topic_range {
+            None => (message.log_time, message.log_time),
+            Some((a, b)) => (a.min(message.log_time), b.max(message.log_time)),
+        });
         let first = *first_ns.get_or_insert(message.log_time);
         if let Some(s) = req.start
             && message.log_time < s.resolve(first)
@@ -740,6 +1037,7 @@ fn decode_mcap(
         {
             continue;
         }
+        joined.window.selected += 1;
         heap.push(Pending {
             log_time: message.log_time,
             order,
@@ -756,6 +1054,18 @@ fn decode_mcap(
     while let Some(p) = heap.pop() {
         emit(p, sink, &mut frame_index, &mut last_emitted, &schemas)?;
     }
+    joined.window.ranges.push(match (topic_range, first_ns) {
+        (Some((a, b)), Some(f)) => format!(
+            "{source}: {a} … {b} ns (+{:.3} … +{:.3} s)",
+            a.saturating_sub(f) as f64 / 1e9,
+            b.saturating_sub(f) as f64 / 1e9
+        ),
+        _ => format!("{source}: no messages on the chosen topics"),
+    });
+    joined.previous = match last_emitted {
+        Some(end) => Some((source.clone(), end)),
+        None => previous,
+    };
     Ok((frame_index, reader.identity()))
 }
 

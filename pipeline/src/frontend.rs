@@ -132,6 +132,12 @@ fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Re
             .push(r.clone());
     }
     frames.par_iter().try_for_each(|f| -> anyhow::Result<()> {
+        // Decoding, the drawn copy and its PNG: reserved from the budget like the stages.
+        let (w, h) = larc_schemas::pixels::frame_dimensions(f.format, f.width, f.height, &f.data)?;
+        let _share = larc_schemas::budget::reserve(
+            larc_schemas::pixels::decode_memory(f.format, w, h) + u64::from(w) * u64::from(h) * 7,
+            || format!("drawing frame {}/{} ({w}×{h})", f.traversal, f.frame_index),
+        )?;
         let rgb = larc_schemas::pixels::decode_rgb(f.format, f.width, f.height, &f.data)?;
         let kps = by_frame
             .get(&(f.traversal.as_str(), f.frame_index))

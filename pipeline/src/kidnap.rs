@@ -136,6 +136,10 @@ pub fn kidnap(
         bail!("kidnapping compares groups of images: use --location group, window:N or time:S");
     }
     if let Some(dir) = out {
+        let inputs: Vec<&Path> = a.iter().chain(b).map(PathBuf::as_path).collect();
+        for name in ["scores_A.parquet", "scores_B.parquet", "metrics.parquet"] {
+            tables::refuse_overwriting_input(&dir.join(name), &inputs)?;
+        }
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
     }

@@ -9,6 +9,7 @@ pub mod decode;
 pub mod demo;
 pub mod frontend;
 pub mod inspect;
+pub mod interrupt;
 pub mod kidnap;
 pub mod localise;
 pub mod mcap_source;

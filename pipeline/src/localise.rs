@@ -35,6 +35,11 @@ pub fn read_words(paths: &[PathBuf]) -> anyhow::Result<WordsInput> {
     let mut inputs = Vec::new();
     for p in paths {
         let (prov, mut r) = tables::read_rows(p, Table::Words, words::from_batch)?;
+        if let Some(shape) =
+            words::VocabularyShape::from_provenance(&prov, &p.display().to_string())?
+        {
+            shape.check(&r, &p.display().to_string())?;
+        }
         for (t, n) in &prov.traversals {
             if counts.insert(t.clone(), *n).is_some() {
                 bail!(
@@ -213,8 +218,13 @@ fn build_index_streaming(
     for p in words_paths {
         let mut reader = TableReader::open_with_batch_size(p, Table::Words, READ_BATCH)?;
         let origin = reader.origin();
+        let shape =
+            words::VocabularyShape::from_provenance(&reader.provenance_or_default(), &origin)?;
         for batch in reader.by_ref() {
             let rows = words::from_batch(&batch?, &origin)?;
+            if let Some(shape) = &shape {
+                shape.check(&rows, &origin)?;
+            }
             builder.add(&rows).context("building the location index")?;
             progress.inc(rows.len() as u64);
         }
@@ -342,10 +352,13 @@ fn read_queries(
         .context("grouping the queries")?;
     let mut reader = TableReader::open_with_batch_size(words_path, Table::Words, READ_BATCH)?;
     let origin = reader.origin();
+    let shape = words::VocabularyShape::from_provenance(&reader.provenance_or_default(), &origin)?;
     for batch in reader.by_ref() {
-        builder
-            .add(&words::from_batch(&batch?, &origin)?)
-            .context("grouping the queries")?;
+        let rows = words::from_batch(&batch?, &origin)?;
+        if let Some(shape) = &shape {
+            shape.check(&rows, &origin)?;
+        }
+        builder.add(&rows).context("grouping the queries")?;
     }
     builder.finish().context("grouping the queries")
 }

@@ -60,6 +60,11 @@ pub enum McapError {
         start_ns: u64,
         end_ns: u64,
     },
+    /// A pipe, FIFO, socket or device instead of a file.
+    #[error(
+        "{path}: not a regular file but a pipe, FIFO or device: larc reads an MCAP recording's summary at its end and seeks back to its chunks, so the input must be seekable; save the stream to a file first (e.g. `cat … > rec.mcap`)"
+    )]
+    NotSeekable { path: String },
     /// Something else that is not valid MCAP.
     #[error("{path}: not a valid MCAP file at byte {at}: {problem}")]
     Malformed {
@@ -115,6 +120,7 @@ pub struct McapMessages {
 impl McapMessages {
     /// Opens a file for streaming.
     pub fn open(path: &Path) -> Result<McapMessages> {
+        require_seekable(path)?;
         let file = File::open(path).map_err(|source| McapError::Io {
             path: path.display().to_string(),
             source,
@@ -684,6 +690,7 @@ fn read_summary(path: &Path) -> Result<Option<mcap::Summary>> {
 /// Describes a file: channels, schemas, encodings, message counts and time range. Uses the
 /// summary when there is one, else scans the messages.
 pub fn summarize(path: &Path) -> Result<McapSummary> {
+    require_seekable(path)?;
     let bytes = std::fs::metadata(path)
         .map_err(|source| McapError::Io {
             path: path.display().to_string(),
@@ -790,6 +797,23 @@ pub fn summarize(path: &Path) -> Result<McapSummary> {
         channels,
         problems,
     })
+}
+
+/// Refuses an input that is not a regular file (a pipe such as `<(cat rec.mcap)`, a FIFO, a
+/// device): opening it again, or reading its summary at the end, would read other bytes or
+/// none, and the user would be told the recording has no image topics.
+pub fn require_seekable(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|source| McapError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    if meta.is_file() {
+        Ok(())
+    } else {
+        Err(McapError::NotSeekable {
+            path: path.display().to_string(),
+        })
+    }
 }
 
 /// Whether a file starts with the MCAP magic.

@@ -92,21 +92,19 @@ pub fn artifact_key(stage: &str, params: &serde_json::Value, inputs: &[String]) 
 pub struct RunFolder {
     pub root: PathBuf,
     pub manifest: Manifest,
-    _lock: File,
+    lock: File,
 }
 
-impl RunFolder {
-    /// Opens (creating if needed) and locks a run folder. Fails with a clear message if another
-    /// larc holds it. Removes temporary files left by a run that was killed.
-    pub fn open(root: &Path) -> anyhow::Result<RunFolder> {
-        std::fs::create_dir_all(root)
-            .with_context(|| format!("{}: cannot create the run folder", root.display()))?;
-        let lock_path = root.join(LOCK);
+/// Takes the folder's lock file. The file is removed when the run ends (a finished or failed
+/// run leaves no lock behind), so a lock taken on a file that was removed meanwhile is not a
+/// lock: after locking, the path must still name the locked file, or locking starts again.
+fn lock_folder(root: &Path, lock_path: &Path) -> anyhow::Result<File> {
+    for _ in 0..100 {
         let lock = File::options()
             .create(true)
             .truncate(false)
             .write(true)
-            .open(&lock_path)
+            .open(lock_path)
             .with_context(|| format!("{}: cannot create the lock file", lock_path.display()))?;
         match lock.try_lock() {
             Ok(()) => {}
@@ -119,6 +117,42 @@ impl RunFolder {
                 return Err(e).with_context(|| format!("{}: cannot lock", lock_path.display()));
             }
         }
+        let held = lock.metadata()?;
+        if std::fs::metadata(lock_path).is_ok_and(|m| crate::tables::same_file(&m, &held)) {
+            crate::interrupt::remove_on_interrupt(lock_path);
+            return Ok(lock);
+        }
+    }
+    bail!(
+        "{}: the lock file keeps being replaced; is another larc starting and stopping on this run folder?",
+        lock_path.display()
+    )
+}
+
+impl Drop for RunFolder {
+    fn drop(&mut self) {
+        // Removed while still held, so that nobody takes a lock on a file about to vanish
+        // without noticing (see `lock_folder`).
+        let path = self.root.join(LOCK);
+        if std::fs::metadata(&path)
+            .ok()
+            .zip(self.lock.metadata().ok())
+            .is_some_and(|(a, b)| crate::tables::same_file(&a, &b))
+        {
+            let _ = std::fs::remove_file(&path);
+        }
+        crate::interrupt::forget(&path);
+    }
+}
+
+impl RunFolder {
+    /// Opens (creating if needed) and locks a run folder. Fails with a clear message if another
+    /// larc holds it. Removes temporary files left by a run that was killed.
+    pub fn open(root: &Path) -> anyhow::Result<RunFolder> {
+        std::fs::create_dir_all(root)
+            .with_context(|| format!("{}: cannot create the run folder", root.display()))?;
+        let lock_path = root.join(LOCK);
+        let lock = lock_folder(root, &lock_path)?;
         remove_temporaries(root)?;
         let manifest_path = root.join(MANIFEST);
         let manifest = if manifest_path.is_file() {
@@ -135,7 +169,7 @@ impl RunFolder {
         Ok(RunFolder {
             root: root.to_path_buf(),
             manifest,
-            _lock: lock,
+            lock,
         })
     }
 
@@ -213,6 +247,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .unwrap_or_default();
     let mut tmp = crate::tables::temporary_output(dir, &name)
         .with_context(|| format!("{}: cannot create a temporary file", dir.display()))?;
+    crate::interrupt::remove_on_interrupt(tmp.path());
+    let registered = tmp.path().to_path_buf();
+    let _forget = Forget(&registered);
     tmp.write_all(bytes)
         .with_context(|| format!("{}: cannot write", path.display()))?;
     tmp.as_file()
@@ -222,6 +259,15 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .map_err(|e| e.error)
         .with_context(|| format!("{}: cannot rename into place", path.display()))?;
     Ok(())
+}
+
+/// Forgets a temporary file registered for removal on interrupt when dropped.
+struct Forget<'a>(&'a Path);
+
+impl Drop for Forget<'_> {
+    fn drop(&mut self) {
+        crate::interrupt::forget(self.0);
+    }
 }
 
 /// Deletes `.*.tmp` files a killed run left in the folder and its sub-folders.

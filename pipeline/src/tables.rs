@@ -146,6 +146,7 @@ pub struct WrittenTable {
 /// commands clean up after a killed writer.
 pub fn temporary_output(dir: &Path, name: &str) -> io::Result<tempfile::NamedTempFile> {
     let prefix = format!(".{name}.");
+    remove_stale_temporaries(dir, &prefix);
     let mut b = tempfile::Builder::new();
     b.prefix(&prefix).suffix(".tmp");
     #[cfg(unix)]
@@ -156,6 +157,85 @@ pub fn temporary_output(dir: &Path, name: &str) -> io::Result<tempfile::NamedTem
     b.tempfile_in(dir)
 }
 
+/// Refuses to write `out` when it is one of `inputs`: the same path, or the same file reached
+/// through a link (same device and inode), or — for an input folder — a path inside it that the
+/// output would replace. Writing goes through a temporary file renamed over `out`, so the
+/// input would be replaced whole: `larc decode rec.mcap --out rec.mcap` would turn the
+/// recording into Parquet. Checked before anything is written.
+pub fn refuse_overwriting_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
+    let Ok(out_meta) = std::fs::metadata(out) else {
+        return Ok(());
+    };
+    for input in inputs {
+        let Ok(in_meta) = std::fs::metadata(input) else {
+            continue;
+        };
+        if same_file(&out_meta, &in_meta) {
+            let how = if out == *input {
+                String::new()
+            } else {
+                format!(
+                    " ({} and {} are the same file)",
+                    out.display(),
+                    input.display()
+                )
+            };
+            anyhow::bail!(
+                "--out {} names an input of this command{how}: writing it would replace the input; write the output elsewhere",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Whether two metadata describe the same file (device and inode).
+pub fn same_file(a: &std::fs::Metadata, b: &std::fs::Metadata) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        a.dev() == b.dev() && a.ino() == b.ino()
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (a, b);
+        false
+    }
+}
+
+/// Removes the temporary files an earlier writer of the same output left when it was killed
+/// (`.NAME.XXXX.tmp`: what [`temporary_output`] makes), as `larc run` does in a run folder.
+/// Failing to remove one only leaves it there.
+fn remove_stale_temporaries(dir: &Path, prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(prefix) && name.ends_with(".tmp") && entry.path().is_file() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// A temporary output registered for removal on interrupt ([`crate::interrupt`]) while it
+/// lives.
+struct Registered(PathBuf);
+
+impl Registered {
+    fn new(path: &Path) -> Registered {
+        crate::interrupt::remove_on_interrupt(path);
+        Registered(path.to_path_buf())
+    }
+}
+
+impl Drop for Registered {
+    fn drop(&mut self) {
+        crate::interrupt::forget(&self.0);
+    }
+}
+
 /// Writes one table file atomically.
 pub struct TableWriter {
     table: Table,
@@ -164,6 +244,8 @@ pub struct TableWriter {
     temp: tempfile::TempPath,
     writer: ArrowWriter<HashingFile>,
     rows: u64,
+    /// Declared after `temp`: forgotten once the file is renamed or removed.
+    _registered: Registered,
 }
 
 impl TableWriter {
@@ -182,6 +264,7 @@ impl TableWriter {
         let temp = temporary_output(&dir, &name).map_err(io_err(path))?;
         let file = temp.as_file().try_clone().map_err(io_err(path))?;
         let temp = temp.into_temp_path();
+        let registered = Registered::new(&temp);
         let schema = table.schema();
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))
@@ -202,6 +285,7 @@ impl TableWriter {
             temp,
             writer,
             rows: 0,
+            _registered: registered,
         })
     }
 
@@ -344,7 +428,12 @@ impl TableReader {
         larc_schemas::validate(table, &schema, &origin)?;
         guarded(|| check_dictionaries(path)).map_err(pq_err(path))?;
         let provenance = Provenance::from_metadata(schema.metadata(), &origin)?;
-        let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
+        let rows = checked_rows(builder.metadata()).map_err(pq_err(path))?;
+        // Counts in the metadata (frames per traversal, the location catalogue) are input like
+        // the rows: checked against the rows before any stage sizes anything by them.
+        if let Some(p) = &provenance {
+            p.check_declared(rows, &origin)?;
+        }
         let reader =
             guarded(|| builder.with_batch_size(batch_size.max(1)).build()).map_err(pq_err(path))?;
         Ok(TableReader {
@@ -399,6 +488,21 @@ impl Iterator for TableReader {
             }
         }
     }
+}
+
+/// The file's rows: the footer's count, which must be the sum of its row groups' counts (the
+/// declared counts of the metadata are checked against it).
+fn checked_rows(
+    meta: &parquet::file::metadata::ParquetMetaData,
+) -> std::result::Result<u64, parquet::errors::ParquetError> {
+    let declared = meta.file_metadata().num_rows();
+    let groups: i64 = meta.row_groups().iter().map(|g| g.num_rows().max(0)).sum();
+    if declared < 0 || declared != groups {
+        return Err(parquet::errors::ParquetError::General(format!(
+            "the footer declares {declared} rows but its row groups hold {groups}"
+        )));
+    }
+    Ok(declared as u64)
 }
 
 /// Checks that every column chunk the footer describes lies inside the file: the parquet reader

@@ -52,6 +52,10 @@ struct Cli {
     /// Worker threads (default: all cores).
     #[arg(long, global = true)]
     threads: Option<usize>,
+    /// Memory for frames being decoded and processed at once, for any thread count (e.g.
+    /// 512M, 4G; default 2G). A frame that needs more on its own is refused.
+    #[arg(long, global = true, value_parser = larc_schemas::budget::parse_size)]
+    memory_budget: Option<u64>,
     #[command(subcommand)]
     command: Command,
 }
@@ -359,6 +363,40 @@ struct DecodeArgs {
     fps: Option<f64>,
 }
 
+/// Each file a stage command writes and the files it reads, to refuse an `--out` that names an
+/// input before anything is written (decode, kidnap, metrics and run check their own).
+fn outputs_and_inputs(command: &Command) -> Vec<(&PathBuf, Vec<&PathBuf>)> {
+    match command {
+        Command::Keypoints { frames, out, .. } => vec![(out, vec![frames])],
+        Command::Histograms {
+            frames,
+            keypoints,
+            out,
+            ..
+        } => vec![(out, vec![frames, keypoints])],
+        Command::Vocabulary(VocabularyCommand::Train {
+            descriptors, out, ..
+        }) => vec![(out, vec![descriptors])],
+        Command::Vocabulary(VocabularyCommand::Assign {
+            vocabulary,
+            descriptors,
+            out,
+        }) => vec![(out, vec![vocabulary, descriptors])],
+        Command::Index {
+            words, out, frames, ..
+        } => vec![(out, words.iter().chain(frames).collect())],
+        Command::Score {
+            index,
+            words,
+            out,
+            frames,
+            ..
+        } => vec![(out, [index, words].into_iter().chain(frames).collect())],
+        Command::Filter { scores, out, .. } => vec![(out, vec![scores])],
+        _ => Vec::new(),
+    }
+}
+
 /// Parses the command line, runs the command, and turns an error into a message and exit code 1.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -442,6 +480,13 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
         );
     }
     if let Some(out) = &a.out {
+        let inputs: Vec<&std::path::Path> =
+            [&a.scores, &a.posteriors, &a.matches_bmp, &a.matches_csv]
+                .into_iter()
+                .flatten()
+                .map(PathBuf::as_path)
+                .collect();
+        larc::tables::refuse_overwriting_input(out, &inputs)?;
         let prov = larc_schemas::Provenance::new(
             larc_schemas::Table::Metrics,
             "metrics",
@@ -487,6 +532,10 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    larc::interrupt::install();
+    if let Some(bytes) = cli.memory_budget {
+        larc_schemas::budget::set_budget(bytes);
+    }
     if let Some(n) = cli.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -501,6 +550,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Verbosity::Normal
     };
     let progress = Progress::new(verbosity);
+    for (out, inputs) in outputs_and_inputs(&cli.command) {
+        let inputs: Vec<&std::path::Path> = inputs.iter().map(|p| p.as_path()).collect();
+        larc::tables::refuse_overwriting_input(out, &inputs)?;
+    }
     match cli.command {
         Command::Decode(a) => {
             let verify = match a.verify.as_str() {
@@ -527,6 +580,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             }
             let summary = larc::decode::decode(&req, &progress)?;
+            if verbosity == Verbosity::Quiet {
+                for w in &summary.warnings {
+                    eprintln!("warning: {w}");
+                }
+            }
             for s in &summary.skipped {
                 let at = match (&s.topic, s.message_index) {
                     (Some(t), Some(i)) => format!("{}, topic {t}, message {i}", s.source),

@@ -116,6 +116,8 @@ fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
 }
 
 pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
+    let created = !a.out.exists();
+    let out = a.out.clone();
     let base = enter(&a.out)?;
     let req = RunRequest {
         pipeline: a.pipeline,
@@ -124,8 +126,42 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
         from: a.from,
         force_stage: None,
     };
-    let report = super::zenoh::run_pipeline(&a.distributed, &req, &base, progress)?;
-    print_report(&report, a.json)
+    match super::zenoh::run_pipeline(&a.distributed, &req, &base, progress) {
+        Ok(report) => print_report(&report, a.json),
+        Err(e) => {
+            // A run folder this run made and completed nothing in is removed again: a refused
+            // or failed first run leaves no empty or half-made folder (one with complete
+            // artifacts stays, to resume from; the lock is gone with the run either way).
+            if created && std::env::set_current_dir(&base).is_ok() {
+                remove_unfinished_run_folder(&out);
+            }
+            Err(e)
+        }
+    }
+}
+
+/// Removes what a run puts in a new run folder before its first artifact (pipeline.toml, an
+/// empty manifest, empty table folders), and the folder if that empties it. Files it does not
+/// know are left, and so is the folder then.
+fn remove_unfinished_run_folder(root: &Path) {
+    if larc::run_folder::RunFolder::read_manifest(root).is_ok_and(|m| !m.artifacts.is_empty()) {
+        return;
+    }
+    for name in [
+        "pipeline.toml",
+        larc::run_folder::MANIFEST,
+        larc::run_folder::LOCK,
+    ] {
+        let _ = std::fs::remove_file(root.join(name));
+    }
+    if let Ok(entries) = std::fs::read_dir(root) {
+        for e in entries.flatten() {
+            if e.path().is_dir() {
+                let _ = std::fs::remove_dir(e.path());
+            }
+        }
+    }
+    let _ = std::fs::remove_dir(root);
 }
 
 pub fn stage(a: StageArgs, progress: &Progress) -> anyhow::Result<()> {

@@ -334,6 +334,12 @@ pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
     let report = larc::zenoh::node::run_node(&session, &options, progress)?;
     // What was published reaches the larc nodes downstream before the session closes.
     larc::zenoh::flush(&session, Duration::from_secs(60));
+    progress.note(&format!(
+        "node {:?}: {} traversal(s) done, {} bad sample(s) reported and skipped",
+        options.stage,
+        report.traversals.len(),
+        report.bad_samples
+    ));
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }

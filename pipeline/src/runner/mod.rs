@@ -292,6 +292,29 @@ fn file_identity(path: &Path) -> anyhow::Result<String> {
     }
 }
 
+/// Refuses a run folder that is one of the pipeline's inputs or holds one: the run writes
+/// and replaces files there (tables, `pipeline.toml`, `manifest.json`, temporaries it cleans
+/// up), so an input inside it could be replaced.
+fn refuse_inputs_in_run_folder(pipeline: &PipelineFile, root: &Path) -> anyhow::Result<()> {
+    let root_meta = std::fs::metadata(root)?;
+    for (name, input) in &pipeline.inputs {
+        for file in input.files() {
+            let mut at = Some(file.as_path());
+            while let Some(p) = at {
+                if std::fs::metadata(p).is_ok_and(|m| crate::tables::same_file(&m, &root_meta)) {
+                    bail!(
+                        "[inputs.{name}] {} is inside the run folder {} (or is it): a run writes and replaces files in its folder; give --out a folder of its own",
+                        file.display(),
+                        root.display()
+                    );
+                }
+                at = p.parent();
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Executes the shardable stages (decode, keypoints, histograms, words) somewhere else, e.g. on
 /// Zenoh workers ([`crate::zenoh::distributed`]). Each method must write at `out` exactly the
 /// file the local stage function would (same rows, order, batches and provenance), so that a
@@ -357,6 +380,7 @@ pub fn run_with(
     pipeline.resolve_paths(base);
     pipeline.check_inputs()?;
     let root = std::env::current_dir()?;
+    refuse_inputs_in_run_folder(&pipeline, &root)?;
     let folder = RunFolder::open(&root)?;
     write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
     let force = req.force_stage.as_deref().map(stage_name).transpose()?;

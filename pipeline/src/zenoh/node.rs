@@ -155,6 +155,27 @@ pub struct TraversalDone {
 pub struct NodeReport {
     pub stage: Stage,
     pub traversals: Vec<TraversalDone>,
+    /// Samples that were not larc messages this node could use, or whose traversal could not
+    /// be processed: each was reported (key and reason) and the node went on serving.
+    pub bad_samples: u64,
+}
+
+/// A sample (or the traversal it belongs to) that cannot be used: bad input, reported and
+/// counted by the node, which goes on serving. Errors of the node itself (publishing,
+/// persisting) are not this and stop it.
+#[derive(Debug)]
+struct BadInput(String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+fn bad_input(e: anyhow::Error) -> anyhow::Error {
+    anyhow::Error::new(BadInput(format!("{e:#}")))
 }
 
 /// A stage's parameters: the pipeline file's section (if given), `--set section.key=value`
@@ -249,7 +270,11 @@ pub fn run_node(
     let mut report = NodeReport {
         stage: options.stage,
         traversals: Vec::new(),
+        bad_samples: 0,
     };
+    // Traversals dropped because one of their messages could not be processed: what else
+    // comes of them is counted, not processed.
+    let mut dropped: BTreeSet<String> = BTreeSet::new();
     loop {
         if options
             .exit_after
@@ -273,22 +298,70 @@ pub fn run_node(
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok(report),
         };
-        let message = TableMessage::decode(&payload, &key)?;
+        // A sample that is not a larc message of this node's inputs (random bytes, Arrow IPC
+        // without larc's table metadata, another table, a malformed position) is reported with
+        // its key and counted, as `larc localize` does; the node keeps serving.
+        let bad = |report: &mut NodeReport, what: &str, e: &dyn std::fmt::Display| {
+            report.bad_samples += 1;
+            progress.note(&format!(
+                "node {:?}: bad sample on {key}: {what}{e} ({} bad so far)",
+                options.stage, report.bad_samples
+            ));
+        };
+        let message = match TableMessage::decode(&payload, &key) {
+            Ok(m) => m,
+            Err(e) => {
+                bad(&mut report, "", &format!("{e:#}"));
+                continue;
+            }
+        };
         let traversal = match message.get(keys::TRAVERSAL) {
             Some(t) => t.to_owned(),
             None => from_key_chunk(key.split('/').nth(3).unwrap_or_default()),
         };
+        if dropped.contains(&traversal) {
+            bad(
+                &mut report,
+                &format!("traversal {traversal} was dropped earlier: "),
+                &"message ignored",
+            );
+            continue;
+        }
+        let new = !streams.contains_key(&traversal);
         let stream = streams
             .entry(traversal.clone())
             .or_insert_with(|| Stream::new(&traversal, options.stage.inputs()));
-        stream.add(message, &key)?;
-        if let Some(done) = stream.advance(session, &prefix, &mut compute, options, progress)? {
-            progress.note(&format!(
-                "node {:?}: traversal {} done ({} messages in, {} out, {} rows)",
-                options.stage, done.traversal, done.messages_in, done.messages_out, done.rows_out
-            ));
-            streams.remove(&traversal);
-            report.traversals.push(done);
+        if let Err(e) = stream.add(message, &key) {
+            if new {
+                streams.remove(&traversal);
+            }
+            bad(&mut report, "", &format!("{e:#}"));
+            continue;
+        }
+        match stream.advance(session, &prefix, &mut compute, options, progress) {
+            Ok(Some(done)) => {
+                progress.note(&format!(
+                    "node {:?}: traversal {} done ({} messages in, {} out, {} rows)",
+                    options.stage,
+                    done.traversal,
+                    done.messages_in,
+                    done.messages_out,
+                    done.rows_out
+                ));
+                streams.remove(&traversal);
+                report.traversals.push(done);
+            }
+            Ok(None) => {}
+            Err(e) if e.downcast_ref::<BadInput>().is_some() => {
+                streams.remove(&traversal);
+                dropped.insert(traversal.clone());
+                bad(
+                    &mut report,
+                    &format!("traversal {traversal} cannot be processed and is dropped: "),
+                    &e,
+                );
+            }
+            Err(e) => return Err(e),
         }
     }
 }
@@ -312,6 +385,8 @@ struct Stream {
     shards_closed: BTreeSet<u32>,
     messages_in: u64,
     messages_out: u64,
+    /// Rows received per input table, to check the counts their provenance declares.
+    rows_in: BTreeMap<Table, u64>,
     acc: Accumulated,
 }
 
@@ -336,6 +411,7 @@ impl Stream {
             shards_closed: BTreeSet::new(),
             messages_in: 0,
             messages_out: 0,
+            rows_in: BTreeMap::new(),
             acc: Accumulated::default(),
         }
     }
@@ -360,6 +436,7 @@ impl Stream {
         } else {
             let seq = u32::try_from(m.number(keys::SEQ)?)?;
             self.messages_in += 1;
+            *self.rows_in.entry(m.table).or_insert(0) += m.rows() as u64;
             input.data.insert((shard, seq), m);
         }
         Ok(())
@@ -401,7 +478,9 @@ impl Stream {
                 .values()
                 .filter_map(|i| i.data.get(&k))
                 .collect();
-            let batches = compute.process(&parts, k, &mut self.acc, progress)?;
+            let batches = compute
+                .process(&parts, k, &mut self.acc, progress)
+                .map_err(bad_input)?;
             self.processed.insert(k);
             for i in self.inputs.values_mut() {
                 // Frames are large: drop them once used.
@@ -479,7 +558,11 @@ impl Stream {
             .map(|(t, m)| {
                 let origin = format!("{prefix} {} {}", t, self.traversal);
                 let hash = m.get(keys::HASH).unwrap_or_default().to_owned();
-                let prov = prov_from(m.get(keys::PROVENANCE).unwrap_or("{}"), &origin)?;
+                let prov = prov_from(m.get(keys::PROVENANCE).unwrap_or("{}"), &origin)
+                    .map_err(bad_input)?;
+                // Counts from a peer are checked against the rows it sent, as a file's are.
+                prov.check_declared(self.rows_in.get(&t).copied().unwrap_or(0), &origin)
+                    .map_err(|e| bad_input(e.into()))?;
                 Ok((t, (hash, prov)))
             })
             .collect::<anyhow::Result<_>>()?;
@@ -816,6 +899,9 @@ impl Compute {
             Stage::Filter => {
                 let (sh, sprov) = up(Table::Scores)?;
                 let origin = format!("scores of {traversal}");
+                // The catalogue and frame counts came from a peer: checked against the rows
+                // that came with them before the filter is sized by them.
+                sprov.check_declared(acc.scores.len() as u64, &origin)?;
                 let locations = match sprov.extra.get("locations") {
                     Some(text) => {
                         larc_schemas::location_index::LocationCatalog::from_json(text, &origin)?
@@ -960,6 +1046,7 @@ fn run_decode(
     let mut report = NodeReport {
         stage: Stage::Decode,
         traversals: Vec::new(),
+        bad_samples: 0,
     };
     for (traversal, inputs) in plans {
         let (path, _tmp, persisted) = match &options.persist {
