@@ -17,12 +17,12 @@ use larc_schemas::Table;
 // ---- helpers ----
 
 /// Runs larc in `dir` with `args` and expects it to fail; returns stderr.
-fn fails_in(dir: &Path, args: &[&str]) -> String {
+pub(crate) fn fails_in(dir: &Path, args: &[&str]) -> String {
     larc_in(dir, args).failure()
 }
 
 /// Asserts that `dir` holds exactly the files it held before (names and bytes).
-fn assert_unchanged(dir: &Path, before: &BTreeMap<PathBuf, Vec<u8>>, what: &str) {
+pub(crate) fn assert_unchanged(dir: &Path, before: &BTreeMap<PathBuf, Vec<u8>>, what: &str) {
     let now = snapshot(dir);
     let names = |m: &BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
     assert_eq!(
@@ -36,7 +36,7 @@ fn assert_unchanged(dir: &Path, before: &BTreeMap<PathBuf, Vec<u8>>, what: &str)
 }
 
 /// Every file under `dir` with its bytes.
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+pub(crate) fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     files_under(dir)
         .into_iter()
         .map(|p| {
@@ -48,7 +48,7 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 /// Ten frames of RTAB-Map's loop through every table of the data path, in `dir`:
 /// f, k, d, v, w (words), i (index), s (scores), p (posteriors) `.parquet`.
-fn small_tables(dir: &Path) {
+pub(crate) fn small_tables(dir: &Path) {
     let rec = fixture("rtabmap_ros2_and_foxglove.mcap");
     let steps: [&[&str]; 8] = [
         &[
@@ -113,7 +113,7 @@ fn small_tables(dir: &Path) {
 }
 
 /// Rewrites a table with `change` applied to each batch, keeping its provenance.
-fn rewrite(
+pub(crate) fn rewrite(
     src: &Path,
     dst: &Path,
     table: Table,
@@ -135,7 +135,7 @@ fn rewrite(
 }
 
 /// Replaces one column of a batch (same name and type, other values).
-fn with_column(
+pub(crate) fn with_column(
     batch: arrow_array::RecordBatch,
     name: &str,
     values: arrow_array::ArrayRef,

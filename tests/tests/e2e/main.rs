@@ -10,6 +10,7 @@ mod faults;
 mod frontend;
 mod localise;
 mod params;
+mod robustness;
 mod run;
 mod vocabulary;
 mod zenoh_common;
