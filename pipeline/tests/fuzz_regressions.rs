@@ -257,8 +257,11 @@ fn a_jpeg_too_short_for_its_declared_size_is_refused_before_decoding() {
         decode_gray(PixelFormat::Jpeg, 0, 0, &data).unwrap_err(),
     ] {
         let text = err.to_string();
+        // Refused from its header either way: since the pixel budget, for its 159 megapixels
+        // before the bit-per-block bound is reached (which still refuses smaller such files).
         assert!(
-            text.contains("declares 10529×15112") && text.contains("truncated"),
+            text.contains("10529×15112")
+                && (text.contains("truncated") || text.contains("per-frame budget")),
             "{text}"
         );
     }

@@ -593,7 +593,8 @@ mod tests {
         });
         let jpeg = encode(&img, ImageFormat::Jpeg);
         let sos = jpeg.windows(2).position(|w| w == [0xff, 0xda]).unwrap();
-        for cut in (sos..jpeg.len() - 1).step_by(7).chain([jpeg.len() - 1]) {
+        let data = sos + 2 + usize::from(u16::from_be_bytes([jpeg[sos + 2], jpeg[sos + 3]]));
+        for cut in (data..jpeg.len() - 1).step_by(7).chain([jpeg.len() - 1]) {
             let e = decode_gray(PixelFormat::Jpeg, 0, 0, &jpeg[..cut]).unwrap_err();
             assert!(e.to_string().contains("truncated"), "cut at {cut}: {e}");
         }

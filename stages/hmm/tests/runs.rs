@@ -195,7 +195,7 @@ fn rows_that_do_not_fit_are_refused_with_where_and_why() {
         (vec![row("q", 0, 5, "ref", 1.0)], "not in the catalogue"),
         (
             vec![row("q", 0, 1, "elsewhere", 1.0)],
-            "do not belong together",
+            "come from different indexes",
         ),
         (
             vec![row("q", 0, 1, "ref", 1.0), row("q", 0, 1, "ref", 2.0)],

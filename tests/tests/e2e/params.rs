@@ -127,9 +127,6 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
     let night = fixture("gardens_point_night_right.mcap")
         .display()
         .to_string();
-    let right = fixture("gardens_point_day_right.mcap")
-        .display()
-        .to_string();
     let csv = dir.join("matches.csv");
     std::fs::write(
         &csv,
@@ -140,7 +137,9 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
     std::fs::write(&bmp, match_bmp(30, |r, c| r == c)).unwrap();
     let set = |k: &str, v: &str| format!("{k}={v}");
     let path_set = set("inputs.day_right.path", &format!("{night:?}"));
-    let paths_set = set("inputs.day_right.paths", &format!("[{right:?}]"));
+    // A second part after the first (night_right was recorded later): joining the same file
+    // twice is refused (its frames would repeat).
+    let paths_set = set("inputs.day_right.paths", &format!("[{night:?}]"));
     let csv_set = set(
         "ground_truth.matches_csv",
         &format!("{:?}", csv.display().to_string()),
