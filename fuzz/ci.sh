@@ -26,7 +26,7 @@ fi
 limit() {
     case "$1" in
         parquet_tables) echo 2100 ;;
-        pixels) echo 1024 ;;
+        pixels) echo 600 ;;
         *) echo 512 ;;
     esac
 }

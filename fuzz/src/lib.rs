@@ -152,14 +152,41 @@ pub fn pixels(data: &[u8]) {
     };
     let width = u32::from(u16::from_le_bytes([head[1], head[2]]));
     let height = u32::from(u16::from_le_bytes([head[3], head[4]]));
+    // The pixel budget: what the header (or the columns) declare is checked before decoding,
+    // the stages reserve `decode_memory` from the process's budget on that size, and a frame
+    // that decodes has exactly that size, within the budget (libFuzzer's -malloc_limit_mb
+    // follows it: see README.md).
+    let declared = pixels::frame_dimensions(format, width, height, body);
     let gray = pixels::decode_gray(format, width, height, body);
     let rgb = pixels::decode_rgb(format, width, height, body);
+    let within = |w: u32, h: u32| {
+        w > 0
+            && h > 0
+            && w <= MAX_SIDE
+            && h <= MAX_SIDE
+            && u64::from(w) * u64::from(h) <= pixels::MAX_FRAME_PIXELS
+    };
+    for (w, h) in gray
+        .as_ref()
+        .map(|g| (g.width, g.height))
+        .into_iter()
+        .chain(rgb.as_ref().map(|c| (c.width, c.height)))
+    {
+        assert!(
+            within(w, h),
+            "{name}: decoded {w}×{h}, outside the pixel budget"
+        );
+        assert_eq!(
+            declared.as_ref().ok(),
+            Some(&(w, h)),
+            "{name}: decoded {w}×{h}, but the header said {declared:?}"
+        );
+        assert!(pixels::decode_memory(format, w, h) >= u64::from(w) * u64::from(h) * 4);
+    }
     if let Ok(g) = &gray {
-        assert!(g.width > 0 && g.height > 0 && g.width <= MAX_SIDE && g.height <= MAX_SIDE);
         assert_eq!(g.pixels.len(), g.width as usize * g.height as usize);
     }
     if let Ok(c) = &rgb {
-        assert!(c.width > 0 && c.height > 0 && c.width <= MAX_SIDE && c.height <= MAX_SIDE);
         assert_eq!(c.pixels.len(), c.width as usize * c.height as usize * 3);
     }
     // A frame that passed verification (grey decode) must be readable by the stages that
@@ -186,10 +213,164 @@ pub fn pixels(data: &[u8]) {
 /// provenance validation ([`larc::tables::TableReader::open`]), every batch through the table's
 /// `from_batch`, and for the tables with catalogues or models the pipeline's own readers
 /// (location index, scores, vocabulary).
+///
+/// The first byte chooses what is fuzzed. Even (a Parquet file starts with `P`, 0x50): the
+/// bytes are the file. Odd: the key-value metadata of a valid table, where larc's declared
+/// counts live (`larc.traversals`, `larc.locations`, …), which byte mutations of a file almost
+/// never reach intact: bytes 1..3 are the length L of an edit script (u16 little-endian), the
+/// next L bytes the script ([`edit_metadata`]), the rest a Parquet file whose rows are kept
+/// and whose metadata is edited by the script before it is read as above.
 pub fn parquet_tables(data: &[u8]) {
     quiet_panics();
-    let path = scratch("table.parquet", data);
-    parquet_tables_at(&path);
+    match data.split_first() {
+        Some((first, rest)) if first % 2 == 1 => {
+            let Some((len, rest)) = rest.split_first_chunk::<2>() else {
+                return;
+            };
+            let len = usize::from(u16::from_le_bytes(*len)).min(rest.len());
+            let (script, file) = rest.split_at(len);
+            let original = scratch("original.parquet", file);
+            let Some(edited) = edit_metadata(&original, script) else {
+                return;
+            };
+            let path = scratch("table.parquet", &edited);
+            parquet_tables_at(&path);
+        }
+        _ => {
+            let path = scratch("table.parquet", data);
+            parquet_tables_at(&path);
+        }
+    }
+}
+
+/// Keys the script can write, besides the file's own: larc's declared counts and catalogues.
+const METADATA_KEYS: [&str; 12] = [
+    "larc.traversals",
+    "larc.locations",
+    "larc.queries",
+    "larc.skipped",
+    "larc.channels",
+    "larc.levels",
+    "larc.k",
+    "larc.depth",
+    "larc.method",
+    "larc.fewer_keypoints",
+    "larc.learned",
+    "larc.table",
+];
+
+/// Rewrites a Parquet file with its rows and edited key-value metadata; `None` when the file
+/// does not read. The script is a list of operations, each an opcode byte and its operands:
+/// `0 k b0..b3` sets every number in key k's JSON to the u32 b0..b3 (a declared count made
+/// huge, or zero); `1 k n bytes` replaces key k's value by n bytes of text; `2 k` removes key
+/// k; `3 j n bytes` sets key `METADATA_KEYS[j]` to n bytes of text. Keys are chosen modulo
+/// their number, so every script means something.
+fn edit_metadata(path: &Path, script: &[u8]) -> Option<Vec<u8>> {
+    use parquet::arrow::ArrowWriter;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let file = std::fs::File::open(path).ok()?;
+    let builder = std::panic::catch_unwind(|| ParquetRecordBatchReaderBuilder::try_new(file))
+        .ok()?
+        .ok()?;
+    let mut meta: std::collections::BTreeMap<String, String> = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .into_iter()
+        .flatten()
+        .filter(|kv| kv.key != "ARROW:schema")
+        .filter_map(|kv| kv.value.clone().map(|v| (kv.key.clone(), v)))
+        .collect();
+    let schema = builder.schema().clone();
+    let reader = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| builder.build()))
+        .ok()?
+        .ok()?;
+    let mut batches = Vec::new();
+    for b in reader {
+        batches.push(b.ok()?);
+        if batches.len() > 64 {
+            return None;
+        }
+    }
+    let mut ops = script.iter().copied();
+    let text = |ops: &mut dyn Iterator<Item = u8>| -> String {
+        let n = usize::from(ops.next().unwrap_or(0));
+        String::from_utf8_lossy(&ops.take(n).collect::<Vec<u8>>()).into_owned()
+    };
+    while let Some(op) = ops.next() {
+        let keys: Vec<String> = meta.keys().cloned().collect();
+        let pick = |i: u8| keys.get(usize::from(i) % keys.len().max(1)).cloned();
+        match op % 4 {
+            0 => {
+                let (Some(k), Some(bytes)) = (ops.next().and_then(pick), ops.next_chunk_of_four())
+                else {
+                    break;
+                };
+                let n = u32::from_le_bytes(bytes);
+                if let Some(v) = meta.get_mut(&k) {
+                    *v = match serde_json::from_str::<serde_json::Value>(v) {
+                        Ok(mut json) => {
+                            set_numbers(&mut json, n);
+                            json.to_string()
+                        }
+                        Err(_) => n.to_string(),
+                    };
+                }
+            }
+            1 => {
+                let Some(k) = ops.next().and_then(pick) else {
+                    break;
+                };
+                let t = text(&mut ops);
+                meta.insert(k, t);
+            }
+            2 => {
+                let Some(k) = ops.next().and_then(pick) else {
+                    break;
+                };
+                meta.remove(&k);
+            }
+            _ => {
+                let Some(j) = ops.next() else { break };
+                let k = METADATA_KEYS[usize::from(j) % METADATA_KEYS.len()];
+                let t = text(&mut ops);
+                meta.insert(k.to_owned(), t);
+            }
+        }
+    }
+    let schema = std::sync::Arc::new(arrow_schema::Schema::new(schema.fields().clone()));
+    let mut out = Vec::new();
+    let mut w = ArrowWriter::try_new(&mut out, schema.clone(), None).ok()?;
+    for b in &batches {
+        let b = b.clone().with_schema(schema.clone()).ok()?;
+        w.write(&b).ok()?;
+    }
+    for (k, v) in meta {
+        w.append_key_value_metadata(parquet::file::metadata::KeyValue::new(k, v));
+    }
+    w.close().ok()?;
+    Some(out)
+}
+
+/// Four bytes from an iterator, if it has them.
+trait NextFour {
+    fn next_chunk_of_four(&mut self) -> Option<[u8; 4]>;
+}
+
+impl<I: Iterator<Item = u8>> NextFour for I {
+    fn next_chunk_of_four(&mut self) -> Option<[u8; 4]> {
+        Some([self.next()?, self.next()?, self.next()?, self.next()?])
+    }
+}
+
+/// Every number in a JSON value set to `n`.
+fn set_numbers(v: &mut serde_json::Value, n: u32) {
+    match v {
+        serde_json::Value::Number(x) => *x = n.into(),
+        serde_json::Value::Array(a) => a.iter_mut().for_each(|x| set_numbers(x, n)),
+        serde_json::Value::Object(m) => m.values_mut().for_each(|x| set_numbers(x, n)),
+        _ => {}
+    }
 }
 
 /// Lets larc catch the panics of third-party parsers it guards.
