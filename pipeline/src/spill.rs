@@ -322,6 +322,7 @@ mod metrics_on_disk {
                 });
             }
         }
+        // More than a segment: one run goes to disk and is merged with the one in memory.
         assert!(rows.len() > SEGMENT, "the sort must spill");
         let universe = QueryUniverse::Frames([("query".to_owned(), queries)].into_iter().collect());
         let truth = GroundTruth::FrameAligned {

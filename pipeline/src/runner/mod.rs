@@ -299,6 +299,32 @@ pub(crate) fn artifact_record(
     })
 }
 
+/// Refuses a run folder that is one of the pipeline's inputs or holds one: the run writes
+/// and replaces files there (tables, `pipeline.toml`, `manifest.json`, temporaries it cleans
+/// up), so an input inside it could be replaced.
+pub(crate) fn refuse_inputs_in_run_folder(
+    pipeline: &PipelineFile,
+    root: &Path,
+) -> anyhow::Result<()> {
+    let root_meta = std::fs::metadata(root)?;
+    for (name, input) in &pipeline.inputs {
+        for file in input.files() {
+            let mut at = Some(file.as_path());
+            while let Some(p) = at {
+                if std::fs::metadata(p).is_ok_and(|m| crate::tables::same_file(&m, &root_meta)) {
+                    bail!(
+                        "[inputs.{name}] {} is inside the run folder {} (or is it): a run writes and replaces files in its folder; give --out a folder of its own",
+                        file.display(),
+                        root.display()
+                    );
+                }
+                at = p.parent();
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Runs a pipeline into a run folder. The working directory must be the run folder (the `larc
 /// run` command changes to it after resolving every path); `base` is where relative paths of
 /// the pipeline file are resolved from.
@@ -310,6 +336,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     }
     let pipeline = resolve_pipeline(req, base, from.first().map(|(d, _)| d.as_path()))?;
     let root = std::env::current_dir()?;
+    refuse_inputs_in_run_folder(&pipeline, &root)?;
     let folder = RunFolder::open(&root)?;
     write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
     let mut exec = Exec {

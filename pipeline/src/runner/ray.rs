@@ -76,6 +76,7 @@ pub fn run(
     }
     let pipeline = resolve_pipeline(req, base, None)?;
     let root = std::env::current_dir()?;
+    super::refuse_inputs_in_run_folder(&pipeline, &root)?;
     let mut folder = RunFolder::open(&root)?;
     write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
     let nodes = super::plan::plan(&pipeline)?;

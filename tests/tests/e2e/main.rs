@@ -11,6 +11,7 @@ mod frontend;
 mod localise;
 mod params;
 mod ray;
+mod robustness;
 mod run;
 mod vocabulary;
 mod zenoh_common;
