@@ -56,11 +56,11 @@ fn check_image(img: &DecodedImage) {
 }
 
 /// The MCAP frame source as `larc decode` drives it: every message of the file through
-/// [`larc::mcap_source::McapMessages`] (going on after skippable errors, as `--skip-bad` does),
+/// [`larc_io::mcap_source::McapMessages`] (going on after skippable errors, as `--skip-bad` does),
 /// each image channel's schema recognised once and its messages parsed; then the summary
 /// `larc inspect` and topic selection read from the same bytes as a file.
 pub fn mcap_source(data: &[u8]) {
-    let mut reader = larc::mcap_source::McapMessages::from_reader(
+    let mut reader = larc_io::mcap_source::McapMessages::from_reader(
         Path::new("fuzz.mcap"),
         std::io::Cursor::new(data.to_vec()),
     );
@@ -98,8 +98,8 @@ pub fn mcap_source(data: &[u8]) {
         }
     }
     let path = scratch("input.mcap", data);
-    if larc::mcap_source::is_mcap(&path) {
-        let _ = larc::mcap_source::summarize(&path);
+    if larc_io::mcap_source::is_mcap(&path) {
+        let _ = larc_io::mcap_source::summarize(&path);
     }
 }
 
@@ -210,7 +210,7 @@ pub fn pixels(data: &[u8]) {
 }
 
 /// A Parquet file read as each larc table, through the readers the stages use: schema and
-/// provenance validation ([`larc::tables::TableReader::open`]), every batch through the table's
+/// provenance validation ([`larc_io::tables::TableReader::open`]), every batch through the table's
 /// `from_batch`, and for the tables with catalogues or models the pipeline's own readers
 /// (location index, scores, vocabulary).
 ///
@@ -392,9 +392,9 @@ fn quiet_panics() {
 
 fn parquet_tables_at(path: &std::path::Path) {
     let path = path.to_path_buf();
-    let _ = larc::tables::peek(&path);
+    let _ = larc_io::tables::peek(&path);
     for table in Table::ALL {
-        let Ok(mut reader) = larc::tables::TableReader::open(&path, table) else {
+        let Ok(mut reader) = larc_io::tables::TableReader::open(&path, table) else {
             continue;
         };
         let origin = reader.origin();
@@ -421,13 +421,13 @@ fn parquet_tables_at(path: &std::path::Path) {
         }
         match table {
             Table::LocationIndex => {
-                let _ = larc::localise::read_index(&path);
+                let _ = larc_kernels::localise::read_index(&path);
             }
             Table::Scores => {
-                let _ = larc::localise::read_scores(&path);
+                let _ = larc_kernels::localise::read_scores(&path);
             }
             Table::Vocabulary => {
-                let _ = larc::vocabulary::read_vocabulary(&path);
+                let _ = larc_kernels::vocabulary::read_vocabulary(&path);
             }
             _ => {}
         }
@@ -443,14 +443,14 @@ pub fn pipeline_file(data: &[u8]) {
     };
     let (toml, sets) = text.split_once('\0').unwrap_or((text, ""));
     let sets: Vec<String> = sets.lines().map(str::to_owned).collect();
-    let Ok(file) = larc::runner::PipelineFile::parse(toml, &sets, "fuzz.toml") else {
+    let Ok(file) = larc_runner::PipelineFile::parse(toml, &sets, "fuzz.toml") else {
         return;
     };
     let resolved = match file.to_toml() {
         Ok(t) => t,
         Err(e) => panic!("a valid pipeline cannot be written back: {e}"),
     };
-    match larc::runner::PipelineFile::parse(&resolved, &[], "resolved.toml") {
+    match larc_runner::PipelineFile::parse(&resolved, &[], "resolved.toml") {
         Ok(again) => assert!(again == file, "the resolved pipeline differs:\n{resolved}"),
         Err(e) => panic!("the resolved pipeline does not parse: {e:#}\n{resolved}"),
     }

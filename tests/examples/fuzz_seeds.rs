@@ -501,7 +501,7 @@ fn small(s: &mut Seeds) {
     )
     .with_traversals([("tiny".to_owned(), 4)].into());
     let path = tmp.path().join("frames.parquet");
-    larc::tables::write_table(
+    larc_io::tables::write_table(
         &path,
         &prov,
         &[larc_schemas::frames::to_batch(&rows).unwrap()],

@@ -199,7 +199,7 @@ pub fn compressed_image_schema() -> Vec<u8> {
 
 /// Reads a frames table through larc's validation.
 pub fn read_frames(path: &Path) -> (larc_schemas::Provenance, Vec<larc_schemas::frames::Frame>) {
-    larc::tables::read_rows(
+    larc_io::tables::read_rows(
         path,
         larc_schemas::Table::Frames,
         larc_schemas::frames::from_batch,

@@ -46,7 +46,7 @@ fn gardens_point_recordings_decode_to_the_original_jpegs_with_their_stamps() {
         assert_eq!(prov.stage, "decode");
         assert_eq!(
             prov.inputs[0].hash,
-            larc::tables::hash_file(&fixture(name)).unwrap(),
+            larc_io::tables::hash_file(&fixture(name)).unwrap(),
             "the recording's identity is its content hash"
         );
         for (i, (f, jpeg)) in frames.iter().zip(&jpegs).enumerate() {
@@ -766,7 +766,7 @@ fn a_table_with_a_wrong_column_is_rejected_with_file_column_expected_and_found()
     .unwrap();
     w.write(&bad_batch).unwrap();
     w.close().unwrap();
-    let err = larc::tables::TableReader::open(&bad, larc_schemas::Table::Frames)
+    let err = larc_io::tables::TableReader::open(&bad, larc_schemas::Table::Frames)
         .err()
         .unwrap()
         .to_string();

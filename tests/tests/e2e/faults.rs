@@ -119,7 +119,7 @@ pub(crate) fn rewrite(
     table: Table,
     change: impl Fn(arrow_array::RecordBatch) -> arrow_array::RecordBatch,
 ) {
-    let reader = larc::tables::TableReader::open(src, table).unwrap();
+    let reader = larc_io::tables::TableReader::open(src, table).unwrap();
     let prov = reader.provenance_or_default();
     let batches: Vec<_> = reader.map(|b| change(b.unwrap())).collect();
     // A raw Parquet writer, as another tool would write a damaged table; provenance kept.
@@ -503,7 +503,7 @@ fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() 
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
-    let (prov, mut rows) = larc::tables::read_rows(
+    let (prov, mut rows) = larc_io::tables::read_rows(
         &d.join("d.parquet"),
         Table::Descriptors,
         larc_schemas::descriptors::from_batch,
@@ -517,7 +517,7 @@ fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() 
             r.values.iter_mut().for_each(|v| *v /= s);
         }
     }
-    larc::tables::write_table(
+    larc_io::tables::write_table(
         &d.join("d20.parquet"),
         &prov,
         &[larc_schemas::descriptors::to_batch(&rows).unwrap()],
@@ -544,7 +544,7 @@ fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() 
         "{err}"
     );
     // A vocabulary without one of the descriptors' channels.
-    let (vprov, nodes) = larc::tables::read_rows(
+    let (vprov, nodes) = larc_io::tables::read_rows(
         &d.join("v.parquet"),
         Table::Vocabulary,
         larc_schemas::vocabulary::from_batch,
@@ -554,7 +554,7 @@ fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() 
         .into_iter()
         .filter(|n| n.channel != "texture")
         .collect();
-    larc::tables::write_table(
+    larc_io::tables::write_table(
         &d.join("v_no_texture.parquet"),
         &vprov,
         &[larc_schemas::vocabulary::to_batch(&kept).unwrap()],
@@ -920,7 +920,7 @@ fn assert_manifest_intact(run: &Path) -> usize {
     for (name, rec) in artifacts {
         let path = run.join(rec["path"].as_str().unwrap());
         assert_eq!(
-            larc::tables::hash_file(&path).unwrap(),
+            larc_io::tables::hash_file(&path).unwrap(),
             rec["hash"].as_str().unwrap(),
             "{name} is not what the manifest recorded"
         );

@@ -35,7 +35,8 @@ fn every_recording_gets_keypoints_and_descriptors_identical_for_one_and_two_thre
         let frames = tmp.path().join(format!("frames{n}.parquet"));
         decode(input, &frames, extra);
         let (fprov, _) =
-            larc::tables::read_rows(&frames, Table::Frames, |_, _| Ok(Vec::<()>::new())).unwrap();
+            larc_io::tables::read_rows(&frames, Table::Frames, |_, _| Ok(Vec::<()>::new()))
+                .unwrap();
         let frame_count: u32 = fprov.traversals.values().sum();
         let mut tables = Vec::new();
         for threads in ["1", "2"] {
@@ -85,7 +86,8 @@ fn every_recording_gets_keypoints_and_descriptors_identical_for_one_and_two_thre
             input.display()
         );
         let (kprov, kps) =
-            larc::tables::read_rows(&tables[0].0, Table::Keypoints, keypoints::from_batch).unwrap();
+            larc_io::tables::read_rows(&tables[0].0, Table::Keypoints, keypoints::from_batch)
+                .unwrap();
         assert_eq!(
             kprov.traversals, fprov.traversals,
             "frame counts travel with the table"
@@ -98,7 +100,7 @@ fn every_recording_gets_keypoints_and_descriptors_identical_for_one_and_two_thre
             kps.len()
         );
         let (_, descs) =
-            larc::tables::read_rows(&tables[0].1, Table::Descriptors, descriptors::from_batch)
+            larc_io::tables::read_rows(&tables[0].1, Table::Descriptors, descriptors::from_batch)
                 .unwrap();
         assert_eq!(descs.len(), kps.len() * 3);
         let night = input.to_string_lossy().contains("night");
@@ -158,7 +160,8 @@ fn keypoints_draw_writes_one_picture_per_frame_and_bench_reports_json() {
         .filter(|p| p[0] > 200 && p[1] < 60 && p[2] < 60)
         .count();
     assert!(red > 50, "circles are drawn in red ({red} red pixels)");
-    let (_, kps) = larc::tables::read_rows(&kp, Table::Keypoints, keypoints::from_batch).unwrap();
+    let (_, kps) =
+        larc_io::tables::read_rows(&kp, Table::Keypoints, keypoints::from_batch).unwrap();
     assert!(kps.len() <= 84 * 5);
     let json = larc([
         "bench",

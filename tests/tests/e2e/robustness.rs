@@ -21,7 +21,7 @@ fn with_metadata(
     table: Table,
     edit: impl Fn(&mut BTreeMap<String, String>),
 ) {
-    let reader = larc::tables::TableReader::open(src, table).unwrap();
+    let reader = larc_io::tables::TableReader::open(src, table).unwrap();
     let mut meta = reader.provenance_or_default().to_metadata();
     let batches: Vec<_> = reader.map(|b| b.unwrap()).collect();
     edit(&mut meta);
@@ -416,7 +416,7 @@ fn frames_table(path: &Path, images: &[(Vec<u8>, larc_schemas::pixels::PixelForm
         .collect();
     let prov = larc_schemas::Provenance::new(Table::Frames, "decode", serde_json::json!({}))
         .with_traversals([("big".to_owned(), rows.len() as u32)].into());
-    larc::tables::write_table(
+    larc_io::tables::write_table(
         path,
         &prov,
         &[larc_schemas::frames::to_batch(&rows).unwrap()],
@@ -620,12 +620,12 @@ fn a_node_reports_bad_samples_and_keeps_serving() {
         ],
     );
     node.wait_for(1, |l| l.contains("subscribed to"), limit);
-    let options = larc::zenoh::ZenohOptions {
+    let options = larc_zenoh::ZenohOptions {
         connect: vec![ep.clone()],
         ..Default::default()
     };
-    let quiet = larc::progress::Progress::new(larc::progress::Verbosity::Quiet);
-    let (session, _) = options.open(larc::zenoh::Role::Node, &quiet).unwrap();
+    let quiet = larc_io::progress::Progress::new(larc_io::progress::Verbosity::Quiet);
+    let (session, _) = options.open(larc_zenoh::Role::Node, &quiet).unwrap();
     let key = "larc/bad/frames/t/0";
     let publisher = session.declare_publisher(key).wait().unwrap();
     let deadline = Instant::now() + limit;
@@ -642,7 +642,7 @@ fn a_node_reports_bad_samples_and_keeps_serving() {
     let mut ipc = arrow_ipc::writer::StreamWriter::try_new(Vec::new(), &schema).unwrap();
     ipc.finish().unwrap();
     let ipc = ipc.into_inner().unwrap();
-    let other = larc::zenoh::wire::TableMessage::new(Table::Keypoints, vec![])
+    let other = larc_zenoh::wire::TableMessage::new(Table::Keypoints, vec![])
         .with("larc.traversal", "t")
         .with("larc.shard", 0)
         .with("larc.seq", 0)

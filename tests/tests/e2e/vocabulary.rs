@@ -117,7 +117,7 @@ fn both_methods_round_trip_through_parquet_and_are_deterministic() {
             ),
             "{method}: words differ between thread counts"
         );
-        let (vprov, nodes) = larc::tables::read_rows(
+        let (vprov, nodes) = larc_io::tables::read_rows(
             &d.join(format!("v_{method}_1.parquet")),
             Table::Vocabulary,
             vocabulary::from_batch,
@@ -132,7 +132,7 @@ fn both_methods_round_trip_through_parquet_and_are_deterministic() {
             channels.into_iter().collect::<Vec<_>>(),
             vec!["colour", "edge", "texture"]
         );
-        let (wprov, ws) = larc::tables::read_rows(
+        let (wprov, ws) = larc_io::tables::read_rows(
             &d.join(format!("w_{method}_1.parquet")),
             Table::Words,
             words::from_batch,
@@ -152,7 +152,7 @@ fn both_methods_round_trip_through_parquet_and_are_deterministic() {
         }
     }
     // A different seed gives a different vocabulary.
-    let (_, a) = larc::tables::read_rows(
+    let (_, a) = larc_io::tables::read_rows(
         &d.join("v_tree_1.parquet"),
         Table::Vocabulary,
         vocabulary::from_batch,
@@ -175,7 +175,7 @@ fn both_methods_round_trip_through_parquet_and_are_deterministic() {
         ],
     )
     .success();
-    let (_, b) = larc::tables::read_rows(
+    let (_, b) = larc_io::tables::read_rows(
         &d.join("v_seed.parquet"),
         Table::Vocabulary,
         vocabulary::from_batch,

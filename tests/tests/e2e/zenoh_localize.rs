@@ -16,7 +16,7 @@ const LIMIT: Duration = Duration::from_secs(150);
 
 /// The offline route run of `day_right`, by frame.
 fn offline_route(run: &Path) -> Vec<PosteriorRow> {
-    let (_, rows) = larc::tables::read_rows(
+    let (_, rows) = larc_io::tables::read_rows(
         &run.join("posteriors/day_right.parquet"),
         Table::Posteriors,
         larc_schemas::posteriors::from_batch,
@@ -231,9 +231,9 @@ fn larc_frames_in_arrow_estimates_out() {
         // The sample said what it is: the Arrow IPC stream media type.
         assert_eq!(
             m.channel.metadata.get("zenoh.encoding").map(String::as_str),
-            Some(larc::zenoh::ARROW_ENCODING)
+            Some(larc_zenoh::ARROW_ENCODING)
         );
-        let msg = larc::zenoh::wire::TableMessage::decode(&m.data, "estimate").unwrap();
+        let msg = larc_zenoh::wire::TableMessage::decode(&m.data, "estimate").unwrap();
         assert_eq!(msg.table, Table::Posteriors);
         assert!(msg.get("larc.processing_ns").is_some());
         for b in &msg.batches {

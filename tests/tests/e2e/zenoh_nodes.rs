@@ -261,7 +261,7 @@ fn a_slow_subscriber_loses_nothing() {
         ],
     );
     let rows = |p: &Path| {
-        larc::tables::read_rows(p, Table::Keypoints, larc_schemas::keypoints::from_batch)
+        larc_io::tables::read_rows(p, Table::Keypoints, larc_schemas::keypoints::from_batch)
             .unwrap()
             .1
     };

@@ -1,0 +1,19 @@
+//! larc's I/O layer: everything that opens a file. Stages (`stages/`) and kernels never do;
+//! they read and write through this crate.
+//!
+//! - [`tables`]: the Parquet tables that connect stages (schema checked on every read,
+//!   provenance in every file, atomic writes), and the Arrow IPC shard files of distributed
+//!   runs. The one place a table is opened, so another store (an object store) can come here
+//!   without touching a stage.
+//! - [`run_folder`]: run folders, their manifest and lock.
+//! - [`mcap_source`]: MCAP recordings read as a stream, one chunk at a time.
+//! - [`spill`]: on-disk sorting for the metrics (the ROC's scored pairs).
+//! - [`progress`]: progress bars and notes on stderr.
+//! - [`interrupt`]: what SIGINT, SIGTERM and SIGHUP clean up.
+
+pub mod interrupt;
+pub mod mcap_source;
+pub mod progress;
+pub mod run_folder;
+pub mod spill;
+pub mod tables;

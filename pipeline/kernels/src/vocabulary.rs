@@ -1,0 +1,222 @@
+//! `larc vocabulary train` and `larc vocabulary assign`: descriptors tables into a vocabulary
+//! and into words, streaming where the computation allows.
+//!
+//! Training needs every descriptor of a channel at once; they are read into one flat `n × dim`
+//! matrix per channel (no per-row allocation), so memory is the descriptor data plus the tree.
+//! Assignment streams: one record batch of descriptors in, one batch of words out.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use larc_clustering::{ChannelVocabulary, Method, Params, Vocabulary};
+use larc_schemas::columns::{Columns, list_range};
+use larc_schemas::{Provenance, Table, descriptors, vocabulary, words};
+
+use larc_io::progress::Progress;
+use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
+
+/// One channel's descriptors as a flat matrix.
+struct Matrix {
+    dim: usize,
+    data: Vec<f32>,
+    rows: usize,
+}
+
+/// Reads every descriptor of the tables into one flat matrix per channel.
+fn read_matrices(paths: &[PathBuf]) -> anyhow::Result<BTreeMap<String, Matrix>> {
+    let mut out: BTreeMap<String, Matrix> = BTreeMap::new();
+    for path in paths {
+        read_into(path, &mut out)?;
+    }
+    if out.is_empty() {
+        bail!("the descriptors tables have no rows: there is nothing to train a vocabulary on");
+    }
+    Ok(out)
+}
+
+fn read_into(path: &Path, out: &mut BTreeMap<String, Matrix>) -> anyhow::Result<()> {
+    let mut reader = TableReader::open(path, Table::Descriptors)?;
+    let origin = reader.origin();
+    for batch in reader.by_ref() {
+        let batch = batch?;
+        let c = Columns::new(&batch, Table::Descriptors, &origin);
+        let channel = c.utf8("channel")?;
+        let (offsets, values) = c.list_f32("values")?;
+        for i in 0..c.len() {
+            let v = &values[list_range(offsets, i)];
+            let name = channel.value(i);
+            let m = match out.get_mut(name) {
+                Some(m) => m,
+                None => out.entry(name.to_owned()).or_insert(Matrix {
+                    dim: v.len(),
+                    data: Vec::new(),
+                    rows: 0,
+                }),
+            };
+            if v.len() != m.dim {
+                bail!(
+                    "{origin}: descriptors table, row {i} of a batch: channel `{name}` has {} values here but {} before; every descriptor of a channel must have the same length",
+                    v.len(),
+                    m.dim
+                );
+            }
+            if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+                bail!("{origin}: descriptors table, channel `{name}`: value {bad} is not finite");
+            }
+            m.data.extend_from_slice(v);
+            m.rows += 1;
+        }
+    }
+    Ok(())
+}
+
+/// Trains a vocabulary from a descriptors table and writes it.
+pub fn train(
+    descriptors_path: &Path,
+    out: &Path,
+    params: &Params,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    train_many(&[descriptors_path.to_path_buf()], out, params, progress)
+}
+
+/// Trains a vocabulary from the descriptors of several tables (several training traversals).
+pub fn train_many(
+    descriptors: &[PathBuf],
+    out: &Path,
+    params: &Params,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    params.validate()?;
+    let matrices = read_matrices(descriptors)?;
+    let total: u64 =
+        matrices.values().map(|m| m.rows as u64).sum::<u64>() * u64::from(params.depth);
+    progress.start("vocabulary", total);
+    let mut offset = 0u64;
+    let mut channels: Vec<ChannelVocabulary> = Vec::new();
+    for (name, m) in &matrices {
+        let base = offset;
+        let callback = |p: larc_clustering::Progress<'_>| progress.advance_to(base + p.done, total);
+        let v = larc_clustering::train_channel(name, &m.data, m.dim, params, &callback)
+            .with_context(|| {
+                format!(
+                    "training channel `{name}` ({} descriptors of {} values)",
+                    m.rows, m.dim
+                )
+            })?;
+        offset += m.rows as u64 * u64::from(params.depth);
+        channels.push(v);
+    }
+    let vocab = Vocabulary::from_channels(channels)?;
+    progress.finish();
+    let mut prov = Provenance::new(
+        Table::Vocabulary,
+        "vocabulary",
+        serde_json::to_value(params)?,
+    );
+    for d in descriptors {
+        prov = prov.with_input(d.display().to_string(), tables::hash_file(d)?);
+    }
+    let prov = prov
+        .with_extra("method", params.method.as_str())
+        .with_extra("k", params.k.to_string())
+        .with_extra("depth", params.depth.to_string())
+        .with_extra("seed", params.seed.to_string());
+    Ok(tables::write_table(
+        out,
+        &prov,
+        &[vocabulary::to_batch(&vocab.to_rows())?],
+    )?)
+}
+
+/// Reads a vocabulary table back into a [`Vocabulary`].
+pub fn read_vocabulary(path: &Path) -> anyhow::Result<(Provenance, Vocabulary)> {
+    let origin = path.display().to_string();
+    let (prov, rows) = tables::read_rows(path, Table::Vocabulary, vocabulary::from_batch)?;
+    let method: Method = prov
+        .extra
+        .get("method")
+        .map(|m| m.parse())
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("{origin}: larc.method: {e}"))?
+        .unwrap_or(Method::Tree);
+    let k: u32 = match prov.extra.get("k") {
+        Some(k) => k
+            .parse()
+            .with_context(|| format!("{origin}: larc.k `{k}` is not a number"))?,
+        None => bail!(
+            "{origin}: the vocabulary table has no larc.k metadata (the branching factor); it cannot be read"
+        ),
+    };
+    let vocab = Vocabulary::from_rows(&rows, method, k)
+        .with_context(|| format!("{origin}: not a valid vocabulary"))?;
+    Ok((prov, vocab))
+}
+
+/// Assigns every descriptor of a table to its label path and writes the words table.
+pub fn assign(
+    vocabulary_path: &Path,
+    descriptors_path: &Path,
+    out: &Path,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    let (vprov, vocab) = read_vocabulary(vocabulary_path)?;
+    let vocab_hash = tables::hash_file(vocabulary_path)?;
+    let desc_hash = tables::hash_file(descriptors_path)?;
+    let mut reader = TableReader::open(descriptors_path, Table::Descriptors)?;
+    let origin = reader.origin();
+    let dprov = reader.provenance_or_default();
+    progress.start("words", reader.rows);
+    let mut writer = TableWriter::create(out, Table::Words)?;
+    for batch in reader.by_ref() {
+        let rows = descriptors::from_batch(&batch?, &origin)?;
+        let words = vocab.assign(&rows).with_context(|| {
+            format!(
+                "{origin}: applying the vocabulary {}",
+                vocabulary_path.display()
+            )
+        })?;
+        writer.write(&words::to_batch(&words)?)?;
+        progress.inc(rows.len() as u64);
+    }
+    progress.finish();
+    let prov = words_provenance(
+        &vocab,
+        &vprov,
+        (&vocabulary_path.display().to_string(), &vocab_hash),
+        (&descriptors_path.display().to_string(), &desc_hash),
+        dprov.traversals,
+    )?;
+    Ok(writer.finish(&prov)?)
+}
+
+/// The provenance of a words table. Every writer of words (local, distributed, node) uses it,
+/// so that their tables are byte-identical.
+pub fn words_provenance(
+    vocab: &Vocabulary,
+    vocabulary_provenance: &Provenance,
+    (vocabulary_name, vocabulary_hash): (&str, &str),
+    (descriptors_name, descriptors_hash): (&str, &str),
+    traversals: larc_schemas::TraversalCounts,
+) -> anyhow::Result<Provenance> {
+    let channels: Vec<&str> = vocab.channels().iter().map(|c| c.channel()).collect();
+    Ok(
+        Provenance::new(Table::Words, "words", serde_json::json!({}))
+            .with_input(vocabulary_name, vocabulary_hash)
+            .with_input(descriptors_name, descriptors_hash)
+            .with_traversals(traversals)
+            .with_extra("method", vocab.method().as_str())
+            .with_extra("k", vocab.k().to_string())
+            .with_extra("depth", vocab.depth().to_string())
+            .with_extra("channels", serde_json::to_string(&channels)?)
+            .with_extra(
+                "vocabulary_seed",
+                vocabulary_provenance
+                    .extra
+                    .get("seed")
+                    .cloned()
+                    .unwrap_or_default(),
+            ),
+    )
+}

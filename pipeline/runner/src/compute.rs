@@ -1,0 +1,235 @@
+//! What each node of the plan computes: the stage functions over whole tables, called with
+//! the paths of the run folder's artifacts (relative to the run folder, the working
+//! directory, so tables name their inputs the same way in every run folder).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use crate::plan::{Node, NodeKind, frames_of, needs_time};
+use crate::{PipelineFile, read_kidnap_json};
+use larc_io::progress::Progress;
+use larc_io::run_folder::write_atomic;
+use larc_io::tables::WrittenTable;
+
+/// Computes `node` of pipeline `p` into `out` (its artifact's path).
+pub fn compute(
+    node: &Node,
+    p: &PipelineFile,
+    out: &Path,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    match &node.kind {
+        NodeKind::Decode(t) => decode(p, t, out, progress),
+        NodeKind::Keypoints(t) => Ok(larc_kernels::frontend::keypoints(
+            &frames_of(t),
+            out,
+            &p.keypoints,
+            None,
+            progress,
+        )?
+        .0),
+        NodeKind::Histograms(t) => larc_kernels::frontend::histograms(
+            &frames_of(t),
+            &PathBuf::from(format!("keypoints/{t}.parquet")),
+            out,
+            &p.histograms,
+            progress,
+        ),
+        NodeKind::Vocabulary => {
+            let paths: Vec<PathBuf> = p
+                .roles
+                .vocabulary
+                .iter()
+                .map(|t| PathBuf::from(format!("descriptors/{t}.parquet")))
+                .collect();
+            larc_kernels::vocabulary::train_many(&paths, out, &p.vocabulary, progress)
+        }
+        NodeKind::Words(t) => larc_kernels::vocabulary::assign(
+            Path::new("vocabulary.parquet"),
+            &PathBuf::from(format!("descriptors/{t}.parquet")),
+            out,
+            progress,
+        ),
+        NodeKind::Index => {
+            let iparams = p.tfidf.index_params();
+            let words: Vec<PathBuf> = p
+                .roles
+                .reference
+                .iter()
+                .map(|t| PathBuf::from(format!("words/{t}.parquet")))
+                .collect();
+            let ts = timestamps(needs_time(iparams.location), &p.roles.reference)?;
+            larc_kernels::localise::index(&words, out, &iparams, ts.as_ref(), progress)
+        }
+        NodeKind::Scores(q) => {
+            let sparams = p.tfidf.score_params();
+            let ts = timestamps(needs_time(sparams.query), std::slice::from_ref(q))?;
+            larc_kernels::localise::score(
+                Path::new("location_index.parquet"),
+                &PathBuf::from(format!("words/{q}.parquet")),
+                out,
+                &sparams,
+                ts.as_ref(),
+                p.tfidf.exclude_recent,
+                progress,
+            )
+        }
+        NodeKind::Posteriors(q) => Ok(larc_kernels::localise::filter(
+            &PathBuf::from(format!("scores/{q}.parquet")),
+            out,
+            &p.hmm,
+            progress,
+        )?
+        .written),
+        NodeKind::Kidnap => kidnap(p, out),
+        NodeKind::Metrics => metrics(p, out),
+    }
+}
+
+fn decode(
+    p: &PipelineFile,
+    t: &str,
+    out: &Path,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    let input = &p.inputs[t];
+    let bound = |b: &Option<String>| {
+        b.as_deref()
+            .map(larc_kernels::decode::TimeBound::parse)
+            .transpose()
+    };
+    let req = larc_kernels::decode::DecodeRequest {
+        inputs: input.files(),
+        out: out.to_path_buf(),
+        topics: input.topics.clone(),
+        traversal: Some(t.to_owned()),
+        skip_bad: false,
+        start: bound(&input.start)?,
+        end: bound(&input.end)?,
+        params: p.decode.clone(),
+    };
+    let summary = larc_kernels::decode::decode(&req, progress)?;
+    Ok(WrittenTable {
+        path: summary.out,
+        rows: summary.rows,
+        bytes: summary.bytes,
+        hash: larc_io::tables::hash_file(out)?,
+    })
+}
+
+/// Frame timestamps of traversals, when a time grouping needs them.
+fn timestamps(
+    wanted: bool,
+    traversals: &[String],
+) -> anyhow::Result<Option<larc_tfidf::Timestamps>> {
+    if !wanted {
+        return Ok(None);
+    }
+    let paths: Vec<PathBuf> = traversals.iter().map(|t| frames_of(t)).collect();
+    Ok(Some(larc_kernels::localise::read_timestamps(&paths)?))
+}
+
+fn kidnap(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
+    let Some(k) = &p.kidnap else {
+        anyhow::bail!("the pipeline has no [kidnap] section");
+    };
+    let grouping: larc_tfidf::Grouping = k.location.parse()?;
+    let words = |ts: &[String]| -> Vec<PathBuf> {
+        ts.iter()
+            .map(|t| PathBuf::from(format!("words/{t}.parquet")))
+            .collect()
+    };
+    let (outcome, _) = larc_kernels::kidnap::kidnap(
+        &words(&k.a),
+        &words(&k.b),
+        grouping,
+        p.tfidf.norm,
+        &k.labels,
+        out.parent(),
+    )?;
+    write_atomic(
+        Path::new("kidnap/outcome.json"),
+        serde_json::to_string_pretty(&outcome)?.as_bytes(),
+    )?;
+    Ok(WrittenTable {
+        path: out.to_path_buf(),
+        rows: larc_io::tables::peek(out)?.1,
+        bytes: std::fs::metadata(out)?.len(),
+        hash: larc_io::tables::hash_file(out)?,
+    })
+}
+
+/// The ground truth of query traversal `q`'s metrics.
+fn truth_of(p: &PipelineFile, q: &str) -> larc_kernels::localise::TruthSpec {
+    let gt = &p.ground_truth;
+    match (&gt.matches_bmp, &gt.matches_csv) {
+        (Some(b), _) => larc_kernels::localise::TruthSpec::MatchBmp(b.clone()),
+        (None, Some(c)) => larc_kernels::localise::TruthSpec::MatchCsv(c.clone()),
+        (None, None) if p.tfidf.query != larc_tfidf::Grouping::Image => {
+            larc_kernels::localise::TruthSpec::Labels
+        }
+        (None, None) => larc_kernels::localise::TruthSpec::FrameAligned {
+            tolerance: gt.tolerance,
+            settings: gt
+                .settings
+                .iter()
+                .filter(|(a, _)| *a == q)
+                .map(|(a, b)| (a.clone(), b.clone()))
+                .collect(),
+        },
+    }
+}
+
+/// The metrics table and `metrics.json` (written with it, so that the two always agree).
+fn metrics(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
+    let mut rows = Vec::new();
+    let (mut lar, mut larc) = (serde_json::Map::new(), serde_json::Map::new());
+    let mut filtered = Vec::new();
+    for q in &p.roles.queries {
+        let scores = PathBuf::from(format!("scores/{q}.parquet"));
+        let spec = truth_of(p, q);
+        let (report, r) = larc_kernels::localise::retrieval_metrics(&scores, &spec, &p.metrics)?;
+        rows.extend(r);
+        lar.insert(q.clone(), serde_json::to_value(&report)?);
+        // Route metrics: frame-aligned ground truth or a table of matches.
+        let post = PathBuf::from(format!("posteriors/{q}.parquet"));
+        if p.tfidf.query == larc_tfidf::Grouping::Image
+            && !matches!(spec, larc_kernels::localise::TruthSpec::Labels)
+        {
+            let (report, r) = larc_kernels::localise::route_metrics(&post, Some(&scores), &spec)?;
+            rows.extend(r);
+            larc.insert(q.clone(), serde_json::to_value(&report)?);
+        }
+        if p.tfidf.query == larc_tfidf::Grouping::Image {
+            filtered.push(q.clone());
+        }
+    }
+    filtered.sort();
+    let mut m = serde_json::Map::new();
+    m.insert("lar".into(), serde_json::Value::Object(lar));
+    m.insert("larc".into(), serde_json::Value::Object(larc));
+    m.insert("models".into(), crate::filter_models(filtered.iter())?);
+    if p.kidnap.is_some() {
+        let (_, krows) = larc_io::tables::read_rows(
+            Path::new("kidnap/metrics.parquet"),
+            larc_schemas::Table::Metrics,
+            larc_schemas::metrics::from_batch,
+        )?;
+        rows.extend(krows);
+    }
+    let prov = larc_schemas::Provenance::new(
+        larc_schemas::Table::Metrics,
+        "metrics",
+        serde_json::json!({"ground_truth": p.ground_truth}),
+    );
+    let written =
+        larc_io::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])
+            .context("writing the metrics table")?;
+    m.insert("kidnap".into(), read_kidnap_json(p.kidnap.is_some())?);
+    write_atomic(
+        Path::new("metrics.json"),
+        serde_json::to_string_pretty(&serde_json::Value::Object(m))?.as_bytes(),
+    )?;
+    Ok(written)
+}

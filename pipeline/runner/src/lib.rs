@@ -1,0 +1,457 @@
+//! `larc run`: the whole graph, decode → keypoints → histograms → vocabulary → words → index →
+//! scores → posteriors → metrics, into a run folder, recomputing only what changed.
+//!
+//! Every artifact is a node with a key (stage, parameters, input identities; see
+//! [`larc_io::run_folder`]). A node whose key matches the run folder's manifest and whose file is
+//! intact is reused; with `--from RUN`, a node whose key matches RUN's manifest is copied from
+//! there; anything else is computed. Nodes run one after another, each using all cores, and the
+//! manifest is saved after every node, so a run that is interrupted resumes from the last
+//! complete node.
+//!
+//! Artifacts name their inputs by paths relative to the run folder (the command runs with the
+//! run folder as its working directory), so the same inputs and parameters give byte-identical
+//! tables in any run folder.
+
+pub mod compute;
+pub mod demo;
+pub mod pipeline_file;
+pub mod plan;
+pub mod ray;
+pub mod tasks;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use serde::Serialize;
+
+use larc_io::progress::Progress;
+use larc_io::run_folder::{ArtifactRecord, RunFolder, artifact_key, write_atomic};
+use larc_io::tables::WrittenTable;
+pub use pipeline_file::PipelineFile;
+
+/// What to run.
+#[derive(Clone, Debug, Default)]
+pub struct RunRequest {
+    /// The pipeline file; optional with `from` (then the first `from`'s resolved pipeline.toml
+    /// is used).
+    pub pipeline: Option<PathBuf>,
+    pub out: PathBuf,
+    pub sets: Vec<String>,
+    /// Runs whose current artifacts may be copied instead of recomputed.
+    pub from: Vec<PathBuf>,
+    /// Recompute every node of this stage even if it is current (`larc stage NAME`).
+    pub force_stage: Option<String>,
+}
+
+/// What happened to one node.
+#[derive(Clone, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum NodeStatus {
+    Computed,
+    Reused,
+    Copied,
+}
+
+/// One node's outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct NodeReport {
+    pub name: String,
+    pub stage: String,
+    pub status: NodeStatus,
+    pub rows: u64,
+    pub wall_s: f64,
+}
+
+/// What `larc run` did.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunReport {
+    pub run: PathBuf,
+    pub nodes: Vec<NodeReport>,
+    pub metrics: serde_json::Value,
+}
+
+/// The stages of the graph, in order, as `larc stage NAME` knows them.
+pub const STAGES: [&str; 10] = [
+    "decode",
+    "keypoints",
+    "histograms",
+    "vocabulary",
+    "words",
+    "index",
+    "scores",
+    "posteriors",
+    "kidnap",
+    "metrics",
+];
+
+/// Maps the names people use to the graph's stage names.
+pub fn stage_name(name: &str) -> anyhow::Result<&'static str> {
+    let canonical = match name {
+        "frames" => "decode",
+        "descriptors" => "histograms",
+        "assign" => "words",
+        "location_index" | "tfidf" => "index",
+        "score" => "scores",
+        "filter" | "hmm" => "posteriors",
+        other => other,
+    };
+    STAGES
+        .iter()
+        .copied()
+        .find(|s| *s == canonical)
+        .with_context(|| format!("unknown stage `{name}`; stages: {}", STAGES.join(", ")))
+}
+
+/// The state of a run while its nodes execute.
+struct Exec<'a> {
+    folder: RunFolder,
+    from: Vec<(PathBuf, larc_io::run_folder::Manifest)>,
+    force: Option<&'static str>,
+    progress: &'a Progress,
+    nodes: Vec<NodeReport>,
+}
+
+impl Exec<'_> {
+    /// Runs one node: reuse, copy or compute. `compute` writes the artifact at `rel` (relative
+    /// to the run folder, which is the working directory) and returns what it wrote; `extras`
+    /// are files (paths relative to the run folder) the stage writes besides its table, checked,
+    /// reused and copied with it.
+    fn node(
+        &mut self,
+        n: &plan::Node,
+        inputs: Vec<String>,
+        compute: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
+    ) -> anyhow::Result<String> {
+        let (name, stage, rel) = (n.name.as_str(), n.stage, n.rel.as_str());
+        let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
+        let key = artifact_key(stage, &n.params, &key_inputs_with_extras(&inputs, &extras));
+        let forced = self.force == Some(stage);
+        if !forced && let Some(rec) = self.folder.current(name, &key) {
+            self.progress.note(&format!("{name}: current, reused"));
+            self.nodes.push(NodeReport {
+                name: name.to_owned(),
+                stage: stage.to_owned(),
+                status: NodeStatus::Reused,
+                rows: rec.rows,
+                wall_s: rec.wall_s,
+            });
+            return Ok(rec.hash.clone());
+        }
+        let found = if forced {
+            None
+        } else {
+            self.from.iter().find_map(|(root, manifest)| {
+                manifest
+                    .artifacts
+                    .get(name)
+                    .filter(|r| {
+                        r.key == key
+                            && larc_io::run_folder::file_matches(&root.join(&r.path), r)
+                            && larc_io::run_folder::extras_match(root, r)
+                    })
+                    .map(|r| (root.clone(), r.clone()))
+            })
+        };
+        if let Some((root, rec)) = found {
+            let src = root.join(&rec.path);
+            let dst = PathBuf::from(rel);
+            if let Some(dir) = dst.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)?;
+            }
+            copy_atomic(&src, &dst)?;
+            for (extra, _) in &rec.extra_files {
+                let to = PathBuf::from(extra);
+                if let Some(dir) = to.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir)?;
+                }
+                copy_atomic(&root.join(extra), &to)?;
+            }
+            let mut rec = rec;
+            rec.path = rel.to_owned();
+            let hash = rec.hash.clone();
+            let (rows, wall) = (rec.rows, rec.wall_s);
+            self.folder.record(name, rec)?;
+            self.progress
+                .note(&format!("{name}: copied from {}", root.display()));
+            self.nodes.push(NodeReport {
+                name: name.to_owned(),
+                stage: stage.to_owned(),
+                status: NodeStatus::Copied,
+                rows,
+                wall_s: wall,
+            });
+            return Ok(hash);
+        }
+        let path = PathBuf::from(rel);
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("{}: cannot create", dir.display()))?;
+        }
+        let t = Instant::now();
+        let written = compute(&path).with_context(|| format!("stage {stage}, artifact {name}"))?;
+        let wall_s = t.elapsed().as_secs_f64();
+        let rec = artifact_record(n, &path, inputs, key, &written, wall_s)?;
+        self.folder.record(name, rec)?;
+        self.progress.note(&format!(
+            "{name}: computed in {wall_s:.1} s ({} rows)",
+            written.rows
+        ));
+        self.nodes.push(NodeReport {
+            name: name.to_owned(),
+            stage: stage.to_owned(),
+            status: NodeStatus::Computed,
+            rows: written.rows,
+            wall_s,
+        });
+        Ok(written.hash)
+    }
+}
+
+fn copy_atomic(src: &Path, dst: &Path) -> anyhow::Result<()> {
+    let dir = dst
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = larc_io::tables::temporary_output(dir, "copy")?;
+    // fs::copy also copies the source's permission bits; the copy keeps a new file's mode.
+    let mode = tmp.as_file().metadata()?.permissions();
+    std::fs::copy(src, tmp.path()).with_context(|| format!("copying {}", src.display()))?;
+    std::fs::set_permissions(tmp.path(), mode)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(dst)
+        .map_err(|e| e.error)
+        .with_context(|| format!("{}: cannot rename into place", dst.display()))?;
+    Ok(())
+}
+
+pub(crate) fn file_identity(path: &Path) -> anyhow::Result<String> {
+    if path.is_dir() {
+        // A folder of images: its files' names and contents, in natural order.
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect();
+        files.sort_by(|a, b| larc_decode::natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
+        let mut h = blake3::Hasher::new();
+        for f in files {
+            h.update(
+                f.file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+                    .as_bytes(),
+            );
+            if f.is_dir() {
+                h.update(file_identity(&f)?.as_bytes());
+            } else {
+                h.update(larc_io::tables::hash_file(&f)?.as_bytes());
+            }
+        }
+        Ok(larc_io::tables::identity(h.finalize()))
+    } else {
+        Ok(larc_io::tables::hash_file(path)?)
+    }
+}
+
+/// A node's key inputs: its inputs' identities and the files it writes besides its table
+/// (what a stage writes is part of what it is: a stage that writes other files is another
+/// stage).
+pub(crate) fn key_inputs_with_extras(inputs: &[String], extras: &[&str]) -> Vec<String> {
+    let mut out = inputs.to_vec();
+    out.extend(extras.iter().map(|e| format!("writes {e}")));
+    out
+}
+
+/// The manifest record of node `n` just written at `path`.
+pub(crate) fn artifact_record(
+    n: &plan::Node,
+    path: &Path,
+    inputs: Vec<String>,
+    key: String,
+    written: &WrittenTable,
+    wall_s: f64,
+) -> anyhow::Result<ArtifactRecord> {
+    let provenance = larc_io::tables::peek(path).ok().and_then(|(p, _, _)| p);
+    let learned = provenance
+        .as_ref()
+        .and_then(|p| larc_kernels::localise::learned_summary(p, &n.rel));
+    let table = provenance
+        .map(|p| (p.table.name().to_owned(), p.schema_version))
+        .unwrap_or_default();
+    Ok(ArtifactRecord {
+        stage: n.stage.to_owned(),
+        table: table.0,
+        schema_version: table.1,
+        path: n.rel.clone(),
+        params: n.params.clone(),
+        inputs,
+        key,
+        hash: written.hash.clone(),
+        rows: written.rows,
+        bytes: written.bytes,
+        wall_s,
+        larc_version: larc_schemas::LARC_VERSION.to_owned(),
+        extra_files: n
+            .extras
+            .iter()
+            .map(|e| Ok((e.clone(), larc_io::tables::hash_file(Path::new(e))?)))
+            .collect::<anyhow::Result<_>>()?,
+        learned,
+    })
+}
+
+/// Refuses a run folder that is one of the pipeline's inputs or holds one: the run writes
+/// and replaces files there (tables, `pipeline.toml`, `manifest.json`, temporaries it cleans
+/// up), so an input inside it could be replaced.
+pub(crate) fn refuse_inputs_in_run_folder(
+    pipeline: &PipelineFile,
+    root: &Path,
+) -> anyhow::Result<()> {
+    let root_meta = std::fs::metadata(root)?;
+    for (name, input) in &pipeline.inputs {
+        for file in input.files() {
+            let mut at = Some(file.as_path());
+            while let Some(p) = at {
+                if std::fs::metadata(p).is_ok_and(|m| larc_io::tables::same_file(&m, &root_meta)) {
+                    bail!(
+                        "[inputs.{name}] {} is inside the run folder {} (or is it): a run writes and replaces files in its folder; give --out a folder of its own",
+                        file.display(),
+                        root.display()
+                    );
+                }
+                at = p.parent();
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Runs a pipeline into a run folder. The working directory must be the run folder (the `larc
+/// run` command changes to it after resolving every path); `base` is where relative paths of
+/// the pipeline file are resolved from.
+pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result<RunReport> {
+    let mut from = Vec::new();
+    for dir in &req.from {
+        let dir = absolute(base, dir);
+        from.push((dir.clone(), RunFolder::read_manifest(&dir)?));
+    }
+    let pipeline = resolve_pipeline(req, base, from.first().map(|(d, _)| d.as_path()))?;
+    let root = std::env::current_dir()?;
+    refuse_inputs_in_run_folder(&pipeline, &root)?;
+    let folder = RunFolder::open(&root)?;
+    write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
+    let mut exec = Exec {
+        folder,
+        from,
+        force: req.force_stage.as_deref().map(stage_name).transpose()?,
+        progress,
+        nodes: Vec::new(),
+    };
+    // metrics.json is written with the metrics table, before the node is recorded. A folder
+    // without it (its tables copied with --from, or the file deleted) computes the metrics again
+    // rather than reusing or copying the table without them.
+    let metrics_json_missing = !Path::new("metrics.json").is_file();
+    let mut hashes: BTreeMap<String, String> = BTreeMap::new();
+    for node in plan::plan(&pipeline)? {
+        let mut inputs = Vec::with_capacity(node.inputs.len());
+        for i in &node.inputs {
+            inputs.push(match i {
+                plan::Input::Node(n) => hashes.get(n).cloned().with_context(|| {
+                    format!("{}: its input {n} is not in the plan before it", node.name)
+                })?,
+                plan::Input::File(f) => file_identity(f)
+                    .with_context(|| format!("{}: input {}", node.name, f.display()))?,
+            });
+        }
+        if node.kind == plan::NodeKind::Metrics && metrics_json_missing {
+            exec.force = Some("metrics");
+        }
+        let hash = exec.node(&node, inputs, |out| {
+            compute::compute(&node, &pipeline, out, progress)
+        })?;
+        hashes.insert(node.name.clone(), hash);
+    }
+    // metrics.json was written with the metrics table; it is only read back, never rewritten:
+    // serde_json's float parsing does not round-trip every value, so rewriting it changed the
+    // last digit of some metrics on reruns that recomputed nothing.
+    Ok(RunReport {
+        run: root,
+        nodes: exec.nodes,
+        metrics: read_metrics_json().unwrap_or_default(),
+    })
+}
+
+/// The pipeline of a run request: its file (or the first `--from` run's), with `--set` applied,
+/// paths made absolute against `base`, and its inputs checked.
+pub fn resolve_pipeline(
+    req: &RunRequest,
+    base: &Path,
+    from: Option<&Path>,
+) -> anyhow::Result<PipelineFile> {
+    let mut pipeline = match (&req.pipeline, from) {
+        (Some(p), _) => PipelineFile::read(&absolute(base, p), &req.sets)?,
+        (None, Some(dir)) => PipelineFile::read(&dir.join("pipeline.toml"), &req.sets)?,
+        (None, None) => bail!("give a pipeline file, or --from RUN to start from a run's pipeline"),
+    };
+    pipeline.resolve_paths(base);
+    pipeline.check_inputs()?;
+    Ok(pipeline)
+}
+
+/// Per query traversal, the HMM model its posteriors were filtered with: `"learned"` with the
+/// learned band, jump, calibration and log-likelihoods, or `"given"` with the band as given.
+pub(crate) fn filter_models<'a>(
+    queries: impl Iterator<Item = &'a String>,
+) -> anyhow::Result<serde_json::Value> {
+    let mut models = serde_json::Map::new();
+    for q in queries {
+        let rel = format!("posteriors/{q}.parquet");
+        let prov = larc_io::tables::peek(Path::new(&rel))?
+            .0
+            .unwrap_or_else(|| {
+                larc_schemas::Provenance::new(
+                    larc_schemas::Table::Posteriors,
+                    "external",
+                    serde_json::Value::Null,
+                )
+            });
+        let (params, learned) = larc_kernels::localise::filter_model(&prov, &rel)?;
+        let model = match learned {
+            Some(m) => {
+                let mut v = larc_kernels::localise::learned_json(&m);
+                v["model"] = "learned".into();
+                v
+            }
+            None => serde_json::json!({
+                "model": "given",
+                "transition": params.transition,
+                "transition_start": params.transition_start,
+                "observation": params.observation,
+                "jump": params.jump,
+            }),
+        };
+        models.insert(q.clone(), model);
+    }
+    Ok(serde_json::Value::Object(models))
+}
+
+pub(crate) fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {
+    if !wanted {
+        return Ok(serde_json::Value::Null);
+    }
+    Ok(serde_json::from_str(
+        &std::fs::read_to_string("kidnap/outcome.json").context("kidnap/outcome.json")?,
+    )?)
+}
+
+pub(crate) fn read_metrics_json() -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string("metrics.json").ok()?).ok()
+}
+
+fn absolute(base: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base.join(p)
+    }
+}

@@ -1,0 +1,242 @@
+//! The graph of a run: one [`Node`] per artifact, in an order where every node comes after
+//! the nodes it reads, with the stage, parameters and inputs that make its key.
+//!
+//! The plan is the one description of a run that every engine executes: the local engine runs
+//! the nodes one after another in this process, the Ray engine runs them as tasks across
+//! machines (the per-frame and per-query nodes split into shards). Both compute the same key for
+//! a node from the same inputs, so a folder made by one engine is current for the other.
+
+use std::path::{Path, PathBuf};
+
+use crate::PipelineFile;
+
+/// What a node computes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum NodeKind {
+    /// `frames/<t>`: a traversal's recordings or image folder decoded.
+    Decode(String),
+    /// `keypoints/<t>`.
+    Keypoints(String),
+    /// `descriptors/<t>`.
+    Histograms(String),
+    /// `vocabulary`, from the vocabulary traversals' descriptors.
+    Vocabulary,
+    /// `words/<t>`.
+    Words(String),
+    /// `location_index`, from the reference traversals' words.
+    Index,
+    /// `scores/<q>`.
+    Scores(String),
+    /// `posteriors/<q>`.
+    Posteriors(String),
+    /// `kidnap`: the thesis §3.2 experiment.
+    Kidnap,
+    /// `metrics` of everything.
+    Metrics,
+}
+
+/// Where a node's input comes from, for its key.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Input {
+    /// Another node's artifact (its content hash).
+    Node(String),
+    /// A file or folder outside the run (its content identity).
+    File(PathBuf),
+}
+
+/// One artifact of the run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Node {
+    /// The manifest name: `frames/day_left`, `vocabulary`, …
+    pub name: String,
+    /// The stage that makes it (`decode`, `keypoints`, …; `larc stage NAME` takes these).
+    pub stage: &'static str,
+    /// Its file, relative to the run folder.
+    pub rel: String,
+    /// Files the stage writes besides its table, relative to the run folder.
+    pub extras: Vec<String>,
+    /// The parameters its key covers.
+    pub params: serde_json::Value,
+    /// What it reads, in key order.
+    pub inputs: Vec<Input>,
+    pub kind: NodeKind,
+}
+
+impl Node {
+    fn new(
+        kind: NodeKind,
+        stage: &'static str,
+        name: String,
+        params: serde_json::Value,
+        inputs: Vec<Input>,
+    ) -> Node {
+        Node {
+            rel: format!("{name}.parquet"),
+            name,
+            stage,
+            extras: Vec::new(),
+            params,
+            inputs,
+            kind,
+        }
+    }
+
+    /// The names of the nodes it reads.
+    pub fn upstream(&self) -> impl Iterator<Item = &str> {
+        self.inputs.iter().filter_map(|i| match i {
+            Input::Node(n) => Some(n.as_str()),
+            Input::File(_) => None,
+        })
+    }
+}
+
+/// Files that kidnapping writes besides its metrics table.
+pub const KIDNAP_EXTRAS: [&str; 3] = [
+    "kidnap/outcome.json",
+    "kidnap/scores_A.parquet",
+    "kidnap/scores_B.parquet",
+];
+
+fn node(kind: &str, t: &str) -> Input {
+    Input::Node(format!("{kind}/{t}"))
+}
+
+/// Whether a grouping needs frame timestamps (time windows).
+pub fn needs_time(g: larc_tfidf::Grouping) -> bool {
+    matches!(g, larc_tfidf::Grouping::Time(_))
+}
+
+/// The nodes of a (validated, path-resolved) pipeline, in execution order.
+pub fn plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
+    let mut nodes = Vec::new();
+    let traversals = p.used_traversals();
+    for t in &traversals {
+        let input = &p.inputs[t];
+        let decode_params = serde_json::json!({"decode": p.decode, "input": {"topics": input.topics, "start": input.start, "end": input.end}});
+        nodes.push(Node::new(
+            NodeKind::Decode(t.clone()),
+            "decode",
+            format!("frames/{t}"),
+            decode_params,
+            input.files().into_iter().map(Input::File).collect(),
+        ));
+        nodes.push(Node::new(
+            NodeKind::Keypoints(t.clone()),
+            "keypoints",
+            format!("keypoints/{t}"),
+            serde_json::to_value(&p.keypoints)?,
+            vec![node("frames", t)],
+        ));
+        nodes.push(Node::new(
+            NodeKind::Histograms(t.clone()),
+            "histograms",
+            format!("descriptors/{t}"),
+            serde_json::to_value(&p.histograms)?,
+            vec![node("frames", t), node("keypoints", t)],
+        ));
+    }
+    nodes.push(Node::new(
+        NodeKind::Vocabulary,
+        "vocabulary",
+        "vocabulary".to_owned(),
+        serde_json::to_value(&p.vocabulary)?,
+        p.roles
+            .vocabulary
+            .iter()
+            .map(|t| node("descriptors", t))
+            .collect(),
+    ));
+    for t in &traversals {
+        nodes.push(Node::new(
+            NodeKind::Words(t.clone()),
+            "words",
+            format!("words/{t}"),
+            serde_json::json!({}),
+            vec![Input::Node("vocabulary".to_owned()), node("descriptors", t)],
+        ));
+    }
+    let iparams = p.tfidf.index_params();
+    let mut index_inputs: Vec<Input> = p.roles.reference.iter().map(|t| node("words", t)).collect();
+    if needs_time(iparams.location) {
+        index_inputs.extend(p.roles.reference.iter().map(|t| node("frames", t)));
+    }
+    nodes.push(Node::new(
+        NodeKind::Index,
+        "index",
+        "location_index".to_owned(),
+        serde_json::to_value(&iparams)?,
+        index_inputs,
+    ));
+    let sparams = p.tfidf.score_params();
+    let mut metric_scores = Vec::new();
+    let mut metric_posteriors = Vec::new();
+    for q in &p.roles.queries {
+        let mut inputs = vec![Input::Node("location_index".to_owned()), node("words", q)];
+        if needs_time(sparams.query) {
+            inputs.push(node("frames", q));
+        }
+        nodes.push(Node::new(
+            NodeKind::Scores(q.clone()),
+            "scores",
+            format!("scores/{q}"),
+            serde_json::json!({"score": sparams, "exclude_recent": p.tfidf.exclude_recent}),
+            inputs,
+        ));
+        metric_scores.push(node("scores", q));
+        if sparams.query == larc_tfidf::Grouping::Image {
+            nodes.push(Node::new(
+                NodeKind::Posteriors(q.clone()),
+                "posteriors",
+                format!("posteriors/{q}"),
+                serde_json::to_value(&p.hmm)?,
+                vec![node("scores", q)],
+            ));
+            metric_posteriors.push(node("posteriors", q));
+        }
+    }
+    let mut metric_inputs: Vec<Input> = sorted(metric_scores);
+    metric_inputs.extend(sorted(metric_posteriors));
+    if let Some(k) = &p.kidnap {
+        let mut kidnap = Node::new(
+            NodeKind::Kidnap,
+            "kidnap",
+            "kidnap".to_owned(),
+            serde_json::json!({"kidnap": k, "norm": p.tfidf.norm}),
+            k.a.iter().chain(&k.b).map(|t| node("words", t)).collect(),
+        );
+        kidnap.rel = "kidnap/metrics.parquet".to_owned();
+        kidnap.extras = KIDNAP_EXTRAS.iter().map(|e| (*e).to_owned()).collect();
+        nodes.push(kidnap);
+        metric_inputs.push(Input::Node("kidnap".to_owned()));
+    }
+    nodes.push(Node::new(
+        NodeKind::Metrics,
+        "metrics",
+        "metrics".to_owned(),
+        serde_json::json!({"ground_truth": p.ground_truth, "metrics": p.metrics}),
+        metric_inputs,
+    ));
+    Ok(nodes)
+}
+
+/// Inputs in name order (the metrics' key lists its scores, then its posteriors, by query name).
+fn sorted(mut inputs: Vec<Input>) -> Vec<Input> {
+    inputs.sort_by(|a, b| match (a, b) {
+        (Input::Node(a), Input::Node(b)) => a.cmp(b),
+        _ => std::cmp::Ordering::Equal,
+    });
+    inputs
+}
+
+/// The node called `name`.
+pub fn find<'a>(nodes: &'a [Node], name: &str) -> anyhow::Result<&'a Node> {
+    nodes
+        .iter()
+        .find(|n| n.name == name)
+        .ok_or_else(|| anyhow::anyhow!("the run has no artifact `{name}`"))
+}
+
+/// The frames table of a traversal, relative to the run folder.
+pub fn frames_of(t: &str) -> PathBuf {
+    Path::new("frames").join(format!("{t}.parquet"))
+}

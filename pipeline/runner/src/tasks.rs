@@ -1,0 +1,858 @@
+//! A run as tasks for a cluster engine: the plan's nodes, the per-frame and per-query ones split
+//! into shards, each task a `larc task RUN ID` process that any machine seeing the run folder
+//! can execute.
+//!
+//! # Tasks
+//!
+//! | task | does | after |
+//! |---|---|---|
+//! | `frames/<t>` | decodes the traversal | — |
+//! | `frontend/<t>/<k>` | keypoints and histograms of shard k of the frames (both written as shard files) | `frames/<t>` |
+//! | `keypoints/<t>`, `descriptors/<t>` | merge the shards into the tables | the shards (and `keypoints/<t>`) |
+//! | `vocabulary`, `location_index` | as the local stages | their inputs |
+//! | `words/<t>/<k>`, `words/<t>` | words of shard k of the descriptors; the merge | `vocabulary`, `descriptors/<t>` |
+//! | `scores/<q>/<k>`, `scores/<q>` | scores of shard k of the queries; the merge | `location_index`, `words/<q>` |
+//! | `posteriors/<q>`, `kidnap`, `metrics` | as the local stages | their inputs |
+//!
+//! A shard is a range of the input table's read batches (32 frames, 8192 descriptors) or of
+//! the queries; the number of shards per traversal is fixed when the run is planned, from an
+//! estimate of its frames, and the ranges are cut from the real row counts when the task runs.
+//!
+//! # Why the tables are the local run's, byte for byte
+//!
+//! A shard task calls the same per-batch work as the local stage ([`larc_kernels::frontend::keypoints_batch`],
+//! [`larc_kernels::frontend::descriptors_batch`], the vocabulary's `assign`, [`larc_kernels::localise::ScoreJob`])
+//! on the same batches, and writes each result batch to an Arrow IPC shard file, which keeps
+//! batch boundaries. A merge writes the shards' batches in order through the same table writer,
+//! with the provenance the local stage builds, so the Parquet file has the same bytes.
+//!
+//! # Safe to run twice, concurrently, or after a kill
+//!
+//! Every task computes its key from its inputs' content hashes exactly as the local runner does,
+//! and skips its work when a record of that key is there and its file still has the recorded
+//! hash (`RUN/.larc/records/`, or the run folder's manifest). Outputs are written to hidden
+//! temporary files and renamed into place; two copies of a task write the same bytes. The
+//! records of finished tasks survive a killed driver, so a rerun resumes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::plan::{Input, Node, NodeKind, frames_of};
+use crate::{PipelineFile, compute};
+use larc_io::progress::Progress;
+use larc_io::run_folder::{ArtifactRecord, Manifest, RunFolder, artifact_key, write_atomic};
+use larc_io::tables::{self, ShardReader, ShardWriter, TableReader, TableWriter, WrittenTable};
+use larc_kernels::frontend::{FRAME_BATCH, KeypointNotes};
+use larc_schemas::Table;
+
+/// Where a distributed run keeps its plan, shards and task records, inside the run folder.
+pub const STATE: &str = ".larc";
+/// Rows of a descriptors table the words stage reads (and assigns) at once.
+pub const DESCRIPTOR_BATCH: usize = 8192;
+
+/// What a task does.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Work {
+    /// A whole node, as the local engine computes it.
+    Node {
+        node: String,
+    },
+    /// Keypoints and descriptors of shard `shard` of `shards` of a traversal's frames.
+    FrontendShard {
+        traversal: String,
+        shard: u32,
+        shards: u32,
+    },
+    /// `keypoints/<t>` from the frontend shards.
+    KeypointsMerge {
+        traversal: String,
+        shards: u32,
+    },
+    /// `descriptors/<t>` from the frontend shards.
+    DescriptorsMerge {
+        traversal: String,
+        shards: u32,
+    },
+    /// Words of shard `shard` of a traversal's descriptors.
+    WordsShard {
+        traversal: String,
+        shard: u32,
+        shards: u32,
+    },
+    WordsMerge {
+        traversal: String,
+        shards: u32,
+    },
+    /// Scores of shard `shard` of a query traversal's queries.
+    ScoresShard {
+        query: String,
+        shard: u32,
+        shards: u32,
+    },
+    ScoresMerge {
+        query: String,
+        shards: u32,
+    },
+}
+
+/// One task: an id (a node's name for the task that makes its table), what it does, and the
+/// tasks it needs first.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Task {
+    pub id: String,
+    pub work: Work,
+    pub deps: Vec<String>,
+}
+
+/// The tasks of a run, in an order where every task comes after its dependencies.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskPlan {
+    pub larc_version: String,
+    /// Frames per shard the plan was cut for.
+    pub shard_frames: u32,
+    pub tasks: Vec<Task>,
+}
+
+impl TaskPlan {
+    /// The plan's file in a run folder.
+    pub fn path(run: &Path) -> PathBuf {
+        run.join(STATE).join("plan.json")
+    }
+
+    pub fn read(run: &Path) -> anyhow::Result<TaskPlan> {
+        let path = TaskPlan::path(run);
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "{}: no task plan (a distributed `larc run` writes it before its tasks run)",
+                path.display()
+            )
+        })?;
+        let plan: TaskPlan = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a larc task plan", path.display()))?;
+        if plan.larc_version != larc_schemas::LARC_VERSION {
+            bail!(
+                "{}: planned by larc {}, this is larc {}: every machine of a run needs the same larc",
+                path.display(),
+                plan.larc_version,
+                larc_schemas::LARC_VERSION
+            );
+        }
+        Ok(plan)
+    }
+
+    pub fn task(&self, id: &str) -> anyhow::Result<&Task> {
+        self.tasks
+            .iter()
+            .find(|t| t.id == id)
+            .with_context(|| format!("the run's plan has no task `{id}`"))
+    }
+}
+
+/// Cuts the nodes into tasks: `shards(t)` is the number of shards of traversal `t`.
+pub fn tasks_of(nodes: &[Node], shards: impl Fn(&str) -> u32, shard_frames: u32) -> TaskPlan {
+    let mut tasks = Vec::new();
+    let deps_of = |n: &Node| -> Vec<String> { n.upstream().map(str::to_owned).collect() };
+    for n in nodes {
+        match &n.kind {
+            NodeKind::Keypoints(t) => {
+                let k = shards(t);
+                let shard_ids: Vec<String> = (0..k).map(|s| format!("frontend/{t}/{s}")).collect();
+                for (s, id) in shard_ids.iter().enumerate() {
+                    tasks.push(Task {
+                        id: id.clone(),
+                        work: Work::FrontendShard {
+                            traversal: t.clone(),
+                            shard: s as u32,
+                            shards: k,
+                        },
+                        deps: deps_of(n),
+                    });
+                }
+                tasks.push(Task {
+                    id: n.name.clone(),
+                    work: Work::KeypointsMerge {
+                        traversal: t.clone(),
+                        shards: k,
+                    },
+                    deps: shard_ids,
+                });
+            }
+            NodeKind::Histograms(t) => {
+                let k = shards(t);
+                let mut deps: Vec<String> = (0..k).map(|s| format!("frontend/{t}/{s}")).collect();
+                deps.push(format!("keypoints/{t}"));
+                tasks.push(Task {
+                    id: n.name.clone(),
+                    work: Work::DescriptorsMerge {
+                        traversal: t.clone(),
+                        shards: k,
+                    },
+                    deps,
+                });
+            }
+            NodeKind::Words(t) => {
+                let k = shards(t);
+                let ids = shard_tasks(&mut tasks, n, k, |s| Work::WordsShard {
+                    traversal: t.clone(),
+                    shard: s,
+                    shards: k,
+                });
+                tasks.push(Task {
+                    id: n.name.clone(),
+                    work: Work::WordsMerge {
+                        traversal: t.clone(),
+                        shards: k,
+                    },
+                    deps: ids,
+                });
+            }
+            NodeKind::Scores(q) => {
+                let k = shards(q);
+                let ids = shard_tasks(&mut tasks, n, k, |s| Work::ScoresShard {
+                    query: q.clone(),
+                    shard: s,
+                    shards: k,
+                });
+                tasks.push(Task {
+                    id: n.name.clone(),
+                    work: Work::ScoresMerge {
+                        query: q.clone(),
+                        shards: k,
+                    },
+                    deps: ids,
+                });
+            }
+            _ => tasks.push(Task {
+                id: n.name.clone(),
+                work: Work::Node {
+                    node: n.name.clone(),
+                },
+                deps: deps_of(n),
+            }),
+        }
+    }
+    TaskPlan {
+        larc_version: larc_schemas::LARC_VERSION.to_owned(),
+        shard_frames,
+        tasks,
+    }
+}
+
+/// Adds `k` shard tasks of node `n` (ids `<node>/<s>`, after the node's inputs); their ids.
+fn shard_tasks(tasks: &mut Vec<Task>, n: &Node, k: u32, work: impl Fn(u32) -> Work) -> Vec<String> {
+    (0..k)
+        .map(|s| {
+            let id = format!("{}/{s}", n.name);
+            tasks.push(Task {
+                id: id.clone(),
+                work: work(s),
+                deps: n.upstream().map(str::to_owned).collect(),
+            });
+            id
+        })
+        .collect()
+}
+
+/// Batches `first..last` of `batches` that shard `shard` of `shards` covers.
+pub fn shard_range(batches: u64, shard: u32, shards: u32) -> std::ops::Range<u64> {
+    let k = u64::from(shards.max(1));
+    let s = u64::from(shard);
+    (s * batches / k)..((s + 1) * batches / k)
+}
+
+/// What `larc task` did, printed as one JSON line for the engine.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskOutcome {
+    pub task: String,
+    /// `computed`, or `reused` when a current record was found.
+    pub status: String,
+    pub rows: u64,
+    pub wall_s: f64,
+}
+
+/// The records of a distributed run's tasks: finished nodes (artifact records, as the manifest
+/// holds them) and finished shards.
+pub struct Records {
+    root: PathBuf,
+    manifest: Manifest,
+}
+
+/// A shard task's record: its key, its files and what the stage noticed.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ShardRecord {
+    pub key: String,
+    /// Shard files (relative to the run folder) with their content identities.
+    pub files: Vec<(String, String)>,
+    pub rows: u64,
+    /// Keypoints stage notes (frontend shards).
+    #[serde(default)]
+    pub keypoints: KeypointNotes,
+    /// Grey frames (frontend shards).
+    #[serde(default)]
+    pub grey_frames: u64,
+}
+
+fn escaped(id: &str) -> String {
+    id.replace('/', "%")
+}
+
+impl Records {
+    /// The records of the run folder `root` (the working directory of a task).
+    pub fn open(root: &Path) -> anyhow::Result<Records> {
+        let manifest = if root.join(larc_io::run_folder::MANIFEST).is_file() {
+            RunFolder::read_manifest(root)?
+        } else {
+            Manifest::default()
+        };
+        Ok(Records {
+            root: root.to_path_buf(),
+            manifest,
+        })
+    }
+
+    fn node_path(&self, name: &str) -> PathBuf {
+        self.root
+            .join(STATE)
+            .join("records")
+            .join(format!("{}.json", escaped(name)))
+    }
+
+    fn shard_path(&self, id: &str) -> PathBuf {
+        self.root
+            .join(STATE)
+            .join("shards")
+            .join(format!("{}.json", escaped(id)))
+    }
+
+    /// The record of node `name` if its file is intact: a task's record, or the manifest's.
+    pub fn node(&self, name: &str) -> anyhow::Result<Option<ArtifactRecord>> {
+        let path = self.node_path(name);
+        let rec = if path.is_file() {
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("{}: cannot read", path.display()))?;
+            Some(
+                serde_json::from_str::<ArtifactRecord>(&text)
+                    .with_context(|| format!("{}: not a task record", path.display()))?,
+            )
+        } else {
+            self.manifest.artifacts.get(name).cloned()
+        };
+        Ok(rec.filter(|r| {
+            larc_io::run_folder::file_matches(&self.root.join(&r.path), r)
+                && larc_io::run_folder::extras_match(&self.root, r)
+        }))
+    }
+
+    /// The content hash of node `name`, which must be finished.
+    pub fn hash(&self, name: &str) -> anyhow::Result<String> {
+        Ok(self
+            .node(name)?
+            .with_context(|| {
+                format!("{name} is not finished (its task has not run, or its file changed)")
+            })?
+            .hash)
+    }
+
+    fn record_node(&self, name: &str, rec: &ArtifactRecord) -> anyhow::Result<()> {
+        let path = self.node_path(name);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())
+    }
+
+    /// The record of shard task `id` if it has key `key` and its files are intact.
+    fn shard(&self, id: &str, key: &str) -> anyhow::Result<Option<ShardRecord>> {
+        let path = self.shard_path(id);
+        if !path.is_file() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        let rec: ShardRecord = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a shard record", path.display()))?;
+        let intact = rec
+            .files
+            .iter()
+            .all(|(f, h)| tables::hash_file(&self.root.join(f)).is_ok_and(|found| found == *h));
+        Ok((rec.key == key && intact).then_some(rec))
+    }
+
+    fn record_shard(&self, id: &str, rec: &ShardRecord) -> anyhow::Result<()> {
+        let path = self.shard_path(id);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())
+    }
+
+    /// Every finished node's record, for the manifest.
+    pub fn finished(&self, nodes: &[Node]) -> anyhow::Result<BTreeMap<String, ArtifactRecord>> {
+        let mut out = BTreeMap::new();
+        for n in nodes {
+            if let Some(r) = self.node(&n.name)? {
+                out.insert(n.name.clone(), r);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The shard files of a shard task, relative to the run folder.
+fn shard_file(id: &str, table: &str) -> String {
+    format!("{STATE}/shards/{}.{table}.arrow", escaped(id))
+}
+
+/// The key inputs of node `n`: its inputs' identities, as the local runner computes them.
+fn key_inputs(n: &Node, records: &Records) -> anyhow::Result<Vec<String>> {
+    let mut out = Vec::with_capacity(n.inputs.len());
+    for i in &n.inputs {
+        out.push(match i {
+            Input::Node(name) => records.hash(name)?,
+            Input::File(f) => crate::file_identity(f)
+                .with_context(|| format!("{}: input {}", n.name, f.display()))?,
+        });
+    }
+    Ok(out)
+}
+
+/// Runs task `id` of the run folder `root`, which must be the working directory (tables name
+/// their inputs relative to it).
+pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<TaskOutcome> {
+    let started = std::time::Instant::now();
+    let plan = TaskPlan::read(root)?;
+    let task = plan.task(id)?.clone();
+    let pipeline = PipelineFile::read(&root.join("pipeline.toml"), &[])
+        .with_context(|| format!("{}: not a run folder", root.display()))?;
+    let nodes = crate::plan::plan(&pipeline)?;
+    let records = Records::open(root)?;
+    let (status, rows) = match &task.work {
+        Work::Node { node } => {
+            let n = crate::plan::find(&nodes, node)?;
+            node_task(n, &records, |out| {
+                compute::compute(n, &pipeline, out, progress)
+            })?
+        }
+        Work::FrontendShard {
+            traversal,
+            shard,
+            shards,
+        } => frontend_shard(
+            &task.id, &pipeline, traversal, *shard, *shards, &records, progress,
+        )?,
+        Work::KeypointsMerge { traversal, shards } => {
+            let n = crate::plan::find(&nodes, &format!("keypoints/{traversal}"))?;
+            node_task(n, &records, |out| {
+                merge_keypoints(&pipeline, traversal, *shards, &records, out)
+            })?
+        }
+        Work::DescriptorsMerge { traversal, shards } => {
+            let n = crate::plan::find(&nodes, &format!("descriptors/{traversal}"))?;
+            node_task(n, &records, |out| {
+                merge_descriptors(&pipeline, traversal, *shards, &records, out)
+            })?
+        }
+        Work::WordsShard {
+            traversal,
+            shard,
+            shards,
+        } => {
+            let n = crate::plan::find(&nodes, &format!("words/{traversal}"))?;
+            words_shard(&task.id, n, traversal, *shard, *shards, &records)?
+        }
+        Work::WordsMerge { traversal, shards } => {
+            let n = crate::plan::find(&nodes, &format!("words/{traversal}"))?;
+            node_task(n, &records, |out| {
+                merge_words(n, traversal, *shards, &records, out)
+            })?
+        }
+        Work::ScoresShard {
+            query,
+            shard,
+            shards,
+        } => {
+            let n = crate::plan::find(&nodes, &format!("scores/{query}"))?;
+            scores_shard(&task.id, n, &pipeline, query, *shard, *shards, &records)?
+        }
+        Work::ScoresMerge { query, shards } => {
+            let n = crate::plan::find(&nodes, &format!("scores/{query}"))?;
+            node_task(n, &records, |out| {
+                merge_scores(n, &pipeline, query, *shards, &records, out)
+            })?
+        }
+    };
+    Ok(TaskOutcome {
+        task: task.id,
+        status: status.to_owned(),
+        rows,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// A task that makes node `n`'s table: reused when its record is current, else computed with
+/// `make` and recorded as the local runner records it.
+fn node_task(
+    n: &Node,
+    records: &Records,
+    make: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
+) -> anyhow::Result<(&'static str, u64)> {
+    let inputs = key_inputs(n, records)?;
+    let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
+    let key = artifact_key(
+        n.stage,
+        &n.params,
+        &crate::key_inputs_with_extras(&inputs, &extras),
+    );
+    if let Some(rec) = records.node(&n.name)?
+        && rec.key == key
+    {
+        return Ok(("reused", rec.rows));
+    }
+    let path = PathBuf::from(&n.rel);
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+    }
+    let t = std::time::Instant::now();
+    let written = make(&path).with_context(|| format!("stage {}, artifact {}", n.stage, n.name))?;
+    let rec = crate::artifact_record(n, &path, inputs, key, &written, t.elapsed().as_secs_f64())?;
+    records.record_node(&n.name, &rec)?;
+    Ok(("computed", written.rows))
+}
+
+/// Keypoints and descriptors of shard `shard` of traversal `t`'s frames, as the local stages
+/// compute them batch by batch.
+fn frontend_shard(
+    id: &str,
+    p: &PipelineFile,
+    t: &str,
+    shard: u32,
+    shards: u32,
+    records: &Records,
+    progress: &Progress,
+) -> anyhow::Result<(&'static str, u64)> {
+    let frames_hash = records.hash(&format!("frames/{t}"))?;
+    let params = serde_json::json!({"keypoints": p.keypoints, "histograms": p.histograms});
+    let key = artifact_key(
+        "frontend shard",
+        &params,
+        &[frames_hash, format!("{shard}/{shards}")],
+    );
+    if let Some(rec) = records.shard(id, &key)? {
+        return Ok(("reused", rec.rows));
+    }
+    let frames_path = frames_of(t);
+    let origin = frames_path.display().to_string();
+    let rows = tables::peek(&frames_path)?.1;
+    let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
+    let mut reader = TableReader::open_rows(
+        &frames_path,
+        Table::Frames,
+        FRAME_BATCH,
+        range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
+    )?;
+    let (kp_file, desc_file) = (shard_file(id, "keypoints"), shard_file(id, "descriptors"));
+    let mut kp_out = ShardWriter::create(Path::new(&kp_file), Table::Keypoints)?;
+    let mut desc_out = ShardWriter::create(Path::new(&desc_file), Table::Descriptors)?;
+    let mut notes = KeypointNotes::default();
+    let mut grey_frames = 0;
+    let mut frames_done = 0u64;
+    for batch in reader.by_ref() {
+        let frames = larc_schemas::frames::from_batch(&batch?, &origin)?;
+        let kps = larc_kernels::frontend::keypoints_batch(
+            &frames,
+            &p.keypoints,
+            &origin,
+            &mut notes,
+            progress,
+        )?;
+        kp_out.write(&larc_schemas::keypoints::to_batch(&kps)?)?;
+        let (desc, grey) = larc_kernels::frontend::descriptors_batch(&frames, &kps, &p.histograms)
+            .with_context(|| format!("{origin}: shard {shard} of {shards}"))?;
+        grey_frames += grey;
+        desc_out.write(&larc_schemas::descriptors::to_batch(&desc)?)?;
+        frames_done += frames.len() as u64;
+    }
+    kp_out.finish()?;
+    desc_out.finish()?;
+    let files = [kp_file, desc_file]
+        .into_iter()
+        .map(|f| Ok((f.clone(), tables::hash_file(Path::new(&f))?)))
+        .collect::<anyhow::Result<_>>()?;
+    records.record_shard(
+        id,
+        &ShardRecord {
+            key,
+            files,
+            rows: frames_done,
+            keypoints: notes,
+            grey_frames,
+        },
+    )?;
+    Ok(("computed", frames_done))
+}
+
+/// The records of a node's shard tasks, in shard order.
+fn shard_records(
+    records: &Records,
+    prefix: &str,
+    shards: u32,
+) -> anyhow::Result<Vec<(String, ShardRecord)>> {
+    (0..shards)
+        .map(|s| {
+            let id = format!("{prefix}/{s}");
+            let path = records.shard_path(&id);
+            let text = std::fs::read_to_string(&path).with_context(|| {
+                format!("shard {id} is not finished ({} is missing)", path.display())
+            })?;
+            let rec: ShardRecord = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a shard record", path.display()))?;
+            Ok((id, rec))
+        })
+        .collect()
+}
+
+/// Writes the shards' batches of `table` in shard order through one table writer.
+fn copy_shards(
+    ids: &[(String, ShardRecord)],
+    table: Table,
+    tag: &str,
+    out: &Path,
+) -> anyhow::Result<TableWriter> {
+    let mut writer = TableWriter::create(out, table)?;
+    for (id, _) in ids {
+        for batch in ShardReader::open(Path::new(&shard_file(id, tag)), table)? {
+            writer.write(&batch?)?;
+        }
+    }
+    Ok(writer)
+}
+
+fn merge_keypoints(
+    p: &PipelineFile,
+    t: &str,
+    shards: u32,
+    records: &Records,
+    out: &Path,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
+    let writer = copy_shards(&parts, Table::Keypoints, "keypoints", out)?;
+    let frames_path = frames_of(t);
+    let fprov = TableReader::open(&frames_path, Table::Frames)?.provenance_or_default();
+    let fewer: Vec<(String, u32, usize)> = parts
+        .iter()
+        .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
+        .collect();
+    let prov = larc_kernels::frontend::keypoints_provenance(
+        &p.keypoints,
+        (
+            &frames_path.display().to_string(),
+            &records.hash(&format!("frames/{t}"))?,
+        ),
+        fprov.traversals,
+        &fewer,
+    )?;
+    Ok(writer.finish(&prov)?)
+}
+
+fn merge_descriptors(
+    p: &PipelineFile,
+    t: &str,
+    shards: u32,
+    records: &Records,
+    out: &Path,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
+    let writer = copy_shards(&parts, Table::Descriptors, "descriptors", out)?;
+    let frames_path = frames_of(t);
+    let fprov = TableReader::open(&frames_path, Table::Frames)?.provenance_or_default();
+    let prov = larc_kernels::frontend::histograms_provenance(
+        &p.histograms,
+        (
+            &frames_path.display().to_string(),
+            &records.hash(&format!("frames/{t}"))?,
+        ),
+        (
+            &format!("keypoints/{t}.parquet"),
+            &records.hash(&format!("keypoints/{t}"))?,
+        ),
+        fprov.traversals,
+        parts.iter().map(|(_, r)| r.grey_frames).sum(),
+    )?;
+    Ok(writer.finish(&prov)?)
+}
+
+/// Words of shard `shard` of traversal `t`'s descriptors.
+fn words_shard(
+    id: &str,
+    n: &Node,
+    t: &str,
+    shard: u32,
+    shards: u32,
+    records: &Records,
+) -> anyhow::Result<(&'static str, u64)> {
+    let mut inputs = key_inputs(n, records)?;
+    inputs.push(format!("{shard}/{shards}"));
+    let key = artifact_key("words shard", &n.params, &inputs);
+    if let Some(rec) = records.shard(id, &key)? {
+        return Ok(("reused", rec.rows));
+    }
+    let (_, vocab) = larc_kernels::vocabulary::read_vocabulary(Path::new("vocabulary.parquet"))?;
+    let desc_path = PathBuf::from(format!("descriptors/{t}.parquet"));
+    let rows = tables::peek(&desc_path)?.1;
+    let range = shard_range(rows.div_ceil(DESCRIPTOR_BATCH as u64), shard, shards);
+    let mut reader = TableReader::open_rows(
+        &desc_path,
+        Table::Descriptors,
+        DESCRIPTOR_BATCH,
+        range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
+    )?;
+    let origin = reader.origin();
+    let file = shard_file(id, "words");
+    let mut out = ShardWriter::create(Path::new(&file), Table::Words)?;
+    let mut done = 0u64;
+    for batch in reader.by_ref() {
+        let rows = larc_schemas::descriptors::from_batch(&batch?, &origin)?;
+        let words = vocab
+            .assign(&rows)
+            .with_context(|| format!("{origin}: applying the vocabulary"))?;
+        out.write(&larc_schemas::words::to_batch(&words)?)?;
+        done += rows.len() as u64;
+    }
+    out.finish()?;
+    let hash = tables::hash_file(Path::new(&file))?;
+    records.record_shard(
+        id,
+        &ShardRecord {
+            key,
+            files: vec![(file, hash)],
+            rows: done,
+            keypoints: KeypointNotes::default(),
+            grey_frames: 0,
+        },
+    )?;
+    Ok(("computed", done))
+}
+
+fn merge_words(
+    n: &Node,
+    t: &str,
+    shards: u32,
+    records: &Records,
+    out: &Path,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &n.name, shards)?;
+    let writer = copy_shards(&parts, Table::Words, "words", out)?;
+    let vocab_path = Path::new("vocabulary.parquet");
+    let (vprov, vocab) = larc_kernels::vocabulary::read_vocabulary(vocab_path)?;
+    let desc_path = PathBuf::from(format!("descriptors/{t}.parquet"));
+    let dprov = TableReader::open(&desc_path, Table::Descriptors)?.provenance_or_default();
+    let prov = larc_kernels::vocabulary::words_provenance(
+        &vocab,
+        &vprov,
+        (
+            &vocab_path.display().to_string(),
+            &records.hash("vocabulary")?,
+        ),
+        (
+            &desc_path.display().to_string(),
+            &records.hash(&format!("descriptors/{t}"))?,
+        ),
+        dprov.traversals,
+    )?;
+    Ok(writer.finish(&prov)?)
+}
+
+/// The score stage's inputs for query traversal `q`, read as the local stage reads them.
+fn score_job(p: &PipelineFile, q: &str) -> anyhow::Result<larc_kernels::localise::ScoreJob> {
+    let sparams = p.tfidf.score_params();
+    let ts = if crate::plan::needs_time(sparams.query) {
+        Some(larc_kernels::localise::read_timestamps(&[frames_of(q)])?)
+    } else {
+        None
+    };
+    larc_kernels::localise::ScoreJob::open(
+        Path::new("location_index.parquet"),
+        &PathBuf::from(format!("words/{q}.parquet")),
+        &sparams,
+        ts.as_ref(),
+        p.tfidf.exclude_recent,
+    )
+}
+
+/// Scores of shard `shard` of query traversal `q`'s queries.
+#[allow(clippy::too_many_arguments)]
+fn scores_shard(
+    id: &str,
+    n: &Node,
+    p: &PipelineFile,
+    q: &str,
+    shard: u32,
+    shards: u32,
+    records: &Records,
+) -> anyhow::Result<(&'static str, u64)> {
+    let mut inputs = key_inputs(n, records)?;
+    inputs.push(format!("{shard}/{shards}"));
+    let key = artifact_key("scores shard", &n.params, &inputs);
+    if let Some(rec) = records.shard(id, &key)? {
+        return Ok(("reused", rec.rows));
+    }
+    let job = score_job(p, q)?;
+    let range = shard_range(job.queries.len() as u64, shard, shards);
+    let file = shard_file(id, "scores");
+    let mut out = ShardWriter::create(Path::new(&file), Table::Scores)?;
+    let mut rows = 0u64;
+    job.score(range.start as usize..range.end as usize, |scored, _| {
+        rows += scored.len() as u64;
+        out.write(&larc_schemas::scores::to_batch(&scored)?)?;
+        Ok(())
+    })?;
+    out.finish()?;
+    let hash = tables::hash_file(Path::new(&file))?;
+    records.record_shard(
+        id,
+        &ShardRecord {
+            key,
+            files: vec![(file, hash)],
+            rows,
+            keypoints: KeypointNotes::default(),
+            grey_frames: 0,
+        },
+    )?;
+    Ok(("computed", rows))
+}
+
+fn merge_scores(
+    n: &Node,
+    p: &PipelineFile,
+    q: &str,
+    shards: u32,
+    records: &Records,
+    out: &Path,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &n.name, shards)?;
+    let job = score_job(p, q)?;
+    // Re-batched as the local stage writes them (the shards' batches are its pieces).
+    let mut writer = TableWriter::create(out, Table::Scores)?;
+    let mut write = |rows: &[larc_schemas::scores::ScoreRow]| -> anyhow::Result<()> {
+        writer.write(&larc_schemas::scores::to_batch(rows)?)?;
+        Ok(())
+    };
+    let mut pending = larc_kernels::localise::Rebatch::new();
+    for (id, _) in &parts {
+        let path = PathBuf::from(shard_file(id, "scores"));
+        let origin = path.display().to_string();
+        for batch in ShardReader::open(&path, Table::Scores)? {
+            pending.push(
+                larc_schemas::scores::from_batch(&batch?, &origin)?,
+                &mut write,
+            )?;
+        }
+    }
+    pending.finish(&mut write)?;
+    Ok(writer.finish(&job.provenance()?)?)
+}

@@ -1,0 +1,280 @@
+//! Live localisation latency: a 640×480 JPEG frame's arrival (a ROS 2 `CompressedImage` CDR
+//! payload) to its estimate (JSON ready to publish), on one core, against a map of 10,000
+//! locations. Budget: 50 ms.
+//!
+//! `cargo bench -p larc --bench localize` builds the map first: the vocabulary is trained on
+//! Gardens Point `day_left` as `larc run` would, and the index holds 50 copies of `day_left`'s
+//! real words as 50 routes of 200 locations (10,000 locations with real term statistics). The
+//! queries are the 200 `day_right` frames, centre-cropped to 4:3, resized to 640×480 and
+//! JPEG-encoded (quality 90). It prints the latency distribution over three passes (600 frames:
+//! median, 90th, 99th percentile, largest) with the share of each step, then divan's timing of
+//! the same per-frame path.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::Instant;
+
+use larc_io::progress::Progress;
+use larc_schemas::frames::Frame;
+use larc_schemas::pixels::PixelFormat;
+use larc_zenoh::localize::{Localizer, Map};
+
+const ROUTES: usize = 50;
+
+fn shared() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+}
+
+struct Setup {
+    map: Map,
+    /// CDR `CompressedImage` payloads of the 640×480 query frames.
+    payloads: Vec<Vec<u8>>,
+    _dir: tempfile::TempDir,
+}
+
+fn setup() -> &'static Setup {
+    static SETUP: OnceLock<Setup> = OnceLock::new();
+    SETUP.get_or_init(|| {
+        let t = Instant::now();
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let p = Progress::hidden();
+        let frames = d.join("frames.parquet");
+        larc_kernels::decode::decode(
+            &larc_kernels::decode::DecodeRequest {
+                inputs: vec![shared().join("fixtures/mcap/gardens_point_day_left.mcap")],
+                out: frames.clone(),
+                traversal: Some("day_left".into()),
+                ..Default::default()
+            },
+            &p,
+        )
+        .unwrap();
+        let kp = larc_keypoints::Params::default();
+        let hp = larc_histograms::Params::default();
+        larc_kernels::frontend::keypoints(&frames, &d.join("k.parquet"), &kp, None, &p).unwrap();
+        larc_kernels::frontend::histograms(
+            &frames,
+            &d.join("k.parquet"),
+            &d.join("d.parquet"),
+            &hp,
+            &p,
+        )
+        .unwrap();
+        larc_kernels::vocabulary::train(
+            &d.join("d.parquet"),
+            &d.join("v.parquet"),
+            &larc_clustering::Params::default(),
+            &p,
+        )
+        .unwrap();
+        larc_kernels::vocabulary::assign(
+            &d.join("v.parquet"),
+            &d.join("d.parquet"),
+            &d.join("w.parquet"),
+            &p,
+        )
+        .unwrap();
+        let words = larc_kernels::localise::read_words(&[d.join("w.parquet")]).unwrap();
+        let mut rows = Vec::new();
+        let mut counts = larc_schemas::TraversalCounts::new();
+        for r in 0..ROUTES {
+            let name = format!("day_left_{r:02}");
+            counts.insert(name.clone(), words.counts["day_left"]);
+            rows.extend(words.rows.iter().map(|w| larc_schemas::words::WordRow {
+                traversal: name.clone(),
+                ..w.clone()
+            }));
+        }
+        let index = larc_tfidf::TfidfIndex::build(
+            &rows,
+            &counts,
+            None,
+            &larc_tfidf::IndexParams::default(),
+        )
+        .unwrap();
+        let (_, vocabulary) =
+            larc_kernels::vocabulary::read_vocabulary(&d.join("v.parquet")).unwrap();
+        let map = Map {
+            vocabulary,
+            catalog: index.catalog(),
+            index,
+            keypoints: kp,
+            histograms: hp,
+            score: larc_tfidf::ScoreParams::default(),
+            hmm: larc_hmm::Params::default(),
+            hmm_source: "the thesis' HMM".to_owned(),
+            reference_times: Default::default(),
+        };
+        let payloads = query_payloads();
+        eprintln!(
+            "map: {} locations, {} terms, {} postings; {} query frames 640×480 (setup {:.1} s)",
+            map.index.len(),
+            map.index.term_count(),
+            map.index.posting_count(),
+            payloads.len(),
+            t.elapsed().as_secs_f64()
+        );
+        Setup {
+            map,
+            payloads,
+            _dir: dir,
+        }
+    })
+}
+
+/// day_right frames as a 640×480 camera would send them.
+fn query_payloads() -> Vec<Vec<u8>> {
+    let dir = shared().join("datasets/gardens_point_walking/day_right");
+    (0..200)
+        .map(|i| {
+            let img = image::open(dir.join(format!("Image{i:03}.jpg")))
+                .unwrap()
+                .to_rgb8();
+            let (w, h) = img.dimensions();
+            let cw = (h * 4 / 3).min(w);
+            let crop = image::imageops::crop_imm(&img, (w - cw) / 2, 0, cw, h).to_image();
+            let small =
+                image::imageops::resize(&crop, 640, 480, image::imageops::FilterType::Triangle);
+            let mut jpeg = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+                .encode_image(&small)
+                .unwrap();
+            let frame = Frame {
+                traversal: "camera".into(),
+                frame_index: i,
+                timestamp_ns: 1_710_000_000_000_000_000 + i64::from(i) * 200_000_000,
+                source: "camera".into(),
+                topic: None,
+                message_index: u64::from(i),
+                width: 640,
+                height: 480,
+                format: PixelFormat::Jpeg,
+                data: jpeg,
+            };
+            larc_zenoh::record::frame_to_cdr(&frame, "camera")
+                .unwrap()
+                .1
+        })
+        .collect()
+}
+
+const KEY: &str =
+    "0/camera/image/compressed/sensor_msgs::msg::dds_::CompressedImage_/TypeHashNotSupported";
+
+/// Arrival to estimate: parse the CDR message, localise, encode the JSON.
+fn one(loc: &mut Localizer<'_>, payload: &[u8], i: u32) -> String {
+    let frames = larc_zenoh::camera::frames_of(KEY, payload, "camera", i, 0).unwrap();
+    let e = loc.step(&frames[0], KEY, 0).unwrap();
+    serde_json::to_string(&e).unwrap()
+}
+
+fn quantile(v: &[f64], q: f64) -> f64 {
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let s = setup();
+    pool.install(|| {
+        let mut loc = Localizer::new(&s.map).unwrap();
+        // One pass to warm caches and allocations.
+        for (i, p) in s.payloads.iter().enumerate() {
+            one(&mut loc, p, i as u32);
+        }
+        let mut total = Vec::new();
+        for _ in 0..3 {
+            loc.reset();
+            for (i, p) in s.payloads.iter().enumerate() {
+                let t = Instant::now();
+                let json = one(&mut loc, p, i as u32);
+                total.push(t.elapsed().as_secs_f64() * 1e3);
+                std::hint::black_box(json);
+            }
+        }
+        total.sort_by(f64::total_cmp);
+        println!(
+            "arrival → estimate, 640×480 JPEG, {} locations, 1 thread, {} frames: median {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms (budget 50 ms; {} of {} over)",
+            s.map.index.len(),
+            total.len(),
+            quantile(&total, 0.5),
+            quantile(&total, 0.9),
+            quantile(&total, 0.99),
+            total[total.len() - 1],
+            total.iter().filter(|&&x| x > 50.0).count(),
+            total.len()
+        );
+        // Where the time goes, per step, on the same frames.
+        let frames: Vec<Frame> = s
+            .payloads
+            .iter()
+            .enumerate()
+            .map(|(i, p)| larc_zenoh::camera::frames_of(KEY, p, "camera", i as u32, 0).unwrap().remove(0))
+            .collect();
+        let mut det = larc_keypoints::Detector::new();
+        let (mut t_kp, mut t_h, mut t_w, mut t_s, mut t_f) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut scorer = larc_tfidf::Scorer::new(&s.map.index, s.map.score.norm, s.map.score.top_k);
+        let mut filter = larc_hmm::ForwardFilter::new(&s.map.catalog, &s.map.hmm).unwrap();
+        for f in &frames {
+            let t = Instant::now();
+            let k = det.detect_frame(f, &s.map.keypoints).unwrap();
+            t_kp += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let d = larc_histograms::describe_frame(f, &k.rows, &s.map.histograms).unwrap();
+            t_h += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let w = s.map.vocabulary.assign(&d.rows).unwrap();
+            t_w += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let terms: Vec<_> = w
+                .iter()
+                .flat_map(|w| {
+                    let ch = s.map.index.channels().iter().position(|c| *c == w.channel).unwrap() as u8;
+                    w.path
+                        .iter()
+                        .enumerate()
+                        .map(move |(l, &id)| (larc_schemas::location_index::Term::new(ch, l as u8 + 1, id), 1))
+                })
+                .collect();
+            let mut obs: Vec<(u32, f64)> =
+                scorer.score_terms(&terms).iter().map(|x| (x.location, x.score)).collect();
+            obs.sort_unstable_by_key(|o| o.0);
+            t_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            filter.step(&obs).unwrap();
+            std::hint::black_box(larc_hmm::summary(&filter, &s.map.hmm));
+            t_f += t.elapsed().as_secs_f64();
+        }
+        let n = frames.len() as f64 / 1e3;
+        println!(
+            "per step, mean ms: JPEG decode + keypoints {:.1}, histograms (decode + describe) {:.1}, words {:.2}, scores {:.2}, filter + summary {:.2}",
+            t_kp / n,
+            t_h / n,
+            t_w / n,
+            t_s / n,
+            t_f / n
+        );
+    });
+    divan::main();
+}
+
+/// The whole per-frame path, as `larc localize` runs it (one thread).
+#[divan::bench(sample_count = 200, sample_size = 1)]
+fn arrival_to_estimate(bencher: divan::Bencher<'_, '_>) {
+    let s = setup();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let mut loc = Localizer::new(&s.map).unwrap();
+    let mut i = 0usize;
+    bencher.bench_local(|| {
+        let p = &s.payloads[i % s.payloads.len()];
+        i += 1;
+        pool.install(|| one(&mut loc, p, i as u32))
+    });
+}

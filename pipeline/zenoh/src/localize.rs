@@ -1,0 +1,556 @@
+//! `larc localize`: live localisation of a camera stream against a run's map (LA-RC online).
+//!
+//! Per frame, exactly the offline path: pixels → DoG keypoints ([`larc_keypoints::Detector`])
+//! → histograms ([`larc_histograms::describe_frame`]) → words (the run's vocabulary) → TF-IDF
+//! scores against the run's location index (thesis eq. 3.4, [`larc_tfidf::Scorer`], query terms
+//! built as [`larc_tfidf::Queries`] builds them) → one step of the forward filter (thesis eq.
+//! 4.1, [`larc_hmm::ForwardFilter`]) with the run's HMM parameters → the belief's summary. Fed
+//! the frames of a query traversal in order, the estimates are the offline `route` run of
+//! `posteriors/<traversal>.parquet`, step for step.
+//!
+//! An estimate is published per frame as JSON ([`Estimate`]) or as a one-row `posteriors`
+//! message (Arrow IPC, latency stamps in its metadata).
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use larc_schemas::frames::Frame;
+use larc_schemas::location_index::{LocationCatalog, Term};
+use larc_schemas::posteriors::{self, PosteriorRow, RunKind};
+use larc_schemas::words::WordRow;
+use larc_tfidf::{Grouping, Scorer, TfidfIndex};
+use serde::Serialize;
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+use crate::wire::TableMessage;
+use crate::{now_ns, zerr};
+use larc_io::progress::Progress;
+
+/// What live localisation needs from a run folder.
+pub struct Map {
+    pub vocabulary: larc_clustering::Vocabulary,
+    pub index: TfidfIndex,
+    pub catalog: LocationCatalog,
+    pub keypoints: larc_keypoints::Params,
+    pub histograms: larc_histograms::Params,
+    pub score: larc_tfidf::ScoreParams,
+    pub hmm: larc_hmm::Params,
+    /// Which HMM that is: the run's `[hmm]` as given, or the model learned from one of its
+    /// query traversals.
+    pub hmm_source: String,
+    /// Capture time of each reference frame, when the run has the frames tables.
+    pub reference_times: BTreeMap<(String, u32), i64>,
+}
+
+impl Map {
+    /// Loads `RUN/vocabulary.parquet`, `RUN/location_index.parquet` and the parameters of
+    /// `RUN/pipeline.toml` (and the reference frames' timestamps from `RUN/frames/`).
+    pub fn load(run: &Path) -> anyhow::Result<Map> {
+        let pipeline = larc_runner::PipelineFile::read(&run.join("pipeline.toml"), &[])
+            .with_context(|| format!("{}: not a run folder", run.display()))?;
+        let (_, vocabulary) =
+            larc_kernels::vocabulary::read_vocabulary(&run.join("vocabulary.parquet"))?;
+        let (_, index) = larc_kernels::localise::read_index(&run.join("location_index.parquet"))?;
+        let score = pipeline.tfidf.score_params();
+        if score.query != Grouping::Image {
+            bail!(
+                "{}: the run scores `{}` queries; live localisation scores one image at a time (tfidf.query = \"image\")",
+                run.display(),
+                score.query
+            );
+        }
+        let catalog = index.catalog();
+        let mut reference_times = BTreeMap::new();
+        let mut traversals: Vec<&str> = catalog
+            .spans()
+            .iter()
+            .map(|s| s.traversal.as_str())
+            .collect();
+        traversals.dedup();
+        for t in traversals {
+            let path = run.join("frames").join(format!("{t}.parquet"));
+            if path.is_file() {
+                reference_times.extend(larc_kernels::localise::read_timestamps(&[path])?);
+            }
+        }
+        let (hmm, hmm_source) = filter_model_of(run, &pipeline)?;
+        Ok(Map {
+            vocabulary,
+            index,
+            catalog,
+            keypoints: pipeline.keypoints,
+            histograms: pipeline.histograms,
+            score,
+            hmm,
+            hmm_source,
+            reference_times,
+        })
+    }
+}
+
+/// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
+/// model learned from its first query traversal that has posteriors (the robot's motion along
+/// the map is what EM learns, and the run's queries are such motion).
+fn filter_model_of(
+    run: &Path,
+    pipeline: &larc_runner::PipelineFile,
+) -> anyhow::Result<(larc_hmm::Params, String)> {
+    if pipeline.hmm.learn.is_none() {
+        return Ok((
+            pipeline.hmm.clone(),
+            "the run's [hmm] parameters".to_owned(),
+        ));
+    }
+    for q in &pipeline.roles.queries {
+        let path = run.join("posteriors").join(format!("{q}.parquet"));
+        if !path.is_file() {
+            continue;
+        }
+        let origin = path.display().to_string();
+        let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Posteriors)?
+            .provenance_or_default();
+        if let (params, Some(m)) = larc_kernels::localise::filter_model(&prov, &origin)? {
+            let source = format!(
+                "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
+                m.initial_log_likelihood, m.log_likelihood
+            );
+            return Ok((params, source));
+        }
+    }
+    bail!(
+        "{}: the run learns its HMM ([hmm.learn]) but no posteriors table holds a learned model; run `larc run` to the end first",
+        run.display()
+    )
+}
+
+/// One of the most probable locations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopLocation {
+    pub location: u32,
+    pub traversal: String,
+    pub frame: u32,
+    pub probability: f64,
+}
+
+/// The filtered location estimate of one frame, as published.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Estimate {
+    /// Frames localised since the start (0-based): the filter's step − 1.
+    pub seq: u64,
+    /// Capture time of the frame (its header stamp; the receive time when it has none).
+    pub timestamp_ns: i64,
+    /// Where the frame came from: the key expression it arrived on.
+    pub key: String,
+    /// The frame's traversal and index as it arrived (larc frames), or `live` and `seq`.
+    pub traversal: String,
+    pub frame_index: u32,
+    /// The most probable location (argmax of the belief; ties: lowest id).
+    pub location: u32,
+    /// The location's reference traversal and first frame.
+    pub reference_traversal: String,
+    pub reference_frame: u32,
+    /// Capture time of that reference frame, when the map has its frames table.
+    pub reference_timestamp_ns: Option<i64>,
+    /// Its probability.
+    pub probability: f64,
+    /// Positional entropy of the belief in bits (thesis eq. 4.2).
+    pub entropy: f64,
+    /// The entropy within the peak window around the argmax, in bits.
+    pub peak_entropy: f64,
+    /// The `hmm.top_k` most probable locations, most probable first.
+    pub top: Vec<TopLocation>,
+    /// Keypoints and words found in the frame.
+    pub keypoints: u32,
+    pub words: u32,
+    /// When the frame's message arrived (ns since the Unix epoch).
+    pub receive_ns: i64,
+    /// When the estimate was published (ns since the Unix epoch).
+    pub publish_ns: i64,
+    /// Computing time of this frame, decode to estimate.
+    pub processing_ns: u64,
+    /// `publish_ns − receive_ns`: processing plus time spent queued.
+    pub latency_ns: i64,
+}
+
+/// The live filter over a map, one frame at a time.
+pub struct Localizer<'m> {
+    map: &'m Map,
+    detector: larc_keypoints::Detector,
+    scorer: Scorer<'m>,
+    filter: larc_hmm::ForwardFilter,
+    channel_pos: BTreeMap<String, u8>,
+    level_ok: [bool; 256],
+    steps: u64,
+}
+
+impl<'m> Localizer<'m> {
+    pub fn new(map: &'m Map) -> anyhow::Result<Localizer<'m>> {
+        let filter = larc_hmm::ForwardFilter::new(&map.catalog, &map.hmm)?;
+        let mut level_ok = [false; 256];
+        for &l in map.index.levels() {
+            level_ok[usize::from(l)] = true;
+        }
+        Ok(Localizer {
+            map,
+            detector: larc_keypoints::Detector::new(),
+            scorer: Scorer::new(&map.index, map.score.norm, map.score.top_k),
+            filter,
+            channel_pos: map
+                .index
+                .channels()
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (c.clone(), i as u8))
+                .collect(),
+            level_ok,
+            steps: 0,
+        })
+    }
+
+    /// Back to the uniform belief (a robot put somewhere else).
+    pub fn reset(&mut self) {
+        self.filter.reset();
+        self.steps = 0;
+    }
+
+    /// The query terms of a frame's words, as [`larc_tfidf::Queries`] maps them: every level the
+    /// index counts, of every channel it has.
+    fn terms(&self, words: &[WordRow]) -> Vec<(Term, u32)> {
+        let mut terms = Vec::with_capacity(words.len() * 3);
+        for w in words {
+            let Some(&ch) = self.channel_pos.get(&w.channel) else {
+                continue;
+            };
+            for (k, &id) in w.path.iter().enumerate().take(255) {
+                let level = k + 1;
+                if self.level_ok[level] {
+                    terms.push((Term::new(ch, level as u8, id), 1));
+                }
+            }
+        }
+        terms
+    }
+
+    /// Localises one frame: returns the estimate without its publish stamps.
+    pub fn step(&mut self, frame: &Frame, key: &str, receive_ns: i64) -> anyhow::Result<Estimate> {
+        let t0 = Instant::now();
+        let kps = self
+            .detector
+            .detect_frame(frame, &self.map.keypoints)
+            .with_context(|| format!("{key}: keypoints"))?;
+        let described = larc_histograms::describe_frame(frame, &kps.rows, &self.map.histograms)
+            .with_context(|| format!("{key}: histograms"))?;
+        let words = self
+            .map
+            .vocabulary
+            .assign(&described.rows)
+            .with_context(|| format!("{key}: words"))?;
+        let terms = self.terms(&words);
+        let mut observation: Vec<(u32, f64)> = self
+            .scorer
+            .score_terms(&terms)
+            .iter()
+            .map(|s| (s.location, s.score))
+            .collect();
+        // The offline filter reads a frame's scores in location order.
+        observation.sort_unstable_by_key(|&(l, _)| l);
+        self.filter.step(&observation)?;
+        let s = larc_hmm::summary(&self.filter, &self.map.hmm);
+        let span = |l: u32| self.map.catalog.get(l);
+        let (ref_t, ref_f) = span(s.argmax)
+            .map(|sp| (sp.traversal.clone(), sp.first_frame))
+            .unwrap_or_default();
+        let seq = self.steps;
+        self.steps += 1;
+        Ok(Estimate {
+            seq,
+            timestamp_ns: frame.timestamp_ns,
+            key: key.to_owned(),
+            traversal: frame.traversal.clone(),
+            frame_index: frame.frame_index,
+            location: s.argmax,
+            reference_timestamp_ns: self
+                .map
+                .reference_times
+                .get(&(ref_t.clone(), ref_f))
+                .copied(),
+            reference_traversal: ref_t,
+            reference_frame: ref_f,
+            probability: s.probability,
+            entropy: s.entropy,
+            peak_entropy: s.peak_entropy,
+            top: s
+                .top
+                .iter()
+                .map(|&(l, p)| TopLocation {
+                    location: l,
+                    traversal: span(l).map(|x| x.traversal.clone()).unwrap_or_default(),
+                    frame: span(l).map_or(0, |x| x.first_frame),
+                    probability: p,
+                })
+                .collect(),
+            keypoints: kps.rows.len() as u32,
+            words: words.len() as u32,
+            receive_ns,
+            publish_ns: 0,
+            processing_ns: t0.elapsed().as_nanos() as u64,
+            latency_ns: 0,
+        })
+    }
+}
+
+/// How estimates are encoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Json,
+    Arrow,
+}
+
+impl std::str::FromStr for Format {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Format> {
+        match s {
+            "json" => Ok(Format::Json),
+            "arrow" => Ok(Format::Arrow),
+            other => bail!("--format `{other}`: expected json or arrow"),
+        }
+    }
+}
+
+/// An estimate as a one-row `posteriors` message: the `route` run's row of this step, with
+/// the stamps as metadata (`larc.timestamp_ns`, `larc.receive_ns`, `larc.publish_ns`,
+/// `larc.processing_ns`, `larc.reference_timestamp_ns`, `larc.key`).
+pub fn to_arrow(e: &Estimate) -> anyhow::Result<Vec<u8>> {
+    let row = PosteriorRow {
+        query_traversal: e.traversal.clone(),
+        run: RunKind::Route,
+        start: 0,
+        step: u32::try_from(e.seq + 1).unwrap_or(u32::MAX),
+        query: e.frame_index,
+        argmax: e.location,
+        argmax_traversal: e.reference_traversal.clone(),
+        argmax_frame: e.reference_frame,
+        probability: e.probability,
+        entropy: e.entropy,
+        peak_entropy: e.peak_entropy,
+        top_locations: e.top.iter().map(|t| t.location).collect(),
+        top_probabilities: e.top.iter().map(|t| t.probability).collect(),
+        posterior: None,
+    };
+    let mut m = TableMessage::new(
+        larc_schemas::Table::Posteriors,
+        vec![posteriors::to_batch(&[row])?],
+    )
+    .with("larc.timestamp_ns", e.timestamp_ns)
+    .with("larc.receive_ns", e.receive_ns)
+    .with("larc.publish_ns", e.publish_ns)
+    .with("larc.processing_ns", e.processing_ns)
+    .with("larc.key", &e.key);
+    if let Some(t) = e.reference_timestamp_ns {
+        m = m.with("larc.reference_timestamp_ns", t);
+    }
+    m.encode()
+}
+
+/// What `larc localize` is asked to do.
+#[derive(Clone, Debug)]
+pub struct LiveOptions {
+    pub map: PathBuf,
+    /// Camera key expression.
+    pub topic: String,
+    /// Where estimates go.
+    pub publish: String,
+    pub format: Format,
+    /// Localise only the newest frame when frames come faster than they are localised (a
+    /// robot wants the present); default: every frame, in order.
+    pub latest: bool,
+    /// Stop after this many estimates.
+    pub count: Option<u64>,
+    /// Stop after this long.
+    pub duration: Option<Duration>,
+    /// Also print every estimate as a JSON line on stdout.
+    pub print: bool,
+}
+
+/// What a live session did.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LiveReport {
+    pub estimates: u64,
+    pub skipped: u64,
+    /// Processing time per frame, ms: median, 90th and 99th percentile, largest.
+    pub processing_ms: [f64; 4],
+    /// Receive to publish, ms, same quantiles.
+    pub latency_ms: [f64; 4],
+}
+
+fn quantiles(mut v: Vec<f64>) -> [f64; 4] {
+    if v.is_empty() {
+        return [0.0; 4];
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    [q(0.5), q(0.9), q(0.99), v[v.len() - 1]]
+}
+
+/// Frames waiting to be localised. In order, up to `capacity` (the subscriber's callback
+/// waits when it is full: nothing is lost, the publisher is slowed down), or with `latest` a
+/// single slot that a newer frame overwrites (a robot wants where it is now).
+struct Inbox {
+    queue: Mutex<(VecDeque<(i64, zenoh::sample::Sample)>, u64)>,
+    changed: Condvar,
+    capacity: usize,
+    latest: bool,
+}
+
+impl Inbox {
+    fn new(capacity: usize, latest: bool) -> Inbox {
+        Inbox {
+            queue: Mutex::new((VecDeque::new(), 0)),
+            changed: Condvar::new(),
+            capacity: capacity.max(1),
+            latest,
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, (VecDeque<(i64, zenoh::sample::Sample)>, u64)> {
+        self.queue.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn push(&self, item: (i64, zenoh::sample::Sample)) {
+        let mut q = self.lock();
+        if self.latest {
+            if q.0.pop_front().is_some() {
+                q.1 += 1;
+            }
+        } else {
+            while q.0.len() >= self.capacity {
+                q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
+            }
+        }
+        q.0.push_back(item);
+        drop(q);
+        self.changed.notify_all();
+    }
+
+    fn pop(&self, timeout: Duration) -> Option<(i64, zenoh::sample::Sample)> {
+        let mut q = self.lock();
+        if q.0.is_empty() {
+            q = self
+                .changed
+                .wait_timeout(q, timeout)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+        let item = q.0.pop_front();
+        drop(q);
+        self.changed.notify_all();
+        item
+    }
+
+    /// Frames overwritten by newer ones (`latest`).
+    fn dropped(&self) -> u64 {
+        self.lock().1
+    }
+}
+
+/// Runs live localisation until `count` estimates or `duration` (or for ever). `emit` gets
+/// every estimate's JSON line when `print` is set.
+pub fn run_live(
+    session: &zenoh::Session,
+    options: &LiveOptions,
+    progress: &Progress,
+    mut emit: impl FnMut(&str),
+) -> anyhow::Result<LiveReport> {
+    let map = Map::load(&options.map)?;
+    // One core: the budget is stated for one, and a robot has other work for the rest.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .context("a one-thread pool for localisation")?;
+    let mut localizer = Localizer::new(&map)?;
+    let publisher = session
+        .declare_publisher(options.publish.clone())
+        .congestion_control(CongestionControl::Block)
+        .encoding(match options.format {
+            Format::Json => zenoh::bytes::Encoding::APPLICATION_JSON,
+            Format::Arrow => crate::arrow_encoding(),
+        })
+        .wait()
+        .map_err(zerr(format!("declaring the publisher {}", options.publish)))?;
+    // Arrival is stamped in the callback, before any queueing.
+    let _flush_point = crate::declare_flush_point(session)?;
+    let inbox = Arc::new(Inbox::new(
+        if options.latest { 1 } else { 64 },
+        options.latest,
+    ));
+    let cb_inbox = inbox.clone();
+    let _subscriber = session
+        .declare_subscriber(options.topic.clone())
+        .callback(move |s| cb_inbox.push((now_ns(), s)))
+        .wait()
+        .map_err(zerr(format!("subscribing to {}", options.topic)))?;
+    progress.note(&format!(
+        "localize: {} locations, filtering with {}; camera {} → estimates {} ({:?}); subscribed",
+        map.catalog.len(),
+        map.hmm_source,
+        options.topic,
+        options.publish,
+        options.format
+    ));
+    let started = Instant::now();
+    let mut report = LiveReport::default();
+    let (mut proc_ms, mut lat_ms) = (Vec::new(), Vec::new());
+    let mut next_index = 0u32;
+    loop {
+        if options.count.is_some_and(|c| report.estimates >= c)
+            || options.duration.is_some_and(|d| started.elapsed() >= d)
+        {
+            break;
+        }
+        let Some((receive_ns, sample)) = inbox.pop(Duration::from_millis(100)) else {
+            continue;
+        };
+        let key = sample.key_expr().to_string();
+        let payload = sample.payload().to_bytes();
+        let frames = match crate::camera::frames_of(&key, &payload, "live", next_index, receive_ns)
+        {
+            Ok(f) => f,
+            Err(e) => {
+                report.skipped += 1;
+                progress.note(&format!("skipped a message on {key}: {e:#}"));
+                continue;
+            }
+        };
+        for frame in frames {
+            next_index = next_index.wrapping_add(1);
+            let mut e = pool.install(|| localizer.step(&frame, &key, receive_ns))?;
+            e.publish_ns = now_ns();
+            e.latency_ns = e.publish_ns - e.receive_ns;
+            let json = serde_json::to_string(&e)?;
+            let bytes = match options.format {
+                Format::Json => json.clone().into_bytes(),
+                Format::Arrow => to_arrow(&e)?,
+            };
+            publisher
+                .put(bytes)
+                .wait()
+                .map_err(zerr(format!("publishing on {}", options.publish)))?;
+            if options.print {
+                emit(&json);
+            }
+            proc_ms.push(e.processing_ns as f64 / 1e6);
+            lat_ms.push(e.latency_ns as f64 / 1e6);
+            report.estimates += 1;
+        }
+    }
+    report.skipped += inbox.dropped();
+    // The last estimates reach larc subscribers (a recorder) before the session closes.
+    crate::flush(session, Duration::from_secs(30));
+    report.processing_ms = quantiles(proc_ms);
+    report.latency_ms = quantiles(lat_ms);
+    Ok(report)
+}

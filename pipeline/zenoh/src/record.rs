@@ -1,0 +1,618 @@
+//! `larc record`: what is published on key expressions into an MCAP file, so that a live
+//! session can be replayed through the offline pipeline (`larc decode FILE.mcap`).
+//!
+//! | what arrives | MCAP channel |
+//! |---|---|
+//! | ROS 2 `CompressedImage` / `Image` (CDR, from `rmw_zenoh` or `zenoh-bridge-ros2dds`) | the ROS topic, schema `sensor_msgs/msg/CompressedImage` or `sensor_msgs/msg/Image` (`ros2msg` text as rosbag2 writes it), encoding `cdr`, the payload byte for byte |
+//! | other ROS 2 CDR messages | the ROS topic, schema named after the type when the key says it, encoding `cdr` |
+//! | larc `frames` messages (`larc node decode`) | one `CompressedImage` (JPEG/PNG frames) or `Image` (raw frames) message per frame on `/<key without its shard>`, stamped with the frame's time; `larc decode` reads them back as the same images |
+//! | JSON (`larc localize` estimates) | the key as topic, no schema, encoding `json` |
+//! | anything else | the key as topic, no schema, encoding `arrow.ipc` for larc tables, else empty |
+//!
+//! Log times are arrival times, except for larc frames, which keep their capture times (so a
+//! replay keeps the recording's clock). The file is written to a temporary name and renamed
+//! into place when complete.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use larc_decode::ImageSchema;
+use larc_schemas::Table;
+use larc_schemas::frames::{self, Frame};
+use larc_schemas::pixels::PixelFormat;
+use serde::Serialize;
+use zenoh::Wait;
+
+use crate::camera::{decode_ros, is_arrow, is_cdr, parse_ros_key};
+use crate::wire::TableMessage;
+use crate::{now_ns, zerr};
+use larc_io::progress::Progress;
+
+/// `sensor_msgs/msg/CompressedImage` as rosbag2 stores its definition.
+pub const COMPRESSED_IMAGE_TEXT: &str = "std_msgs/Header header\nstring format\nuint8[] data\n\
+================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+
+/// `sensor_msgs/msg/Image` as rosbag2 stores its definition.
+pub const IMAGE_TEXT: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n\
+uint8 is_bigendian\nuint32 step\nuint8[] data\n\
+================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+
+#[derive(Serialize)]
+struct Time {
+    sec: i32,
+    nanosec: u32,
+}
+
+#[derive(Serialize)]
+struct Header<'a> {
+    stamp: Time,
+    frame_id: &'a str,
+}
+
+#[derive(Serialize)]
+struct CompressedImage<'a> {
+    header: Header<'a>,
+    format: &'a str,
+    #[serde(with = "serde_bytes")]
+    data: &'a [u8],
+}
+
+#[derive(Serialize)]
+struct Image<'a> {
+    header: Header<'a>,
+    height: u32,
+    width: u32,
+    encoding: &'a str,
+    is_bigendian: u8,
+    step: u32,
+    #[serde(with = "serde_bytes")]
+    data: &'a [u8],
+}
+
+fn stamp(ns: i64) -> Time {
+    Time {
+        sec: ns.div_euclid(1_000_000_000) as i32,
+        nanosec: ns.rem_euclid(1_000_000_000) as u32,
+    }
+}
+
+/// A larc frame as the ROS 2 message a camera would have sent: `CompressedImage` for JPEG and
+/// PNG frames (the bytes as they are), `Image` for raw frames.
+pub fn frame_to_cdr(frame: &Frame, frame_id: &str) -> anyhow::Result<(ImageSchema, Vec<u8>)> {
+    let header = Header {
+        stamp: stamp(frame.timestamp_ns),
+        frame_id,
+    };
+    let bytes_per_pixel = match frame.format {
+        PixelFormat::Jpeg | PixelFormat::Png => {
+            let msg = CompressedImage {
+                header,
+                format: frame.format.as_str(),
+                data: &frame.data,
+            };
+            return Ok((
+                ImageSchema::Ros2CompressedImage,
+                cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)?,
+            ));
+        }
+        PixelFormat::Rgb8 | PixelFormat::Bgr8 => 3,
+        PixelFormat::Rgba8 | PixelFormat::Bgra8 => 4,
+        PixelFormat::Mono8 => 1,
+        PixelFormat::Mono16 => 2,
+    };
+    let msg = Image {
+        header,
+        height: frame.height,
+        width: frame.width,
+        encoding: frame.format.as_str(),
+        is_bigendian: 0,
+        step: frame.width * bytes_per_pixel,
+        data: &frame.data,
+    };
+    Ok((
+        ImageSchema::Ros2Image,
+        cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)?,
+    ))
+}
+
+/// What to record.
+#[derive(Clone, Debug)]
+pub struct RecordOptions {
+    pub keys: Vec<String>,
+    pub out: PathBuf,
+    /// Stop after this long.
+    pub duration: Option<Duration>,
+    /// Stop after this many messages (samples).
+    pub count: Option<u64>,
+}
+
+/// One channel of the recording.
+#[derive(Clone, Debug, Serialize)]
+pub struct RecordedChannel {
+    pub topic: String,
+    pub schema: String,
+    pub encoding: String,
+    pub messages: u64,
+}
+
+/// What was recorded.
+#[derive(Clone, Debug, Serialize)]
+pub struct RecordReport {
+    pub out: PathBuf,
+    /// Samples received.
+    pub samples: u64,
+    /// MCAP messages written (a larc frames sample holds several frames).
+    pub messages: u64,
+    pub channels: Vec<RecordedChannel>,
+    pub bytes: u64,
+}
+
+/// Channel ids by (topic, schema name, message encoding).
+struct Channels {
+    ids: BTreeMap<(String, String, String), u16>,
+    schemas: BTreeMap<String, u16>,
+    counts: BTreeMap<u16, u64>,
+}
+
+impl Channels {
+    fn channel<W: std::io::Write + std::io::Seek>(
+        &mut self,
+        w: &mut mcap::Writer<W>,
+        topic: &str,
+        schema: Option<(&str, &str, &[u8])>,
+        encoding: &str,
+        zenoh_encoding: &zenoh::bytes::Encoding,
+    ) -> anyhow::Result<u16> {
+        let name = schema.map(|s| s.0).unwrap_or_default().to_owned();
+        let k = (topic.to_owned(), name.clone(), encoding.to_owned());
+        if let Some(&id) = self.ids.get(&k) {
+            return Ok(id);
+        }
+        let schema_id = match schema {
+            Some((name, enc, data)) => match self.schemas.get(name) {
+                Some(&id) => id,
+                None => {
+                    let id = w.add_schema(name, enc, data)?;
+                    self.schemas.insert(name.to_owned(), id);
+                    id
+                }
+            },
+            None => 0,
+        };
+        // The sample's own Zenoh encoding, as the publisher declared it (`application/json`,
+        // `application/cdr`, larc's Arrow media type), for tools that read the recording.
+        let mut metadata = BTreeMap::new();
+        if *zenoh_encoding != zenoh::bytes::Encoding::default() {
+            metadata.insert("zenoh.encoding".to_owned(), zenoh_encoding.to_string());
+        }
+        let id = w.add_channel(schema_id, topic, encoding, &metadata)?;
+        self.ids.insert(k, id);
+        Ok(id)
+    }
+}
+
+fn image_schema(s: ImageSchema) -> (&'static str, &'static str, &'static [u8]) {
+    match s {
+        ImageSchema::Ros2Image => ("sensor_msgs/msg/Image", "ros2msg", IMAGE_TEXT.as_bytes()),
+        _ => (
+            "sensor_msgs/msg/CompressedImage",
+            "ros2msg",
+            COMPRESSED_IMAGE_TEXT.as_bytes(),
+        ),
+    }
+}
+
+/// The topic of a larc stream key: `/` and the key without its last (shard) chunk.
+fn larc_topic(key: &str) -> String {
+    match key.rsplit_once('/') {
+        Some((head, _)) if head.split('/').count() >= 4 => format!("/{head}"),
+        _ => format!("/{key}"),
+    }
+}
+
+/// Records until `count` samples or `duration`.
+pub fn record(
+    session: &zenoh::Session,
+    options: &RecordOptions,
+    progress: &Progress,
+) -> anyhow::Result<RecordReport> {
+    if options.keys.is_empty() {
+        bail!("give at least one --key KEYEXPR to record");
+    }
+    let dir = options
+        .out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
+    let name = options
+        .out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recording.mcap".into());
+    let tmp = larc_io::tables::temporary_output(&dir, &name)
+        .with_context(|| format!("{}: cannot create the recording", options.out.display()))?;
+    let file = tmp.as_file().try_clone()?;
+    let mut writer = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("ros2")
+        .library(format!("larc {}", larc_schemas::LARC_VERSION))
+        .create(BufWriter::with_capacity(1 << 20, file))
+        .context("starting the MCAP file")?;
+    let _flush_point = crate::declare_flush_point(session)?;
+    // A bounded queue: a recorder that falls behind slows the publishers down (they use
+    // congestion control Block) instead of losing messages.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<(i64, zenoh::sample::Sample)>(256);
+    let mut subscribers = Vec::new();
+    for k in &options.keys {
+        let tx = tx.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(k.clone())
+                .callback(move |s| {
+                    let _ = tx.send((now_ns(), s));
+                })
+                .wait()
+                .map_err(zerr(format!("subscribing to {k}")))?,
+        );
+    }
+    drop(tx);
+    progress.note(&format!(
+        "record: subscribed to {} → {}",
+        options.keys.join(", "),
+        options.out.display()
+    ));
+    let mut channels = Channels {
+        ids: BTreeMap::new(),
+        schemas: BTreeMap::new(),
+        counts: BTreeMap::new(),
+    };
+    let started = Instant::now();
+    let (mut samples, mut messages) = (0u64, 0u64);
+    let mut sequence = 0u32;
+    let mut write = |w: &mut mcap::Writer<_>,
+                     channels: &mut Channels,
+                     channel: u16,
+                     log_time: u64,
+                     data: &[u8]|
+     -> anyhow::Result<()> {
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time,
+                publish_time: log_time,
+            },
+            data,
+        )?;
+        sequence = sequence.wrapping_add(1);
+        *channels.counts.entry(channel).or_default() += 1;
+        Ok(())
+    };
+    loop {
+        if options.count.is_some_and(|c| samples >= c)
+            || options.duration.is_some_and(|d| started.elapsed() >= d)
+        {
+            break;
+        }
+        let (receive_ns, sample) = match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(x) => x,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        samples += 1;
+        let key = sample.key_expr().to_string();
+        let payload = sample.payload().to_bytes();
+        let zenc = sample.encoding().clone();
+        let arrival = u64::try_from(receive_ns).unwrap_or(0);
+        if is_arrow(&payload) {
+            match TableMessage::decode(&payload, &key) {
+                Ok(m) if m.table == Table::Frames => {
+                    let topic = larc_topic(&key);
+                    for b in &m.batches {
+                        for f in frames::from_batch(b, &key)? {
+                            let (schema, cdr) = frame_to_cdr(&f, &f.traversal)?;
+                            let c = channels.channel(
+                                &mut writer,
+                                &topic,
+                                Some(image_schema(schema)),
+                                "cdr",
+                                &zenoh::bytes::Encoding::APPLICATION_CDR,
+                            )?;
+                            let t = u64::try_from(f.timestamp_ns).unwrap_or(arrival);
+                            write(&mut writer, &mut channels, c, t, &cdr)?;
+                            messages += 1;
+                        }
+                    }
+                }
+                _ => {
+                    let c = channels.channel(
+                        &mut writer,
+                        &format!("/{key}"),
+                        None,
+                        "arrow.ipc",
+                        &zenc,
+                    )?;
+                    write(&mut writer, &mut channels, c, arrival, &payload)?;
+                    messages += 1;
+                }
+            }
+            continue;
+        }
+        if is_cdr(&payload) {
+            let ros = parse_ros_key(&key);
+            let c = match decode_ros(&ros, &payload) {
+                Ok((schema, _)) => channels.channel(
+                    &mut writer,
+                    &ros.topic,
+                    Some(image_schema(schema)),
+                    "cdr",
+                    &zenc,
+                )?,
+                Err(_) => match &ros.type_name {
+                    Some(t) => channels.channel(
+                        &mut writer,
+                        &ros.topic,
+                        Some((t, "ros2msg", &[])),
+                        "cdr",
+                        &zenc,
+                    )?,
+                    None => channels.channel(&mut writer, &ros.topic, None, "cdr", &zenc)?,
+                },
+            };
+            write(&mut writer, &mut channels, c, arrival, &payload)?;
+            messages += 1;
+            continue;
+        }
+        let encoding = if serde_json::from_slice::<serde_json::Value>(&payload).is_ok() {
+            "json"
+        } else {
+            ""
+        };
+        let c = channels.channel(&mut writer, &format!("/{key}"), None, encoding, &zenc)?;
+        write(&mut writer, &mut channels, c, arrival, &payload)?;
+        messages += 1;
+    }
+    drop(subscribers);
+    writer.finish().context("finishing the MCAP file")?;
+    let inner = writer.into_inner();
+    let file = inner
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("{}: cannot write: {}", options.out.display(), e.error()))?;
+    file.sync_all()?;
+    let bytes = file.metadata()?.len();
+    drop(file);
+    tmp.persist(&options.out)
+        .map_err(|e| e.error)
+        .with_context(|| format!("{}: cannot rename into place", options.out.display()))?;
+    let mut list = Vec::new();
+    for ((topic, schema, encoding), id) in &channels.ids {
+        list.push(RecordedChannel {
+            topic: topic.clone(),
+            schema: schema.clone(),
+            encoding: encoding.clone(),
+            messages: channels.counts.get(id).copied().unwrap_or(0),
+        });
+    }
+    Ok(RecordReport {
+        out: options.out.clone(),
+        samples,
+        messages,
+        channels: list,
+        bytes,
+    })
+}
+
+/// How ROS 2 messages are keyed on Zenoh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KeyStyle {
+    /// `rmw_zenoh`: `<domain>/<topic>/<type>/<type hash>`.
+    RmwZenoh,
+    /// `zenoh-bridge-ros2dds`: the topic without its leading slash.
+    Bridge,
+}
+
+impl std::str::FromStr for KeyStyle {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<KeyStyle> {
+        match s {
+            "rmw_zenoh" | "rmw-zenoh" | "rmw" => Ok(KeyStyle::RmwZenoh),
+            "bridge" | "zenoh-bridge-ros2dds" => Ok(KeyStyle::Bridge),
+            other => bail!("--as `{other}`: expected rmw_zenoh or bridge"),
+        }
+    }
+}
+
+/// The Zenoh key a ROS 2 node would publish `topic` of `schema` on.
+pub fn ros_key(style: KeyStyle, domain: u32, topic: &str, schema: &str) -> String {
+    let topic = topic.trim_start_matches('/');
+    match style {
+        KeyStyle::Bridge => topic.to_owned(),
+        KeyStyle::RmwZenoh => {
+            let dds = match schema.split('/').collect::<Vec<_>>().as_slice() {
+                [pkg, "msg", name] => format!("{pkg}::msg::dds_::{name}_"),
+                _ => schema.replace('/', "::"),
+            };
+            // rmw_zenoh before type hashes (Humble) writes this placeholder.
+            format!("{domain}/{topic}/{dds}/TypeHashNotSupported")
+        }
+    }
+}
+
+/// What to replay.
+#[derive(Clone, Debug)]
+pub struct ReplayOptions {
+    pub input: PathBuf,
+    /// Topics to replay (default: every ROS 2 image topic).
+    pub topics: Vec<String>,
+    pub style: KeyStyle,
+    pub domain: u32,
+    /// Speed relative to the recording's clock; 0 = as fast as the subscribers take them.
+    pub rate: f64,
+    /// How long to wait for a subscriber before the first message.
+    pub wait: Duration,
+}
+
+/// What was replayed.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReplayReport {
+    pub messages: u64,
+    pub keys: Vec<String>,
+}
+
+/// Publishes a recording's ROS 2 CDR image messages as a ROS 2 robot on Zenoh would, byte for
+/// byte, with congestion control Block (a slow subscriber slows the replay; nothing is lost).
+pub fn replay(
+    session: &zenoh::Session,
+    options: &ReplayOptions,
+    progress: &Progress,
+) -> anyhow::Result<ReplayReport> {
+    let mut reader = larc_io::mcap_source::McapMessages::open(&options.input)?;
+    let mut publishers: BTreeMap<String, zenoh::pubsub::Publisher<'static>> = BTreeMap::new();
+    let mut report = ReplayReport {
+        messages: 0,
+        keys: Vec::new(),
+    };
+    let (mut first_log, started) = (None::<u64>, Instant::now());
+    while let Some(m) = reader.next_message() {
+        let m = m?;
+        let c = &m.channel;
+        let wanted = if options.topics.is_empty() {
+            c.message_encoding == "cdr" && ImageSchema::is_image_name(&c.schema_name)
+        } else {
+            options.topics.contains(&c.topic)
+        };
+        if !wanted {
+            continue;
+        }
+        let key = ros_key(options.style, options.domain, &c.topic, &c.schema_name);
+        if !publishers.contains_key(&key) {
+            let p = session
+                .declare_publisher(key.clone())
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .encoding(crate::encoding_of_mcap(&c.message_encoding))
+                .wait()
+                .map_err(zerr(format!("declaring the publisher {key}")))?;
+            if !crate::wait_for_subscriber(&p, options.wait) {
+                progress.note(&format!(
+                    "replay: nobody subscribes to {key}; publishing anyway"
+                ));
+            }
+            report.keys.push(key.clone());
+            publishers.insert(key.clone(), p);
+        }
+        if options.rate > 0.0 {
+            let first = *first_log.get_or_insert(m.log_time);
+            let due = Duration::from_secs_f64(
+                m.log_time.saturating_sub(first) as f64 / 1e9 / options.rate,
+            );
+            if let Some(wait) = due.checked_sub(started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        if let Some(p) = publishers.get(&key) {
+            p.put(m.data)
+                .wait()
+                .map_err(zerr(format!("publishing on {key}")))?;
+            report.messages += 1;
+        }
+    }
+    // Everything published reaches larc subscribers before the session closes.
+    crate::flush(session, Duration::from_secs(60));
+    if report.messages == 0 {
+        bail!(
+            "{}: no ROS 2 image messages (cdr) to replay{}",
+            options.input.display(),
+            if options.topics.is_empty() {
+                String::new()
+            } else {
+                format!(" on {}", options.topics.join(", "))
+            }
+        );
+    }
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schema_texts_are_recognised_as_images() {
+        assert_eq!(
+            ImageSchema::recognise(
+                "sensor_msgs/msg/CompressedImage",
+                "ros2msg",
+                COMPRESSED_IMAGE_TEXT.as_bytes(),
+                "cdr"
+            )
+            .unwrap(),
+            Some(ImageSchema::Ros2CompressedImage)
+        );
+        assert_eq!(
+            ImageSchema::recognise(
+                "sensor_msgs/msg/Image",
+                "ros2msg",
+                IMAGE_TEXT.as_bytes(),
+                "cdr"
+            )
+            .unwrap(),
+            Some(ImageSchema::Ros2Image)
+        );
+    }
+
+    #[test]
+    fn frames_become_ros_messages_that_decode_back_to_the_same_image() {
+        let raw = Frame {
+            traversal: "t".into(),
+            frame_index: 3,
+            timestamp_ns: 1_700_000_000_250_000_000,
+            source: "s".into(),
+            topic: None,
+            message_index: 3,
+            width: 2,
+            height: 1,
+            format: PixelFormat::Rgb8,
+            data: vec![1, 2, 3, 4, 5, 6],
+        };
+        let (schema, bytes) = frame_to_cdr(&raw, "cam").unwrap();
+        assert_eq!(schema, ImageSchema::Ros2Image);
+        let back = larc_decode::decode_message(schema, &bytes).unwrap();
+        assert_eq!(back.data, raw.data);
+        assert_eq!(back.stamp_ns, Some(raw.timestamp_ns));
+        assert_eq!(
+            (back.width, back.height, back.format),
+            (2, 1, PixelFormat::Rgb8)
+        );
+        assert_eq!(
+            larc_topic("larc/r/frames/day_right/0"),
+            "/larc/r/frames/day_right"
+        );
+    }
+
+    #[test]
+    fn replay_keys_parse_back_to_their_topic_and_type() {
+        for style in [KeyStyle::RmwZenoh, KeyStyle::Bridge] {
+            let k = ros_key(
+                style,
+                0,
+                "/camera/image/compressed",
+                "sensor_msgs/msg/CompressedImage",
+            );
+            let ros = parse_ros_key(&k);
+            assert_eq!(ros.topic, "/camera/image/compressed", "{k}");
+            if style == KeyStyle::RmwZenoh {
+                assert_eq!(ros.schema, Some(ImageSchema::Ros2CompressedImage));
+            }
+        }
+    }
+}
