@@ -421,10 +421,10 @@ fn parquet_tables_at(path: &std::path::Path) {
         }
         match table {
             Table::LocationIndex => {
-                let _ = larc_kernels::localise::read_index(&path);
+                let _ = larc_kernels::index::read_index(&path);
             }
             Table::Scores => {
-                let _ = larc_kernels::localise::read_scores(&path);
+                let _ = larc_kernels::score::read_scores(&path);
             }
             Table::Vocabulary => {
                 let _ = larc_kernels::vocabulary::read_vocabulary(&path);

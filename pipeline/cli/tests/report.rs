@@ -40,7 +40,7 @@ fn build_run(root: &Path) {
             ..Default::default()
         };
         larc_kernels::decode::decode(&req, &progress).unwrap();
-        larc_kernels::frontend::keypoints(
+        larc_kernels::keypoints::keypoints(
             &p(&format!("frames/{t}.parquet")),
             &p(&format!("keypoints/{t}.parquet")),
             &larc_keypoints::Params::default(),
@@ -48,7 +48,7 @@ fn build_run(root: &Path) {
             &progress,
         )
         .unwrap();
-        larc_kernels::frontend::histograms(
+        larc_kernels::histograms::histograms(
             &p(&format!("frames/{t}.parquet")),
             &p(&format!("keypoints/{t}.parquet")),
             &p(&format!("descriptors/{t}.parquet")),
@@ -73,7 +73,7 @@ fn build_run(root: &Path) {
         )
         .unwrap();
     }
-    larc_kernels::localise::index(
+    larc_kernels::index::index(
         &[p("words/day_left.parquet")],
         &p("location_index.parquet"),
         &larc_tfidf::IndexParams::default(),
@@ -82,7 +82,7 @@ fn build_run(root: &Path) {
     )
     .unwrap();
     let scores = p("scores/day_right.parquet");
-    larc_kernels::localise::score(
+    larc_kernels::score::score(
         &p("location_index.parquet"),
         &p("words/day_right.parquet"),
         &scores,
@@ -93,26 +93,26 @@ fn build_run(root: &Path) {
     )
     .unwrap();
     let posteriors = p("posteriors/day_right.parquet");
-    larc_kernels::localise::filter(
+    larc_kernels::filter::filter(
         &scores,
         &posteriors,
         &larc_hmm::Params::default(),
         &progress,
     )
     .unwrap();
-    let (lar, mut rows) = larc_kernels::localise::retrieval_metrics(
+    let (lar, mut rows) = larc_kernels::metrics::retrieval_metrics(
         &scores,
-        &larc_kernels::localise::TruthSpec::FrameAligned {
+        &larc_kernels::metrics::TruthSpec::FrameAligned {
             tolerance: 2,
             settings: vec![],
         },
         &Default::default(),
     )
     .unwrap();
-    let (larc_report, larc_rows) = larc_kernels::localise::route_metrics(
+    let (larc_report, larc_rows) = larc_kernels::metrics::route_metrics(
         &posteriors,
         Some(&scores),
-        &larc_kernels::localise::TruthSpec::FrameAligned {
+        &larc_kernels::metrics::TruthSpec::FrameAligned {
             tolerance: 2,
             settings: vec![],
         },

@@ -17,7 +17,7 @@ use larc_schemas::{Provenance, Table, scores};
 use larc_tfidf::{Grouping, IndexParams, Queries, ScoreParams, TfidfIndex};
 use serde::Serialize;
 
-use crate::localise::{WordsInput, read_words};
+use crate::index::{WordsInput, read_words};
 use larc_io::tables;
 
 /// What `larc kidnap` reports.

@@ -4,17 +4,23 @@
 //! single-stage commands, a Ray task, a Zenoh node, live localisation) calls these.
 //!
 //! - [`decode`]: recordings and image folders into a frames table.
-//! - [`frontend`]: keypoints and histograms of batches of frames.
+//! - [`keypoints`], [`histograms`]: the vision front end over batches of frames.
 //! - [`vocabulary`]: training a vocabulary, words of descriptors.
-//! - [`localise`]: the location index, scores, the filter, metrics (LA-R and LA-RC).
+//! - [`index`], [`score`], [`filter`], [`metrics`]: LA-R and LA-RC over tables.
+//! - [`batches`]: the batch sizes that decide tables' bytes.
 //! - [`kidnap`]: the thesis' kidnapping experiment.
 //! - [`inspect`]: what a file is.
 //! - [`bench`]: `larc bench frontend`.
 
+pub mod batches;
 pub mod bench;
 pub mod decode;
-pub mod frontend;
+pub mod filter;
+pub mod histograms;
+pub mod index;
 pub mod inspect;
+pub mod keypoints;
 pub mod kidnap;
-pub mod localise;
+pub mod metrics;
+pub mod score;
 pub mod vocabulary;

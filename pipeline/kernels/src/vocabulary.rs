@@ -164,7 +164,11 @@ pub fn assign(
     let (vprov, vocab) = read_vocabulary(vocabulary_path)?;
     let vocab_hash = tables::hash_file(vocabulary_path)?;
     let desc_hash = tables::hash_file(descriptors_path)?;
-    let mut reader = TableReader::open(descriptors_path, Table::Descriptors)?;
+    let mut reader = TableReader::open_with_batch_size(
+        descriptors_path,
+        Table::Descriptors,
+        crate::batches::DESCRIPTOR_BATCH,
+    )?;
     let origin = reader.origin();
     let dprov = reader.provenance_or_default();
     progress.start("words", reader.rows);

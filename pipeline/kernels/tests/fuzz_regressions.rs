@@ -184,7 +184,7 @@ fn a_column_chunk_outside_the_file_is_refused_when_the_table_is_opened() {
             && err.contains("outside the file"),
         "{err}"
     );
-    let err = larc_kernels::localise::read_scores(&path)
+    let err = larc_kernels::score::read_scores(&path)
         .err()
         .unwrap()
         .to_string();
@@ -215,7 +215,7 @@ fn a_data_page_without_its_dictionary_is_an_error_naming_the_file() {
         err.contains("parquet_dictionary_page_missing.parquet"),
         "{err}"
     );
-    assert!(larc_kernels::localise::read_scores(&path).is_err());
+    assert!(larc_kernels::score::read_scores(&path).is_err());
 }
 
 /// `parquet_tables`: a 4.5 KB table whose dictionary page declares over a billion 8-byte

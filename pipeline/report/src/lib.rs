@@ -43,7 +43,7 @@ use data::{Run, Truth};
 
 use larc_io::run_folder::write_atomic;
 use larc_io::tables;
-use larc_kernels::localise::{ScoresTable, read_scores};
+use larc_kernels::score::{ScoresTable, read_scores};
 
 /// Which query traversal and start the single-query and single-run figures use.
 #[derive(Clone, Debug, Default)]
@@ -926,7 +926,7 @@ fn larc_figures(
         return Ok(());
     };
     let (pprov, prows) = tables::read_rows(ppath, Table::Posteriors, posteriors::from_batch)?;
-    let (params, _) = larc_kernels::localise::filter_model(&pprov, &ppath.display().to_string())?;
+    let (params, _) = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())?;
     single_run_figures(run, scores.get(q), q, start, &params, &prows, b)?;
     maxima_figure(run, q, &params, &prows, b)?;
     step_figures(run, b)

@@ -21,7 +21,7 @@ pub fn compute(
 ) -> anyhow::Result<WrittenTable> {
     match &node.kind {
         NodeKind::Decode(t) => decode(p, t, out, progress),
-        NodeKind::Keypoints(t) => Ok(larc_kernels::frontend::keypoints(
+        NodeKind::Keypoints(t) => Ok(larc_kernels::keypoints::keypoints(
             &frames_of(t),
             out,
             &p.keypoints,
@@ -29,7 +29,7 @@ pub fn compute(
             progress,
         )?
         .0),
-        NodeKind::Histograms(t) => larc_kernels::frontend::histograms(
+        NodeKind::Histograms(t) => larc_kernels::histograms::histograms(
             &frames_of(t),
             &PathBuf::from(format!("keypoints/{t}.parquet")),
             out,
@@ -60,12 +60,12 @@ pub fn compute(
                 .map(|t| PathBuf::from(format!("words/{t}.parquet")))
                 .collect();
             let ts = timestamps(needs_time(iparams.location), &p.roles.reference)?;
-            larc_kernels::localise::index(&words, out, &iparams, ts.as_ref(), progress)
+            larc_kernels::index::index(&words, out, &iparams, ts.as_ref(), progress)
         }
         NodeKind::Scores(q) => {
             let sparams = p.tfidf.score_params();
             let ts = timestamps(needs_time(sparams.query), std::slice::from_ref(q))?;
-            larc_kernels::localise::score(
+            larc_kernels::score::score(
                 Path::new("location_index.parquet"),
                 &PathBuf::from(format!("words/{q}.parquet")),
                 out,
@@ -75,7 +75,7 @@ pub fn compute(
                 progress,
             )
         }
-        NodeKind::Posteriors(q) => Ok(larc_kernels::localise::filter(
+        NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(
             &PathBuf::from(format!("scores/{q}.parquet")),
             out,
             &p.hmm,
@@ -127,7 +127,7 @@ fn timestamps(
         return Ok(None);
     }
     let paths: Vec<PathBuf> = traversals.iter().map(|t| frames_of(t)).collect();
-    Ok(Some(larc_kernels::localise::read_timestamps(&paths)?))
+    Ok(Some(larc_kernels::index::read_timestamps(&paths)?))
 }
 
 fn kidnap(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
@@ -161,15 +161,15 @@ fn kidnap(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
 }
 
 /// The ground truth of query traversal `q`'s metrics.
-fn truth_of(p: &PipelineFile, q: &str) -> larc_kernels::localise::TruthSpec {
+fn truth_of(p: &PipelineFile, q: &str) -> larc_kernels::metrics::TruthSpec {
     let gt = &p.ground_truth;
     match (&gt.matches_bmp, &gt.matches_csv) {
-        (Some(b), _) => larc_kernels::localise::TruthSpec::MatchBmp(b.clone()),
-        (None, Some(c)) => larc_kernels::localise::TruthSpec::MatchCsv(c.clone()),
+        (Some(b), _) => larc_kernels::metrics::TruthSpec::MatchBmp(b.clone()),
+        (None, Some(c)) => larc_kernels::metrics::TruthSpec::MatchCsv(c.clone()),
         (None, None) if p.tfidf.query != larc_tfidf::Grouping::Image => {
-            larc_kernels::localise::TruthSpec::Labels
+            larc_kernels::metrics::TruthSpec::Labels
         }
-        (None, None) => larc_kernels::localise::TruthSpec::FrameAligned {
+        (None, None) => larc_kernels::metrics::TruthSpec::FrameAligned {
             tolerance: gt.tolerance,
             settings: gt
                 .settings
@@ -189,15 +189,15 @@ fn metrics(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
     for q in &p.roles.queries {
         let scores = PathBuf::from(format!("scores/{q}.parquet"));
         let spec = truth_of(p, q);
-        let (report, r) = larc_kernels::localise::retrieval_metrics(&scores, &spec, &p.metrics)?;
+        let (report, r) = larc_kernels::metrics::retrieval_metrics(&scores, &spec, &p.metrics)?;
         rows.extend(r);
         lar.insert(q.clone(), serde_json::to_value(&report)?);
         // Route metrics: frame-aligned ground truth or a table of matches.
         let post = PathBuf::from(format!("posteriors/{q}.parquet"));
         if p.tfidf.query == larc_tfidf::Grouping::Image
-            && !matches!(spec, larc_kernels::localise::TruthSpec::Labels)
+            && !matches!(spec, larc_kernels::metrics::TruthSpec::Labels)
         {
-            let (report, r) = larc_kernels::localise::route_metrics(&post, Some(&scores), &spec)?;
+            let (report, r) = larc_kernels::metrics::route_metrics(&post, Some(&scores), &spec)?;
             rows.extend(r);
             larc.insert(q.clone(), serde_json::to_value(&report)?);
         }

@@ -274,7 +274,7 @@ pub(crate) fn artifact_record(
     let provenance = larc_io::tables::peek(path).ok().and_then(|(p, _, _)| p);
     let learned = provenance
         .as_ref()
-        .and_then(|p| larc_kernels::localise::learned_summary(p, &n.rel));
+        .and_then(|p| larc_kernels::filter::learned_summary(p, &n.rel));
     let table = provenance
         .map(|p| (p.table.name().to_owned(), p.schema_version))
         .unwrap_or_default();
@@ -415,10 +415,10 @@ pub(crate) fn filter_models<'a>(
                     serde_json::Value::Null,
                 )
             });
-        let (params, learned) = larc_kernels::localise::filter_model(&prov, &rel)?;
+        let (params, learned) = larc_kernels::filter::filter_model(&prov, &rel)?;
         let model = match learned {
             Some(m) => {
-                let mut v = larc_kernels::localise::learned_json(&m);
+                let mut v = larc_kernels::filter::learned_json(&m);
                 v["model"] = "learned".into();
                 v
             }

@@ -20,8 +20,8 @@
 //!
 //! # Why the tables are the local run's, byte for byte
 //!
-//! A shard task calls the same per-batch work as the local stage ([`larc_kernels::frontend::keypoints_batch`],
-//! [`larc_kernels::frontend::descriptors_batch`], the vocabulary's `assign`, [`larc_kernels::localise::ScoreJob`])
+//! A shard task calls the same per-batch work as the local stage ([`larc_kernels::keypoints::keypoints_batch`],
+//! [`larc_kernels::histograms::descriptors_batch`], the vocabulary's `assign`, [`larc_kernels::score::ScoreJob`])
 //! on the same batches, and writes each result batch to an Arrow IPC shard file, which keeps
 //! batch boundaries. A merge writes the shards' batches in order through the same table writer,
 //! with the provenance the local stage builds, so the Parquet file has the same bytes.
@@ -45,13 +45,12 @@ use crate::{PipelineFile, compute};
 use larc_io::progress::Progress;
 use larc_io::run_folder::{ArtifactRecord, Manifest, RunFolder, artifact_key, write_atomic};
 use larc_io::tables::{self, ShardReader, ShardWriter, TableReader, TableWriter, WrittenTable};
-use larc_kernels::frontend::{FRAME_BATCH, KeypointNotes};
+use larc_kernels::batches::{DESCRIPTOR_BATCH, FRAME_BATCH};
+use larc_kernels::keypoints::KeypointNotes;
 use larc_schemas::Table;
 
 /// Where a distributed run keeps its plan, shards and task records, inside the run folder.
 pub const STATE: &str = ".larc";
-/// Rows of a descriptors table the words stage reads (and assigns) at once.
-pub const DESCRIPTOR_BATCH: usize = 8192;
 
 /// What a task does.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -563,7 +562,7 @@ fn frontend_shard(
     let mut frames_done = 0u64;
     for batch in reader.by_ref() {
         let frames = larc_schemas::frames::from_batch(&batch?, &origin)?;
-        let kps = larc_kernels::frontend::keypoints_batch(
+        let kps = larc_kernels::keypoints::keypoints_batch(
             &frames,
             &p.keypoints,
             &origin,
@@ -571,8 +570,9 @@ fn frontend_shard(
             progress,
         )?;
         kp_out.write(&larc_schemas::keypoints::to_batch(&kps)?)?;
-        let (desc, grey) = larc_kernels::frontend::descriptors_batch(&frames, &kps, &p.histograms)
-            .with_context(|| format!("{origin}: shard {shard} of {shards}"))?;
+        let (desc, grey) =
+            larc_kernels::histograms::descriptors_batch(&frames, &kps, &p.histograms)
+                .with_context(|| format!("{origin}: shard {shard} of {shards}"))?;
         grey_frames += grey;
         desc_out.write(&larc_schemas::descriptors::to_batch(&desc)?)?;
         frames_done += frames.len() as u64;
@@ -647,7 +647,7 @@ fn merge_keypoints(
         .iter()
         .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
         .collect();
-    let prov = larc_kernels::frontend::keypoints_provenance(
+    let prov = larc_kernels::keypoints::keypoints_provenance(
         &p.keypoints,
         (
             &frames_path.display().to_string(),
@@ -670,7 +670,7 @@ fn merge_descriptors(
     let writer = copy_shards(&parts, Table::Descriptors, "descriptors", out)?;
     let frames_path = frames_of(t);
     let fprov = TableReader::open(&frames_path, Table::Frames)?.provenance_or_default();
-    let prov = larc_kernels::frontend::histograms_provenance(
+    let prov = larc_kernels::histograms::histograms_provenance(
         &p.histograms,
         (
             &frames_path.display().to_string(),
@@ -768,14 +768,14 @@ fn merge_words(
 }
 
 /// The score stage's inputs for query traversal `q`, read as the local stage reads them.
-fn score_job(p: &PipelineFile, q: &str) -> anyhow::Result<larc_kernels::localise::ScoreJob> {
+fn score_job(p: &PipelineFile, q: &str) -> anyhow::Result<larc_kernels::score::ScoreJob> {
     let sparams = p.tfidf.score_params();
     let ts = if crate::plan::needs_time(sparams.query) {
-        Some(larc_kernels::localise::read_timestamps(&[frames_of(q)])?)
+        Some(larc_kernels::index::read_timestamps(&[frames_of(q)])?)
     } else {
         None
     };
-    larc_kernels::localise::ScoreJob::open(
+    larc_kernels::score::ScoreJob::open(
         Path::new("location_index.parquet"),
         &PathBuf::from(format!("words/{q}.parquet")),
         &sparams,
@@ -842,7 +842,7 @@ fn merge_scores(
         writer.write(&larc_schemas::scores::to_batch(rows)?)?;
         Ok(())
     };
-    let mut pending = larc_kernels::localise::Rebatch::new();
+    let mut pending = larc_kernels::batches::Rebatch::new();
     for (id, _) in &parts {
         let path = PathBuf::from(shard_file(id, "scores"));
         let origin = path.display().to_string();

@@ -53,8 +53,8 @@ fn setup() -> &'static Setup {
         .unwrap();
         let kp = larc_keypoints::Params::default();
         let hp = larc_histograms::Params::default();
-        larc_kernels::frontend::keypoints(&frames, &d.join("k.parquet"), &kp, None, &p).unwrap();
-        larc_kernels::frontend::histograms(
+        larc_kernels::keypoints::keypoints(&frames, &d.join("k.parquet"), &kp, None, &p).unwrap();
+        larc_kernels::histograms::histograms(
             &frames,
             &d.join("k.parquet"),
             &d.join("d.parquet"),
@@ -76,7 +76,7 @@ fn setup() -> &'static Setup {
             &p,
         )
         .unwrap();
-        let words = larc_kernels::localise::read_words(&[d.join("w.parquet")]).unwrap();
+        let words = larc_kernels::index::read_words(&[d.join("w.parquet")]).unwrap();
         let mut rows = Vec::new();
         let mut counts = larc_schemas::TraversalCounts::new();
         for r in 0..ROUTES {

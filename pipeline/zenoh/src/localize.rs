@@ -54,7 +54,7 @@ impl Map {
             .with_context(|| format!("{}: not a run folder", run.display()))?;
         let (_, vocabulary) =
             larc_kernels::vocabulary::read_vocabulary(&run.join("vocabulary.parquet"))?;
-        let (_, index) = larc_kernels::localise::read_index(&run.join("location_index.parquet"))?;
+        let (_, index) = larc_kernels::index::read_index(&run.join("location_index.parquet"))?;
         let score = pipeline.tfidf.score_params();
         if score.query != Grouping::Image {
             bail!(
@@ -74,7 +74,7 @@ impl Map {
         for t in traversals {
             let path = run.join("frames").join(format!("{t}.parquet"));
             if path.is_file() {
-                reference_times.extend(larc_kernels::localise::read_timestamps(&[path])?);
+                reference_times.extend(larc_kernels::index::read_timestamps(&[path])?);
             }
         }
         let (hmm, hmm_source) = filter_model_of(run, &pipeline)?;
@@ -113,7 +113,7 @@ fn filter_model_of(
         let origin = path.display().to_string();
         let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Posteriors)?
             .provenance_or_default();
-        if let (params, Some(m)) = larc_kernels::localise::filter_model(&prov, &origin)? {
+        if let (params, Some(m)) = larc_kernels::filter::filter_model(&prov, &origin)? {
             let source = format!(
                 "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
                 m.initial_log_likelihood, m.log_likelihood

@@ -701,7 +701,7 @@ impl Compute {
         };
         let index = match (options.stage, &options.index) {
             (Stage::Score, Some(i)) => {
-                let (prov, index) = larc_kernels::localise::read_index(i)?;
+                let (prov, index) = larc_kernels::index::read_index(i)?;
                 Some((i.clone(), tables::hash_file(i)?, prov, index))
             }
             (Stage::Score, None) => bail!("the score node needs --index FILE (or --map RUN)"),
@@ -831,7 +831,7 @@ impl Compute {
                 let (hash, fprov) = up(Table::Frames)?;
                 let fewer: Vec<(String, u32, usize)> =
                     acc.fewer.values().flatten().cloned().collect();
-                let prov = larc_kernels::frontend::keypoints_provenance(
+                let prov = larc_kernels::keypoints::keypoints_provenance(
                     &self.keypoints,
                     (&input_name(Table::Frames), hash),
                     fprov.traversals.clone(),
@@ -842,7 +842,7 @@ impl Compute {
             Stage::Histograms => {
                 let (fh, fprov) = up(Table::Frames)?;
                 let (kh, _) = up(Table::Keypoints)?;
-                let prov = larc_kernels::frontend::histograms_provenance(
+                let prov = larc_kernels::histograms::histograms_provenance(
                     &self.histograms,
                     (&input_name(Table::Frames), fh),
                     (&input_name(Table::Keypoints), kh),
@@ -1007,7 +1007,7 @@ fn score_words(
         start = end;
     }
     if tfidf.exclude_recent > 0 {
-        out = larc_kernels::localise::exclude_recent_locations(
+        out = larc_kernels::score::exclude_recent_locations(
             out,
             &catalog,
             tfidf.exclude_recent,

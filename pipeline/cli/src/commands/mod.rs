@@ -290,7 +290,7 @@ struct MetricsArgs {
     #[arg(long)]
     tolerance: Option<u32>,
     /// Which reference traversal a query traversal follows (QUERY=REFERENCE), repeatable.
-    #[arg(long = "setting", value_parser = larc_kernels::localise::parse_setting)]
+    #[arg(long = "setting", value_parser = larc_kernels::metrics::parse_setting)]
     settings: Vec<(String, String)>,
     /// Ground truth from a match matrix image (RTAB-Map samples_GT.bmp: row query, column reference).
     #[arg(long)]
@@ -439,14 +439,14 @@ fn learned_line(m: &larc_hmm::LearnedModel) -> String {
 }
 
 fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
-    use larc_kernels::localise::TruthSpec;
+    use larc_kernels::metrics::TruthSpec;
     let mut rows = Vec::new();
     let mut json = serde_json::Map::new();
     if let Some(p) = &a.posteriors {
         let tolerance = a
             .tolerance
             .context("route metrics need --tolerance K (frame-aligned ground truth)")?;
-        let (report, r) = larc_kernels::localise::route_metrics(
+        let (report, r) = larc_kernels::metrics::route_metrics(
             p,
             a.scores.as_deref(),
             &TruthSpec::FrameAligned {
@@ -471,7 +471,7 @@ fn metrics(a: MetricsArgs) -> anyhow::Result<()> {
                 "give exactly one ground truth: --tolerance K, --matches-bmp FILE, --matches-csv FILE or --labels"
             ),
         };
-        let (report, r) = larc_kernels::localise::retrieval_metrics(s, &spec, &Default::default())?;
+        let (report, r) = larc_kernels::metrics::retrieval_metrics(s, &spec, &Default::default())?;
         rows.extend(r);
         if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
             json.extend(m);
@@ -626,7 +626,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 working_size,
                 ..Default::default()
             };
-            let (written, notes) = larc_kernels::frontend::keypoints(
+            let (written, notes) = larc_kernels::keypoints::keypoints(
                 &frames,
                 &out,
                 &params,
@@ -652,8 +652,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 radius_factor: radius,
                 ..Default::default()
             };
-            let written =
-                larc_kernels::frontend::histograms(&frames, &keypoints, &out, &params, &progress)?;
+            let written = larc_kernels::histograms::histograms(
+                &frames, &keypoints, &out, &params, &progress,
+            )?;
             if verbosity != Verbosity::Quiet {
                 eprintln!(
                     "wrote {} ({} descriptors)",
@@ -710,10 +711,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let ts = if frames.is_empty() {
                 None
             } else {
-                Some(larc_kernels::localise::read_timestamps(&frames)?)
+                Some(larc_kernels::index::read_timestamps(&frames)?)
             };
             let written =
-                larc_kernels::localise::index(&words, &out, &params, ts.as_ref(), &progress)?;
+                larc_kernels::index::index(&words, &out, &params, ts.as_ref(), &progress)?;
             if verbosity != Verbosity::Quiet {
                 eprintln!(
                     "wrote {} ({} locations)",
@@ -741,9 +742,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let ts = if frames.is_empty() {
                 None
             } else {
-                Some(larc_kernels::localise::read_timestamps(&frames)?)
+                Some(larc_kernels::index::read_timestamps(&frames)?)
             };
-            let written = larc_kernels::localise::score(
+            let written = larc_kernels::score::score(
                 &index,
                 &words,
                 &out,
@@ -790,7 +791,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if learn && params.learn.is_none() {
                 params.learn = Some(larc_hmm::LearnParams::default());
             }
-            let filtered = larc_kernels::localise::filter(&scores, &out, &params, &progress)?;
+            let filtered = larc_kernels::filter::filter(&scores, &out, &params, &progress)?;
             let written = &filtered.written;
             if json {
                 let report = serde_json::json!({

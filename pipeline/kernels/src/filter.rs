@@ -1,0 +1,221 @@
+//! `larc filter`: the HMM forward filter along the route (LA-RC, thesis eq. 4.1) over a scores
+//! table, one query frame at a time, learning the model first (Baum–Welch) when asked.
+
+use crate::batches::{READ_BATCH, Rebatch};
+use crate::score::open_scores;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use larc_schemas::location_index::LocationCatalog;
+use larc_schemas::scores::{self};
+use larc_schemas::{Provenance, Table, TraversalCounts, posteriors};
+
+use larc_io::progress::Progress;
+use larc_io::tables::{self, TableReader, WrittenTable};
+
+/// What the filter stage wrote, and the model it learned when its parameters ask for learning.
+pub struct Filtered {
+    pub written: WrittenTable,
+    pub learned: Option<larc_hmm::LearnedModel>,
+}
+
+/// The scores table the filter reads: its catalogue and query frame counts, refused when its
+/// scores are of query groups (the filter runs over frames in time order).
+struct FilterInput {
+    path: PathBuf,
+    origin: String,
+    locations: LocationCatalog,
+    queries: TraversalCounts,
+}
+
+impl FilterInput {
+    fn open(path: &Path) -> anyhow::Result<FilterInput> {
+        let origin = path.display().to_string();
+        let (table, _) = open_scores(path)?;
+        if table.queries.is_some() {
+            bail!(
+                "{origin}: the scores are of query groups; the filter runs over query frames in time order (score with --query image)"
+            );
+        }
+        Ok(FilterInput {
+            path: path.to_path_buf(),
+            origin,
+            locations: table.locations,
+            queries: table.provenance.traversals,
+        })
+    }
+
+    /// One pass over the scores: every query frame's observation in order, to `emit`, until it
+    /// returns `false`.
+    fn frames(
+        &self,
+        mut emit: impl FnMut(&str, u32, &[(u32, f64)]) -> anyhow::Result<bool>,
+    ) -> anyhow::Result<()> {
+        let mut reader = TableReader::open_with_batch_size(&self.path, Table::Scores, READ_BATCH)?;
+        let mut frames = larc_hmm::FrameObservations::new(&self.locations, &self.queries);
+        let more = std::cell::Cell::new(true);
+        let mut sink = |t: &str, q: u32, o: &[(u32, f64)]| -> anyhow::Result<()> {
+            if more.get() {
+                more.set(emit(t, q, o)?);
+            }
+            Ok(())
+        };
+        for batch in reader.by_ref() {
+            let rows = scores::from_batch(&batch?, &self.origin)?;
+            frames
+                .add(&rows, &mut sink)
+                .with_context(|| self.origin.clone())?;
+            if !more.get() {
+                return Ok(());
+            }
+        }
+        frames
+            .finish(&mut sink)
+            .with_context(|| self.origin.clone())
+    }
+
+    /// The first frames of each query traversal, `budget` in all (in traversal order), as
+    /// observation sequences for learning.
+    fn sequences(&self, budget: usize) -> anyhow::Result<Vec<larc_hmm::QuerySequence>> {
+        let mut frames: BTreeMap<String, Vec<Vec<(u32, f64)>>> = BTreeMap::new();
+        let mut taken = 0usize;
+        self.frames(|t, _, o| {
+            if taken >= budget {
+                return Ok(false);
+            }
+            frames.entry(t.to_owned()).or_default().push(o.to_vec());
+            taken += 1;
+            Ok(true)
+        })?;
+        Ok(frames
+            .into_iter()
+            .map(|(t, f)| larc_hmm::QuerySequence::new(t, &f))
+            .collect())
+    }
+}
+
+/// Runs the HMM filter (thesis eq. 4.1) over a scores table and writes the posteriors. With
+/// `params.learn`, the model is learned from the query frames first (Baum–Welch, at most
+/// `learn.max_frames` of them) and the filter runs with the learned model; the table's
+/// `larc.params` are `params` as given and `larc.learned` the learned model.
+///
+/// Memory holds the map's beliefs and a window of observations, not the scores: each query
+/// traversal's route run and multistart runs are separate passes over the table.
+pub fn filter(
+    scores_path: &Path,
+    out: &Path,
+    params: &larc_hmm::Params,
+    progress: &Progress,
+) -> anyhow::Result<Filtered> {
+    params.validate()?;
+    let input = FilterInput::open(scores_path)?;
+    let origin = input.origin.clone();
+    let learned = match &params.learn {
+        Some(lp) => {
+            progress.start("learn", 1);
+            let seqs = input.sequences(lp.max_frames as usize)?;
+            let locations = &input.locations;
+            let model =
+                larc_hmm::learn_sequences(&seqs, &locations.routes(), locations.len(), params)
+                    .with_context(|| format!("{origin}: learning the HMM"))?;
+            progress.inc(1);
+            progress.finish();
+            Some(model)
+        }
+        None => None,
+    };
+    let model = learned.as_ref().map_or(params, |m| &m.params);
+    let proto = larc_hmm::ForwardFilter::new(&input.locations, model)?;
+    if model.full_posterior {
+        let lens: Vec<usize> = input.queries.values().map(|&n| n as usize).collect();
+        larc_hmm::check_full_posterior(&lens, input.locations.len(), model)?;
+    }
+
+    let frames: u64 = input.queries.values().map(|&n| u64::from(n)).sum();
+    progress.start("filter", frames);
+    let mut prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
+        .with_input(origin.clone(), tables::hash_file(scores_path)?)
+        .with_traversals(input.queries.clone())
+        .with_extra("locations", input.locations.to_json());
+    if let Some(m) = &learned {
+        prov = prov.with_extra("learned", serde_json::to_string(m)?);
+    }
+    let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
+    let mut write = |rows: &[posteriors::PosteriorRow]| -> anyhow::Result<()> {
+        writer.write(&posteriors::to_batch(rows)?)?;
+        Ok(())
+    };
+    let mut pending = Rebatch::new();
+    let catalog = &input.locations;
+    for (traversal, &len) in &input.queries {
+        // Per traversal: the route run, then the multistart runs, as the table lists them.
+        if model.route {
+            let mut run = larc_hmm::RouteRun::new(&proto, traversal, catalog, model);
+            input.frames(|t, _, o| {
+                if t == traversal {
+                    pending.push(vec![run.step(o)?], &mut write)?;
+                    progress.inc(1);
+                }
+                Ok(true)
+            })?;
+        }
+        if model.multistart {
+            let mut runs =
+                larc_hmm::MultistartRuns::new(&proto, traversal, len as usize, catalog, model);
+            input.frames(|t, _, o| {
+                if t == traversal {
+                    pending.push(runs.push(o.to_vec())?, &mut write)?;
+                }
+                Ok(true)
+            })?;
+            pending.push(runs.finish()?, &mut write)?;
+        }
+    }
+    pending.finish(&mut write)?;
+    progress.finish();
+    Ok(Filtered {
+        written: writer.finish(&prov)?,
+        learned,
+    })
+}
+
+/// The learned model of a posteriors table in a few numbers (no EM history): the band, jump,
+/// calibration, log-likelihood before and after, iterations and convergence. `None` when the
+/// table did not learn (or its `larc.learned` does not parse).
+pub fn learned_summary(prov: &Provenance, origin: &str) -> Option<serde_json::Value> {
+    let m: larc_hmm::LearnedModel = prov.extra_json("learned", origin).ok().flatten()?;
+    Some(learned_json(&m))
+}
+
+/// [`learned_summary`] of a model.
+pub fn learned_json(m: &larc_hmm::LearnedModel) -> serde_json::Value {
+    serde_json::json!({
+        "transition": m.params.transition,
+        "transition_start": m.params.transition_start,
+        "jump": m.params.jump,
+        "beta": m.params.beta,
+        "floor": m.params.floor,
+        "initial_log_likelihood": m.initial_log_likelihood,
+        "log_likelihood": m.log_likelihood,
+        "iterations": m.iterations,
+        "converged": m.converged,
+        "sequences": m.sequences,
+        "steps": m.steps,
+    })
+}
+
+/// The model a posteriors table was filtered with: its learned model (`larc.learned`) when it
+/// learned one, else its `larc.params`.
+pub fn filter_model(
+    prov: &Provenance,
+    origin: &str,
+) -> anyhow::Result<(larc_hmm::Params, Option<larc_hmm::LearnedModel>)> {
+    let learned: Option<larc_hmm::LearnedModel> = prov.extra_json("learned", origin)?;
+    if let Some(m) = learned {
+        return Ok((m.params.clone(), Some(m)));
+    }
+    let params: larc_hmm::Params = serde_json::from_value(prov.params.clone())
+        .with_context(|| format!("{origin}: the recorded parameters are not HMM parameters"))?;
+    Ok((params, None))
+}

@@ -1,0 +1,158 @@
+//! `larc histograms`: colour, edge and texture histograms around every keypoint
+//! ([`descriptors_batch`], the one kernel every path calls), reading the keypoints table in step
+//! with the frames table (both are in frame order), so neither is ever held whole in memory.
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use larc_schemas::frames::{self, Frame};
+use larc_schemas::keypoints::{self, KeypointRow};
+use larc_schemas::{Provenance, Table, descriptors};
+
+use larc_io::progress::Progress;
+use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
+
+use crate::batches::FRAME_BATCH;
+
+/// The provenance of a descriptors table (shared like [`keypoints_provenance`]).
+pub fn histograms_provenance(
+    params: &larc_histograms::Params,
+    (frames_name, frames_hash): (&str, &str),
+    (keypoints_name, keypoints_hash): (&str, &str),
+    traversals: larc_schemas::TraversalCounts,
+    grey_frames: u64,
+) -> anyhow::Result<Provenance> {
+    Ok(Provenance::new(
+        Table::Descriptors,
+        "histograms",
+        serde_json::to_value(params)?,
+    )
+    .with_input(frames_name, frames_hash)
+    .with_input(keypoints_name, keypoints_hash)
+    .with_traversals(traversals)
+    .with_extra("grey_frames", grey_frames.to_string()))
+}
+
+/// Streams keypoint rows grouped by frame, in table order: read in step with the frames table,
+/// neither is held whole in memory.
+pub struct KeypointStream {
+    reader: TableReader,
+    origin: String,
+    buffer: std::collections::VecDeque<KeypointRow>,
+}
+
+impl KeypointStream {
+    /// Streams the keypoints of a table opened for reading.
+    pub fn new(reader: TableReader) -> KeypointStream {
+        let origin = reader.origin();
+        KeypointStream {
+            reader,
+            origin,
+            buffer: Default::default(),
+        }
+    }
+
+    /// The next keypoint, without taking it.
+    pub fn peek(&mut self) -> anyhow::Result<Option<&KeypointRow>> {
+        while self.buffer.is_empty() {
+            match self.reader.next() {
+                Some(b) => self
+                    .buffer
+                    .extend(keypoints::from_batch(&b?, &self.origin)?),
+                None => return Ok(None),
+            }
+        }
+        Ok(self.buffer.front())
+    }
+
+    /// The keypoints of one frame (which must come next in the table).
+    pub fn take_frame(&mut self, traversal: &str, frame: u32) -> anyhow::Result<Vec<KeypointRow>> {
+        let mut out = Vec::new();
+        while let Some(k) = self.peek()? {
+            if k.traversal != traversal || k.frame_index != frame {
+                break;
+            }
+            if let Some(k) = self.buffer.pop_front() {
+                out.push(k);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Checks that every keypoint was taken: one left over belongs to no frame of
+    /// `frames_origin` (the keypoints table came from other frames, or in another order).
+    pub fn expect_end(&mut self, frames_origin: &str) -> anyhow::Result<()> {
+        if self.peek()?.is_none() {
+            return Ok(());
+        }
+        let (origin, k) = (&self.origin, &self.buffer[0]);
+        bail!(
+            "{origin}: keypoint {} of traversal {} frame {} has no frame in {frames_origin} at its place (the keypoints table must come from these frames, in their order)",
+            k.keypoint,
+            k.traversal,
+            k.frame_index
+        )
+    }
+}
+
+/// The histograms stage's work on one batch of frames and their keypoints: descriptor rows in
+/// frame order, and how many of the frames are grey.
+pub fn descriptors_batch(
+    frames: &[Frame],
+    keypoints: &[KeypointRow],
+    params: &larc_histograms::Params,
+) -> anyhow::Result<(Vec<descriptors::DescriptorRow>, u64)> {
+    let described = larc_histograms::describe_frames(frames, keypoints, params)?;
+    let mut rows = Vec::new();
+    let mut grey = 0;
+    for d in described {
+        grey += u64::from(d.grey);
+        rows.extend(d.rows);
+    }
+    Ok((rows, grey))
+}
+
+/// Describes every keypoint of every frame and writes the descriptors table.
+pub fn histograms(
+    frames_path: &Path,
+    keypoints_path: &Path,
+    out: &Path,
+    params: &larc_histograms::Params,
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    params.validate()?;
+    let frames_hash = tables::hash_file(frames_path)?;
+    let keypoints_hash = tables::hash_file(keypoints_path)?;
+    let mut frames_reader =
+        TableReader::open_with_batch_size(frames_path, Table::Frames, FRAME_BATCH)?;
+    let frames_origin = frames_reader.origin();
+    let fprov = frames_reader.provenance_or_default();
+    let kreader = TableReader::open(keypoints_path, Table::Keypoints)?;
+    let korigin = kreader.origin();
+    let mut kstream = KeypointStream::new(kreader);
+    progress.start("histograms", frames_reader.rows);
+    let mut writer = TableWriter::create(out, Table::Descriptors)?;
+    let mut grey_frames = 0u64;
+    for batch in frames_reader.by_ref() {
+        let frames = frames::from_batch(&batch?, &frames_origin)?;
+        let mut kps = Vec::new();
+        for f in &frames {
+            kps.extend(kstream.take_frame(&f.traversal, f.frame_index)?);
+        }
+        let (rows, grey) = descriptors_batch(&frames, &kps, params)
+            .with_context(|| format!("{frames_origin} with {korigin}"))?;
+        grey_frames += grey;
+        writer.write(&descriptors::to_batch(&rows)?)?;
+        progress.inc(frames.len() as u64);
+    }
+    kstream.expect_end(&frames_origin)?;
+    progress.finish();
+    let prov = histograms_provenance(
+        params,
+        (&frames_path.display().to_string(), &frames_hash),
+        (&keypoints_path.display().to_string(), &keypoints_hash),
+        fprov.traversals,
+        grey_frames,
+    )?;
+    Ok(writer.finish(&prov)?)
+}

@@ -1,0 +1,279 @@
+//! `larc metrics`: LA-R retrieval metrics of scores and LA-RC route metrics of posteriors,
+//! against the ground truth of a run (frame-aligned, a match matrix, a CSV of matches, labels).
+
+use crate::batches::READ_BATCH;
+use crate::score::{ScoresTable, open_scores};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use larc_schemas::location_index::LocationCatalog;
+use larc_schemas::metrics::MetricRow;
+use larc_schemas::scores::{self};
+use larc_schemas::{Table, TraversalCounts, posteriors};
+
+use larc_io::tables::TableReader;
+
+/// How query traversals are aligned with reference traversals, for frame-aligned ground truth:
+/// explicit `query=reference` pairs, else every query traversal against the only reference
+/// traversal.
+pub fn settings(
+    explicit: &[(String, String)],
+    queries: &TraversalCounts,
+    catalog: &LocationCatalog,
+) -> anyhow::Result<BTreeMap<String, String>> {
+    if !explicit.is_empty() {
+        return Ok(explicit.iter().cloned().collect());
+    }
+    let refs: std::collections::BTreeSet<&str> = catalog
+        .spans()
+        .iter()
+        .map(|s| s.traversal.as_str())
+        .collect();
+    match refs.len() {
+        1 => {
+            let r = refs
+                .iter()
+                .next()
+                .map(|s| (*s).to_owned())
+                .unwrap_or_default();
+            Ok(queries.keys().map(|q| (q.clone(), r.clone())).collect())
+        }
+        _ => bail!(
+            "the map has several reference traversals ({}); say which one each query traversal follows with --setting QUERY=REFERENCE",
+            refs.into_iter().collect::<Vec<_>>().join(", ")
+        ),
+    }
+}
+
+/// Parses `query=reference`.
+pub fn parse_setting(text: &str) -> anyhow::Result<(String, String)> {
+    let (q, r) = text
+        .split_once('=')
+        .with_context(|| format!("`{text}` is not QUERY=REFERENCE"))?;
+    Ok((q.trim().to_owned(), r.trim().to_owned()))
+}
+
+/// The ground truth of a metrics run.
+#[derive(Clone, Debug)]
+pub enum TruthSpec {
+    /// Same route again, ±tolerance frames.
+    FrameAligned {
+        tolerance: u32,
+        settings: Vec<(String, String)>,
+    },
+    /// A match matrix image such as RTAB-Map's `samples_GT.bmp` (row = query, column = reference).
+    MatchBmp(PathBuf),
+    /// A CSV of matches: query_traversal, query, reference_traversal, reference_frame.
+    MatchCsv(PathBuf),
+    /// Equal location and query labels match.
+    Labels,
+}
+
+fn truth_for(
+    spec: &TruthSpec,
+    t: &ScoresTable,
+) -> anyhow::Result<larc_metrics::retrieval::GroundTruth> {
+    use larc_metrics::retrieval::GroundTruth;
+    Ok(match spec {
+        TruthSpec::FrameAligned {
+            tolerance,
+            settings: s,
+        } => GroundTruth::FrameAligned {
+            tolerance: *tolerance,
+            reference: settings(s, &t.provenance.traversals, &t.locations)?,
+        },
+        TruthSpec::MatchBmp(path) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+            let q = single(
+                &t.provenance.traversals.keys().cloned().collect::<Vec<_>>(),
+                "query",
+            )?;
+            let r = single(
+                &t.locations
+                    .spans()
+                    .iter()
+                    .map(|s| s.traversal.clone())
+                    .collect::<Vec<_>>(),
+                "reference",
+            )?;
+            GroundTruth::from_match_bmp(&bytes, &q, &r)
+                .with_context(|| format!("{}: not a match matrix", path.display()))?
+        }
+        TruthSpec::MatchCsv(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display()))?;
+            GroundTruth::from_csv(&text).with_context(|| path.display().to_string())?
+        }
+        TruthSpec::Labels => GroundTruth::Labels {
+            queries: match &t.queries {
+                Some(q) => q
+                    .spans()
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, s)| {
+                        s.label
+                            .clone()
+                            .map(|l| ((s.traversal.clone(), i as u32), l))
+                    })
+                    .collect(),
+                None => bail!("label ground truth needs group queries (score with --query group)"),
+            },
+            locations: t
+                .locations
+                .spans()
+                .iter()
+                .map(|s| s.label.clone())
+                .collect(),
+        },
+    })
+}
+
+fn single(names: &[String], role: &str) -> anyhow::Result<String> {
+    let mut uniq: Vec<&String> = names.iter().collect();
+    uniq.sort();
+    uniq.dedup();
+    match uniq.as_slice() {
+        [one] => Ok((*one).clone()),
+        _ => bail!(
+            "a match matrix needs exactly one {role} traversal, found {}",
+            uniq.len()
+        ),
+    }
+}
+
+/// LA-R metrics of a scores table.
+pub fn retrieval_metrics(
+    scores_path: &Path,
+    spec: &TruthSpec,
+    params: &larc_metrics::retrieval::Params,
+) -> anyhow::Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
+    let (t, mut reader) = open_scores(scores_path)?;
+    let truth = truth_for(spec, &t)?;
+    let universe = match &t.queries {
+        Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
+        None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
+    };
+    // Rows a batch at a time, one query's rows in memory; the scored pairs of the ROC are
+    // sorted on disk, so that memory follows the map, not the scores table.
+    let origin = reader.origin();
+    let mut acc =
+        larc_metrics::retrieval::RetrievalAccumulator::new(&t.locations, &universe, &truth, params)
+            .with_context(|| origin.clone())?;
+    let mut pairs = larc_io::spill::PairSort::new();
+    let mut push = |p| pairs.push(p);
+    for batch in reader.by_ref() {
+        for row in scores::from_batch(&batch?, &origin)? {
+            acc.add(&row, &mut push).with_context(|| origin.clone())?;
+        }
+    }
+    let tally = acc.finish(&mut push).with_context(|| origin.clone())?;
+    let mut groups = larc_io::spill::GroupFile::new()?;
+    let count = tally.group_pairs(pairs.sorted()?, &mut |g| groups.push(g))?;
+    let eval = tally
+        .evaluate(count, groups.read()?, None)
+        .with_context(|| scores_path.display().to_string())?;
+    let mut rows = eval.rows;
+    for r in &mut rows {
+        r.note.get_or_insert_with(|| {
+            format!(
+                "norm {}",
+                t.provenance.extra.get("norm").cloned().unwrap_or_default()
+            )
+        });
+    }
+    Ok((eval.report, rows))
+}
+
+/// LA-RC metrics of a posteriors table, with the LA-R Recall@1 of its scores when given.
+pub fn route_metrics(
+    posteriors_path: &Path,
+    scores_path: Option<&Path>,
+    spec: &TruthSpec,
+) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
+    let origin = posteriors_path.display().to_string();
+    let mut posteriors =
+        TableReader::open_with_batch_size(posteriors_path, Table::Posteriors, READ_BATCH)?;
+    let prov = posteriors.provenance_or_default();
+    let catalog = match prov.extra.get("locations") {
+        Some(text) => LocationCatalog::from_json(text, &origin)?,
+        None => bail!("{origin}: no larc.locations metadata"),
+    };
+    let truth = match spec {
+        TruthSpec::FrameAligned {
+            tolerance,
+            settings: explicit,
+        } => larc_metrics::route::RouteTruth::frame_aligned(
+            *tolerance,
+            settings(explicit, &prov.traversals, &catalog)?,
+        ),
+        TruthSpec::MatchCsv(path) | TruthSpec::MatchBmp(path) => {
+            let table = match spec {
+                TruthSpec::MatchCsv(_) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("{}: cannot read", path.display()))?;
+                    larc_metrics::retrieval::GroundTruth::from_csv(&text)
+                        .with_context(|| path.display().to_string())?
+                }
+                _ => {
+                    let bytes = std::fs::read(path)
+                        .with_context(|| format!("{}: cannot read", path.display()))?;
+                    let q = single(
+                        &prov.traversals.keys().cloned().collect::<Vec<_>>(),
+                        "query",
+                    )?;
+                    let r = single(
+                        &catalog
+                            .spans()
+                            .iter()
+                            .map(|s| s.traversal.clone())
+                            .collect::<Vec<_>>(),
+                        "reference",
+                    )?;
+                    larc_metrics::retrieval::GroundTruth::from_match_bmp(&bytes, &q, &r)
+                        .with_context(|| path.display().to_string())?
+                }
+            };
+            let larc_metrics::retrieval::GroundTruth::Table { matches } = table else {
+                bail!("{}: not a table of matches", path.display());
+            };
+            // Each query traversal's setting: the reference traversal its matches are on.
+            let mut own: BTreeMap<String, String> = BTreeMap::new();
+            for ((qt, _), refs) in &matches {
+                if let Some((rt, _)) = refs.first() {
+                    own.entry(qt.clone()).or_insert_with(|| rt.clone());
+                }
+            }
+            larc_metrics::route::RouteTruth::table(own, matches)
+        }
+        TruthSpec::Labels => {
+            bail!("route metrics need frame-aligned ground truth or a table of matches, not labels")
+        }
+    };
+    // Both tables a batch at a time: the metrics keep counts and the multistart entropies,
+    // not the rows.
+    let mut acc = larc_metrics::route::RouteAccumulator::new(
+        &catalog,
+        &prov.traversals,
+        &truth,
+        scores_path.is_some(),
+    );
+    for batch in posteriors.by_ref() {
+        for row in posteriors::from_batch(&batch?, &origin)? {
+            acc.add_posterior(&row).with_context(|| origin.clone())?;
+        }
+    }
+    if let Some(path) = scores_path {
+        let mut reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
+        let sorigin = reader.origin();
+        for batch in reader.by_ref() {
+            for row in scores::from_batch(&batch?, &sorigin)? {
+                acc.add_score(&row).with_context(|| sorigin.clone())?;
+            }
+        }
+    }
+    let report = acc.finish().with_context(|| origin.clone())?;
+    let metric_rows = larc_metrics::route::to_metric_rows(&report);
+    Ok((report, metric_rows))
+}
