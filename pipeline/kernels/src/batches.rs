@@ -5,10 +5,10 @@
 /// Rows per record batch written by the streaming stages. A multiple of parquet's 1024-row
 /// write batches, so that a table written in pieces of this size has the bytes of the same rows
 /// written at once (pages are cut on those 1024-row boundaries either way).
-pub(crate) const WRITE_BATCH: usize = 1 << 16;
+pub const WRITE_BATCH: usize = 1 << 16;
 
 /// Rows per record batch read by the streaming stages.
-pub(crate) const READ_BATCH: usize = 8192;
+pub const READ_BATCH: usize = 8192;
 
 /// Collects rows and writes them as batches of exactly [`WRITE_BATCH`] rows (the last one
 /// shorter), however they arrive.

@@ -134,13 +134,13 @@ pub fn filter(
 
     let frames: u64 = input.queries.values().map(|&n| u64::from(n)).sum();
     progress.start("filter", frames);
-    let mut prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
-        .with_input(origin.clone(), tables::hash_file(scores_path)?)
-        .with_traversals(input.queries.clone())
-        .with_extra("locations", input.locations.to_json());
-    if let Some(m) = &learned {
-        prov = prov.with_extra("learned", serde_json::to_string(m)?);
-    }
+    let prov = filter_provenance(
+        params,
+        (&origin, &tables::hash_file(scores_path)?),
+        &input.queries,
+        &input.locations,
+        learned.as_ref(),
+    )?;
     let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
     let mut write = |rows: &[posteriors::PosteriorRow]| -> anyhow::Result<()> {
         writer.write(&posteriors::to_batch(rows)?)?;
@@ -218,4 +218,47 @@ pub fn filter_model(
     let params: larc_hmm::Params = serde_json::from_value(prov.params.clone())
         .with_context(|| format!("{origin}: the recorded parameters are not HMM parameters"))?;
     Ok((params, None))
+}
+
+/// The provenance of a posteriors table: the parameters as given, the scores it filtered (name
+/// and content hash), their query frame counts and catalogue, and the learned model when it
+/// learned one. Every writer of posteriors uses it.
+pub fn filter_provenance(
+    params: &larc_hmm::Params,
+    (scores_name, scores_hash): (&str, &str),
+    queries: &TraversalCounts,
+    locations: &LocationCatalog,
+    learned: Option<&larc_hmm::LearnedModel>,
+) -> anyhow::Result<Provenance> {
+    let mut prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
+        .with_input(scores_name, scores_hash)
+        .with_traversals(queries.clone())
+        .with_extra("locations", locations.to_json());
+    if let Some(m) = learned {
+        prov = prov.with_extra("learned", serde_json::to_string(m)?);
+    }
+    Ok(prov)
+}
+
+/// [`filter`] over score rows already in memory (the traversal a Zenoh node received): the same
+/// learning and runs, rows in the table's order, with the learned model when it learned.
+pub fn filter_rows(
+    scores: &[scores::ScoreRow],
+    locations: &LocationCatalog,
+    queries: &TraversalCounts,
+    params: &larc_hmm::Params,
+) -> anyhow::Result<(
+    Vec<posteriors::PosteriorRow>,
+    Option<larc_hmm::LearnedModel>,
+)> {
+    params.validate()?;
+    let learned = match &params.learn {
+        Some(_) => {
+            Some(larc_hmm::learn(scores, locations, queries, params).context("learning the HMM")?)
+        }
+        None => None,
+    };
+    let model = learned.as_ref().map_or(params, |m| &m.params);
+    let rows = larc_hmm::filter(scores, locations, queries, model)?;
+    Ok((rows, learned))
 }

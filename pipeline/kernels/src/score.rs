@@ -9,7 +9,7 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::scores::{self, ScoreRow};
-use larc_schemas::{Provenance, Table, words};
+use larc_schemas::{Provenance, Table, TraversalCounts, words};
 use larc_tfidf::{Queries, ScoreParams, TfidfIndex, Timestamps};
 
 use larc_io::progress::Progress;
@@ -116,7 +116,7 @@ impl ScoreJob {
             start = piece.end;
             let n = piece.len() as u64;
             let scored = if self.exclude_recent > 0 {
-                exclude_recent_locations(
+                larc_tfidf::exclude_recent(
                     index
                         .score_range(&self.queries, &all, piece)
                         .context("scoring")?,
@@ -134,26 +134,19 @@ impl ScoreJob {
         Ok(())
     }
 
-    /// The provenance of the scores table (every writer of scores uses it).
+    /// The provenance of the scores table.
     pub fn provenance(&self) -> anyhow::Result<Provenance> {
-        let [(index_name, index_hash), (words_name, words_hash)] = &self.inputs;
-        let params = &self.params;
-        let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
-            .with_input(index_name.clone(), index_hash.clone())
-            .with_traversals(self.queries.counts().clone())
-            .with_extra("locations", self.index.catalog().to_json())
-            .with_extra("norm", params.norm.name())
-            .with_extra("exclude_recent", self.exclude_recent.to_string())
-            .with_extra(
-                "reference",
-                serde_json::to_string(
-                    &self.index_provenance.traversals.keys().collect::<Vec<_>>(),
-                )?,
-            );
-        if let Some(q) = self.queries.catalog() {
-            prov = prov.with_extra("queries", q.to_json());
-        }
-        Ok(prov.with_input(words_name.clone(), words_hash.clone()))
+        let [index, words] = &self.inputs;
+        scores_provenance(
+            &self.params,
+            self.exclude_recent,
+            (index, &self.index_provenance, &self.index.catalog()),
+            (
+                words,
+                self.queries.counts(),
+                self.queries.catalog().as_ref(),
+            ),
+        )
     }
 }
 
@@ -188,54 +181,6 @@ fn read_queries(
         builder.add(&rows).context("grouping the queries")?;
     }
     builder.finish().context("grouping the queries")
-}
-
-/// Loop closure: a query frame may only match locations of its own traversal that end at least
-/// `window` frames before it (otherwise a sequence scored against itself finds itself). Ranks are
-/// recomputed (score descending, location id ascending) and the best `top_k` kept (0: all).
-pub fn exclude_recent_locations(
-    rows: Vec<ScoreRow>,
-    catalog: &LocationCatalog,
-    window: u32,
-    top_k: u32,
-) -> Vec<ScoreRow> {
-    let mut kept: Vec<ScoreRow> = rows
-        .into_iter()
-        .filter(|r| match catalog.get(r.location) {
-            Some(span) if span.traversal == r.query_traversal => {
-                u64::from(span.last_frame) + u64::from(window) <= u64::from(r.query)
-            }
-            _ => true,
-        })
-        .collect();
-    let mut out = Vec::with_capacity(kept.len());
-    let mut start = 0;
-    while start < kept.len() {
-        let end = start
-            + kept[start..]
-                .iter()
-                .take_while(|r| {
-                    r.query_traversal == kept[start].query_traversal && r.query == kept[start].query
-                })
-                .count();
-        let group = &mut kept[start..end];
-        group.sort_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then(a.location.cmp(&b.location))
-        });
-        for (rank, r) in group.iter_mut().enumerate() {
-            r.rank = rank as u32 + 1;
-        }
-        let n = if top_k == 0 {
-            group.len()
-        } else {
-            group.len().min(top_k as usize)
-        };
-        out.extend(group[..n].iter().cloned());
-        start = end;
-    }
-    out
 }
 
 /// A scores table with what travels with it.
@@ -277,4 +222,66 @@ pub(crate) fn open_scores(path: &Path) -> anyhow::Result<(ScoresTable, TableRead
         queries,
     };
     Ok((table, reader))
+}
+
+/// The provenance of a scores table: the parameters, the index it scored against (name,
+/// content hash, provenance, catalogue) and the words it scored (name, hash, the query frame
+/// counts and, for group queries, their catalogue). Every writer of scores (the local stage, a
+/// merge of shards, a Zenoh node) uses it, so their tables are the same bytes.
+pub fn scores_provenance(
+    params: &ScoreParams,
+    exclude_recent: u32,
+    (index, index_provenance, catalog): (&(String, String), &Provenance, &LocationCatalog),
+    (words, queries, query_groups): (
+        &(String, String),
+        &TraversalCounts,
+        Option<&LocationCatalog>,
+    ),
+) -> anyhow::Result<Provenance> {
+    let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
+        .with_input(index.0.clone(), index.1.clone())
+        .with_traversals(queries.clone())
+        .with_extra("locations", catalog.to_json())
+        .with_extra("norm", params.norm.name())
+        .with_extra("exclude_recent", exclude_recent.to_string())
+        .with_extra(
+            "reference",
+            serde_json::to_string(&index_provenance.traversals.keys().collect::<Vec<_>>())?,
+        );
+    if let Some(q) = query_groups {
+        prov = prov.with_extra("queries", q.to_json());
+    }
+    Ok(prov.with_input(words.0.clone(), words.1.clone()))
+}
+
+/// Image queries of words that come grouped by frame (a Zenoh node's message), scored against
+/// the index as the score stage scores them: the words mapped onto terms by
+/// [`larc_tfidf::TermMap`], each frame's rows best first, and loop-closure exclusion as
+/// [`ScoreJob::score`] applies it.
+pub fn score_frames(
+    index: &TfidfIndex,
+    words: &[words::WordRow],
+    params: &ScoreParams,
+    exclude_recent: u32,
+) -> anyhow::Result<Vec<ScoreRow>> {
+    params.validate()?;
+    let top_k = if exclude_recent > 0 { 0 } else { params.top_k };
+    let mut scorer = larc_tfidf::Scorer::new(index, params.norm, top_k);
+    let map = larc_tfidf::TermMap::new(index);
+    let catalog = index.catalog();
+    let mut out = Vec::new();
+    for frame in words.chunk_by(|a, b| a.traversal == b.traversal && a.frame_index == b.frame_index)
+    {
+        let (t, f) = (&frame[0].traversal, frame[0].frame_index);
+        out.extend(larc_tfidf::score_rows(
+            &catalog,
+            t,
+            f,
+            scorer.score_words(frame, &map),
+        ));
+    }
+    if exclude_recent > 0 {
+        out = larc_tfidf::exclude_recent(out, &catalog, exclude_recent, params.top_k);
+    }
+    Ok(out)
 }

@@ -175,7 +175,7 @@ pub fn assign(
     let mut writer = TableWriter::create(out, Table::Words)?;
     for batch in reader.by_ref() {
         let rows = descriptors::from_batch(&batch?, &origin)?;
-        let words = vocab.assign(&rows).with_context(|| {
+        let words = words_batch(&vocab, &rows).with_context(|| {
             format!(
                 "{origin}: applying the vocabulary {}",
                 vocabulary_path.display()
@@ -193,6 +193,15 @@ pub fn assign(
         dprov.traversals,
     )?;
     Ok(writer.finish(&prov)?)
+}
+
+/// The words stage's work on one batch of descriptors (a [`crate::batches::DESCRIPTOR_BATCH`]
+/// of a descriptors table, or a message of them): each descriptor's word, in order.
+pub fn words_batch(
+    vocab: &Vocabulary,
+    descriptors: &[descriptors::DescriptorRow],
+) -> anyhow::Result<Vec<words::WordRow>> {
+    Ok(vocab.assign(descriptors)?)
 }
 
 /// The provenance of a words table. Every writer of words (local, distributed, node) uses it,

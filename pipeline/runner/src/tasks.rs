@@ -717,8 +717,7 @@ fn words_shard(
     let mut done = 0u64;
     for batch in reader.by_ref() {
         let rows = larc_schemas::descriptors::from_batch(&batch?, &origin)?;
-        let words = vocab
-            .assign(&rows)
+        let words = larc_kernels::vocabulary::words_batch(&vocab, &rows)
             .with_context(|| format!("{origin}: applying the vocabulary"))?;
         out.write(&larc_schemas::words::to_batch(&words)?)?;
         done += rows.len() as u64;

@@ -218,6 +218,7 @@ fn main() {
         let mut det = larc_keypoints::Detector::new();
         let (mut t_kp, mut t_h, mut t_w, mut t_s, mut t_f) = (0.0, 0.0, 0.0, 0.0, 0.0);
         let mut scorer = larc_tfidf::Scorer::new(&s.map.index, s.map.score.norm, s.map.score.top_k);
+        let terms = larc_tfidf::TermMap::new(&s.map.index);
         let mut filter = larc_hmm::ForwardFilter::new(&s.map.catalog, &s.map.hmm).unwrap();
         for f in &frames {
             let t = Instant::now();
@@ -227,21 +228,14 @@ fn main() {
             let d = larc_histograms::describe_frame(f, &k.rows, &s.map.histograms).unwrap();
             t_h += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let w = s.map.vocabulary.assign(&d.rows).unwrap();
+            let w = larc_kernels::vocabulary::words_batch(&s.map.vocabulary, &d.rows).unwrap();
             t_w += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let terms: Vec<_> = w
+            let mut obs: Vec<(u32, f64)> = scorer
+                .score_words(&w, &terms)
                 .iter()
-                .flat_map(|w| {
-                    let ch = s.map.index.channels().iter().position(|c| *c == w.channel).unwrap() as u8;
-                    w.path
-                        .iter()
-                        .enumerate()
-                        .map(move |(l, &id)| (larc_schemas::location_index::Term::new(ch, l as u8 + 1, id), 1))
-                })
+                .map(|x| (x.location, x.score))
                 .collect();
-            let mut obs: Vec<(u32, f64)> =
-                scorer.score_terms(&terms).iter().map(|x| (x.location, x.score)).collect();
             obs.sort_unstable_by_key(|o| o.0);
             t_s += t.elapsed().as_secs_f64();
             let t = Instant::now();

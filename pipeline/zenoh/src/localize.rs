@@ -18,9 +18,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use larc_schemas::frames::Frame;
-use larc_schemas::location_index::{LocationCatalog, Term};
+use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::posteriors::{self, PosteriorRow, RunKind};
-use larc_schemas::words::WordRow;
 use larc_tfidf::{Grouping, Scorer, TfidfIndex};
 use serde::Serialize;
 use zenoh::Wait;
@@ -182,31 +181,19 @@ pub struct Localizer<'m> {
     detector: larc_keypoints::Detector,
     scorer: Scorer<'m>,
     filter: larc_hmm::ForwardFilter,
-    channel_pos: BTreeMap<String, u8>,
-    level_ok: [bool; 256],
+    terms: larc_tfidf::TermMap,
     steps: u64,
 }
 
 impl<'m> Localizer<'m> {
     pub fn new(map: &'m Map) -> anyhow::Result<Localizer<'m>> {
         let filter = larc_hmm::ForwardFilter::new(&map.catalog, &map.hmm)?;
-        let mut level_ok = [false; 256];
-        for &l in map.index.levels() {
-            level_ok[usize::from(l)] = true;
-        }
         Ok(Localizer {
             map,
             detector: larc_keypoints::Detector::new(),
             scorer: Scorer::new(&map.index, map.score.norm, map.score.top_k),
             filter,
-            channel_pos: map
-                .index
-                .channels()
-                .iter()
-                .enumerate()
-                .map(|(i, c)| (c.clone(), i as u8))
-                .collect(),
-            level_ok,
+            terms: larc_tfidf::TermMap::new(&map.index),
             steps: 0,
         })
     }
@@ -215,24 +202,6 @@ impl<'m> Localizer<'m> {
     pub fn reset(&mut self) {
         self.filter.reset();
         self.steps = 0;
-    }
-
-    /// The query terms of a frame's words, as [`larc_tfidf::Queries`] maps them: every level the
-    /// index counts, of every channel it has.
-    fn terms(&self, words: &[WordRow]) -> Vec<(Term, u32)> {
-        let mut terms = Vec::with_capacity(words.len() * 3);
-        for w in words {
-            let Some(&ch) = self.channel_pos.get(&w.channel) else {
-                continue;
-            };
-            for (k, &id) in w.path.iter().enumerate().take(255) {
-                let level = k + 1;
-                if self.level_ok[level] {
-                    terms.push((Term::new(ch, level as u8, id), 1));
-                }
-            }
-        }
-        terms
     }
 
     /// Localises one frame: returns the estimate without its publish stamps.
@@ -244,15 +213,11 @@ impl<'m> Localizer<'m> {
             .with_context(|| format!("{key}: keypoints"))?;
         let described = larc_histograms::describe_frame(frame, &kps.rows, &self.map.histograms)
             .with_context(|| format!("{key}: histograms"))?;
-        let words = self
-            .map
-            .vocabulary
-            .assign(&described.rows)
+        let words = larc_kernels::vocabulary::words_batch(&self.map.vocabulary, &described.rows)
             .with_context(|| format!("{key}: words"))?;
-        let terms = self.terms(&words);
         let mut observation: Vec<(u32, f64)> = self
             .scorer
-            .score_terms(&terms)
+            .score_words(&words, &self.terms)
             .iter()
             .map(|s| (s.location, s.score))
             .collect();

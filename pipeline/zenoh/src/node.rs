@@ -33,7 +33,6 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use arrow_array::RecordBatch;
 use larc_schemas::scores::ScoreRow;
-use larc_schemas::words::WordRow;
 use larc_schemas::{Provenance, Table, TraversalCounts};
 use larc_schemas::{descriptors, frames, keypoints, posteriors, scores, words};
 use serde::Serialize;
@@ -741,22 +740,15 @@ impl Compute {
                 for b in rows_of(parts[0])? {
                     frames_in.extend(frames::from_batch(&b, "frames message")?);
                 }
-                let results = larc_keypoints::detect_frames(&frames_in, &self.keypoints);
-                let mut rows = Vec::new();
-                let mut fewer = Vec::new();
-                for (f, r) in frames_in.iter().zip(results) {
-                    let r = r.with_context(|| {
-                        format!("traversal {}, frame {}", f.traversal, f.frame_index)
-                    })?;
-                    if let Some(w) = &r.warning {
-                        progress.note(&format!("warning: {w}"));
-                    }
-                    if r.rows.len() < self.keypoints.keypoints {
-                        fewer.push((f.traversal.clone(), f.frame_index, r.rows.len()));
-                    }
-                    rows.extend(r.rows);
-                }
-                acc.fewer.insert(at, fewer);
+                let mut notes = larc_kernels::keypoints::KeypointNotes::default();
+                let rows = larc_kernels::keypoints::keypoints_batch(
+                    &frames_in,
+                    &self.keypoints,
+                    "frames message",
+                    &mut notes,
+                    progress,
+                )?;
+                acc.fewer.insert(at, notes.fewer);
                 Ok(Some(vec![keypoints::to_batch(&rows)?]))
             }
             Stage::Histograms => {
@@ -769,12 +761,9 @@ impl Compute {
                         }
                     }
                 }
-                let described = larc_histograms::describe_frames(&f, &k, &self.histograms)?;
-                let mut rows = Vec::new();
-                for d in described {
-                    acc.grey_frames += u64::from(d.grey);
-                    rows.extend(d.rows);
-                }
+                let (rows, grey) =
+                    larc_kernels::histograms::descriptors_batch(&f, &k, &self.histograms)?;
+                acc.grey_frames += grey;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
             Stage::Words => {
@@ -783,7 +772,7 @@ impl Compute {
                 for b in &parts[0].batches {
                     d.extend(descriptors::from_batch(b, "descriptors message")?);
                 }
-                let w = vocab.assign(&d).context("applying the vocabulary")?;
+                let w = larc_kernels::vocabulary::words_batch(vocab, &d)?;
                 Ok(Some(vec![words::to_batch(&w)?]))
             }
             Stage::Score => {
@@ -792,7 +781,12 @@ impl Compute {
                 for b in &parts[0].batches {
                     w.extend(words::from_batch(b, "words message")?);
                 }
-                let rows = score_words(index, &w, &self.tfidf)?;
+                let rows = larc_kernels::score::score_frames(
+                    index,
+                    &w,
+                    &self.tfidf.score_params(),
+                    self.tfidf.exclude_recent,
+                )?;
                 Ok(Some(vec![scores::to_batch(&rows)?]))
             }
             Stage::Filter => {
@@ -862,13 +856,13 @@ impl Compute {
                     (&input_name(Table::Descriptors), dh),
                     dprov.traversals.clone(),
                 )?;
-                // The local stage writes one batch per 8192 descriptors read: one word each.
+                // As the local stage writes them: a words batch per descriptors batch read.
                 let mut rows = Vec::new();
                 for b in &batches {
                     rows.extend(words::from_batch(b, "words")?);
                 }
                 let rechunked = rows
-                    .chunks(8192)
+                    .chunks(larc_kernels::batches::DESCRIPTOR_BATCH)
                     .map(words::to_batch)
                     .collect::<larc_schemas::Result<Vec<_>>>()?;
                 Ok((write_output(options, out, traversal, &prov, &rechunked)?, 0))
@@ -876,24 +870,29 @@ impl Compute {
             Stage::Score => {
                 let (wh, wprov) = up(Table::Words)?;
                 let (ipath, ihash, iprov, index) = self.index.as_ref().context("no index")?;
-                let params = self.tfidf.score_params();
-                let prov = Provenance::new(out, "score", serde_json::to_value(&params)?)
-                    .with_input(ipath.display().to_string(), ihash.clone())
-                    .with_traversals(wprov.traversals.clone())
-                    .with_extra("locations", index.catalog().to_json())
-                    .with_extra("norm", params.norm.name())
-                    .with_extra("exclude_recent", self.tfidf.exclude_recent.to_string())
-                    .with_extra(
-                        "reference",
-                        serde_json::to_string(&iprov.traversals.keys().collect::<Vec<_>>())?,
-                    )
-                    .with_input(input_name(Table::Words), wh.clone());
-                // The local stage writes all scores as one batch.
+                let prov = larc_kernels::score::scores_provenance(
+                    &self.tfidf.score_params(),
+                    self.tfidf.exclude_recent,
+                    (
+                        &(ipath.display().to_string(), ihash.clone()),
+                        iprov,
+                        &index.catalog(),
+                    ),
+                    (
+                        &(input_name(Table::Words), wh.clone()),
+                        &wprov.traversals,
+                        None,
+                    ),
+                )?;
+                // As the local stage writes them: in pieces of WRITE_BATCH rows.
                 let mut rows = Vec::new();
                 for b in &batches {
                     rows.extend(scores::from_batch(b, "scores")?);
                 }
-                let one = vec![scores::to_batch(&rows)?];
+                let one = rows
+                    .chunks(larc_kernels::batches::WRITE_BATCH)
+                    .map(scores::to_batch)
+                    .collect::<larc_schemas::Result<Vec<_>>>()?;
                 Ok((write_output(options, out, traversal, &prov, &one)?, 0))
             }
             Stage::Filter => {
@@ -909,28 +908,20 @@ impl Compute {
                     None => bail!("{origin}: no larc.locations metadata"),
                 };
                 let counts: TraversalCounts = sprov.traversals.clone();
-                // As the local filter stage: learn first when the parameters ask for it.
-                let learned = match &self.hmm.learn {
-                    Some(_) => Some(
-                        larc_hmm::learn(&acc.scores, &locations, &counts, &self.hmm)
-                            .with_context(|| format!("{origin}: learning the HMM"))?,
-                    ),
-                    None => None,
-                };
-                let model = learned.as_ref().map_or(&self.hmm, |m| &m.params);
-                let rows = larc_hmm::filter(&acc.scores, &locations, &counts, model)
-                    .with_context(|| origin.clone())?;
+                let (rows, learned) =
+                    larc_kernels::filter::filter_rows(&acc.scores, &locations, &counts, &self.hmm)
+                        .with_context(|| origin.clone())?;
                 let batches = rows
-                    .chunks(1 << 16)
+                    .chunks(larc_kernels::batches::WRITE_BATCH)
                     .map(posteriors::to_batch)
                     .collect::<larc_schemas::Result<Vec<_>>>()?;
-                let mut prov = Provenance::new(out, "filter", serde_json::to_value(&self.hmm)?)
-                    .with_input(input_name(Table::Scores), sh.clone())
-                    .with_traversals(counts)
-                    .with_extra("locations", locations.to_json());
-                if let Some(m) = &learned {
-                    prov = prov.with_extra("learned", serde_json::to_string(m)?);
-                }
+                let prov = larc_kernels::filter::filter_provenance(
+                    &self.hmm,
+                    (&input_name(Table::Scores), sh),
+                    &counts,
+                    &locations,
+                    learned.as_ref(),
+                )?;
                 let finished = write_output(options, out, traversal, &prov, &batches)?;
                 for (seq, b) in batches.iter().enumerate() {
                     let m = TableMessage::new(out, vec![b.clone()])
@@ -943,78 +934,6 @@ impl Compute {
             }
         }
     }
-}
-
-/// Image queries of some words scored against the index, as `larc score` scores them (the
-/// rows of a frame: best first, rank 1 = best; exclude_recent as the local stage applies it).
-fn score_words(
-    index: &larc_tfidf::TfidfIndex,
-    words: &[WordRow],
-    tfidf: &larc_runner::pipeline_file::TfidfSection,
-) -> anyhow::Result<Vec<ScoreRow>> {
-    let params = tfidf.score_params();
-    let top_k = if tfidf.exclude_recent > 0 {
-        0
-    } else {
-        params.top_k
-    };
-    let mut scorer = larc_tfidf::Scorer::new(index, params.norm, top_k);
-    let channel_pos: BTreeMap<&str, u8> = index
-        .channels()
-        .iter()
-        .enumerate()
-        .map(|(i, c)| (c.as_str(), i as u8))
-        .collect();
-    let mut level_ok = [false; 256];
-    for &l in index.levels() {
-        level_ok[usize::from(l)] = true;
-    }
-    let catalog = index.catalog();
-    let mut out = Vec::new();
-    let mut start = 0;
-    while start < words.len() {
-        let (t, f) = (&words[start].traversal, words[start].frame_index);
-        let mut end = start;
-        while end < words.len() && words[end].traversal == *t && words[end].frame_index == f {
-            end += 1;
-        }
-        let mut terms = Vec::new();
-        for w in &words[start..end] {
-            let Some(&ch) = channel_pos.get(w.channel.as_str()) else {
-                continue;
-            };
-            for (k, &id) in w.path.iter().enumerate().take(255) {
-                if level_ok[k + 1] {
-                    terms.push((
-                        larc_schemas::location_index::Term::new(ch, (k + 1) as u8, id),
-                        1,
-                    ));
-                }
-            }
-        }
-        for (r, s) in scorer.score_terms(&terms).iter().enumerate() {
-            let span = catalog.get(s.location);
-            out.push(ScoreRow {
-                query_traversal: t.clone(),
-                query: f,
-                location: s.location,
-                location_traversal: span.map(|x| x.traversal.clone()).unwrap_or_default(),
-                location_frame: span.map_or(0, |x| x.first_frame),
-                score: s.score,
-                rank: r as u32 + 1,
-            });
-        }
-        start = end;
-    }
-    if tfidf.exclude_recent > 0 {
-        out = larc_kernels::score::exclude_recent_locations(
-            out,
-            &catalog,
-            tfidf.exclude_recent,
-            params.top_k,
-        );
-    }
-    Ok(out)
 }
 
 /// The decode node: decodes each traversal as `larc decode` does, then publishes it.

@@ -38,6 +38,7 @@ mod params;
 mod query;
 mod score;
 pub mod synthetic;
+mod terms;
 
 pub use grouping::Timestamps;
 pub use index::{IndexBuilder, TfidfIndex, UnderRepresented};
@@ -45,6 +46,7 @@ pub use larc_schemas::location_index::Term;
 pub use params::{DEFAULT_TOP_K, Grouping, IndexParams, Norm, ScoreParams};
 pub use query::{Queries, QueriesBuilder};
 pub use score::{ScorePath, Scored, Scorer};
+pub use terms::{TermMap, exclude_recent, score_rows};
 
 /// `Result` with the TF-IDF [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,14 +1,12 @@
 //! Queries: the words of query frames, grouped (an image, a traversal, a window, a time bin)
 //! and mapped onto the index's terms.
 
-use std::collections::HashMap;
-
 use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::{LocationCatalog, LocationSpan, Term};
 use larc_schemas::words::WordRow;
 
 use crate::grouping::{Timestamps, group_at, group_frames, names};
-use crate::{Error, Grouping, Result, ScoreParams, TfidfIndex};
+use crate::{Error, Grouping, Result, ScoreParams, TermMap, TfidfIndex};
 
 /// Builds [`Queries`] from words given in pieces (a words table read batch by batch), keeping
 /// only each query's term indices, never the word rows; the result is the same however the
@@ -18,8 +16,7 @@ pub struct QueriesBuilder<'a> {
     grouping: Grouping,
     groups: crate::grouping::Groups,
     counts: TraversalCounts,
-    channel_pos: HashMap<String, u8>,
-    level_ok: [bool; 256],
+    terms: TermMap,
     buckets: Vec<Vec<u32>>,
     any_words: bool,
     shared_channel: bool,
@@ -37,24 +34,13 @@ impl<'a> QueriesBuilder<'a> {
     ) -> Result<QueriesBuilder<'a>> {
         params.validate()?;
         let groups = group_frames(counts, timestamps, params.query, &params.order)?;
-        let channel_pos = index
-            .channels
-            .iter()
-            .enumerate()
-            .map(|(i, c)| (c.clone(), i as u8))
-            .collect();
-        let mut level_ok = [false; 256];
-        for &l in &index.levels {
-            level_ok[usize::from(l)] = true;
-        }
         let buckets = vec![Vec::new(); groups.spans.len()];
         Ok(QueriesBuilder {
             index,
             grouping: params.query,
             groups,
             counts: counts.clone(),
-            channel_pos,
-            level_ok,
+            terms: TermMap::new(index),
             buckets,
             any_words: false,
             shared_channel: false,
@@ -68,22 +54,15 @@ impl<'a> QueriesBuilder<'a> {
         for w in words {
             let frame_group = self.groups.frames_of(&w.traversal, "query", &self.counts)?;
             let g = group_at(frame_group, &w.traversal, w.frame_index, "query")?;
-            let Some(&ch) = self.channel_pos.get(w.channel.as_str()) else {
+            if !self.terms.knows(w) {
                 if self.query_channels.len() < 16 && !self.query_channels.contains(&w.channel) {
                     self.query_channels.push(w.channel.clone());
                 }
                 continue;
-            };
+            }
             self.shared_channel = true;
             let bucket = &mut self.buckets[g as usize];
-            for (k, &id) in w.path.iter().enumerate().take(255) {
-                let level = k + 1;
-                if self.level_ok[level]
-                    && let Some(t) = self.index.term_index(Term::new(ch, level as u8, id))
-                {
-                    bucket.push(t);
-                }
-            }
+            bucket.extend(self.terms.terms(w).filter_map(|t| self.index.term_index(t)));
         }
         Ok(())
     }

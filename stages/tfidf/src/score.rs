@@ -31,6 +31,7 @@ use std::collections::BinaryHeap;
 
 use larc_schemas::location_index::Term;
 use larc_schemas::scores::ScoreRow;
+use larc_schemas::words::WordRow;
 use rayon::prelude::*;
 
 use crate::{Norm, Queries, Result, ScoreParams, TfidfIndex};
@@ -105,6 +106,17 @@ impl<'a> Scorer<'a> {
 
     /// Scores a query given as term counts (terms the index does not know are ignored, and a
     /// term listed twice counts twice). Best first, ties by location id; only scores > 0.
+    /// Scores one query frame's words, mapped onto terms as every query is
+    /// ([`crate::TermMap`]).
+    pub fn score_words(&mut self, words: &[WordRow], map: &crate::TermMap) -> &[Scored] {
+        let terms: Vec<(Term, u32)> = words
+            .iter()
+            .flat_map(|w| map.terms(w))
+            .map(|t| (t, 1))
+            .collect();
+        self.score_terms(&terms)
+    }
+
     pub fn score_terms(&mut self, terms: &[(Term, u32)]) -> &[Scored] {
         let mut q: Vec<(u32, u32)> = terms
             .iter()
@@ -469,6 +481,7 @@ impl TfidfIndex {
         range: std::ops::Range<usize>,
     ) -> Result<Vec<ScoreRow>> {
         params.validate()?;
+        let catalog = self.catalog();
         let items = queries.items.get(range).unwrap_or(&[]);
         let per_query: Vec<Vec<ScoreRow>> = items
             .par_iter()
@@ -476,23 +489,12 @@ impl TfidfIndex {
                 || Scorer::new(self, params.norm, params.top_k),
                 |scorer, item| {
                     let traversal = &queries.traversals[item.traversal];
-                    scorer
-                        .score_indexed(&item.terms)
-                        .iter()
-                        .enumerate()
-                        .map(|(r, s)| {
-                            let span = &self.spans[s.location as usize];
-                            ScoreRow {
-                                query_traversal: traversal.clone(),
-                                query: item.id,
-                                location: s.location,
-                                location_traversal: span.traversal.clone(),
-                                location_frame: span.first_frame,
-                                score: s.score,
-                                rank: r as u32 + 1,
-                            }
-                        })
-                        .collect()
+                    crate::score_rows(
+                        &catalog,
+                        traversal,
+                        item.id,
+                        scorer.score_indexed(&item.terms),
+                    )
                 },
             )
             .collect();
