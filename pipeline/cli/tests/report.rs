@@ -32,6 +32,7 @@ fn build_run(root: &Path) {
         std::fs::create_dir_all(root.join(d)).unwrap();
     }
     let p = |rel: &str| root.join(rel);
+    let i = |rel: &str| larc_io::tables::Input::in_run(root, rel);
     for t in ["day_left", "day_right"] {
         let req = larc_kernels::decode::DecodeRequest {
             inputs: vec![shared(&format!("fixtures/mcap/gardens_point_{t}.mcap"))],
@@ -41,7 +42,7 @@ fn build_run(root: &Path) {
         };
         larc_kernels::decode::decode(&req, &progress).unwrap();
         larc_kernels::keypoints::keypoints(
-            &p(&format!("frames/{t}.parquet")),
+            &i(&format!("frames/{t}.parquet")),
             &p(&format!("keypoints/{t}.parquet")),
             &larc_keypoints::Params::default(),
             None,
@@ -49,8 +50,8 @@ fn build_run(root: &Path) {
         )
         .unwrap();
         larc_kernels::histograms::histograms(
-            &p(&format!("frames/{t}.parquet")),
-            &p(&format!("keypoints/{t}.parquet")),
+            &i(&format!("frames/{t}.parquet")),
+            &i(&format!("keypoints/{t}.parquet")),
             &p(&format!("descriptors/{t}.parquet")),
             &larc_histograms::Params::default(),
             &progress,
@@ -58,7 +59,7 @@ fn build_run(root: &Path) {
         .unwrap();
     }
     larc_kernels::vocabulary::train(
-        &p("descriptors/day_left.parquet"),
+        &i("descriptors/day_left.parquet"),
         &p("vocabulary.parquet"),
         &larc_clustering::Params::default(),
         &progress,
@@ -66,15 +67,15 @@ fn build_run(root: &Path) {
     .unwrap();
     for t in ["day_left", "day_right"] {
         larc_kernels::vocabulary::assign(
-            &p("vocabulary.parquet"),
-            &p(&format!("descriptors/{t}.parquet")),
+            &i("vocabulary.parquet"),
+            &i(&format!("descriptors/{t}.parquet")),
             &p(&format!("words/{t}.parquet")),
             &progress,
         )
         .unwrap();
     }
     larc_kernels::index::index(
-        &[p("words/day_left.parquet")],
+        &[i("words/day_left.parquet")],
         &p("location_index.parquet"),
         &larc_tfidf::IndexParams::default(),
         None,
@@ -83,8 +84,8 @@ fn build_run(root: &Path) {
     .unwrap();
     let scores = p("scores/day_right.parquet");
     larc_kernels::score::score(
-        &p("location_index.parquet"),
-        &p("words/day_right.parquet"),
+        &i("location_index.parquet"),
+        &i("words/day_right.parquet"),
         &scores,
         &larc_tfidf::ScoreParams::default(),
         None,
@@ -94,7 +95,7 @@ fn build_run(root: &Path) {
     .unwrap();
     let posteriors = p("posteriors/day_right.parquet");
     larc_kernels::filter::filter(
-        &scores,
+        &i("scores/day_right.parquet"),
         &posteriors,
         &larc_hmm::Params::default(),
         &progress,
@@ -120,8 +121,8 @@ fn build_run(root: &Path) {
     .unwrap();
     rows.extend(larc_rows);
     let (kidnap, kidnap_rows) = larc_kernels::kidnap::kidnap(
-        &[p("words/day_left.parquet")],
-        &[p("words/day_right.parquet")],
+        &[i("words/day_left.parquet")],
+        &[i("words/day_right.parquet")],
         "window:10".parse().unwrap(),
         larc_tfidf::Norm::Thesis,
         &BTreeMap::new(),

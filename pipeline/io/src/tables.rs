@@ -115,6 +115,45 @@ pub fn hash_file(path: &Path) -> Result<String> {
     Ok(identity(hasher.finalize()))
 }
 
+/// A table a stage reads: the path it is opened at, and the name the tables made from it record
+/// in their provenance. A run's artifacts are named relative to their run folder (so every run
+/// folder records its inputs the same way, wherever it is and whatever the working directory);
+/// a path given on the command line is named as given.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Input {
+    pub path: PathBuf,
+    pub name: String,
+}
+
+impl Input {
+    /// A table at a path given by the user, named as given.
+    pub fn given(path: &Path) -> Input {
+        Input {
+            path: path.to_path_buf(),
+            name: path.display().to_string(),
+        }
+    }
+
+    /// The artifact `rel` of the run folder at `root`, named `rel`.
+    pub fn in_run(root: &Path, rel: impl AsRef<Path>) -> Input {
+        let rel = rel.as_ref();
+        Input {
+            path: root.join(rel),
+            name: rel.display().to_string(),
+        }
+    }
+
+    /// Several tables given by the user.
+    pub fn given_all(paths: &[PathBuf]) -> Vec<Input> {
+        paths.iter().map(|p| Input::given(p)).collect()
+    }
+
+    /// The identity of the table's content.
+    pub fn hash(&self) -> Result<String> {
+        hash_file(&self.path)
+    }
+}
+
 /// A file handle that hashes everything written through it.
 struct HashingFile {
     file: io::BufWriter<File>,

@@ -12,7 +12,7 @@ use larc_schemas::scores::{self};
 use larc_schemas::{Provenance, Table, TraversalCounts, posteriors};
 
 use larc_io::progress::Progress;
-use larc_io::tables::{self, TableReader, WrittenTable};
+use larc_io::tables::{self, Input, TableReader, WrittenTable};
 
 /// What the filter stage wrote, and the model it learned when its parameters ask for learning.
 pub struct Filtered {
@@ -103,13 +103,13 @@ impl FilterInput {
 /// Memory holds the map's beliefs and a window of observations, not the scores: each query
 /// traversal's route run and multistart runs are separate passes over the table.
 pub fn filter(
-    scores_path: &Path,
+    scores_table: &Input,
     out: &Path,
     params: &larc_hmm::Params,
     progress: &Progress,
 ) -> anyhow::Result<Filtered> {
     params.validate()?;
-    let input = FilterInput::open(scores_path)?;
+    let input = FilterInput::open(&scores_table.path)?;
     let origin = input.origin.clone();
     let learned = match &params.learn {
         Some(lp) => {
@@ -136,7 +136,7 @@ pub fn filter(
     progress.start("filter", frames);
     let prov = filter_provenance(
         params,
-        (&origin, &tables::hash_file(scores_path)?),
+        (&scores_table.name, &scores_table.hash()?),
         &input.queries,
         &input.locations,
         learned.as_ref(),

@@ -10,7 +10,7 @@ use larc_schemas::keypoints::{self, KeypointRow};
 use larc_schemas::{Provenance, Table, descriptors};
 
 use larc_io::progress::Progress;
-use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
+use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::FRAME_BATCH;
 
@@ -114,43 +114,43 @@ pub fn descriptors_batch(
 
 /// Describes every keypoint of every frame and writes the descriptors table.
 pub fn histograms(
-    frames_path: &Path,
-    keypoints_path: &Path,
+    frames: &Input,
+    keypoints: &Input,
     out: &Path,
     params: &larc_histograms::Params,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
     params.validate()?;
-    let frames_hash = tables::hash_file(frames_path)?;
-    let keypoints_hash = tables::hash_file(keypoints_path)?;
+    let frames_hash = frames.hash()?;
+    let keypoints_hash = keypoints.hash()?;
     let mut frames_reader =
-        TableReader::open_with_batch_size(frames_path, Table::Frames, FRAME_BATCH)?;
+        TableReader::open_with_batch_size(&frames.path, Table::Frames, FRAME_BATCH)?;
     let frames_origin = frames_reader.origin();
     let fprov = frames_reader.provenance_or_default();
-    let kreader = TableReader::open(keypoints_path, Table::Keypoints)?;
+    let kreader = TableReader::open(&keypoints.path, Table::Keypoints)?;
     let korigin = kreader.origin();
     let mut kstream = KeypointStream::new(kreader);
     progress.start("histograms", frames_reader.rows);
     let mut writer = TableWriter::create(out, Table::Descriptors)?;
     let mut grey_frames = 0u64;
     for batch in frames_reader.by_ref() {
-        let frames = frames::from_batch(&batch?, &frames_origin)?;
+        let batch = frames::from_batch(&batch?, &frames_origin)?;
         let mut kps = Vec::new();
-        for f in &frames {
+        for f in &batch {
             kps.extend(kstream.take_frame(&f.traversal, f.frame_index)?);
         }
-        let (rows, grey) = descriptors_batch(&frames, &kps, params)
+        let (rows, grey) = descriptors_batch(&batch, &kps, params)
             .with_context(|| format!("{frames_origin} with {korigin}"))?;
         grey_frames += grey;
         writer.write(&descriptors::to_batch(&rows)?)?;
-        progress.inc(frames.len() as u64);
+        progress.inc(batch.len() as u64);
     }
     kstream.expect_end(&frames_origin)?;
     progress.finish();
     let prov = histograms_provenance(
         params,
-        (&frames_path.display().to_string(), &frames_hash),
-        (&keypoints_path.display().to_string(), &keypoints_hash),
+        (&frames.name, &frames_hash),
+        (&keypoints.name, &keypoints_hash),
         fprov.traversals,
         grey_frames,
     )?;

@@ -16,7 +16,7 @@ use larc_schemas::{Provenance, Table, TraversalCounts, frames, words};
 use larc_tfidf::{IndexParams, TfidfIndex, Timestamps};
 
 use larc_io::progress::Progress;
-use larc_io::tables::{self, TableReader, WrittenTable};
+use larc_io::tables::{self, Input, TableReader, WrittenTable};
 
 /// Words read from one or more tables.
 pub struct WordsInput {
@@ -29,11 +29,12 @@ pub struct WordsInput {
 
 /// Reads one or more words tables (several: several reference routes) with their merged frame
 /// counts and input identities.
-pub fn read_words(paths: &[PathBuf]) -> anyhow::Result<WordsInput> {
+pub fn read_words(tables_given: &[Input]) -> anyhow::Result<WordsInput> {
     let mut rows = Vec::new();
     let mut counts = TraversalCounts::new();
     let mut inputs = Vec::new();
-    for p in paths {
+    for input in tables_given {
+        let p = &input.path;
         let (prov, mut r) = tables::read_rows(p, Table::Words, words::from_batch)?;
         if let Some(shape) =
             words::VocabularyShape::from_provenance(&prov, &p.display().to_string())?
@@ -56,7 +57,7 @@ pub fn read_words(paths: &[PathBuf]) -> anyhow::Result<WordsInput> {
             }
         }
         rows.append(&mut r);
-        inputs.push((p.display().to_string(), tables::hash_file(p)?));
+        inputs.push((input.name.clone(), tables::hash_file(p)?));
     }
     Ok(WordsInput {
         rows,
@@ -83,7 +84,7 @@ pub fn read_timestamps(frames_paths: &[PathBuf]) -> anyhow::Result<Timestamps> {
 
 /// Builds the TF-IDF location index (thesis eq. 3.1–3.3) from reference words.
 pub fn index(
-    words_paths: &[PathBuf],
+    words_paths: &[Input],
     out: &Path,
     params: &IndexParams,
     timestamps: Option<&Timestamps>,
@@ -120,10 +121,13 @@ type Inputs = Vec<(String, String)>;
 /// The frame counts and identities of words tables, from their provenance, checked as
 /// [`read_words`] checks them; `None` when some table has no frame counts (written by another
 /// tool), whose counts then come from its rows.
-pub(crate) fn words_counts(paths: &[PathBuf]) -> anyhow::Result<Option<(TraversalCounts, Inputs)>> {
+pub(crate) fn words_counts(
+    tables_given: &[Input],
+) -> anyhow::Result<Option<(TraversalCounts, Inputs)>> {
     let mut counts = TraversalCounts::new();
     let mut inputs = Vec::new();
-    for p in paths {
+    for input in tables_given {
+        let p = &input.path;
         let reader = TableReader::open(p, Table::Words)?;
         let prov = reader.provenance_or_default();
         if prov.traversals.is_empty() {
@@ -137,7 +141,7 @@ pub(crate) fn words_counts(paths: &[PathBuf]) -> anyhow::Result<Option<(Traversa
                 );
             }
         }
-        inputs.push((p.display().to_string(), tables::hash_file(p)?));
+        inputs.push((input.name.clone(), tables::hash_file(p)?));
     }
     Ok(Some((counts, inputs)))
 }
@@ -145,7 +149,7 @@ pub(crate) fn words_counts(paths: &[PathBuf]) -> anyhow::Result<Option<(Traversa
 /// The index of words tables read a batch at a time: memory holds the index's term counts,
 /// not the word rows (100,000 frames of 60 words are about 1 GB of rows).
 fn build_index_streaming(
-    words_paths: &[PathBuf],
+    words_paths: &[Input],
     timestamps: Option<&Timestamps>,
     params: &IndexParams,
     progress: &Progress,
@@ -165,11 +169,11 @@ fn build_index_streaming(
         .context("building the location index")?;
     let total: u64 = words_paths
         .iter()
-        .map(|p| tables::peek(p).map(|(_, rows, _)| rows).unwrap_or(0))
+        .map(|p| tables::peek(&p.path).map(|(_, rows, _)| rows).unwrap_or(0))
         .sum();
     progress.start("index", total);
     for p in words_paths {
-        let mut reader = TableReader::open_with_batch_size(p, Table::Words, READ_BATCH)?;
+        let mut reader = TableReader::open_with_batch_size(&p.path, Table::Words, READ_BATCH)?;
         let origin = reader.origin();
         let shape =
             words::VocabularyShape::from_provenance(&reader.provenance_or_default(), &origin)?;

@@ -13,7 +13,7 @@ use larc_schemas::{Provenance, Table};
 use rayon::prelude::*;
 
 use larc_io::progress::Progress;
-use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
+use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::FRAME_BATCH;
 
@@ -29,7 +29,7 @@ pub struct KeypointNotes {
 /// Detects keypoints in every frame of a frames table and writes the keypoints table.
 /// With `draw`, also writes one PNG per frame with the keypoints drawn (thesis Figure 2.1).
 pub fn keypoints(
-    frames_path: &Path,
+    frames_table: &Input,
     out: &Path,
     params: &larc_keypoints::Params,
     draw: Option<&Path>,
@@ -40,8 +40,9 @@ pub fn keypoints(
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create the drawing folder", dir.display()))?;
     }
-    let input = tables::hash_file(frames_path)?;
-    let mut reader = TableReader::open_with_batch_size(frames_path, Table::Frames, FRAME_BATCH)?;
+    let input = frames_table.hash()?;
+    let mut reader =
+        TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
     let origin = reader.origin();
     let fprov = reader.provenance_or_default();
     progress.start("keypoints", reader.rows);
@@ -59,7 +60,7 @@ pub fn keypoints(
     progress.finish();
     let prov = keypoints_provenance(
         params,
-        (&frames_path.display().to_string(), &input),
+        (&frames_table.name, &input),
         fprov.traversals,
         &notes.fewer,
     )?;

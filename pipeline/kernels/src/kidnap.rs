@@ -8,7 +8,7 @@
 //! traversal's name or what a label map says (e.g. panorama → room).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, bail};
 use larc_schemas::location_index::LocationCatalog;
@@ -18,7 +18,7 @@ use larc_tfidf::{Grouping, IndexParams, Queries, ScoreParams, TfidfIndex};
 use serde::Serialize;
 
 use crate::index::{WordsInput, read_words};
-use larc_io::tables;
+use larc_io::tables::{self, Input};
 
 /// What `larc kidnap` reports.
 #[derive(Clone, Debug, Serialize)]
@@ -125,8 +125,8 @@ fn partition(
 
 /// Runs both partitions. With `out`, writes each partition's scores and the metrics table there.
 pub fn kidnap(
-    a: &[PathBuf],
-    b: &[PathBuf],
+    a: &[Input],
+    b: &[Input],
     grouping: Grouping,
     norm: larc_tfidf::Norm,
     label_map: &BTreeMap<String, String>,
@@ -136,7 +136,7 @@ pub fn kidnap(
         bail!("kidnapping compares groups of images: use --location group, window:N or time:S");
     }
     if let Some(dir) = out {
-        let inputs: Vec<&Path> = a.iter().chain(b).map(PathBuf::as_path).collect();
+        let inputs: Vec<&Path> = a.iter().chain(b).map(|i| i.path.as_path()).collect();
         for name in ["scores_A.parquet", "scores_B.parquet", "metrics.parquet"] {
             tables::refuse_overwriting_input(&dir.join(name), &inputs)?;
         }

@@ -13,12 +13,12 @@ use larc_schemas::{Provenance, Table, TraversalCounts, words};
 use larc_tfidf::{Queries, ScoreParams, TfidfIndex, Timestamps};
 
 use larc_io::progress::Progress;
-use larc_io::tables::{self, TableReader, WrittenTable};
+use larc_io::tables::{self, Input, TableReader, WrittenTable};
 
 /// Scores every query of a words table against the index (thesis eq. 3.4).
 pub fn score(
-    index_path: &Path,
-    words_path: &Path,
+    index_path: &Input,
+    words_path: &Input,
     out: &Path,
     params: &ScoreParams,
     timestamps: Option<&Timestamps>,
@@ -58,24 +58,18 @@ pub struct ScoreJob {
 impl ScoreJob {
     /// Reads the index and the queries of a words table.
     pub fn open(
-        index_path: &Path,
-        words_path: &Path,
+        index_path: &Input,
+        words_path: &Input,
         params: &ScoreParams,
         timestamps: Option<&Timestamps>,
         exclude_recent: u32,
     ) -> anyhow::Result<ScoreJob> {
         params.validate()?;
-        let (index_provenance, index) = read_index(index_path)?;
+        let (index_provenance, index) = read_index(&index_path.path)?;
         let queries = read_queries(&index, words_path, timestamps, params)?;
         let inputs = [
-            (
-                index_path.display().to_string(),
-                tables::hash_file(index_path)?,
-            ),
-            (
-                words_path.display().to_string(),
-                tables::hash_file(words_path)?,
-            ),
+            (index_path.name.clone(), index_path.hash()?),
+            (words_path.name.clone(), words_path.hash()?),
         ];
         Ok(ScoreJob {
             index,
@@ -159,18 +153,18 @@ const SCORE_ROWS: usize = 1 << 19;
 /// The queries of a words table read a batch at a time (the word rows are not held at once).
 fn read_queries(
     index: &TfidfIndex,
-    words_path: &Path,
+    words_path: &Input,
     timestamps: Option<&Timestamps>,
     params: &ScoreParams,
 ) -> anyhow::Result<Queries> {
-    let Some((counts, _)) = words_counts(&[words_path.to_path_buf()])? else {
-        let WordsInput { rows, counts, .. } = read_words(&[words_path.to_path_buf()])?;
+    let Some((counts, _)) = words_counts(std::slice::from_ref(words_path))? else {
+        let WordsInput { rows, counts, .. } = read_words(std::slice::from_ref(words_path))?;
         return Queries::build(index, &rows, &counts, timestamps, params)
             .context("grouping the queries");
     };
     let mut builder = larc_tfidf::QueriesBuilder::new(index, &counts, timestamps, params)
         .context("grouping the queries")?;
-    let mut reader = TableReader::open_with_batch_size(words_path, Table::Words, READ_BATCH)?;
+    let mut reader = TableReader::open_with_batch_size(&words_path.path, Table::Words, READ_BATCH)?;
     let origin = reader.origin();
     let shape = words::VocabularyShape::from_provenance(&reader.provenance_or_default(), &origin)?;
     for batch in reader.by_ref() {

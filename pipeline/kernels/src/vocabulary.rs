@@ -6,7 +6,7 @@
 //! Assignment streams: one record batch of descriptors in, one batch of words out.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, bail};
 use larc_clustering::{ChannelVocabulary, Method, Params, Vocabulary};
@@ -14,7 +14,7 @@ use larc_schemas::columns::{Columns, list_range};
 use larc_schemas::{Provenance, Table, descriptors, vocabulary, words};
 
 use larc_io::progress::Progress;
-use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
+use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
 /// One channel's descriptors as a flat matrix.
 struct Matrix {
@@ -24,10 +24,10 @@ struct Matrix {
 }
 
 /// Reads every descriptor of the tables into one flat matrix per channel.
-fn read_matrices(paths: &[PathBuf]) -> anyhow::Result<BTreeMap<String, Matrix>> {
+fn read_matrices(paths: &[Input]) -> anyhow::Result<BTreeMap<String, Matrix>> {
     let mut out: BTreeMap<String, Matrix> = BTreeMap::new();
     for path in paths {
-        read_into(path, &mut out)?;
+        read_into(&path.path, &mut out)?;
     }
     if out.is_empty() {
         bail!("the descriptors tables have no rows: there is nothing to train a vocabulary on");
@@ -73,17 +73,17 @@ fn read_into(path: &Path, out: &mut BTreeMap<String, Matrix>) -> anyhow::Result<
 
 /// Trains a vocabulary from a descriptors table and writes it.
 pub fn train(
-    descriptors_path: &Path,
+    descriptors: &Input,
     out: &Path,
     params: &Params,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    train_many(&[descriptors_path.to_path_buf()], out, params, progress)
+    train_many(std::slice::from_ref(descriptors), out, params, progress)
 }
 
 /// Trains a vocabulary from the descriptors of several tables (several training traversals).
 pub fn train_many(
-    descriptors: &[PathBuf],
+    descriptors: &[Input],
     out: &Path,
     params: &Params,
     progress: &Progress,
@@ -116,7 +116,7 @@ pub fn train_many(
         serde_json::to_value(params)?,
     );
     for d in descriptors {
-        prov = prov.with_input(d.display().to_string(), tables::hash_file(d)?);
+        prov = prov.with_input(&d.name, d.hash()?);
     }
     let prov = prov
         .with_extra("method", params.method.as_str())
@@ -156,16 +156,16 @@ pub fn read_vocabulary(path: &Path) -> anyhow::Result<(Provenance, Vocabulary)> 
 
 /// Assigns every descriptor of a table to its label path and writes the words table.
 pub fn assign(
-    vocabulary_path: &Path,
-    descriptors_path: &Path,
+    vocabulary: &Input,
+    descriptors_table: &Input,
     out: &Path,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    let (vprov, vocab) = read_vocabulary(vocabulary_path)?;
-    let vocab_hash = tables::hash_file(vocabulary_path)?;
-    let desc_hash = tables::hash_file(descriptors_path)?;
+    let (vprov, vocab) = read_vocabulary(&vocabulary.path)?;
+    let vocab_hash = vocabulary.hash()?;
+    let desc_hash = descriptors_table.hash()?;
     let mut reader = TableReader::open_with_batch_size(
-        descriptors_path,
+        &descriptors_table.path,
         Table::Descriptors,
         crate::batches::DESCRIPTOR_BATCH,
     )?;
@@ -178,7 +178,7 @@ pub fn assign(
         let words = words_batch(&vocab, &rows).with_context(|| {
             format!(
                 "{origin}: applying the vocabulary {}",
-                vocabulary_path.display()
+                vocabulary.path.display()
             )
         })?;
         writer.write(&words::to_batch(&words)?)?;
@@ -188,8 +188,8 @@ pub fn assign(
     let prov = words_provenance(
         &vocab,
         &vprov,
-        (&vocabulary_path.display().to_string(), &vocab_hash),
-        (&descriptors_path.display().to_string(), &desc_hash),
+        (&vocabulary.name, &vocab_hash),
+        (&descriptors_table.name, &desc_hash),
         dprov.traversals,
     )?;
     Ok(writer.finish(&prov)?)

@@ -1,6 +1,6 @@
-//! What each node of the plan computes: the stage functions over whole tables, called with
-//! the paths of the run folder's artifacts (relative to the run folder, the working
-//! directory, so tables name their inputs the same way in every run folder).
+//! What each node of the plan computes: the stage functions over whole tables, called with the
+//! run folder's artifacts as [`Input`]s (opened under the run root, named relative to it, so
+//! tables name their inputs the same way in every run folder).
 
 use std::path::{Path, PathBuf};
 
@@ -10,19 +10,26 @@ use crate::plan::{Node, NodeKind, frames_of, needs_time};
 use crate::{PipelineFile, read_kidnap_json};
 use larc_io::progress::Progress;
 use larc_io::run_folder::write_atomic;
-use larc_io::tables::WrittenTable;
+use larc_io::tables::{Input, WrittenTable};
 
 /// Computes `node` of pipeline `p` into `out` (its artifact's path).
 pub fn compute(
     node: &Node,
     p: &PipelineFile,
+    root: &Path,
     out: &Path,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
+    let at = |rel: String| Input::in_run(root, rel);
+    let all = |kind: &str, ts: &[String]| -> Vec<Input> {
+        ts.iter()
+            .map(|t| at(format!("{kind}/{t}.parquet")))
+            .collect()
+    };
     match &node.kind {
         NodeKind::Decode(t) => decode(p, t, out, progress),
         NodeKind::Keypoints(t) => Ok(larc_kernels::keypoints::keypoints(
-            &frames_of(t),
+            &Input::in_run(root, frames_of(t)),
             out,
             &p.keypoints,
             None,
@@ -30,44 +37,36 @@ pub fn compute(
         )?
         .0),
         NodeKind::Histograms(t) => larc_kernels::histograms::histograms(
-            &frames_of(t),
-            &PathBuf::from(format!("keypoints/{t}.parquet")),
+            &Input::in_run(root, frames_of(t)),
+            &at(format!("keypoints/{t}.parquet")),
             out,
             &p.histograms,
             progress,
         ),
-        NodeKind::Vocabulary => {
-            let paths: Vec<PathBuf> = p
-                .roles
-                .vocabulary
-                .iter()
-                .map(|t| PathBuf::from(format!("descriptors/{t}.parquet")))
-                .collect();
-            larc_kernels::vocabulary::train_many(&paths, out, &p.vocabulary, progress)
-        }
+        NodeKind::Vocabulary => larc_kernels::vocabulary::train_many(
+            &all("descriptors", &p.roles.vocabulary),
+            out,
+            &p.vocabulary,
+            progress,
+        ),
         NodeKind::Words(t) => larc_kernels::vocabulary::assign(
-            Path::new("vocabulary.parquet"),
-            &PathBuf::from(format!("descriptors/{t}.parquet")),
+            &at("vocabulary.parquet".into()),
+            &at(format!("descriptors/{t}.parquet")),
             out,
             progress,
         ),
         NodeKind::Index => {
             let iparams = p.tfidf.index_params();
-            let words: Vec<PathBuf> = p
-                .roles
-                .reference
-                .iter()
-                .map(|t| PathBuf::from(format!("words/{t}.parquet")))
-                .collect();
-            let ts = timestamps(needs_time(iparams.location), &p.roles.reference)?;
+            let words = all("words", &p.roles.reference);
+            let ts = timestamps(root, needs_time(iparams.location), &p.roles.reference)?;
             larc_kernels::index::index(&words, out, &iparams, ts.as_ref(), progress)
         }
         NodeKind::Scores(q) => {
             let sparams = p.tfidf.score_params();
-            let ts = timestamps(needs_time(sparams.query), std::slice::from_ref(q))?;
+            let ts = timestamps(root, needs_time(sparams.query), std::slice::from_ref(q))?;
             larc_kernels::score::score(
-                Path::new("location_index.parquet"),
-                &PathBuf::from(format!("words/{q}.parquet")),
+                &at("location_index.parquet".into()),
+                &at(format!("words/{q}.parquet")),
                 out,
                 &sparams,
                 ts.as_ref(),
@@ -76,14 +75,14 @@ pub fn compute(
             )
         }
         NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(
-            &PathBuf::from(format!("scores/{q}.parquet")),
+            &at(format!("scores/{q}.parquet")),
             out,
             &p.hmm,
             progress,
         )?
         .written),
-        NodeKind::Kidnap => kidnap(p, out),
-        NodeKind::Metrics => metrics(p, out),
+        NodeKind::Kidnap => kidnap(p, root, out),
+        NodeKind::Metrics => metrics(p, root, out),
     }
 }
 
@@ -120,24 +119,25 @@ fn decode(
 
 /// Frame timestamps of traversals, when a time grouping needs them.
 fn timestamps(
+    root: &Path,
     wanted: bool,
     traversals: &[String],
 ) -> anyhow::Result<Option<larc_tfidf::Timestamps>> {
     if !wanted {
         return Ok(None);
     }
-    let paths: Vec<PathBuf> = traversals.iter().map(|t| frames_of(t)).collect();
+    let paths: Vec<PathBuf> = traversals.iter().map(|t| root.join(frames_of(t))).collect();
     Ok(Some(larc_kernels::index::read_timestamps(&paths)?))
 }
 
-fn kidnap(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
+fn kidnap(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenTable> {
     let Some(k) = &p.kidnap else {
         anyhow::bail!("the pipeline has no [kidnap] section");
     };
     let grouping: larc_tfidf::Grouping = k.location.parse()?;
-    let words = |ts: &[String]| -> Vec<PathBuf> {
+    let words = |ts: &[String]| -> Vec<Input> {
         ts.iter()
-            .map(|t| PathBuf::from(format!("words/{t}.parquet")))
+            .map(|t| Input::in_run(root, format!("words/{t}.parquet")))
             .collect()
     };
     let (outcome, _) = larc_kernels::kidnap::kidnap(
@@ -149,7 +149,7 @@ fn kidnap(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
         out.parent(),
     )?;
     write_atomic(
-        Path::new("kidnap/outcome.json"),
+        &root.join("kidnap/outcome.json"),
         serde_json::to_string_pretty(&outcome)?.as_bytes(),
     )?;
     Ok(WrittenTable {
@@ -182,18 +182,18 @@ fn truth_of(p: &PipelineFile, q: &str) -> larc_kernels::metrics::TruthSpec {
 }
 
 /// The metrics table and `metrics.json` (written with it, so that the two always agree).
-fn metrics(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
+fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenTable> {
     let mut rows = Vec::new();
     let (mut lar, mut larc) = (serde_json::Map::new(), serde_json::Map::new());
     let mut filtered = Vec::new();
     for q in &p.roles.queries {
-        let scores = PathBuf::from(format!("scores/{q}.parquet"));
+        let scores = root.join(format!("scores/{q}.parquet"));
         let spec = truth_of(p, q);
         let (report, r) = larc_kernels::metrics::retrieval_metrics(&scores, &spec, &p.metrics)?;
         rows.extend(r);
         lar.insert(q.clone(), serde_json::to_value(&report)?);
         // Route metrics: frame-aligned ground truth or a table of matches.
-        let post = PathBuf::from(format!("posteriors/{q}.parquet"));
+        let post = root.join(format!("posteriors/{q}.parquet"));
         if p.tfidf.query == larc_tfidf::Grouping::Image
             && !matches!(spec, larc_kernels::metrics::TruthSpec::Labels)
         {
@@ -209,10 +209,13 @@ fn metrics(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
     let mut m = serde_json::Map::new();
     m.insert("lar".into(), serde_json::Value::Object(lar));
     m.insert("larc".into(), serde_json::Value::Object(larc));
-    m.insert("models".into(), crate::filter_models(filtered.iter())?);
+    m.insert(
+        "models".into(),
+        crate::filter_models(root, filtered.iter())?,
+    );
     if p.kidnap.is_some() {
         let (_, krows) = larc_io::tables::read_rows(
-            Path::new("kidnap/metrics.parquet"),
+            &root.join("kidnap/metrics.parquet"),
             larc_schemas::Table::Metrics,
             larc_schemas::metrics::from_batch,
         )?;
@@ -226,9 +229,9 @@ fn metrics(p: &PipelineFile, out: &Path) -> anyhow::Result<WrittenTable> {
     let written =
         larc_io::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])
             .context("writing the metrics table")?;
-    m.insert("kidnap".into(), read_kidnap_json(p.kidnap.is_some())?);
+    m.insert("kidnap".into(), read_kidnap_json(root, p.kidnap.is_some())?);
     write_atomic(
-        Path::new("metrics.json"),
+        &root.join("metrics.json"),
         serde_json::to_string_pretty(&serde_json::Value::Object(m))?.as_bytes(),
     )?;
     Ok(written)

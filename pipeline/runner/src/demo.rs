@@ -103,7 +103,6 @@ fn run_one(
     let run = out.join("runs").join(name);
     std::fs::create_dir_all(&run)?;
     let base = std::env::current_dir()?;
-    std::env::set_current_dir(&run).with_context(|| format!("{}: cannot enter", run.display()))?;
     progress.note(&format!("demo: running {}", file.display()));
     let result = crate::run(
         &RunRequest {
@@ -116,7 +115,6 @@ fn run_one(
         &base,
         progress,
     );
-    std::env::set_current_dir(&base)?;
     Ok((run, result?))
 }
 

@@ -114,8 +114,8 @@ struct Exec<'a> {
 }
 
 impl Exec<'_> {
-    /// Runs one node: reuse, copy or compute. `compute` writes the artifact at `rel` (relative
-    /// to the run folder, which is the working directory) and returns what it wrote; `extras`
+    /// Runs one node: reuse, copy or compute. `compute` writes the artifact at the path it is
+    /// given (`rel` under the run root) and returns what it wrote; `extras`
     /// are files (paths relative to the run folder) the stage writes besides its table, checked,
     /// reused and copied with it.
     fn node(
@@ -156,13 +156,13 @@ impl Exec<'_> {
         };
         if let Some((root, rec)) = found {
             let src = root.join(&rec.path);
-            let dst = PathBuf::from(rel);
+            let dst = self.folder.root.join(rel);
             if let Some(dir) = dst.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)?;
             }
             copy_atomic(&src, &dst)?;
             for (extra, _) in &rec.extra_files {
-                let to = PathBuf::from(extra);
+                let to = self.folder.root.join(extra);
                 if let Some(dir) = to.parent().filter(|d| !d.as_os_str().is_empty()) {
                     std::fs::create_dir_all(dir)?;
                 }
@@ -184,7 +184,7 @@ impl Exec<'_> {
             });
             return Ok(hash);
         }
-        let path = PathBuf::from(rel);
+        let path = self.folder.root.join(rel);
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -192,7 +192,7 @@ impl Exec<'_> {
         let t = Instant::now();
         let written = compute(&path).with_context(|| format!("stage {stage}, artifact {name}"))?;
         let wall_s = t.elapsed().as_secs_f64();
-        let rec = artifact_record(n, &path, inputs, key, &written, wall_s)?;
+        let rec = artifact_record(n, &self.folder.root, inputs, key, &written, wall_s)?;
         self.folder.record(name, rec)?;
         self.progress.note(&format!(
             "{name}: computed in {wall_s:.1} s ({} rows)",
@@ -265,13 +265,15 @@ pub(crate) fn key_inputs_with_extras(inputs: &[String], extras: &[&str]) -> Vec<
 /// The manifest record of node `n` just written at `path`.
 pub(crate) fn artifact_record(
     n: &plan::Node,
-    path: &Path,
+    root: &Path,
     inputs: Vec<String>,
     key: String,
     written: &WrittenTable,
     wall_s: f64,
 ) -> anyhow::Result<ArtifactRecord> {
-    let provenance = larc_io::tables::peek(path).ok().and_then(|(p, _, _)| p);
+    let provenance = larc_io::tables::peek(&root.join(&n.rel))
+        .ok()
+        .and_then(|(p, _, _)| p);
     let learned = provenance
         .as_ref()
         .and_then(|p| larc_kernels::filter::learned_summary(p, &n.rel));
@@ -294,7 +296,7 @@ pub(crate) fn artifact_record(
         extra_files: n
             .extras
             .iter()
-            .map(|e| Ok((e.clone(), larc_io::tables::hash_file(Path::new(e))?)))
+            .map(|e| Ok((e.clone(), larc_io::tables::hash_file(&root.join(e))?)))
             .collect::<anyhow::Result<_>>()?,
         learned,
     })
@@ -326,9 +328,8 @@ pub(crate) fn refuse_inputs_in_run_folder(
     Ok(())
 }
 
-/// Runs a pipeline into a run folder. The working directory must be the run folder (the `larc
-/// run` command changes to it after resolving every path); `base` is where relative paths of
-/// the pipeline file are resolved from.
+/// Runs a pipeline into the run folder `req.out`; `base` is where relative paths of the pipeline
+/// file (and of `--from`) are resolved from. The working directory is not used.
 pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result<RunReport> {
     let mut from = Vec::new();
     for dir in &req.from {
@@ -336,10 +337,10 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         from.push((dir.clone(), RunFolder::read_manifest(&dir)?));
     }
     let pipeline = resolve_pipeline(req, base, from.first().map(|(d, _)| d.as_path()))?;
-    let root = std::env::current_dir()?;
+    let root = run_root(base, &req.out)?;
     refuse_inputs_in_run_folder(&pipeline, &root)?;
     let folder = RunFolder::open(&root)?;
-    write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
+    write_atomic(&root.join("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
     let mut exec = Exec {
         folder,
         from,
@@ -350,7 +351,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     // metrics.json is written with the metrics table, before the node is recorded. A folder
     // without it (its tables copied with --from, or the file deleted) computes the metrics again
     // rather than reusing or copying the table without them.
-    let metrics_json_missing = !Path::new("metrics.json").is_file();
+    let metrics_json_missing = !root.join("metrics.json").is_file();
     let mut hashes: BTreeMap<String, String> = BTreeMap::new();
     for node in plan::plan(&pipeline)? {
         let mut inputs = Vec::with_capacity(node.inputs.len());
@@ -367,7 +368,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
             exec.force = Some("metrics");
         }
         let hash = exec.node(&node, inputs, |out| {
-            compute::compute(&node, &pipeline, out, progress)
+            compute::compute(&node, &pipeline, &root, out, progress)
         })?;
         hashes.insert(node.name.clone(), hash);
     }
@@ -375,10 +376,19 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     // serde_json's float parsing does not round-trip every value, so rewriting it changed the
     // last digit of some metrics on reruns that recomputed nothing.
     Ok(RunReport {
-        run: root,
         nodes: exec.nodes,
-        metrics: read_metrics_json().unwrap_or_default(),
+        metrics: read_metrics_json(&root).unwrap_or_default(),
+        run: root,
     })
+}
+
+/// The run folder `out` (relative to `base`), created if new, as an absolute path.
+pub fn run_root(base: &Path, out: &Path) -> anyhow::Result<PathBuf> {
+    let out = absolute(base, out);
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("{}: cannot create the run folder", out.display()))?;
+    out.canonicalize()
+        .with_context(|| format!("{}: cannot resolve the run folder", out.display()))
 }
 
 /// The pipeline of a run request: its file (or the first `--from` run's), with `--set` applied,
@@ -401,12 +411,13 @@ pub fn resolve_pipeline(
 /// Per query traversal, the HMM model its posteriors were filtered with: `"learned"` with the
 /// learned band, jump, calibration and log-likelihoods, or `"given"` with the band as given.
 pub(crate) fn filter_models<'a>(
+    root: &Path,
     queries: impl Iterator<Item = &'a String>,
 ) -> anyhow::Result<serde_json::Value> {
     let mut models = serde_json::Map::new();
     for q in queries {
         let rel = format!("posteriors/{q}.parquet");
-        let prov = larc_io::tables::peek(Path::new(&rel))?
+        let prov = larc_io::tables::peek(&root.join(&rel))?
             .0
             .unwrap_or_else(|| {
                 larc_schemas::Provenance::new(
@@ -435,17 +446,18 @@ pub(crate) fn filter_models<'a>(
     Ok(serde_json::Value::Object(models))
 }
 
-pub(crate) fn read_kidnap_json(wanted: bool) -> anyhow::Result<serde_json::Value> {
+pub(crate) fn read_kidnap_json(root: &Path, wanted: bool) -> anyhow::Result<serde_json::Value> {
     if !wanted {
         return Ok(serde_json::Value::Null);
     }
+    let path = root.join("kidnap/outcome.json");
     Ok(serde_json::from_str(
-        &std::fs::read_to_string("kidnap/outcome.json").context("kidnap/outcome.json")?,
+        &std::fs::read_to_string(&path).with_context(|| path.display().to_string())?,
     )?)
 }
 
-pub(crate) fn read_metrics_json() -> Option<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string("metrics.json").ok()?).ok()
+pub(crate) fn read_metrics_json(root: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(root.join("metrics.json")).ok()?).ok()
 }
 
 fn absolute(base: &Path, p: &Path) -> PathBuf {

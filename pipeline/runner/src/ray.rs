@@ -58,7 +58,7 @@ impl Default for RayOptions {
     }
 }
 
-/// Runs a pipeline on Ray into the run folder, which must be the working directory.
+/// Runs a pipeline on Ray into the run folder `req.out`.
 pub fn run(
     req: &RunRequest,
     base: &Path,
@@ -75,10 +75,10 @@ pub fn run(
         );
     }
     let pipeline = resolve_pipeline(req, base, None)?;
-    let root = std::env::current_dir()?;
+    let root = crate::run_root(base, &req.out)?;
     crate::refuse_inputs_in_run_folder(&pipeline, &root)?;
     let mut folder = RunFolder::open(&root)?;
-    write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
+    write_atomic(&root.join("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
     let nodes = crate::plan::plan(&pipeline)?;
     let shards: std::collections::BTreeMap<String, u32> = pipeline
         .used_traversals()
@@ -133,9 +133,9 @@ pub fn run(
     std::fs::remove_dir_all(&state)
         .with_context(|| format!("{}: cannot remove", state.display()))?;
     Ok(RunReport {
+        metrics: read_metrics_json(&root).unwrap_or_default(),
         run: root,
         nodes: reports,
-        metrics: read_metrics_json().unwrap_or_default(),
     })
 }
 

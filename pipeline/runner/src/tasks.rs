@@ -300,7 +300,7 @@ fn escaped(id: &str) -> String {
 }
 
 impl Records {
-    /// The records of the run folder `root` (the working directory of a task).
+    /// The records of the run folder `root`.
     pub fn open(root: &Path) -> anyhow::Result<Records> {
         let manifest = if root.join(larc_io::run_folder::MANIFEST).is_file() {
             RunFolder::read_manifest(root)?
@@ -311,6 +311,16 @@ impl Records {
             root: root.to_path_buf(),
             manifest,
         })
+    }
+
+    /// The file `rel` of the run folder.
+    fn at(&self, rel: impl AsRef<Path>) -> PathBuf {
+        self.root.join(rel)
+    }
+
+    /// The artifact `rel` of the run folder, as a stage input.
+    fn input(&self, rel: impl AsRef<Path>) -> tables::Input {
+        tables::Input::in_run(&self.root, rel)
     }
 
     fn node_path(&self, name: &str) -> PathBuf {
@@ -433,7 +443,7 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
         Work::Node { node } => {
             let n = crate::plan::find(&nodes, node)?;
             node_task(n, &records, |out| {
-                compute::compute(n, &pipeline, out, progress)
+                compute::compute(n, &pipeline, root, out, progress)
             })?
         }
         Work::FrontendShard {
@@ -511,14 +521,15 @@ fn node_task(
     {
         return Ok(("reused", rec.rows));
     }
-    let path = PathBuf::from(&n.rel);
+    let path = records.at(&n.rel);
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
     }
     let t = std::time::Instant::now();
     let written = make(&path).with_context(|| format!("stage {}, artifact {}", n.stage, n.name))?;
-    let rec = crate::artifact_record(n, &path, inputs, key, &written, t.elapsed().as_secs_f64())?;
+    let wall_s = t.elapsed().as_secs_f64();
+    let rec = crate::artifact_record(n, &records.root, inputs, key, &written, wall_s)?;
     records.record_node(&n.name, &rec)?;
     Ok(("computed", written.rows))
 }
@@ -544,7 +555,7 @@ fn frontend_shard(
     if let Some(rec) = records.shard(id, &key)? {
         return Ok(("reused", rec.rows));
     }
-    let frames_path = frames_of(t);
+    let frames_path = records.at(frames_of(t));
     let origin = frames_path.display().to_string();
     let rows = tables::peek(&frames_path)?.1;
     let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
@@ -555,8 +566,8 @@ fn frontend_shard(
         range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
     )?;
     let (kp_file, desc_file) = (shard_file(id, "keypoints"), shard_file(id, "descriptors"));
-    let mut kp_out = ShardWriter::create(Path::new(&kp_file), Table::Keypoints)?;
-    let mut desc_out = ShardWriter::create(Path::new(&desc_file), Table::Descriptors)?;
+    let mut kp_out = ShardWriter::create(&records.at(&kp_file), Table::Keypoints)?;
+    let mut desc_out = ShardWriter::create(&records.at(&desc_file), Table::Descriptors)?;
     let mut notes = KeypointNotes::default();
     let mut grey_frames = 0;
     let mut frames_done = 0u64;
@@ -581,7 +592,7 @@ fn frontend_shard(
     desc_out.finish()?;
     let files = [kp_file, desc_file]
         .into_iter()
-        .map(|f| Ok((f.clone(), tables::hash_file(Path::new(&f))?)))
+        .map(|f| Ok((f.clone(), tables::hash_file(&records.at(&f))?)))
         .collect::<anyhow::Result<_>>()?;
     records.record_shard(
         id,
@@ -618,6 +629,7 @@ fn shard_records(
 
 /// Writes the shards' batches of `table` in shard order through one table writer.
 fn copy_shards(
+    records: &Records,
     ids: &[(String, ShardRecord)],
     table: Table,
     tag: &str,
@@ -625,7 +637,7 @@ fn copy_shards(
 ) -> anyhow::Result<TableWriter> {
     let mut writer = TableWriter::create(out, table)?;
     for (id, _) in ids {
-        for batch in ShardReader::open(Path::new(&shard_file(id, tag)), table)? {
+        for batch in ShardReader::open(&records.at(shard_file(id, tag)), table)? {
             writer.write(&batch?)?;
         }
     }
@@ -640,19 +652,16 @@ fn merge_keypoints(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(&parts, Table::Keypoints, "keypoints", out)?;
-    let frames_path = frames_of(t);
-    let fprov = TableReader::open(&frames_path, Table::Frames)?.provenance_or_default();
+    let writer = copy_shards(records, &parts, Table::Keypoints, "keypoints", out)?;
+    let frames = records.input(frames_of(t));
+    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
     let fewer: Vec<(String, u32, usize)> = parts
         .iter()
         .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
         .collect();
     let prov = larc_kernels::keypoints::keypoints_provenance(
         &p.keypoints,
-        (
-            &frames_path.display().to_string(),
-            &records.hash(&format!("frames/{t}"))?,
-        ),
+        (&frames.name, &records.hash(&format!("frames/{t}"))?),
         fprov.traversals,
         &fewer,
     )?;
@@ -667,15 +676,12 @@ fn merge_descriptors(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(&parts, Table::Descriptors, "descriptors", out)?;
-    let frames_path = frames_of(t);
-    let fprov = TableReader::open(&frames_path, Table::Frames)?.provenance_or_default();
+    let writer = copy_shards(records, &parts, Table::Descriptors, "descriptors", out)?;
+    let frames = records.input(frames_of(t));
+    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
     let prov = larc_kernels::histograms::histograms_provenance(
         &p.histograms,
-        (
-            &frames_path.display().to_string(),
-            &records.hash(&format!("frames/{t}"))?,
-        ),
+        (&frames.name, &records.hash(&format!("frames/{t}"))?),
         (
             &format!("keypoints/{t}.parquet"),
             &records.hash(&format!("keypoints/{t}"))?,
@@ -701,8 +707,8 @@ fn words_shard(
     if let Some(rec) = records.shard(id, &key)? {
         return Ok(("reused", rec.rows));
     }
-    let (_, vocab) = larc_kernels::vocabulary::read_vocabulary(Path::new("vocabulary.parquet"))?;
-    let desc_path = PathBuf::from(format!("descriptors/{t}.parquet"));
+    let (_, vocab) = larc_kernels::vocabulary::read_vocabulary(&records.at("vocabulary.parquet"))?;
+    let desc_path = records.at(format!("descriptors/{t}.parquet"));
     let rows = tables::peek(&desc_path)?.1;
     let range = shard_range(rows.div_ceil(DESCRIPTOR_BATCH as u64), shard, shards);
     let mut reader = TableReader::open_rows(
@@ -713,7 +719,7 @@ fn words_shard(
     )?;
     let origin = reader.origin();
     let file = shard_file(id, "words");
-    let mut out = ShardWriter::create(Path::new(&file), Table::Words)?;
+    let mut out = ShardWriter::create(&records.at(&file), Table::Words)?;
     let mut done = 0u64;
     for batch in reader.by_ref() {
         let rows = larc_schemas::descriptors::from_batch(&batch?, &origin)?;
@@ -723,7 +729,7 @@ fn words_shard(
         done += rows.len() as u64;
     }
     out.finish()?;
-    let hash = tables::hash_file(Path::new(&file))?;
+    let hash = tables::hash_file(&records.at(&file))?;
     records.record_shard(
         id,
         &ShardRecord {
@@ -745,38 +751,38 @@ fn merge_words(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
-    let writer = copy_shards(&parts, Table::Words, "words", out)?;
-    let vocab_path = Path::new("vocabulary.parquet");
-    let (vprov, vocab) = larc_kernels::vocabulary::read_vocabulary(vocab_path)?;
-    let desc_path = PathBuf::from(format!("descriptors/{t}.parquet"));
-    let dprov = TableReader::open(&desc_path, Table::Descriptors)?.provenance_or_default();
+    let writer = copy_shards(records, &parts, Table::Words, "words", out)?;
+    let vocab_table = records.input("vocabulary.parquet");
+    let (vprov, vocab) = larc_kernels::vocabulary::read_vocabulary(&vocab_table.path)?;
+    let desc = records.input(format!("descriptors/{t}.parquet"));
+    let dprov = TableReader::open(&desc.path, Table::Descriptors)?.provenance_or_default();
     let prov = larc_kernels::vocabulary::words_provenance(
         &vocab,
         &vprov,
-        (
-            &vocab_path.display().to_string(),
-            &records.hash("vocabulary")?,
-        ),
-        (
-            &desc_path.display().to_string(),
-            &records.hash(&format!("descriptors/{t}"))?,
-        ),
+        (&vocab_table.name, &records.hash("vocabulary")?),
+        (&desc.name, &records.hash(&format!("descriptors/{t}"))?),
         dprov.traversals,
     )?;
     Ok(writer.finish(&prov)?)
 }
 
 /// The score stage's inputs for query traversal `q`, read as the local stage reads them.
-fn score_job(p: &PipelineFile, q: &str) -> anyhow::Result<larc_kernels::score::ScoreJob> {
+fn score_job(
+    p: &PipelineFile,
+    q: &str,
+    records: &Records,
+) -> anyhow::Result<larc_kernels::score::ScoreJob> {
     let sparams = p.tfidf.score_params();
     let ts = if crate::plan::needs_time(sparams.query) {
-        Some(larc_kernels::index::read_timestamps(&[frames_of(q)])?)
+        Some(larc_kernels::index::read_timestamps(&[
+            records.at(frames_of(q))
+        ])?)
     } else {
         None
     };
     larc_kernels::score::ScoreJob::open(
-        Path::new("location_index.parquet"),
-        &PathBuf::from(format!("words/{q}.parquet")),
+        &records.input("location_index.parquet"),
+        &records.input(format!("words/{q}.parquet")),
         &sparams,
         ts.as_ref(),
         p.tfidf.exclude_recent,
@@ -800,10 +806,10 @@ fn scores_shard(
     if let Some(rec) = records.shard(id, &key)? {
         return Ok(("reused", rec.rows));
     }
-    let job = score_job(p, q)?;
+    let job = score_job(p, q, records)?;
     let range = shard_range(job.queries.len() as u64, shard, shards);
     let file = shard_file(id, "scores");
-    let mut out = ShardWriter::create(Path::new(&file), Table::Scores)?;
+    let mut out = ShardWriter::create(&records.at(&file), Table::Scores)?;
     let mut rows = 0u64;
     job.score(range.start as usize..range.end as usize, |scored, _| {
         rows += scored.len() as u64;
@@ -811,7 +817,7 @@ fn scores_shard(
         Ok(())
     })?;
     out.finish()?;
-    let hash = tables::hash_file(Path::new(&file))?;
+    let hash = tables::hash_file(&records.at(&file))?;
     records.record_shard(
         id,
         &ShardRecord {
@@ -834,7 +840,7 @@ fn merge_scores(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
-    let job = score_job(p, q)?;
+    let job = score_job(p, q, records)?;
     // Re-batched as the local stage writes them (the shards' batches are its pieces).
     let mut writer = TableWriter::create(out, Table::Scores)?;
     let mut write = |rows: &[larc_schemas::scores::ScoreRow]| -> anyhow::Result<()> {
@@ -843,7 +849,7 @@ fn merge_scores(
     };
     let mut pending = larc_kernels::batches::Rebatch::new();
     for (id, _) in &parts {
-        let path = PathBuf::from(shard_file(id, "scores"));
+        let path = records.at(shard_file(id, "scores"));
         let origin = path.display().to_string();
         for batch in ShardReader::open(&path, Table::Scores)? {
             pending.push(

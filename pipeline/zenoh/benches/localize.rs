@@ -53,30 +53,38 @@ fn setup() -> &'static Setup {
         .unwrap();
         let kp = larc_keypoints::Params::default();
         let hp = larc_histograms::Params::default();
-        larc_kernels::keypoints::keypoints(&frames, &d.join("k.parquet"), &kp, None, &p).unwrap();
-        larc_kernels::histograms::histograms(
-            &frames,
+        let at = |name: &str| larc_io::tables::Input::in_run(d, name);
+        larc_kernels::keypoints::keypoints(
+            &at("frames.parquet"),
             &d.join("k.parquet"),
+            &kp,
+            None,
+            &p,
+        )
+        .unwrap();
+        larc_kernels::histograms::histograms(
+            &at("frames.parquet"),
+            &at("k.parquet"),
             &d.join("d.parquet"),
             &hp,
             &p,
         )
         .unwrap();
         larc_kernels::vocabulary::train(
-            &d.join("d.parquet"),
+            &at("d.parquet"),
             &d.join("v.parquet"),
             &larc_clustering::Params::default(),
             &p,
         )
         .unwrap();
         larc_kernels::vocabulary::assign(
-            &d.join("v.parquet"),
-            &d.join("d.parquet"),
+            &at("v.parquet"),
+            &at("d.parquet"),
             &d.join("w.parquet"),
             &p,
         )
         .unwrap();
-        let words = larc_kernels::index::read_words(&[d.join("w.parquet")]).unwrap();
+        let words = larc_kernels::index::read_words(&[at("w.parquet")]).unwrap();
         let mut rows = Vec::new();
         let mut counts = larc_schemas::TraversalCounts::new();
         for r in 0..ROUTES {

@@ -122,16 +122,6 @@ pub struct CompareArgs {
     pub json: bool,
 }
 
-fn enter(out: &Path) -> anyhow::Result<PathBuf> {
-    let base = std::env::current_dir()?;
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("{}: cannot create the run folder", out.display()))?;
-    let out = out.canonicalize()?;
-    std::env::set_current_dir(&out)
-        .with_context(|| format!("{}: cannot enter the run folder", out.display()))?;
-    Ok(base)
-}
-
 fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
     if json {
         outln!("{}", serde_json::to_string_pretty(r)?);
@@ -188,7 +178,9 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
     let ray = a.engine.ray()?;
     let created = !a.out.exists();
     let out = a.out.clone();
-    let base = enter(&a.out)?;
+    // Where the pipeline file's relative paths and --out are resolved from; the working
+    // directory is never changed.
+    let base = std::env::current_dir()?;
     let req = RunRequest {
         pipeline: a.pipeline,
         out: a.out,
@@ -206,7 +198,7 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
             // A run folder this run made and completed nothing in is removed again: a refused
             // or failed first run leaves no empty or half-made folder (one with complete
             // artifacts stays, to resume from; the lock is gone with the run either way).
-            if created && std::env::set_current_dir(&base).is_ok() {
+            if created {
                 remove_unfinished_run_folder(&out);
             }
             Err(e)
@@ -245,8 +237,6 @@ pub fn task(a: TaskArgs, progress: &Progress) -> anyhow::Result<()> {
         .run
         .canonicalize()
         .with_context(|| format!("{}: not a run folder", a.run.display()))?;
-    std::env::set_current_dir(&run)
-        .with_context(|| format!("{}: cannot enter the run folder", run.display()))?;
     let outcome = larc_runner::tasks::run_task(&run, &a.task, progress)?;
     outln!("{}", serde_json::to_string(&outcome)?);
     Ok(())
@@ -262,7 +252,7 @@ pub fn stage(a: StageArgs, progress: &Progress) -> anyhow::Result<()> {
     if !pipeline.is_file() {
         anyhow::bail!("{}: not a run folder (no pipeline.toml)", run.display());
     }
-    let base = enter(&run)?;
+    let base = std::env::current_dir()?;
     let req = RunRequest {
         pipeline: Some(pipeline),
         out: run,
