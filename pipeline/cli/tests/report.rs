@@ -140,6 +140,20 @@ fn build_run(root: &Path) {
         serde_json::to_string_pretty(&metrics).unwrap(),
     )
     .unwrap();
+    // The ground truth the metrics used, as the metrics stage writes it with its table.
+    let truth = larc_kernels::metrics::query_truth(
+        &scores,
+        &larc_kernels::metrics::TruthSpec::FrameAligned {
+            tolerance: 2,
+            settings: vec![],
+        },
+    )
+    .unwrap();
+    std::fs::write(
+        p("ground_truth.json"),
+        serde_json::json!({"queries": {"day_right": truth}}).to_string(),
+    )
+    .unwrap();
     let prov = larc_schemas::Provenance::new(
         larc_schemas::Table::Metrics,
         "metrics",
@@ -199,6 +213,11 @@ fn fixture() -> &'static Fixture {
         o.remove("larc");
         o.remove("kidnap");
         std::fs::write(lar_only.join("metrics.json"), m.to_string()).unwrap();
+        std::fs::copy(
+            full.join("ground_truth.json"),
+            lar_only.join("ground_truth.json"),
+        )
+        .unwrap();
         let (_, rows) = larc_io::tables::read_rows(
             &full.join("metrics.parquet"),
             larc_schemas::Table::Metrics,
@@ -459,6 +478,72 @@ fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
         r.notes
     );
     assert!(md.contains("None: every figure was drawn."));
+    // True matches are the metrics' own (ground_truth.json), named in the captions.
+    let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
+    assert!(
+        fig34
+            .caption
+            .contains("true matches (frame-aligned ±2 (day_left → day_right)) in black"),
+        "{}",
+        fig34.caption
+    );
+}
+
+/// The report marks the true matches the metrics wrote, never ones it rebuilt: with
+/// `ground_truth.json` gone the captions say the marks are left out and why; with the file
+/// edited the marks follow the file.
+#[test]
+fn true_matches_come_from_the_ground_truth_the_metrics_wrote() {
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    copy_dir(&f.full, &run);
+    std::fs::remove_file(run.join("ground_truth.json")).unwrap();
+    let r = report_of(&run, &ReportOptions::default()).unwrap();
+    let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
+    assert!(
+        fig34
+            .caption
+            .contains("true matches not marked: the run has no ground_truth.json"),
+        "{}",
+        fig34.caption
+    );
+    // Every query's matches replaced by location 0 alone: one true match for the picked query.
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(f.full.join("ground_truth.json")).unwrap())
+            .unwrap();
+    for q in doc["queries"]["day_right"]["queries"]
+        .as_array_mut()
+        .unwrap()
+    {
+        q["locations"] = serde_json::json!([0]);
+    }
+    doc["queries"]["day_right"]["description"] = "edited by hand".into();
+    std::fs::write(run.join("ground_truth.json"), doc.to_string()).unwrap();
+    let r = report_of(&run, &ReportOptions::default()).unwrap();
+    let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
+    assert!(
+        fig34
+            .caption
+            .contains("1 true matches (edited by hand) in black"),
+        "{}",
+        fig34.caption
+    );
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            if e.file_name() != "report" {
+                copy_dir(&e.path(), &dst);
+            }
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
 }
 
 #[test]

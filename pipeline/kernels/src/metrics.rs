@@ -143,6 +143,37 @@ fn single(names: &[String], role: &str) -> anyhow::Result<String> {
     }
 }
 
+/// The ground truth the metrics of a scores table use, per query: written by the metrics
+/// stage as `ground_truth.json` of a run, so that the report draws the metrics' truth instead
+/// of rebuilding it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct QueryTruth {
+    /// In words, as the metrics say it (`frame-aligned ±2 (day_left → day_right)`, `table`, …).
+    pub description: String,
+    /// The tolerance in frames, for frame-aligned ground truth.
+    pub tolerance: Option<u32>,
+    /// Every query of the table, with its true locations.
+    pub queries: Vec<larc_metrics::retrieval::TrueMatches>,
+}
+
+/// The ground truth of the queries of a scores table under `spec` (its catalogues only are
+/// read, not its rows).
+pub fn query_truth(scores_path: &Path, spec: &TruthSpec) -> anyhow::Result<QueryTruth> {
+    let (t, _) = open_scores(scores_path)?;
+    let truth = truth_for(spec, &t)?;
+    let universe = match &t.queries {
+        Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
+        None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
+    };
+    let queries = larc_metrics::retrieval::true_matches(&t.locations, &universe, &truth)
+        .with_context(|| scores_path.display().to_string())?;
+    Ok(QueryTruth {
+        description: truth.description(),
+        tolerance: truth.tolerance(),
+        queries,
+    })
+}
+
 /// LA-R metrics of a scores table.
 pub fn retrieval_metrics(
     scores_path: &Path,

@@ -6,10 +6,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use larc_metrics::retrieval::{GroundTruth, KidnapPartition, KidnapReport, RetrievalReport};
+use larc_metrics::retrieval::{KidnapPartition, KidnapReport, RetrievalReport, TrueMatches};
 use larc_metrics::route::RouteReport;
 use larc_schemas::Table;
-use larc_schemas::location_index::LocationCatalog;
+
 use larc_schemas::metrics::MetricRow;
 use larc_schemas::scores::ScoreRow;
 use serde::Deserialize;
@@ -255,288 +255,79 @@ fn tables_in(dir: &Path) -> anyhow::Result<BTreeMap<String, PathBuf>> {
     Ok(out)
 }
 
-/// Which locations truly match a query, as the run's metrics decided it.
+/// Which locations truly match each query of one query traversal (or kidnap partition), as
+/// the metrics decided it: read from the run's `ground_truth.json`, which the metrics stage
+/// writes with its table, or computed by `larc_metrics` for the kidnap partitions.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) enum Truth {
-    /// Query frames `a..=b` of the query traversal match locations of `reference` whose span
-    /// comes within ±`tolerance` frames.
-    Frames { tolerance: u32, reference: String },
-    /// Query group `q` matches the locations with its label.
-    Labels {
-        queries: Vec<String>,
-        locations: Vec<String>,
-    },
-    /// Query frames of `query` match the locations holding these reference frames (a match
-    /// matrix or CSV named by the pipeline file).
-    Table {
-        query: String,
-        matches: BTreeMap<(String, u32), Vec<(String, u32)>>,
-        source: String,
-    },
+pub(crate) struct Truth {
+    description: String,
+    /// Query id → ascending true location ids.
+    matches: BTreeMap<u32, Vec<u32>>,
 }
 
 impl Truth {
-    /// The true locations of query `id` covering query frames `first..=last`, ascending.
-    pub fn matches(&self, catalog: &LocationCatalog, id: u32, first: u32, last: u32) -> Vec<u32> {
-        match self {
-            Truth::Frames {
-                tolerance,
-                reference,
-            } => {
-                let t = u64::from(*tolerance);
-                catalog
-                    .spans()
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| {
-                        s.traversal == *reference
-                            && u64::from(s.first_frame) <= u64::from(last) + t
-                            && u64::from(first) <= u64::from(s.last_frame) + t
-                    })
-                    .map(|(j, _)| j as u32)
-                    .collect()
-            }
-            Truth::Table { query, matches, .. } => {
-                // Location of each (traversal, frame): spans are frame ranges, found by their
-                // first frame.
-                let starts: BTreeMap<(&str, u32), usize> = catalog
-                    .spans()
-                    .iter()
-                    .enumerate()
-                    .map(|(j, s)| ((s.traversal.as_str(), s.first_frame), j))
-                    .collect();
-                let mut out: Vec<u32> = (first..=last)
-                    .filter_map(|f| matches.get(&(query.clone(), f)))
-                    .flatten()
-                    .filter_map(|(t, f)| {
-                        let (&(st, _), &j) = starts
-                            .range((t.as_str(), 0)..=(t.as_str(), *f))
-                            .next_back()?;
-                        let span = catalog.get(j as u32)?;
-                        (st == t && span.last_frame >= *f).then_some(j as u32)
-                    })
-                    .collect();
-                out.sort_unstable();
-                out.dedup();
-                out
-            }
-            Truth::Labels { queries, locations } => match queries.get(id as usize) {
-                Some(label) => locations
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, l)| *l == label)
-                    .map(|(j, _)| j as u32)
-                    .collect(),
-                None => Vec::new(),
-            },
+    pub fn new(description: String, queries: Vec<TrueMatches>) -> Truth {
+        Truth {
+            description,
+            matches: queries
+                .into_iter()
+                .map(|m| (m.query, m.locations))
+                .collect(),
         }
+    }
+
+    /// The true locations of query `id`, ascending.
+    pub fn matches(&self, id: u32) -> Vec<u32> {
+        self.matches.get(&id).cloned().unwrap_or_default()
     }
 
     /// In words, for captions.
     pub fn describe(&self) -> String {
-        match self {
-            Truth::Frames {
-                tolerance,
-                reference,
-            } => format!("frame-aligned ±{tolerance} frames along {reference}"),
-            Truth::Labels { .. } => "equal labels".to_owned(),
-            Truth::Table { source, .. } => format!("the matches of {source}"),
-        }
+        self.description.clone()
     }
 }
 
-/// The ground truth of the metrics of `query`. Frame-aligned: the tolerance from
-/// `metrics.json`, the reference traversal from the LA-RC metrics, the only reference of the
-/// map, or the LA-R ground-truth description (`frame-aligned ±2 (day_left → day_right)`). A
-/// match table (`ground_truth = table`): the match matrix or CSV the pipeline file names.
-pub(crate) fn truth_of(run: &Run, query: &str, catalog: &LocationCatalog) -> Result<Truth, String> {
-    let metrics = &run.metrics;
-    let lar = metrics.lar.get(query);
-    if lar.is_some_and(|r| r.ground_truth == "table") {
-        return table_truth(&run.root, query, catalog);
+/// The ground truth of the metrics of query traversal `query`, from `ground_truth.json`.
+pub(crate) fn truth_of(run: &Run, query: &str) -> Result<Truth, String> {
+    let path = run.root.join("ground_truth.json");
+    let text = std::fs::read_to_string(&path).map_err(|_| {
+        "the run has no ground_truth.json (written by the metrics stage of this larc; rerun `larc stage metrics`)"
+            .to_owned()
+    })?;
+    #[derive(serde::Deserialize)]
+    struct File {
+        queries: BTreeMap<String, larc_kernels::metrics::QueryTruth>,
     }
-    let larc = metrics.larc.get(query);
-    let tolerance = lar
-        .and_then(|r| r.tolerance)
-        .or(larc.map(|r| r.tolerance))
-        .ok_or_else(|| match lar {
-            Some(r) => format!(
-                "the LA-R ground truth of {query} is {}, not frame-aligned",
-                r.ground_truth
-            ),
-            None => format!("metrics.json has no metrics for {query}"),
-        })?;
-    let mut refs: Vec<&str> = catalog
-        .spans()
-        .iter()
-        .map(|s| s.traversal.as_str())
-        .collect();
-    refs.sort_unstable();
-    refs.dedup();
-    let from_route = larc.and_then(|r| {
-        r.traversals
-            .iter()
-            .find(|s| s.query_traversal.as_deref() == Some(query))
-            .and_then(|s| s.reference.clone())
-    });
-    let from_description = lar.and_then(|r| {
-        let inner = r.ground_truth.split_once('(')?.1.strip_suffix(')')?;
-        inner.split(", ").find_map(|pair| {
-            let (reference, q) = pair.split_once(" → ")?;
-            (q == query).then(|| reference.to_owned())
-        })
-    });
-    let reference = match (refs.as_slice(), from_route, from_description) {
-        ([one], _, _) => (*one).to_owned(),
-        (_, Some(r), _) | (_, None, Some(r)) => r,
-        _ => {
-            return Err(format!(
-                "the map has several reference traversals ({}) and the metrics do not say which one {query} follows",
-                refs.join(", ")
-            ));
-        }
-    };
-    Ok(Truth::Frames {
-        tolerance,
-        reference,
-    })
+    let mut file: File = serde_json::from_str(&text)
+        .map_err(|e| format!("{}: not a larc ground truth: {e}", path.display()))?;
+    let t = file
+        .queries
+        .remove(query)
+        .ok_or_else(|| format!("{}: no ground truth of {query}", path.display()))?;
+    Ok(Truth::new(t.description, t.queries))
 }
 
-/// A match table named by the run's `pipeline.toml` (`ground_truth.matches_bmp` or
-/// `matches_csv`), read as the metrics read it.
-fn table_truth(root: &Path, query: &str, catalog: &LocationCatalog) -> Result<Truth, String> {
-    let doc: toml::Table = std::fs::read_to_string(root.join("pipeline.toml"))
-        .ok()
-        .and_then(|t| toml::from_str(&t).ok())
-        .ok_or(
-            "the ground truth is a match table and the run has no readable pipeline.toml naming it",
-        )?;
-    let gt = doc.get("ground_truth");
-    let path = |key: &str| {
-        gt.and_then(|g| g.get(key))
-            .and_then(|v| v.as_str())
-            .map(PathBuf::from)
-    };
-    let parsed = if let Some(bmp) = path("matches_bmp") {
-        let mut refs: Vec<&str> = catalog
-            .spans()
-            .iter()
-            .map(|s| s.traversal.as_str())
-            .collect();
-        refs.sort_unstable();
-        refs.dedup();
-        let [reference] = refs.as_slice() else {
-            return Err("a match matrix needs a map of one reference traversal".to_owned());
-        };
-        let bytes = std::fs::read(&bmp).map_err(|e| format!("{}: {e}", bmp.display()))?;
-        GroundTruth::from_match_bmp(&bytes, query, reference).map(|g| (g, bmp))
-    } else if let Some(csv) = path("matches_csv") {
-        let text = std::fs::read_to_string(&csv).map_err(|e| format!("{}: {e}", csv.display()))?;
-        GroundTruth::from_csv(&text).map(|g| (g, csv))
-    } else {
-        return Err("the ground truth is a match table and pipeline.toml names none".to_owned());
-    };
-    match parsed {
-        Ok((GroundTruth::Table { matches }, file)) => Ok(Truth::Table {
-            query: query.to_owned(),
-            matches,
-            source: file
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-        }),
-        Ok(_) => Err("the match table did not parse as a table".to_owned()),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-/// Queries whose rank-1 location is a true match, as a check that reconstructed ground truth is
-/// the one the metrics used. `queries` gives (id, first frame, last frame) of every query.
-pub(crate) fn rank1_hits(
-    rows: &[ScoreRow],
-    query_traversal: &str,
-    catalog: &LocationCatalog,
-    truth: &Truth,
-    queries: &[(u32, u32, u32)],
-) -> u64 {
+/// Queries whose rank-1 location is a true match (ties to the lower location id, as the score
+/// stage ranks), to check labels rebuilt for a kidnap partition against its metrics.
+pub(crate) fn rank1_hits(rows: &[ScoreRow], query_traversal: &str, truth: &Truth) -> u64 {
     let mut best: BTreeMap<u32, (f64, u32)> = BTreeMap::new();
     for r in rows.iter().filter(|r| r.query_traversal == query_traversal) {
         let e = best.entry(r.query).or_insert((r.score, r.location));
-        // Rank 1 as the score stage ranks: score descending, ties by location id.
         if r.score > e.0 || (r.score == e.0 && r.location < e.1) {
             *e = (r.score, r.location);
         }
     }
-    queries
-        .iter()
-        .filter(|(id, first, last)| {
-            best.get(id)
-                .is_some_and(|&(_, loc)| truth.matches(catalog, *id, *first, *last).contains(&loc))
-        })
+    best.iter()
+        .filter(|(id, (_, loc))| truth.matches(**id).contains(loc))
         .count() as u64
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use larc_schemas::location_index::LocationSpan;
-
-    fn span(t: &str, a: u32, b: u32) -> LocationSpan {
-        LocationSpan {
-            traversal: t.into(),
-            first_frame: a,
-            last_frame: b,
-            label: None,
-        }
-    }
-
-    #[test]
-    fn frame_aligned_truth_matches_spans_within_the_tolerance() {
-        let cat = LocationCatalog::new(vec![
-            span("ref", 0, 9),
-            span("ref", 10, 19),
-            span("ref", 20, 29),
-            span("other", 10, 19),
-        ]);
-        let t = Truth::Frames {
-            tolerance: 2,
-            reference: "ref".into(),
-        };
-        assert_eq!(t.matches(&cat, 0, 12, 12), vec![1]);
-        assert_eq!(t.matches(&cat, 0, 11, 11), vec![0, 1], "9 + 2 reaches 11");
-        assert_eq!(t.matches(&cat, 0, 8, 8), vec![0, 1]);
-        assert_eq!(t.matches(&cat, 0, 15, 22), vec![1, 2]);
-    }
-
-    #[test]
-    fn table_truth_finds_the_locations_holding_the_matching_frames() {
-        let cat = LocationCatalog::new(vec![
-            span("seq", 0, 0),
-            span("seq", 1, 4),
-            span("seq", 5, 5),
-        ]);
-        let mut matches = BTreeMap::new();
-        matches.insert(
-            ("seq".to_owned(), 42),
-            vec![("seq".to_owned(), 3), ("seq".to_owned(), 5)],
-        );
-        matches.insert(("seq".to_owned(), 43), vec![("seq".to_owned(), 9)]);
-        let t = Truth::Table {
-            query: "seq".into(),
-            matches,
-            source: "gt.bmp".into(),
-        };
-        assert_eq!(t.matches(&cat, 42, 42, 42), vec![1, 2]);
-        assert!(
-            t.matches(&cat, 43, 43, 43).is_empty(),
-            "frame 9 is in no location"
-        );
-        assert!(t.matches(&cat, 7, 7, 7).is_empty());
-    }
 
     #[test]
     fn rank1_hits_count_the_best_score_per_query_ties_to_the_lower_id() {
-        let cat = LocationCatalog::new((0..3).map(|f| span("ref", f, f)).collect());
         let row = |q: u32, l: u32, s: f64| ScoreRow {
             query_traversal: "q".into(),
             query: q,
@@ -552,15 +343,18 @@ mod tests {
             row(1, 2, 0.5),
             row(1, 1, 0.9),
         ];
-        let t = Truth::Frames {
-            tolerance: 0,
-            reference: "ref".into(),
+        let truth = |q: u32| TrueMatches {
+            traversal: "q".into(),
+            query: q,
+            first: q,
+            last: q,
+            locations: vec![q],
         };
+        let t = Truth::new("by hand".into(), (0..3).map(truth).collect());
         // Query 0: tie 0/2 → location 0, true. Query 1: location 1, true. Query 2: no rows.
-        assert_eq!(
-            rank1_hits(&rows, "q", &cat, &t, &[(0, 0, 0), (1, 1, 1), (2, 2, 2)]),
-            2
-        );
+        assert_eq!(rank1_hits(&rows, "q", &t), 2);
+        assert_eq!(t.matches(2), vec![2]);
+        assert!(t.matches(7).is_empty());
     }
 
     #[test]

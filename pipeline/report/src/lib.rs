@@ -16,9 +16,9 @@
 //! single-run figures re-run the forward filter ([`larc_hmm::ForwardFilter`]) over the scores
 //! with the parameters recorded in the posteriors table, and the report checks the recomputed
 //! entropies against the table. True matches are marked with the ground truth the metrics
-//! used, reconstructed from `metrics.json` and checked by recomputing Recall@1 (or the kidnap
-//! forced-choice count) from it; when the check fails the marks are left out and the caption
-//! says so.
+//! used, read from the run's `ground_truth.json` (the metrics stage writes it with its table);
+//! kidnap partitions' labels are matched by the metrics' own rule and checked against the
+//! forced-choice count. Without them the marks are left out and the caption says why.
 //!
 //! Output is deterministic (no timestamps; fixed fonts, sizes and colours), so the same run
 //! gives the same bytes.
@@ -288,29 +288,6 @@ fn query_list(t: &ScoresTable, traversal: &str) -> Vec<(u32, u32, u32)> {
     }
 }
 
-/// The ground truth of a query traversal's LA-R metrics, checked against its Recall@1.
-fn checked_truth(
-    run: &Run,
-    t: &ScoresTable,
-    q: &str,
-    queries: &[(u32, u32, u32)],
-) -> Result<Truth, String> {
-    let truth = data::truth_of(run, q, &t.locations)?;
-    if let Some(lar) = run.metrics.lar.get(q) {
-        let hits = data::rank1_hits(&t.rows, q, &t.locations, &truth, queries);
-        let expected = (lar.recall_at_1 * lar.queries as f64).round() as u64;
-        if hits != expected || lar.queries != queries.len() as u64 {
-            return Err(format!(
-                "the reconstructed ground truth ({}) gives {hits} correct rank-1 answers of {}, metrics.json says {expected} of {}",
-                truth.describe(),
-                queries.len(),
-                lar.queries
-            ));
-        }
-    }
-    Ok(truth)
-}
-
 fn lar_figures(
     run: &Run,
     scores: &BTreeMap<String, ScoresTable>,
@@ -332,7 +309,7 @@ fn lar_figures(
     match (query, start, query.and_then(|q| scores.get(q))) {
         (Some(q), Some(start), Some(t)) => {
             let queries = query_list(t, q);
-            let truth = checked_truth(run, t, q, &queries);
+            let truth = data::truth_of(run, q);
             let pick = queries
                 .iter()
                 .find(|(_, a, z)| (*a..=*z).contains(&start))
@@ -351,10 +328,7 @@ fn lar_figures(
                 }
                 let labels = Labels::of(&t.locations);
                 let label = |j: u32| labels.label(j);
-                let matches = truth
-                    .as_ref()
-                    .ok()
-                    .map(|tr| tr.matches(&t.locations, id, first, last));
+                let matches = truth.as_ref().ok().map(|tr| tr.matches(id));
                 let qname = if first == last {
                     format!("frame {first}")
                 } else {
@@ -518,11 +492,11 @@ fn lar_figures(
                 *x = r.score as f32;
             }
         }
-        let truth = checked_truth(run, t, q, &queries);
+        let truth = data::truth_of(run, q);
         let matches = truth.as_ref().ok().map(|tr| {
             queries
                 .iter()
-                .map(|&(id, a, z)| tr.matches(&t.locations, id, a, z))
+                .map(|&(id, _, _)| tr.matches(id))
                 .collect::<Vec<_>>()
         });
         let labels = Labels::of(&t.locations);
@@ -608,6 +582,32 @@ fn kidnap_labels(
         .collect()
 }
 
+/// The true locations of a kidnap partition's query groups: equal labels, as `larc kidnap`
+/// assigns them ([`kidnap_labels`]), matched by the metrics' own rule.
+fn kidnap_truth(
+    queries: &LocationCatalog,
+    locations: &LocationCatalog,
+    grouping: &str,
+    map: &BTreeMap<String, String>,
+) -> anyhow::Result<Truth> {
+    use larc_metrics::retrieval::{GroundTruth, QueryUniverse, true_matches};
+    let truth = GroundTruth::Labels {
+        queries: queries
+            .spans()
+            .iter()
+            .zip(kidnap_labels(queries, grouping, map))
+            .enumerate()
+            .map(|(i, (s, l))| ((s.traversal.clone(), i as u32), l))
+            .collect(),
+        locations: kidnap_labels(locations, grouping, map)
+            .into_iter()
+            .map(Some)
+            .collect(),
+    };
+    let matches = true_matches(locations, &QueryUniverse::Groups(queries.clone()), &truth)?;
+    Ok(Truth::new("equal labels".to_owned(), matches))
+}
+
 fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Result<()> {
     let Some(k) = &run.kidnap else {
         for (fig, what) in [
@@ -640,20 +640,11 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
             .and_then(|v| v.as_str())
             .unwrap_or("group")
             .to_owned();
-        let truth = Truth::Labels {
-            queries: kidnap_labels(&qcat, &grouping, &k.labels),
-            locations: kidnap_labels(&t.locations, &grouping, &k.labels),
-        };
-        let queries: Vec<(u32, u32, u32)> = qcat
-            .spans()
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (i as u32, s.first_frame, s.last_frame))
-            .collect();
+        let truth = kidnap_truth(&qcat, &t.locations, &grouping, &k.labels)?;
         let qtrav: Vec<String> = t.provenance.traversals.keys().cloned().collect();
         let hits: u64 = qtrav
             .iter()
-            .map(|tr| data::rank1_hits(&t.rows, tr, &t.locations, &truth, &queries))
+            .map(|tr| data::rank1_hits(&t.rows, tr, &truth))
             .sum();
         let partition = kidnap.and_then(|r| r.partitions.iter().find(|p| p.partition == name));
         let check = match partition {
@@ -695,10 +686,7 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 )
             })
             .unwrap_or_default();
-        let matches = truth
-            .as_ref()
-            .ok()
-            .map(|tr| tr.matches(&t.locations, id, 0, 0));
+        let matches = truth.as_ref().ok().map(|tr| tr.matches(id));
         let title = format!("Fig. 3.4 — kidnapping, partition {name}: query group {qname}");
         let png = retrieval::query_scores(&retrieval::QueryScores {
             title: title.clone(),
@@ -819,11 +807,10 @@ fn kidnap_figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Res
                 *x = r.score as f32;
             }
         }
-        let matches = truth.as_ref().ok().map(|tr| {
-            (0..nq as u32)
-                .map(|i| tr.matches(&t.locations, i, 0, 0))
-                .collect::<Vec<_>>()
-        });
+        let matches = truth
+            .as_ref()
+            .ok()
+            .map(|tr| (0..nq as u32).map(|i| tr.matches(i)).collect::<Vec<_>>());
         let grouping = grouping_of(t);
         let ql = kidnap_labels(qcat, &grouping, &k.labels);
         let ll = kidnap_labels(&t.locations, &grouping, &k.labels);
@@ -1010,7 +997,7 @@ fn single_run_figures(
             ));
         }
     }
-    let truth = data::truth_of(run, q, &t.locations).ok();
+    let truth = data::truth_of(run, q).ok();
     let labels = Labels::of(&t.locations);
     let label = |j: u32| labels.label(j);
     let n = t.locations.len();
@@ -1021,7 +1008,7 @@ fn single_run_figures(
     let truth_steps = truth.as_ref().map(|tr| {
         first
             .iter()
-            .map(|s| tr.matches(&t.locations, s.query, s.query, s.query))
+            .map(|s| tr.matches(s.query))
             .collect::<Vec<_>>()
     });
     let mut pictures = Vec::new();
@@ -1266,7 +1253,7 @@ fn maxima_figure(
         .as_ref()
         .and_then(|p| p.traversals.get(q).copied())
         .unwrap_or_else(|| multi.iter().map(|r| r.start + 1).max().unwrap_or(1));
-    let truth = data::truth_of(run, q, &catalog).ok();
+    let truth = data::truth_of(run, q).ok();
     let summary = run.metrics.larc.get(q).and_then(|r| {
         r.traversals
             .iter()
@@ -1292,7 +1279,7 @@ fn maxima_figure(
                     .filter(|s| s + step - 1 < starts)
                     .map(|s| {
                         let f = s + step - 1;
-                        (s, tr.matches(&catalog, f, f, f))
+                        (s, tr.matches(f))
                     })
                     .collect()
             }),

@@ -91,6 +91,9 @@ impl Node {
 }
 
 /// Files that kidnapping writes besides its metrics table.
+/// The ground truth the metrics used (written by the metrics node with its table).
+pub const GROUND_TRUTH: &str = "ground_truth.json";
+
 pub const KIDNAP_EXTRAS: [&str; 3] = [
     "kidnap/outcome.json",
     "kidnap/scores_A.parquet",
@@ -209,13 +212,15 @@ pub fn plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         nodes.push(kidnap);
         metric_inputs.push(Input::Node("kidnap".to_owned()));
     }
-    nodes.push(Node::new(
+    let mut metrics = Node::new(
         NodeKind::Metrics,
         "metrics",
         "metrics".to_owned(),
         serde_json::json!({"ground_truth": p.ground_truth, "metrics": p.metrics}),
         metric_inputs,
-    ));
+    );
+    metrics.extras = vec![GROUND_TRUTH.to_owned()];
+    nodes.push(metrics);
     Ok(nodes)
 }
 

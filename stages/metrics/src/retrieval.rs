@@ -787,6 +787,49 @@ fn enumerate_queries(universe: &QueryUniverse) -> Vec<QueryInfo> {
     }
 }
 
+/// The true matches of one query: the location ids the ground truth accepts for it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrueMatches {
+    pub traversal: String,
+    /// The query id: a frame index, or a position in the query catalogue for group queries.
+    pub query: u32,
+    /// The query's first and last frames.
+    pub first: u32,
+    pub last: u32,
+    /// Ascending location ids.
+    pub locations: Vec<u32>,
+}
+
+/// Every query of `universe` with its true locations among `locations`, exactly as the
+/// retrieval metrics decide them (so that a figure drawn from them shows the metrics' truth).
+pub fn true_matches(
+    locations: &LocationCatalog,
+    universe: &QueryUniverse,
+    truth: &GroundTruth,
+) -> Result<Vec<TrueMatches>> {
+    let queries = enumerate_queries(universe);
+    let matcher = Matcher::new(truth, locations, &queries)?;
+    let mut buf = Vec::new();
+    Ok(queries
+        .iter()
+        .enumerate()
+        .map(|(q, info)| TrueMatches {
+            traversal: info.traversal.clone(),
+            query: info.id,
+            first: info.first,
+            last: info.last,
+            locations: matcher.matches(q, info, &mut buf).to_vec(),
+        })
+        .collect())
+}
+
+impl GroundTruth {
+    /// In words, as the metrics' `ground_truth` field says it.
+    pub fn description(&self) -> String {
+        self.describe()
+    }
+}
+
 /// (query traversal, query id) → position in the query list.
 enum QueryIndex<'a> {
     Frames(BTreeMap<&'a str, (usize, u32)>),

@@ -640,3 +640,51 @@ fn window_kidnapping_with_frame_range_labels() {
     // (3 · (11 + ½) + 1 · (11 · ½)) / (4 · 12).
     assert!(close(p.roc_auc.unwrap(), (3.0 * 11.5 + 5.5) / 48.0));
 }
+
+/// The true matches the metrics use, by hand: frame-aligned ±1 along `r` for query frames of
+/// `q`, clipped at the ends of the reference; a query traversal without a reference is an
+/// error, as in the metrics; a table names its frames.
+#[test]
+fn true_matches_are_the_metrics_truth_per_query() {
+    let cat = images("r", 5);
+    let mut counts = TraversalCounts::new();
+    counts.insert("q".into(), 3);
+    let truth = GroundTruth::FrameAligned {
+        tolerance: 1,
+        reference: BTreeMap::from([("q".to_owned(), "r".to_owned())]),
+    };
+    let got =
+        larc_metrics::retrieval::true_matches(&cat, &QueryUniverse::Frames(counts.clone()), &truth)
+            .unwrap();
+    let of = |t: &str, q: u32| {
+        got.iter()
+            .find(|m| m.traversal == t && m.query == q)
+            .map(|m| m.locations.clone())
+            .unwrap()
+    };
+    assert_eq!(of("q", 0), vec![0, 1]);
+    assert_eq!(of("q", 2), vec![1, 2, 3]);
+    let mut with_other = counts.clone();
+    with_other.insert("other".into(), 1);
+    let err =
+        larc_metrics::retrieval::true_matches(&cat, &QueryUniverse::Frames(with_other), &truth)
+            .unwrap_err();
+    assert!(
+        err.to_string().contains("`other` has no reference"),
+        "{err}"
+    );
+    let table = GroundTruth::Table {
+        matches: BTreeMap::from([(
+            ("q".to_owned(), 1),
+            vec![("r".to_owned(), 4), ("r".to_owned(), 0)],
+        )]),
+    };
+    let got = larc_metrics::retrieval::true_matches(&cat, &QueryUniverse::Frames(counts), &table)
+        .unwrap();
+    let q1 = got
+        .iter()
+        .find(|m| m.traversal == "q" && m.query == 1)
+        .unwrap();
+    assert_eq!(q1.locations, vec![0, 4]);
+    assert_eq!((q1.first, q1.last), (1, 1));
+}
