@@ -83,28 +83,8 @@ fn truth_for(
             tolerance: *tolerance,
             reference: settings(s, &t.provenance.traversals, &t.locations)?,
         },
-        TruthSpec::MatchBmp(path) => {
-            let bytes =
-                std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-            let q = single(
-                &t.provenance.traversals.keys().cloned().collect::<Vec<_>>(),
-                "query",
-            )?;
-            let r = single(
-                &t.locations
-                    .spans()
-                    .iter()
-                    .map(|s| s.traversal.clone())
-                    .collect::<Vec<_>>(),
-                "reference",
-            )?;
-            GroundTruth::from_match_bmp(&bytes, &q, &r)
-                .with_context(|| format!("{}: not a match matrix", path.display()))?
-        }
-        TruthSpec::MatchCsv(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            GroundTruth::from_csv(&text).with_context(|| path.display().to_string())?
+        TruthSpec::MatchBmp(path) | TruthSpec::MatchCsv(path) => {
+            match_table(spec, path, &t.provenance.traversals, &t.locations)?
         }
         TruthSpec::Labels => GroundTruth::Labels {
             queries: match &t.queries {
@@ -128,6 +108,35 @@ fn truth_for(
                 .collect(),
         },
     })
+}
+
+/// The matches of a match matrix image or a CSV (`spec` is one of those, read from `path`),
+/// read the same way for the retrieval and the route metrics. A match matrix needs one query
+/// and one reference traversal: its rows and columns are their frames.
+fn match_table(
+    spec: &TruthSpec,
+    path: &Path,
+    queries: &TraversalCounts,
+    catalog: &LocationCatalog,
+) -> anyhow::Result<larc_metrics::retrieval::GroundTruth> {
+    use larc_metrics::retrieval::GroundTruth;
+    if let TruthSpec::MatchCsv(_) = spec {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        return GroundTruth::from_csv(&text).with_context(|| path.display().to_string());
+    }
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let q = single(&queries.keys().cloned().collect::<Vec<_>>(), "query")?;
+    let r = single(
+        &catalog
+            .spans()
+            .iter()
+            .map(|s| s.traversal.clone())
+            .collect::<Vec<_>>(),
+        "reference",
+    )?;
+    GroundTruth::from_match_bmp(&bytes, &q, &r)
+        .with_context(|| format!("{}: not a match matrix", path.display()))
 }
 
 fn single(names: &[String], role: &str) -> anyhow::Result<String> {
@@ -240,32 +249,7 @@ pub fn route_metrics(
             settings(explicit, &prov.traversals, &catalog)?,
         ),
         TruthSpec::MatchCsv(path) | TruthSpec::MatchBmp(path) => {
-            let table = match spec {
-                TruthSpec::MatchCsv(_) => {
-                    let text = std::fs::read_to_string(path)
-                        .with_context(|| format!("{}: cannot read", path.display()))?;
-                    larc_metrics::retrieval::GroundTruth::from_csv(&text)
-                        .with_context(|| path.display().to_string())?
-                }
-                _ => {
-                    let bytes = std::fs::read(path)
-                        .with_context(|| format!("{}: cannot read", path.display()))?;
-                    let q = single(
-                        &prov.traversals.keys().cloned().collect::<Vec<_>>(),
-                        "query",
-                    )?;
-                    let r = single(
-                        &catalog
-                            .spans()
-                            .iter()
-                            .map(|s| s.traversal.clone())
-                            .collect::<Vec<_>>(),
-                        "reference",
-                    )?;
-                    larc_metrics::retrieval::GroundTruth::from_match_bmp(&bytes, &q, &r)
-                        .with_context(|| path.display().to_string())?
-                }
-            };
+            let table = match_table(spec, path, &prov.traversals, &catalog)?;
             let larc_metrics::retrieval::GroundTruth::Table { matches } = table else {
                 bail!("{}: not a table of matches", path.display());
             };

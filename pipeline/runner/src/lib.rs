@@ -8,9 +8,17 @@
 //! manifest is saved after every node, so a run that is interrupted resumes from the last
 //! complete node.
 //!
-//! Artifacts name their inputs by paths relative to the run folder (the command runs with the
-//! run folder as its working directory), so the same inputs and parameters give byte-identical
+//! The run root is a value ([`RunRequest::out`]); nothing changes the working directory.
+//! Artifacts name their inputs by paths relative to the run folder
+//! ([`larc_io::tables::Input::in_run`]), so the same inputs and parameters give byte-identical
 //! tables in any run folder.
+//!
+//! - [`pipeline_file`]: pipeline files, `--set`, and the checks of every key.
+//! - [`plan`]: the nodes of a run (artifact, stage, parameters, inputs, extra files).
+//! - [`compute`]: what each node computes, by calling its kernel.
+//! - [`ray`], [`tasks`]: the Ray engine: the plan as tasks (shards and merges), each run by
+//!   `larc task` on a node of the cluster, merged into tables identical to a local run's.
+//! - [`demo`]: `larc demo`, the thesis' experiments on synthetic data.
 
 pub mod compute;
 pub mod demo;
