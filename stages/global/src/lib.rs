@@ -1,0 +1,113 @@
+//! The global stage: whole-image place descriptors, the second source of evidence beside the
+//! keypoint channels (issue 17). A frame becomes one descriptor; a query frame is scored against
+//! every location of the map; the scores of one query are normalised against that query's own
+//! distribution and become the HMM's observation (thesis eq. 4.1 stays the filter).
+//!
+//! # What each module implements
+//!
+//! - [`shift_hog`]: the channel larc uses, "shift-HOG". A histogram of oriented gradients over
+//!   the whole frame at 128 × 64 (Dalal & Triggs 2005, "Histograms of oriented gradients for
+//!   human detection": 8 × 8-pixel cells, 9 unsigned orientation bins with linear
+//!   interpolation between bin centres, 2 × 2-cell blocks at stride 1, L2 block normalisation,
+//!   square-root gamma), after global histogram equalisation (as OpenCV's `equalizeHist`). Two
+//!   frames are compared by the best overlap-normalised correlation of their block grids over a
+//!   few block shifts (±3 across, ±1 up and down, a small penalty per vertical shift): a
+//!   whole-image descriptor that tolerates the lateral offset between two traversals, as
+//!   regional HOG does in CoHOG (Zaffar et al. 2020, "CoHOG: A light-weight,
+//!   compute-efficient and training-free visual place recognition technique for changing
+//!   environments"), whose block normalisation and equalisation make it survive day → night.
+//! - [`thumbnail`]: the classical baseline every VPR paper compares against: SeqSLAM (Milford &
+//!   Wyeth 2012, "SeqSLAM: Visual route-based navigation for sunny summer days and stormy winter
+//!   nights"): 64 × 32 grey thumbnails, patch normalisation over 8 × 8 patches, sum of absolute
+//!   differences, local contrast enhancement of the difference vector, and the straight-line
+//!   sequence search over a window of query frames, here in an online form.
+//! - [`normalise`]: per-query normalisation of a dense similarity vector into non-negative HMM
+//!   observations (z-score then `exp(z − z_max)`, or a softmax with a temperature).
+//! - [`preprocess`]: the resize (area average when shrinking, bilinear when enlarging, per axis)
+//!   and histogram equalisation both descriptors start from.
+//!
+//! Everything here is a pure function of typed inputs: grey images in
+//! ([`larc_schemas::pixels::GrayImage`]), descriptors, similarity vectors and observations out.
+//! Decoding, tables and the filter are the pipeline's.
+//!
+//! # Measured
+//!
+//! Release build, one core of the shared development machine (`cargo bench -p larc-global
+//! --bench global`, see `benches/global.rs`): shift-HOG descriptor of a 640 × 480 frame about
+//! 0.4 ms; one (query, location) similarity about 3 µs; one query against 10,000 locations
+//! about 30 ms. On the 600 Gardens Point Walking frames (`tests/gardens_point.rs`), single-image
+//! Recall@1 (±2 frames) day_left → day_right 0.77, day_right → night_right 0.82, day_left →
+//! night_right 0.40, as the research prototype measured.
+
+pub mod normalise;
+pub mod preprocess;
+pub mod shift_hog;
+pub mod thumbnail;
+
+pub use normalise::{Normalisation, NormaliseParams, normalise, normalised};
+pub use shift_hog::{
+    HogDescriber, HogDescriptor, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
+    ShiftMatch,
+};
+pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams};
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// What can go wrong in the global stage.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A parameter has an impossible value.
+    #[error("global parameter `{param}` = {value}: {problem}")]
+    InvalidParams {
+        param: &'static str,
+        value: String,
+        problem: String,
+    },
+    /// An image's pixel buffer does not match its size, or it has no pixels.
+    #[error("image is {width}×{height} but has {found} pixels, expected {expected}")]
+    ImageSize {
+        width: u32,
+        height: u32,
+        expected: usize,
+        found: usize,
+    },
+    /// Two things that must agree do not: descriptors made with different parameters, an
+    /// output buffer of the wrong length.
+    #[error("{what}: expected {expected}, found {found}")]
+    Mismatch {
+        what: &'static str,
+        expected: String,
+        found: String,
+    },
+    /// A value that must be a finite number is not.
+    #[error("{what} {index} is {value}, not a finite number")]
+    NotFinite {
+        what: &'static str,
+        index: usize,
+        value: f64,
+    },
+    /// The routes of a map do not split it into consecutive, non-empty id ranges.
+    #[error("routes: {problem}")]
+    BadRoutes { problem: String },
+}
+
+pub(crate) fn invalid(
+    param: &'static str,
+    value: impl ToString,
+    problem: impl Into<String>,
+) -> Error {
+    Error::InvalidParams {
+        param,
+        value: value.to_string(),
+        problem: problem.into(),
+    }
+}
+
+pub(crate) fn mismatch(what: &'static str, expected: impl ToString, found: impl ToString) -> Error {
+    Error::Mismatch {
+        what,
+        expected: expected.to_string(),
+        found: found.to_string(),
+    }
+}
