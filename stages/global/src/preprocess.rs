@@ -1,11 +1,14 @@
 //! The two image operations the descriptors start from: a resize to the working size and
 //! global histogram equalisation.
 //!
-//! **Resize.** Separable, in `f32`, rounded to `u8` once at the end; the vertical pass runs
-//! first, over whole source rows, so that the work left for the horizontal pass (whose taps
-//! gather) is only the output rows (the prototype ran the horizontal pass first: the two
-//! commute, so the order changes only float rounding). Each axis on its own: when it shrinks (source ≥ destination), output
-//! sample `o` is the average of the source interval `[o·s, (o + 1)·s)`, `s = src / dst`, each
+//! **Resize.** Separable, in `f32`, rounded to `u8` once at the end. The pass that leaves the
+//! smaller intermediate runs first: for a camera frame shrunk to 128 × 64 that is the vertical
+//! one, over whole source rows, so the work left for the horizontal pass (whose taps gather) is
+//! only the output rows; for a very wide strip it is the horizontal one, so the buffer never
+//! exceeds the larger of source and output (the two orders commute: they differ only in float
+//! rounding, and the order is a function of the sizes alone).
+//!
+//! Each axis on its own: when it shrinks (source ≥ destination), output sample `o` is the average of the source interval `[o·s, (o + 1)·s)`, `s = src / dst`, each
 //! source pixel weighted by the fraction of it the interval covers (an exact box filter, the
 //! right low-pass before decimation, as OpenCV's `INTER_AREA`); when it grows, output `o` is
 //! the linear interpolation at source position `(o + 0.5)·s − 0.5` (half-pixel centres,
@@ -19,6 +22,10 @@
 use larc_schemas::pixels::GrayImage;
 
 use crate::{Error, Result};
+
+/// Most pixels a resize may produce (the working sizes are far smaller; this keeps a typo in a
+/// size from asking for gigabytes).
+pub const MAX_RESIZE_PIXELS: usize = 1 << 24;
 
 /// Checks that an image has pixels and that its buffer matches its size.
 pub(crate) fn check_image(image: &GrayImage) -> Result<()> {
@@ -91,13 +98,15 @@ impl Taps {
 }
 
 /// A reusable resize to one working size: the taps of the last source size and the
-/// intermediate rows (output height × source width) are kept, so resizing frames of one camera allocates nothing after the
-/// first.
+/// intermediate rows are kept, so resizing frames of one camera allocates nothing after the
+/// first. The intermediate holds `min(dst_h · src_w, src_h · dst_w)` values, never more than
+/// the larger of the source and the output.
 #[derive(Clone, Debug, Default)]
 pub struct Resizer {
     x: Taps,
     y: Taps,
     rows: Vec<f32>,
+    acc: Vec<f32>,
 }
 
 impl Resizer {
@@ -118,11 +127,11 @@ impl Resizer {
         out: &mut Vec<u8>,
     ) -> Result<()> {
         check_image(image)?;
-        if width == 0 || height == 0 {
+        if width == 0 || height == 0 || width.saturating_mul(height) > MAX_RESIZE_PIXELS {
             return Err(crate::invalid(
                 "resize",
                 format!("{width}×{height}"),
-                "the target size must have pixels",
+                format!("the target size must have 1 to {MAX_RESIZE_PIXELS} pixels"),
             ));
         }
         let (sw, sh) = (image.width as usize, image.height as usize);
@@ -132,12 +141,28 @@ impl Resizer {
         if (self.y.src, self.y.dst) != (sh, height) {
             self.y = Taps::new(sh, height);
         }
-        // The vertical pass first, whole rows at a time (the inner loop runs along a source
-        // row and vectorises), then the horizontal one on the few output rows left.
-        self.rows.resize(height * sw, 0.0);
+        // The pass that leaves the smaller intermediate goes first: the buffer is then at most
+        // the larger of the source and the output, whatever the aspect ratios.
+        out.clear();
+        out.resize(width * height, 0);
+        if height.saturating_mul(sw) <= sh.saturating_mul(width) {
+            self.vertical_first(image, out);
+        } else {
+            self.horizontal_first(image, out);
+        }
+        Ok(())
+    }
+}
+
+impl Resizer {
+    /// Vertical pass over whole source rows (the inner loop runs along a row and vectorises),
+    /// then the horizontal one on the output rows left.
+    fn vertical_first(&mut self, image: &GrayImage, out: &mut [u8]) {
+        let (sw, width) = (self.x.src, self.x.dst);
+        self.rows.clear();
+        self.rows.resize(self.y.dst * sw, 0.0);
         for (o, acc) in self.rows.chunks_exact_mut(sw).enumerate() {
             let (i0, w) = self.y.get(o);
-            acc.fill(0.0);
             for (k, &wk) in w.iter().enumerate() {
                 let src = &image.pixels[(i0 + k) * sw..(i0 + k + 1) * sw];
                 for (a, &p) in acc.iter_mut().zip(src) {
@@ -145,8 +170,6 @@ impl Resizer {
                 }
             }
         }
-        out.clear();
-        out.resize(width * height, 0);
         for (src_row, dst_row) in self.rows.chunks_exact(sw).zip(out.chunks_exact_mut(width)) {
             for (o, d) in dst_row.iter_mut().enumerate() {
                 let (i0, w) = self.x.get(o);
@@ -155,11 +178,53 @@ impl Resizer {
                     .zip(&src_row[i0..i0 + w.len()])
                     .map(|(w, p)| w * p)
                     .sum();
-                *d = (a + 0.5).clamp(0.0, 255.0) as u8;
+                *d = to_u8(a);
             }
         }
-        Ok(())
     }
+
+    /// Horizontal pass over every source row first (a very wide source), then the vertical
+    /// one, output row by output row.
+    fn horizontal_first(&mut self, image: &GrayImage, out: &mut [u8]) {
+        let (sw, width) = (self.x.src, self.x.dst);
+        self.rows.clear();
+        self.rows.resize(self.y.src * width, 0.0);
+        for (src_row, acc) in image
+            .pixels
+            .chunks_exact(sw)
+            .zip(self.rows.chunks_exact_mut(width))
+        {
+            for (o, a) in acc.iter_mut().enumerate() {
+                let (i0, w) = self.x.get(o);
+                *a = w
+                    .iter()
+                    .zip(&src_row[i0..i0 + w.len()])
+                    .map(|(w, &p)| w * f32::from(p))
+                    .sum();
+            }
+        }
+        let acc = &mut self.acc;
+        acc.clear();
+        acc.resize(width, 0.0);
+        for (o, dst_row) in out.chunks_exact_mut(width).enumerate() {
+            let (i0, w) = self.y.get(o);
+            acc.fill(0.0);
+            for (k, &wk) in w.iter().enumerate() {
+                let src = &self.rows[(i0 + k) * width..(i0 + k + 1) * width];
+                for (a, &p) in acc.iter_mut().zip(src) {
+                    *a += wk * p;
+                }
+            }
+            for (d, &a) in dst_row.iter_mut().zip(acc.iter()) {
+                *d = to_u8(a);
+            }
+        }
+    }
+}
+
+/// Rounds a resampled value to the nearest level.
+fn to_u8(a: f32) -> u8 {
+    (a + 0.5).clamp(0.0, 255.0) as u8
 }
 
 /// `image` resized to `width` × `height` (see the module docs), rows packed.

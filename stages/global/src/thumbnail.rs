@@ -83,13 +83,13 @@ impl ThumbnailParams {
     }
 }
 
-/// A patch-normalised thumbnail, rows packed.
+/// A patch-normalised thumbnail, rows packed (64 × 32 values by default).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Thumbnail {
-    pub width: usize,
-    pub height: usize,
+    width: usize,
+    height: usize,
     /// `width · height` values, each patch of zero mean and unit variance (or all zero).
-    pub values: Vec<f32>,
+    values: Vec<f32>,
 }
 
 /// Normalises every `patch` × `patch` patch of a `width`-wide image in place to zero mean and
@@ -133,6 +133,22 @@ pub fn normalise_patches(values: &mut [f32], width: usize, patch: usize) {
 }
 
 impl Thumbnail {
+    /// Width in values.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height in values.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The `width · height` values, rows packed, each patch of zero mean and unit variance
+    /// (or all zero for a flat patch).
+    pub fn values(&self) -> &[f32] {
+        &self.values
+    }
+
     /// The thumbnail of one grey frame of any size.
     pub fn new(image: &GrayImage, params: &ThumbnailParams) -> Result<Thumbnail> {
         Thumbnail::with(&mut Resizer::new(), image, params)
@@ -156,24 +172,20 @@ impl Thumbnail {
         })
     }
 
-    /// The thumbnails of many frames, in order, in parallel on the current rayon pool.
+    /// The thumbnails of many frames, in order, in parallel on the current rayon pool; fails
+    /// with the error of the first failing frame in input order.
     pub fn all(images: &[GrayImage], params: &ThumbnailParams) -> Result<Vec<Thumbnail>> {
         params.validate()?;
-        images
+        let each: Vec<Result<Thumbnail>> = images
             .par_iter()
             .map_init(Resizer::new, |r, image| Thumbnail::with(r, image, params))
-            .collect()
+            .collect();
+        each.into_iter().collect()
     }
 
     /// Mean absolute difference to `other` (SeqSLAM's SAD per value); lower is more similar.
     pub fn sad(&self, other: &Thumbnail) -> Result<f32> {
-        if (self.width, self.height) != (other.width, other.height) {
-            return Err(mismatch(
-                "thumbnail size",
-                format!("{}×{}", self.width, self.height),
-                format!("{}×{}", other.width, other.height),
-            ));
-        }
+        self.check_size(other)?;
         Ok(sad(&self.values, &other.values))
     }
 
@@ -192,16 +204,46 @@ impl Thumbnail {
         Ok(())
     }
 
-    /// The difference of every query to every reference, row-major, queries in parallel.
+    /// The difference of every query to every reference, row-major, queries in parallel
+    /// (each value computed by one thread: identical for any number of threads).
+    ///
+    /// Fails if the thumbnails are not all of one size.
     pub fn sad_matrix(queries: &[Thumbnail], refs: &[Thumbnail]) -> Result<Vec<f32>> {
-        let mut out = vec![0.0f32; queries.len() * refs.len()];
+        if let Some(first) = queries.first().or(refs.first()) {
+            for t in queries.iter().chain(refs) {
+                first.check_size(t)?;
+            }
+        }
+        let len = queries.len().checked_mul(refs.len()).ok_or_else(|| {
+            mismatch(
+                "difference matrix",
+                "at most usize::MAX values",
+                format!("{} × {}", queries.len(), refs.len()),
+            )
+        })?;
+        let mut out = vec![0.0f32; len];
         if refs.is_empty() {
             return Ok(out);
         }
         out.par_chunks_mut(refs.len())
             .zip(queries.par_iter())
-            .try_for_each(|(row, q)| q.sad_row(refs, row))?;
+            .for_each(|(row, q)| {
+                for (o, r) in row.iter_mut().zip(refs) {
+                    *o = sad(&q.values, &r.values);
+                }
+            });
         Ok(out)
+    }
+
+    fn check_size(&self, other: &Thumbnail) -> Result<()> {
+        if (self.width, self.height) != (other.width, other.height) {
+            return Err(mismatch(
+                "thumbnail size",
+                format!("{}×{}", self.width, self.height),
+                format!("{}×{}", other.width, other.height),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -395,6 +437,10 @@ fn enhance(d: &[f32], window: usize, routes: &[Range<usize>], out: &mut [f32]) {
     }
 }
 
+/// Most difference values a [`SeqSlam`] may hold (`locations · sequence_length`, 1 GiB of
+/// `f32`): a map size is a caller's number, and must not ask for more memory than that.
+pub const MAX_HISTORY: usize = 1 << 28;
+
 /// The online SeqSLAM matcher over one map (module docs): feed it each query frame's
 /// differences in time order, it returns every reference's sequence score.
 ///
@@ -428,8 +474,15 @@ impl SeqSlam {
     /// 0 covering `0..n`); no trajectory crosses from one route to another.
     pub fn with_routes(params: &SeqSlamParams, routes: &[Range<u32>], n: usize) -> Result<SeqSlam> {
         params.validate()?;
-        let routes = check_routes(routes, n)?;
         let ds = params.sequence_length as usize;
+        if n.saturating_mul(ds) > MAX_HISTORY {
+            return Err(Error::BadRoutes {
+                problem: format!(
+                    "{n} locations × sequence_length {ds} is more than the {MAX_HISTORY} differences a matcher may hold"
+                ),
+            });
+        }
+        let routes = check_routes(routes, n)?;
         let offsets = params
             .velocities()
             .iter()
