@@ -1,13 +1,14 @@
 //! Speed of the whole-image channel, on one core unless the name says otherwise.
 //!
-//! Frames: 20 Gardens Point `day_left` frames (every 10th), resized to 640 × 480 (the `image`
-//! crate's triangle filter, aspect ignored) and converted to grey; decoding is not timed.
+//! Frames: 20 Gardens Point `day_left` frames (every 10th), decoded to grey (960 × 540) and
+//! also resized to 640 × 480 with the crate's own resize (aspect ignored); decoding is not timed.
 //!
-//! - `describe_640x480`: one shift-HOG descriptor (resize to 128 × 64, equalisation, gradients,
-//!   cells, blocks), with a reused `HogDescriber`; `prepare_reference` and `prepare_query`
-//!   turn it into the forms the matcher reads.
+//! - `describe_640x480`, `describe_960x540`: one shift-HOG descriptor (resize to 128 × 64,
+//!   equalisation, gradients, cells, blocks), with a reused `HogDescriber`: the ms/frame of the
+//!   front end. `prepare_reference` and `prepare_query` turn it into the forms the matcher reads.
 //! - `pair`: one (query, location) similarity, 21 shifts (a one-location row, so the scratch
-//!   is made once per call); `row_200`: one query against 200 locations (per-pair cost = time
+//!   is made once per call); `score_query_200`: one query against a 200-frame map
+//!   (`ShiftHog::score_query`): the ms/query of a Gardens Point traversal (per-pair cost = time
 //!   / 200, divan prints the throughput).
 //! - `row_10000`: one query against 10,000 locations on this thread (`ShiftHog::similarities`);
 //!   `row_10000_pool`: the same split over the default rayon pool
@@ -24,11 +25,12 @@ use std::sync::LazyLock;
 
 use divan::counter::ItemsCount;
 use divan::{Bencher, black_box};
+use larc_global::preprocess::resize;
 use larc_global::{
     HogQuery, HogReference, NormaliseParams, SeqSlam, SeqSlamParams, ShiftHog, ShiftHogParams,
     Thumbnail, ThumbnailParams, normalise,
 };
-use larc_schemas::pixels::{GrayImage, RgbImage};
+use larc_schemas::pixels::{GrayImage, PixelFormat, compressed_dimensions, decode_gray};
 
 fn main() {
     divan::main();
@@ -40,20 +42,26 @@ const GARDENS: &str = concat!(
 );
 const MAP: usize = 10_000;
 
-static FRAMES: LazyLock<Vec<GrayImage>> = LazyLock::new(|| {
+/// The 20 frames at their native 960 × 540.
+static NATIVE: LazyLock<Vec<GrayImage>> = LazyLock::new(|| {
     (0..20)
         .map(|i| {
             let path = format!("{GARDENS}/Image{:03}.jpg", i * 10);
-            let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-            let rgb = image::load_from_memory(&bytes).unwrap().into_rgb8();
-            let small =
-                image::imageops::resize(&rgb, 640, 480, image::imageops::FilterType::Triangle);
-            RgbImage {
-                width: 640,
-                height: 480,
-                pixels: small.into_raw(),
-            }
-            .to_gray()
+            let data = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+            let (w, h) = compressed_dimensions(PixelFormat::Jpeg, &data).unwrap();
+            decode_gray(PixelFormat::Jpeg, w, h, &data).unwrap()
+        })
+        .collect()
+});
+
+/// The 20 frames at 640 × 480.
+static FRAMES: LazyLock<Vec<GrayImage>> = LazyLock::new(|| {
+    NATIVE
+        .iter()
+        .map(|g| GrayImage {
+            width: 640,
+            height: 480,
+            pixels: resize(g, 640, 480).unwrap(),
         })
         .collect()
 });
@@ -83,6 +91,16 @@ fn describe_640x480(bencher: Bencher<'_, '_>) {
 }
 
 #[divan::bench]
+fn describe_960x540(bencher: Bencher<'_, '_>) {
+    let mut describer = HOG.describer();
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) % NATIVE.len();
+        describer.describe(black_box(&NATIVE[i])).unwrap()
+    });
+}
+
+#[divan::bench]
 fn prepare_reference(bencher: Bencher<'_, '_>) {
     let d = HOG.describe(&FRAMES[0]).unwrap();
     bencher.bench_local(|| HOG.reference(black_box(&d)).unwrap());
@@ -108,14 +126,11 @@ fn pair(bencher: Bencher<'_, '_>) {
 }
 
 #[divan::bench]
-fn row_200(bencher: Bencher<'_, '_>) {
+fn score_query_200(bencher: Bencher<'_, '_>) {
     let (q, r) = &*PREPARED;
-    let mut out = vec![0.0f32; 200];
-    bencher.counter(ItemsCount::new(200usize)).bench_local(|| {
-        HOG.similarities(black_box(&q[5]), &r[..200], &mut out)
-            .unwrap();
-        out[7]
-    });
+    bencher
+        .counter(ItemsCount::new(200usize))
+        .bench_local(|| HOG.score_query(black_box(&q[5]), &r[..200]).unwrap());
 }
 
 #[divan::bench(sample_count = 20, sample_size = 1)]

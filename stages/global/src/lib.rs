@@ -46,10 +46,10 @@ pub mod thumbnail;
 
 pub use normalise::{Normalisation, NormaliseParams, normalise, normalised};
 pub use shift_hog::{
-    HogDescriber, HogDescriptor, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
-    ShiftMatch,
+    GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
+    ShiftMatch, similarity,
 };
-pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams};
+pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, enhance_contrast};
 
 /// `Result` with this crate's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -48,11 +48,11 @@
 //! zeros by the largest horizontal shift on each side, so every shift's inner loops have the
 //! same length and no bounds to test. A reference takes 5.2 kB (10,000 locations: 52 MB). The
 //! pair loop allocates nothing: its scratch lives in the caller ([`ShiftHog::similarities`])
-//! or in each rayon worker ([`ShiftHog::similarity_matrix`], [`ShiftHog::par_similarities`]).
+//! or in each rayon worker ([`ShiftHog::score_matrix`], [`ShiftHog::par_similarities`]).
 //! Each pair is computed by one thread in one fixed order, so every result is bit-identical
 //! for any number of threads.
 
-use larc_schemas::pixels::GrayImage;
+use larc_schemas::pixels::{GrayImage, RgbImage};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -176,12 +176,14 @@ impl ShiftHogParams {
         Ok(())
     }
 
-    /// The grid these parameters describe frames on (meaningful once [`Self::validate`]d).
-    pub fn layout(&self) -> HogLayout {
-        let cells_x = (self.width_px / self.cell_px.max(1)) as usize;
-        let cells_y = (self.height_px / self.cell_px.max(1)) as usize;
+    /// The grid these parameters describe frames on; fails if they do not
+    /// [`validate`](Self::validate).
+    pub fn layout(&self) -> Result<HogLayout> {
+        self.validate()?;
+        let cells_x = (self.width_px / self.cell_px) as usize;
+        let cells_y = (self.height_px / self.cell_px) as usize;
         let block = self.block_cells as usize;
-        HogLayout {
+        Ok(HogLayout {
             width_px: self.width_px as usize,
             height_px: self.height_px as usize,
             cell_px: self.cell_px as usize,
@@ -191,26 +193,72 @@ impl ShiftHogParams {
             block_cells: block,
             blocks_x: (cells_x + 1).saturating_sub(block),
             blocks_y: (cells_y + 1).saturating_sub(block),
-        }
+        })
     }
 }
 
 /// The grid of a shift-HOG descriptor: default 128 × 64 pixels, 16 × 8 cells of 9 bins,
-/// 15 × 7 blocks of 2 × 2 cells.
+/// 15 × 7 blocks of 2 × 2 cells. Made only from validated parameters
+/// ([`ShiftHogParams::layout`]), so every size in it is consistent and small.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct HogLayout {
-    pub width_px: usize,
-    pub height_px: usize,
-    pub cell_px: usize,
-    pub bins: usize,
-    pub cells_x: usize,
-    pub cells_y: usize,
-    pub block_cells: usize,
-    pub blocks_x: usize,
-    pub blocks_y: usize,
+    width_px: usize,
+    height_px: usize,
+    cell_px: usize,
+    bins: usize,
+    cells_x: usize,
+    cells_y: usize,
+    block_cells: usize,
+    blocks_x: usize,
+    blocks_y: usize,
 }
 
 impl HogLayout {
+    /// Working width in pixels.
+    pub fn width_px(&self) -> usize {
+        self.width_px
+    }
+
+    /// Working height in pixels.
+    pub fn height_px(&self) -> usize {
+        self.height_px
+    }
+
+    /// Side of a cell in working pixels.
+    pub fn cell_px(&self) -> usize {
+        self.cell_px
+    }
+
+    /// Orientation bins per cell.
+    pub fn bins(&self) -> usize {
+        self.bins
+    }
+
+    /// Cell columns (default 16).
+    pub fn cells_x(&self) -> usize {
+        self.cells_x
+    }
+
+    /// Cell rows (default 8).
+    pub fn cells_y(&self) -> usize {
+        self.cells_y
+    }
+
+    /// Side of a block in cells (default 2).
+    pub fn block_cells(&self) -> usize {
+        self.block_cells
+    }
+
+    /// Block columns (default 15).
+    pub fn blocks_x(&self) -> usize {
+        self.blocks_x
+    }
+
+    /// Block rows (default 7).
+    pub fn blocks_y(&self) -> usize {
+        self.blocks_y
+    }
+
     /// Values of the cell histograms: `cells_y · cells_x · bins` (default 1,152).
     pub fn cells_len(&self) -> usize {
         self.cells_y * self.cells_x * self.bins
@@ -232,12 +280,26 @@ impl HogLayout {
     }
 }
 
+/// Checks that a colour image has pixels and that its buffer matches its size.
+fn check_rgb(image: &RgbImage) -> Result<()> {
+    let pixels = image.width as usize * image.height as usize;
+    if pixels == 0 || image.pixels.len() != pixels.saturating_mul(3) {
+        return Err(crate::Error::ImageSize {
+            width: image.width,
+            height: image.height,
+            expected: pixels.saturating_mul(3),
+            found: image.pixels.len(),
+        });
+    }
+    Ok(())
+}
+
 /// One frame's shift-HOG descriptor.
 ///
 /// The cell histograms determine everything else: a table can store [`Self::cells`] (1,152
 /// values by default) and rebuild the descriptor with [`Self::from_cells`].
 #[derive(Clone, Debug, PartialEq)]
-pub struct HogDescriptor {
+pub struct GlobalDescriptor {
     layout: HogLayout,
     cells: Vec<f32>,
     norms: Vec<f32>,
@@ -245,11 +307,11 @@ pub struct HogDescriptor {
     energies: Vec<f32>,
 }
 
-impl HogDescriptor {
+impl GlobalDescriptor {
     /// The descriptor of the cell histograms `cells`, laid out `[cell row][cell column][bin]`.
     ///
     /// Fails if `cells` does not have [`HogLayout::cells_len`] values or one is not finite.
-    pub fn from_cells(layout: HogLayout, cells: Vec<f32>) -> Result<HogDescriptor> {
+    pub fn from_cells(layout: HogLayout, cells: Vec<f32>) -> Result<GlobalDescriptor> {
         if cells.len() != layout.cells_len() {
             return Err(mismatch(
                 "cell histograms",
@@ -284,7 +346,7 @@ impl HogDescriptor {
                 energies.push(block.iter().map(|v| v * v).sum());
             }
         }
-        Ok(HogDescriptor {
+        Ok(GlobalDescriptor {
             layout,
             cells,
             norms,
@@ -314,9 +376,20 @@ impl HogDescriptor {
     pub fn block_energies(&self) -> &[f32] {
         &self.energies
     }
+
+    /// The fixed-length descriptor vector, [`HogLayout::descriptor_len`] values (3,780 by
+    /// default) whatever the frame's size: the same as [`Self::blocks`].
+    pub fn values(&self) -> &[f32] {
+        &self.blocks
+    }
+
+    /// The block grid the values lie on, `(columns, rows)`: `(15, 7)` by default.
+    pub fn grid(&self) -> (usize, usize) {
+        (self.layout.blocks_x, self.layout.blocks_y)
+    }
 }
 
-/// Turns grey frames into [`HogDescriptor`]s, keeping its buffers from frame to frame (one
+/// Turns grey frames into [`GlobalDescriptor`]s, keeping its buffers from frame to frame (one
 /// per thread; [`ShiftHog::describe_all`] makes one per rayon worker).
 #[derive(Clone, Debug)]
 pub struct HogDescriber {
@@ -333,7 +406,7 @@ impl HogDescriber {
         params.validate()?;
         Ok(HogDescriber {
             params: params.clone(),
-            layout: params.layout(),
+            layout: params.layout()?,
             resizer: Resizer::new(),
             small: Vec::new(),
             g: Vec::new(),
@@ -343,7 +416,7 @@ impl HogDescriber {
     /// The descriptor of one grey frame of any size (see the module docs for the steps).
     ///
     /// Fails on an image whose buffer does not match its size or that has no pixels.
-    pub fn describe(&mut self, image: &GrayImage) -> Result<HogDescriptor> {
+    pub fn describe(&mut self, image: &GrayImage) -> Result<GlobalDescriptor> {
         let l = self.layout;
         let (w, h) = (l.width_px, l.height_px);
         self.resizer.resize(image, w, h, &mut self.small)?;
@@ -397,7 +470,7 @@ impl HogDescriber {
                 cells[c + b1] += m * f;
             }
         }
-        HogDescriptor::from_cells(l, cells)
+        GlobalDescriptor::from_cells(l, cells)
     }
 }
 
@@ -565,7 +638,7 @@ impl ShiftHog {
     pub fn new(params: &ShiftHogParams) -> Result<ShiftHog> {
         params.validate()?;
         let key = MatchKey {
-            layout: params.layout(),
+            layout: params.layout()?,
             shift_x: params.shift_x_blocks as usize,
             shift_y: params.shift_y_blocks as usize,
         };
@@ -606,20 +679,31 @@ impl ShiftHog {
     }
 
     /// The descriptor of one grey frame ([`HogDescriber::describe`] with fresh buffers).
-    pub fn describe(&self, image: &GrayImage) -> Result<HogDescriptor> {
+    pub fn describe(&self, image: &GrayImage) -> Result<GlobalDescriptor> {
         self.describer().describe(image)
     }
 
-    /// The descriptors of many frames, in order, frames in parallel on the current rayon pool
-    /// (identical for any number of threads). Fails with the first failing frame's error.
-    pub fn describe_all(&self, images: &[GrayImage]) -> Result<Vec<HogDescriptor>> {
-        images
-            .par_iter()
-            .map_init(|| self.describer(), |d, image| d.describe(image))
-            .collect()
+    /// The descriptor of one colour frame: its BT.601 luma ([`RgbImage::to_gray`], exact for
+    /// grey frames stored as colour), then [`Self::describe`].
+    ///
+    /// Fails on an image whose buffer does not match its size or that has no pixels.
+    pub fn describe_rgb(&self, image: &RgbImage) -> Result<GlobalDescriptor> {
+        check_rgb(image)?;
+        self.describe(&image.to_gray())
     }
 
-    fn check_layout(&self, d: &HogDescriptor) -> Result<()> {
+    /// The descriptors of many frames, in order, frames in parallel on the current rayon pool
+    /// (identical for any number of threads). Fails with the error of the first failing frame
+    /// in input order.
+    pub fn describe_all(&self, images: &[GrayImage]) -> Result<Vec<GlobalDescriptor>> {
+        let each: Vec<Result<GlobalDescriptor>> = images
+            .par_iter()
+            .map_init(|| self.describer(), |d, image| d.describe(image))
+            .collect();
+        each.into_iter().collect()
+    }
+
+    fn check_layout(&self, d: &GlobalDescriptor) -> Result<()> {
         if d.layout != self.key.layout {
             return Err(mismatch(
                 "descriptor layout",
@@ -664,7 +748,7 @@ impl ShiftHog {
     }
 
     /// `d` prepared as a map location.
-    pub fn reference(&self, d: &HogDescriptor) -> Result<HogReference> {
+    pub fn reference(&self, d: &GlobalDescriptor) -> Result<HogReference> {
         self.check_layout(d)?;
         let l = &self.key.layout;
         let st = Strides::new(&self.key);
@@ -692,12 +776,12 @@ impl ShiftHog {
     }
 
     /// The references of many descriptors, in order.
-    pub fn references(&self, ds: &[HogDescriptor]) -> Result<Vec<HogReference>> {
+    pub fn references(&self, ds: &[GlobalDescriptor]) -> Result<Vec<HogReference>> {
         ds.iter().map(|d| self.reference(d)).collect()
     }
 
     /// `d` prepared as a query.
-    pub fn query(&self, d: &HogDescriptor) -> Result<HogQuery> {
+    pub fn query(&self, d: &GlobalDescriptor) -> Result<HogQuery> {
         self.check_layout(d)?;
         let l = &self.key.layout;
         let st = Strides::new(&self.key);
@@ -724,7 +808,7 @@ impl ShiftHog {
     }
 
     /// The queries of many descriptors, in order.
-    pub fn queries(&self, ds: &[HogDescriptor]) -> Result<Vec<HogQuery>> {
+    pub fn queries(&self, ds: &[GlobalDescriptor]) -> Result<Vec<HogQuery>> {
         ds.iter().map(|d| self.query(d)).collect()
     }
 
@@ -799,21 +883,33 @@ impl ShiftHog {
         Ok(())
     }
 
+    /// The similarity of `q` to every map location, one per reference in order: the scoring
+    /// kernel of a live query ([`Self::similarities`] into a new vector).
+    pub fn score_query(&self, q: &HogQuery, refs: &[HogReference]) -> Result<Vec<f32>> {
+        let mut out = vec![0.0f32; refs.len()];
+        self.similarities(q, refs, &mut out)?;
+        Ok(out)
+    }
+
     /// The similarity of every query to every reference, row-major (`queries.len()` rows of
     /// `refs.len()`), queries in parallel on the current rayon pool; identical for any number
-    /// of threads.
-    pub fn similarity_matrix(
-        &self,
-        queries: &[HogQuery],
-        refs: &[HogReference],
-    ) -> Result<Vec<f32>> {
+    /// of threads (each value is computed by one thread in one fixed order; nothing is reduced
+    /// across threads).
+    pub fn score_matrix(&self, queries: &[HogQuery], refs: &[HogReference]) -> Result<Vec<f32>> {
         for q in queries {
             self.check_key("query", &q.key)?;
         }
         for r in refs {
             self.check_key("reference", &r.key)?;
         }
-        let mut out = vec![0.0f32; queries.len() * refs.len()];
+        let len = queries.len().checked_mul(refs.len()).ok_or_else(|| {
+            mismatch(
+                "score matrix",
+                "at most usize::MAX values",
+                format!("{} × {}", queries.len(), refs.len()),
+            )
+        })?;
+        let mut out = vec![0.0f32; len];
         if refs.is_empty() {
             return Ok(out);
         }
@@ -886,4 +982,20 @@ impl ShiftHog {
         }
         best
     }
+}
+
+/// The similarity of two frames' descriptors under `params` (module docs): `a` is taken as the
+/// query and `b` as the location; swapping them gives the same value with the shift negated
+/// (up to rounding). A convenience that prepares both each call: to score one query against a
+/// map, prepare once with [`ShiftHog::query`] / [`ShiftHog::references`] and use
+/// [`ShiftHog::score_query`].
+///
+/// Fails on invalid parameters or descriptors made with another grid.
+pub fn similarity(
+    a: &GlobalDescriptor,
+    b: &GlobalDescriptor,
+    params: &ShiftHogParams,
+) -> Result<f32> {
+    let hog = ShiftHog::new(params)?;
+    hog.similarity(&hog.query(a)?, &hog.reference(b)?)
 }

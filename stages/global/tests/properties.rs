@@ -125,7 +125,7 @@ fn results_are_bit_identical_for_any_thread_count() {
         in_pool(threads, || {
             let d = h.describe_all(&images).unwrap();
             let (q, r) = (h.queries(&d).unwrap(), h.references(&d).unwrap());
-            let m = h.similarity_matrix(&q, &r).unwrap();
+            let m = h.score_matrix(&q, &r).unwrap();
             let mut row = vec![0.0; r.len()];
             h.par_similarities(&q[3], &r, &mut row).unwrap();
             let t = Thumbnail::all(&images, &ThumbnailParams::default()).unwrap();

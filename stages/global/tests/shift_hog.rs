@@ -3,7 +3,7 @@
 mod common;
 
 use common::{crop, direct_similarity, value_noise};
-use larc_global::{Error, HogDescriptor, ShiftHog, ShiftHogParams};
+use larc_global::{Error, GlobalDescriptor, ShiftHog, ShiftHogParams};
 use larc_schemas::pixels::GrayImage;
 
 /// 16 × 16 pixels: 2 × 2 cells of 8 px, one 2 × 2 block, no shifts.
@@ -116,7 +116,7 @@ fn the_default_layout_is_the_recipes() {
     let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
     let l = hog.layout();
     assert_eq!(
-        (l.cells_x, l.cells_y, l.blocks_x, l.blocks_y),
+        (l.cells_x(), l.cells_y(), l.blocks_x(), l.blocks_y()),
         (16, 8, 15, 7)
     );
     assert_eq!(
@@ -131,9 +131,9 @@ fn the_default_layout_is_the_recipes() {
     assert_eq!(d.blocks().len(), 3780);
     assert_eq!(d.block_energies().len(), 105);
     // Rebuilt from its cells, the same descriptor.
-    let back = HogDescriptor::from_cells(*d.layout(), d.cells().to_vec()).unwrap();
+    let back = GlobalDescriptor::from_cells(*d.layout(), d.cells().to_vec()).unwrap();
     assert_eq!(back, d);
-    assert!(HogDescriptor::from_cells(*d.layout(), vec![0.0; 5]).is_err());
+    assert!(GlobalDescriptor::from_cells(*d.layout(), vec![0.0; 5]).is_err());
 }
 
 #[test]
@@ -193,7 +193,7 @@ fn a_vertical_shift_pays_its_penalty() {
 #[test]
 fn the_factorised_kernel_equals_the_definition() {
     let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
-    let frames: Vec<HogDescriptor> = (0..6)
+    let frames: Vec<GlobalDescriptor> = (0..6)
         .map(|s| {
             let spacing = 4 + s as usize * 3;
             hog.describe(&value_noise(
@@ -258,7 +258,7 @@ fn rows_and_matrices_agree_with_single_pairs() {
         .collect();
     let d = hog.describe_all(&images).unwrap();
     let (qs, rs) = (hog.queries(&d).unwrap(), hog.references(&d).unwrap());
-    let matrix = hog.similarity_matrix(&qs, &rs).unwrap();
+    let matrix = hog.score_matrix(&qs, &rs).unwrap();
     let mut row = vec![0.0; rs.len()];
     let mut par_row = vec![0.0; rs.len()];
     for (i, q) in qs.iter().enumerate() {

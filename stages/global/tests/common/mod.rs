@@ -2,7 +2,7 @@
 //! straight from its definition.
 #![allow(dead_code, clippy::unwrap_used)]
 
-use larc_global::HogDescriptor;
+use larc_global::GlobalDescriptor;
 use larc_schemas::pixels::GrayImage;
 
 /// SplitMix64: a tiny seeded generator.
@@ -64,20 +64,20 @@ pub fn crop(img: &GrayImage, x0: usize, y0: usize, w: usize, h: usize) -> GrayIm
 /// The similarity straight from its definition on the 3,780-value block descriptors:
 /// max over shifts of Σ_ov ⟨q[y+dy][x+dx], r[y][x]⟩ / (√(Σ_ov e_q Σ_ov e_r) + 1e-12) − pen·|dy|.
 pub fn direct_similarity(
-    q: &HogDescriptor,
-    r: &HogDescriptor,
+    q: &GlobalDescriptor,
+    r: &GlobalDescriptor,
     kx: i32,
     ky: i32,
     pen: f32,
 ) -> (f32, i32, i32) {
     let l = q.layout();
-    let (bx, by, bl) = (l.blocks_x as i32, l.blocks_y as i32, l.block_len());
-    let block = |d: &HogDescriptor, y: i32, x: i32| {
+    let (bx, by, bl) = (l.blocks_x() as i32, l.blocks_y() as i32, l.block_len());
+    let block = |d: &GlobalDescriptor, y: i32, x: i32| {
         let at = (y * bx + x) as usize * bl;
         d.blocks()[at..at + bl].to_vec()
     };
     let energy =
-        |d: &HogDescriptor, y: i32, x: i32| f64::from(d.block_energies()[(y * bx + x) as usize]);
+        |d: &GlobalDescriptor, y: i32, x: i32| f64::from(d.block_energies()[(y * bx + x) as usize]);
     let mut best = (f32::NEG_INFINITY, 0, 0);
     for dy in -ky..=ky {
         for dx in -kx..=kx {
