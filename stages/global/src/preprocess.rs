@@ -8,9 +8,10 @@
 //! exceeds the larger of source and output (the two orders commute: they differ only in float
 //! rounding, and the order is a function of the sizes alone).
 //!
-//! Each axis on its own: when it shrinks (source ≥ destination), output sample `o` is the average of the source interval `[o·s, (o + 1)·s)`, `s = src / dst`, each
-//! source pixel weighted by the fraction of it the interval covers (an exact box filter, the
-//! right low-pass before decimation, as OpenCV's `INTER_AREA`); when it grows, output `o` is
+//! Each axis on its own: when it shrinks (source ≥ destination), output sample `o` is the
+//! average of the source interval `[o·s, (o + 1)·s)`, `s = src / dst`, each source pixel
+//! weighted by the fraction of it the interval covers (an exact box filter, the right low-pass
+//! before decimation, as OpenCV's `INTER_AREA`); when it grows, output `o` is
 //! the linear interpolation at source position `(o + 0.5)·s − 0.5` (half-pixel centres,
 //! clamped to the first and last pixel, as OpenCV's `INTER_LINEAR`). The aspect ratio is not
 //! kept: whole-image descriptors compare frames of the same camera, and a fixed grid makes
@@ -303,6 +304,32 @@ mod tests {
         // Mixed: grow across, shrink down.
         let img = grey(2, 2, vec![0, 100, 200, 100]);
         assert_eq!(resize(&img, 4, 1).unwrap(), vec![100, 100, 100, 100]);
+    }
+
+    #[test]
+    fn both_pass_orders_agree_and_wide_strips_take_the_small_one() {
+        // 300 × 7 → 20 × 11: shrink across, grow down; each order within one level of the other.
+        let pixels: Vec<u8> = (0..300 * 7).map(|i| ((i * 37) % 251) as u8).collect();
+        let img = grey(300, 7, pixels);
+        let mut r = Resizer::new();
+        let mut a = Vec::new();
+        r.resize(&img, 20, 11, &mut a).unwrap();
+        let (mut v, mut h) = (vec![0u8; 220], vec![0u8; 220]);
+        r.vertical_first(&img, &mut v);
+        r.horizontal_first(&img, &mut h);
+        assert!(
+            v.iter().zip(&h).all(|(x, y)| x.abs_diff(*y) <= 1),
+            "{v:?}\n{h:?}"
+        );
+        // Horizontal first leaves 7 · 20 values, vertical first 11 · 300: the resize took the
+        // horizontal pass first.
+        assert_eq!(a, h);
+        // A strip of 10⁶ × 1 pixels keeps an intermediate of one output row.
+        let strip = grey(1_000_000, 1, vec![100; 1_000_000]);
+        assert_eq!(resize(&strip, 128, 64).unwrap(), vec![100; 128 * 64]);
+        let mut r = Resizer::new();
+        r.resize(&strip, 128, 64, &mut a).unwrap();
+        assert_eq!(r.rows.len(), 128);
     }
 
     #[test]

@@ -46,6 +46,11 @@ proptest! {
         let (x, y) = (value_noise(a, 200, 120, sa, 0.0, 255.0), value_noise(b, 160, 90, sb, 30.0, 200.0));
         let (xy, yx) = (sim(&h, &x, &y), sim(&h, &y, &x));
         prop_assert!((xy - yx).abs() < 1e-5, "{} vs {}", xy, yx);
+        // The best shift one way is the opposite shift the other way.
+        let (dx, dy) = (h.describe(&x).unwrap(), h.describe(&y).unwrap());
+        let m_xy = h.best_shift(&h.query(&dx).unwrap(), &h.reference(&dy).unwrap()).unwrap();
+        let m_yx = h.best_shift(&h.query(&dy).unwrap(), &h.reference(&dx).unwrap()).unwrap();
+        prop_assert_eq!((m_xy.dx, m_xy.dy), (-m_yx.dx, -m_yx.dy), "{:?} vs {:?}", m_xy, m_yx);
         prop_assert!(xy <= 1.0 + 1e-5);
         prop_assert!((sim(&h, &x, &x) - 1.0).abs() < 1e-5);
     }
