@@ -467,7 +467,7 @@ impl SeqSlam {
         let end = u32::try_from(n).map_err(|_| Error::BadRoutes {
             problem: format!("{n} locations; at most {} are supported", u32::MAX),
         })?;
-        SeqSlam::with_routes(params, &[0..end], n)
+        SeqSlam::with_routes(params, std::slice::from_ref(&(0..end)), n)
     }
 
     /// A matcher over `n` locations split into `routes` (consecutive, non-empty id ranges from
@@ -642,7 +642,7 @@ mod tests {
     fn contrast_enhancement_standardises_over_the_window() {
         let d = [1.0f32, 2.0, 3.0, 4.0, 5.0];
         let mut out = [0.0f32; 5];
-        enhance_contrast(&d, 2, &[0..5], &mut out).unwrap();
+        enhance_contrast(&d, 2, std::slice::from_ref(&(0..5)), &mut out).unwrap();
         // r = 0: window {1, 2}, mean 1.5, sd 0.5 → −1; r = 2: {2, 3, 4} → 0.
         assert!(
             (out[0] + 1.0).abs() < 1e-6 && out[2].abs() < 1e-6,
@@ -654,7 +654,7 @@ mod tests {
             (out[1] - 1.0).abs() < 1e-6 && (out[2] + 1.0).abs() < 1e-6,
             "{out:?}"
         );
-        assert!(enhance_contrast(&d, 2, &[0..4], &mut out).is_err());
+        assert!(enhance_contrast(&d, 2, std::slice::from_ref(&(0..4)), &mut out).is_err());
     }
 
     #[test]

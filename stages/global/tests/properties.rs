@@ -1,5 +1,7 @@
 //! Properties of the whole-image channel on random scenes.
 
+#![allow(clippy::unwrap_used)] // helpers outside #[test] fns are test code too
+
 mod common;
 
 use common::{crop, value_noise};

@@ -1,5 +1,7 @@
 //! Shift-HOG on images whose descriptor and best shift are known by hand.
 
+#![allow(clippy::unwrap_used)] // helpers outside #[test] fns are test code too
+
 mod common;
 
 use common::{crop, direct_similarity, value_noise};
@@ -43,7 +45,7 @@ fn a_vertical_edge_votes_half_into_bins_0_and_8() {
     // one such column (rows 1..=7 or 8..=14): 3.5 in bins 0 and 8.
     let img = image(16, 16, |x, _| if x < 8 { 0 } else { 255 });
     let d = tiny(true, true).describe(&img).unwrap();
-    let mut cell = vec![0.0f32; 9];
+    let mut cell = [0.0f32; 9];
     cell[0] = 3.5;
     cell[8] = 3.5;
     let cells: Vec<f32> = cell.iter().cycle().take(4 * 9).copied().collect();

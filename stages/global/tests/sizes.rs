@@ -3,6 +3,8 @@
 //! and extreme aspect ratios included; a frame without pixels or with a buffer that does not
 //! match its size is an error, never a panic.
 
+#![allow(clippy::unwrap_used)] // helpers outside #[test] fns are test code too
+
 mod common;
 
 use common::{Rng, value_noise};
