@@ -22,7 +22,9 @@
 //!   differences, local contrast enhancement of the difference vector, and the straight-line
 //!   sequence search over a window of query frames, here in an online form.
 //! - [`normalise`]: per-query normalisation of a dense similarity vector into non-negative HMM
-//!   observations (z-score then `exp(z − z_max)`, or a softmax with a temperature).
+//!   observations (z-score then `exp(z − z_max)`, or a softmax with a temperature), and the
+//!   fixed-weight fusion of several channels' z-scores ([`fused`]). It lives here, not in
+//!   `larc-hmm`: this crate depends on no other stage, and learning the weights is the HMM's.
 //! - [`preprocess`]: the resize (area average when shrinking, bilinear when enlarging, per axis)
 //!   and histogram equalisation both descriptors start from.
 //!
@@ -44,7 +46,7 @@ pub mod preprocess;
 pub mod shift_hog;
 pub mod thumbnail;
 
-pub use normalise::{Normalisation, NormaliseParams, normalise, normalised};
+pub use normalise::{Normalisation, NormaliseParams, fused, normalise, normalised};
 pub use shift_hog::{
     GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
     ShiftMatch, similarity,

@@ -15,6 +15,12 @@
 //! - [`Normalisation::Softmax`]: `o_i = exp((s_i − s_max) / τ) / Σ_j exp((s_j − s_max) / τ)`,
 //!   a probability vector; here `τ` is in the similarity's own units.
 //!
+//! Several channels of one query (shift-HOG similarities, negated SAD differences, TF-IDF
+//! scores, …) are fused by [`fused`]: each channel's z-scores, mixed convexly with fixed
+//! weights, re-standardised, then the same exponential (`z = std(Σ_k w_k z_k)`, as the research
+//! prototype's fusion). The weights are the caller's: learning them without ground truth (by the
+//! filter's likelihood) belongs to the HMM stage, which this crate does not depend on.
+//!
 //! The HMM calibrates an observation by its best score (`max(o_i / o_max, floor)^beta`), so
 //! the two differ there only in their shape, and `beta` multiplies the z-form's `1/τ`. The
 //! prototype measured τ = 1 best and found that learning it by the filter's likelihood always
@@ -134,6 +140,84 @@ pub fn normalise(similarities: &[f32], params: &NormaliseParams, out: &mut [f64]
     Ok(())
 }
 
+/// The z-scores of `values` (population σ) into `out`; all zeros when `σ < MIN_STD`.
+fn z_scores(values: impl Iterator<Item = f64> + Clone, out: &mut [f64]) {
+    let n = out.len() as f64;
+    let mean = values.clone().sum::<f64>() / n;
+    let var = values.clone().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let sd = var.sqrt();
+    for (o, v) in out.iter_mut().zip(values) {
+        *o = if sd < MIN_STD { 0.0 } else { (v - mean) / sd };
+    }
+}
+
+/// The observations of one query from several channels' scores (higher = more similar in
+/// every channel; negate a distance first), module docs: `z = std(Σ_k w_k z_k / Σ_k w_k)`,
+/// then `exp((z − z_max) / τ)` ([`Normalisation::ZExp`]) or a softmax of `z` at `τ`
+/// ([`Normalisation::Softmax`]). A channel with one value for every location is flat and adds
+/// nothing; if the mix is flat, every observation is 1 (z-exp) or `1/N` (softmax). Invariant
+/// to any positive affine change of each channel's scores.
+///
+/// Fails on invalid parameters, no channels, channels of different lengths, a non-finite
+/// score, or weights that are not finite, non-negative and of positive sum.
+pub fn fused(channels: &[&[f32]], weights: &[f64], params: &NormaliseParams) -> Result<Vec<f64>> {
+    params.validate()?;
+    let Some(first) = channels.first() else {
+        return Err(invalid("channels", 0, "at least one channel is needed"));
+    };
+    let n = first.len();
+    if weights.len() != channels.len() {
+        return Err(mismatch(
+            "fusion weights",
+            format!("{} (one per channel)", channels.len()),
+            weights.len(),
+        ));
+    }
+    let total: f64 = weights.iter().sum();
+    if weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || !total.is_finite() || total <= 0.0 {
+        return Err(invalid(
+            "weights",
+            format!("{weights:?}"),
+            "must be finite, non-negative and of positive sum",
+        ));
+    }
+    for (k, c) in channels.iter().enumerate() {
+        if c.len() != n {
+            return Err(mismatch(
+                "channel length",
+                n,
+                format!("{} (channel {k})", c.len()),
+            ));
+        }
+        if let Some((index, v)) = c.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(Error::NotFinite {
+                what: "score",
+                index,
+                value: f64::from(*v),
+            });
+        }
+    }
+    let mut mix = vec![0.0f64; n];
+    let mut z = vec![0.0f64; n];
+    for (c, &w) in channels.iter().zip(weights) {
+        z_scores(c.iter().map(|&v| f64::from(v)), &mut z);
+        for (m, &zi) in mix.iter_mut().zip(&z) {
+            *m += w / total * zi;
+        }
+    }
+    z_scores(mix.iter().copied(), &mut z);
+    let max = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let tau = params.temperature;
+    let mut out: Vec<f64> = z.iter().map(|&v| ((v - max) / tau).exp()).collect();
+    if params.method == Normalisation::Softmax {
+        let sum: f64 = out.iter().sum();
+        for o in &mut out {
+            *o /= sum;
+        }
+    }
+    Ok(out)
+}
+
 /// [`normalise`] into a new vector.
 pub fn normalised(similarities: &[f32], params: &NormaliseParams) -> Result<Vec<f64>> {
     let mut out = vec![0.0; similarities.len()];
@@ -174,6 +258,48 @@ mod tests {
             normalised(&[], &NormaliseParams::default()).unwrap(),
             Vec::<f64>::new()
         );
+    }
+
+    #[test]
+    fn fusion_by_hand() {
+        let p = NormaliseParams::default();
+        let (up, down) = ([0.0f32, 1.0, 2.0], [2.0f32, 1.0, 0.0]);
+        let alone = normalised(&up, &p).unwrap();
+        // One channel, any weight: the channel's own observations.
+        let one = fused(&[&up], &[3.0], &p).unwrap();
+        for (a, b) in one.iter().zip(&alone) {
+            assert!((a - b).abs() < 1e-12, "{one:?}");
+        }
+        // z_up = [−a, 0, a], z_down = −z_up. Half and half cancel: flat, all ones.
+        assert_eq!(fused(&[&up, &down], &[1.0, 1.0], &p).unwrap(), vec![1.0; 3]);
+        // 3/4 and 1/4: the mix is z_up / 2, re-standardised back to z_up.
+        let mix = fused(&[&up, &down], &[0.75, 0.25], &p).unwrap();
+        for (a, b) in mix.iter().zip(&alone) {
+            assert!((a - b).abs() < 1e-12, "{mix:?}");
+        }
+        // A zero weight ignores its channel; a flat channel adds nothing.
+        let ignored = fused(&[&up, &down], &[1.0, 0.0], &p).unwrap();
+        let flat = fused(&[&up, &[5.0; 3]], &[0.5, 0.5], &p).unwrap();
+        for ((a, b), c) in ignored.iter().zip(&alone).zip(&flat) {
+            assert!((a - b).abs() < 1e-12 && (c - b).abs() < 1e-12);
+        }
+        let soft = NormaliseParams {
+            method: Normalisation::Softmax,
+            ..p.clone()
+        };
+        let s: f64 = fused(&[&up, &down], &[0.75, 0.25], &soft)
+            .unwrap()
+            .iter()
+            .sum();
+        assert!((s - 1.0).abs() < 1e-12);
+        // Refused: no channels, lengths or weights that do not fit, NaN scores.
+        assert!(fused(&[], &[], &p).is_err());
+        assert!(fused(&[&up, &[1.0, 2.0]], &[1.0, 1.0], &p).is_err());
+        assert!(fused(&[&up], &[1.0, 1.0], &p).is_err());
+        assert!(fused(&[&up], &[0.0], &p).is_err());
+        assert!(fused(&[&up], &[-1.0], &p).is_err());
+        assert!(fused(&[&up], &[f64::NAN], &p).is_err());
+        assert!(fused(&[&[0.0, f32::NAN]], &[1.0], &p).is_err());
     }
 
     #[test]

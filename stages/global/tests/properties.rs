@@ -6,7 +6,7 @@ mod common;
 
 use common::{crop, value_noise};
 use larc_global::{
-    Normalisation, NormaliseParams, ShiftHog, ShiftHogParams, Thumbnail, ThumbnailParams,
+    Normalisation, NormaliseParams, ShiftHog, ShiftHogParams, Thumbnail, ThumbnailParams, fused,
     normalised,
 };
 use larc_schemas::pixels::GrayImage;
@@ -111,6 +111,32 @@ proptest! {
         let p = NormaliseParams { method: Normalisation::Softmax, temperature: tau };
         let sum: f64 = normalised(&s, &p).unwrap().iter().sum();
         prop_assert!((sum - 1.0).abs() < 1e-9);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn fusion_is_invariant_to_affine_rescaling_of_each_channel(
+        a in prop::collection::vec(-10.0f32..10.0, 2..200), seed in any::<u64>(),
+        scale_a in 0.1f32..10.0, shift_a in -5.0f32..5.0, scale_b in 0.1f32..10.0,
+        shift_b in -5.0f32..5.0, w in 0.0f64..1.0, tau in 0.2f64..3.0,
+    ) {
+        let mut rng = common::Rng(seed);
+        let b: Vec<f32> = a.iter().map(|_| rng.unit() as f32 * 4.0 - 2.0).collect();
+        let p = NormaliseParams { method: Normalisation::ZExp, temperature: tau };
+        let weights = [w, 1.0 - w + 1e-3];
+        let o = fused(&[&a, &b], &weights, &p).unwrap();
+        let a2: Vec<f32> = a.iter().map(|v| scale_a * v + shift_a).collect();
+        let b2: Vec<f32> = b.iter().map(|v| scale_b * v + shift_b).collect();
+        let o2 = fused(&[&a2, &b2], &weights, &p).unwrap();
+        for (x, y) in o.iter().zip(&o2) {
+            prop_assert!((x - y).abs() < 1e-3, "{} vs {}", x, y);
+        }
+        let max = o.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        prop_assert_eq!(max, 1.0);
+        prop_assert!(o.iter().all(|&v| v > 0.0 && v <= 1.0));
     }
 }
 
