@@ -28,18 +28,25 @@
 //! - [`preprocess`]: the resize (area average when shrinking, bilinear when enlarging, per axis)
 //!   and histogram equalisation both descriptors start from.
 //!
-//! Everything here is a pure function of typed inputs: grey images in
-//! ([`larc_schemas::pixels::GrayImage`]), descriptors, similarity vectors and observations out.
-//! Decoding, tables and the filter are the pipeline's.
+//! Everything here is a pure function of typed inputs: grey or colour images in
+//! ([`larc_schemas::pixels::GrayImage`], [`larc_schemas::pixels::RgbImage`]), descriptors,
+//! similarity vectors and observations out. No files, no sockets, no other stage: decoding,
+//! tables and the filter are the pipeline's. Every input size is either described or refused
+//! with an [`Error`] (a frame of no pixels, a buffer that does not match its size, parameters
+//! out of range); buffers are sized by validated parameters or by the inputs themselves.
+//! Results are bit-identical for any number of rayon threads (each value is computed by one
+//! thread in one fixed order; nothing is reduced across threads).
 //!
 //! # Measured
 //!
-//! Release build, one core of the shared development machine (`cargo bench -p larc-global
-//! --bench global`, see `benches/global.rs`): shift-HOG descriptor of a 640 × 480 frame about
-//! 0.4 ms; one (query, location) similarity about 3 µs; one query against 10,000 locations
-//! about 30 ms. On the 600 Gardens Point Walking frames (`tests/gardens_point.rs`), single-image
-//! Recall@1 (±2 frames) day_left → day_right 0.77, day_right → night_right 0.82, day_left →
-//! night_right 0.40, as the research prototype measured.
+//! `cargo bench -p larc-global --bench global` (see `benches/global.rs`), medians, one thread
+//! of the shared 2-core development machine under load from other builds: shift-HOG descriptor
+//! 0.67 ms per 640 × 480 frame and 0.70 ms per native 960 × 540 Gardens Point frame; one query
+//! against a 200-frame map 1.85 ms (about 9 µs per pair); against 10,000 locations 146 ms. On the
+//! 600 Gardens Point Walking frames (`tests/gardens_point.rs`), single-image Recall@1 (±2
+//! frames) with the default parameters: day_left → day_right 0.765, day_right → night_right
+//! 0.810, day_left → night_right 0.395 (the research prototype: 0.765, 0.815, 0.395); the SAD
+//! baseline 0.485, 0.270, 0.065.
 
 pub mod normalise;
 pub mod preprocess;
