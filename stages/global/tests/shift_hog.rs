@@ -115,6 +115,16 @@ fn a_flat_frame_has_empty_blocks_and_scores_zero() {
 
 #[test]
 fn the_default_layout_is_the_recipes() {
+    // Recipe E: 128 × 64, 8 px cells, 9 bins, 2 × 2 blocks, plain L2 (no clipping), global
+    // histogram equalisation, √ gamma; shifts k = 3, vk = 1, vpen = 0.03.
+    let p = ShiftHogParams::default();
+    assert_eq!(
+        (p.width_px, p.height_px, p.cell_px, p.bins, p.block_cells),
+        (128, 64, 8, 9, 2)
+    );
+    assert_eq!((p.shift_x_blocks, p.shift_y_blocks), (3, 1));
+    assert_eq!(p.shift_y_penalty, 0.03);
+    assert!(p.equalise && p.sqrt_gamma);
     let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
     let l = hog.layout();
     assert_eq!(
