@@ -1,0 +1,135 @@
+//! The whole-image channel on the real Gardens Point Walking frames (`day_left`, `day_right`,
+//! `night_right`, 200 each; see `../shared/datasets/README.md`): query frame `t` shows the place
+//! of reference frame `t`, and a match within ±2 frames counts (the usual tolerance).
+//!
+//! Single-image Recall@1 with the default parameters (recipe E) and the crate's own scoring
+//! (`ShiftHog::score_matrix`, argmax per query; the frame index is used only by the metric).
+//! The research prototype measured 0.765 (`day_left → day_right`), 0.815 (`day_right →
+//! night_right`) and 0.395 (`day_left → night_right`); the bounds asserted are 0.6 for the first
+//! two, so that the test guards against a broken recipe, not against rounding. The SAD baseline
+//! on patch-normalised thumbnails (prototype: 0.485, 0.270, 0.065) must score lower, and the
+//! per-query z-exp normalisation must keep every query's best location.
+
+#![allow(clippy::unwrap_used, clippy::panic)] // helpers outside #[test] fns are test code too
+
+use larc_global::{
+    NormaliseParams, SeqSlam, SeqSlamParams, ShiftHog, ShiftHogParams, Thumbnail, ThumbnailParams,
+    normalised,
+};
+use larc_schemas::pixels::{GrayImage, PixelFormat, compressed_dimensions, decode_gray};
+use rayon::prelude::*;
+
+const DATA: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../../shared/datasets/gardens_point_walking"
+);
+const FRAMES: usize = 200;
+const TOLERANCE: usize = 2;
+
+/// A traversal's JPEGs decoded to grey (the JPEG's luma, as larc's decode stage does).
+fn load(traversal: &str) -> Vec<GrayImage> {
+    (0..FRAMES)
+        .into_par_iter()
+        .map(|i| {
+            let path = format!("{DATA}/{traversal}/Image{i:03}.jpg");
+            let data = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+            let (w, h) = compressed_dimensions(PixelFormat::Jpeg, &data).unwrap();
+            decode_gray(PixelFormat::Jpeg, w, h, &data).unwrap()
+        })
+        .collect()
+}
+
+/// The index of the largest value (the first of equal ones).
+fn argmax<T: PartialOrd + Copy>(row: &[T]) -> usize {
+    (0..row.len()).fold(0, |b, j| if row[j] > row[b] { j } else { b })
+}
+
+/// Recall@1 (±2 frames) of a row-major matrix, one row per query, higher = better.
+fn recall(scores: &[f32], n: usize) -> f64 {
+    let hits = scores
+        .chunks_exact(n)
+        .enumerate()
+        .filter(|(t, row)| argmax(row).abs_diff(*t) <= TOLERANCE)
+        .count();
+    hits as f64 / (scores.len() / n) as f64
+}
+
+/// Recall@1 of online SeqSLAM over a row-major difference matrix.
+fn seqslam_recall(differences: &[f32], n: usize) -> f64 {
+    let mut s = SeqSlam::new(&SeqSlamParams::default(), n).unwrap();
+    let mut scores = Vec::with_capacity(differences.len());
+    for row in differences.chunks_exact(n) {
+        scores.extend_from_slice(s.step(row).unwrap());
+    }
+    recall(&scores, n)
+}
+
+#[test]
+fn shift_hog_recall_at_1_day_to_day_and_day_to_night() {
+    let t0 = std::time::Instant::now();
+    let names = ["day_left", "day_right", "night_right"];
+    let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
+    let decoded = t0.elapsed();
+
+    let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
+    let t1 = std::time::Instant::now();
+    let desc: Vec<_> = frames
+        .iter()
+        .map(|f| hog.describe_all(f).unwrap())
+        .collect();
+    let described = t1.elapsed();
+    for d in desc.iter().flatten() {
+        assert_eq!(d.values().len(), 3780);
+    }
+    let thumbs: Vec<_> = frames
+        .iter()
+        .map(|f| Thumbnail::all(f, &ThumbnailParams::default()).unwrap())
+        .collect();
+    println!(
+        "decoded 600 frames in {:.2} s, shift-HOG descriptors in {:.2} s",
+        decoded.as_secs_f64(),
+        described.as_secs_f64()
+    );
+
+    // (reference, query, asserted lower bound of shift-HOG Recall@1, prototype's value)
+    let pairs = [
+        (0, 1, Some(0.6), 0.765),
+        (1, 2, Some(0.6), 0.815),
+        (0, 2, None, 0.395),
+    ];
+    for (r, q, bound, prototype) in pairs {
+        let t = std::time::Instant::now();
+        let refs = hog.references(&desc[r]).unwrap();
+        let queries = hog.queries(&desc[q]).unwrap();
+        let s = hog.score_matrix(&queries, &refs).unwrap();
+        let matched = t.elapsed();
+        let hog_r1 = recall(&s, FRAMES);
+
+        let d = Thumbnail::sad_matrix(&thumbs[q], &thumbs[r]).unwrap();
+        let neg: Vec<f32> = d.iter().map(|v| -v).collect();
+        let sad_r1 = recall(&neg, FRAMES);
+        let seq_r1 = seqslam_recall(&d, FRAMES);
+
+        let label = format!("{} → {}", names[r], names[q]);
+        println!(
+            "{label:<24} shift-HOG R@1 {hog_r1:.3} (prototype {prototype:.3}) | SAD R@1 {sad_r1:.3} | SeqSLAM ds=10 R@1 {seq_r1:.3} | 40,000 pairs in {:.0} ms",
+            matched.as_secs_f64() * 1e3
+        );
+        // Normalisation is per query and monotone: it keeps each query's best location.
+        for row in s.chunks_exact(FRAMES) {
+            let o = normalised(row, &NormaliseParams::default()).unwrap();
+            assert_eq!(argmax(&o), argmax(row), "{label}");
+            assert_eq!(o[argmax(row)], 1.0);
+        }
+        if let Some(bound) = bound {
+            assert!(
+                hog_r1 >= bound,
+                "{label}: shift-HOG Recall@1 {hog_r1:.3} < {bound} (prototype {prototype})"
+            );
+            assert!(
+                hog_r1 > sad_r1,
+                "{label}: shift-HOG {hog_r1:.3} does not beat the SAD baseline {sad_r1:.3}"
+            );
+        }
+    }
+}
