@@ -536,6 +536,7 @@ fn tiny_run(dir: &Path) -> PathBuf {
     let rec = fixture("rtabmap_ros2_and_foxglove.mcap");
     let text = format!(
         r#"
+profile = "thesis"
 [inputs.map]
 path = "{rec}"
 topics = ["/camera/image/compressed"]
@@ -630,7 +631,7 @@ fn large(s: &mut Seeds) {
     // A 60-frame run's tables (as tests/tests/run.rs makes them).
     let tmp = tempfile::tempdir().unwrap();
     let text = format!(
-        "[inputs.day_left]\npath = \"{}\"\nend = \"+11.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+11.8\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n",
+        "profile = \"thesis\"\n[inputs.day_left]\npath = \"{}\"\nend = \"+11.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+11.8\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n",
         fixture("gardens_point_day_left.mcap").display(),
         fixture("gardens_point_day_right.mcap").display()
     );

@@ -386,7 +386,7 @@ fn run_point(
     let mut f = std::fs::File::create(&pipeline).unwrap();
     writeln!(
         f,
-        "[inputs.train]\npath = \"train.mcap\"\n[inputs.map]\npath = \"map.mcap\"\n[inputs.query]\npath = \"query.mcap\"\n\n[roles]\nvocabulary = [\"train\"]\nreference = [\"map\"]\nqueries = [\"query\"]\n\n[ground_truth]\ntolerance = 2\n"
+        "profile = \"thesis\"\n[inputs.train]\npath = \"train.mcap\"\n[inputs.map]\npath = \"map.mcap\"\n[inputs.query]\npath = \"query.mcap\"\n\n[roles]\nvocabulary = [\"train\"]\nreference = [\"map\"]\nqueries = [\"query\"]\n\n[ground_truth]\ntolerance = 2\n"
     )
     .unwrap();
     if let Some(k) = top_k {

@@ -6,6 +6,7 @@
 //! - [`decode`]: recordings and image folders into a frames table.
 //! - [`keypoints`], [`histograms`]: the vision front end over batches of frames.
 //! - [`vocabulary`]: training a vocabulary, words of descriptors.
+//! - [`global`]: the whole-image channel (shift-HOG, or the SAD thumbnail baseline) and its scores.
 //! - [`index`], [`score`], [`filter`], [`metrics`]: LA-R and LA-RC over tables.
 //! - [`batches`]: the batch sizes that decide tables' bytes.
 //! - [`kidnap`]: the thesis' kidnapping experiment.
@@ -16,6 +17,7 @@ pub mod batches;
 pub mod bench;
 pub mod decode;
 pub mod filter;
+pub mod global;
 pub mod histograms;
 pub mod index;
 pub mod inspect;

@@ -74,6 +74,20 @@ pub fn compute(
                 progress,
             )
         }
+        NodeKind::Global(t) => larc_kernels::global::global_descriptors(
+            &Input::in_run(root, frames_of(t)),
+            out,
+            &p.global_params(),
+            progress,
+        ),
+        NodeKind::GlobalScores(q) => larc_kernels::global::global_scores(
+            &all("global", &p.roles.reference),
+            &at(format!("global/{q}.parquet")),
+            out,
+            &p.global_params(),
+            (p.tfidf.exclude_recent, p.tfidf.top_k),
+            progress,
+        ),
         NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(
             &at(format!("scores/{q}.parquet")),
             out,

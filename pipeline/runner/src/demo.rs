@@ -171,7 +171,7 @@ fn synthetic(
         all.push(name);
     }
     let kidnap = format!(
-        "# The kidnapping experiment of thesis §3.2 on the synthetic panoramas.\n{inputs}\n[roles]\nvocabulary = {}\nreference = {}\nqueries = []\n\n[tfidf]\nlocation = \"group\"\n\n[kidnap]\na = {}\nb = {}\nlocation = \"group\"\n\n[kidnap.labels]\n{labels}",
+        "# The kidnapping experiment of thesis §3.2 on the synthetic panoramas.\nprofile = \"thesis\"\n{inputs}\n[roles]\nvocabulary = {}\nreference = {}\nqueries = []\n\n[tfidf]\nlocation = \"group\"\n\n[kidnap]\na = {}\nb = {}\nlocation = \"group\"\n\n[kidnap.labels]\n{labels}",
         list(&all),
         list(&a),
         list(&a),
@@ -234,7 +234,7 @@ fn synthetic(
         }
         combined_inputs += &inputs;
         let text = format!(
-            "# The route experiment of thesis §4.2, setting {setting}: t1 trains the vocabulary, t2 is the map, t3 is localised.\n{inputs}\n[roles]\nvocabulary = [{}]\nreference = [{}]\nqueries = [{}]\n\n[ground_truth]\nmatches_csv = {}\n",
+            "# The route experiment of thesis §4.2, setting {setting}: t1 trains the vocabulary, t2 is the map, t3 is localised.\nprofile = \"thesis\"\n{inputs}\n[roles]\nvocabulary = [{}]\nreference = [{}]\nqueries = [{}]\n\n[ground_truth]\nmatches_csv = {}\n",
             toml_str(&train),
             toml_str(&reference),
             toml_str(&query),
@@ -250,7 +250,7 @@ fn synthetic(
     let csv = gt_dir.join("combined.csv");
     write_matches(&csv, &combined_tables)?;
     let text = format!(
-        "# Thesis §4.3: the three settings as three routes of one map (block-diagonal HMM).\n{combined_inputs}\n[roles]\nvocabulary = {}\nreference = {}\nqueries = {}\n\n[ground_truth]\nmatches_csv = {}\n",
+        "# Thesis §4.3: the three settings as three routes of one map (block-diagonal HMM).\nprofile = \"thesis\"\n{combined_inputs}\n[roles]\nvocabulary = {}\nreference = {}\nqueries = {}\n\n[ground_truth]\nmatches_csv = {}\n",
         list(&cv),
         list(&cr),
         list(&cq),
@@ -295,7 +295,7 @@ fn real(
                 );
             }
             let text = format!(
-                "# {}: the first traversal is the map, the others are localised against it (frame-aligned, ±2 frames).\n{inputs}\n[roles]\nvocabulary = [{m}]\nreference = [{m}]\nqueries = {}\n\n[ground_truth]\ntolerance = 2\n\n[kidnap]\na = [{m}]\nb = [{}]\nlocation = \"window:10\"\n",
+                "# {}: the first traversal is the map, the others are localised against it (frame-aligned, ±2 frames).\nprofile = \"thesis\"\n{inputs}\n[roles]\nvocabulary = [{m}]\nreference = [{m}]\nqueries = {}\n\n[ground_truth]\ntolerance = 2\n\n[kidnap]\na = [{m}]\nb = [{}]\nlocation = \"window:10\"\n",
                 dir.display(),
                 list(&names[1..]),
                 toml_str(&names[1]),
@@ -313,7 +313,7 @@ fn real(
                 .iter()
                 .find(|g| g.kind == larc_datasets::GroundTruthKind::Bmp);
             let mut text = format!(
-                "# {}: loop closure, every frame against the earlier frames of the same run.\n[inputs.sequence]\npath = {}\n\n[roles]\nvocabulary = [\"sequence\"]\nreference = [\"sequence\"]\nqueries = [\"sequence\"]\n\n[tfidf]\nexclude_recent = 10\n",
+                "# {}: loop closure, every frame against the earlier frames of the same run.\nprofile = \"thesis\"\n[inputs.sequence]\npath = {}\n\n[roles]\nvocabulary = [\"sequence\"]\nreference = [\"sequence\"]\nqueries = [\"sequence\"]\n\n[tfidf]\nexclude_recent = 10\n",
                 dir.display(),
                 toml_str(&traversal.dir.to_string_lossy())
             );
@@ -361,7 +361,7 @@ fn real(
             }
             let all: Vec<String> = a.iter().chain(&b).cloned().collect();
             let text = format!(
-                "{inputs}\n[roles]\nvocabulary = {}\nreference = {}\nqueries = []\n\n[tfidf]\nlocation = \"group\"\n\n[kidnap]\na = {}\nb = {}\nlocation = \"group\"\n\n[kidnap.labels]\n{labels}",
+                "profile = \"thesis\"\n{inputs}\n[roles]\nvocabulary = {}\nreference = {}\nqueries = []\n\n[tfidf]\nlocation = \"group\"\n\n[kidnap]\na = {}\nb = {}\nlocation = \"group\"\n\n[kidnap.labels]\n{labels}",
                 list(&all),
                 list(&a),
                 list(&a),

@@ -24,6 +24,7 @@ pub mod compute;
 pub mod demo;
 pub mod pipeline_file;
 pub mod plan;
+pub mod quality;
 pub mod ray;
 pub mod tasks;
 
@@ -81,13 +82,14 @@ pub struct RunReport {
 }
 
 /// The stages of the graph, in order, as `larc stage NAME` knows them.
-pub const STAGES: [&str; 10] = [
+pub const STAGES: [&str; 11] = [
     "decode",
     "keypoints",
     "histograms",
     "vocabulary",
     "words",
     "index",
+    "global",
     "scores",
     "posteriors",
     "kidnap",

@@ -182,10 +182,56 @@ impl TfidfSection {
     }
 }
 
+/// What evidence a run localises with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// The thesis, exactly: DoG keypoints, colour/edge/texture histograms, visual words,
+    /// TF-IDF relevance (LA-R) and the HMM filter (LA-RC).
+    Thesis,
+    /// The default: a whole-image shift-HOG channel (gradient orientations, block-normalised,
+    /// histogram-equalised, matched over small shifts) scored against every location and
+    /// normalised per query, filtered by the same HMM. Survives day → night.
+    #[default]
+    Robust,
+    /// The classical baseline every place-recognition paper compares against: SAD on
+    /// patch-normalised 64 × 32 thumbnails (SeqSLAM's front end), filtered by the same HMM.
+    Baseline,
+}
+
+impl Profile {
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Thesis => "thesis",
+            Profile::Robust => "robust",
+            Profile::Baseline => "baseline",
+        }
+    }
+}
+
+/// `[global]`: the whole-image channel of the robust and baseline profiles (the profile chooses
+/// the channel: shift-HOG or the thumbnail).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GlobalSection {
+    pub shift_hog: larc_global::ShiftHogParams,
+    pub thumbnail: larc_global::ThumbnailParams,
+    pub normalise: larc_global::NormaliseParams,
+}
+
+impl GlobalSection {
+    fn is_default(&self) -> bool {
+        *self == GlobalSection::default()
+    }
+}
+
 /// A whole pipeline file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PipelineFile {
+    /// What evidence the run localises with (default: robust).
+    #[serde(default)]
+    pub profile: Profile,
     pub inputs: BTreeMap<String, InputSpec>,
     pub roles: Roles,
     #[serde(default)]
@@ -206,6 +252,8 @@ pub struct PipelineFile {
     pub hmm: larc_hmm::Params,
     #[serde(default)]
     pub metrics: larc_metrics::retrieval::Params,
+    #[serde(default, skip_serializing_if = "GlobalSection::is_default")]
+    pub global: GlobalSection,
 }
 
 /// Applies `section.key=value` to a TOML document.
@@ -214,6 +262,13 @@ fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
         .split_once('=')
         .with_context(|| format!("--set `{set}`: expected section.key=value"))?;
     let path: Vec<&str> = key.trim().split('.').collect();
+    if path == ["profile"] {
+        doc.insert(
+            "profile".to_owned(),
+            toml::Value::String(value.trim().trim_matches('"').to_owned()),
+        );
+        return Ok(());
+    }
     if path.len() < 2 || path.iter().any(|p| p.is_empty()) {
         bail!("--set `{set}`: the key must name a section and a parameter, e.g. tfidf.norm=l2");
     }
@@ -254,7 +309,7 @@ impl PipelineFile {
         }
         let file: PipelineFile = doc
             .try_into()
-            .with_context(|| format!("{origin}: not a valid pipeline file (sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, hmm, metrics)"))?;
+            .with_context(|| format!("{origin}: not a valid pipeline file (profile = \"robust\", \"thesis\" or \"baseline\"; sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, global, hmm, metrics)"))?;
         file.validate().with_context(|| origin.to_owned())?;
         Ok(file)
     }
@@ -290,8 +345,19 @@ impl PipelineFile {
             }
             Ok(())
         };
-        if self.roles.vocabulary.is_empty() || self.roles.reference.is_empty() {
-            bail!("[roles] needs `vocabulary` and `reference` traversals");
+        if self.roles.reference.is_empty() {
+            bail!("[roles] needs `reference` traversals");
+        }
+        if self.roles.vocabulary.is_empty() && self.uses_words() {
+            bail!(
+                "[roles] needs `vocabulary` traversals: the {} profile{} trains a vocabulary",
+                self.profile.name(),
+                if self.profile == Profile::Thesis {
+                    ""
+                } else {
+                    " with [kidnap]"
+                }
+            );
         }
         known("vocabulary", &self.roles.vocabulary)?;
         known("reference", &self.roles.reference)?;
@@ -320,7 +386,80 @@ impl PipelineFile {
         self.tfidf.score_params().validate().context("[tfidf]")?;
         self.hmm.validate().context("[hmm]")?;
         self.metrics.validate().context("[metrics]")?;
-        self.refuse_unused()
+        if self.profile != Profile::Thesis {
+            self.global_params().validate().context("[global]")?;
+        }
+        self.refuse_unused()?;
+        self.refuse_unused_by_profile()
+    }
+
+    /// Whether the run needs visual words: the thesis profile, or kidnapping (TF-IDF over
+    /// groups of frames) in the others.
+    pub fn uses_words(&self) -> bool {
+        self.profile == Profile::Thesis || self.kidnap.is_some()
+    }
+
+    /// The global stage's parameters: the profile's channel with `[global]`.
+    pub fn global_params(&self) -> larc_global::GlobalParams {
+        larc_global::GlobalParams {
+            channel: match self.profile {
+                Profile::Baseline => larc_global::Channel::Thumbnail,
+                _ => larc_global::Channel::ShiftHog,
+            },
+            shift_hog: self.global.shift_hog.clone(),
+            thumbnail: self.global.thumbnail.clone(),
+            normalise: self.global.normalise.clone(),
+        }
+    }
+
+    /// Sections the profile does not use, set to something other than their defaults, are
+    /// errors naming the profile that would use them.
+    fn refuse_unused_by_profile(&self) -> anyhow::Result<()> {
+        if self.profile == Profile::Thesis {
+            if !self.global.is_default() {
+                bail!(
+                    "[global] is the whole-image channel of the robust and baseline profiles; this pipeline's profile is thesis"
+                );
+            }
+            return Ok(());
+        }
+        let name = self.profile.name();
+        if self.tfidf.query != larc_tfidf::Grouping::Image {
+            bail!(
+                "[tfidf] query = \"{}\": the {name} profile scores image queries; group queries need profile = \"thesis\"",
+                self.tfidf.query
+            );
+        }
+        if self.uses_words() {
+            return Ok(());
+        }
+        let tfidf = TfidfSection::default();
+        let keypoint_sections = [
+            (
+                "keypoints",
+                self.keypoints != larc_keypoints::Params::default(),
+            ),
+            (
+                "histograms",
+                self.histograms != larc_histograms::Params::default(),
+            ),
+            (
+                "vocabulary",
+                self.vocabulary != larc_clustering::Params::default(),
+            ),
+            (
+                "tfidf",
+                self.tfidf.index_params() != tfidf.index_params() || self.tfidf.norm != tfidf.norm,
+            ),
+        ];
+        for (section, set) in keypoint_sections {
+            if set {
+                bail!(
+                    "[{section}] acts on the keypoint channels, which the {name} profile does not use (it localises with [global]); use profile = \"thesis\", or drop the section"
+                );
+            }
+        }
+        Ok(())
     }
 
     /// A parameter set to something other than its default that cannot act in this pipeline is
@@ -471,12 +610,14 @@ queries = ["b"]
     #[test]
     fn defaults_are_the_thesis_and_sets_override_them() {
         let p = PipelineFile::parse(MINIMAL, &[], "p.toml").unwrap();
+        assert_eq!(p.profile, Profile::Robust, "the default profile");
         assert_eq!(p.keypoints.keypoints, 20);
         assert_eq!(p.hmm.transition, vec![0.25, 0.5, 0.25]);
         assert_eq!(p.ground_truth.tolerance, 2);
         let p = PipelineFile::parse(
             MINIMAL,
             &[
+                "profile=thesis".into(),
                 "tfidf.norm=l2".into(),
                 "hmm.transition=[0.5,0.25,0.25]".into(),
                 "keypoints.keypoints=30".into(),

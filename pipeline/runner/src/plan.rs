@@ -27,6 +27,10 @@ pub enum NodeKind {
     Index,
     /// `scores/<q>`.
     Scores(String),
+    /// `global/<t>`: whole-image descriptors (the robust and baseline profiles).
+    Global(String),
+    /// `scores/<q>` from the global channel (the robust and baseline profiles).
+    GlobalScores(String),
     /// `posteriors/<q>`.
     Posteriors(String),
     /// `kidnap`: the thesis §3.2 experiment.
@@ -111,6 +115,68 @@ pub fn needs_time(g: larc_tfidf::Grouping) -> bool {
 
 /// The nodes of a (validated, path-resolved) pipeline, in execution order.
 pub fn plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
+    let nodes = thesis_plan(p)?;
+    if p.profile == crate::pipeline_file::Profile::Thesis {
+        return Ok(nodes);
+    }
+    global_plan(p, nodes)
+}
+
+/// The robust and baseline profiles' plan: the thesis plan with the scores made by the global
+/// channel (`global/<t>` of the reference and query traversals), and without the keypoint
+/// channels' nodes unless kidnapping needs its words.
+fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>> {
+    let gparams = serde_json::to_value(p.global_params())?;
+    let mut described: Vec<&String> = p.roles.reference.iter().chain(&p.roles.queries).collect();
+    described.sort();
+    described.dedup();
+    let mut nodes = Vec::new();
+    for n in thesis {
+        let keep = match &n.kind {
+            NodeKind::Keypoints(_)
+            | NodeKind::Histograms(_)
+            | NodeKind::Vocabulary
+            | NodeKind::Words(_) => p.kidnap.is_some(),
+            NodeKind::Index => false,
+            _ => true,
+        };
+        match &n.kind {
+            NodeKind::Scores(q) => {
+                let mut inputs: Vec<Input> = p
+                    .roles
+                    .reference
+                    .iter()
+                    .map(|t| node("global", t))
+                    .collect();
+                inputs.push(node("global", q));
+                nodes.push(Node::new(
+                    NodeKind::GlobalScores(q.clone()),
+                    "scores",
+                    format!("scores/{q}"),
+                    serde_json::json!({"global": gparams, "exclude_recent": p.tfidf.exclude_recent, "top_k": p.tfidf.top_k}),
+                    inputs,
+                ));
+            }
+            NodeKind::Decode(t) if described.contains(&t) => {
+                let t = t.clone();
+                nodes.push(n);
+                nodes.push(Node::new(
+                    NodeKind::Global(t.clone()),
+                    "global",
+                    format!("global/{t}"),
+                    gparams.clone(),
+                    vec![node("frames", &t)],
+                ));
+            }
+            _ if keep => nodes.push(n),
+            _ => {}
+        }
+    }
+    Ok(nodes)
+}
+
+/// The thesis' plan: every stage of the keypoint channels, TF-IDF scores.
+fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     let mut nodes = Vec::new();
     let traversals = p.used_traversals();
     for t in &traversals {

@@ -60,6 +60,69 @@ pub use shift_hog::{
 };
 pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, enhance_contrast};
 
+/// Which whole-image channel describes and scores frames.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Channel {
+    /// Shift-HOG ([`shift_hog`]): the appearance-robust channel.
+    #[default]
+    ShiftHog,
+    /// Patch-normalised thumbnails compared by SAD ([`thumbnail`]): the classical baseline.
+    Thumbnail,
+}
+
+impl Channel {
+    /// The channel's name in the descriptors table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Channel::ShiftHog => "shift_hog",
+            Channel::Thumbnail => "thumbnail",
+        }
+    }
+}
+
+/// Parameters of the global stage: the channel, its descriptor, and how a query's scores are
+/// normalised into observations.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GlobalParams {
+    pub channel: Channel,
+    pub shift_hog: ShiftHogParams,
+    pub thumbnail: ThumbnailParams,
+    pub normalise: NormaliseParams,
+}
+
+impl GlobalParams {
+    /// Checks every parameter, and that the parameters of the channel not in use are left at
+    /// their defaults (a parameter that is accepted must act).
+    pub fn validate(&self) -> Result<()> {
+        self.normalise.validate()?;
+        match self.channel {
+            Channel::ShiftHog => {
+                self.shift_hog.validate()?;
+                if self.thumbnail != ThumbnailParams::default() {
+                    return Err(invalid(
+                        "thumbnail",
+                        "(set)",
+                        "thumbnail parameters act only with channel = \"thumbnail\"",
+                    ));
+                }
+            }
+            Channel::Thumbnail => {
+                self.thumbnail.validate()?;
+                if self.shift_hog != ShiftHogParams::default() {
+                    return Err(invalid(
+                        "shift_hog",
+                        "(set)",
+                        "shift_hog parameters act only with channel = \"shift_hog\"",
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// `Result` with this crate's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 

@@ -172,6 +172,31 @@ impl Thumbnail {
         })
     }
 
+    /// A thumbnail stored earlier (its [`Thumbnail::values`]), checked against `params`.
+    pub fn from_values(params: &ThumbnailParams, values: Vec<f32>) -> Result<Thumbnail> {
+        params.validate()?;
+        let (w, h) = (params.width_px as usize, params.height_px as usize);
+        if values.len() != w * h {
+            return Err(mismatch(
+                "thumbnail values",
+                format!("{} ({w} × {h})", w * h),
+                values.len(),
+            ));
+        }
+        if let Some((index, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(Error::NotFinite {
+                what: "thumbnail value",
+                index,
+                value: f64::from(*v),
+            });
+        }
+        Ok(Thumbnail {
+            width: w,
+            height: h,
+            values,
+        })
+    }
+
     /// The thumbnails of many frames, in order, in parallel on the current rayon pool; fails
     /// with the error of the first failing frame in input order.
     pub fn all(images: &[GrayImage], params: &ThumbnailParams) -> Result<Vec<Thumbnail>> {

@@ -588,7 +588,7 @@ fn bad_pipeline_files_are_refused_and_leave_the_run_folder_untouched() {
     let d = tmp.path();
     let rec = fixture("rtabmap_ros2_and_foxglove.mcap");
     let good = format!(
-        "[inputs.map]\npath = \"{}\"\ntopics = [\"/camera/image/compressed\"]\nend = \"+2.5\"\n[roles]\nvocabulary = [\"map\"]\nreference = [\"map\"]\nqueries = [\"map\"]\n[keypoints]\nkeypoints = 6\n[vocabulary]\nk = 3\ndepth = 2\n",
+        "profile = \"thesis\"\n[inputs.map]\npath = \"{}\"\ntopics = [\"/camera/image/compressed\"]\nend = \"+2.5\"\n[roles]\nvocabulary = [\"map\"]\nreference = [\"map\"]\nqueries = [\"map\"]\n[keypoints]\nkeypoints = 6\n[vocabulary]\nk = 3\ndepth = 2\n",
         rec.display()
     );
     std::fs::write(d.join("good.toml"), &good).unwrap();
@@ -657,7 +657,7 @@ fn bad_pipeline_files_are_refused_and_leave_the_run_folder_untouched() {
 /// kidnapping experiment): every stage runs, in about 1.5 s.
 fn pipeline_30(dir: &Path) -> PathBuf {
     let text = format!(
-        "[inputs.day_left]\npath = \"{}\"\nend = \"+5.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+5.8\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n[ground_truth]\ntolerance = 2\n[kidnap]\na = [\"day_left\"]\nb = [\"day_right\"]\nlocation = \"window:10\"\n",
+        "profile = \"thesis\"\n[inputs.day_left]\npath = \"{}\"\nend = \"+5.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+5.8\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n[ground_truth]\ntolerance = 2\n[kidnap]\na = [\"day_left\"]\nb = [\"day_right\"]\nlocation = \"window:10\"\n",
         fixture("gardens_point_day_left.mcap").display(),
         fixture("gardens_point_day_right.mcap").display()
     );

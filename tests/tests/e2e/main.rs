@@ -10,6 +10,7 @@ mod faults;
 mod frontend;
 mod localise;
 mod params;
+mod profiles;
 mod ray;
 mod robustness;
 mod run;

@@ -14,6 +14,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 fn pipeline_file(dir: &Path) -> PathBuf {
     let text = format!(
         r#"
+profile = "thesis"
 [inputs.day_left]
 path = "{}"
 end = "+5.8"
@@ -438,7 +439,7 @@ fn decode_verify_decides_whether_undecodable_pixels_are_accepted() {
     png.truncate(png.len() / 2);
     std::fs::write(folder.join("5.png"), png).unwrap();
     let text = format!(
-        "[inputs.seq]\npath = {:?}\n[roles]\nvocabulary = [\"seq\"]\nreference = [\"seq\"]\n",
+        "profile = \"thesis\"\n[inputs.seq]\npath = {:?}\n[roles]\nvocabulary = [\"seq\"]\nreference = [\"seq\"]\n",
         folder.display().to_string()
     );
     let pipeline = dir.join("p.toml");

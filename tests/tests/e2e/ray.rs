@@ -110,7 +110,7 @@ fn assert_same_run(local: &Path, ray: &Path) {
 /// A small pipeline: the first 60 frames of day_left and day_right.
 fn small_pipeline(dir: &Path) -> PathBuf {
     let text = format!(
-        "[inputs.day_left]\npath = \"{}\"\nend = \"+11.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+11.8\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n[kidnap]\na = [\"day_left\"]\nb = [\"day_right\"]\n",
+        "profile = \"thesis\"\n[inputs.day_left]\npath = \"{}\"\nend = \"+11.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+11.8\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n[kidnap]\na = [\"day_left\"]\nb = [\"day_right\"]\n",
         fixture("gardens_point_day_left.mcap").display(),
         fixture("gardens_point_day_right.mcap").display()
     );

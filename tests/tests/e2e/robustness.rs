@@ -960,7 +960,7 @@ fn an_out_naming_an_input_is_refused_by_every_command() {
     }
     std::fs::write(
         d.join("p.toml"),
-        "[inputs.a]\npath = \"run_here\"\n[roles]\nvocabulary = [\"a\"]\nreference = [\"a\"]\n",
+        "profile = \"thesis\"\n[inputs.a]\npath = \"run_here\"\n[roles]\nvocabulary = [\"a\"]\nreference = [\"a\"]\n",
     )
     .unwrap();
     let before = snapshot(&imgs);
@@ -1462,15 +1462,17 @@ fn a_refused_or_failed_first_run_leaves_no_run_folder_and_no_lock() {
     for (name, text) in [
         (
             "unknown_key",
-            format!("[inputs.a]\npath = \"bad\"\n{roles}[keypoints]\nnope = 1\n"),
+            format!(
+                "profile = \"thesis\"\n[inputs.a]\npath = \"bad\"\n{roles}[keypoints]\nnope = 1\n"
+            ),
         ),
         (
             "missing",
-            format!("[inputs.a]\npath = \"nowhere\"\n{roles}"),
+            format!("profile = \"thesis\"\n[inputs.a]\npath = \"nowhere\"\n{roles}"),
         ),
         (
             "undecodable",
-            format!("[inputs.a]\npath = \"bad\"\n{roles}"),
+            format!("profile = \"thesis\"\n[inputs.a]\npath = \"bad\"\n{roles}"),
         ),
     ] {
         std::fs::write(d.join("p.toml"), text).unwrap();
@@ -1487,7 +1489,7 @@ fn a_refused_or_failed_first_run_leaves_no_run_folder_and_no_lock() {
     std::fs::write(
         d.join("p.toml"),
         format!(
-            "[inputs.a]\npath = \"{}\"\ntopics = [\"/camera/image/compressed\"]\nend = \"+3\"\n{roles}",
+            "profile = \"thesis\"\n[inputs.a]\npath = \"{}\"\ntopics = [\"/camera/image/compressed\"]\nend = \"+3\"\n{roles}",
             rec.display()
         ),
     )

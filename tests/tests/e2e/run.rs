@@ -10,6 +10,7 @@ use larc_e2e::*;
 fn pipeline_file(dir: &Path) -> PathBuf {
     let text = format!(
         r#"
+profile = "thesis"
 [inputs.day_left]
 path = "{}"
 end = "+11.8"

@@ -27,10 +27,50 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Every shared pair (Gardens Point at three sizes, RTAB-Map's laps, the combined map) with
+    /// every profile: LA-R and LA-RC Recall@1, ROC/PR AUC, misses at step 10, front-end cost.
+    Quality {
+        /// The shared datasets (`fixtures/mcap`, `datasets`).
+        #[arg(long, default_value = "../shared")]
+        shared: PathBuf,
+        /// Where the runs and downsampled frames go (kept: a second call reuses them).
+        #[arg(long, default_value = "runs/bench_quality")]
+        out: PathBuf,
+        /// Profiles to run, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "thesis,robust,baseline")]
+        profiles: Vec<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
-pub fn run(command: BenchCommand, threads: Option<usize>) -> anyhow::Result<()> {
+pub fn run(
+    command: BenchCommand,
+    threads: Option<usize>,
+    progress: &larc_io::progress::Progress,
+) -> anyhow::Result<()> {
     match command {
+        BenchCommand::Quality {
+            shared,
+            out,
+            profiles,
+            json,
+        } => {
+            for p in &profiles {
+                if !matches!(p.as_str(), "thesis" | "robust" | "baseline") {
+                    anyhow::bail!("--profiles: `{p}` is not a profile (thesis, robust, baseline)");
+                }
+            }
+            let names: Vec<&str> = profiles.iter().map(String::as_str).collect();
+            let out = std::env::current_dir()?.join(out);
+            let rows = larc_runner::quality::quality(&shared, &out, &names, progress)?;
+            if json {
+                outln!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                out!("{}", larc_runner::quality::render(&rows));
+            }
+        }
         BenchCommand::Frontend {
             frames,
             limit,

@@ -174,7 +174,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Compare(a) => run::compare(a),
         Command::Task(a) => run::task(a, &progress),
         Command::Report(a) => report::run(a, verbosity),
-        Command::Bench(c) => bench::run(c, cli.threads),
+        Command::Bench(c) => bench::run(c, cli.threads, &progress),
         Command::Inspect(a) => inspect::run(a),
     }
 }

@@ -19,6 +19,10 @@ pub struct RunArgs {
     /// Override a parameter: stage.param=value (TOML value), repeatable.
     #[arg(long = "set")]
     pub sets: Vec<String>,
+    /// The evidence to localise with, instead of the pipeline file's `profile`: robust (the
+    /// default: whole-image shift-HOG), thesis (the thesis exactly), baseline (SAD thumbnails).
+    #[arg(long, value_enum)]
+    pub profile: Option<ProfileArg>,
     /// Reuse the artifacts of another run whose inputs and parameters are unchanged (repeatable).
     #[arg(long)]
     pub from: Vec<PathBuf>,
@@ -27,6 +31,14 @@ pub struct RunArgs {
     pub json: bool,
     #[command(flatten)]
     pub engine: EngineArgs,
+}
+
+/// `--profile`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ProfileArg {
+    Robust,
+    Thesis,
+    Baseline,
 }
 
 /// Where a run's work is done.
@@ -181,10 +193,19 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
     // Where the pipeline file's relative paths and --out are resolved from; the working
     // directory is never changed.
     let base = std::env::current_dir()?;
+    let mut sets = a.sets;
+    if let Some(p) = a.profile {
+        let name = match p {
+            ProfileArg::Robust => "robust",
+            ProfileArg::Thesis => "thesis",
+            ProfileArg::Baseline => "baseline",
+        };
+        sets.push(format!("profile={name}"));
+    }
     let req = RunRequest {
         pipeline: a.pipeline,
         out: a.out,
-        sets: a.sets,
+        sets,
         from: a.from,
         force_stage: None,
     };

@@ -190,7 +190,7 @@ pub fn write_pipeline(dir: &Path, seconds: Option<f64>) -> PathBuf {
             .unwrap()
     };
     let text = format!(
-        "[inputs.day_left]\npath = \"{}\"\n{end}\n[inputs.day_right]\npath = \"{}\"\n{end}\n\
+        "profile = \"thesis\"\n[inputs.day_left]\npath = \"{}\"\n{end}\n[inputs.day_right]\npath = \"{}\"\n{end}\n\
          [roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n",
         fixture_path("day_left").display(),
         fixture_path("day_right").display()

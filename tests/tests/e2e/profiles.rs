@@ -1,0 +1,165 @@
+//! Profiles (issue 17): the robust default localises day → night where the thesis profile is at
+//! chance, the SAD baseline sits between, the same inputs give the same bytes for any thread
+//! count, and sections a profile cannot use are refused.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::{Path, PathBuf};
+
+use larc_e2e::*;
+
+/// day_right (map) and night_right (queries), the first 100 frames of each: the same side of
+/// the path, day against night.
+fn night_pipeline(dir: &Path, extra: &str) -> PathBuf {
+    let text = format!(
+        "{extra}\n[inputs.day_right]\npath = \"{}\"\nend = \"+19.8\"\n[inputs.night_right]\npath = \"{}\"\nend = \"+19.8\"\n\n\
+         [roles]\nvocabulary = [\"day_right\"]\nreference = [\"day_right\"]\nqueries = [\"night_right\"]\n\n\
+         [ground_truth]\ntolerance = 2\n",
+        fixture("gardens_point_day_right.mcap").display(),
+        fixture("gardens_point_night_right.mcap").display()
+    );
+    let path = dir.join("night.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn run_metrics(pipeline: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
+    let mut all = vec![
+        "run".to_owned(),
+        pipeline.display().to_string(),
+        "--out".to_owned(),
+        out.display().to_string(),
+        "-q".to_owned(),
+    ];
+    all.extend(args.iter().map(|a| (*a).to_owned()));
+    larc(&all).success();
+    serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap()
+}
+
+fn recall(m: &serde_json::Value, kind: &str) -> f64 {
+    m[kind]["night_right"]["recall_at_1"].as_f64().unwrap()
+}
+
+#[test]
+fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let pipeline = night_pipeline(d, "");
+    let robust = run_metrics(&pipeline, &d.join("robust"), &[]);
+    let thesis = run_metrics(&pipeline, &d.join("thesis"), &["--profile", "thesis"]);
+    let baseline = run_metrics(&pipeline, &d.join("baseline"), &["--profile", "baseline"]);
+    // The default is robust: the run has global descriptors, no visual words.
+    assert!(d.join("robust/global/day_right.parquet").is_file());
+    assert!(!d.join("robust/words").exists());
+    assert!(d.join("thesis/words/day_right.parquet").is_file());
+    let (r_lar, r_larc) = (recall(&robust, "lar"), recall(&robust, "larc"));
+    let (t_larc, b_larc) = (recall(&thesis, "larc"), recall(&baseline, "larc"));
+    assert!(r_lar >= 0.5, "robust LA-R at night {r_lar}");
+    assert!(r_larc >= 0.8, "robust LA-RC at night {r_larc}");
+    assert!(
+        t_larc < 0.3,
+        "the thesis at night {t_larc}: the comparison is meaningless"
+    );
+    assert!(
+        r_larc > b_larc && r_lar > recall(&baseline, "lar"),
+        "robust {r_lar}/{r_larc} must beat the baseline {}/{b_larc}",
+        recall(&baseline, "lar")
+    );
+    // The scores name the channel that made them.
+    let prov = larc([
+        "inspect",
+        &d.join("robust/scores/night_right.parquet")
+            .display()
+            .to_string(),
+        "--json",
+    ])
+    .success();
+    assert!(prov.contains("shift_hog z-exp"), "{prov}");
+    let prov = larc([
+        "inspect",
+        &d.join("baseline/scores/night_right.parquet")
+            .display()
+            .to_string(),
+        "--json",
+    ])
+    .success();
+    assert!(prov.contains("thumbnail z-exp"), "{prov}");
+}
+
+#[test]
+fn robust_tables_are_the_same_bytes_for_any_thread_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let pipeline = night_pipeline(d, "");
+    for (name, threads) in [("one", "1"), ("three", "3")] {
+        larc([
+            "--threads",
+            threads,
+            "run",
+            &pipeline.display().to_string(),
+            "--out",
+            &d.join(name).display().to_string(),
+            "-q",
+        ])
+        .success();
+    }
+    for t in [
+        "global/day_right.parquet",
+        "global/night_right.parquet",
+        "scores/night_right.parquet",
+        "posteriors/night_right.parquet",
+        "metrics.parquet",
+    ] {
+        assert_eq!(
+            std::fs::read(d.join("one").join(t)).unwrap(),
+            std::fs::read(d.join("three").join(t)).unwrap(),
+            "{t} differs between 1 and 3 threads"
+        );
+    }
+}
+
+#[test]
+fn sections_a_profile_cannot_use_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let out = d.join("run").display().to_string();
+    for (extra, sets, expect) in [
+        (
+            "profile = \"thesis\"\n[global.shift_hog]\nshift_x_blocks = 2\n",
+            vec![],
+            "[global] is the whole-image channel of the robust and baseline profiles",
+        ),
+        (
+            "",
+            vec!["keypoints.keypoints=30"],
+            "[keypoints] acts on the keypoint channels",
+        ),
+        (
+            "",
+            vec!["global.thumbnail.width_px=32"],
+            "thumbnail parameters act only with channel = \"thumbnail\"",
+        ),
+        (
+            "profile = \"nightvision\"\n",
+            vec![],
+            "profile = \"robust\", \"thesis\" or \"baseline\"",
+        ),
+    ] {
+        let pipeline = night_pipeline(d, extra);
+        let mut args = vec![
+            "run".to_owned(),
+            pipeline.display().to_string(),
+            "--out".to_owned(),
+            out.clone(),
+        ];
+        for s in sets {
+            args.push("--set".to_owned());
+            args.push(s.to_owned());
+        }
+        let err = larc(&args).failure();
+        assert!(err.contains(expect), "{extra:?}: {err}");
+        assert!(
+            !d.join("run").exists(),
+            "a refused run leaves no run folder"
+        );
+    }
+}
