@@ -75,6 +75,19 @@ pub fn global_batch(
         .collect()
 }
 
+/// The parameters a global descriptor depends on: the channel and its descriptor's (not the
+/// normalisation of scores, which acts later).
+pub fn descriptor_params(params: &GlobalParams) -> anyhow::Result<serde_json::Value> {
+    Ok(match params.channel {
+        Channel::ShiftHog => {
+            serde_json::json!({"channel": params.channel, "shift_hog": params.shift_hog})
+        }
+        Channel::Thumbnail => {
+            serde_json::json!({"channel": params.channel, "thumbnail": params.thumbnail})
+        }
+    })
+}
+
 /// The provenance of a global descriptors table.
 pub fn global_provenance(
     params: &GlobalParams,
@@ -82,7 +95,7 @@ pub fn global_provenance(
     traversals: TraversalCounts,
 ) -> anyhow::Result<Provenance> {
     Ok(
-        Provenance::new(Table::Descriptors, "global", serde_json::to_value(params)?)
+        Provenance::new(Table::Descriptors, "global", descriptor_params(params)?)
             .with_input(frames_name, frames_hash)
             .with_traversals(traversals)
             .with_extra("channel", params.channel.name()),

@@ -164,7 +164,7 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
                     NodeKind::Global(t.clone()),
                     "global",
                     format!("global/{t}"),
-                    gparams.clone(),
+                    larc_kernels::global::descriptor_params(&p.global_params())?,
                     vec![node("frames", &t)],
                 ));
             }

@@ -163,3 +163,73 @@ fn sections_a_profile_cannot_use_are_refused() {
         );
     }
 }
+
+/// Every `[global]` key acts: changing it changes the scores (and the numbers), with the frames
+/// copied from the base run so that only the global channel is recomputed.
+#[test]
+fn every_global_key_changes_the_scores() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let pipeline = night_pipeline(d, "");
+    let p = pipeline.display().to_string();
+    let base = d.join("base");
+    larc(["run", &p, "--out", &base.display().to_string(), "-q"]).success();
+    let scores = |run: &Path| std::fs::read(run.join("scores/night_right.parquet")).unwrap();
+    let base_scores = scores(&base);
+    let base_baseline = d.join("base_baseline");
+    larc([
+        "run",
+        &p,
+        "--profile",
+        "baseline",
+        "--out",
+        &base_baseline.display().to_string(),
+        "-q",
+    ])
+    .success();
+    let baseline_scores = scores(&base_baseline);
+    let cases: [(&str, &str, &str); 15] = [
+        ("robust", "global.shift_hog.width_px=160", "width"),
+        ("robust", "global.shift_hog.height_px=80", "height"),
+        ("robust", "global.shift_hog.cell_px=16", "cell"),
+        ("robust", "global.shift_hog.bins=12", "bins"),
+        ("robust", "global.shift_hog.block_cells=3", "block"),
+        ("robust", "global.shift_hog.shift_x_blocks=1", "shift_x"),
+        ("robust", "global.shift_hog.shift_y_blocks=0", "shift_y"),
+        ("robust", "global.shift_hog.shift_y_penalty=0.2", "penalty"),
+        ("robust", "global.shift_hog.equalise=false", "equalise"),
+        ("robust", "global.shift_hog.sqrt_gamma=false", "gamma"),
+        ("robust", "global.normalise.method=\"softmax\"", "method"),
+        ("robust", "global.normalise.temperature=2.0", "temperature"),
+        ("baseline", "global.thumbnail.width_px=32", "thumb_width"),
+        ("baseline", "global.thumbnail.height_px=16", "thumb_height"),
+        ("baseline", "global.thumbnail.patch_px=4", "thumb_patch"),
+    ];
+    for (profile, set, name) in cases {
+        let (from, before) = match profile {
+            "robust" => (&base, &base_scores),
+            _ => (&base_baseline, &baseline_scores),
+        };
+        let out = d.join(name);
+        larc([
+            "run",
+            &p,
+            "--profile",
+            profile,
+            "--from",
+            &from.display().to_string(),
+            "--set",
+            set,
+            "--out",
+            &out.display().to_string(),
+            "-q",
+        ])
+        .success();
+        assert_ne!(&scores(&out), before, "{set} did not change the scores");
+        assert_eq!(
+            std::fs::read(out.join("frames/night_right.parquet")).unwrap(),
+            std::fs::read(from.join("frames/night_right.parquet")).unwrap(),
+            "{set}: the frames are the base run's"
+        );
+    }
+}
