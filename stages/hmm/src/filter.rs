@@ -16,6 +16,9 @@ pub const FLUSH: f64 = 1e-200;
 pub(crate) const MIN_WEIGHT: f64 = 1e-30;
 /// Output locations per block: the block's intermediate belief stays in L1 cache.
 const BLOCK: usize = 2048;
+/// Most frames [`ForwardFilter::predict_frames`] predicts across (5.5 minutes of a 30 Hz camera).
+/// A gap is a prediction of k steps, each O(N · band), so the cap bounds what one gap costs.
+pub const MAX_PREDICT_FRAMES: u64 = 10_000;
 
 /// The recursive belief update P(L|O_t) = α · O_t ∘ (**O** **T** P(L|O_{t−1})), thesis eq. 4.1,
 /// over one map of one or more routes (block-diagonal **O** and **T**: no move crosses from one
@@ -231,6 +234,45 @@ impl ForwardFilter {
         self.log_evidence = self.log_normaliser - obs_total.ln();
         self.steps += 1;
         Ok(&self.p)
+    }
+
+    /// Predicts across `k` frames that were never observed (lost in transport, or skipped by a
+    /// consumer that takes only the newest frame): `k` times p ← (1 − jump) **T** p + jump · u,
+    /// renormalised, with no observation and no **O** (**O** spreads an observation over
+    /// neighbouring locations, and these frames have none). The next [`step`](Self::step) then
+    /// moves the belief as far as `k + 1` frames of motion take it, where one step alone would
+    /// leave it `k` frames behind the robot. The step count and the evidence are unchanged.
+    ///
+    /// Costs O(k · N · band); `k` is capped at [`MAX_PREDICT_FRAMES`], far beyond which the belief
+    /// has long reached the ends of its routes.
+    pub fn predict_frames(&mut self, k: u64) {
+        let k = k.min(MAX_PREDICT_FRAMES);
+        for _ in 0..k {
+            let ForwardFilter {
+                routes,
+                n,
+                transition,
+                jump,
+                p,
+                next,
+                ..
+            } = self;
+            let keep = 1.0 - *jump;
+            let jump_mass = *jump / *n as f64;
+            let mut total = 0.0;
+            for r in routes.iter() {
+                let nr = r.len();
+                let next_r = &mut next[r.clone()];
+                next_r.fill(jump_mass);
+                transition.gather(keep, nr, &p[r.clone()], 0, next_r, 0);
+                total += sum(next_r);
+            }
+            if !(total > 0.0 && total.is_finite()) {
+                // Cannot happen for a normalised belief and a stochastic T; keep the belief.
+                return;
+            }
+            normalise_into(&self.next, total, &mut self.p);
+        }
     }
 
     /// Validates the observation and fills `gains` with the calibrated observation relative to

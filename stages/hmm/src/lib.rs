@@ -36,7 +36,7 @@ mod runs;
 mod summary;
 
 pub use band::{BandedMatrix, MAX_BAND};
-pub use filter::{FLUSH, ForwardFilter};
+pub use filter::{FLUSH, ForwardFilter, MAX_PREDICT_FRAMES};
 pub use learn::{LearnStep, LearnedModel, learn, learn_sequences};
 pub use params::{
     FULL_POSTERIOR_MAX_LOCATIONS, FULL_POSTERIOR_MAX_VALUES, LearnParams, MAX_LOG_CONTRAST, Params,

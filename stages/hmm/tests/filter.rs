@@ -395,3 +395,67 @@ fn long_routes_across_blocks_and_wide_offsets_equal_the_scatter_reference() {
         }
     }
 }
+
+/// Predicting across k unobserved frames is k applications of (1 − jump) T p + jump u with no
+/// O, computed by hand here; and a filter that predicts across a gap follows a robot that moved
+/// k + 1 locations where a single step stays k behind.
+#[test]
+fn predicting_across_missed_frames_applies_the_transition_once_per_frame() {
+    let p = params(
+        &[0.25, 0.5, 0.25],
+        0,
+        &[0.25, 0.5, 0.25],
+        -1,
+        0.01,
+        0.01,
+        1.0,
+    );
+    let n = 12usize;
+    let mut f = ForwardFilter::with_routes(&[0..n as u32], n, &p).unwrap();
+    f.step(&[(2, 1.0)]).unwrap();
+    let mut want = f.posterior().to_vec();
+    for _ in 0..3 {
+        let mut next = vec![0.01 / n as f64; n];
+        for (i, &v) in want.iter().enumerate() {
+            for (b, w) in [0.25, 0.5, 0.25].iter().enumerate() {
+                next[(i + b).min(n - 1)] += 0.99 * w * v;
+            }
+        }
+        let s: f64 = next.iter().sum();
+        want = next.iter().map(|x| x / s).collect();
+    }
+    let steps = f.steps();
+    f.predict_frames(3);
+    assert_close(f.posterior(), &want, 1e-12, "3 predicted frames");
+    assert_eq!(f.steps(), steps, "a prediction is not an observed step");
+    let before = f.posterior().to_vec();
+    f.predict_frames(0);
+    assert_eq!(
+        f.posterior(),
+        &before[..],
+        "0 predicted frames change nothing"
+    );
+
+    // A robot seen at location 2, then (after 4 lost frames) at location 7: without the
+    // prediction the filter's peak lags behind what the next frames confirm.
+    let argmax = |p: &[f64]| {
+        p.iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i)
+            .unwrap()
+    };
+    let mut with = ForwardFilter::with_routes(&[0..40], 40, &p).unwrap();
+    let mut without = with.clone();
+    for t in 0..5u32 {
+        with.step(&[(t, 1.0), (t + 1, 0.2)]).unwrap();
+        without.step(&[(t, 1.0), (t + 1, 0.2)]).unwrap();
+    }
+    // Frames 5..=8 are lost; frame 9 is seen, with an ambiguous observation.
+    with.predict_frames(4);
+    let obs = [(6, 1.0), (9, 1.0)];
+    with.step(&obs).unwrap();
+    without.step(&obs).unwrap();
+    assert_eq!(argmax(with.posterior()), 9, "{:?}", with.posterior());
+    assert_eq!(argmax(without.posterior()), 6, "{:?}", without.posterior());
+}
