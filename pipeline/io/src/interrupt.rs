@@ -9,12 +9,58 @@
 //! registered file and exits with 128 + the signal's number (as a shell reports a process ended
 //! by it). `SIGKILL` cannot be caught; what it leaves is removed by the next command writing
 //! the same output (its stale temporaries) or the same run folder.
+//!
+//! A live command whose result is what it received so far (`larc record`, `larc localize`)
+//! holds a [`Graceful`] guard instead: while one is held, the first signal only sets
+//! [`stop_requested`], the command finishes its output (a complete recording, a summary) and
+//! exits normally; a second signal ends the process at once, as above.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 static LIVE: Mutex<BTreeSet<PathBuf>> = Mutex::new(BTreeSet::new());
+/// Live [`Graceful`] guards.
+static GRACEFUL: AtomicUsize = AtomicUsize::new(0);
+/// A signal arrived while a [`Graceful`] guard was held.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// While held, the first `SIGINT`/`SIGTERM`/`SIGHUP` asks the holder to stop
+/// ([`stop_requested`]) instead of ending the process.
+#[must_use = "the guard only has an effect while it is held"]
+pub struct Graceful(());
+
+impl Graceful {
+    /// Takes the guard.
+    pub fn hold() -> Graceful {
+        GRACEFUL.fetch_add(1, Ordering::SeqCst);
+        Graceful(())
+    }
+}
+
+impl Drop for Graceful {
+    fn drop(&mut self) {
+        GRACEFUL.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// Whether a signal asked the holder of a [`Graceful`] guard to finish.
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::SeqCst)
+}
+
+/// What the signal thread does with a signal: `true` when a graceful stop was requested
+/// (the process goes on), `false` when it must end now.
+fn request_stop(signal: i32) -> bool {
+    if GRACEFUL.load(Ordering::SeqCst) == 0 || STOP.swap(true, Ordering::SeqCst) {
+        return false;
+    }
+    eprintln!(
+        "larc: interrupted by signal {signal}; finishing with what was received (again to stop at once)"
+    );
+    true
+}
 
 fn live() -> std::sync::MutexGuard<'static, BTreeSet<PathBuf>> {
     LIVE.lock().unwrap_or_else(|e| e.into_inner())
@@ -49,7 +95,10 @@ pub fn install() {
         let _ = std::thread::Builder::new()
             .name("larc-signals".into())
             .spawn(move || {
-                if let Some(signal) = signals.forever().next() {
+                for signal in signals.forever() {
+                    if request_stop(signal) {
+                        continue;
+                    }
                     remove_registered();
                     eprintln!(
                         "larc: interrupted by signal {signal}; unfinished outputs were removed"

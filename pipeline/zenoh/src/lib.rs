@@ -14,6 +14,7 @@
 //! - [`record`]: `larc record`, key expressions into an MCAP file, and `larc replay`, a
 //!   recording's ROS 2 images published as `rmw_zenoh` or `zenoh-bridge-ros2dds` would.
 //! - [`camera`]: camera messages as they arrive (larc frames, ROS 2 CDR images).
+//! - [`sequence`]: sequence numbers of camera frames, and the gaps a consumer sees in them.
 //!
 //! `larc router` runs a Zenoh router in-process, for processes to meet at (no `zenohd`
 //! needed).
@@ -39,6 +40,7 @@ pub mod camera;
 pub mod localize;
 pub mod node;
 pub mod record;
+pub mod sequence;
 pub mod wire;
 
 use std::net::TcpListener;

@@ -10,6 +10,15 @@
 //!
 //! An estimate is published per frame as JSON ([`Estimate`]) or as a one-row `posteriors`
 //! message (Arrow IPC, latency stamps in its metadata).
+//!
+//! **Frames that were not localised are time that passed.** A frame lost in transport (a
+//! router restarting: Zenoh's reliability ends with the link) is seen as a gap in its source's
+//! sequence numbers ([`crate::sequence`]); a frame skipped on purpose (`--latest`, a consumer
+//! slower than its camera) is counted by the inbox. Either way the robot moved on: the filter
+//! predicts across every such frame ([`larc_hmm::ForwardFilter::predict_frames`]) before it
+//! takes the next observation, and the estimate says how many frames it predicted across
+//! (`frames_missed`, `frames_skipped`), so that the belief does not lag the robot by the frames
+//! it never saw. Each gap is also logged, and the session's summary counts them.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -173,6 +182,12 @@ pub struct Estimate {
     pub processing_ns: u64,
     /// `publish_ns − receive_ns`: processing plus time spent queued.
     pub latency_ns: i64,
+    /// Frames of this frame's source that never arrived since its previous estimate (a gap in
+    /// the source's sequence numbers); the filter predicted across them.
+    pub frames_missed: u64,
+    /// Frames of this source that arrived but were skipped for a newer one (`--latest`) since
+    /// its previous estimate; the filter predicted across them too.
+    pub frames_skipped: u64,
 }
 
 /// The live filter over a map, one frame at a time.
@@ -196,6 +211,12 @@ impl<'m> Localizer<'m> {
             terms: larc_tfidf::TermMap::new(&map.index),
             steps: 0,
         })
+    }
+
+    /// Predicts across `k` frames that will not be localised (lost or skipped): the robot
+    /// moved while they passed.
+    pub fn predict_frames(&mut self, k: u64) {
+        self.filter.predict_frames(k);
     }
 
     /// Back to the uniform belief (a robot put somewhere else).
@@ -264,6 +285,8 @@ impl<'m> Localizer<'m> {
             publish_ns: 0,
             processing_ns: t0.elapsed().as_nanos() as u64,
             latency_ns: 0,
+            frames_missed: 0,
+            frames_skipped: 0,
         })
     }
 }
@@ -314,6 +337,8 @@ pub fn to_arrow(e: &Estimate) -> anyhow::Result<Vec<u8>> {
     .with("larc.receive_ns", e.receive_ns)
     .with("larc.publish_ns", e.publish_ns)
     .with("larc.processing_ns", e.processing_ns)
+    .with("larc.frames_missed", e.frames_missed)
+    .with("larc.frames_skipped", e.frames_skipped)
     .with("larc.key", &e.key);
     if let Some(t) = e.reference_timestamp_ns {
         m = m.with("larc.reference_timestamp_ns", t);
@@ -345,7 +370,16 @@ pub struct LiveOptions {
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct LiveReport {
     pub estimates: u64,
-    pub skipped: u64,
+    /// Messages that were not camera frames, or did not decode.
+    pub bad_messages: u64,
+    /// Frames skipped for newer ones (`--latest`).
+    pub frames_skipped: u64,
+    /// Frames that never arrived (gaps in their sources' sequence numbers), and in how many
+    /// gaps.
+    pub frames_missed: u64,
+    pub gaps: u64,
+    /// Whether a signal ended the session.
+    pub interrupted: bool,
     /// Processing time per frame, ms: median, 90th and 99th percentile, largest.
     pub processing_ms: [f64; 4],
     /// Receive to publish, ms, same quantiles.
@@ -361,11 +395,25 @@ fn quantiles(mut v: Vec<f64>) -> [f64; 4] {
     [q(0.5), q(0.9), q(0.99), v[v.len() - 1]]
 }
 
+/// A sample waiting to be localised, with its arrival time.
+type Arrival = (i64, zenoh::sample::Sample);
+
+/// The queue and, per key, the samples of that key overwritten since one of its samples was
+/// last taken (`latest`).
+#[derive(Default)]
+struct Queue {
+    items: VecDeque<Arrival>,
+    dropped: BTreeMap<String, u64>,
+    /// The session is ending: nothing more is taken (a callback waiting for room returns).
+    closed: bool,
+}
+
 /// Frames waiting to be localised. In order, up to `capacity` (the subscriber's callback
 /// waits when it is full: nothing is lost, the publisher is slowed down), or with `latest` a
-/// single slot that a newer frame overwrites (a robot wants where it is now).
+/// single slot that a newer frame overwrites (a robot wants where it is now); what is
+/// overwritten is counted per key, so that the filter can predict across it.
 struct Inbox {
-    queue: Mutex<(VecDeque<(i64, zenoh::sample::Sample)>, u64)>,
+    queue: Mutex<Queue>,
     changed: Condvar,
     capacity: usize,
     latest: bool,
@@ -374,56 +422,186 @@ struct Inbox {
 impl Inbox {
     fn new(capacity: usize, latest: bool) -> Inbox {
         Inbox {
-            queue: Mutex::new((VecDeque::new(), 0)),
+            queue: Mutex::new(Queue::default()),
             changed: Condvar::new(),
             capacity: capacity.max(1),
             latest,
         }
     }
 
-    fn lock(&self) -> MutexGuard<'_, (VecDeque<(i64, zenoh::sample::Sample)>, u64)> {
+    fn lock(&self) -> MutexGuard<'_, Queue> {
         self.queue.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn push(&self, item: (i64, zenoh::sample::Sample)) {
+    fn push(&self, item: Arrival) {
         let mut q = self.lock();
         if self.latest {
-            if q.0.pop_front().is_some() {
-                q.1 += 1;
+            if let Some((_, old)) = q.items.pop_front() {
+                *q.dropped.entry(old.key_expr().to_string()).or_default() += 1;
             }
         } else {
-            while q.0.len() >= self.capacity {
+            while q.items.len() >= self.capacity && !q.closed {
                 q = self.changed.wait(q).unwrap_or_else(|e| e.into_inner());
             }
         }
-        q.0.push_back(item);
+        if q.closed {
+            return;
+        }
+        q.items.push_back(item);
         drop(q);
         self.changed.notify_all();
     }
 
-    fn pop(&self, timeout: Duration) -> Option<(i64, zenoh::sample::Sample)> {
+    /// The next sample and how many samples of its key were overwritten before it.
+    fn pop(&self, timeout: Duration) -> Option<(Arrival, u64)> {
         let mut q = self.lock();
-        if q.0.is_empty() {
+        if q.items.is_empty() {
             q = self
                 .changed
                 .wait_timeout(q, timeout)
                 .unwrap_or_else(|e| e.into_inner())
                 .0;
         }
-        let item = q.0.pop_front();
+        let item = q.items.pop_front();
+        let dropped = item
+            .as_ref()
+            .and_then(|(_, s)| q.dropped.remove(s.key_expr().as_str()))
+            .unwrap_or(0);
         drop(q);
         self.changed.notify_all();
-        item
+        item.map(|i| (i, dropped))
     }
 
-    /// Frames overwritten by newer ones (`latest`).
+    /// Takes nothing more, and releases a callback waiting for room.
+    fn close(&self) {
+        self.lock().closed = true;
+        self.changed.notify_all();
+    }
+
+    /// Samples overwritten and not yet accounted to a later sample of their key.
     fn dropped(&self) -> u64 {
-        self.lock().1
+        self.lock().dropped.values().sum()
     }
 }
 
-/// Runs live localisation until `count` estimates or `duration` (or for ever). `emit` gets
-/// every estimate's JSON line when `print` is set.
+/// A live session's state between samples.
+struct Live<'m, 'o, 'p, 'e> {
+    localizer: Localizer<'m>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    pool: rayon::ThreadPool,
+    options: &'o LiveOptions,
+    progress: &'p Progress,
+    emit: &'e mut dyn FnMut(&str),
+    sources: crate::sequence::Sources,
+    next_index: u32,
+    report: LiveReport,
+    proc_ms: Vec<f64>,
+    lat_ms: Vec<f64>,
+}
+
+impl Live<'_, '_, '_, '_> {
+    /// How many frames of `source` were passed over before frame `sequence`, of which
+    /// `skipped` were dropped on purpose; logs a gap and counts it. Returns the frames missed.
+    fn account(&mut self, source: &str, sequence: u64, skipped: u64) -> u64 {
+        let gap = self.sources.observe(source, sequence);
+        if gap.restarted {
+            self.progress.note(&format!(
+                "localize: {source}: sequence restarted at {sequence} (after {}); a new stream",
+                gap.after.unwrap_or(0)
+            ));
+        }
+        let missed = gap.missed.saturating_sub(skipped);
+        if missed > 0 {
+            let first = gap.after.unwrap_or(0) + 1;
+            self.progress.note(&format!(
+                "localize: {missed} frame(s) of {source} never arrived (sequence {first}..={}); the filter predicts across them",
+                sequence - 1
+            ));
+            self.report.frames_missed += missed;
+            self.report.gaps += 1;
+        }
+        missed
+    }
+
+    /// Localises the frames of one sample and publishes their estimates.
+    fn sample(
+        &mut self,
+        receive_ns: i64,
+        sample: &zenoh::sample::Sample,
+        skipped: u64,
+    ) -> anyhow::Result<()> {
+        let key = sample.key_expr().to_string();
+        let payload = sample.payload().to_bytes();
+        self.report.frames_skipped += skipped;
+        // A ROS 2 sample's place in its stream is in its attachment; larc frames carry theirs.
+        let ros_missed = match sample
+            .attachment()
+            .and_then(|a| crate::sequence::read_attachment(&a.to_bytes()))
+        {
+            Some(st) if !crate::camera::is_arrow(&payload) => {
+                let source = crate::sequence::source_name(&key, st.gid.as_ref());
+                Some(self.account(&source, st.sequence, skipped))
+            }
+            _ => None,
+        };
+        let ros_passed = ros_missed.unwrap_or(0) + skipped;
+        let index = self
+            .next_index
+            .wrapping_add(u32::try_from(ros_passed).unwrap_or(u32::MAX));
+        let frames = match crate::camera::frames_of(&key, &payload, "live", index, receive_ns) {
+            Ok(f) => f,
+            Err(e) => {
+                self.report.bad_messages += 1;
+                self.progress
+                    .note(&format!("skipped a message on {key}: {e:#}"));
+                return Ok(());
+            }
+        };
+        let larc_frames = crate::camera::is_arrow(&payload);
+        for (i, frame) in frames.iter().enumerate() {
+            let skipped_here = if i == 0 { skipped } else { 0 };
+            let missed = if larc_frames {
+                let seq = u64::from(frame.frame_index);
+                self.account(&frame.traversal, seq, skipped_here)
+            } else {
+                ros_missed.unwrap_or(0)
+            };
+            self.localizer.predict_frames(missed + skipped_here);
+            self.next_index = frame.frame_index.wrapping_add(1);
+            let mut e = self
+                .pool
+                .install(|| self.localizer.step(frame, &key, receive_ns))?;
+            e.frames_missed = missed;
+            e.frames_skipped = skipped_here;
+            self.publish(e)?;
+        }
+        Ok(())
+    }
+
+    fn publish(&mut self, mut e: Estimate) -> anyhow::Result<()> {
+        e.publish_ns = now_ns();
+        e.latency_ns = e.publish_ns - e.receive_ns;
+        let json = serde_json::to_string(&e)?;
+        let bytes = match self.options.format {
+            Format::Json => json.clone().into_bytes(),
+            Format::Arrow => to_arrow(&e)?,
+        };
+        self.publisher
+            .put(bytes)
+            .wait()
+            .map_err(zerr(format!("publishing on {}", self.options.publish)))?;
+        if self.options.print {
+            (self.emit)(&json);
+        }
+        self.proc_ms.push(e.processing_ns as f64 / 1e6);
+        self.lat_ms.push(e.latency_ns as f64 / 1e6);
+        self.report.estimates += 1;
+        Ok(())
+    }
+}
+
+/// Runs live localisation until `count` estimates, `duration` or a signal (or for ever).
+/// `emit` gets every estimate's JSON line when `print` is set.
 pub fn run_live(
     session: &zenoh::Session,
     options: &LiveOptions,
@@ -436,7 +614,6 @@ pub fn run_live(
         .num_threads(1)
         .build()
         .context("a one-thread pool for localisation")?;
-    let mut localizer = Localizer::new(&map)?;
     let publisher = session
         .declare_publisher(options.publish.clone())
         .congestion_control(CongestionControl::Block)
@@ -458,6 +635,8 @@ pub fn run_live(
         .callback(move |s| cb_inbox.push((now_ns(), s)))
         .wait()
         .map_err(zerr(format!("subscribing to {}", options.topic)))?;
+    // Ctrl-C ends the session with its summary, not the process.
+    let _graceful = larc_io::interrupt::Graceful::hold();
     progress.note(&format!(
         "localize: {} locations, filtering with {}; camera {} → estimates {} ({:?}); subscribed",
         map.catalog.len(),
@@ -466,56 +645,41 @@ pub fn run_live(
         options.publish,
         options.format
     ));
+    let mut live = Live {
+        localizer: Localizer::new(&map)?,
+        publisher,
+        pool,
+        options,
+        progress,
+        emit: &mut emit,
+        sources: crate::sequence::Sources::default(),
+        next_index: 0,
+        report: LiveReport::default(),
+        proc_ms: Vec::new(),
+        lat_ms: Vec::new(),
+    };
     let started = Instant::now();
-    let mut report = LiveReport::default();
-    let (mut proc_ms, mut lat_ms) = (Vec::new(), Vec::new());
-    let mut next_index = 0u32;
     loop {
-        if options.count.is_some_and(|c| report.estimates >= c)
+        if larc_io::interrupt::stop_requested() {
+            live.report.interrupted = true;
+            break;
+        }
+        if options.count.is_some_and(|c| live.report.estimates >= c)
             || options.duration.is_some_and(|d| started.elapsed() >= d)
         {
             break;
         }
-        let Some((receive_ns, sample)) = inbox.pop(Duration::from_millis(100)) else {
+        let Some(((receive_ns, sample), skipped)) = inbox.pop(Duration::from_millis(100)) else {
             continue;
         };
-        let key = sample.key_expr().to_string();
-        let payload = sample.payload().to_bytes();
-        let frames = match crate::camera::frames_of(&key, &payload, "live", next_index, receive_ns)
-        {
-            Ok(f) => f,
-            Err(e) => {
-                report.skipped += 1;
-                progress.note(&format!("skipped a message on {key}: {e:#}"));
-                continue;
-            }
-        };
-        for frame in frames {
-            next_index = next_index.wrapping_add(1);
-            let mut e = pool.install(|| localizer.step(&frame, &key, receive_ns))?;
-            e.publish_ns = now_ns();
-            e.latency_ns = e.publish_ns - e.receive_ns;
-            let json = serde_json::to_string(&e)?;
-            let bytes = match options.format {
-                Format::Json => json.clone().into_bytes(),
-                Format::Arrow => to_arrow(&e)?,
-            };
-            publisher
-                .put(bytes)
-                .wait()
-                .map_err(zerr(format!("publishing on {}", options.publish)))?;
-            if options.print {
-                emit(&json);
-            }
-            proc_ms.push(e.processing_ns as f64 / 1e6);
-            lat_ms.push(e.latency_ns as f64 / 1e6);
-            report.estimates += 1;
-        }
+        live.sample(receive_ns, &sample, skipped)?;
     }
-    report.skipped += inbox.dropped();
+    inbox.close();
+    live.report.frames_skipped += inbox.dropped();
     // The last estimates reach larc subscribers (a recorder) before the session closes.
     crate::flush(session, Duration::from_secs(30));
-    report.processing_ms = quantiles(proc_ms);
-    report.latency_ms = quantiles(lat_ms);
+    let mut report = live.report;
+    report.processing_ms = quantiles(live.proc_ms);
+    report.latency_ms = quantiles(live.lat_ms);
     Ok(report)
 }

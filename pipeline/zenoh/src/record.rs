@@ -11,7 +11,9 @@
 //!
 //! Log times are arrival times, except for larc frames, which keep their capture times (so a
 //! replay keeps the recording's clock). The file is written to a temporary name and renamed
-//! into place when complete.
+//! into place when complete: when the count or the duration is reached, or when a signal
+//! (Ctrl-C, `SIGTERM`) asks the recorder to stop, so that an interrupted session still leaves a
+//! complete MCAP file (summary, indexes) of everything received.
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -154,6 +156,8 @@ pub struct RecordReport {
     pub messages: u64,
     pub channels: Vec<RecordedChannel>,
     pub bytes: u64,
+    /// Whether a signal ended the recording.
+    pub interrupted: bool,
 }
 
 /// Channel ids by (topic, schema name, message encoding).
@@ -266,6 +270,8 @@ pub fn record(
         );
     }
     drop(tx);
+    // Ctrl-C finishes the recording instead of losing it.
+    let _graceful = larc_io::interrupt::Graceful::hold();
     progress.note(&format!(
         "record: subscribed to {} → {}",
         options.keys.join(", "),
@@ -279,6 +285,7 @@ pub fn record(
     let started = Instant::now();
     let (mut samples, mut messages) = (0u64, 0u64);
     let mut sequence = 0u32;
+    let mut interrupted = false;
     let mut write = |w: &mut mcap::Writer<_>,
                      channels: &mut Channels,
                      channel: u16,
@@ -299,6 +306,10 @@ pub fn record(
         Ok(())
     };
     loop {
+        if larc_io::interrupt::stop_requested() {
+            interrupted = true;
+            break;
+        }
         if options.count.is_some_and(|c| samples >= c)
             || options.duration.is_some_and(|d| started.elapsed() >= d)
         {
@@ -409,6 +420,7 @@ pub fn record(
         messages,
         channels: list,
         bytes,
+        interrupted,
     })
 }
 
@@ -467,10 +479,25 @@ pub struct ReplayOptions {
 pub struct ReplayReport {
     pub messages: u64,
     pub keys: Vec<String>,
+    /// Messages published while no subscriber was reachable (a router restarting, say): Zenoh
+    /// accepts them and they reach nobody.
+    pub unheard: u64,
+}
+
+/// This process's publisher id in the attachments it writes: its Zenoh id, padded.
+fn publisher_gid(session: &zenoh::Session) -> [u8; 16] {
+    let mut gid = [0u8; 16];
+    for (g, b) in gid.iter_mut().zip(session.zid().to_le_bytes()) {
+        *g = b;
+    }
+    gid
 }
 
 /// Publishes a recording's ROS 2 CDR image messages as a ROS 2 robot on Zenoh would, byte for
-/// byte, with congestion control Block (a slow subscriber slows the replay; nothing is lost).
+/// byte, with congestion control Block (a slow subscriber slows the replay; nothing is lost
+/// while a subscriber is reachable). Each sample carries an `rmw_zenoh`-style attachment with
+/// its sequence number on its key ([`crate::sequence`]), so that a consumer can count what
+/// did not reach it; messages published while nobody was reachable are counted and reported.
 pub fn replay(
     session: &zenoh::Session,
     options: &ReplayOptions,
@@ -481,7 +508,12 @@ pub fn replay(
     let mut report = ReplayReport {
         messages: 0,
         keys: Vec::new(),
+        unheard: 0,
     };
+    let gid = publisher_gid(session);
+    let mut sequences: BTreeMap<String, u64> = BTreeMap::new();
+    // Per key, the first message of a run published while nobody was reachable.
+    let mut deaf_since: BTreeMap<String, u64> = BTreeMap::new();
     let (mut first_log, started) = (None::<u64>, Instant::now());
     while let Some(m) = reader.next_message() {
         let m = m?;
@@ -520,11 +552,34 @@ pub fn replay(
             }
         }
         if let Some(p) = publishers.get(&key) {
+            let seq = sequences.entry(key.clone()).or_default();
+            let heard = p
+                .matching_status()
+                .wait()
+                .map(|s| s.matching())
+                .unwrap_or(true);
+            if !heard {
+                deaf_since.entry(key.clone()).or_insert(*seq);
+            } else if let Some(from) = deaf_since.remove(&key) {
+                progress.note(&format!(
+                    "replay: nobody was reachable on {key} for messages {from}..={}; they were lost",
+                    seq.saturating_sub(1)
+                ));
+            }
+            report.unheard += u64::from(!heard);
+            let stamp = i64::try_from(m.log_time).unwrap_or(i64::MAX);
             p.put(m.data)
+                .attachment(crate::sequence::attachment(*seq, stamp, &gid))
                 .wait()
                 .map_err(zerr(format!("publishing on {key}")))?;
+            *seq += 1;
             report.messages += 1;
         }
+    }
+    for (key, from) in &deaf_since {
+        progress.note(&format!(
+            "replay: nobody was reachable on {key} from message {from} to the end; they were lost"
+        ));
     }
     // Everything published reaches larc subscribers before the session closes.
     crate::flush(session, Duration::from_secs(60));

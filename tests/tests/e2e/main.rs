@@ -16,5 +16,6 @@ mod run;
 mod vocabulary;
 mod zenoh_common;
 mod zenoh_localize;
+mod zenoh_long_day;
 mod zenoh_nodes;
 mod zenoh_tls;

@@ -257,14 +257,25 @@ pub fn localize(a: LocalizeArgs, progress: &Progress) -> anyhow::Result<()> {
     )?;
     let [p50, p90, p99, max] = report.processing_ms;
     let [l50, l90, l99, lmax] = report.latency_ms;
+    // Also after Ctrl-C: the session's summary is its result.
     progress.note(&format!(
-        "localize: {} estimates ({} messages skipped); processing ms p50 {p50:.1} p90 {p90:.1} p99 {p99:.1} max {max:.1}; arrival to publish ms p50 {l50:.1} p90 {l90:.1} p99 {l99:.1} max {lmax:.1}",
-        report.estimates, report.skipped
+        "localize: {} estimates{}; {} frame(s) never arrived ({} gap(s)), {} skipped for newer ones, {} bad message(s); processing ms p50 {p50:.1} p90 {p90:.1} p99 {p99:.1} max {max:.1}; arrival to publish ms p50 {l50:.1} p90 {l90:.1} p99 {l99:.1} max {lmax:.1}",
+        report.estimates,
+        if report.interrupted {
+            " (interrupted)"
+        } else {
+            ""
+        },
+        report.frames_missed,
+        report.gaps,
+        report.frames_skipped,
+        report.bad_messages
     ));
     Ok(())
 }
 
-/// `larc record --key KEYEXPR... --out FILE.mcap [--duration S | --count N]`
+/// `larc record --key KEYEXPR... --out FILE.mcap [--duration S] [--count N]`: until either, or
+/// until interrupted (Ctrl-C, SIGTERM), which finishes the file.
 #[derive(clap::Args, Debug)]
 pub struct RecordArgs {
     /// Key expression to record, repeatable (e.g. 'camera/**', 'larc/**').
@@ -287,9 +298,6 @@ pub struct RecordArgs {
 }
 
 pub fn record(a: RecordArgs, progress: &Progress) -> anyhow::Result<()> {
-    if a.duration.is_none() && a.count.is_none() {
-        anyhow::bail!("say when to stop: --duration S or --count N");
-    }
     let (session, _) = a.zenoh.options().open(Role::Node, progress)?;
     let report = larc_zenoh::record::record(
         &session,
@@ -305,8 +313,13 @@ pub fn record(a: RecordArgs, progress: &Progress) -> anyhow::Result<()> {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         progress.note(&format!(
-            "wrote {} ({} samples, {} messages, {} bytes): {}",
+            "wrote {}{} ({} samples, {} messages, {} bytes): {}",
             report.out.display(),
+            if report.interrupted {
+                " (interrupted)"
+            } else {
+                ""
+            },
             report.samples,
             report.messages,
             report.bytes,
@@ -377,9 +390,17 @@ pub fn replay(a: ReplayArgs, progress: &Progress) -> anyhow::Result<()> {
         progress,
     )?;
     progress.note(&format!(
-        "replayed {} messages on {}",
+        "replayed {} messages on {}{}",
         report.messages,
-        report.keys.join(", ")
+        report.keys.join(", "),
+        if report.unheard > 0 {
+            format!(
+                "; {} of them while no subscriber was reachable (lost)",
+                report.unheard
+            )
+        } else {
+            String::new()
+        }
     ));
     Ok(())
 }
