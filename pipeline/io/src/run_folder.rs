@@ -20,8 +20,13 @@
 //! depends on it. Every artifact is written atomically and the manifest is rewritten atomically
 //! after each one, so a run that is killed leaves only complete artifacts, and the next run
 //! resumes from them.
+//!
+//! A run folder belongs to one pipeline: a run removes every artifact its pipeline does not
+//! make ([`RunFolder::retain_only`]) — its manifest record, its files and the folder's report —
+//! so that a second pipeline run into the same folder never shows the first one's tables as
+//! its own.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -70,6 +75,14 @@ pub struct ArtifactRecord {
 pub struct Manifest {
     pub larc_version: String,
     pub artifacts: BTreeMap<String, ArtifactRecord>,
+}
+
+/// Whether a manifest path names a file inside the run folder: relative, without `..`.
+fn inside_folder(rel: &str) -> bool {
+    let p = Path::new(rel);
+    !rel.is_empty()
+        && p.components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)))
 }
 
 /// The key of an artifact.
@@ -200,6 +213,58 @@ impl RunFolder {
     pub fn record(&mut self, name: &str, rec: ArtifactRecord) -> anyhow::Result<()> {
         self.manifest.artifacts.insert(name.to_owned(), rec);
         self.save()
+    }
+
+    /// Removes every artifact whose name is not in `keep` (the artifacts of the pipeline now
+    /// being run): its manifest record, its table and its extra files, and, when anything was
+    /// removed, the folder's `report/` (written by `larc report` from tables that are gone).
+    /// Returns the names removed, sorted. Only paths inside the run folder are removed: a
+    /// record naming anything else (`..`, an absolute path) is dropped from the manifest and
+    /// its file left alone.
+    pub fn retain_only(&mut self, keep: &BTreeSet<String>) -> anyhow::Result<Vec<String>> {
+        let gone: Vec<String> = self
+            .manifest
+            .artifacts
+            .keys()
+            .filter(|name| !keep.contains(*name))
+            .cloned()
+            .collect();
+        if gone.is_empty() {
+            return Ok(gone);
+        }
+        for name in &gone {
+            let Some(rec) = self.manifest.artifacts.remove(name) else {
+                continue;
+            };
+            let files = std::iter::once(rec.path.as_str())
+                .chain(rec.extra_files.iter().map(|(p, _)| p.as_str()));
+            for rel in files.filter(|r| inside_folder(r)) {
+                let path = self.root.join(rel);
+                match std::fs::remove_file(&path) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => {
+                        return Err(e).with_context(|| {
+                            format!(
+                                "{}: cannot remove {name}, an artifact of the folder's previous pipeline",
+                                path.display()
+                            )
+                        });
+                    }
+                }
+                // Its folder (`kidnap/`, `scores/`) goes too when nothing else is left in it.
+                if let Some(dir) = path.parent().filter(|d| *d != self.root) {
+                    let _ = std::fs::remove_dir(dir);
+                }
+            }
+        }
+        self.save()?;
+        let report = self.root.join("report");
+        if report.join("index.html").is_file() {
+            std::fs::remove_dir_all(&report)
+                .with_context(|| format!("{}: cannot remove the old report", report.display()))?;
+        }
+        Ok(gone)
     }
 
     /// Removes an artifact from the manifest (its inputs changed and it was not remade).

@@ -351,8 +351,10 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     // without it (its tables copied with --from, or the file deleted) computes the metrics again
     // rather than reusing or copying the table without them.
     let metrics_json_missing = !Path::new("metrics.json").is_file();
+    let nodes = plan::plan(&pipeline)?;
+    drop_other_pipelines_artifacts(&mut exec.folder, &nodes, progress)?;
     let mut hashes: BTreeMap<String, String> = BTreeMap::new();
-    for node in plan::plan(&pipeline)? {
+    for node in nodes {
         let mut inputs = Vec::with_capacity(node.inputs.len());
         for i in &node.inputs {
             inputs.push(match i {
@@ -379,6 +381,27 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         nodes: exec.nodes,
         metrics: read_metrics_json().unwrap_or_default(),
     })
+}
+
+/// A run folder belongs to one pipeline: removes (and names) the artifacts of an earlier
+/// pipeline that this one does not make, so that neither the manifest nor the report mixes
+/// two runs.
+pub(crate) fn drop_other_pipelines_artifacts(
+    folder: &mut RunFolder,
+    nodes: &[plan::Node],
+    progress: &Progress,
+) -> anyhow::Result<()> {
+    let keep = nodes.iter().map(|n| n.name.clone()).collect();
+    let gone = folder.retain_only(&keep)?;
+    if !gone.is_empty() {
+        progress.note(&format!(
+            "{}: removed {} artifact(s) of the folder's previous pipeline that this one does not make: {}",
+            folder.root.display(),
+            gone.len(),
+            gone.join(", ")
+        ));
+    }
+    Ok(())
 }
 
 /// The pipeline of a run request: its file (or the first `--from` run's), with `--set` applied,

@@ -80,6 +80,7 @@ pub fn run(
     let mut folder = RunFolder::open(&root)?;
     write_atomic(Path::new("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
     let nodes = crate::plan::plan(&pipeline)?;
+    crate::drop_other_pipelines_artifacts(&mut folder, &nodes, progress)?;
     let shards: std::collections::BTreeMap<String, u32> = pipeline
         .used_traversals()
         .into_iter()

@@ -13,6 +13,7 @@ mod params;
 mod ray;
 mod robustness;
 mod run;
+mod run_folders;
 mod vocabulary;
 mod zenoh_common;
 mod zenoh_localize;
