@@ -13,6 +13,12 @@
 //! - `combined`: the three settings in one map of three routes (§4.3).
 //!
 //! With `--data DIR` the demo runs on a real dataset in one of the supported layouts instead.
+//!
+//! **The demo writes only into its own folder.** It replaces pipeline files and reuses run
+//! folders under `OUT`, so `OUT` must be new, empty, or made by an earlier demo: the demo marks
+//! the folders it makes with [`MARKER`] and refuses any other ([`claim_folder`]), so a user's
+//! `OUT/pipelines/lab.toml` or a run folder of another pipeline at `OUT/runs/lab` is never
+//! replaced or taken for the demo's.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -24,6 +30,42 @@ use serde::Serialize;
 
 use crate::{RunReport, RunRequest};
 use larc_io::progress::Progress;
+
+/// The file that marks a folder as one `larc demo` made (and may write into again).
+pub const MARKER: &str = ".larc-demo";
+
+/// Makes `out` the demo's: creates it (or takes it when empty) and writes [`MARKER`]; a folder
+/// that already has the marker is the demo's. Any other folder, or a file, is refused, naming
+/// what would be accepted.
+pub fn claim_folder(out: &Path) -> anyhow::Result<()> {
+    let marker = out.join(MARKER);
+    if marker.is_file() {
+        return Ok(());
+    }
+    if out.exists() {
+        if !out.is_dir() {
+            bail!(
+                "--out {}: not a folder; give the demo a new or empty folder",
+                out.display()
+            );
+        }
+        let mut entries = std::fs::read_dir(out)
+            .with_context(|| format!("--out {}: cannot read the folder", out.display()))?;
+        if entries.next().is_some() {
+            bail!(
+                "--out {}: this folder is not empty and was not made by `larc demo` (it has no {MARKER} file); the demo writes and replaces data/, pipelines/, runs/ and ground_truth/ there, so it only uses a new or empty folder, or one an earlier `larc demo` made: give another --out",
+                out.display()
+            );
+        }
+    }
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("--out {}: cannot create", out.display()))?;
+    let text = format!(
+        "This folder was made by `larc demo` (larc {}); the demo may write into it again.\n",
+        larc_schemas::LARC_VERSION
+    );
+    larc_io::run_folder::write_atomic(&marker, text.as_bytes())
+}
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -385,8 +427,7 @@ fn f(v: &serde_json::Value) -> Option<f64> {
 
 /// Runs the demo.
 pub fn demo(req: &DemoRequest, progress: &Progress) -> anyhow::Result<DemoReport> {
-    std::fs::create_dir_all(&req.out)
-        .with_context(|| format!("{}: cannot create", req.out.display()))?;
+    claim_folder(&req.out)?;
     let out = req.out.canonicalize()?;
     let req = DemoRequest {
         out: out.clone(),
@@ -556,4 +597,31 @@ pub fn render(r: &DemoReport) -> String {
         let _ = writeln!(s, "report: {}", rep.display());
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_demo_claims_new_empty_and_its_own_folders_only() {
+        let tmp = tempfile::tempdir().unwrap();
+        let new = tmp.path().join("new");
+        claim_folder(&new).unwrap();
+        assert!(new.join(MARKER).is_file());
+        std::fs::create_dir_all(new.join("runs/lab")).unwrap();
+        claim_folder(&new).unwrap();
+        let empty = tmp.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        claim_folder(&empty).unwrap();
+        let mine = tmp.path().join("mine");
+        std::fs::create_dir_all(mine.join("pipelines")).unwrap();
+        std::fs::write(mine.join("pipelines/lab.toml"), "x").unwrap();
+        let err = claim_folder(&mine).unwrap_err().to_string();
+        assert!(err.contains("not made by `larc demo`"), "{err}");
+        assert!(!mine.join(MARKER).exists());
+        let file = tmp.path().join("file");
+        std::fs::write(&file, "x").unwrap();
+        assert!(claim_folder(&file).is_err());
+    }
 }

@@ -19,6 +19,10 @@ fn the_small_demo_runs_both_experiments_well_above_chance() {
     ])
     .success();
     let r: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert!(
+        out.join(".larc-demo").is_file(),
+        "the demo marks its folder"
+    );
     // Kidnapping: 8 rooms, 2 partitions of 8 panoramas; chance is 1 correct in 8 per partition.
     let parts = r["kidnap"].as_array().unwrap();
     assert_eq!(parts.len(), 2);
