@@ -243,32 +243,46 @@ impl ForwardFilter {
     /// moves the belief as far as `k + 1` frames of motion take it, where one step alone would
     /// leave it `k` frames behind the robot. The step count and the evidence are unchanged.
     ///
-    /// Costs O(k · N · band); `k` is capped at [`MAX_PREDICT_FRAMES`], far beyond which the belief
-    /// has long reached the ends of its routes.
+    /// **Route ends.** Here, mass that **T** moves past either end of a route leaves the map
+    /// (the rest is renormalised) instead of landing on the end as in a step. Over many unseen
+    /// frames, clamping would pile onto a route's last location the mass of every location
+    /// within `k` of it — including the floor every location keeps — and a forward-only **T**
+    /// holds it there, so the end would outweigh what the next observations show.
+    ///
+    /// Before the first observation the belief is the uniform P_0 (the robot could be anywhere)
+    /// and frames that passed change nothing: the prediction is skipped.
+    ///
+    /// Costs O(k · N · band); `k` is capped at [`MAX_PREDICT_FRAMES`].
     pub fn predict_frames(&mut self, k: u64) {
+        if self.steps == 0 {
+            return;
+        }
         let k = k.min(MAX_PREDICT_FRAMES);
         for _ in 0..k {
-            let ForwardFilter {
-                routes,
-                n,
-                transition,
-                jump,
-                p,
-                next,
-                ..
-            } = self;
-            let keep = 1.0 - *jump;
-            let jump_mass = *jump / *n as f64;
-            let mut total = 0.0;
-            for r in routes.iter() {
-                let nr = r.len();
-                let next_r = &mut next[r.clone()];
-                next_r.fill(jump_mass);
-                transition.gather(keep, nr, &p[r.clone()], 0, next_r, 0);
-                total += sum(next_r);
+            let keep = 1.0 - self.jump;
+            let jump_mass = self.jump / self.n as f64;
+            self.next.fill(jump_mass);
+            for r in &self.routes {
+                let (p, next) = (&self.p[r.clone()], &mut self.next[r.clone()]);
+                let nr = r.len() as i64;
+                for (b, &w) in self.transition.weights().iter().enumerate() {
+                    let shift = self.transition.start() + b as i64;
+                    // next[i + shift] += keep · w · p[i] for i and i + shift inside the route.
+                    let lo = (-shift).clamp(0, nr) as usize;
+                    let hi = (nr - shift).clamp(0, nr) as usize;
+                    if w == 0.0 || lo >= hi {
+                        continue;
+                    }
+                    let to = (lo as i64 + shift) as usize;
+                    for (d, &v) in next[to..to + (hi - lo)].iter_mut().zip(&p[lo..hi]) {
+                        *d += keep * w * v;
+                    }
+                }
             }
+            let total = sum(&self.next);
             if !(total > 0.0 && total.is_finite()) {
-                // Cannot happen for a normalised belief and a stochastic T; keep the belief.
+                // Everything left the map (a robot parked at a route's end, k beyond its stay
+                // probability's reach): keep the belief rather than invent one.
                 return;
             }
             normalise_into(&self.next, total, &mut self.p);

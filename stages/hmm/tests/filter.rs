@@ -397,7 +397,7 @@ fn long_routes_across_blocks_and_wide_offsets_equal_the_scatter_reference() {
 }
 
 /// Predicting across k unobserved frames is k applications of (1 − jump) T p + jump u with no
-/// O, computed by hand here; and a filter that predicts across a gap follows a robot that moved
+/// O, mass moved past the route's end dropped, computed by hand here; and a filter that predicts across a gap follows a robot that moved
 /// k + 1 locations where a single step stays k behind.
 #[test]
 fn predicting_across_missed_frames_applies_the_transition_once_per_frame() {
@@ -412,13 +412,19 @@ fn predicting_across_missed_frames_applies_the_transition_once_per_frame() {
     );
     let n = 12usize;
     let mut f = ForwardFilter::with_routes(&[0..n as u32], n, &p).unwrap();
+    // Before any observation the robot could be anywhere, whatever time passed.
+    f.predict_frames(5);
+    assert!(f.posterior().iter().all(|&x| x == 1.0 / n as f64));
     f.step(&[(2, 1.0)]).unwrap();
     let mut want = f.posterior().to_vec();
     for _ in 0..3 {
         let mut next = vec![0.01 / n as f64; n];
         for (i, &v) in want.iter().enumerate() {
             for (b, w) in [0.25, 0.5, 0.25].iter().enumerate() {
-                next[(i + b).min(n - 1)] += 0.99 * w * v;
+                // Mass moved past the end leaves the map.
+                if i + b < n {
+                    next[i + b] += 0.99 * w * v;
+                }
             }
         }
         let s: f64 = next.iter().sum();

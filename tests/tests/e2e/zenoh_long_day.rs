@@ -190,14 +190,14 @@ fn a_router_restart_is_reported_frame_by_frame_and_predicted_across() {
 /// ones; each estimate says how many, the summary counts them, and the filter predicts across
 /// them, so the estimates stay on the robot (without the prediction, the belief moves at most
 /// two locations per estimate while the robot moved ten, and accuracy within ±2 frames falls
-/// to about 0.2).
-#[test]
-fn latest_predicts_across_the_frames_it_skips() {
-    let map = map();
+/// to about 0.25).
+/// One `--latest` session fed `day_right` at `rate` times its speed; the estimates and the
+/// summary.
+fn latest_session(rate: &str) -> (Vec<serde_json::Value>, String) {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let ep = endpoint();
-    let map_arg = map.to_str().unwrap();
+    let map_arg = map().to_str().unwrap();
     let mut loc = Proc::start(
         "localize",
         dir,
@@ -209,23 +209,36 @@ fn latest_predicts_across_the_frames_it_skips() {
     let input = fixture("gardens_point_day_right.mcap")
         .canonicalize()
         .unwrap();
-    // 300 frames a second (3.3 ms per frame), far faster than a frame is localised: each
-    // estimate comes some ten frames after the last. Measured here: with the prediction 21
-    // estimates, accuracy 0.90; with one filter step per estimate (as before), 10, and 0.2.
-    let mut replay = Proc::start("replay", dir, &replay_args(&input, "rmw_zenoh", "60", &ep));
+    let mut replay = Proc::start("replay", dir, &replay_args(&input, "rmw_zenoh", rate, &ep));
     replay.success(LIMIT);
     std::thread::sleep(Duration::from_secs(2));
     sigint(&loc);
     loc.success(LIMIT);
-    let es = estimates(&loc);
+    (estimates(&loc), loc.err_text())
+}
+
+#[test]
+fn latest_predicts_across_the_frames_it_skips() {
+    // The camera must outrun localisation by far, yet leave enough estimates to measure: about
+    // ten frames per estimate (at least seven) and at least ten estimates. How fast a frame is localised
+    // depends on the machine and its load, so the rate is lowered until a session is such a
+    // session. Measured here (a loaded 2-core machine): with the prediction, 11 estimates at
+    // 40×, accuracy 0.91; with one filter step per estimate (as before), 20 at 60×, 0.25.
+    let mut tried = Vec::new();
+    let (es, err) = ["120", "80", "60", "40", "27", "18", "12", "8", "5"]
+        .iter()
+        .find_map(|rate| {
+            let (es, err) = latest_session(rate);
+            let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
+            tried.push(format!(
+                "{rate}×: {} estimates, {skipped} skipped",
+                es.len()
+            ));
+            (es.len() >= 10 && skipped >= 7 * es.len() as u64).then_some((es, err))
+        })
+        .unwrap_or_else(|| panic!("no rate gave a camera far faster than localisation: {tried:?}"));
     let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
     let missed: u64 = es.iter().map(|e| field(e, "frames_missed")).sum();
-    let err = loc.err_text();
-    assert!(
-        es.len() >= 6 && skipped >= 100,
-        "{} estimates, {skipped} skipped: the camera must outrun localisation\n{err}",
-        es.len()
-    );
     assert_eq!(missed, 0, "nothing is lost on loopback");
     let mut previous = -1i64;
     for e in &es {
@@ -244,10 +257,21 @@ fn latest_predicts_across_the_frames_it_skips() {
         "the summary counts every skipped frame ({skipped} before the last estimate, {tail} after):\n{err}"
     );
     let acc = accuracy(&es);
+    eprintln!("--latest: {tried:?}, accuracy {acc}");
+    let detail: Vec<String> = es
+        .iter()
+        .map(|e| {
+            format!(
+                "{}→{} p{:.2}",
+                true_frame(e),
+                e["reference_frame"],
+                e["probability"].as_f64().unwrap_or(0.0)
+            )
+        })
+        .collect();
     assert!(
         acc >= 0.6,
-        "LA-RC under --latest, {} of 200 frames localised: {acc}",
-        es.len()
+        "LA-RC under --latest ({tried:?}): {acc}\n{detail:?}"
     );
 }
 
