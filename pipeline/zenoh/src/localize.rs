@@ -153,7 +153,9 @@ pub struct Estimate {
     pub timestamp_ns: i64,
     /// Where the frame came from: the key expression it arrived on.
     pub key: String,
-    /// The frame's traversal and index as it arrived (larc frames), or `live` and `seq`.
+    /// The frame's traversal and index as it arrived (larc frames), or `live` and the frame's
+    /// place in the camera's stream (ROS 2 frames: it advances by the frames passed over,
+    /// missed or skipped, so it keeps the camera's numbering).
     pub traversal: String,
     pub frame_index: u32,
     /// The most probable location (argmax of the belief; ties: lowest id).
