@@ -16,6 +16,9 @@ pub const FLUSH: f64 = 1e-200;
 pub(crate) const MIN_WEIGHT: f64 = 1e-30;
 /// Output locations per block: the block's intermediate belief stays in L1 cache.
 const BLOCK: usize = 2048;
+/// Most frames [`ForwardFilter::predict_frames`] predicts across (5.5 minutes of a 30 Hz camera).
+/// A gap is a prediction of k steps, each O(N · band), so the cap bounds what one gap costs.
+pub const MAX_PREDICT_FRAMES: u64 = 10_000;
 
 /// The recursive belief update P(L|O_t) = α · O_t ∘ (**O** **T** P(L|O_{t−1})), thesis eq. 4.1,
 /// over one map of one or more routes (block-diagonal **O** and **T**: no move crosses from one
@@ -231,6 +234,59 @@ impl ForwardFilter {
         self.log_evidence = self.log_normaliser - obs_total.ln();
         self.steps += 1;
         Ok(&self.p)
+    }
+
+    /// Predicts across `k` frames that were never observed (lost in transport, or skipped by a
+    /// consumer that takes only the newest frame): `k` times p ← (1 − jump) **T** p + jump · u,
+    /// renormalised, with no observation and no **O** (**O** spreads an observation over
+    /// neighbouring locations, and these frames have none). The next [`step`](Self::step) then
+    /// moves the belief as far as `k + 1` frames of motion take it, where one step alone would
+    /// leave it `k` frames behind the robot. The step count and the evidence are unchanged.
+    ///
+    /// **Route ends.** Here, mass that **T** moves past either end of a route leaves the map
+    /// (the rest is renormalised) instead of landing on the end as in a step. Over many unseen
+    /// frames, clamping would pile onto a route's last location the mass of every location
+    /// within `k` of it — including the floor every location keeps — and a forward-only **T**
+    /// holds it there, so the end would outweigh what the next observations show.
+    ///
+    /// Before the first observation the belief is the uniform P_0 (the robot could be anywhere)
+    /// and frames that passed change nothing: the prediction is skipped.
+    ///
+    /// Costs O(k · N · band); `k` is capped at [`MAX_PREDICT_FRAMES`].
+    pub fn predict_frames(&mut self, k: u64) {
+        if self.steps == 0 {
+            return;
+        }
+        let k = k.min(MAX_PREDICT_FRAMES);
+        for _ in 0..k {
+            let keep = 1.0 - self.jump;
+            let jump_mass = self.jump / self.n as f64;
+            self.next.fill(jump_mass);
+            for r in &self.routes {
+                let (p, next) = (&self.p[r.clone()], &mut self.next[r.clone()]);
+                let nr = r.len() as i64;
+                for (b, &w) in self.transition.weights().iter().enumerate() {
+                    let shift = self.transition.start() + b as i64;
+                    // next[i + shift] += keep · w · p[i] for i and i + shift inside the route.
+                    let lo = (-shift).clamp(0, nr) as usize;
+                    let hi = (nr - shift).clamp(0, nr) as usize;
+                    if w == 0.0 || lo >= hi {
+                        continue;
+                    }
+                    let to = (lo as i64 + shift) as usize;
+                    for (d, &v) in next[to..to + (hi - lo)].iter_mut().zip(&p[lo..hi]) {
+                        *d += keep * w * v;
+                    }
+                }
+            }
+            let total = sum(&self.next);
+            if !(total > 0.0 && total.is_finite()) {
+                // Everything left the map (a robot parked at a route's end, k beyond its stay
+                // probability's reach): keep the belief rather than invent one.
+                return;
+            }
+            normalise_into(&self.next, total, &mut self.p);
+        }
     }
 
     /// Validates the observation and fills `gains` with the calibrated observation relative to
