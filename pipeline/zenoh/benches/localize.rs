@@ -18,12 +18,20 @@ use std::time::Instant;
 use larc_io::progress::Progress;
 use larc_schemas::frames::Frame;
 use larc_schemas::pixels::PixelFormat;
-use larc_zenoh::localize::{Localizer, Map};
+use larc_zenoh::localize::{Evidence, Localizer, Map, WordsMap};
 
 const ROUTES: usize = 50;
 
 fn shared() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+}
+
+/// The thesis map of the bench.
+fn words_map(map: &Map) -> &WordsMap {
+    match &map.evidence {
+        Evidence::Words(w) => w,
+        Evidence::Global(_) => panic!("the bench builds a thesis map"),
+    }
 }
 
 struct Setup {
@@ -104,13 +112,16 @@ fn setup() -> &'static Setup {
         .unwrap();
         let (_, vocabulary) =
             larc_kernels::vocabulary::read_vocabulary(&d.join("v.parquet")).unwrap();
+        let catalog = index.catalog();
         let map = Map {
-            vocabulary,
-            catalog: index.catalog(),
-            index,
-            keypoints: kp,
-            histograms: hp,
-            score: larc_tfidf::ScoreParams::default(),
+            evidence: Evidence::Words(Box::new(WordsMap {
+                vocabulary,
+                index,
+                keypoints: kp,
+                histograms: hp,
+                score: larc_tfidf::ScoreParams::default(),
+            })),
+            catalog,
             hmm: larc_hmm::Params::default(),
             hmm_source: "the thesis' HMM".to_owned(),
             reference_times: Default::default(),
@@ -118,9 +129,9 @@ fn setup() -> &'static Setup {
         let payloads = query_payloads();
         eprintln!(
             "map: {} locations, {} terms, {} postings; {} query frames 640×480 (setup {:.1} s)",
-            map.index.len(),
-            map.index.term_count(),
-            map.index.posting_count(),
+            words_map(&map).index.len(),
+            words_map(&map).index.term_count(),
+            words_map(&map).index.posting_count(),
             payloads.len(),
             t.elapsed().as_secs_f64()
         );
@@ -207,7 +218,7 @@ fn main() {
         total.sort_by(f64::total_cmp);
         println!(
             "arrival → estimate, 640×480 JPEG, {} locations, 1 thread, {} frames: median {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms (budget 50 ms; {} of {} over)",
-            s.map.index.len(),
+            words_map(&s.map).index.len(),
             total.len(),
             quantile(&total, 0.5),
             quantile(&total, 0.9),
@@ -225,18 +236,18 @@ fn main() {
             .collect();
         let mut det = larc_keypoints::Detector::new();
         let (mut t_kp, mut t_h, mut t_w, mut t_s, mut t_f) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        let mut scorer = larc_tfidf::Scorer::new(&s.map.index, s.map.score.norm, s.map.score.top_k);
-        let terms = larc_tfidf::TermMap::new(&s.map.index);
+        let mut scorer = larc_tfidf::Scorer::new(&words_map(&s.map).index, words_map(&s.map).score.norm, words_map(&s.map).score.top_k);
+        let terms = larc_tfidf::TermMap::new(&words_map(&s.map).index);
         let mut filter = larc_hmm::ForwardFilter::new(&s.map.catalog, &s.map.hmm).unwrap();
         for f in &frames {
             let t = Instant::now();
-            let k = det.detect_frame(f, &s.map.keypoints).unwrap();
+            let k = det.detect_frame(f, &words_map(&s.map).keypoints).unwrap();
             t_kp += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let d = larc_histograms::describe_frame(f, &k.rows, &s.map.histograms).unwrap();
+            let d = larc_histograms::describe_frame(f, &k.rows, &words_map(&s.map).histograms).unwrap();
             t_h += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let w = larc_kernels::vocabulary::words_batch(&s.map.vocabulary, &d.rows).unwrap();
+            let w = larc_kernels::vocabulary::words_batch(&words_map(&s.map).vocabulary, &d.rows).unwrap();
             t_w += t.elapsed().as_secs_f64();
             let t = Instant::now();
             let mut obs: Vec<(u32, f64)> = scorer

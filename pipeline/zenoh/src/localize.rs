@@ -1,6 +1,9 @@
 //! `larc localize`: live localisation of a camera stream against a run's map (LA-RC online).
 //!
-//! Per frame, exactly the offline path: pixels → DoG keypoints ([`larc_keypoints::Detector`])
+//! Per frame, exactly the offline path of the map run's profile. Robust and baseline: pixels →
+//! the global descriptor ([`larc_kernels::global::global_batch`]) → its z-exp scores against
+//! the map's global descriptors ([`larc_kernels::global::GlobalMap::score_rows`]) → one step of
+//! the forward filter. Thesis: pixels → DoG keypoints ([`larc_keypoints::Detector`])
 //! → histograms ([`larc_histograms::describe_frame`]) → words (the run's vocabulary) → TF-IDF
 //! scores against the run's location index (thesis eq. 3.4, [`larc_tfidf::Scorer`], query terms
 //! built as [`larc_tfidf::Queries`] builds them) → one step of the forward filter (thesis eq.
@@ -38,14 +41,33 @@ use crate::wire::TableMessage;
 use crate::{now_ns, zerr};
 use larc_io::progress::Progress;
 
-/// What live localisation needs from a run folder.
-pub struct Map {
+/// The thesis profile's map: visual words and their TF-IDF index.
+pub struct WordsMap {
     pub vocabulary: larc_clustering::Vocabulary,
     pub index: TfidfIndex,
-    pub catalog: LocationCatalog,
     pub keypoints: larc_keypoints::Params,
     pub histograms: larc_histograms::Params,
     pub score: larc_tfidf::ScoreParams,
+}
+
+/// The robust and baseline profiles' map: the reference frames' global descriptors.
+pub struct GlobalEvidence {
+    pub map: larc_kernels::global::GlobalMap,
+    pub params: larc_global::GlobalParams,
+    pub exclude_recent: u32,
+    pub top_k: u32,
+}
+
+/// What a frame is scored against, by the map run's profile.
+pub enum Evidence {
+    Words(Box<WordsMap>),
+    Global(Box<GlobalEvidence>),
+}
+
+/// What live localisation needs from a run folder.
+pub struct Map {
+    pub evidence: Evidence,
+    pub catalog: LocationCatalog,
     pub hmm: larc_hmm::Params,
     /// Which HMM that is: the run's `[hmm]` as given, or the model learned from one of its
     /// query traversals.
@@ -60,9 +82,6 @@ impl Map {
     pub fn load(run: &Path) -> anyhow::Result<Map> {
         let pipeline = larc_runner::PipelineFile::read(&run.join("pipeline.toml"), &[])
             .with_context(|| format!("{}: not a run folder", run.display()))?;
-        let (_, vocabulary) =
-            larc_kernels::vocabulary::read_vocabulary(&run.join("vocabulary.parquet"))?;
-        let (_, index) = larc_kernels::index::read_index(&run.join("location_index.parquet"))?;
         let score = pipeline.tfidf.score_params();
         if score.query != Grouping::Image {
             bail!(
@@ -71,7 +90,7 @@ impl Map {
                 score.query
             );
         }
-        let catalog = index.catalog();
+        let (evidence, catalog) = evidence_of(run, &pipeline, score)?;
         let mut reference_times = BTreeMap::new();
         let mut traversals: Vec<&str> = catalog
             .spans()
@@ -87,17 +106,51 @@ impl Map {
         }
         let (hmm, hmm_source) = filter_model_of(run, &pipeline)?;
         Ok(Map {
-            vocabulary,
-            index,
+            evidence,
             catalog,
-            keypoints: pipeline.keypoints,
-            histograms: pipeline.histograms,
-            score,
             hmm,
             hmm_source,
             reference_times,
         })
     }
+}
+
+/// What a run's frames are scored against, by its profile, and the map's locations.
+fn evidence_of(
+    run: &Path,
+    pipeline: &larc_runner::PipelineFile,
+    score: larc_tfidf::ScoreParams,
+) -> anyhow::Result<(Evidence, LocationCatalog)> {
+    if pipeline.profile == larc_runner::pipeline_file::Profile::Thesis {
+        let (_, vocabulary) =
+            larc_kernels::vocabulary::read_vocabulary(&run.join("vocabulary.parquet"))?;
+        let (_, index) = larc_kernels::index::read_index(&run.join("location_index.parquet"))?;
+        let catalog = index.catalog();
+        let words = WordsMap {
+            vocabulary,
+            index,
+            keypoints: pipeline.keypoints.clone(),
+            histograms: pipeline.histograms.clone(),
+            score,
+        };
+        return Ok((Evidence::Words(Box::new(words)), catalog));
+    }
+    let params = pipeline.global_params();
+    let tables: Vec<larc_io::tables::Input> = pipeline
+        .roles
+        .reference
+        .iter()
+        .map(|t| larc_io::tables::Input::in_run(run, format!("global/{t}.parquet")))
+        .collect();
+    let map = larc_kernels::global::GlobalMap::open(&tables, &params)?;
+    let catalog = map.catalog.clone();
+    let global = GlobalEvidence {
+        map,
+        params,
+        exclude_recent: pipeline.tfidf.exclude_recent,
+        top_k: pipeline.tfidf.top_k,
+    };
+    Ok((Evidence::Global(Box::new(global)), catalog))
 }
 
 /// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
@@ -195,24 +248,98 @@ pub struct Estimate {
 /// The live filter over a map, one frame at a time.
 pub struct Localizer<'m> {
     map: &'m Map,
+    words: Option<WordsScorer<'m>>,
+    filter: larc_hmm::ForwardFilter,
+    steps: u64,
+}
+
+/// The thesis profile's per-frame state: the keypoint detector's buffers and the scorer's.
+struct WordsScorer<'m> {
+    map: &'m WordsMap,
     detector: larc_keypoints::Detector,
     scorer: Scorer<'m>,
-    filter: larc_hmm::ForwardFilter,
     terms: larc_tfidf::TermMap,
-    steps: u64,
+}
+
+/// One frame's evidence: its observation (location, score) in location order, and the number
+/// of keypoints and words it had (0 for a whole-image channel).
+struct Observed {
+    observation: Vec<(u32, f64)>,
+    keypoints: u32,
+    words: u32,
 }
 
 impl<'m> Localizer<'m> {
     pub fn new(map: &'m Map) -> anyhow::Result<Localizer<'m>> {
         let filter = larc_hmm::ForwardFilter::new(&map.catalog, &map.hmm)?;
+        let words = match &map.evidence {
+            Evidence::Words(w) => Some(WordsScorer {
+                map: w,
+                detector: larc_keypoints::Detector::new(),
+                scorer: Scorer::new(&w.index, w.score.norm, w.score.top_k),
+                terms: larc_tfidf::TermMap::new(&w.index),
+            }),
+            Evidence::Global(_) => None,
+        };
         Ok(Localizer {
             map,
-            detector: larc_keypoints::Detector::new(),
-            scorer: Scorer::new(&map.index, map.score.norm, map.score.top_k),
+            words,
             filter,
-            terms: larc_tfidf::TermMap::new(&map.index),
             steps: 0,
         })
+    }
+
+    /// The evidence of one frame, by the map's profile.
+    fn observe(&mut self, frame: &Frame, key: &str) -> anyhow::Result<Observed> {
+        let mut observed = match (&mut self.words, &self.map.evidence) {
+            (Some(w), _) => {
+                let kps = w
+                    .detector
+                    .detect_frame(frame, &w.map.keypoints)
+                    .with_context(|| format!("{key}: keypoints"))?;
+                let described =
+                    larc_histograms::describe_frame(frame, &kps.rows, &w.map.histograms)
+                        .with_context(|| format!("{key}: histograms"))?;
+                let words =
+                    larc_kernels::vocabulary::words_batch(&w.map.vocabulary, &described.rows)
+                        .with_context(|| format!("{key}: words"))?;
+                let observation = w
+                    .scorer
+                    .score_words(&words, &w.terms)
+                    .iter()
+                    .map(|s| (s.location, s.score))
+                    .collect();
+                Observed {
+                    observation,
+                    keypoints: kps.rows.len() as u32,
+                    words: words.len() as u32,
+                }
+            }
+            (None, Evidence::Global(g)) => {
+                let rows = larc_kernels::global::global_batch(
+                    std::slice::from_ref(frame),
+                    &g.params,
+                    key,
+                )?;
+                let values = rows.first().map(|r| r.values.as_slice()).unwrap_or(&[]);
+                let scored = g.map.score_rows(
+                    &frame.traversal,
+                    frame.frame_index,
+                    values,
+                    g.exclude_recent,
+                    g.top_k,
+                )?;
+                Observed {
+                    observation: scored.iter().map(|r| (r.location, r.score)).collect(),
+                    keypoints: 0,
+                    words: 0,
+                }
+            }
+            (None, Evidence::Words(_)) => bail!("a thesis map without its scorer"),
+        };
+        // The offline filter reads a frame's scores in location order.
+        observed.observation.sort_unstable_by_key(|&(l, _)| l);
+        Ok(observed)
     }
 
     /// Predicts across `k` frames that will not be localised (lost or skipped): the robot
@@ -230,23 +357,8 @@ impl<'m> Localizer<'m> {
     /// Localises one frame: returns the estimate without its publish stamps.
     pub fn step(&mut self, frame: &Frame, key: &str, receive_ns: i64) -> anyhow::Result<Estimate> {
         let t0 = Instant::now();
-        let kps = self
-            .detector
-            .detect_frame(frame, &self.map.keypoints)
-            .with_context(|| format!("{key}: keypoints"))?;
-        let described = larc_histograms::describe_frame(frame, &kps.rows, &self.map.histograms)
-            .with_context(|| format!("{key}: histograms"))?;
-        let words = larc_kernels::vocabulary::words_batch(&self.map.vocabulary, &described.rows)
-            .with_context(|| format!("{key}: words"))?;
-        let mut observation: Vec<(u32, f64)> = self
-            .scorer
-            .score_words(&words, &self.terms)
-            .iter()
-            .map(|s| (s.location, s.score))
-            .collect();
-        // The offline filter reads a frame's scores in location order.
-        observation.sort_unstable_by_key(|&(l, _)| l);
-        self.filter.step(&observation)?;
+        let observed = self.observe(frame, key)?;
+        self.filter.step(&observed.observation)?;
         let s = larc_hmm::summary(&self.filter, &self.map.hmm);
         let span = |l: u32| self.map.catalog.get(l);
         let (ref_t, ref_f) = span(s.argmax)
@@ -281,8 +393,8 @@ impl<'m> Localizer<'m> {
                     probability: p,
                 })
                 .collect(),
-            keypoints: kps.rows.len() as u32,
-            words: words.len() as u32,
+            keypoints: observed.keypoints,
+            words: observed.words,
             receive_ns,
             publish_ns: 0,
             processing_ns: t0.elapsed().as_nanos() as u64,

@@ -154,9 +154,20 @@ fn ros2_camera_frames_give_the_offline_route_run_frame_for_frame() {
 
 #[test]
 fn larc_frames_in_arrow_estimates_out() {
+    arrow_estimates_are_the_offline_route_run("thesis");
+}
+
+/// A map run with the robust profile (the default): the live path describes each frame with
+/// the global channel and gives the offline route run too.
+#[test]
+fn a_robust_map_localises_live_as_offline() {
+    arrow_estimates_are_the_offline_route_run("robust");
+}
+
+fn arrow_estimates_are_the_offline_route_run(profile: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let pipeline = write_pipeline(dir, None);
+    let pipeline = write_pipeline_with_profile(dir, None, profile);
     local_run(dir, &pipeline, "map");
     let offline = offline_route(&dir.join("map"));
     let ep = endpoint();

@@ -181,6 +181,11 @@ impl Drop for Proc {
 /// A pipeline file over the Gardens Point fixtures, day_left the map and day_right the query,
 /// optionally only the first `seconds` of each recording.
 pub fn write_pipeline(dir: &Path, seconds: Option<f64>) -> PathBuf {
+    write_pipeline_with_profile(dir, seconds, "thesis")
+}
+
+/// [`write_pipeline`] with another profile.
+pub fn write_pipeline_with_profile(dir: &Path, seconds: Option<f64>, profile: &str) -> PathBuf {
     let end = seconds
         .map(|s| format!("end = \"+{s}\"\n"))
         .unwrap_or_default();
@@ -190,7 +195,7 @@ pub fn write_pipeline(dir: &Path, seconds: Option<f64>) -> PathBuf {
             .unwrap()
     };
     let text = format!(
-        "profile = \"thesis\"\n[inputs.day_left]\npath = \"{}\"\n{end}\n[inputs.day_right]\npath = \"{}\"\n{end}\n\
+        "profile = \"{profile}\"\n[inputs.day_left]\npath = \"{}\"\n{end}\n[inputs.day_right]\npath = \"{}\"\n{end}\n\
          [roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n",
         fixture_path("day_left").display(),
         fixture_path("day_right").display()
