@@ -9,7 +9,12 @@
 //! JPEG-encoded (quality 90). It prints the latency distribution over three passes (600 frames:
 //! median, 90th, 99th percentile, largest) with the share of each step, then divan's timing of
 //! the same per-frame path.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::print_stdout,
+    clippy::panic
+)]
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
