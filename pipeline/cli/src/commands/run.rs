@@ -398,3 +398,33 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every parameter is a leaf `larc compare` can list, whatever its type: lists of names
+    /// and long numeric lists are one value each (a change anywhere in them shows), short
+    /// numeric lists element by element.
+    #[test]
+    fn every_parameter_is_a_leaf_whatever_its_type() {
+        let long: Vec<u32> = (0..40).collect();
+        let v = serde_json::json!({
+            "tfidf": {"channels": ["colour", "edge"], "norm": "thesis"},
+            "hmm": {"transition": [0.25, 0.5, 0.25]},
+            "metrics": {"ks": long},
+            "roles": {"queries": ["day_right"]},
+        });
+        let mut out = BTreeMap::new();
+        leaves("", &v, &mut out);
+        assert_eq!(out["tfidf.channels"], serde_json::json!(["colour", "edge"]));
+        assert_eq!(out["hmm.transition[1]"], serde_json::json!(0.5));
+        assert_eq!(out["metrics.ks"].as_array().map(Vec::len), Some(40));
+        assert_eq!(out["roles.queries"], serde_json::json!(["day_right"]));
+        let mut other = v.clone();
+        other["tfidf"]["channels"] = serde_json::json!(["edge"]);
+        let mut out2 = BTreeMap::new();
+        leaves("", &other, &mut out2);
+        assert_ne!(out["tfidf.channels"], out2["tfidf.channels"]);
+    }
+}
