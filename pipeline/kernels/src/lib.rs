@@ -17,6 +17,7 @@ pub mod batches;
 pub mod bench;
 pub mod decode;
 pub mod filter;
+pub mod fusion;
 pub mod global;
 pub mod histograms;
 pub mod index;

@@ -88,6 +88,14 @@ pub fn compute(
             (p.tfidf.exclude_recent, p.tfidf.top_k),
             progress,
         ),
+        NodeKind::Fusion(q) => larc_kernels::fusion::fuse(
+            &at(format!("channels/global/{q}.parquet")),
+            &at(format!("channels/words/{q}.parquet")),
+            out,
+            &p.hmm,
+            (p.global.normalise.temperature, p.tfidf.top_k),
+            progress,
+        ),
         NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(
             &at(format!("scores/{q}.parquet")),
             out,

@@ -197,6 +197,9 @@ pub enum Profile {
     /// The classical baseline every place-recognition paper compares against: SAD on
     /// patch-normalised 64 × 32 thumbnails (SeqSLAM's front end), filtered by the same HMM.
     Baseline,
+    /// Both: the robust channel and the thesis' TF-IDF, each query's scores z-normalised per
+    /// channel and mixed with a weight learned from the query frames (no ground truth).
+    Fused,
 }
 
 impl Profile {
@@ -205,6 +208,7 @@ impl Profile {
             Profile::Thesis => "thesis",
             Profile::Robust => "robust",
             Profile::Baseline => "baseline",
+            Profile::Fused => "fused",
         }
     }
 }
@@ -309,7 +313,7 @@ impl PipelineFile {
         }
         let file: PipelineFile = doc
             .try_into()
-            .with_context(|| format!("{origin}: not a valid pipeline file (profile = \"robust\", \"thesis\" or \"baseline\"; sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, global, hmm, metrics)"))?;
+            .with_context(|| format!("{origin}: not a valid pipeline file (profile = \"robust\", \"thesis\", \"baseline\" or \"fused\"; sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, global, hmm, metrics)"))?;
         file.validate().with_context(|| origin.to_owned())?;
         Ok(file)
     }
@@ -396,7 +400,7 @@ impl PipelineFile {
     /// Whether the run needs visual words: the thesis profile, or kidnapping (TF-IDF over
     /// groups of frames) in the others.
     pub fn uses_words(&self) -> bool {
-        self.profile == Profile::Thesis || self.kidnap.is_some()
+        matches!(self.profile, Profile::Thesis | Profile::Fused) || self.kidnap.is_some()
     }
 
     /// The global stage's parameters: the profile's channel with `[global]`.

@@ -29,8 +29,11 @@ pub enum NodeKind {
     Scores(String),
     /// `global/<t>`: whole-image descriptors (the robust and baseline profiles).
     Global(String),
-    /// `scores/<q>` from the global channel (the robust and baseline profiles).
+    /// `scores/<q>` from the global channel (the robust and baseline profiles), or
+    /// `channels/global/<q>` (the fused profile).
     GlobalScores(String),
+    /// `scores/<q>` of the fused profile, from `channels/global/<q>` and `channels/words/<q>`.
+    Fusion(String),
     /// `posteriors/<q>`.
     Posteriors(String),
     /// `kidnap`: the thesis §3.2 experiment.
@@ -130,14 +133,15 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
     let mut described: Vec<&String> = p.roles.reference.iter().chain(&p.roles.queries).collect();
     described.sort();
     described.dedup();
+    let fused = p.profile == crate::pipeline_file::Profile::Fused;
     let mut nodes = Vec::new();
     for n in thesis {
         let keep = match &n.kind {
             NodeKind::Keypoints(_)
             | NodeKind::Histograms(_)
             | NodeKind::Vocabulary
-            | NodeKind::Words(_) => p.kidnap.is_some(),
-            NodeKind::Index => false,
+            | NodeKind::Words(_) => p.kidnap.is_some() || fused,
+            NodeKind::Index => fused,
             _ => true,
         };
         match &n.kind {
@@ -149,13 +153,21 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
                     .map(|t| node("global", t))
                     .collect();
                 inputs.push(node("global", q));
+                let name = if fused {
+                    format!("channels/global/{q}")
+                } else {
+                    format!("scores/{q}")
+                };
                 nodes.push(Node::new(
                     NodeKind::GlobalScores(q.clone()),
                     "scores",
-                    format!("scores/{q}"),
+                    name,
                     serde_json::json!({"global": gparams, "exclude_recent": p.tfidf.exclude_recent, "top_k": p.tfidf.top_k}),
                     inputs,
                 ));
+                if fused {
+                    nodes.extend(fusion_nodes(p, &n, q));
+                }
             }
             NodeKind::Decode(t) if described.contains(&t) => {
                 let t = t.clone();
@@ -173,6 +185,29 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
         }
     }
     Ok(nodes)
+}
+
+/// The fused profile's nodes of query traversal `q` besides its global scores: its TF-IDF
+/// scores (the thesis' node, as `channels/words/<q>`) and the fusion of the two into
+/// `scores/<q>`.
+fn fusion_nodes(p: &PipelineFile, words_scores: &Node, q: &str) -> [Node; 2] {
+    let mut words = words_scores.clone();
+    words.name = format!("channels/words/{q}");
+    words.rel = format!("{}.parquet", words.name);
+    let params = serde_json::json!({
+        "temperature": p.global.normalise.temperature,
+        "top_k": p.tfidf.top_k,
+        "hmm": p.hmm,
+        "weights": larc_kernels::fusion::WEIGHTS,
+    });
+    let fusion = Node::new(
+        NodeKind::Fusion(q.to_owned()),
+        "scores",
+        format!("scores/{q}"),
+        params,
+        vec![node("channels/global", q), node("channels/words", q)],
+    );
+    [words, fusion]
 }
 
 /// The thesis' plan: every stage of the keypoint channels, TF-IDF scores.

@@ -484,11 +484,11 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shard,
             shards,
         } => {
-            let n = crate::plan::find(&nodes, &format!("scores/{query}"))?;
+            let n = scores_node(&nodes, query)?;
             scores_shard(&task.id, n, &pipeline, query, *shard, *shards, &records)?
         }
         Work::ScoresMerge { query, shards } => {
-            let n = crate::plan::find(&nodes, &format!("scores/{query}"))?;
+            let n = scores_node(&nodes, query)?;
             node_task(n, &records, |out| {
                 merge_scores(n, &pipeline, query, *shards, &records, out)
             })?
@@ -500,6 +500,15 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
         rows,
         wall_s: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The TF-IDF scores node of query traversal `q` (`scores/<q>`, or `channels/words/<q>` in the
+/// fused profile).
+fn scores_node<'a>(nodes: &'a [Node], q: &str) -> anyhow::Result<&'a Node> {
+    nodes
+        .iter()
+        .find(|n| n.kind == NodeKind::Scores(q.to_owned()))
+        .with_context(|| format!("the run's plan has no TF-IDF scores of {q}"))
 }
 
 /// A task that makes node `n`'s table: reused when its record is current, else computed with

@@ -233,3 +233,33 @@ fn every_global_key_changes_the_scores() {
         );
     }
 }
+
+/// The fused profile keeps both channels' scores (`channels/global`, `channels/words`) and
+/// fuses them with the weight whose observations the filter predicted best, recording every
+/// weight's log-likelihood.
+#[test]
+fn the_fused_profile_keeps_both_channels_and_records_its_learned_weight() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let pipeline = night_pipeline(d, "");
+    let out = d.join("fused");
+    run_metrics(&pipeline, &out, &["--profile", "fused"]);
+    for t in [
+        "channels/global/night_right.parquet",
+        "channels/words/night_right.parquet",
+    ] {
+        assert!(out.join(t).is_file(), "{t}");
+    }
+    let (prov, _, _) = larc_io::tables::peek(&out.join("scores/night_right.parquet")).unwrap();
+    let prov = prov.unwrap();
+    assert_eq!(prov.stage, "fusion");
+    let w: f64 = prov.extra["fusion_weight"].parse().unwrap();
+    let ll: Vec<f64> = serde_json::from_str(&prov.extra["fusion_log_likelihoods"]).unwrap();
+    assert_eq!(ll.len(), 11);
+    let best = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let chosen = ll[(w * 10.0).round() as usize];
+    assert_eq!(
+        chosen, best,
+        "the weight kept is the most likely: {w} of {ll:?}"
+    );
+}

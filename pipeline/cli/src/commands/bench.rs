@@ -58,8 +58,10 @@ pub fn run(
             json,
         } => {
             for p in &profiles {
-                if !matches!(p.as_str(), "thesis" | "robust" | "baseline") {
-                    anyhow::bail!("--profiles: `{p}` is not a profile (thesis, robust, baseline)");
+                if !matches!(p.as_str(), "thesis" | "robust" | "baseline" | "fused") {
+                    anyhow::bail!(
+                        "--profiles: `{p}` is not a profile (thesis, robust, baseline, fused)"
+                    );
                 }
             }
             let names: Vec<&str> = profiles.iter().map(String::as_str).collect();

@@ -20,7 +20,8 @@ pub struct RunArgs {
     #[arg(long = "set")]
     pub sets: Vec<String>,
     /// The evidence to localise with, instead of the pipeline file's `profile`: robust (the
-    /// default: whole-image shift-HOG), thesis (the thesis exactly), baseline (SAD thumbnails).
+    /// default: whole-image shift-HOG), thesis (the thesis exactly), baseline (SAD thumbnails),
+    /// fused (shift-HOG and TF-IDF, mixed with a weight learned from the queries).
     #[arg(long, value_enum)]
     pub profile: Option<ProfileArg>,
     /// Reuse the artifacts of another run whose inputs and parameters are unchanged (repeatable).
@@ -39,6 +40,7 @@ pub enum ProfileArg {
     Robust,
     Thesis,
     Baseline,
+    Fused,
 }
 
 /// Where a run's work is done.
@@ -199,6 +201,7 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
             ProfileArg::Robust => "robust",
             ProfileArg::Thesis => "thesis",
             ProfileArg::Baseline => "baseline",
+            ProfileArg::Fused => "fused",
         };
         sets.push(format!("profile={name}"));
     }
