@@ -141,7 +141,7 @@ fn sections_a_profile_cannot_use_are_refused() {
         (
             "profile = \"nightvision\"\n",
             vec![],
-            "profile = \"robust\", \"thesis\" or \"baseline\"",
+            "profile = \"robust\", \"thesis\", \"baseline\" or \"fused\"",
         ),
     ] {
         let pipeline = night_pipeline(d, extra);
