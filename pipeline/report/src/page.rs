@@ -1,7 +1,7 @@
 //! The one-page summary, as Markdown and as HTML: the headline numbers, then every figure with
 //! its caption, then what was skipped and why.
 
-use crate::data::Run;
+use crate::data::{Run, RunMetrics};
 use crate::{Report, fmt3};
 
 /// A table of the summary.
@@ -188,129 +188,147 @@ fn model_cell(model: Option<&serde_json::Value>) -> String {
     }
 }
 
+/// The summary tables: LA-R, LA-RC and kidnapping, each where the run has its metrics.
 fn grids(run: &Run) -> Vec<Grid> {
-    let m = &run.metrics;
-    let mut out = Vec::new();
-    if !m.lar.is_empty() {
-        out.push(Grid {
-            title: "LA-R (single images, thesis chapter 3)".to_owned(),
-            header: [
-                "query traversal",
-                "reference",
-                "queries",
-                "locations",
-                "tolerance",
-                "Recall@1",
-                "Recall@5",
-                "ROC AUC",
-                "PR AUC",
-            ]
-            .map(str::to_owned)
-            .to_vec(),
-            rows: m
-                .lar
-                .iter()
-                .map(|(q, r)| {
-                    vec![
-                        q.clone(),
-                        r.reference_traversals.join(", "),
-                        r.queries.to_string(),
-                        r.locations.to_string(),
-                        r.tolerance.map_or("–".to_owned(), |t| format!("±{t}")),
-                        fmt3(Some(r.recall_at_1)),
-                        fmt3(Some(r.recall_at_5)),
-                        fmt3(r.roc_auc),
-                        fmt3(r.pr_auc),
-                    ]
-                })
-                .collect(),
-            note: "Recall@K: queries whose best true match ranks ≤ K, over all queries (queries without a true match count as misses). ROC AUC over all (query, location) pairs; PR AUC: average precision of each query's rank-1 answer.".to_owned(),
-        });
+    [
+        lar_grid(&run.metrics),
+        larc_grid(&run.metrics),
+        kidnap_grid(run),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// The LA-R summary table, one row per query traversal.
+fn lar_grid(m: &RunMetrics) -> Option<Grid> {
+    if m.lar.is_empty() {
+        return None;
     }
-    if !m.larc.is_empty() {
-        let mut rows = Vec::new();
-        for (q, r) in &m.larc {
-            let s = r
-                .traversals
-                .iter()
-                .find(|s| s.query_traversal.as_deref() == Some(q.as_str()))
-                .unwrap_or(&r.all);
-            let at = |k: u32, f: &dyn Fn(&larc_metrics::route::StepStats) -> f64| {
-                fmt3(s.per_step.iter().find(|p| p.step == k).map(f))
-            };
-            rows.push(vec![
-                q.clone(),
-                s.reference.clone().unwrap_or_else(|| "–".to_owned()),
-                s.queries.to_string(),
-                fmt3(s.lar_recall_at_1),
-                fmt3(s.recall_at_1),
-                at(1, &|p| p.accuracy),
-                at(4, &|p| p.accuracy),
-                at(10, &|p| p.accuracy),
-                at(1, &|p| p.entropy.mean),
-                at(4, &|p| p.entropy.mean),
-                at(10, &|p| p.entropy.mean),
-                model_cell(m.models.get(q)),
-            ]);
-        }
-        out.push(Grid {
-            title: "LA-RC (filtered along the route, thesis chapter 4)".to_owned(),
-            header: [
-                "query traversal",
-                "reference",
-                "frames",
-                "LA-R Recall@1",
-                "LA-RC Recall@1",
-                "accuracy t=1",
-                "accuracy t=4",
-                "accuracy t=10",
-                "mean H t=1",
-                "mean H t=4",
-                "mean H t=10",
-                "HMM",
-            ]
-            .map(str::to_owned)
-            .to_vec(),
-            rows,
-            note: "LA-RC Recall@1: the argmax of the filter run over the whole traversal from its first frame, against the single best score per frame (LA-R). Accuracy t=k: multistart runs from every frame whose argmax after k steps is a true location; mean H: their mean positional entropy in bits (eq. 4.2). HMM: the model filtered with — the move band (probability per move of locations per frame) as given in [hmm], or learned by Baum–Welch from the query frames without ground truth ([hmm.learn]), with its log-likelihood ℓ before and after.".to_owned(),
-        });
-    }
-    if let Some(k) = &run.kidnap
-        && let Some(report) = &k.report
-    {
-        let mut rows: Vec<Vec<String>> = report
-            .partitions
+    Some(Grid {
+        title: "LA-R (single images, thesis chapter 3)".to_owned(),
+        header: [
+            "query traversal",
+            "reference",
+            "queries",
+            "locations",
+            "tolerance",
+            "Recall@1",
+            "Recall@5",
+            "ROC AUC",
+            "PR AUC",
+        ]
+        .map(str::to_owned)
+        .to_vec(),
+        rows: m
+            .lar
             .iter()
-            .map(|p| {
+            .map(|(q, r)| {
                 vec![
-                    p.partition.clone(),
-                    format!("{}/{}", p.correct, p.queries),
-                    fmt3(Some(p.accuracy)),
-                    format!("{:.1}", p.chance_correct),
-                    fmt3(p.roc_auc),
+                    q.clone(),
+                    r.reference_traversals.join(", "),
+                    r.queries.to_string(),
+                    r.locations.to_string(),
+                    r.tolerance.map_or("–".to_owned(), |t| format!("±{t}")),
+                    fmt3(Some(r.recall_at_1)),
+                    fmt3(Some(r.recall_at_5)),
+                    fmt3(r.roc_auc),
+                    fmt3(r.pr_auc),
                 ]
             })
-            .collect();
-        rows.push(vec![
-            "both".to_owned(),
-            format!("{}/{}", report.correct, report.queries),
-            fmt3(Some(report.accuracy)),
-            format!("{:.1}", report.chance_correct),
-            "–".to_owned(),
-        ]);
-        out.push(Grid {
-            title: format!(
-                "Kidnapping (forced choice, thesis §3.2), locations {}, norm {}",
-                k.location, k.norm
-            ),
-            header: ["partition", "correct", "accuracy", "expected at random", "ROC AUC"]
-                .map(str::to_owned)
-                .to_vec(),
-            rows,
-            note: "Each partition indexes one set of locations and queries with the other. The thesis: 19 of 32 correct over both partitions (4 expected at random), AUC 74.8 % and 77.8 %.".to_owned(),
-        });
+            .collect(),
+        note: "Recall@K: queries whose best true match ranks ≤ K, over all queries (queries without a true match count as misses). ROC AUC over all (query, location) pairs; PR AUC: average precision of each query's rank-1 answer.".to_owned(),
+    })
+}
+
+/// The LA-RC summary table, one row per query traversal.
+fn larc_grid(m: &RunMetrics) -> Option<Grid> {
+    if m.larc.is_empty() {
+        return None;
     }
-    out
+    let mut rows = Vec::new();
+    for (q, r) in &m.larc {
+        let s = r
+            .traversals
+            .iter()
+            .find(|s| s.query_traversal.as_deref() == Some(q.as_str()))
+            .unwrap_or(&r.all);
+        let at = |k: u32, f: &dyn Fn(&larc_metrics::route::StepStats) -> f64| {
+            fmt3(s.per_step.iter().find(|p| p.step == k).map(f))
+        };
+        rows.push(vec![
+            q.clone(),
+            s.reference.clone().unwrap_or_else(|| "–".to_owned()),
+            s.queries.to_string(),
+            fmt3(s.lar_recall_at_1),
+            fmt3(s.recall_at_1),
+            at(1, &|p| p.accuracy),
+            at(4, &|p| p.accuracy),
+            at(10, &|p| p.accuracy),
+            at(1, &|p| p.entropy.mean),
+            at(4, &|p| p.entropy.mean),
+            at(10, &|p| p.entropy.mean),
+            model_cell(m.models.get(q)),
+        ]);
+    }
+    Some(Grid {
+        title: "LA-RC (filtered along the route, thesis chapter 4)".to_owned(),
+        header: [
+            "query traversal",
+            "reference",
+            "frames",
+            "LA-R Recall@1",
+            "LA-RC Recall@1",
+            "accuracy t=1",
+            "accuracy t=4",
+            "accuracy t=10",
+            "mean H t=1",
+            "mean H t=4",
+            "mean H t=10",
+            "HMM",
+        ]
+        .map(str::to_owned)
+        .to_vec(),
+        rows,
+        note: "LA-RC Recall@1: the argmax of the filter run over the whole traversal from its first frame, against the single best score per frame (LA-R). Accuracy t=k: multistart runs from every frame whose argmax after k steps is a true location; mean H: their mean positional entropy in bits (eq. 4.2). HMM: the model filtered with — the move band (probability per move of locations per frame) as given in [hmm], or learned by Baum–Welch from the query frames without ground truth ([hmm.learn]), with its log-likelihood ℓ before and after.".to_owned(),
+    })
+}
+
+/// The kidnapping summary table, one row per partition and one for both.
+fn kidnap_grid(run: &Run) -> Option<Grid> {
+    let k = run.kidnap.as_ref()?;
+    let report = k.report.as_ref()?;
+    let mut rows: Vec<Vec<String>> = report
+        .partitions
+        .iter()
+        .map(|p| {
+            vec![
+                p.partition.clone(),
+                format!("{}/{}", p.correct, p.queries),
+                fmt3(Some(p.accuracy)),
+                format!("{:.1}", p.chance_correct),
+                fmt3(p.roc_auc),
+            ]
+        })
+        .collect();
+    rows.push(vec![
+        "both".to_owned(),
+        format!("{}/{}", report.correct, report.queries),
+        fmt3(Some(report.accuracy)),
+        format!("{:.1}", report.chance_correct),
+        "–".to_owned(),
+    ]);
+    Some(Grid {
+        title: format!(
+            "Kidnapping (forced choice, thesis §3.2), locations {}, norm {}",
+            k.location, k.norm
+        ),
+        header: ["partition", "correct", "accuracy", "expected at random", "ROC AUC"]
+            .map(str::to_owned)
+            .to_vec(),
+        rows,
+        note: "Each partition indexes one set of locations and queries with the other. The thesis: 19 of 32 correct over both partitions (4 expected at random), AUC 74.8 % and 77.8 %.".to_owned(),
+    })
 }
 
 /// HTML escaping of text.
