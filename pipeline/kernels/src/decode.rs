@@ -342,6 +342,7 @@ fn check_folder_times(req: &DecodeRequest, plans: &[TraversalPlan]) -> anyhow::R
     Ok(())
 }
 
+/// The traversals the inputs make, and warnings about what of them is not read.
 fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
     if req.inputs.is_empty() {
         bail!("no inputs: give MCAP files or image folders");
@@ -368,60 +369,7 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
             .into());
         }
         if meta.is_dir() {
-            let listing = list_folder(input)?;
-            warnings.extend(listing.warnings);
-            if !listing.images.is_empty() {
-                for sub in &listing.dirs {
-                    if holds_images(sub) {
-                        warnings.push(format!(
-                            "{}: a folder of images next to the images of {} is not read (a folder of images is one traversal; give the sub-folder as an input of its own to decode it)",
-                            sub.display(),
-                            input.display()
-                        ));
-                    }
-                }
-                plans.push(TraversalPlan {
-                    name: stem(input),
-                    inputs: vec![PlannedInput::Files {
-                        folder: input.clone(),
-                        files: listing.images,
-                    }],
-                });
-                continue;
-            }
-            let mut found = false;
-            for sub in &listing.dirs {
-                let inner = list_folder(sub)?;
-                warnings.extend(inner.warnings);
-                if !inner.images.is_empty() {
-                    found = true;
-                    for deeper in inner.dirs.iter().filter(|d| holds_images(d)) {
-                        warnings.push(format!(
-                            "{}: a folder of images next to the images of {} is not read (a folder of images is one traversal; give the sub-folder as an input of its own to decode it)",
-                            deeper.display(),
-                            sub.display()
-                        ));
-                    }
-                    plans.push(TraversalPlan {
-                        name: stem(sub),
-                        inputs: vec![PlannedInput::Files {
-                            folder: sub.clone(),
-                            files: inner.images,
-                        }],
-                    });
-                } else if inner.dirs.iter().any(|d| holds_images(d)) {
-                    warnings.push(format!(
-                        "{}: holds no images itself, and folders of images two levels below an input are not read; give it as an input of its own",
-                        sub.display()
-                    ));
-                }
-            }
-            if !found {
-                bail!(
-                    "{}: the folder holds no JPEG or PNG images (*.jpg, *.jpeg, *.png), neither directly nor in sub-folders",
-                    input.display()
-                );
-            }
+            plans.extend(plan_folder(input, &mut warnings)?);
         } else if mcap_source::is_mcap(input) {
             let topics = choose_topics(input, &req.topics)?;
             plans.push(TraversalPlan {
@@ -443,8 +391,97 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
             );
         }
     }
-    // Topics and time ranges select messages of recordings: with only image folders they
-    // would be accepted and do nothing.
+    refuse_selection_without_recording(req, &plans)?;
+    if let Some(name) = &req.traversal {
+        let inputs = plans.into_iter().flat_map(|p| p.inputs).collect();
+        return Ok(Plan {
+            traversals: vec![TraversalPlan {
+                name: name.clone(),
+                inputs,
+            }],
+            warnings,
+        });
+    }
+    let out = one_traversal_per_topic(plans);
+    let mut seen = std::collections::BTreeSet::new();
+    for p in &out {
+        if !seen.insert(p.name.clone()) {
+            bail!(
+                "two inputs would both be traversal `{}`; rename one or give --traversal to join them",
+                p.name
+            );
+        }
+    }
+    Ok(Plan {
+        traversals: out,
+        warnings,
+    })
+}
+
+/// The traversals of an input folder: the folder itself if it holds images, else each
+/// sub-folder that does.
+fn plan_folder(input: &Path, warnings: &mut Vec<String>) -> anyhow::Result<Vec<TraversalPlan>> {
+    let listing = list_folder(input)?;
+    warnings.extend(listing.warnings);
+    if !listing.images.is_empty() {
+        for sub in &listing.dirs {
+            if holds_images(sub) {
+                warnings.push(format!(
+                    "{}: a folder of images next to the images of {} is not read (a folder of images is one traversal; give the sub-folder as an input of its own to decode it)",
+                    sub.display(),
+                    input.display()
+                ));
+            }
+        }
+        return Ok(vec![TraversalPlan {
+            name: stem(input),
+            inputs: vec![PlannedInput::Files {
+                folder: input.to_path_buf(),
+                files: listing.images,
+            }],
+        }]);
+    }
+    let mut plans = Vec::new();
+    for sub in &listing.dirs {
+        let inner = list_folder(sub)?;
+        warnings.extend(inner.warnings);
+        if !inner.images.is_empty() {
+            for deeper in inner.dirs.iter().filter(|d| holds_images(d)) {
+                warnings.push(format!(
+                    "{}: a folder of images next to the images of {} is not read (a folder of images is one traversal; give the sub-folder as an input of its own to decode it)",
+                    deeper.display(),
+                    sub.display()
+                ));
+            }
+            plans.push(TraversalPlan {
+                name: stem(sub),
+                inputs: vec![PlannedInput::Files {
+                    folder: sub.clone(),
+                    files: inner.images,
+                }],
+            });
+        } else if inner.dirs.iter().any(|d| holds_images(d)) {
+            warnings.push(format!(
+                "{}: holds no images itself, and folders of images two levels below an input are not read; give it as an input of its own",
+                sub.display()
+            ));
+        }
+    }
+    if plans.is_empty() {
+        bail!(
+            "{}: the folder holds no JPEG or PNG images (*.jpg, *.jpeg, *.png), neither directly nor in sub-folders",
+            input.display()
+        );
+    }
+    Ok(plans)
+}
+
+/// Topics and time ranges select messages of recordings: with only image folders they would
+/// be accepted and do nothing, so they are refused.
+fn refuse_selection_without_recording(
+    req: &DecodeRequest,
+    plans: &[TraversalPlan],
+) -> anyhow::Result<()> {
     let any_recording = plans
         .iter()
         .flat_map(|p| &p.inputs)
@@ -459,17 +496,11 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
                 .join(", ")
         );
     }
-    if let Some(name) = &req.traversal {
-        let inputs = plans.into_iter().flat_map(|p| p.inputs).collect();
-        return Ok(Plan {
-            traversals: vec![TraversalPlan {
-                name: name.clone(),
-                inputs,
-            }],
-            warnings,
-        });
-    }
-    // Several topics in one recording: one traversal per topic.
+    Ok(())
+}
+
+/// Several topics in one recording: one traversal per topic, named `file:topic`.
+fn one_traversal_per_topic(plans: Vec<TraversalPlan>) -> Vec<TraversalPlan> {
     let mut out = Vec::new();
     for p in plans {
         match p.inputs.as_slice() {
@@ -487,19 +518,7 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
             _ => out.push(p),
         }
     }
-    let mut seen = std::collections::BTreeSet::new();
-    for p in &out {
-        if !seen.insert(p.name.clone()) {
-            bail!(
-                "two inputs would both be traversal `{}`; rename one or give --traversal to join them",
-                p.name
-            );
-        }
-    }
-    Ok(Plan {
-        traversals: out,
-        warnings,
-    })
+    out
 }
 
 /// A message waiting in the reorder window, smallest log time first.
@@ -699,7 +718,74 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
     if !out_dir.is_dir() {
         bail!("{}: the output folder does not exist", out_dir.display());
     }
-    let total: u64 = plans
+    progress.start("decode", messages_to_decode(&plans));
+    let (mut inputs, input_bytes) = hash_image_folders(&plans)?;
+
+    let params_json = serde_json::json!({
+        "topics": req.topics,
+        "traversal": req.traversal,
+        "skip_bad": req.skip_bad,
+        "start": req.start,
+        "end": req.end,
+        "verify": req.params.verify,
+        "folder_fps": req.params.folder_fps,
+    });
+    let mut prov = Provenance::new(Table::Frames, "decode", params_json);
+    let mut fatal_skips = Vec::new();
+    let mut sink = BatchSink {
+        writer: TableWriter::create(&req.out, Table::Frames)?,
+        work: Vec::new(),
+        params: &req.params,
+        skip_bad: req.skip_bad,
+        skipped: Vec::new(),
+        progress,
+        clock: BTreeMap::new(),
+        backwards: BTreeMap::new(),
+    };
+    let mut window = Window::default();
+    let counts = decode_traversals(
+        req,
+        &plans,
+        &mut sink,
+        &mut inputs,
+        &mut fatal_skips,
+        &mut window,
+    )?;
+    sink.flush()?;
+    let mut skipped = sink.skipped;
+    skipped.extend(fatal_skips);
+    for (traversal, (n, first)) in &sink.backwards {
+        let w = format!(
+            "traversal {traversal}: the header stamps of {n} frame(s) run backwards against the recording's time order (first: {first}); frames are in log-time order, and those frames store the previous frame's time so that time follows frame order"
+        );
+        progress.note(&format!("warning: {w}"));
+        warnings.push(w);
+    }
+    refuse_empty_output(req, sink.writer.rows(), &window, &skipped)?;
+    for (name, hash) in inputs {
+        prov = prov.with_input(name, hash.unwrap_or_default());
+    }
+    let mut prov = prov.with_traversals(counts.clone());
+    if !skipped.is_empty() {
+        prov = prov.with_extra("skipped", serde_json::to_string(&skipped)?);
+    }
+    let written = sink.writer.finish(&prov)?;
+    progress.finish();
+    Ok(DecodeSummary {
+        out: written.path,
+        rows: written.rows,
+        bytes: written.bytes,
+        traversals: counts,
+        skipped,
+        input_bytes,
+        warnings,
+    })
+}
+
+/// Frames the plans will offer for decoding (the progress total): every image file and every
+/// message of the chosen topics.
+fn messages_to_decode(plans: &[TraversalPlan]) -> u64 {
+    plans
         .iter()
         .flat_map(|p| &p.inputs)
         .map(|i| match i {
@@ -714,14 +800,20 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                 })
                 .unwrap_or(0),
         })
-        .sum();
-    progress.start("decode", total);
+        .sum()
+}
 
-    // Image folders are hashed up front; recordings while they are streamed (one read). The
-    // identities go into the footer with the frame counts when the table is complete.
-    let mut inputs: Vec<(String, Option<String>)> = Vec::new();
+/// An input's name and, once known, its identity.
+type InputIdentity = (String, Option<String>);
+
+/// Every input's name and identity, in plan order, and the bytes of all inputs. Image folders
+/// are hashed up front; recordings while they are streamed (one read), so their identity is
+/// filled in by [`decode_traversals`]. The identities go into the footer with the frame counts
+/// when the table is complete.
+fn hash_image_folders(plans: &[TraversalPlan]) -> anyhow::Result<(Vec<InputIdentity>, u64)> {
+    let mut inputs: Vec<InputIdentity> = Vec::new();
     let mut input_bytes = 0;
-    for p in &plans {
+    for p in plans {
         for i in &p.inputs {
             match i {
                 PlannedInput::Mcap { path, .. } => {
@@ -751,36 +843,26 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
             }
         }
     }
+    Ok((inputs, input_bytes))
+}
 
-    let params_json = serde_json::json!({
-        "topics": req.topics,
-        "traversal": req.traversal,
-        "skip_bad": req.skip_bad,
-        "start": req.start,
-        "end": req.end,
-        "verify": req.params.verify,
-        "folder_fps": req.params.folder_fps,
-    });
-    let mut prov = Provenance::new(Table::Frames, "decode", params_json);
+/// Feeds every planned input into the sink, traversal by traversal, filling in the identity
+/// of each recording as it is read; returns the frames of each traversal.
+fn decode_traversals(
+    req: &DecodeRequest,
+    plans: &[TraversalPlan],
+    sink: &mut BatchSink<'_>,
+    inputs: &mut [InputIdentity],
+    fatal_skips: &mut Vec<Skipped>,
+    window: &mut Window,
+) -> anyhow::Result<TraversalCounts> {
     let mut input_slot = 0;
     let mut counts = TraversalCounts::new();
-    let mut fatal_skips = Vec::new();
-    let mut sink = BatchSink {
-        writer: TableWriter::create(&req.out, Table::Frames)?,
-        work: Vec::new(),
-        params: &req.params,
-        skip_bad: req.skip_bad,
-        skipped: Vec::new(),
-        progress,
-        clock: BTreeMap::new(),
-        backwards: BTreeMap::new(),
-    };
-    let mut window = Window::default();
-    for p in &plans {
+    for p in plans {
         let mut frame_index: u32 = 0;
         let mut joined = Joined {
             previous: None,
-            window: &mut window,
+            window: &mut *window,
         };
         for input in &p.inputs {
             match input {
@@ -810,8 +892,8 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
                         path,
                         topics,
                         frame_index,
-                        &mut sink,
-                        &mut fatal_skips,
+                        sink,
+                        fatal_skips,
                         &mut joined,
                     )?;
                     frame_index = next;
@@ -830,17 +912,17 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         sink.flush()?;
         counts.insert(p.name.clone(), frame_index);
     }
-    sink.flush()?;
-    let mut skipped = sink.skipped;
-    skipped.extend(fatal_skips);
-    for (traversal, (n, first)) in &sink.backwards {
-        let w = format!(
-            "traversal {traversal}: the header stamps of {n} frame(s) run backwards against the recording's time order (first: {first}); frames are in log-time order, and those frames store the previous frame's time so that time follows frame order"
-        );
-        progress.note(&format!("warning: {w}"));
-        warnings.push(w);
-    }
-    let rows = sink.writer.rows();
+    Ok(counts)
+}
+
+/// Nothing decoded is an error, saying why: the time window selected no message, or every
+/// frame was bad.
+fn refuse_empty_output(
+    req: &DecodeRequest,
+    rows: u64,
+    window: &Window,
+    skipped: &[Skipped],
+) -> anyhow::Result<()> {
     if rows == 0 && (req.start.is_some() || req.end.is_some()) && window.selected == 0 {
         bail!(
             "no message of the chosen topics lies between --start and --end ({}); the recordings' messages run: {}; nothing was written",
@@ -863,24 +945,7 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
             }
         );
     }
-    for (name, hash) in inputs {
-        prov = prov.with_input(name, hash.unwrap_or_default());
-    }
-    let mut prov = prov.with_traversals(counts.clone());
-    if !skipped.is_empty() {
-        prov = prov.with_extra("skipped", serde_json::to_string(&skipped)?);
-    }
-    let written = sink.writer.finish(&prov)?;
-    progress.finish();
-    Ok(DecodeSummary {
-        out: written.path,
-        rows: written.rows,
-        bytes: written.bytes,
-        traversals: counts,
-        skipped,
-        input_bytes,
-        warnings,
-    })
+    Ok(())
 }
 
 /// How `--start`/`--end` selected messages, for the error when they selected none.
@@ -925,63 +990,17 @@ fn decode_mcap(
     let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
     let mut topic_range: Option<(u64, u64)> = None;
     let previous = joined.previous.take();
-    let mut checked_join = false;
     let mut schemas: BTreeMap<u16, Result<ImageSchema, String>> = BTreeMap::new();
     let mut heap: BinaryHeap<Pending> = BinaryHeap::new();
     let mut order = 0u64;
     let mut first_ns: Option<u64> = None;
-    let mut last_emitted: Option<u64> = None;
     let source = path.display().to_string();
-
-    let mut emit = |p: Pending,
-                    sink: &mut BatchSink<'_>,
-                    frame_index: &mut u32,
-                    last: &mut Option<u64>,
-                    schemas: &BTreeMap<u16, Result<ImageSchema, String>>|
-     -> anyhow::Result<()> {
-        if !checked_join {
-            checked_join = true;
-            if let Some((before, end)) = &previous
-                && p.log_time < *end
-            {
-                bail!(
-                    "{source}: its first frame (topic {}, log time {} ns) is earlier than the last frame of {before} ({end} ns): --traversal `{traversal}` joins inputs in the order given, and time would run backwards or frames repeat; give the parts of a split recording in time order",
-                    p.message.channel.topic,
-                    p.log_time
-                );
-            }
-        }
-        if let Some(l) = *last
-            && p.log_time < l
-        {
-            bail!(
-                "{source}: topic {} message {} (log time {} ns) is earlier than a message {REORDER_WINDOW} or more messages before it: the recording is out of time order beyond what larc reorders; re-index it with `mcap sort`",
-                p.message.channel.topic,
-                p.message_index,
-                p.log_time
-            );
-        }
-        *last = Some(p.log_time);
-        let schema = schemas
-            .get(&p.message.channel.id)
-            .cloned()
-            .unwrap_or_else(|| Err("channel has no schema".to_owned()));
-        let place = FramePlace {
-            traversal: traversal.to_owned(),
-            frame_index: *frame_index,
-            fallback_time_ns: i64::try_from(p.log_time).unwrap_or(i64::MAX),
-            source: source.clone(),
-            topic: Some(p.message.channel.topic.clone()),
-            message_index: p.message_index,
-        };
-        *frame_index = frame_index
-            .checked_add(1)
-            .context("more than 4 billion frames in one traversal")?;
-        sink.push(Work::Message {
-            schema,
-            message: p.message,
-            place,
-        })
+    let mut emitter = Emitter {
+        traversal,
+        source: &source,
+        previous: &previous,
+        checked_join: false,
+        last_emitted: None,
     };
 
     while let Some(next) = reader.next_message() {
@@ -1001,19 +1020,9 @@ fn decode_mcap(
             continue;
         }
         let id = message.channel.id;
-        schemas.entry(id).or_insert_with(|| {
-            let c = &message.channel;
-            match ImageSchema::recognise(
-                &c.schema_name,
-                &c.schema_encoding,
-                &c.schema_data,
-                &c.message_encoding,
-            ) {
-                Ok(Some(s)) => Ok(s),
-                Ok(None) => Err(format!("schema `{}` is not an image schema", c.schema_name)),
-                Err(e) => Err(e.to_string()),
-            }
-        });
+        schemas
+            .entry(id)
+            .or_insert_with(|| recognise_schema(&message.channel));
         if let Some(Err(e)) = schemas.get(&id)
             && !req.skip_bad
         {
@@ -1048,25 +1057,116 @@ fn decode_mcap(
         if heap.len() > REORDER_WINDOW
             && let Some(p) = heap.pop()
         {
-            emit(p, sink, &mut frame_index, &mut last_emitted, &schemas)?;
+            emitter.emit(p, sink, &mut frame_index, &schemas)?;
         }
     }
     while let Some(p) = heap.pop() {
-        emit(p, sink, &mut frame_index, &mut last_emitted, &schemas)?;
+        emitter.emit(p, sink, &mut frame_index, &schemas)?;
     }
-    joined.window.ranges.push(match (topic_range, first_ns) {
+    let last_emitted = emitter.last_emitted;
+    joined
+        .window
+        .ranges
+        .push(log_time_range(&source, topic_range, first_ns));
+    joined.previous = match last_emitted {
+        Some(end) => Some((source.clone(), end)),
+        None => previous,
+    };
+    Ok((frame_index, reader.identity()))
+}
+
+/// The image schema of a channel, or why it has none.
+fn recognise_schema(c: &mcap_source::ChannelInfo) -> Result<ImageSchema, String> {
+    match ImageSchema::recognise(
+        &c.schema_name,
+        &c.schema_encoding,
+        &c.schema_data,
+        &c.message_encoding,
+    ) {
+        Ok(Some(s)) => Ok(s),
+        Ok(None) => Err(format!("schema `{}` is not an image schema", c.schema_name)),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// The log times of a recording's messages on the chosen topics, for the error when
+/// `--start`/`--end` selected none.
+fn log_time_range(source: &str, topic_range: Option<(u64, u64)>, first_ns: Option<u64>) -> String {
+    match (topic_range, first_ns) {
         (Some((a, b)), Some(f)) => format!(
             "{source}: {a} … {b} ns (+{:.3} … +{:.3} s)",
             a.saturating_sub(f) as f64 / 1e9,
             b.saturating_sub(f) as f64 / 1e9
         ),
         _ => format!("{source}: no messages on the chosen topics"),
-    });
-    joined.previous = match last_emitted {
-        Some(end) => Some((source.clone(), end)),
-        None => previous,
-    };
-    Ok((frame_index, reader.identity()))
+    }
+}
+
+/// Hands the messages leaving the reorder window to the sink as frames, checking that the
+/// recording starts after the input joined before it and that its messages stay in time order.
+struct Emitter<'a> {
+    traversal: &'a str,
+    source: &'a str,
+    /// The input joined before this one and its last log time.
+    previous: &'a Option<(String, u64)>,
+    checked_join: bool,
+    /// The log time of the last message handed on.
+    last_emitted: Option<u64>,
+}
+
+impl Emitter<'_> {
+    fn emit(
+        &mut self,
+        p: Pending,
+        sink: &mut BatchSink<'_>,
+        frame_index: &mut u32,
+        schemas: &BTreeMap<u16, Result<ImageSchema, String>>,
+    ) -> anyhow::Result<()> {
+        let (source, traversal) = (self.source, self.traversal);
+        if !self.checked_join {
+            self.checked_join = true;
+            if let Some((before, end)) = self.previous
+                && p.log_time < *end
+            {
+                bail!(
+                    "{source}: its first frame (topic {}, log time {} ns) is earlier than the last frame of {before} ({end} ns): --traversal `{traversal}` joins inputs in the order given, and time would run backwards or frames repeat; give the parts of a split recording in time order",
+                    p.message.channel.topic,
+                    p.log_time
+                );
+            }
+        }
+        if let Some(l) = self.last_emitted
+            && p.log_time < l
+        {
+            bail!(
+                "{source}: topic {} message {} (log time {} ns) is earlier than a message {REORDER_WINDOW} or more messages before it: the recording is out of time order beyond what larc reorders; re-index it with `mcap sort`",
+                p.message.channel.topic,
+                p.message_index,
+                p.log_time
+            );
+        }
+        self.last_emitted = Some(p.log_time);
+        let schema = schemas
+            .get(&p.message.channel.id)
+            .cloned()
+            .unwrap_or_else(|| Err("channel has no schema".to_owned()));
+        let place = FramePlace {
+            traversal: traversal.to_owned(),
+            frame_index: *frame_index,
+            fallback_time_ns: i64::try_from(p.log_time).unwrap_or(i64::MAX),
+            source: source.to_owned(),
+            topic: Some(p.message.channel.topic.clone()),
+            message_index: p.message_index,
+        };
+        *frame_index = frame_index
+            .checked_add(1)
+            .context("more than 4 billion frames in one traversal")?;
+        sink.push(Work::Message {
+            schema,
+            message: p.message,
+            place,
+        })
+    }
 }
 
 #[cfg(test)]
