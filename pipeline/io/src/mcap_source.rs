@@ -381,6 +381,80 @@ impl McapMessages {
     }
 }
 
+/// A Chunk Index's `message_index_offsets` entry: channel id (u16), offset (u64).
+const MESSAGE_INDEX_OFFSET_ENTRY: u64 = 10;
+
+/// A cursor over one record's body that checks every declared length against what is left.
+struct RecordWalk<'a> {
+    body: &'a [u8],
+    pos: usize,
+    opcode: u8,
+}
+
+impl RecordWalk<'_> {
+    /// Steps over `n` bytes of field `what`.
+    fn skip(&mut self, n: u64, what: &str) -> std::result::Result<(), String> {
+        let left = (self.body.len() - self.pos) as u64;
+        if n > left {
+            return Err(format!(
+                "record with opcode {:#04x}: `{what}` declares {n} bytes but only {left} remain in the record",
+                self.opcode
+            ));
+        }
+        self.pos += n as usize;
+        Ok(())
+    }
+    /// A little-endian integer of `n` ≤ 8 bytes.
+    fn int(&mut self, n: usize, what: &str) -> std::result::Result<u64, String> {
+        let start = self.pos;
+        self.skip(n.min(8) as u64, what)?;
+        let n = n.min(8);
+        let mut v = [0u8; 8];
+        v[..n].copy_from_slice(&self.body[start..start + n]);
+        Ok(u64::from_le_bytes(v))
+    }
+    /// Bytes after a little-endian length of `width` bytes.
+    fn prefixed(&mut self, width: usize, what: &str) -> std::result::Result<u64, String> {
+        let len = self.int(width, what)?;
+        self.skip(len, what)?;
+        Ok(len)
+    }
+    /// A string: its bytes after a u32 length.
+    fn string(&mut self, what: &str) -> std::result::Result<(), String> {
+        self.prefixed(4, what).map(drop)
+    }
+    /// A map of fixed-size entries after its byte length. `mcap` reads whole entries until
+    /// the length is used up, so a length that is not a multiple of an entry overran into
+    /// the fields after it and met a stray length there (found by fuzzing).
+    fn int_map(&mut self, entry: u64, what: &str) -> std::result::Result<(), String> {
+        let len = self.prefixed(4, what)?;
+        if len % entry != 0 {
+            return Err(format!(
+                "record with opcode {:#04x}: `{what}` declares {len} bytes, not a whole number of {entry}-byte entries",
+                self.opcode
+            ));
+        }
+        Ok(())
+    }
+    /// A map of strings to strings after its byte length.
+    fn string_map(&mut self, what: &str) -> std::result::Result<(), String> {
+        let len = self.int(4, what)?;
+        let end = self.pos;
+        self.skip(len, what)?;
+        let (end, stop) = (end, self.pos);
+        let mut inner = RecordWalk {
+            body: &self.body[..stop],
+            pos: end,
+            opcode: self.opcode,
+        };
+        while inner.pos < stop {
+            inner.string(what)?;
+            inner.string(what)?;
+        }
+        Ok(())
+    }
+}
+
 /// Checks that every length inside a record fits in the record before `mcap` parses it.
 ///
 /// `mcap` reads strings with `binrw`, which reserves a string's declared length (up to 4 GiB)
@@ -389,74 +463,7 @@ impl McapMessages {
 /// bounds. Walking the record's layout here, without allocating, turns both into a
 /// [`McapError::Malformed`] naming the field.
 pub fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
-    /// A Chunk Index's `message_index_offsets` entry: channel id (u16), offset (u64).
-    const MESSAGE_INDEX_OFFSET_ENTRY: u64 = 10;
-    struct Walk<'a> {
-        body: &'a [u8],
-        pos: usize,
-        opcode: u8,
-    }
-    impl Walk<'_> {
-        fn skip(&mut self, n: u64, what: &str) -> std::result::Result<(), String> {
-            let left = (self.body.len() - self.pos) as u64;
-            if n > left {
-                return Err(format!(
-                    "record with opcode {:#04x}: `{what}` declares {n} bytes but only {left} remain in the record",
-                    self.opcode
-                ));
-            }
-            self.pos += n as usize;
-            Ok(())
-        }
-        /// A little-endian integer of `n` ≤ 8 bytes.
-        fn int(&mut self, n: usize, what: &str) -> std::result::Result<u64, String> {
-            let start = self.pos;
-            self.skip(n.min(8) as u64, what)?;
-            let n = n.min(8);
-            let mut v = [0u8; 8];
-            v[..n].copy_from_slice(&self.body[start..start + n]);
-            Ok(u64::from_le_bytes(v))
-        }
-        /// Bytes after a little-endian length of `width` bytes.
-        fn prefixed(&mut self, width: usize, what: &str) -> std::result::Result<u64, String> {
-            let len = self.int(width, what)?;
-            self.skip(len, what)?;
-            Ok(len)
-        }
-        fn string(&mut self, what: &str) -> std::result::Result<(), String> {
-            self.prefixed(4, what).map(drop)
-        }
-        /// A map of fixed-size entries after its byte length. `mcap` reads whole entries until
-        /// the length is used up, so a length that is not a multiple of an entry overran into
-        /// the fields after it and met a stray length there (found by fuzzing).
-        fn int_map(&mut self, entry: u64, what: &str) -> std::result::Result<(), String> {
-            let len = self.prefixed(4, what)?;
-            if len % entry != 0 {
-                return Err(format!(
-                    "record with opcode {:#04x}: `{what}` declares {len} bytes, not a whole number of {entry}-byte entries",
-                    self.opcode
-                ));
-            }
-            Ok(())
-        }
-        fn string_map(&mut self, what: &str) -> std::result::Result<(), String> {
-            let len = self.int(4, what)?;
-            let end = self.pos;
-            self.skip(len, what)?;
-            let (end, stop) = (end, self.pos);
-            let mut inner = Walk {
-                body: &self.body[..stop],
-                pos: end,
-                opcode: self.opcode,
-            };
-            while inner.pos < stop {
-                inner.string(what)?;
-                inner.string(what)?;
-            }
-            Ok(())
-        }
-    }
-    let mut w = Walk {
+    let mut w = RecordWalk {
         body,
         pos: 0,
         opcode,
