@@ -205,29 +205,7 @@ fn drive(
         Some(p) => p.clone(),
         None => std::env::current_exe().context("the path of this larc binary")?,
     };
-    let tasks: Vec<serde_json::Value> = plan
-        .tasks
-        .iter()
-        .map(|t| {
-            // A shard computes with one thread: Ray runs one task per CPU. A whole stage
-            // (vocabulary, index, filter, metrics) uses the node's cores.
-            let threads = match t.work {
-                crate::tasks::Work::Node { .. } => "0",
-                _ => "1",
-            };
-            serde_json::json!({
-                "id": t.id,
-                "deps": t.deps,
-                "argv": [larc, "task", root, t.id, "--threads", threads, "-q"],
-                "cwd": root,
-            })
-        })
-        .collect();
-    let driver_plan = state.join("driver_plan.json");
-    write_atomic(
-        &driver_plan,
-        serde_json::to_string(&serde_json::json!({"state": state, "tasks": tasks}))?.as_bytes(),
-    )?;
+    let driver_plan = write_driver_plan(root, &state, plan, &larc)?;
     let driver = state.join("larc_ray_driver.py");
     write_atomic(&driver, DRIVER.as_bytes())?;
     let python = options
@@ -276,14 +254,86 @@ fn drive(
             )
         })?;
     let stdout = child.stdout.take().context("the Ray driver's output")?;
-    let mut outcomes = Vec::new();
-    let mut failures = Vec::new();
-    let mut fatal = None;
+    let mut events = DriverEvents::default();
     for line in BufReader::new(stdout).lines() {
         let line = line.context("reading the Ray driver's output")?;
         let Ok(e) = serde_json::from_str::<Event>(&line) else {
             continue;
         };
+        events.handle(e, options, progress);
+    }
+    let status = child.wait().context("waiting for the Ray driver")?;
+    progress.finish();
+    let DriverEvents {
+        outcomes,
+        failures,
+        fatal,
+    } = events;
+    if let Some(e) = fatal {
+        bail!("Ray: {e} (driver log: {})", log_path.display());
+    }
+    if !failures.is_empty() {
+        bail!(
+            "{} task(s) did not finish; the finished ones are kept and a rerun resumes from them:\n  {}",
+            failures.len(),
+            failures.join("\n  ")
+        );
+    }
+    if !status.success() {
+        bail!(
+            "the Ray driver exited with {status} (driver log: {})",
+            log_path.display()
+        );
+    }
+    Ok(outcomes)
+}
+
+/// Writes the driver's plan: every task with its dependencies and the `larc task` command
+/// line that runs it. Returns the plan's path.
+fn write_driver_plan(
+    root: &Path,
+    state: &Path,
+    plan: &TaskPlan,
+    larc: &Path,
+) -> anyhow::Result<PathBuf> {
+    let tasks: Vec<serde_json::Value> = plan
+        .tasks
+        .iter()
+        .map(|t| {
+            // A shard computes with one thread: Ray runs one task per CPU. A whole stage
+            // (vocabulary, index, filter, metrics) uses the node's cores.
+            let threads = match t.work {
+                crate::tasks::Work::Node { .. } => "0",
+                _ => "1",
+            };
+            serde_json::json!({
+                "id": t.id,
+                "deps": t.deps,
+                "argv": [larc, "task", root, t.id, "--threads", threads, "-q"],
+                "cwd": root,
+            })
+        })
+        .collect();
+    let driver_plan = state.join("driver_plan.json");
+    write_atomic(
+        &driver_plan,
+        serde_json::to_string(&serde_json::json!({"state": state, "tasks": tasks}))?.as_bytes(),
+    )?;
+    Ok(driver_plan)
+}
+
+/// What the driver's events said so far: the outcomes of finished tasks, the tasks that did
+/// not finish and why, and an error that ended the whole run.
+#[derive(Default)]
+struct DriverEvents {
+    outcomes: Vec<TaskOutcome>,
+    failures: Vec<String>,
+    fatal: Option<String>,
+}
+
+impl DriverEvents {
+    /// Takes one event into account, reporting it on `progress`.
+    fn handle(&mut self, e: Event, options: &RayOptions, progress: &Progress) {
         let task = e.task.clone().unwrap_or_default();
         match e.event.as_str() {
             "start" => {
@@ -314,7 +364,7 @@ fn drive(
                         }
                     ));
                 }
-                outcomes.extend(outcome);
+                self.outcomes.extend(outcome);
             }
             "failed" => {
                 progress.inc(1);
@@ -327,41 +377,23 @@ fn drive(
                     .unwrap_or("no reason given")
                     .to_owned();
                 progress.note(&format!("task {task} failed: {why}"));
-                failures.push(format!("{task}: {why}"));
+                self.failures.push(format!("{task}: {why}"));
             }
             "skipped" => {
                 progress.inc(1);
-                failures.push(format!(
+                self.failures.push(format!(
                     "{task}: not run, because {} failed",
                     e.because.as_deref().unwrap_or("a task it needs")
                 ));
             }
-            "error" => fatal = e.error.clone(),
+            "error" => self.fatal = e.error.clone(),
             "interrupted" => {
-                fatal = Some("interrupted; the finished tasks are kept, a rerun resumes".to_owned())
+                self.fatal =
+                    Some("interrupted; the finished tasks are kept, a rerun resumes".to_owned())
             }
             _ => {}
         }
     }
-    let status = child.wait().context("waiting for the Ray driver")?;
-    progress.finish();
-    if let Some(e) = fatal {
-        bail!("Ray: {e} (driver log: {})", log_path.display());
-    }
-    if !failures.is_empty() {
-        bail!(
-            "{} task(s) did not finish; the finished ones are kept and a rerun resumes from them:\n  {}",
-            failures.len(),
-            failures.join("\n  ")
-        );
-    }
-    if !status.success() {
-        bail!(
-            "the Ray driver exited with {status} (driver log: {})",
-            log_path.display()
-        );
-    }
-    Ok(outcomes)
 }
 
 /// Whether a task id names a shard (`frontend/<t>/<k>`, `words/<t>/<k>`, `scores/<q>/<k>`):
