@@ -14,7 +14,7 @@ use larc_schemas::pixels::RgbImage;
 
 use crate::lbp;
 use crate::params::{Params, TEXTURE_BINS};
-use crate::pyramid::{self, Pyramid, Region};
+use crate::pyramid::{self, Plane, Pyramid, Region};
 
 /// Deepest pyramid level ever asked for; 2^30 pixels is far beyond any accepted image side.
 const MAX_LEVEL: usize = 30;
@@ -183,6 +183,23 @@ struct ColourBins {
 }
 
 impl ColourBins {
+    fn new(params: &Params) -> ColourBins {
+        ColourBins {
+            hue: params.hue_bins as usize,
+            sat: params.saturation_bins as usize,
+            grey: params.grey_bins as usize,
+            threshold: params.saturation_threshold,
+            min_max: params.min_value * 255.0,
+            // (saturation − threshold) / (1 − threshold) × bins − 0.5
+            sat_scale: params.saturation_bins as f32 / (1.0 - params.saturation_threshold),
+            sat_offset: -params.saturation_threshold * params.saturation_bins as f32
+                / (1.0 - params.saturation_threshold)
+                - 0.5,
+            grey_scale: params.grey_bins as f32 / 255.0,
+            hue_scale: params.hue_bins as f32 / 6.0,
+        }
+    }
+
     /// Adds a pixel. Layout: `hue_bin * saturation_bins + saturation_bin` for colours, then
     /// `hue_bins * saturation_bins + value_bin` for greys.
     #[inline]
@@ -238,71 +255,172 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
         || spot.x + r > (w as f32 - 1.0)
         || spot.y + r > (h as f32 - 1.0);
 
-    let max_r = params.max_sample_radius as f32;
-    let mut want = 0;
-    while want < MAX_LEVEL && r / (1u64 << want) as f32 > max_r {
-        want += 1;
-    }
-    let level = ctx.pyramid.level_for(want);
-    let (plane_w, plane_h) = ctx.pyramid.size(level);
-    let step = 1usize << level;
-    let scale = step as f32;
-    // Level sample i averages pixels i·step ..= i·step + step − 1, centred at i·step + (step − 1)/2.
-    let cx = (spot.x - (scale - 1.0) * 0.5) / scale;
-    let cy = (spot.y - (scale - 1.0) * 0.5) / scale;
-    let rl = r / scale;
-    let colour_offset = step / 2;
-
-    let window = params.window * rl;
-    let inv_two_var = if window > 0.0 {
-        1.0 / (2.0 * window * window)
-    } else {
-        0.0
-    };
-
-    let (cos_t, sin_t, theta, lbp_shift) = if params.relative_orientation {
-        let t = spot.orientation.rem_euclid(TAU);
-        let k = ((t / (PI / 4.0)).round() as i64).rem_euclid(8) as u32;
-        (t.cos(), t.sin(), t, k)
-    } else {
-        (1.0, 0.0, 0.0, 0)
-    };
-
-    let bins = ColourBins {
-        hue: params.hue_bins as usize,
-        sat: params.saturation_bins as usize,
-        grey: params.grey_bins as usize,
-        threshold: params.saturation_threshold,
-        min_max: params.min_value * 255.0,
-        // (saturation − threshold) / (1 − threshold) × bins − 0.5
-        sat_scale: params.saturation_bins as f32 / (1.0 - params.saturation_threshold),
-        sat_offset: -params.saturation_threshold * params.saturation_bins as f32
-            / (1.0 - params.saturation_threshold)
-            - 0.5,
-        grey_scale: params.grey_bins as f32 / 255.0,
-        hue_scale: params.hue_bins as f32 / 6.0,
-    };
-    let cells = params.edge_cells as usize;
-    let orients = params.orientation_bins as usize;
-    let orient_scale = orients as f32 / TAU;
-    let cell_scale = cells as f32 * 0.5 / rl;
-
-    let last_x = plane_w as i64 - 1;
-    let last_y = plane_h as i64 - 1;
-    let bx0 = ((cx - rl).ceil() as i64).max(0);
-    let bx1 = ((cx + rl).floor() as i64).min(last_x);
-    let by0 = ((cy - rl).ceil() as i64).max(0);
-    let by1 = ((cy + rl).floor() as i64).min(last_y);
-
+    let sampling = PatchSampling::new(&mut ctx.pyramid, spot, params);
+    let level = sampling.level;
     let mut samples = 0usize;
-    let region = (bx0 <= bx1 && by0 <= by1).then_some(Region {
-        x0: bx0 as usize,
-        x1: bx1 as usize,
-        y0: by0 as usize,
-        y1: by1 as usize,
-    });
-    if let Some(plane) = region.and_then(|r| ctx.pyramid.plane(level, r)) {
-        let weights = &mut ctx.scratch.column_weights;
+    if let Some(plane) = sampling.region().and_then(|r| ctx.pyramid.plane(level, r)) {
+        samples = sampling.sample_disc(
+            plane,
+            ctx.image,
+            ctx.grey,
+            &mut ctx.scratch.column_weights,
+            [&mut colour, &mut edge, &mut texture],
+        );
+    }
+    normalise(&mut colour);
+    normalise(&mut edge);
+    normalise(&mut texture);
+    Histograms {
+        colour,
+        edge,
+        texture,
+        clipped,
+        level,
+        samples,
+    }
+}
+
+/// Where a patch's samples lie at the pyramid level it is read at, and the constants that
+/// turn a sample into its contributions to the three histograms.
+struct PatchSampling {
+    level: usize,
+    /// Pixels between samples (2^level).
+    step: usize,
+    /// The patch's centre and radius in level samples.
+    cx: f32,
+    cy: f32,
+    rl: f32,
+    /// Offset, within a sample's block, of the original pixel its colour comes from.
+    colour_offset: usize,
+    /// 1 / (2 σ²) of the Gaussian sample weight (0 without a window).
+    inv_two_var: f32,
+    /// The patch frame: rotation by the keypoint's orientation (identity without relative
+    /// orientation), and the matching rotation of the LBP code.
+    cos_t: f32,
+    sin_t: f32,
+    theta: f32,
+    lbp_shift: u32,
+    bins: ColourBins,
+    cells: usize,
+    orients: usize,
+    orient_scale: f32,
+    cell_scale: f32,
+    /// The disc's bounding box at the level, clipped to the level's samples.
+    bx0: i64,
+    bx1: i64,
+    by0: i64,
+    by1: i64,
+}
+
+impl PatchSampling {
+    fn new(pyramid: &mut Pyramid<'_>, spot: Spot, params: &Params) -> PatchSampling {
+        let r = spot.radius;
+        let max_r = params.max_sample_radius as f32;
+        let mut want = 0;
+        while want < MAX_LEVEL && r / (1u64 << want) as f32 > max_r {
+            want += 1;
+        }
+        let level = pyramid.level_for(want);
+        let (plane_w, plane_h) = pyramid.size(level);
+        let step = 1usize << level;
+        let scale = step as f32;
+        // Level sample i averages pixels i·step ..= i·step + step − 1, centred at i·step + (step − 1)/2.
+        let cx = (spot.x - (scale - 1.0) * 0.5) / scale;
+        let cy = (spot.y - (scale - 1.0) * 0.5) / scale;
+        let rl = r / scale;
+        let colour_offset = step / 2;
+
+        let window = params.window * rl;
+        let inv_two_var = if window > 0.0 {
+            1.0 / (2.0 * window * window)
+        } else {
+            0.0
+        };
+
+        let (cos_t, sin_t, theta, lbp_shift) = if params.relative_orientation {
+            let t = spot.orientation.rem_euclid(TAU);
+            let k = ((t / (PI / 4.0)).round() as i64).rem_euclid(8) as u32;
+            (t.cos(), t.sin(), t, k)
+        } else {
+            (1.0, 0.0, 0.0, 0)
+        };
+
+        let bins = ColourBins::new(params);
+        let cells = params.edge_cells as usize;
+        let orients = params.orientation_bins as usize;
+        let orient_scale = orients as f32 / TAU;
+        let cell_scale = cells as f32 * 0.5 / rl;
+
+        let last_x = plane_w as i64 - 1;
+        let last_y = plane_h as i64 - 1;
+        let bx0 = ((cx - rl).ceil() as i64).max(0);
+        let bx1 = ((cx + rl).floor() as i64).min(last_x);
+        let by0 = ((cy - rl).ceil() as i64).max(0);
+        let by1 = ((cy + rl).floor() as i64).min(last_y);
+        PatchSampling {
+            level,
+            step,
+            cx,
+            cy,
+            rl,
+            colour_offset,
+            inv_two_var,
+            cos_t,
+            sin_t,
+            theta,
+            lbp_shift,
+            bins,
+            cells,
+            orients,
+            orient_scale,
+            cell_scale,
+            bx0,
+            bx1,
+            by0,
+            by1,
+        }
+    }
+
+    /// The level's samples the patch reads, unless its bounding box is empty.
+    fn region(&self) -> Option<Region> {
+        let (bx0, bx1, by0, by1) = (self.bx0, self.bx1, self.by0, self.by1);
+        (bx0 <= bx1 && by0 <= by1).then_some(Region {
+            x0: bx0 as usize,
+            x1: bx1 as usize,
+            y0: by0 as usize,
+            y1: by1 as usize,
+        })
+    }
+
+    /// Adds every sample of the disc to the colour, edge and texture histograms, row by row;
+    /// returns the number of samples.
+    fn sample_disc(
+        &self,
+        plane: &Plane,
+        image: &RgbImage,
+        grey: bool,
+        weights: &mut Vec<f32>,
+        [colour, edge, texture]: [&mut [f32]; 3],
+    ) -> usize {
+        let PatchSampling {
+            step,
+            cx,
+            cy,
+            rl,
+            colour_offset,
+            inv_two_var,
+            cos_t,
+            sin_t,
+            lbp_shift,
+            bx0,
+            bx1,
+            by0,
+            by1,
+            ..
+        } = *self;
+        let bins = &self.bins;
+        let (w, h) = (image.width as usize, image.height as usize);
+        let mut samples = 0usize;
         weights.clear();
         weights.extend((bx0..=bx1).map(|i| {
             let dx = i as f32 - cx;
@@ -336,11 +454,7 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
                 continue;
             };
             let oy = (ju * step + colour_offset).min(h - 1);
-            let Some(rgb_row) = ctx
-                .image
-                .pixels
-                .get(oy * rgb_row_len..(oy + 1) * rgb_row_len)
-            else {
+            let Some(rgb_row) = image.pixels.get(oy * rgb_row_len..(oy + 1) * rgb_row_len) else {
                 continue;
             };
             let rgb = rgb_row
@@ -359,7 +473,7 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
             {
                 samples += 1;
                 let wgt = wx * wy;
-                bins.add(&mut colour, px[0], px[1], px[2], wgt, ctx.grey);
+                bins.add(colour, px[0], px[1], px[2], wgt, grey);
 
                 let centre = m3[1];
                 let code = lbp::code(
@@ -367,45 +481,42 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
                     [m3[2], d3[2], d3[1], d3[0], m3[0], u3[0], u3[1], u3[2]],
                 )
                 .rotate_right(lbp_shift);
-                add(&mut texture, lbp::bin(code), wgt);
+                add(texture, lbp::bin(code), wgt);
 
                 let gx = f32::from(m3[2]) - f32::from(m3[0]);
                 let gy = f32::from(d3[1]) - f32::from(u3[1]);
-                if gx == 0.0 && gy == 0.0 {
-                    continue;
-                }
-                let mag = (gx * gx + gy * gy).sqrt() * wgt;
-                let angle = fast_atan2(gy, gx) - theta;
-                let (o0, ow0, o1, ow1) = circular(angle * orient_scale, orients);
-                // The sample's offset in the patch frame (level units, within ±rl), then in cells.
+                // The sample's offset in the patch frame (level units, within ±rl).
                 let kf = k as f32;
-                let pu = u + cos_t * kf;
-                let pv = v - sin_t * kf;
-                let (c0, cw0, c1, cw1) = clamped((pu + rl) * cell_scale - 0.5, cells);
-                let (r0, rw0, r1, rw1) = clamped((pv + rl) * cell_scale - 0.5, cells);
-                for (cell, cw) in [
-                    (r0 * cells + c0, rw0 * cw0),
-                    (r0 * cells + c1, rw0 * cw1),
-                    (r1 * cells + c0, rw1 * cw0),
-                    (r1 * cells + c1, rw1 * cw1),
-                ] {
-                    let m = mag * cw;
-                    add(&mut edge, cell * orients + o0, m * ow0);
-                    add(&mut edge, cell * orients + o1, m * ow1);
-                }
+                self.add_gradient(edge, gx, gy, wgt, u + cos_t * kf, v - sin_t * kf);
             }
         }
+        samples
     }
-    normalise(&mut colour);
-    normalise(&mut edge);
-    normalise(&mut texture);
-    Histograms {
-        colour,
-        edge,
-        texture,
-        clipped,
-        level,
-        samples,
+
+    /// Adds a sample's gradient (`gx`, `gy`), weighted by `wgt`, to the edge histogram at the
+    /// sample's offset (`pu`, `pv`) in the patch frame.
+    #[inline]
+    fn add_gradient(&self, edge: &mut [f32], gx: f32, gy: f32, wgt: f32, pu: f32, pv: f32) {
+        let (rl, cells, orients) = (self.rl, self.cells, self.orients);
+        if gx == 0.0 && gy == 0.0 {
+            return;
+        }
+        let mag = (gx * gx + gy * gy).sqrt() * wgt;
+        let angle = fast_atan2(gy, gx) - self.theta;
+        let (o0, ow0, o1, ow1) = circular(angle * self.orient_scale, orients);
+        // The offset in cells.
+        let (c0, cw0, c1, cw1) = clamped((pu + rl) * self.cell_scale - 0.5, cells);
+        let (r0, rw0, r1, rw1) = clamped((pv + rl) * self.cell_scale - 0.5, cells);
+        for (cell, cw) in [
+            (r0 * cells + c0, rw0 * cw0),
+            (r0 * cells + c1, rw0 * cw1),
+            (r1 * cells + c0, rw1 * cw0),
+            (r1 * cells + c1, rw1 * cw1),
+        ] {
+            let m = mag * cw;
+            add(edge, cell * orients + o0, m * ow0);
+            add(edge, cell * orients + o1, m * ow1);
+        }
     }
 }
 
