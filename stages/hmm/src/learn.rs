@@ -335,16 +335,7 @@ fn forward_backward(
         model.beta,
     )?;
     let block = ((t_len as f64).sqrt().ceil() as usize).max(1);
-    // Forward: keep α̂_t at t = 0, block, 2·block, ... (α̂_0 is the uniform prior).
-    let mut checkpoints: Vec<Vec<f64>> = Vec::with_capacity(t_len / block + 1);
-    let mut evidence = Evidence::default();
-    for t in 0..t_len {
-        if t % block == 0 {
-            checkpoints.push(f.posterior().to_vec());
-        }
-        f.step(seq.frame(t))?;
-        evidence.step(&f);
-    }
+    let (checkpoints, evidence) = forward_checkpoints(&mut f, seq, block)?;
 
     let routes: Vec<Range<usize>> = f.routes().to_vec();
     let mut stats = Stats {
@@ -378,50 +369,16 @@ fn forward_backward(
             let gains = f.calibrated(frame)?;
             let alpha_t = &alphas[t - t0];
             let alpha_prev = &alphas[t - t0 - 1];
-            // γ_t at the scored locations, for the calibration.
-            if let Some(max) = frame.iter().map(|&(_, s)| s).reduce(f64::max)
-                && max > 0.0
-            {
-                let norm: f64 = dot(alpha_t, &beta);
-                let entries = frame
-                    .iter()
-                    .filter(|&&(_, s)| s > 0.0)
-                    .map(|&(l, s)| {
-                        let i = l as usize;
-                        ((s / max).ln(), alpha_t[i] * beta[i] / norm)
-                    })
-                    .collect();
-                calib_rev.push(CalibStep { entries });
-            }
+            calib_rev.extend(calibration_step(frame, alpha_t, &beta));
             // y = e_t ∘ β̂_t.
             y.copy_from_slice(&beta);
             for &(i, g) in gains {
                 y[i as usize] *= g;
             }
-            // ξ summed by band element: (1 − jump) w_b Σ_i α̂_{t−1}(i) y(clamp(i + shift_b)).
             let y_total = sum(&y);
-            let mut band_total = 0.0;
-            dots.fill(0.0);
-            for r in &routes {
-                band_dots(
-                    &model.band,
-                    &alpha_prev[r.clone()],
-                    &y[r.clone()],
-                    &mut dots,
-                );
-            }
-            for (d, w) in dots.iter_mut().zip(model.band.weights()) {
-                *d *= keep * w;
-                band_total += *d;
-            }
-            let jump = model.jump * sum(alpha_prev) * y_total / n as f64;
-            let step_total = band_total + jump;
-            if step_total > 0.0 {
-                for (s, d) in stats.band.iter_mut().zip(&dots) {
-                    *s += d / step_total;
-                }
-                stats.jump += jump / step_total;
-            }
+            add_transitions(
+                model, &routes, alpha_prev, &y, y_total, &mut dots, &mut stats,
+            );
             // β̂_{t−1} = Aᵀ y, rescaled to a maximum of 1 (only ratios matter above).
             beta.fill(model.jump * y_total / n as f64);
             for r in &routes {
@@ -449,6 +406,79 @@ fn forward_backward(
     calib_rev.reverse();
     stats.calib = calib_rev;
     Ok(stats)
+}
+
+/// The forward pass: α̂_t kept at t = 0, block, 2·block, ... (α̂_0 is the uniform prior), and
+/// the evidence of every step.
+fn forward_checkpoints(
+    f: &mut ForwardFilter,
+    seq: &QuerySequence,
+    block: usize,
+) -> Result<(Vec<Vec<f64>>, Evidence)> {
+    let t_len = seq.len();
+    let mut checkpoints: Vec<Vec<f64>> = Vec::with_capacity(t_len / block + 1);
+    let mut evidence = Evidence::default();
+    for t in 0..t_len {
+        if t % block == 0 {
+            checkpoints.push(f.posterior().to_vec());
+        }
+        f.step(seq.frame(t))?;
+        evidence.step(f);
+    }
+    Ok((checkpoints, evidence))
+}
+
+/// γ_t at the scored locations of `frame`, for the calibration: (ln(s / max), γ) per location
+/// with a positive score; none when no score is positive.
+fn calibration_step(frame: &[(u32, f64)], alpha_t: &[f64], beta: &[f64]) -> Option<CalibStep> {
+    if let Some(max) = frame.iter().map(|&(_, s)| s).reduce(f64::max)
+        && max > 0.0
+    {
+        let norm: f64 = dot(alpha_t, beta);
+        let entries = frame
+            .iter()
+            .filter(|&&(_, s)| s > 0.0)
+            .map(|&(l, s)| {
+                let i = l as usize;
+                ((s / max).ln(), alpha_t[i] * beta[i] / norm)
+            })
+            .collect();
+        return Some(CalibStep { entries });
+    }
+    None
+}
+
+/// Adds one step's expected transitions to `stats`: ξ summed by band element,
+/// (1 − jump) w_b Σ_i α̂_{t−1}(i) y(clamp(i + shift_b)), and the jump, both normalised by the
+/// step's total. `dots` is scratch of one entry per band element.
+fn add_transitions(
+    model: &Model,
+    routes: &[Range<usize>],
+    alpha_prev: &[f64],
+    y: &[f64],
+    y_total: f64,
+    dots: &mut [f64],
+    stats: &mut Stats,
+) {
+    let n = y.len();
+    let keep = 1.0 - model.jump;
+    let mut band_total = 0.0;
+    dots.fill(0.0);
+    for r in routes {
+        band_dots(&model.band, &alpha_prev[r.clone()], &y[r.clone()], dots);
+    }
+    for (d, w) in dots.iter_mut().zip(model.band.weights()) {
+        *d *= keep * w;
+        band_total += *d;
+    }
+    let jump = model.jump * sum(alpha_prev) * y_total / n as f64;
+    let step_total = band_total + jump;
+    if step_total > 0.0 {
+        for (s, d) in stats.band.iter_mut().zip(dots.iter()) {
+            *s += d / step_total;
+        }
+        stats.jump += jump / step_total;
+    }
 }
 
 /// `dots[b] += Σ_i a[i] · y[clamp(i + shift_b)]` over one route.
