@@ -248,142 +248,20 @@ impl Tree {
     /// at most k children per node, `leaf` set exactly on nodes without children, one centroid
     /// length. Children are ordered by id (the order training gave them).
     pub(crate) fn from_rows(channel: &str, rows: &[&VocabularyNode], k: u32) -> Result<Tree> {
-        let fail =
-            |node: Option<u32>, problem: String| Err(Error::vocabulary(channel, node, problem));
-        let mut by_id: BTreeMap<u32, &VocabularyNode> = BTreeMap::new();
-        for r in rows {
-            if by_id.insert(r.node, r).is_some() {
-                return fail(Some(r.node), "the node id appears twice".into());
-            }
-        }
-        let roots: Vec<u32> = by_id
-            .values()
-            .filter(|r| r.parent.is_none())
-            .map(|r| r.node)
-            .collect();
-        let root = match roots.as_slice() {
-            [root] => *root,
-            [] => {
-                return fail(
-                    None,
-                    "no root: a tree needs one node without a parent at level 0".into(),
-                );
-            }
-            [a, b, ..] => {
-                return fail(
-                    Some(*b),
-                    format!(
-                        "node {a} and node {b} both have no parent; a tree has one root (did you mean --method residual?)"
-                    ),
-                );
-            }
-        };
-        let root_row = by_id[&root];
-        if root_row.level != 0 || !root_row.centroid.is_empty() {
-            return fail(
-                Some(root),
-                format!(
-                    "the root must be at level 0 with an empty centroid, found level {} with {} values",
-                    root_row.level,
-                    root_row.centroid.len()
-                ),
-            );
-        }
-        let mut children: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
-        let mut dim: Option<(u32, usize)> = None;
-        for (&id, r) in &by_id {
-            let Some(parent) = r.parent else { continue };
-            let Some(p) = by_id.get(&parent) else {
-                return fail(Some(id), format!("parent {parent} is not in the table"));
-            };
-            if r.level != p.level + 1 {
-                return fail(
-                    Some(id),
-                    format!(
-                        "level {} under parent {parent} at level {}; a child is one level below its parent",
-                        r.level, p.level
-                    ),
-                );
-            }
-            match dim {
-                None if r.centroid.is_empty() => {
-                    return fail(Some(id), "the centroid is empty".into());
-                }
-                None => dim = Some((id, r.centroid.len())),
-                Some((first, d)) if d != r.centroid.len() => {
-                    return fail(
-                        Some(id),
-                        format!(
-                            "centroid has {} values but node {first}'s has {d}; all centroids of a channel have one length",
-                            r.centroid.len()
-                        ),
-                    );
-                }
-                Some(_) => {}
-            }
-            children.entry(parent).or_default().push(id);
-        }
-        let Some((_, dim)) = dim else {
-            return fail(Some(root), "the root has no children".into());
-        };
-        let depth = by_id.values().map(|r| r.level).max().unwrap_or(0);
-        if depth > MAX_DEPTH {
-            return fail(
-                None,
-                format!("{depth} levels; at most {MAX_DEPTH} are supported"),
-            );
-        }
-        for (&id, r) in &by_id {
-            let n = children.get(&id).map_or(0, Vec::len);
-            if n > k as usize {
-                return fail(Some(id), format!("{n} children but k = {k}"));
-            }
-            if r.leaf != (n == 0) {
-                return fail(
-                    Some(id),
-                    format!("marked leaf = {} but it has {n} children", r.leaf),
-                );
-            }
-        }
-        // Breadth-first layout with consecutive children.
-        let mut nodes = Vec::with_capacity(by_id.len());
-        let mut centroids = Vec::with_capacity(by_id.len() * dim);
-        let mut queue = VecDeque::from([(root, None::<u32>)]);
-        while let Some((id, parent)) = queue.pop_front() {
-            let r = by_id[&id];
-            let index = nodes.len() as u32;
-            if let Some(p) = parent {
-                let p: &mut Node = &mut nodes[p as usize];
-                if p.children == 0 {
-                    p.first_child = index;
-                }
-                p.children += 1;
-            }
-            nodes.push(Node {
-                id,
-                parent,
-                level: r.level,
-                count: r.count,
-                first_child: 0,
-                children: 0,
-            });
-            if r.centroid.is_empty() {
-                centroids.extend(std::iter::repeat_n(0.0, dim));
-            } else {
-                centroids.extend_from_slice(&r.centroid);
-            }
-            for &c in children.get(&id).map_or(&[][..], Vec::as_slice) {
-                queue.push_back((c, Some(index)));
-            }
-        }
+        let by_id = rows_by_id(channel, rows)?;
+        let root = find_root(channel, &by_id)?;
+        let (children, dim) = link_children(channel, &by_id, root)?;
+        check_shape(channel, &by_id, &children, k)?;
+        let (nodes, centroids) = breadth_first(&by_id, &children, root, dim);
         if nodes.len() != by_id.len() {
-            return fail(
+            return Err(Error::vocabulary(
+                channel,
                 None,
                 format!(
                     "{} nodes are not reachable from the root",
                     by_id.len() - nodes.len()
                 ),
-            );
+            ));
         }
         Ok(Tree {
             dim,
@@ -391,6 +269,183 @@ impl Tree {
             centroids,
         })
     }
+}
+
+/// A channel's rows by node id, refusing an id that appears twice.
+fn rows_by_id<'a>(
+    channel: &str,
+    rows: &[&'a VocabularyNode],
+) -> Result<BTreeMap<u32, &'a VocabularyNode>> {
+    let mut by_id: BTreeMap<u32, &VocabularyNode> = BTreeMap::new();
+    for r in rows {
+        if by_id.insert(r.node, r).is_some() {
+            return Err(Error::vocabulary(
+                channel,
+                Some(r.node),
+                "the node id appears twice",
+            ));
+        }
+    }
+    Ok(by_id)
+}
+
+/// The one node without a parent, which must be at level 0 without a centroid.
+fn find_root(channel: &str, by_id: &BTreeMap<u32, &VocabularyNode>) -> Result<u32> {
+    let fail = |node: Option<u32>, problem: String| Err(Error::vocabulary(channel, node, problem));
+    let roots: Vec<u32> = by_id
+        .values()
+        .filter(|r| r.parent.is_none())
+        .map(|r| r.node)
+        .collect();
+    let root = match roots.as_slice() {
+        [root] => *root,
+        [] => {
+            return fail(
+                None,
+                "no root: a tree needs one node without a parent at level 0".into(),
+            );
+        }
+        [a, b, ..] => {
+            return fail(
+                Some(*b),
+                format!(
+                    "node {a} and node {b} both have no parent; a tree has one root (did you mean --method residual?)"
+                ),
+            );
+        }
+    };
+    let root_row = by_id[&root];
+    if root_row.level != 0 || !root_row.centroid.is_empty() {
+        return fail(
+            Some(root),
+            format!(
+                "the root must be at level 0 with an empty centroid, found level {} with {} values",
+                root_row.level,
+                root_row.centroid.len()
+            ),
+        );
+    }
+    Ok(root)
+}
+
+/// Every node's children (ascending ids) and the centroid length, checking that each parent
+/// is present one level up and that all centroids have one length.
+fn link_children(
+    channel: &str,
+    by_id: &BTreeMap<u32, &VocabularyNode>,
+    root: u32,
+) -> Result<(BTreeMap<u32, Vec<u32>>, usize)> {
+    let fail = |node: Option<u32>, problem: String| Err(Error::vocabulary(channel, node, problem));
+    let mut children: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
+    let mut dim: Option<(u32, usize)> = None;
+    for (&id, r) in by_id {
+        let Some(parent) = r.parent else { continue };
+        let Some(p) = by_id.get(&parent) else {
+            return fail(Some(id), format!("parent {parent} is not in the table"));
+        };
+        if r.level != p.level + 1 {
+            return fail(
+                Some(id),
+                format!(
+                    "level {} under parent {parent} at level {}; a child is one level below its parent",
+                    r.level, p.level
+                ),
+            );
+        }
+        match dim {
+            None if r.centroid.is_empty() => {
+                return fail(Some(id), "the centroid is empty".into());
+            }
+            None => dim = Some((id, r.centroid.len())),
+            Some((first, d)) if d != r.centroid.len() => {
+                return fail(
+                    Some(id),
+                    format!(
+                        "centroid has {} values but node {first}'s has {d}; all centroids of a channel have one length",
+                        r.centroid.len()
+                    ),
+                );
+            }
+            Some(_) => {}
+        }
+        children.entry(parent).or_default().push(id);
+    }
+    let Some((_, dim)) = dim else {
+        return fail(Some(root), "the root has no children".into());
+    };
+    Ok((children, dim))
+}
+
+/// Refuses trees deeper than [`MAX_DEPTH`], nodes with more than k children, and `leaf` marks
+/// that disagree with the children.
+fn check_shape(
+    channel: &str,
+    by_id: &BTreeMap<u32, &VocabularyNode>,
+    children: &BTreeMap<u32, Vec<u32>>,
+    k: u32,
+) -> Result<()> {
+    let fail = |node: Option<u32>, problem: String| Err(Error::vocabulary(channel, node, problem));
+    let depth = by_id.values().map(|r| r.level).max().unwrap_or(0);
+    if depth > MAX_DEPTH {
+        return fail(
+            None,
+            format!("{depth} levels; at most {MAX_DEPTH} are supported"),
+        );
+    }
+    for (&id, r) in by_id {
+        let n = children.get(&id).map_or(0, Vec::len);
+        if n > k as usize {
+            return fail(Some(id), format!("{n} children but k = {k}"));
+        }
+        if r.leaf != (n == 0) {
+            return fail(
+                Some(id),
+                format!("marked leaf = {} but it has {n} children", r.leaf),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The nodes reachable from the root in breadth-first layout with consecutive children, and
+/// their centroids (zeros for the root).
+fn breadth_first(
+    by_id: &BTreeMap<u32, &VocabularyNode>,
+    children: &BTreeMap<u32, Vec<u32>>,
+    root: u32,
+    dim: usize,
+) -> (Vec<Node>, Vec<f32>) {
+    let mut nodes = Vec::with_capacity(by_id.len());
+    let mut centroids = Vec::with_capacity(by_id.len() * dim);
+    let mut queue = VecDeque::from([(root, None::<u32>)]);
+    while let Some((id, parent)) = queue.pop_front() {
+        let r = by_id[&id];
+        let index = nodes.len() as u32;
+        if let Some(p) = parent {
+            let p: &mut Node = &mut nodes[p as usize];
+            if p.children == 0 {
+                p.first_child = index;
+            }
+            p.children += 1;
+        }
+        nodes.push(Node {
+            id,
+            parent,
+            level: r.level,
+            count: r.count,
+            first_child: 0,
+            children: 0,
+        });
+        if r.centroid.is_empty() {
+            centroids.extend(std::iter::repeat_n(0.0, dim));
+        } else {
+            centroids.extend_from_slice(&r.centroid);
+        }
+        for &c in children.get(&id).map_or(&[][..], Vec::as_slice) {
+            queue.push_back((c, Some(index)));
+        }
+    }
+    (nodes, centroids)
 }
 
 #[cfg(test)]
