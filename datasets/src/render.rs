@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::rng::{Fast, round_i32};
 use crate::texture::{Sampler, empty_level};
-use crate::world::{Surf, World};
+use crate::world::{Grid, Surf, World};
 
 /// Where the camera is: position in metres and heading in radians, counter-clockwise from +x.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -72,26 +72,20 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
     let ceiling_h = world.ceiling.as_ref().map(|(hc, _)| *hc);
     let indoor = world.indoor;
     let atten_k = if indoor { 0.025 } else { 0.004 };
+    let eye = Eye {
+        w,
+        h,
+        f,
+        horizon,
+        zc,
+        fwd,
+        right,
+        o,
+        atten_k,
+        ceiling_h,
+    };
 
-    // Per-row tables: height factor, and floor/ceiling distance and footprint.
-    let mut zk = vec![0.0f32; h];
-    let mut plane_t = vec![f32::INFINITY; h];
-    let mut plane_log2 = vec![0.0f32; h];
-    for r in 0..h {
-        let dy = horizon - (r as f32 + 0.5);
-        zk[r] = dy / f;
-        let rise = if dy < 0.0 {
-            zc
-        } else {
-            ceiling_h.map_or(0.0, |hc| hc - zc)
-        };
-        if rise > 0.0 && dy.abs() > 1e-6 {
-            let t = (f * rise / dy.abs()).min(500.0);
-            plane_t[r] = t;
-            let fp = (t / f).max(0.5 * t * t / (f * rise));
-            plane_log2[r] = fp.log2();
-        }
-    }
+    let rows = RowTables::new(&eye);
     let vig_r: Vec<f32> = (0..h)
         .map(|r| 1.0 - 0.18 * ((r as f32 + 0.5 - horizon) / horizon).powi(2))
         .collect();
@@ -105,10 +99,6 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
         })
         .collect();
     let mut img = RgbImage::new(w as u32, h as u32);
-    let mut open = vec![false; w * h];
-    let mut col = vec![[0.0f32; 3]; h];
-    let mut depth = vec![f32::INFINITY; h];
-    let mut hits: Vec<Hit> = Vec::with_capacity(64);
     let out = Output {
         stride: w * 3,
         tint,
@@ -117,7 +107,88 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
         vig_c: &vig_c,
     };
     let buf: &mut [u8] = &mut img;
-    // Pass 1, per column: walls, boxes and cylinders.
+    let open = draw_objects(world, &eye, &view, &rows, &out, buf);
+    draw_planes(world, pose, &eye, &rows, &open, &out, buf);
+    img
+}
+
+/// The camera at its pose: image size, focal length (px), horizon row, lens height, where it
+/// stands and looks in the world, and the scene's light falloff.
+struct Eye {
+    w: usize,
+    h: usize,
+    f: f32,
+    horizon: f32,
+    zc: f32,
+    fwd: [f32; 2],
+    right: [f32; 2],
+    o: [f32; 2],
+    atten_k: f32,
+    ceiling_h: Option<f32>,
+}
+
+/// Per-row tables: height factor, and floor/ceiling distance and footprint.
+struct RowTables {
+    zk: Vec<f32>,
+    plane_t: Vec<f32>,
+    plane_log2: Vec<f32>,
+}
+
+impl RowTables {
+    fn new(eye: &Eye) -> RowTables {
+        let (h, f, horizon, zc, ceiling_h) = (eye.h, eye.f, eye.horizon, eye.zc, eye.ceiling_h);
+        let mut zk = vec![0.0f32; h];
+        let mut plane_t = vec![f32::INFINITY; h];
+        let mut plane_log2 = vec![0.0f32; h];
+        for r in 0..h {
+            let dy = horizon - (r as f32 + 0.5);
+            zk[r] = dy / f;
+            let rise = if dy < 0.0 {
+                zc
+            } else {
+                ceiling_h.map_or(0.0, |hc| hc - zc)
+            };
+            if rise > 0.0 && dy.abs() > 1e-6 {
+                let t = (f * rise / dy.abs()).min(500.0);
+                plane_t[r] = t;
+                let fp = (t / f).max(0.5 * t * t / (f * rise));
+                plane_log2[r] = fp.log2();
+            }
+        }
+        RowTables {
+            zk,
+            plane_t,
+            plane_log2,
+        }
+    }
+}
+
+/// Pass 1, per column: walls, boxes and cylinders. Returns which pixels nothing covered
+/// (row-major).
+fn draw_objects(
+    world: &World,
+    eye: &Eye,
+    view: &Visible,
+    rows: &RowTables,
+    out: &Output<'_>,
+    buf: &mut [u8],
+) -> Vec<bool> {
+    let Eye {
+        w,
+        h,
+        f,
+        horizon,
+        zc,
+        fwd,
+        right,
+        o,
+        atten_k,
+        ceiling_h,
+    } = *eye;
+    let mut open = vec![false; w * h];
+    let mut col = vec![[0.0f32; 3]; h];
+    let mut depth = vec![f32::INFINITY; h];
+    let mut hits: Vec<Hit> = Vec::with_capacity(64);
     for cx in 0..w {
         let xs = (cx as f32 + 0.5 - w as f32 * 0.5) / f;
         let d = [fwd[0] + xs * right[0], fwd[1] + xs * right[1]];
@@ -130,10 +201,10 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
             horizon,
             zc,
             atten_k,
-            zk: &zk,
+            zk: &rows.zk,
         };
         depth.fill(f32::INFINITY);
-        ctx.cast(&view, &mut hits);
+        ctx.cast(view, &mut hits);
         ctx.draw_hits(&hits, ceiling_h, &mut col, &mut depth);
         for r in 0..h {
             if depth[r] < f32::INFINITY {
@@ -143,8 +214,21 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
             }
         }
     }
-    // Pass 2, per row: floor, ceiling or sky wherever nothing stood. Along a row the plane's
-    // distance is constant and its points step linearly, so this runs row-major.
+    open
+}
+
+/// Pass 2, per row: floor, ceiling or sky wherever nothing stood. Along a row the plane's
+/// distance is constant and its points step linearly, so this runs row-major.
+fn draw_planes(
+    world: &World,
+    pose: Pose,
+    eye: &Eye,
+    rows: &RowTables,
+    open: &[bool],
+    out: &Output<'_>,
+    buf: &mut [u8],
+) {
+    let (w, h, f) = (eye.w, eye.h, eye.f);
     let sky = world.sky.map(|s| (&world.textures[s.tex as usize], s));
     let inv_dlen: Vec<f32> = (0..w)
         .map(|cx| {
@@ -163,8 +247,8 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
         if !row.iter().any(|&b| b) {
             continue;
         }
-        let below = zk[r] < 0.0;
-        let t = plane_t[r];
+        let below = rows.zk[r] < 0.0;
+        let t = rows.plane_t[r];
         let grid = if below {
             Some(&world.floor)
         } else {
@@ -172,33 +256,8 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
         };
         match grid {
             Some(g) if t.is_finite() => {
-                let k = if below { 1.0 } else { 0.95 } / (1.0 + atten_k * t);
-                // World point of column cx: base + cx · step.
-                let x0s = (0.5 - w as f32 * 0.5) / f;
-                let base = [
-                    o[0] + t * (fwd[0] + x0s * right[0]),
-                    o[1] + t * (fwd[1] + x0s * right[1]),
-                ];
-                let step = [t / f * right[0], t / f * right[1]];
-                let mut cache: Option<(u16, Sampler<'_>)> = None;
-                for (cx, &is_open) in row.iter().enumerate() {
-                    if !is_open {
-                        continue;
-                    }
-                    let p = [base[0] + cx as f32 * step[0], base[1] + cx as f32 * step[1]];
-                    let surf = g.at(p[0], p[1]);
-                    let lvl = match cache {
-                        Some((id, l)) if id == surf.tex => l,
-                        _ => {
-                            let l =
-                                world.textures[surf.tex as usize].pick(plane_log2[r] + surf.log2s);
-                            cache = Some((surf.tex, l));
-                            l
-                        }
-                    };
-                    let c = lvl.at(p[0] * surf.su, -p[1] * surf.sv);
-                    out.put(buf, r, cx, [c[0] * k, c[1] * k, c[2] * k]);
-                }
+                let k = if below { 1.0 } else { 0.95 } / (1.0 + eye.atten_k * t);
+                draw_plane_row(world, eye, g, r, t, rows.plane_log2[r], k, row, out, buf);
             }
             _ => {
                 for (cx, &is_open) in row.iter().enumerate() {
@@ -207,7 +266,7 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
                     }
                     let c = match sky {
                         Some((tex, s)) => {
-                            let tan_el = (zk[r] * inv_dlen[cx]).max(0.0);
+                            let tan_el = (rows.zk[r] * inv_dlen[cx]).max(0.0);
                             let c = tex
                                 .level(0.0)
                                 .sample0(azimuth[cx] * s.su, (0.5 - tan_el).max(0.0) * s.sv);
@@ -220,7 +279,49 @@ pub fn render(world: &World, cam: &Camera, pose: Pose, noise_seed: Option<u64>) 
             }
         }
     }
-    img
+}
+
+/// The open pixels of row `r` on the floor or ceiling grid `g`, at distance `t` and footprint
+/// `plane_log2`, lit by `k`.
+#[allow(clippy::too_many_arguments)]
+fn draw_plane_row(
+    world: &World,
+    eye: &Eye,
+    g: &Grid,
+    r: usize,
+    t: f32,
+    plane_log2: f32,
+    k: f32,
+    row: &[bool],
+    out: &Output<'_>,
+    buf: &mut [u8],
+) {
+    let (w, f, o, fwd, right) = (eye.w, eye.f, eye.o, eye.fwd, eye.right);
+    // World point of column cx: base + cx · step.
+    let x0s = (0.5 - w as f32 * 0.5) / f;
+    let base = [
+        o[0] + t * (fwd[0] + x0s * right[0]),
+        o[1] + t * (fwd[1] + x0s * right[1]),
+    ];
+    let step = [t / f * right[0], t / f * right[1]];
+    let mut cache: Option<(u16, Sampler<'_>)> = None;
+    for (cx, &is_open) in row.iter().enumerate() {
+        if !is_open {
+            continue;
+        }
+        let p = [base[0] + cx as f32 * step[0], base[1] + cx as f32 * step[1]];
+        let surf = g.at(p[0], p[1]);
+        let lvl = match cache {
+            Some((id, l)) if id == surf.tex => l,
+            _ => {
+                let l = world.textures[surf.tex as usize].pick(plane_log2 + surf.log2s);
+                cache = Some((surf.tex, l));
+                l
+            }
+        };
+        let c = lvl.at(p[0] * surf.su, -p[1] * surf.sv);
+        out.put(buf, r, cx, [c[0] * k, c[1] * k, c[2] * k]);
+    }
 }
 
 /// Writes final pixels: light tint, vignetting, sensor noise, 8-bit rounding.
@@ -351,8 +452,17 @@ struct Column<'a> {
 const EPS_T: f32 = 1e-3;
 
 impl Column<'_> {
+    /// Every hit of the column's ray with a visible wall, box or cylinder, nearest first.
     fn cast(&self, view: &Visible, hits: &mut Vec<Hit>) {
         hits.clear();
+        self.cast_walls(view, hits);
+        self.cast_blocks(view, hits);
+        self.cast_cylinders(view, hits);
+        hits.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
+    }
+
+    /// Hits with the visible walls (either side).
+    fn cast_walls(&self, view: &Visible, hits: &mut Vec<Hit>) {
         let (o, d) = (self.o, self.d);
         for &i in &view.walls {
             let wl = &self.world.walls[i];
@@ -379,6 +489,11 @@ impl Column<'_> {
                 });
             }
         }
+    }
+
+    /// Hits with the visible boxes: where the ray enters and leaves each.
+    fn cast_blocks(&self, view: &Visible, hits: &mut Vec<Hit>) {
+        let (o, d) = (self.o, self.d);
         for &i in &view.blocks {
             let b = &self.world.blocks[i];
             let dx = o[0] - b.c[0];
@@ -422,6 +537,11 @@ impl Column<'_> {
                 cos_inc: cos_inc / self.dlen,
             });
         }
+    }
+
+    /// Hits with the visible cylinders: the near face (or, from inside, the ray's start) and, for see-through ones, the far face.
+    fn cast_cylinders(&self, view: &Visible, hits: &mut Vec<Hit>) {
+        let (o, d) = (self.o, self.d);
         for &i in &view.cylinders {
             let cy = &self.world.cylinders[i];
             let ox = o[0] - cy.c[0];
@@ -477,7 +597,6 @@ impl Column<'_> {
                 });
             }
         }
-        hits.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
     }
 
     /// Rows whose centres lie between heights `z1` (top) and `z0` at distance `t`.

@@ -222,28 +222,25 @@ impl Tex {
         let ss = self.supersampling();
         let (wm, hm) = self.size_m();
         let aspect = wm / hm;
+        let r = Raster { w, h, ss, aspect };
         match *self {
-            Tex::Paint { rgb, seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| paint(c3(rgb), s64(seed), u, v))
-            }
+            Tex::Paint { rgb, seed } => r.rgba(move |u, v| paint(c3(rgb), s64(seed), u, v)),
             Tex::Brick {
                 brick,
                 mortar,
                 seed,
-            } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(bricks(c3(brick), c3(mortar), s64(seed), u, v, 4, 12))
-            }),
-            Tex::Wood { rgb, planks, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(wood(c3(rgb), planks.max(1), s64(seed), u, v))
-            }),
+            } => r.opaque(move |u, v| bricks(c3(brick), c3(mortar), s64(seed), u, v, 4, 12)),
+            Tex::Wood { rgb, planks, seed } => {
+                r.opaque(move |u, v| wood(c3(rgb), planks.max(1), s64(seed), u, v))
+            }
             Tex::Tiles {
                 a,
                 b,
                 grout,
                 n,
                 seed,
-            } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(tiles(
+            } => r.opaque(move |u, v| {
+                tiles(
                     c3(a),
                     c3(b),
                     c3(grout),
@@ -251,134 +248,111 @@ impl Tex {
                     s64(seed),
                     u,
                     v,
-                ))
+                )
             }),
-            Tex::Carpet { rgb, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(carpet(c3(rgb), s64(seed), u, v))
-            }),
-            Tex::Stripes { a, b, n, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(stripes(c3(a), c3(b), f32::from(n.max(1)), s64(seed), u, v))
-            }),
-            Tex::Concrete { rgb, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(concrete(c3(rgb), s64(seed), u, v))
-            }),
-            Tex::Terrazzo { rgb, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(terrazzo(c3(rgb), s64(seed), u, v))
-            }),
-            Tex::Foliage { seed, holes } => {
-                Texture::from_fn(w, h, ss, move |u, v| foliage(s64(seed), holes, u, v))
+            Tex::Carpet { rgb, seed } => r.opaque(move |u, v| carpet(c3(rgb), s64(seed), u, v)),
+            Tex::Stripes { a, b, n, seed } => {
+                r.opaque(move |u, v| stripes(c3(a), c3(b), f32::from(n.max(1)), s64(seed), u, v))
             }
-            Tex::Grass { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(grass(s64(seed), u, v)))
-            }
-            Tex::Gravel { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(gravel(s64(seed), u, v)))
-            }
-            Tex::Bark { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(bark(s64(seed), u, v)))
-            }
-            Tex::Ceiling => Texture::from_fn(w, h, ss, |u, v| opaque(ceiling(u, v))),
-            Tex::Metal { rgb, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(metal(c3(rgb), s64(seed), u, v))
-            }),
-            Tex::Drawers { rgb } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(drawers(c3(rgb), u, v)))
-            }
-            Tex::Fabric { rgb, seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(fabric(c3(rgb), s64(seed), u, v))
-            }),
+            Tex::Concrete { rgb, seed } => r.opaque(move |u, v| concrete(c3(rgb), s64(seed), u, v)),
+            Tex::Terrazzo { rgb, seed } => r.opaque(move |u, v| terrazzo(c3(rgb), s64(seed), u, v)),
+            Tex::Foliage { seed, holes } => r.rgba(move |u, v| foliage(s64(seed), holes, u, v)),
+            Tex::Grass { seed } => r.opaque(move |u, v| grass(s64(seed), u, v)),
+            Tex::Gravel { seed } => r.opaque(move |u, v| gravel(s64(seed), u, v)),
+            Tex::Bark { seed } => r.opaque(move |u, v| bark(s64(seed), u, v)),
+            Tex::Ceiling => r.opaque(ceiling),
+            Tex::Metal { rgb, seed } => r.opaque(move |u, v| metal(c3(rgb), s64(seed), u, v)),
+            Tex::Drawers { rgb } => r.opaque(move |u, v| drawers(c3(rgb), u, v)),
+            Tex::Fabric { rgb, seed } => r.opaque(move |u, v| fabric(c3(rgb), s64(seed), u, v)),
             Tex::Books { seed } => {
                 let shelf = Bookshelf::new(s64(seed));
-                Texture::from_fn(w, h, ss, move |u, v| opaque(shelf.eval(u, v)))
+                r.opaque(move |u, v| shelf.eval(u, v))
             }
-            Tex::Screen { seed } => {
-                let s = Shapes::screen(s64(seed), aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
-            Tex::Rack { seed } => {
-                let s = Shapes::rack(s64(seed), aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
-            Tex::Whiteboard { seed } => {
-                let s = Shapes::whiteboard(s64(seed), aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
+            Tex::Screen { seed } => r.shapes(Shapes::screen(s64(seed), aspect)),
+            Tex::Rack { seed } => r.shapes(Shapes::rack(s64(seed), aspect)),
+            Tex::Whiteboard { seed } => r.shapes(Shapes::whiteboard(s64(seed), aspect)),
             Tex::Notice { seed } => {
                 let s = Shapes::notice(s64(seed), aspect).indexed();
                 let sd = s64(seed);
-                Texture::from_fn(w, h, ss, move |u, v| {
+                r.opaque(move |u, v| {
                     let cork = cork(sd, u, v);
-                    opaque(s.eval_over(u * aspect, v, cork))
+                    s.eval_over(u * aspect, v, cork)
                 })
             }
-            Tex::Stickers { seed } => {
-                let s = Shapes::stickers(s64(seed), aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
-            Tex::Poster { seed } => {
-                let s = Shapes::poster(s64(seed), aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
-            Tex::Painting { seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(painting(s64(seed), aspect, u, v))
-            }),
+            Tex::Stickers { seed } => r.shapes(Shapes::stickers(s64(seed), aspect)),
+            Tex::Poster { seed } => r.shapes(Shapes::poster(s64(seed), aspect)),
+            Tex::Painting { seed } => r.opaque(move |u, v| painting(s64(seed), aspect, u, v)),
             Tex::DeskTop { rgb, seed } => {
                 let s = Shapes::desk_top(s64(seed), aspect, c3(rgb)).indexed();
                 let sd = s64(seed);
-                Texture::from_fn(w, h, ss, move |u, v| {
+                r.opaque(move |u, v| {
                     let base = scale(c3(rgb), 0.95 + 0.08 * fbm(sd, u, v, 8, 4, 4));
-                    opaque(s.eval_over(u * aspect, v, base))
+                    s.eval_over(u * aspect, v, base)
                 })
             }
-            Tex::Door { rgb } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(door(c3(rgb), u, v)))
-            }
-            Tex::Knob => Texture::from_fn(w, h, ss, knob),
-            Tex::Switch => Texture::from_fn(w, h, ss, switch),
-            Tex::Outlet => Texture::from_fn(w, h, ss, outlet),
-            Tex::Radiator => Texture::from_fn(w, h, ss, |u, v| opaque(radiator(u, v))),
-            Tex::Clock => Texture::from_fn(w, h, ss, clock),
-            Tex::ExitSign => {
-                let s = Shapes::exit_sign(aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
+            Tex::Door { rgb } => r.opaque(move |u, v| door(c3(rgb), u, v)),
+            Tex::Knob => r.rgba(knob),
+            Tex::Switch => r.rgba(switch),
+            Tex::Outlet => r.rgba(outlet),
+            Tex::Radiator => r.opaque(radiator),
+            Tex::Clock => r.rgba(clock),
+            Tex::ExitSign => r.shapes(Shapes::exit_sign(aspect)),
             Tex::FireSign => {
                 let s = Shapes::fire_sign().indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u, v)))
+                r.opaque(move |u, v| s.eval(u, v))
             }
-            Tex::Skirting => Texture::from_fn(w, h, ss, |u, v| opaque(skirting(u, v))),
-            Tex::Window { seed } => Texture::from_fn(w, h, ss, move |u, v| {
-                opaque(window(s64(seed), aspect, u, v))
-            }),
-            Tex::NamePlate { seed } => {
-                let s = Shapes::name_plate(s64(seed), aspect).indexed();
-                Texture::from_fn(w, h, ss, move |u, v| opaque(s.eval(u * aspect, v)))
-            }
-            Tex::Sky { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(sky(s64(seed), u, v)))
-            }
-            Tex::Flowers { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(flowers(s64(seed), u, v)))
-            }
-            Tex::Hazard => Texture::from_fn(w, h, ss, |u, v| {
+            Tex::Skirting => r.opaque(skirting),
+            Tex::Window { seed } => r.opaque(move |u, v| window(s64(seed), aspect, u, v)),
+            Tex::NamePlate { seed } => r.shapes(Shapes::name_plate(s64(seed), aspect)),
+            Tex::Sky { seed } => r.opaque(move |u, v| sky(s64(seed), u, v)),
+            Tex::Flowers { seed } => r.opaque(move |u, v| flowers(s64(seed), u, v)),
+            Tex::Hazard => r.opaque(|u, v| {
                 let k = ((u + v) * 5.0).ffract();
-                opaque(if k < 0.5 {
+                if k < 0.5 {
                     [0.95, 0.78, 0.1]
                 } else {
                     [0.1, 0.1, 0.1]
-                })
+                }
             }),
-            Tex::Facade { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(facade(s64(seed), u, v)))
-            }
-            Tex::TreeLine { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| tree_line(s64(seed), u, v))
-            }
-            Tex::Water { seed } => {
-                Texture::from_fn(w, h, ss, move |u, v| opaque(water(s64(seed), u, v)))
-            }
-            Tex::Slats { rgb } => Texture::from_fn(w, h, ss, move |u, v| slats(c3(rgb), u, v)),
+            Tex::Facade { seed } => r.opaque(move |u, v| facade(s64(seed), u, v)),
+            Tex::TreeLine { seed } => r.rgba(move |u, v| tree_line(s64(seed), u, v)),
+            Tex::Water { seed } => r.opaque(move |u, v| water(s64(seed), u, v)),
+            Tex::Slats { rgb } => r.rgba(move |u, v| slats(c3(rgb), u, v)),
         }
+    }
+}
+
+/// A texture's raster: texels, supersamples per texel side and the aspect ratio of its
+/// physical size, which patterns drawn in metres scale `u` by.
+struct Raster {
+    w: usize,
+    h: usize,
+    ss: usize,
+    aspect: f32,
+}
+
+impl Raster {
+    /// A pattern with its own alpha.
+    fn rgba<F>(&self, f: F) -> Texture
+    where
+        F: Fn(f32, f32) -> [f32; 4] + Sync,
+    {
+        Texture::from_fn(self.w, self.h, self.ss, f)
+    }
+
+    /// An opaque pattern.
+    fn opaque<F>(&self, f: F) -> Texture
+    where
+        F: Fn(f32, f32) -> C3 + Sync,
+    {
+        Texture::from_fn(self.w, self.h, self.ss, move |u, v| opaque(f(u, v)))
+    }
+
+    /// Opaque shapes laid out over the texture's width in metres.
+    fn shapes(&self, shapes: Shapes) -> Texture {
+        let s = shapes.indexed();
+        let aspect = self.aspect;
+        self.opaque(move |u, v| s.eval(u * aspect, v))
     }
 }
 
