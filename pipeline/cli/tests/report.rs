@@ -478,6 +478,10 @@ fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
         r.notes
     );
     assert!(md.contains("None: every figure was drawn."));
+    assert!(
+        md.contains("Profile: `thesis`"),
+        "a run whose pipeline names no profile"
+    );
     // True matches are the metrics' own (ground_truth.json), named in the captions.
     let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
     assert!(

@@ -63,6 +63,8 @@ pub(crate) struct Run {
     pub frames: BTreeMap<String, PathBuf>,
     /// The kidnapping experiment, when both partitions' scores are there.
     pub kidnap: Option<Kidnap>,
+    /// The profile of the run's `pipeline.toml` (`thesis` for a run from before profiles).
+    pub profile: String,
 }
 
 impl Run {
@@ -101,6 +103,7 @@ impl Run {
             None
         };
         let kidnap = read_kidnap(root)?;
+        let profile = pipeline_profile(&root.join("pipeline.toml"));
         Ok(Run {
             scores: tables_in(&root.join("scores"))?,
             posteriors: tables_in(&root.join("posteriors"))?,
@@ -111,6 +114,7 @@ impl Run {
             has_metrics_json,
             metric_rows,
             kidnap,
+            profile,
         })
     }
 
@@ -216,6 +220,15 @@ pub(crate) fn kidnap_report(rows: &[MetricRow]) -> KidnapReport {
 }
 
 /// `[kidnap] labels` of the run's pipeline file, if it has any.
+/// The `profile` of a pipeline file; `thesis` when it names none (a run from before profiles).
+fn pipeline_profile(path: &Path) -> String {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
+        .and_then(|doc| doc.get("profile")?.as_str().map(str::to_owned))
+        .unwrap_or_else(|| "thesis".to_owned())
+}
+
 fn pipeline_labels(path: &Path) -> BTreeMap<String, String> {
     let Some(doc) = std::fs::read_to_string(path)
         .ok()

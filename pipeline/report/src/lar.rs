@@ -82,7 +82,8 @@ fn query_scores_figure(
         format!("frames {first}-{last}")
     };
     let title = format!(
-        "Fig. 3.4 — TF-IDF scores of {q} query {qname} over {} locations",
+        "Fig. 3.4 — {} of {q} query {qname} over {} locations",
+        evidence(t).plural,
         v.len()
     );
     let png = retrieval::query_scores(&retrieval::QueryScores {
@@ -97,14 +98,118 @@ fn query_scores_figure(
         x_label: &label,
         match_label: "true match".to_owned(),
     })?;
-    let caption = query_scores_caption(q, &qname, &v, &truth, matches.as_deref(), &label);
+    let caption = query_scores_caption(
+        evidence(t),
+        q,
+        &qname,
+        &v,
+        &truth,
+        matches.as_deref(),
+        &label,
+    );
     b.add(
         "3.4",
         format!("fig3_4_scores_{}.png", file_part(q)),
         &title,
         caption,
         png,
-    )
+    )?;
+    channel_figures(run, q, (id, &qname), &truth, b)
+}
+
+/// What a scores table's scores are, for titles and captions, from the stage that made it.
+#[derive(Clone, Copy)]
+struct Evidence {
+    plural: &'static str,
+    one: &'static str,
+}
+
+fn evidence(t: &ScoresTable) -> Evidence {
+    let norm = t.provenance.extra.get("norm").map(String::as_str);
+    match (t.provenance.stage.as_str(), norm) {
+        ("global", Some("thumbnail z-exp")) => Evidence {
+            plural: "thumbnail SAD scores",
+            one: "the SAD score of patch-normalised thumbnails (z-exp per query)",
+        },
+        ("global", _) => Evidence {
+            plural: "shift-HOG scores",
+            one: "the shift-HOG score (z-exp per query)",
+        },
+        ("fusion", _) => Evidence {
+            plural: "fused scores",
+            one: "the fused score (shift-HOG and TF-IDF, z-exp per query)",
+        },
+        _ => Evidence {
+            plural: "TF-IDF scores",
+            one: "the TF-IDF score (eq. 3.4)",
+        },
+    }
+}
+
+/// Fig. 3.4 once per channel of a fused run (`channels/<channel>/<q>.parquet`): the same query
+/// against every location by each channel alone, and whether that channel's best is a true
+/// match — which channel found the place.
+fn channel_figures(
+    run: &Run,
+    q: &str,
+    (id, qname): (u32, &str),
+    truth: &Result<Truth, String>,
+    b: &mut Builder,
+) -> anyhow::Result<()> {
+    for channel in ["global", "words"] {
+        let path = run
+            .root
+            .join("channels")
+            .join(channel)
+            .join(format!("{q}.parquet"));
+        if !path.is_file() {
+            continue;
+        }
+        let t = larc_kernels::score::read_scores(&path)?;
+        let v = scores_of_query(&t, q, id);
+        let labels = Labels::of(&t.locations);
+        let label = |j: u32| labels.label(j);
+        let matches = truth.as_ref().ok().map(|tr| tr.matches(id));
+        let found = retrieval::best_location(&v)
+            .map(|j| matches.as_ref().is_some_and(|m| m.contains(&(j as u32))));
+        let title = format!(
+            "Fig. 3.4, {channel} channel — {} of {q} query {qname}",
+            evidence(&t).plural
+        );
+        let png = retrieval::query_scores(&retrieval::QueryScores {
+            subtitle: format!(
+                "the {channel} channel alone; {}",
+                match found {
+                    Some(true) => "its best is a true match",
+                    Some(false) => "its best is not a true match",
+                    None => "it scored nothing",
+                }
+            ),
+            title: title.clone(),
+            scores: v.clone(),
+            matches: matches.clone(),
+            x_desc: labels.desc("location"),
+            x_label: &label,
+            match_label: "true match".to_owned(),
+        })?;
+        let caption = query_scores_caption(
+            evidence(&t),
+            q,
+            qname,
+            &v,
+            truth,
+            matches.as_deref(),
+            &label,
+        );
+        b.add(
+            "3.4",
+            format!("fig3_4_{channel}_scores_{}.png", file_part(q)),
+            &title,
+            format!("The {channel} channel of the fused scores. {caption}"),
+            png,
+        )?;
+    }
+    Ok(())
 }
 
 /// The score of query `id` of traversal `q` against each location (0 where no row).
@@ -124,6 +229,7 @@ fn scores_of_query(t: &ScoresTable, q: &str, id: u32) -> Vec<f64> {
 
 /// Fig. 3.4's caption: the best location, whether it is a true match, and the true matches.
 fn query_scores_caption(
+    evidence: Evidence,
     q: &str,
     qname: &str,
     v: &[f64],
@@ -133,7 +239,8 @@ fn query_scores_caption(
 ) -> String {
     let best = retrieval::best_location(v);
     let mut caption = format!(
-        "Thesis Fig. 3.4 for image locations: the TF-IDF score (eq. 3.4) of {q} query {qname} against each of the {} locations of the map; ",
+        "Thesis Fig. 3.4 for image locations: {} of {q} query {qname} against each of the {} locations of the map; ",
+        evidence.one,
         v.len()
     );
     match best {

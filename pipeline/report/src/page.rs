@@ -33,6 +33,10 @@ impl Page {
                 },
                 run.manifest.artifacts.len()
             ),
+            format!(
+                "Profile: `{}` (the evidence every number on this page was localised with)",
+                run.profile
+            ),
         ];
         if let (Some(q), Some(s)) = (&report.query, report.start) {
             facts.push(format!(
