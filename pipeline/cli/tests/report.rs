@@ -487,7 +487,7 @@ fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
     assert!(
         fig34
             .caption
-            .contains("true matches (frame-aligned ±2 (day_left → day_right)) in black"),
+            .contains("true matches (frame-aligned ±2 frames along day_left) in black"),
         "{}",
         fig34.caption
     );

@@ -165,6 +165,36 @@ pub struct QueryTruth {
     pub queries: Vec<larc_metrics::retrieval::TrueMatches>,
 }
 
+/// The ground truth in words for a figure's caption: `frame-aligned ±2 frames along day_left`
+/// (one query traversal), `the matches of samples_GT.bmp`, `equal labels`.
+fn describe(
+    spec: &TruthSpec,
+    truth: &larc_metrics::retrieval::GroundTruth,
+    queries: &TraversalCounts,
+) -> String {
+    use larc_metrics::retrieval::GroundTruth;
+    match (spec, truth) {
+        (TruthSpec::MatchBmp(p) | TruthSpec::MatchCsv(p), _) => format!(
+            "the matches of {}",
+            p.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        ),
+        (_, GroundTruth::Labels { .. }) => "equal labels".to_owned(),
+        (
+            _,
+            GroundTruth::FrameAligned {
+                tolerance,
+                reference,
+            },
+        ) if queries.len() == 1 => match queries.keys().next().and_then(|q| reference.get(q)) {
+            Some(r) => format!("frame-aligned ±{tolerance} frames along {r}"),
+            None => truth.description(),
+        },
+        _ => truth.description(),
+    }
+}
+
 /// The ground truth of the queries of a scores table under `spec` (its catalogues only are
 /// read, not its rows).
 pub fn query_truth(scores_path: &Path, spec: &TruthSpec) -> anyhow::Result<QueryTruth> {
@@ -177,7 +207,7 @@ pub fn query_truth(scores_path: &Path, spec: &TruthSpec) -> anyhow::Result<Query
     let queries = larc_metrics::retrieval::true_matches(&t.locations, &universe, &truth)
         .with_context(|| scores_path.display().to_string())?;
     Ok(QueryTruth {
-        description: truth.description(),
+        description: describe(spec, &truth, &t.provenance.traversals),
         tolerance: truth.tolerance(),
         queries,
     })
