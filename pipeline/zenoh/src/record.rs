@@ -223,41 +223,169 @@ fn larc_topic(key: &str) -> String {
     }
 }
 
-/// Records until `count` samples or `duration`.
-pub fn record(
-    session: &zenoh::Session,
-    options: &RecordOptions,
-    progress: &Progress,
-) -> anyhow::Result<RecordReport> {
-    if options.keys.is_empty() {
-        bail!("give at least one --key KEYEXPR to record");
+/// The MCAP writer of a recording, over its temporary file.
+type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
+
+/// What the recorder's subscribers hand over: the arrival time and the sample.
+type Received = (i64, zenoh::sample::Sample);
+
+/// The MCAP file being written: its channels, the next sequence number and the messages
+/// written so far.
+struct Recording {
+    writer: McapWriter,
+    channels: Channels,
+    sequence: u32,
+    messages: u64,
+}
+
+impl Recording {
+    /// Writes one message on a known channel and counts it.
+    fn write(&mut self, channel: u16, log_time: u64, data: &[u8]) -> anyhow::Result<()> {
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: self.sequence,
+                log_time,
+                publish_time: log_time,
+            },
+            data,
+        )?;
+        self.sequence = self.sequence.wrapping_add(1);
+        *self.channels.counts.entry(channel).or_default() += 1;
+        self.messages += 1;
+        Ok(())
     }
-    let dir = options
-        .out
+
+    /// Writes one received sample as one MCAP message, or one per frame for larc frames.
+    fn sample(&mut self, sample: &zenoh::sample::Sample, arrival: u64) -> anyhow::Result<()> {
+        let key = sample.key_expr().to_string();
+        let payload = sample.payload().to_bytes();
+        let zenc = sample.encoding().clone();
+        if is_arrow(&payload) {
+            return self.arrow(&key, &payload, &zenc, arrival);
+        }
+        if is_cdr(&payload) {
+            return self.cdr(&key, &payload, &zenc, arrival);
+        }
+        let encoding = if serde_json::from_slice::<serde_json::Value>(&payload).is_ok() {
+            "json"
+        } else {
+            ""
+        };
+        let c =
+            self.channels
+                .channel(&mut self.writer, &format!("/{key}"), None, encoding, &zenc)?;
+        self.write(c, arrival, &payload)
+    }
+
+    /// An Arrow payload: larc frames as images, other tables as they are.
+    fn arrow(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        zenc: &zenoh::bytes::Encoding,
+        arrival: u64,
+    ) -> anyhow::Result<()> {
+        match TableMessage::decode(payload, key) {
+            Ok(m) if m.table == Table::Frames => self.frames(key, &m, arrival),
+            _ => {
+                let c = self.channels.channel(
+                    &mut self.writer,
+                    &format!("/{key}"),
+                    None,
+                    "arrow.ipc",
+                    zenc,
+                )?;
+                self.write(c, arrival, payload)
+            }
+        }
+    }
+
+    /// A larc frames message: one image message per frame, stamped with its capture time.
+    fn frames(&mut self, key: &str, m: &TableMessage, arrival: u64) -> anyhow::Result<()> {
+        let topic = larc_topic(key);
+        for b in &m.batches {
+            for f in frames::from_batch(b, key)? {
+                let (schema, cdr) = frame_to_cdr(&f, &f.traversal)?;
+                let c = self.channels.channel(
+                    &mut self.writer,
+                    &topic,
+                    Some(image_schema(schema)),
+                    "cdr",
+                    &zenoh::bytes::Encoding::APPLICATION_CDR,
+                )?;
+                let t = u64::try_from(f.timestamp_ns).unwrap_or(arrival);
+                self.write(c, t, &cdr)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A ROS 2 CDR payload, on its ROS topic with the schema it can be given.
+    fn cdr(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        zenc: &zenoh::bytes::Encoding,
+        arrival: u64,
+    ) -> anyhow::Result<()> {
+        let ros = parse_ros_key(key);
+        let w = &mut self.writer;
+        let c = match decode_ros(&ros, payload) {
+            Ok((schema, _)) => {
+                self.channels
+                    .channel(w, &ros.topic, Some(image_schema(schema)), "cdr", zenc)?
+            }
+            Err(_) => match &ros.type_name {
+                Some(t) => {
+                    self.channels
+                        .channel(w, &ros.topic, Some((t, "ros2msg", &[])), "cdr", zenc)?
+                }
+                None => self.channels.channel(w, &ros.topic, None, "cdr", zenc)?,
+            },
+        };
+        self.write(c, arrival, payload)
+    }
+}
+
+/// A temporary file next to `out`, renamed into place when the recording is complete.
+fn temporary_recording(out: &Path) -> anyhow::Result<tempfile::NamedTempFile> {
+    let dir = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."));
-    let name = options
-        .out
+    let name = out
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "recording.mcap".into());
-    let tmp = larc_io::tables::temporary_output(&dir, &name)
-        .with_context(|| format!("{}: cannot create the recording", options.out.display()))?;
-    let file = tmp.as_file().try_clone()?;
-    let mut writer = mcap::WriteOptions::new()
+    larc_io::tables::temporary_output(&dir, &name)
+        .with_context(|| format!("{}: cannot create the recording", out.display()))
+}
+
+/// Starts a zstd-compressed `ros2` MCAP file.
+fn start_mcap(file: std::fs::File) -> anyhow::Result<McapWriter> {
+    mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("ros2")
         .library(format!("larc {}", larc_schemas::LARC_VERSION))
         .create(BufWriter::with_capacity(1 << 20, file))
-        .context("starting the MCAP file")?;
-    let _flush_point = crate::declare_flush_point(session)?;
+        .context("starting the MCAP file")
+}
+
+/// Subscribes to every key, queueing what arrives, with its arrival time, on one queue.
+fn subscribe(
+    session: &zenoh::Session,
+    keys: &[String],
+) -> anyhow::Result<(
+    std::sync::mpsc::Receiver<Received>,
+    Vec<zenoh::pubsub::Subscriber<()>>,
+)> {
     // A bounded queue: a recorder that falls behind slows the publishers down (they use
     // congestion control Block) instead of losing messages.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<(i64, zenoh::sample::Sample)>(256);
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Received>(256);
     let mut subscribers = Vec::new();
-    for k in &options.keys {
+    for k in keys {
         let tx = tx.clone();
         subscribers.push(
             session
@@ -270,141 +398,61 @@ pub fn record(
         );
     }
     drop(tx);
-    // Ctrl-C finishes the recording instead of losing it.
-    let _graceful = larc_io::interrupt::Graceful::hold();
-    progress.note(&format!(
-        "record: subscribed to {} → {}",
-        options.keys.join(", "),
-        options.out.display()
-    ));
-    let mut channels = Channels {
-        ids: BTreeMap::new(),
-        schemas: BTreeMap::new(),
-        counts: BTreeMap::new(),
-    };
+    Ok((rx, subscribers))
+}
+
+/// Writes what arrives until the count, the duration, a signal or the end of the queue;
+/// returns the samples received and whether a signal ended it.
+fn receive(
+    rx: &std::sync::mpsc::Receiver<Received>,
+    options: &RecordOptions,
+    recording: &mut Recording,
+) -> anyhow::Result<(u64, bool)> {
     let started = Instant::now();
-    let (mut samples, mut messages) = (0u64, 0u64);
-    let mut sequence = 0u32;
-    let mut interrupted = false;
-    let mut write = |w: &mut mcap::Writer<_>,
-                     channels: &mut Channels,
-                     channel: u16,
-                     log_time: u64,
-                     data: &[u8]|
-     -> anyhow::Result<()> {
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence,
-                log_time,
-                publish_time: log_time,
-            },
-            data,
-        )?;
-        sequence = sequence.wrapping_add(1);
-        *channels.counts.entry(channel).or_default() += 1;
-        Ok(())
-    };
+    let mut samples = 0u64;
     loop {
         if larc_io::interrupt::stop_requested() {
-            interrupted = true;
-            break;
+            return Ok((samples, true));
         }
         if options.count.is_some_and(|c| samples >= c)
             || options.duration.is_some_and(|d| started.elapsed() >= d)
         {
-            break;
+            return Ok((samples, false));
         }
         let (receive_ns, sample) = match rx.recv_timeout(Duration::from_millis(100)) {
             Ok(x) => x,
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok((samples, false)),
         };
         samples += 1;
-        let key = sample.key_expr().to_string();
-        let payload = sample.payload().to_bytes();
-        let zenc = sample.encoding().clone();
         let arrival = u64::try_from(receive_ns).unwrap_or(0);
-        if is_arrow(&payload) {
-            match TableMessage::decode(&payload, &key) {
-                Ok(m) if m.table == Table::Frames => {
-                    let topic = larc_topic(&key);
-                    for b in &m.batches {
-                        for f in frames::from_batch(b, &key)? {
-                            let (schema, cdr) = frame_to_cdr(&f, &f.traversal)?;
-                            let c = channels.channel(
-                                &mut writer,
-                                &topic,
-                                Some(image_schema(schema)),
-                                "cdr",
-                                &zenoh::bytes::Encoding::APPLICATION_CDR,
-                            )?;
-                            let t = u64::try_from(f.timestamp_ns).unwrap_or(arrival);
-                            write(&mut writer, &mut channels, c, t, &cdr)?;
-                            messages += 1;
-                        }
-                    }
-                }
-                _ => {
-                    let c = channels.channel(
-                        &mut writer,
-                        &format!("/{key}"),
-                        None,
-                        "arrow.ipc",
-                        &zenc,
-                    )?;
-                    write(&mut writer, &mut channels, c, arrival, &payload)?;
-                    messages += 1;
-                }
-            }
-            continue;
-        }
-        if is_cdr(&payload) {
-            let ros = parse_ros_key(&key);
-            let c = match decode_ros(&ros, &payload) {
-                Ok((schema, _)) => channels.channel(
-                    &mut writer,
-                    &ros.topic,
-                    Some(image_schema(schema)),
-                    "cdr",
-                    &zenc,
-                )?,
-                Err(_) => match &ros.type_name {
-                    Some(t) => channels.channel(
-                        &mut writer,
-                        &ros.topic,
-                        Some((t, "ros2msg", &[])),
-                        "cdr",
-                        &zenc,
-                    )?,
-                    None => channels.channel(&mut writer, &ros.topic, None, "cdr", &zenc)?,
-                },
-            };
-            write(&mut writer, &mut channels, c, arrival, &payload)?;
-            messages += 1;
-            continue;
-        }
-        let encoding = if serde_json::from_slice::<serde_json::Value>(&payload).is_ok() {
-            "json"
-        } else {
-            ""
-        };
-        let c = channels.channel(&mut writer, &format!("/{key}"), None, encoding, &zenc)?;
-        write(&mut writer, &mut channels, c, arrival, &payload)?;
-        messages += 1;
+        recording.sample(&sample, arrival)?;
     }
-    drop(subscribers);
+}
+
+/// Finishes the MCAP file, syncs it and renames it into place; returns its size.
+fn finish_recording(
+    writer: McapWriter,
+    tmp: tempfile::NamedTempFile,
+    out: &Path,
+) -> anyhow::Result<u64> {
+    let mut writer = writer;
     writer.finish().context("finishing the MCAP file")?;
     let inner = writer.into_inner();
     let file = inner
         .into_inner()
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {}", options.out.display(), e.error()))?;
+        .map_err(|e| anyhow::anyhow!("{}: cannot write: {}", out.display(), e.error()))?;
     file.sync_all()?;
     let bytes = file.metadata()?.len();
     drop(file);
-    tmp.persist(&options.out)
+    tmp.persist(out)
         .map_err(|e| e.error)
-        .with_context(|| format!("{}: cannot rename into place", options.out.display()))?;
+        .with_context(|| format!("{}: cannot rename into place", out.display()))?;
+    Ok(bytes)
+}
+
+/// The channels written, with their message counts.
+fn recorded_channels(channels: &Channels) -> Vec<RecordedChannel> {
     let mut list = Vec::new();
     for ((topic, schema, encoding), id) in &channels.ids {
         list.push(RecordedChannel {
@@ -414,11 +462,53 @@ pub fn record(
             messages: channels.counts.get(id).copied().unwrap_or(0),
         });
     }
+    list
+}
+
+/// Records until `count` samples or `duration`.
+pub fn record(
+    session: &zenoh::Session,
+    options: &RecordOptions,
+    progress: &Progress,
+) -> anyhow::Result<RecordReport> {
+    if options.keys.is_empty() {
+        bail!("give at least one --key KEYEXPR to record");
+    }
+    let tmp = temporary_recording(&options.out)?;
+    let file = tmp.as_file().try_clone()?;
+    let mut recording = Recording {
+        writer: start_mcap(file)?,
+        channels: Channels {
+            ids: BTreeMap::new(),
+            schemas: BTreeMap::new(),
+            counts: BTreeMap::new(),
+        },
+        sequence: 0,
+        messages: 0,
+    };
+    let _flush_point = crate::declare_flush_point(session)?;
+    let (rx, subscribers) = subscribe(session, &options.keys)?;
+    // Ctrl-C finishes the recording instead of losing it.
+    let _graceful = larc_io::interrupt::Graceful::hold();
+    progress.note(&format!(
+        "record: subscribed to {} → {}",
+        options.keys.join(", "),
+        options.out.display()
+    ));
+    let (samples, interrupted) = receive(&rx, options, &mut recording)?;
+    drop(subscribers);
+    let Recording {
+        writer,
+        channels,
+        messages,
+        ..
+    } = recording;
+    let bytes = finish_recording(writer, tmp, &options.out)?;
     Ok(RecordReport {
         out: options.out.clone(),
         samples,
         messages,
-        channels: list,
+        channels: recorded_channels(&channels),
         bytes,
         interrupted,
     })
