@@ -236,10 +236,56 @@ pub fn run_node(
     if options.stage == Stage::Decode {
         return run_decode(session, options, progress);
     }
-    let mut compute = Compute::new(options)?;
+    let compute = Compute::new(options)?;
     let _flush_point = crate::declare_flush_point(session)?;
     let prefix = run_prefix(&options.run);
-    let (tx, rx) = std::sync::mpsc::sync_channel::<(String, Vec<u8>)>(options.queue.max(1));
+    let (rx, _subscribers) = subscribe_inputs(session, options, &prefix, progress)?;
+    let started = Instant::now();
+    let mut serving = Serving {
+        session,
+        options,
+        progress,
+        prefix,
+        compute,
+        streams: BTreeMap::new(),
+        dropped: BTreeSet::new(),
+        report: NodeReport {
+            stage: options.stage,
+            traversals: Vec::new(),
+            bad_samples: 0,
+        },
+    };
+    loop {
+        if options
+            .exit_after
+            .is_some_and(|n| serving.report.traversals.len() >= n)
+        {
+            return Ok(serving.report);
+        }
+        check_timeout(options, started, &serving.report)?;
+        let (key, payload) = match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(x) => x,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok(serving.report),
+        };
+        serving.sample(&key, &payload)?;
+    }
+}
+
+/// What a node's subscribers hand over: the key and the payload of a sample.
+type InputSample = (String, Vec<u8>);
+
+/// Subscribes to the node's input tables (of one traversal, if asked), queueing what arrives.
+fn subscribe_inputs(
+    session: &zenoh::Session,
+    options: &NodeOptions,
+    prefix: &str,
+    progress: &Progress,
+) -> anyhow::Result<(
+    std::sync::mpsc::Receiver<InputSample>,
+    Vec<zenoh::pubsub::Subscriber<()>>,
+)> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<InputSample>(options.queue.max(1));
     let mut subscribers = Vec::new();
     for table in options.stage.inputs() {
         let key = match &options.traversal {
@@ -264,104 +310,132 @@ pub fn run_node(
         progress.note(&format!("node {:?}: subscribed to {key}", options.stage));
     }
     drop(tx);
-    let started = Instant::now();
-    let mut streams: BTreeMap<String, Stream> = BTreeMap::new();
-    let mut report = NodeReport {
-        stage: options.stage,
-        traversals: Vec::new(),
-        bad_samples: 0,
-    };
-    // Traversals dropped because one of their messages could not be processed: what else
-    // comes of them is counted, not processed.
-    let mut dropped: BTreeSet<String> = BTreeSet::new();
-    loop {
-        if options
-            .exit_after
-            .is_some_and(|n| report.traversals.len() >= n)
-        {
-            return Ok(report);
-        }
-        if let Some(t) = options.timeout
-            && started.elapsed() > t
-        {
-            bail!(
-                "node {:?}: {} of {} traversals complete after {:.0} s",
-                options.stage,
-                report.traversals.len(),
-                options.exit_after.unwrap_or(0),
-                t.as_secs_f64()
-            );
-        }
-        let (key, payload) = match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(x) => x,
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok(report),
-        };
-        // A sample that is not a larc message of this node's inputs (random bytes, Arrow IPC
-        // without larc's table metadata, another table, a malformed position) is reported with
-        // its key and counted, as `larc localize` does; the node keeps serving.
-        let bad = |report: &mut NodeReport, what: &str, e: &dyn std::fmt::Display| {
-            report.bad_samples += 1;
-            progress.note(&format!(
-                "node {:?}: bad sample on {key}: {what}{e} ({} bad so far)",
-                options.stage, report.bad_samples
-            ));
-        };
-        let message = match TableMessage::decode(&payload, &key) {
+    Ok((rx, subscribers))
+}
+
+/// Fails when the node has run longer than its timeout.
+fn check_timeout(
+    options: &NodeOptions,
+    started: Instant,
+    report: &NodeReport,
+) -> anyhow::Result<()> {
+    if let Some(t) = options.timeout
+        && started.elapsed() > t
+    {
+        bail!(
+            "node {:?}: {} of {} traversals complete after {:.0} s",
+            options.stage,
+            report.traversals.len(),
+            options.exit_after.unwrap_or(0),
+            t.as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+/// A (non-decode) node serving its inputs: the traversals in flight and what it has done.
+struct Serving<'a> {
+    session: &'a zenoh::Session,
+    options: &'a NodeOptions,
+    progress: &'a Progress,
+    prefix: String,
+    compute: Compute,
+    streams: BTreeMap<String, Stream>,
+    /// Traversals dropped because one of their messages could not be processed: what else
+    /// comes of them is counted, not processed.
+    dropped: BTreeSet<String>,
+    report: NodeReport,
+}
+
+impl Serving<'_> {
+    /// Reports and counts a sample that is not a larc message of this node's inputs (random
+    /// bytes, Arrow IPC without larc's table metadata, another table, a malformed position),
+    /// with its key, as `larc localize` does; the node keeps serving.
+    fn bad(&mut self, key: &str, what: &str, e: &dyn std::fmt::Display) {
+        self.report.bad_samples += 1;
+        self.progress.note(&format!(
+            "node {:?}: bad sample on {key}: {what}{e} ({} bad so far)",
+            self.options.stage, self.report.bad_samples
+        ));
+    }
+
+    /// Takes one input sample into its traversal and advances that traversal.
+    fn sample(&mut self, key: &str, payload: &[u8]) -> anyhow::Result<()> {
+        let message = match TableMessage::decode(payload, key) {
             Ok(m) => m,
             Err(e) => {
-                bad(&mut report, "", &format!("{e:#}"));
-                continue;
+                self.bad(key, "", &format!("{e:#}"));
+                return Ok(());
             }
         };
         let traversal = match message.get(keys::TRAVERSAL) {
             Some(t) => t.to_owned(),
             None => from_key_chunk(key.split('/').nth(3).unwrap_or_default()),
         };
-        if dropped.contains(&traversal) {
-            bad(
-                &mut report,
+        if self.dropped.contains(&traversal) {
+            self.bad(
+                key,
                 &format!("traversal {traversal} was dropped earlier: "),
                 &"message ignored",
             );
-            continue;
+            return Ok(());
         }
-        let new = !streams.contains_key(&traversal);
-        let stream = streams
+        let new = !self.streams.contains_key(&traversal);
+        let stream = self
+            .streams
             .entry(traversal.clone())
-            .or_insert_with(|| Stream::new(&traversal, options.stage.inputs()));
-        if let Err(e) = stream.add(message, &key) {
+            .or_insert_with(|| Stream::new(&traversal, self.options.stage.inputs()));
+        if let Err(e) = stream.add(message, key) {
             if new {
-                streams.remove(&traversal);
+                self.streams.remove(&traversal);
             }
-            bad(&mut report, "", &format!("{e:#}"));
-            continue;
+            self.bad(key, "", &format!("{e:#}"));
+            return Ok(());
         }
-        match stream.advance(session, &prefix, &mut compute, options, progress) {
+        let advanced = stream.advance(
+            self.session,
+            &self.prefix,
+            &mut self.compute,
+            self.options,
+            self.progress,
+        );
+        self.settle(key, &traversal, advanced)
+    }
+
+    /// What advancing a traversal came to: notes and reports it when done, drops it when its
+    /// input is bad, stops the node on its own errors.
+    fn settle(
+        &mut self,
+        key: &str,
+        traversal: &str,
+        advanced: anyhow::Result<Option<TraversalDone>>,
+    ) -> anyhow::Result<()> {
+        match advanced {
             Ok(Some(done)) => {
-                progress.note(&format!(
+                self.progress.note(&format!(
                     "node {:?}: traversal {} done ({} messages in, {} out, {} rows)",
-                    options.stage,
+                    self.options.stage,
                     done.traversal,
                     done.messages_in,
                     done.messages_out,
                     done.rows_out
                 ));
-                streams.remove(&traversal);
-                report.traversals.push(done);
+                self.streams.remove(traversal);
+                self.report.traversals.push(done);
             }
             Ok(None) => {}
             Err(e) if e.downcast_ref::<BadInput>().is_some() => {
-                streams.remove(&traversal);
-                dropped.insert(traversal.clone());
-                bad(
-                    &mut report,
+                self.streams.remove(traversal);
+                self.dropped.insert(traversal.to_owned());
+                self.bad(
+                    key,
                     &format!("traversal {traversal} cannot be processed and is dropped: "),
                     &e,
                 );
             }
             Err(e) => return Err(e),
         }
+        Ok(())
     }
 }
 
@@ -451,14 +525,35 @@ impl Stream {
         progress: &Progress,
     ) -> anyhow::Result<Option<TraversalDone>> {
         let out_table = options.stage.output();
-        let out_key = |shard: u32| {
-            format!(
-                "{prefix}/{}/{}/{shard}",
-                out_table.name(),
-                key_chunk(&self.traversal)
-            )
+        self.process_ready(session, prefix, out_table, compute, progress)?;
+        let closable = self.closable_shards()?;
+        // Every end-of-stream says how many shards the traversal has.
+        let Some(total) = self.inputs.values().find_map(|i| i.shards) else {
+            return Ok(None);
         };
-        // Data messages present in every input and not yet processed, in order.
+        let filter = options.stage == Stage::Filter;
+        self.close_shards(session, prefix, out_table, &closable, total, filter)?;
+        let all_closable = (0..total)
+            .all(|s| self.shards_closed.contains(&s) || closable.iter().any(|(c, _)| *c == s));
+        if !all_closable || !self.inputs.values().all(|i| i.last.is_some()) {
+            return Ok(None);
+        }
+        // The traversal is complete: write the table, publish what is left and the final end.
+        let upstream = self.upstream(prefix)?;
+        self.complete(session, prefix, compute, options, &upstream, total)
+            .map(Some)
+    }
+
+    /// Processes the data messages present in every input and not yet processed, in order,
+    /// and publishes their outputs.
+    fn process_ready(
+        &mut self,
+        session: &zenoh::Session,
+        prefix: &str,
+        out_table: Table,
+        compute: &mut Compute,
+        progress: &Progress,
+    ) -> anyhow::Result<()> {
         let first = self
             .inputs
             .values()
@@ -490,12 +585,21 @@ impl Stream {
                     .with(keys::TRAVERSAL, &self.traversal)
                     .with(keys::SHARD, k.0)
                     .with(keys::SEQ, k.1);
-                put(session, &out_key(k.0), m.encode()?)?;
+                put(
+                    session,
+                    &shard_key(prefix, out_table, &self.traversal, k.0),
+                    m.encode()?,
+                )?;
                 self.messages_out += 1;
                 self.output.insert(k, batches);
             }
         }
-        // Shards whose every input has ended and whose messages are all processed.
+        Ok(())
+    }
+
+    /// Shards whose every input has ended and whose messages are all processed, with the
+    /// message count of the first input's end-of-stream.
+    fn closable_shards(&self) -> anyhow::Result<Vec<(u32, u64)>> {
         let first = self
             .inputs
             .values()
@@ -517,24 +621,38 @@ impl Stream {
                 closable.push((shard, end.number(keys::MESSAGES)?));
             }
         }
-        // Every end-of-stream says how many shards the traversal has.
-        let Some(total) = self.inputs.values().find_map(|i| i.shards) else {
-            return Ok(None);
-        };
-        let filter = options.stage == Stage::Filter;
-        for (shard, _) in &closable {
+        Ok(closable)
+    }
+
+    /// The output messages and rows of one shard.
+    fn shard_output(&self, shard: u32) -> (usize, usize) {
+        let n = self.output.range((shard, 0)..=(shard, u32::MAX)).count();
+        let rows: usize = self
+            .output
+            .range((shard, 0)..=(shard, u32::MAX))
+            .flat_map(|(_, b)| b.iter().map(RecordBatch::num_rows))
+            .sum();
+        (n, rows)
+    }
+
+    /// Publishes the end-of-stream of every closable shard but the last.
+    fn close_shards(
+        &mut self,
+        session: &zenoh::Session,
+        prefix: &str,
+        out_table: Table,
+        closable: &[(u32, u64)],
+        total: u32,
+        filter: bool,
+    ) -> anyhow::Result<()> {
+        for (shard, _) in closable {
             // The last shard's end-of-stream waits until the table is complete, and filter
             // publishes everything at the end.
             if *shard + 1 == total || filter {
                 continue;
             }
             self.shards_closed.insert(*shard);
-            let n = self.output.range((*shard, 0)..=(*shard, u32::MAX)).count();
-            let rows: usize = self
-                .output
-                .range((*shard, 0)..=(*shard, u32::MAX))
-                .flat_map(|(_, b)| b.iter().map(RecordBatch::num_rows))
-                .sum();
+            let (n, rows) = self.shard_output(*shard);
             let m = TableMessage::new(out_table, vec![])
                 .with(keys::TRAVERSAL, &self.traversal)
                 .with(keys::SHARD, shard)
@@ -542,16 +660,19 @@ impl Stream {
                 .with(keys::MESSAGES, n)
                 .with(keys::ROWS, rows)
                 .with(keys::SHARDS, total);
-            put(session, &out_key(*shard), m.encode()?)?;
+            put(
+                session,
+                &shard_key(prefix, out_table, &self.traversal, *shard),
+                m.encode()?,
+            )?;
         }
-        let all_closable = (0..total)
-            .all(|s| self.shards_closed.contains(&s) || closable.iter().any(|(c, _)| *c == s));
-        if !all_closable || !self.inputs.values().all(|i| i.last.is_some()) {
-            return Ok(None);
-        }
-        // The traversal is complete: write the table, publish what is left and the final end.
-        let upstream: BTreeMap<Table, (String, Provenance)> = self
-            .inputs
+        Ok(())
+    }
+
+    /// The hash and provenance of every input table, from its final end-of-stream, its
+    /// declared counts checked against the rows received.
+    fn upstream(&self, prefix: &str) -> anyhow::Result<BTreeMap<Table, (String, Provenance)>> {
+        self.inputs
             .iter()
             .filter_map(|(t, i)| i.last.as_ref().map(|m| (*t, m)))
             .map(|(t, m)| {
@@ -564,12 +685,28 @@ impl Stream {
                     .map_err(|e| bad_input(e.into()))?;
                 Ok((t, (hash, prov)))
             })
-            .collect::<anyhow::Result<_>>()?;
+            .collect::<anyhow::Result<_>>()
+    }
+
+    /// Writes the complete traversal's table, publishes what is left and the final
+    /// end-of-stream.
+    fn complete(
+        &mut self,
+        session: &zenoh::Session,
+        prefix: &str,
+        compute: &mut Compute,
+        options: &NodeOptions,
+        upstream: &BTreeMap<Table, (String, Provenance)>,
+        total: u32,
+    ) -> anyhow::Result<TraversalDone> {
+        let out_table = options.stage.output();
+        let filter = options.stage == Stage::Filter;
+        let out_key = |shard: u32| shard_key(prefix, out_table, &self.traversal, shard);
         let (written, extra_messages) = compute.finish(
             &self.traversal,
             &self.output,
             &mut self.acc,
-            &upstream,
+            upstream,
             options,
             session,
             &out_key,
@@ -577,20 +714,11 @@ impl Stream {
         self.messages_out += extra_messages;
         let out_shards = if filter { 1 } else { total };
         let last_shard = out_shards - 1;
-        let n = if filter {
-            extra_messages
+        let (n, rows) = if filter {
+            (extra_messages, written.table.rows as usize)
         } else {
-            self.output
-                .range((last_shard, 0)..=(last_shard, u32::MAX))
-                .count() as u64
-        };
-        let rows: usize = if filter {
-            written.table.rows as usize
-        } else {
-            self.output
-                .range((last_shard, 0)..=(last_shard, u32::MAX))
-                .flat_map(|(_, b)| b.iter().map(RecordBatch::num_rows))
-                .sum()
+            let (n, rows) = self.shard_output(last_shard);
+            (n as u64, rows)
         };
         let end = TableMessage::new(out_table, vec![])
             .with(keys::TRAVERSAL, &self.traversal)
@@ -603,15 +731,20 @@ impl Stream {
             .with(keys::HASH, &written.table.hash)
             .with(keys::PROVENANCE, &written.provenance);
         put(session, &out_key(last_shard), end.encode()?)?;
-        Ok(Some(TraversalDone {
+        Ok(TraversalDone {
             traversal: self.traversal.clone(),
             messages_in: self.messages_in,
             messages_out: self.messages_out,
             rows_out: written.table.rows,
             hash: written.table.hash,
             persisted: written.persisted,
-        }))
+        })
     }
+}
+
+/// The key of one shard of a traversal's output table.
+fn shard_key(prefix: &str, table: Table, traversal: &str, shard: u32) -> String {
+    format!("{prefix}/{}/{}/{shard}", table.name(), key_chunk(traversal))
 }
 
 fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
@@ -811,128 +944,206 @@ impl Compute {
         session: &zenoh::Session,
         out_key: &dyn Fn(u32) -> String,
     ) -> anyhow::Result<(Finished, u64)> {
-        let up = |t: Table| -> anyhow::Result<&(String, Provenance)> {
-            upstream
-                .get(&t)
-                .with_context(|| format!("no final end-of-stream of `{t}` for {traversal}"))
+        let up = Upstream {
+            tables: upstream,
+            traversal,
         };
-        let input_name = |t: Table| table_path(t, traversal).display().to_string();
         let batches: Vec<RecordBatch> = output.values().flatten().cloned().collect();
-        let out = options.stage.output();
         match self.stage {
             Stage::Decode => bail!("decode finishes elsewhere"),
-            Stage::Keypoints => {
-                let (hash, fprov) = up(Table::Frames)?;
-                let fewer: Vec<(String, u32, usize)> =
-                    acc.fewer.values().flatten().cloned().collect();
-                let prov = larc_kernels::keypoints::keypoints_provenance(
-                    &self.keypoints,
-                    (&input_name(Table::Frames), hash),
-                    fprov.traversals.clone(),
-                    &fewer,
-                )?;
-                Ok((write_output(options, out, traversal, &prov, &batches)?, 0))
-            }
-            Stage::Histograms => {
-                let (fh, fprov) = up(Table::Frames)?;
-                let (kh, _) = up(Table::Keypoints)?;
-                let prov = larc_kernels::histograms::histograms_provenance(
-                    &self.histograms,
-                    (&input_name(Table::Frames), fh),
-                    (&input_name(Table::Keypoints), kh),
-                    fprov.traversals.clone(),
-                    acc.grey_frames,
-                )?;
-                Ok((write_output(options, out, traversal, &prov, &batches)?, 0))
-            }
-            Stage::Words => {
-                let (dh, dprov) = up(Table::Descriptors)?;
-                let (vpath, vhash, vprov, vocab) =
-                    self.vocabulary.as_ref().context("no vocabulary")?;
-                let prov = larc_kernels::vocabulary::words_provenance(
-                    vocab,
-                    vprov,
-                    (&vpath.display().to_string(), vhash),
-                    (&input_name(Table::Descriptors), dh),
-                    dprov.traversals.clone(),
-                )?;
-                // As the local stage writes them: a words batch per descriptors batch read.
-                let mut rows = Vec::new();
-                for b in &batches {
-                    rows.extend(words::from_batch(b, "words")?);
-                }
-                let rechunked = rows
-                    .chunks(larc_kernels::batches::DESCRIPTOR_BATCH)
-                    .map(words::to_batch)
-                    .collect::<larc_schemas::Result<Vec<_>>>()?;
-                Ok((write_output(options, out, traversal, &prov, &rechunked)?, 0))
-            }
-            Stage::Score => {
-                let (wh, wprov) = up(Table::Words)?;
-                let (ipath, ihash, iprov, index) = self.index.as_ref().context("no index")?;
-                let prov = larc_kernels::score::scores_provenance(
-                    &self.tfidf.score_params(),
-                    self.tfidf.exclude_recent,
-                    (
-                        &(ipath.display().to_string(), ihash.clone()),
-                        iprov,
-                        &index.catalog(),
-                    ),
-                    (
-                        &(input_name(Table::Words), wh.clone()),
-                        &wprov.traversals,
-                        None,
-                    ),
-                )?;
-                // As the local stage writes them: in pieces of WRITE_BATCH rows.
-                let mut rows = Vec::new();
-                for b in &batches {
-                    rows.extend(scores::from_batch(b, "scores")?);
-                }
-                let one = rows
-                    .chunks(larc_kernels::batches::WRITE_BATCH)
-                    .map(scores::to_batch)
-                    .collect::<larc_schemas::Result<Vec<_>>>()?;
-                Ok((write_output(options, out, traversal, &prov, &one)?, 0))
-            }
-            Stage::Filter => {
-                let (sh, sprov) = up(Table::Scores)?;
-                let origin = format!("scores of {traversal}");
-                // The catalogue and frame counts came from a peer: checked against the rows
-                // that came with them before the filter is sized by them.
-                sprov.check_declared(acc.scores.len() as u64, &origin)?;
-                let locations = match sprov.extra.get("locations") {
-                    Some(text) => {
-                        larc_schemas::location_index::LocationCatalog::from_json(text, &origin)?
-                    }
-                    None => bail!("{origin}: no larc.locations metadata"),
-                };
-                let counts: TraversalCounts = sprov.traversals.clone();
-                let (rows, learned) =
-                    larc_kernels::filter::filter_rows(&acc.scores, &locations, &counts, &self.hmm)
-                        .with_context(|| origin.clone())?;
-                let batches = rows
-                    .chunks(larc_kernels::batches::WRITE_BATCH)
-                    .map(posteriors::to_batch)
-                    .collect::<larc_schemas::Result<Vec<_>>>()?;
-                let prov = larc_kernels::filter::filter_provenance(
-                    &self.hmm,
-                    (&input_name(Table::Scores), sh),
-                    &counts,
-                    &locations,
-                    learned.as_ref(),
-                )?;
-                let finished = write_output(options, out, traversal, &prov, &batches)?;
-                for (seq, b) in batches.iter().enumerate() {
-                    let m = TableMessage::new(out, vec![b.clone()])
-                        .with(keys::TRAVERSAL, traversal)
-                        .with(keys::SHARD, 0)
-                        .with(keys::SEQ, seq);
-                    put(session, &out_key(0), m.encode()?)?;
-                }
-                Ok((finished, batches.len() as u64))
-            }
+            Stage::Keypoints => Ok((self.finish_keypoints(&up, acc, options, &batches)?, 0)),
+            Stage::Histograms => Ok((self.finish_histograms(&up, acc, options, &batches)?, 0)),
+            Stage::Words => Ok((self.finish_words(&up, options, &batches)?, 0)),
+            Stage::Score => Ok((self.finish_scores(&up, options, &batches)?, 0)),
+            Stage::Filter => self.finish_filter(&up, acc, options, session, out_key),
         }
+    }
+
+    /// The keypoints table, with the frames' provenance and the frames short of keypoints.
+    fn finish_keypoints(
+        &self,
+        up: &Upstream<'_>,
+        acc: &Accumulated,
+        options: &NodeOptions,
+        batches: &[RecordBatch],
+    ) -> anyhow::Result<Finished> {
+        let (hash, fprov) = up.get(Table::Frames)?;
+        let fewer: Vec<(String, u32, usize)> = acc.fewer.values().flatten().cloned().collect();
+        let prov = larc_kernels::keypoints::keypoints_provenance(
+            &self.keypoints,
+            (&up.input_name(Table::Frames), hash),
+            fprov.traversals.clone(),
+            &fewer,
+        )?;
+        write_output(
+            options,
+            options.stage.output(),
+            up.traversal,
+            &prov,
+            batches,
+        )
+    }
+
+    /// The descriptors table, with the frames' and keypoints' provenance.
+    fn finish_histograms(
+        &self,
+        up: &Upstream<'_>,
+        acc: &Accumulated,
+        options: &NodeOptions,
+        batches: &[RecordBatch],
+    ) -> anyhow::Result<Finished> {
+        let (fh, fprov) = up.get(Table::Frames)?;
+        let (kh, _) = up.get(Table::Keypoints)?;
+        let prov = larc_kernels::histograms::histograms_provenance(
+            &self.histograms,
+            (&up.input_name(Table::Frames), fh),
+            (&up.input_name(Table::Keypoints), kh),
+            fprov.traversals.clone(),
+            acc.grey_frames,
+        )?;
+        write_output(
+            options,
+            options.stage.output(),
+            up.traversal,
+            &prov,
+            batches,
+        )
+    }
+
+    /// The words table, rechunked as the local stage writes it.
+    fn finish_words(
+        &self,
+        up: &Upstream<'_>,
+        options: &NodeOptions,
+        batches: &[RecordBatch],
+    ) -> anyhow::Result<Finished> {
+        let (dh, dprov) = up.get(Table::Descriptors)?;
+        let (vpath, vhash, vprov, vocab) = self.vocabulary.as_ref().context("no vocabulary")?;
+        let prov = larc_kernels::vocabulary::words_provenance(
+            vocab,
+            vprov,
+            (&vpath.display().to_string(), vhash),
+            (&up.input_name(Table::Descriptors), dh),
+            dprov.traversals.clone(),
+        )?;
+        // As the local stage writes them: a words batch per descriptors batch read.
+        let mut rows = Vec::new();
+        for b in batches {
+            rows.extend(words::from_batch(b, "words")?);
+        }
+        let rechunked = rows
+            .chunks(larc_kernels::batches::DESCRIPTOR_BATCH)
+            .map(words::to_batch)
+            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        write_output(
+            options,
+            options.stage.output(),
+            up.traversal,
+            &prov,
+            &rechunked,
+        )
+    }
+
+    /// The scores table, rechunked as the local stage writes it.
+    fn finish_scores(
+        &self,
+        up: &Upstream<'_>,
+        options: &NodeOptions,
+        batches: &[RecordBatch],
+    ) -> anyhow::Result<Finished> {
+        let (wh, wprov) = up.get(Table::Words)?;
+        let (ipath, ihash, iprov, index) = self.index.as_ref().context("no index")?;
+        let prov = larc_kernels::score::scores_provenance(
+            &self.tfidf.score_params(),
+            self.tfidf.exclude_recent,
+            (
+                &(ipath.display().to_string(), ihash.clone()),
+                iprov,
+                &index.catalog(),
+            ),
+            (
+                &(up.input_name(Table::Words), wh.clone()),
+                &wprov.traversals,
+                None,
+            ),
+        )?;
+        // As the local stage writes them: in pieces of WRITE_BATCH rows.
+        let mut rows = Vec::new();
+        for b in batches {
+            rows.extend(scores::from_batch(b, "scores")?);
+        }
+        let one = rows
+            .chunks(larc_kernels::batches::WRITE_BATCH)
+            .map(scores::to_batch)
+            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        write_output(options, options.stage.output(), up.traversal, &prov, &one)
+    }
+
+    /// Filters the traversal's scores, writes the posteriors table and publishes it; returns
+    /// it and the messages published.
+    fn finish_filter(
+        &self,
+        up: &Upstream<'_>,
+        acc: &Accumulated,
+        options: &NodeOptions,
+        session: &zenoh::Session,
+        out_key: &dyn Fn(u32) -> String,
+    ) -> anyhow::Result<(Finished, u64)> {
+        let traversal = up.traversal;
+        let out = options.stage.output();
+        let (sh, sprov) = up.get(Table::Scores)?;
+        let origin = format!("scores of {traversal}");
+        // The catalogue and frame counts came from a peer: checked against the rows
+        // that came with them before the filter is sized by them.
+        sprov.check_declared(acc.scores.len() as u64, &origin)?;
+        let locations = match sprov.extra.get("locations") {
+            Some(text) => larc_schemas::location_index::LocationCatalog::from_json(text, &origin)?,
+            None => bail!("{origin}: no larc.locations metadata"),
+        };
+        let counts: TraversalCounts = sprov.traversals.clone();
+        let (rows, learned) =
+            larc_kernels::filter::filter_rows(&acc.scores, &locations, &counts, &self.hmm)
+                .with_context(|| origin.clone())?;
+        let batches = rows
+            .chunks(larc_kernels::batches::WRITE_BATCH)
+            .map(posteriors::to_batch)
+            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        let prov = larc_kernels::filter::filter_provenance(
+            &self.hmm,
+            (&up.input_name(Table::Scores), sh),
+            &counts,
+            &locations,
+            learned.as_ref(),
+        )?;
+        let finished = write_output(options, out, traversal, &prov, &batches)?;
+        for (seq, b) in batches.iter().enumerate() {
+            let m = TableMessage::new(out, vec![b.clone()])
+                .with(keys::TRAVERSAL, traversal)
+                .with(keys::SHARD, 0)
+                .with(keys::SEQ, seq);
+            put(session, &out_key(0), m.encode()?)?;
+        }
+        Ok((finished, batches.len() as u64))
+    }
+}
+
+/// The input tables of a finished traversal: their hashes and provenance.
+struct Upstream<'a> {
+    tables: &'a BTreeMap<Table, (String, Provenance)>,
+    traversal: &'a str,
+}
+
+impl Upstream<'_> {
+    /// The hash and provenance of one input table.
+    fn get(&self, t: Table) -> anyhow::Result<&(String, Provenance)> {
+        self.tables
+            .get(&t)
+            .with_context(|| format!("no final end-of-stream of `{t}` for {}", self.traversal))
+    }
+
+    /// An input table's name in the run folder, as the local stage names it.
+    fn input_name(&self, t: Table) -> String {
+        table_path(t, self.traversal).display().to_string()
     }
 }
 
@@ -947,7 +1158,25 @@ fn run_decode(
     }
     let params: larc_decode::Params =
         section_params(options.pipeline.as_deref(), "decode", &options.sets)?;
-    let plans: Vec<(String, Vec<PathBuf>)> = match &options.traversal {
+    let plans = decode_plans(options);
+    let prefix = run_prefix(&options.run);
+    let mut report = NodeReport {
+        stage: Stage::Decode,
+        traversals: Vec::new(),
+        bad_samples: 0,
+    };
+    for (traversal, inputs) in plans {
+        report.traversals.push(decode_traversal(
+            session, options, &params, &prefix, traversal, inputs, progress,
+        )?);
+    }
+    Ok(report)
+}
+
+/// The traversals to decode and their inputs: all inputs as the named traversal, else one
+/// traversal per input, named after the file.
+fn decode_plans(options: &NodeOptions) -> Vec<(String, Vec<PathBuf>)> {
+    match &options.traversal {
         Some(t) => vec![(t.clone(), options.inputs.clone())],
         None => options
             .inputs
@@ -960,119 +1189,171 @@ fn run_decode(
                 (name, vec![p.clone()])
             })
             .collect(),
-    };
-    let prefix = run_prefix(&options.run);
-    let mut report = NodeReport {
-        stage: Stage::Decode,
-        traversals: Vec::new(),
-        bad_samples: 0,
-    };
-    for (traversal, inputs) in plans {
-        let (path, _tmp, persisted) = match &options.persist {
-            Some(dir) => {
-                let p = dir.join(table_path(Table::Frames, &traversal));
-                if let Some(d) = p.parent() {
-                    std::fs::create_dir_all(d)?;
-                }
-                (p.clone(), None, Some(p))
-            }
-            None => {
-                let t = tempfile::tempdir()?;
-                (t.path().join("frames.parquet"), Some(t), None)
-            }
-        };
-        let req = larc_kernels::decode::DecodeRequest {
-            inputs,
-            out: path.clone(),
-            topics: options.topics.clone(),
-            traversal: Some(traversal.clone()),
-            skip_bad: false,
-            start: None,
-            end: None,
-            params: params.clone(),
-        };
-        larc_kernels::decode::decode(&req, progress)?;
-        let hash = tables::hash_file(&path)?;
-        let reader = TableReader::open_with_batch_size(
-            &path,
-            Table::Frames,
-            options.frames_per_message.max(1),
-        )?;
-        let prov = reader.provenance_or_default();
-        let messages = reader
-            .rows
-            .div_ceil(options.frames_per_message.max(1) as u64);
-        let per_shard = options.shard_messages.max(1) as u64;
-        let shards = messages.div_ceil(per_shard).max(1);
-        let key = |shard: u64| format!("{prefix}/frames/{}/{shard}", key_chunk(&traversal));
-        let first = session
-            .declare_publisher(key(0))
-            .congestion_control(CongestionControl::Block)
-            .encoding(crate::arrow_encoding())
-            .wait()
-            .map_err(zerr(format!("declaring the publisher {}", key(0))))?;
-        if !crate::wait_for_subscriber(&first, options.wait) {
-            progress.note(&format!(
-                "node decode: nobody subscribes to {}; publishing anyway",
-                key(0)
-            ));
-        }
-        progress.note(&format!(
-            "node decode: publishing {traversal} ({} frames, {messages} messages, {shards} shards) on {prefix}/frames/{}/*",
-            reader.rows,
-            key_chunk(&traversal)
-        ));
-        let (mut seq, mut shard, mut rows_in_shard, mut sent) = (0u64, 0u64, 0u64, 0u64);
-        let end_of = |shard: u64, n: u64, rows: u64, last: bool| -> anyhow::Result<Vec<u8>> {
-            let mut m = TableMessage::new(Table::Frames, vec![])
-                .with(keys::TRAVERSAL, &traversal)
-                .with(keys::SHARD, shard)
-                .with(keys::END_OF_STREAM, "true")
-                .with(keys::MESSAGES, n)
-                .with(keys::ROWS, rows)
-                .with(keys::SHARDS, shards);
-            if last {
-                m = m
-                    .with(keys::FINAL, "true")
-                    .with(keys::HASH, &hash)
-                    .with(keys::PROVENANCE, prov_json(&prov)?);
-            }
-            m.encode()
-        };
-        for b in reader {
-            let b = b?;
-            rows_in_shard += b.num_rows() as u64;
-            let m = TableMessage::new(Table::Frames, vec![b])
-                .with(keys::TRAVERSAL, &traversal)
-                .with(keys::SHARD, shard)
-                .with(keys::SEQ, seq);
-            put(session, &key(shard), m.encode()?)?;
-            sent += 1;
-            seq += 1;
-            if seq == per_shard && shard + 1 < shards {
-                put(
-                    session,
-                    &key(shard),
-                    end_of(shard, seq, rows_in_shard, false)?,
-                )?;
-                shard += 1;
-                seq = 0;
-                rows_in_shard = 0;
-            }
-        }
-        put(
-            session,
-            &key(shard),
-            end_of(shard, seq, rows_in_shard, true)?,
-        )?;
-        report.traversals.push(TraversalDone {
-            traversal: traversal.clone(),
-            messages_in: 0,
-            messages_out: sent,
-            rows_out: prov.traversals.values().map(|&n| u64::from(n)).sum(),
-            hash,
-            persisted,
-        });
     }
-    Ok(report)
+}
+
+/// Where a traversal's frames table is decoded to: the persist folder, else a temporary one
+/// (kept alive by the returned directory); and the persisted path.
+fn frames_output(
+    options: &NodeOptions,
+    traversal: &str,
+) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
+    Ok(match &options.persist {
+        Some(dir) => {
+            let p = dir.join(table_path(Table::Frames, traversal));
+            if let Some(d) = p.parent() {
+                std::fs::create_dir_all(d)?;
+            }
+            (p.clone(), None, Some(p))
+        }
+        None => {
+            let t = tempfile::tempdir()?;
+            (t.path().join("frames.parquet"), Some(t), None)
+        }
+    })
+}
+
+/// Decodes one traversal into its frames table and publishes it.
+fn decode_traversal(
+    session: &zenoh::Session,
+    options: &NodeOptions,
+    params: &larc_decode::Params,
+    prefix: &str,
+    traversal: String,
+    inputs: Vec<PathBuf>,
+    progress: &Progress,
+) -> anyhow::Result<TraversalDone> {
+    let (path, _tmp, persisted) = frames_output(options, &traversal)?;
+    let req = larc_kernels::decode::DecodeRequest {
+        inputs,
+        out: path.clone(),
+        topics: options.topics.clone(),
+        traversal: Some(traversal.clone()),
+        skip_bad: false,
+        start: None,
+        end: None,
+        params: params.clone(),
+    };
+    larc_kernels::decode::decode(&req, progress)?;
+    let hash = tables::hash_file(&path)?;
+    let reader =
+        TableReader::open_with_batch_size(&path, Table::Frames, options.frames_per_message.max(1))?;
+    let prov = reader.provenance_or_default();
+    let messages = reader
+        .rows
+        .div_ceil(options.frames_per_message.max(1) as u64);
+    let per_shard = options.shard_messages.max(1) as u64;
+    let shards = messages.div_ceil(per_shard).max(1);
+    let key = |shard: u64| format!("{prefix}/frames/{}/{shard}", key_chunk(&traversal));
+    let _first = declare_first_publisher(session, options, &key(0), progress)?;
+    progress.note(&format!(
+        "node decode: publishing {traversal} ({} frames, {messages} messages, {shards} shards) on {prefix}/frames/{}/*",
+        reader.rows,
+        key_chunk(&traversal)
+    ));
+    let ends = FramesEnds {
+        traversal: &traversal,
+        shards,
+        hash: &hash,
+        prov: &prov,
+    };
+    let sent = publish_frames(session, &key, reader, per_shard, &ends)?;
+    Ok(TraversalDone {
+        traversal: traversal.clone(),
+        messages_in: 0,
+        messages_out: sent,
+        rows_out: prov.traversals.values().map(|&n| u64::from(n)).sum(),
+        hash,
+        persisted,
+    })
+}
+
+/// Declares the publisher of a traversal's first shard and waits (up to `--wait`) for a
+/// subscriber; the publisher is kept until the traversal is published.
+fn declare_first_publisher<'a>(
+    session: &'a zenoh::Session,
+    options: &NodeOptions,
+    key: &str,
+    progress: &Progress,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'a>> {
+    let first = session
+        .declare_publisher(key.to_owned())
+        .congestion_control(CongestionControl::Block)
+        .encoding(crate::arrow_encoding())
+        .wait()
+        .map_err(zerr(format!("declaring the publisher {key}")))?;
+    if !crate::wait_for_subscriber(&first, options.wait) {
+        progress.note(&format!(
+            "node decode: nobody subscribes to {key}; publishing anyway"
+        ));
+    }
+    Ok(first)
+}
+
+/// The end-of-stream messages of a decoded traversal's shards.
+struct FramesEnds<'a> {
+    traversal: &'a str,
+    shards: u64,
+    hash: &'a str,
+    prov: &'a Provenance,
+}
+
+impl FramesEnds<'_> {
+    /// The end-of-stream of a shard of `n` messages and `rows` rows; the last one carries
+    /// the table's hash and provenance.
+    fn encode(&self, shard: u64, n: u64, rows: u64, last: bool) -> anyhow::Result<Vec<u8>> {
+        let mut m = TableMessage::new(Table::Frames, vec![])
+            .with(keys::TRAVERSAL, self.traversal)
+            .with(keys::SHARD, shard)
+            .with(keys::END_OF_STREAM, "true")
+            .with(keys::MESSAGES, n)
+            .with(keys::ROWS, rows)
+            .with(keys::SHARDS, self.shards);
+        if last {
+            m = m
+                .with(keys::FINAL, "true")
+                .with(keys::HASH, self.hash)
+                .with(keys::PROVENANCE, prov_json(self.prov)?);
+        }
+        m.encode()
+    }
+}
+
+/// Publishes a frames table, `per_shard` messages a shard, each shard closed by its
+/// end-of-stream; returns the data messages sent.
+fn publish_frames(
+    session: &zenoh::Session,
+    key: &dyn Fn(u64) -> String,
+    reader: TableReader,
+    per_shard: u64,
+    ends: &FramesEnds<'_>,
+) -> anyhow::Result<u64> {
+    let (mut seq, mut shard, mut rows_in_shard, mut sent) = (0u64, 0u64, 0u64, 0u64);
+    for b in reader {
+        let b = b?;
+        rows_in_shard += b.num_rows() as u64;
+        let m = TableMessage::new(Table::Frames, vec![b])
+            .with(keys::TRAVERSAL, ends.traversal)
+            .with(keys::SHARD, shard)
+            .with(keys::SEQ, seq);
+        put(session, &key(shard), m.encode()?)?;
+        sent += 1;
+        seq += 1;
+        if seq == per_shard && shard + 1 < ends.shards {
+            put(
+                session,
+                &key(shard),
+                ends.encode(shard, seq, rows_in_shard, false)?,
+            )?;
+            shard += 1;
+            seq = 0;
+            rows_in_shard = 0;
+        }
+    }
+    put(
+        session,
+        &key(shard),
+        ends.encode(shard, seq, rows_in_shard, true)?,
+    )?;
+    Ok(sent)
 }
