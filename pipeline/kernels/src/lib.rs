@@ -7,6 +7,7 @@
 //! - [`keypoints`], [`histograms`]: the vision front end over batches of frames.
 //! - [`vocabulary`]: training a vocabulary, words of descriptors.
 //! - [`global`]: the whole-image channel (shift-HOG, or the SAD thumbnail baseline) and its scores.
+//! - [`fusion`]: the fused profile's observation (both channels, a weight learned from the queries).
 //! - [`index`], [`score`], [`filter`], [`metrics`]: LA-R and LA-RC over tables.
 //! - [`batches`]: the batch sizes that decide tables' bytes.
 //! - [`kidnap`]: the thesis' kidnapping experiment.
