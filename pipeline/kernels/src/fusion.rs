@@ -28,9 +28,6 @@ use crate::batches::{READ_BATCH, Rebatch};
 /// The weights of the global channel tried (the words' weight is `1 − w`).
 pub const WEIGHTS: [f64; 11] = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0];
 
-/// Below this standard deviation a channel's scores of a query are flat: they say nothing.
-const FLAT: f64 = 1e-12;
-
 /// The rows of a scores table one query frame at a time.
 struct FrameCursor {
     reader: TableReader,
@@ -88,21 +85,9 @@ impl FrameCursor {
     }
 }
 
-/// z-scores of `v` (population standard deviation); a flat vector gives zeros.
-fn standardised(v: &[f64]) -> Vec<f64> {
-    let n = v.len().max(1) as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
-    let sd = var.sqrt();
-    if sd < FLAT {
-        return vec![0.0; v.len()];
-    }
-    v.iter().map(|x| (x - mean) / sd).collect()
-}
-
-/// One query frame's two channels over the map, as z-scores: the global channel's (from its
-/// z-exp scores, whose logarithm is `z − z_max`) over the locations it scored, the words'
-/// (0 where unscored) over the same locations.
+/// One query frame's two channels over the locations the global channel scored: the global
+/// channel's as the logarithm of its z-exp scores (`z − z_max`, an affine image of its
+/// similarities), the words' TF-IDF scores (0 where unscored).
 struct FrameChannels {
     locations: Vec<u32>,
     global: Vec<f64>,
@@ -134,53 +119,87 @@ impl FrameChannels {
             }
         }
         Ok(FrameChannels {
-            global: standardised(&g),
-            words: standardised(&w),
+            global: g,
+            words: w,
             locations,
         })
     }
 
-    /// The fused observation at weight `w` and temperature `tau`: (location, score), in
-    /// location order, the best 1.
-    fn fused(&self, w: f64, tau: f64) -> Vec<(u32, f64)> {
-        let mix: Vec<f64> = self
-            .global
-            .iter()
-            .zip(&self.words)
-            .map(|(g, t)| w * g + (1.0 - w) * t)
-            .collect();
-        let z = standardised(&mix);
-        let top = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        self.locations
-            .iter()
-            .zip(&z)
-            .map(|(&l, &v)| (l, ((v - top) / tau).exp()))
-            .collect()
+    /// The fused observation at global weight `w` ([`larc_global::fused`]: each channel
+    /// z-scored, mixed, re-standardised, normalised as `params` say): (location, score), in
+    /// location order.
+    fn fused(
+        &self,
+        w: f64,
+        params: &larc_global::NormaliseParams,
+    ) -> anyhow::Result<Vec<(u32, f64)>> {
+        if self.locations.is_empty() {
+            return Ok(Vec::new());
+        }
+        let obs = larc_global::fused(&[&self.global, &self.words], &[w, 1.0 - w], params)?;
+        Ok(self.locations.iter().copied().zip(obs).collect())
+    }
+}
+
+/// The global channel's scores table opened for fusion: its provenance and catalogue.
+struct GlobalScores {
+    prov: Provenance,
+    catalog: LocationCatalog,
+}
+
+impl GlobalScores {
+    fn open(global: &Input) -> anyhow::Result<GlobalScores> {
+        let reader = TableReader::open(&global.path, Table::Scores)?;
+        let prov = reader.provenance_or_default();
+        let catalog = match prov.extra.get("locations") {
+            Some(text) => LocationCatalog::from_json(text, &global.name)?,
+            None => bail!("{}: no larc.locations metadata", global.name),
+        };
+        Ok(GlobalScores { prov, catalog })
+    }
+
+    /// Frames without a global score: the first `exclude_recent` of a loop closure, no more.
+    fn unscored_allowed(&self) -> u64 {
+        self.prov
+            .extra
+            .get("exclude_recent")
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
     }
 }
 
 /// Walks both channels' tables frame by frame, in the order of the query traversals' frames.
+/// The frames come from the global table's `larc.traversals`, held to its rows: a frame the
+/// global channel did not score (beyond a loop closure's first frames) ends the walk.
 fn each_frame(
     global: &Input,
     words: &Input,
+    scores: &GlobalScores,
     mut f: impl FnMut(&str, u32, &FrameChannels) -> anyhow::Result<()>,
-) -> anyhow::Result<(Provenance, LocationCatalog)> {
-    let (mut g, gprov) = FrameCursor::open(&global.path)?;
+) -> anyhow::Result<()> {
+    let (mut g, _) = FrameCursor::open(&global.path)?;
     let (mut w, _) = FrameCursor::open(&words.path)?;
-    let catalog = match gprov.extra.get("locations") {
-        Some(text) => LocationCatalog::from_json(text, &global.name)?,
-        None => bail!("{}: no larc.locations metadata", global.name),
-    };
-    for (t, &frames) in &gprov.traversals {
+    let n = scores.catalog.len();
+    for (t, &frames) in &scores.prov.traversals {
+        let mut unscored = 0u64;
         for q in 0..frames {
             let grows = g.take(t, q)?;
+            if grows.is_empty() {
+                unscored += 1;
+                if unscored > scores.unscored_allowed() {
+                    bail!(
+                        "{}: larc.traversals declares {frames} frames of {t}, but frame {q} has no scores",
+                        global.name
+                    );
+                }
+            }
             let wrows = w.take(t, q)?;
-            let ch = FrameChannels::new(&grows, &wrows, catalog.len())
+            let ch = FrameChannels::new(&grows, &wrows, n)
                 .with_context(|| format!("{}: {t} frame {q}", global.name))?;
             f(t, q, &ch)?;
         }
     }
-    Ok((gprov, catalog))
+    Ok(())
 }
 
 /// Fuses the global and the words scores of one query traversal into its scores table, with
@@ -190,26 +209,64 @@ pub fn fuse(
     words: &Input,
     out: &Path,
     hmm: &larc_hmm::Params,
-    (temperature, top_k): (f64, u32),
+    (normalise, top_k): (&larc_global::NormaliseParams, u32),
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    if !(temperature.is_finite() && temperature > 0.0) {
-        bail!("fusion temperature {temperature}: must be a positive number");
-    }
-    // Pass 1: the likelihood of the query frames under every weight, each query traversal
-    // from the uniform belief.
-    let catalog = catalog_of(global)?;
-    let proto = larc_hmm::ForwardFilter::new(&catalog, hmm)?;
+    normalise.validate()?;
+    let scores = GlobalScores::open(global)?;
+    let w = learn_weight(global, words, &scores, hmm, normalise, progress)?;
+    // The fused scores at that weight.
+    let mut writer = TableWriter::create(out, Table::Scores)?;
+    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
+        writer.write(&scores::to_batch(rows)?)?;
+        Ok(())
+    };
+    let mut pending = Rebatch::new();
+    each_frame(global, words, &scores, |t, q, ch| {
+        let rows =
+            crate::global::ranked_rows(&scores.catalog, t, q, ch.fused(w.0, normalise)?, top_k);
+        pending.push(rows, &mut write)
+    })?;
+    pending.finish(&mut write)?;
+    let extra = |k: &str| scores.prov.extra.get(k).cloned().unwrap_or_default();
+    let prov = Provenance::new(
+        Table::Scores,
+        "fusion",
+        serde_json::json!({"weights": WEIGHTS, "normalise": normalise, "top_k": top_k, "hmm": hmm}),
+    )
+    .with_input(global.name.clone(), global.hash()?)
+    .with_input(words.name.clone(), words.hash()?)
+    .with_traversals(scores.prov.traversals.clone())
+    .with_extra("locations", scores.catalog.to_json())
+    .with_extra("norm", "fused")
+    .with_extra("fusion_weight", format!("{:.1}", w.0))
+    .with_extra("fusion_log_likelihoods", serde_json::to_string(&w.1)?)
+    .with_extra("reference", extra("reference"))
+    .with_extra("exclude_recent", extra("exclude_recent"));
+    Ok(writer.finish(&prov)?)
+}
+
+/// The global weight of [`WEIGHTS`] whose fused observations the filter predicts best, and
+/// every weight's log-likelihood; each query traversal starts from the uniform belief.
+fn learn_weight(
+    global: &Input,
+    words: &Input,
+    scores: &GlobalScores,
+    hmm: &larc_hmm::Params,
+    normalise: &larc_global::NormaliseParams,
+    progress: &Progress,
+) -> anyhow::Result<(f64, [f64; WEIGHTS.len()])> {
+    let proto = larc_hmm::ForwardFilter::new(&scores.catalog, hmm)?;
     let mut filters: Vec<larc_hmm::ForwardFilter> = vec![proto; WEIGHTS.len()];
     let mut ll = [0.0f64; WEIGHTS.len()];
     let mut current: Option<String> = None;
-    each_frame(global, words, |t, _, ch| {
+    each_frame(global, words, scores, |t, _, ch| {
         if current.as_deref() != Some(t) {
             filters.iter_mut().for_each(larc_hmm::ForwardFilter::reset);
             current = Some(t.to_owned());
         }
         for ((filter, l), &w) in filters.iter_mut().zip(&mut ll).zip(&WEIGHTS) {
-            filter.step(&ch.fused(w, temperature))?;
+            filter.step(&ch.fused(w, normalise)?)?;
             *l += filter.log_evidence();
         }
         Ok(())
@@ -224,60 +281,7 @@ pub fn fuse(
         ll[0],
         ll[WEIGHTS.len() - 1]
     ));
-    // Pass 2: the fused scores at that weight.
-    let mut writer = TableWriter::create(out, Table::Scores)?;
-    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
-        writer.write(&scores::to_batch(rows)?)?;
-        Ok(())
-    };
-    let mut pending = Rebatch::new();
-    let (gprov, _) = each_frame(global, words, |t, q, ch| {
-        let mut scored: Vec<larc_tfidf::Scored> = ch
-            .fused(w, temperature)
-            .into_iter()
-            .map(|(location, score)| larc_tfidf::Scored { location, score })
-            .collect();
-        scored.sort_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then(a.location.cmp(&b.location))
-        });
-        if top_k > 0 {
-            scored.truncate(top_k as usize);
-        }
-        pending.push(larc_tfidf::score_rows(&catalog, t, q, &scored), &mut write)
-    })?;
-    pending.finish(&mut write)?;
-    let prov = Provenance::new(
-        Table::Scores,
-        "fusion",
-        serde_json::json!({"weights": WEIGHTS, "temperature": temperature, "top_k": top_k, "hmm": hmm}),
-    )
-    .with_input(global.name.clone(), global.hash()?)
-    .with_input(words.name.clone(), words.hash()?)
-    .with_traversals(gprov.traversals.clone())
-    .with_extra("locations", catalog.to_json())
-    .with_extra("norm", "fused z-exp")
-    .with_extra("fusion_weight", format!("{w:.1}"))
-    .with_extra("fusion_log_likelihoods", serde_json::to_string(&ll)?)
-    .with_extra(
-        "reference",
-        gprov.extra.get("reference").cloned().unwrap_or_default(),
-    )
-    .with_extra(
-        "exclude_recent",
-        gprov.extra.get("exclude_recent").cloned().unwrap_or_default(),
-    );
-    Ok(writer.finish(&prov)?)
-}
-
-fn catalog_of(global: &Input) -> anyhow::Result<LocationCatalog> {
-    let reader = TableReader::open(&global.path, Table::Scores)?;
-    let prov = reader.provenance_or_default();
-    match prov.extra.get("locations") {
-        Some(text) => Ok(LocationCatalog::from_json(text, &global.name)?),
-        None => bail!("{}: no larc.locations metadata", global.name),
-    }
+    Ok((w, ll))
 }
 
 #[cfg(test)]
@@ -296,20 +300,6 @@ mod tests {
         }
     }
 
-    #[test]
-    fn standardised_by_hand() {
-        let z = standardised(&[1.0, 2.0, 3.0]);
-        let s = (2.0f64 / 3.0).sqrt();
-        for (a, b) in z.iter().zip([-1.0 / s, 0.0, 1.0 / s]) {
-            assert!((a - b).abs() < 1e-12, "{z:?}");
-        }
-        assert_eq!(
-            standardised(&[4.0, 4.0]),
-            vec![0.0, 0.0],
-            "flat: no evidence"
-        );
-    }
-
     /// Weight 1 is the global channel alone: its z-exp scores come back exactly; weight 0 is
     /// the words alone, unscored locations at the words' lowest level.
     #[test]
@@ -321,12 +311,12 @@ mod tests {
             .collect();
         let words = vec![row(2, 3.0)];
         let ch = FrameChannels::new(&global, &words, 3).unwrap();
-        let g = ch.fused(1.0, 1.0);
+        let g = ch.fused(1.0, &Default::default()).unwrap();
         // ln s = z − z_max up to a scale: re-standardised and exp'd, the order and the best 1.
         assert_eq!(g.iter().map(|x| x.0).collect::<Vec<_>>(), vec![0, 1, 2]);
         assert_eq!(g[0].1, 1.0);
         assert!(g[0].1 > g[1].1 && g[1].1 > g[2].1);
-        let w = ch.fused(0.0, 1.0);
+        let w = ch.fused(0.0, &Default::default()).unwrap();
         assert_eq!(w[2].1, 1.0, "the only word match is the best");
         assert_eq!(w[0].1, w[1].1, "unscored locations are alike");
         assert!(w[0].1 < 1.0);
@@ -348,8 +338,14 @@ mod tests {
             .iter()
             .map(|r| row(r.location, r.score.powf(3.0)))
             .collect();
-        let a = FrameChannels::new(&g, &t, 4).unwrap().fused(0.6, 1.0);
-        let b = FrameChannels::new(&g2, &t10, 4).unwrap().fused(0.6, 1.0);
+        let a = FrameChannels::new(&g, &t, 4)
+            .unwrap()
+            .fused(0.6, &Default::default())
+            .unwrap();
+        let b = FrameChannels::new(&g2, &t10, 4)
+            .unwrap()
+            .fused(0.6, &Default::default())
+            .unwrap();
         for (x, y) in a.iter().zip(&b) {
             assert_eq!(x.0, y.0);
             assert!((x.1 - y.1).abs() < 1e-9, "{a:?} {b:?}");

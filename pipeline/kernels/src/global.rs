@@ -27,52 +27,84 @@ use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::{FRAME_BATCH, READ_BATCH, Rebatch};
 
-/// The global stage's work on one batch of frames: each frame's descriptor row, in frame
-/// order, computed in parallel (each by one thread: the same bytes for any thread count).
+/// The global channel's describer, built once for many frames (the shift-HOG tables and the
+/// parameters checked once).
+pub struct GlobalDescriber {
+    params: GlobalParams,
+    hog: Option<ShiftHog>,
+}
+
+impl GlobalDescriber {
+    pub fn new(params: &GlobalParams) -> anyhow::Result<GlobalDescriber> {
+        params.validate()?;
+        let hog = match params.channel {
+            Channel::ShiftHog => Some(ShiftHog::new(&params.shift_hog)?),
+            Channel::Thumbnail => None,
+        };
+        Ok(GlobalDescriber {
+            params: params.clone(),
+            hog,
+        })
+    }
+
+    /// The global stage's work on one batch of frames: each frame's descriptor row, in frame
+    /// order, computed in parallel (each by one thread: the same bytes for any thread count).
+    pub fn describe(&self, frames: &[Frame], origin: &str) -> anyhow::Result<Vec<DescriptorRow>> {
+        frames
+            .par_iter()
+            .map_init(
+                || self.hog.as_ref().map(ShiftHog::describer),
+                |describer, f| self.describe_frame(describer.as_mut(), f, origin),
+            )
+            .collect()
+    }
+
+    fn describe_frame(
+        &self,
+        hog: Option<&mut larc_global::HogDescriber>,
+        f: &Frame,
+        origin: &str,
+    ) -> anyhow::Result<DescriptorRow> {
+        let at = || {
+            format!(
+                "{origin}: traversal {}, frame {}",
+                f.traversal, f.frame_index
+            )
+        };
+        let (w, h) =
+            pixels::frame_dimensions(f.format, f.width, f.height, &f.data).with_context(at)?;
+        let _share = budget::reserve(pixels::decode_memory(f.format, w, h), || {
+            format!("{}: a global descriptor of a {w}×{h} frame", at())
+        })?;
+        let gray = pixels::decode_gray(f.format, f.width, f.height, &f.data).with_context(at)?;
+        let values = match hog {
+            Some(hog) => hog.describe(&gray).with_context(at)?.cells().to_vec(),
+            None => Thumbnail::new(&gray, &self.params.thumbnail)
+                .with_context(at)?
+                .values()
+                .to_vec(),
+        };
+        Ok(DescriptorRow {
+            traversal: f.traversal.clone(),
+            frame_index: f.frame_index,
+            keypoint: 0,
+            channel: self.params.channel.name().to_owned(),
+            values,
+            radius_px: 0.0,
+            clipped: false,
+            grey: false,
+        })
+    }
+}
+
+/// The global stage's work on one batch of frames ([`GlobalDescriber::describe`] with a
+/// describer made for it).
 pub fn global_batch(
     frames: &[Frame],
     params: &GlobalParams,
     origin: &str,
 ) -> anyhow::Result<Vec<DescriptorRow>> {
-    let hog = match params.channel {
-        Channel::ShiftHog => Some(ShiftHog::new(&params.shift_hog)?),
-        Channel::Thumbnail => None,
-    };
-    frames
-        .par_iter()
-        .map(|f| -> anyhow::Result<DescriptorRow> {
-            let at = || {
-                format!(
-                    "{origin}: traversal {}, frame {}",
-                    f.traversal, f.frame_index
-                )
-            };
-            let (w, h) =
-                pixels::frame_dimensions(f.format, f.width, f.height, &f.data).with_context(at)?;
-            let _share = budget::reserve(pixels::decode_memory(f.format, w, h), || {
-                format!("{}: a global descriptor of a {w}×{h} frame", at())
-            })?;
-            let gray =
-                pixels::decode_gray(f.format, f.width, f.height, &f.data).with_context(at)?;
-            let values = match &hog {
-                Some(hog) => hog.describe(&gray).with_context(at)?.cells().to_vec(),
-                None => Thumbnail::new(&gray, &params.thumbnail)
-                    .with_context(at)?
-                    .values()
-                    .to_vec(),
-            };
-            Ok(DescriptorRow {
-                traversal: f.traversal.clone(),
-                frame_index: f.frame_index,
-                keypoint: 0,
-                channel: params.channel.name().to_owned(),
-                values,
-                radius_px: 0.0,
-                clipped: false,
-                grey: false,
-            })
-        })
-        .collect()
+    GlobalDescriber::new(params)?.describe(frames, origin)
 }
 
 /// The parameters a global descriptor depends on: the channel and its descriptor's (not the
@@ -109,7 +141,7 @@ pub fn global_descriptors(
     params: &GlobalParams,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    params.validate()?;
+    let describer = GlobalDescriber::new(params)?;
     let hash = frames_table.hash()?;
     let mut reader =
         TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
@@ -119,7 +151,7 @@ pub fn global_descriptors(
     let mut writer = TableWriter::create(out, Table::Descriptors)?;
     for batch in reader.by_ref() {
         let batch = frames::from_batch(&batch?, &origin)?;
-        let rows = global_batch(&batch, params, &origin)?;
+        let rows = describer.describe(&batch, &origin)?;
         writer.write(&descriptors::to_batch(&rows)?)?;
         progress.inc(batch.len() as u64);
     }
@@ -131,8 +163,7 @@ pub fn global_descriptors(
 /// The map of the global channel: every reference frame's descriptor, prepared for matching,
 /// and the location catalogue (one location per reference frame, traversals in name order).
 pub struct GlobalMap {
-    params: GlobalParams,
-    hog: Option<ShiftHog>,
+    describer: GlobalDescriber,
     references: References,
     pub catalog: LocationCatalog,
     /// (name, content identity) of each reference table.
@@ -148,11 +179,7 @@ impl GlobalMap {
     /// Reads the reference traversals' global descriptors (tables of one channel, made with
     /// `params`).
     pub fn open(tables_given: &[Input], params: &GlobalParams) -> anyhow::Result<GlobalMap> {
-        params.validate()?;
-        let hog = match params.channel {
-            Channel::ShiftHog => Some(ShiftHog::new(&params.shift_hog)?),
-            Channel::Thumbnail => None,
-        };
+        let describer = GlobalDescriber::new(params)?;
         let mut by_traversal: BTreeMap<String, Vec<DescriptorRow>> = BTreeMap::new();
         let mut inputs = Vec::new();
         for input in tables_given {
@@ -181,7 +208,7 @@ impl GlobalMap {
                 descriptors.push(r.values);
             }
         }
-        let references = match &hog {
+        let references = match &describer.hog {
             Some(hog) => {
                 let layout = params.shift_hog.layout()?;
                 References::ShiftHog(
@@ -202,24 +229,29 @@ impl GlobalMap {
             ),
         };
         Ok(GlobalMap {
-            params: params.clone(),
-            hog,
+            describer,
             references,
             catalog: LocationCatalog::new(spans),
             inputs,
         })
     }
 
+    /// The describer of the map's channel, for the frames to be scored against it.
+    pub fn describer(&self) -> &GlobalDescriber {
+        &self.describer
+    }
+
     /// The similarities (higher = more alike) of one query descriptor to every location.
     pub fn similarities(&self, values: &[f32]) -> anyhow::Result<Vec<f32>> {
-        match (&self.references, &self.hog) {
+        let params = &self.describer.params;
+        match (&self.references, &self.describer.hog) {
             (References::ShiftHog(refs), Some(hog)) => {
-                let layout = self.params.shift_hog.layout()?;
+                let layout = params.shift_hog.layout()?;
                 let d = larc_global::GlobalDescriptor::from_cells(layout, values.to_vec())?;
                 Ok(hog.score_query(&hog.query(&d)?, refs)?)
             }
             (References::Thumbnail(refs), _) => {
-                let q = Thumbnail::from_values(&self.params.thumbnail, values.to_vec())?;
+                let q = Thumbnail::from_values(&params.thumbnail, values.to_vec())?;
                 let mut out = vec![0.0f32; refs.len()];
                 q.sad_row(refs, &mut out)?;
                 // SAD is a difference: its negation is a similarity.
@@ -241,38 +273,52 @@ impl GlobalMap {
         top_k: u32,
     ) -> anyhow::Result<Vec<ScoreRow>> {
         let sims = self.similarities(values)?;
-        let obs = larc_global::normalised(&sims, &self.params.normalise)?;
-        let mut scored: Vec<larc_tfidf::Scored> = obs
-            .iter()
-            .enumerate()
-            .map(|(j, &score)| larc_tfidf::Scored {
-                location: j as u32,
-                score,
-            })
-            .collect();
-        scored.sort_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then(a.location.cmp(&b.location))
-        });
-        let rows = larc_tfidf::score_rows(&self.catalog, traversal, query, &scored);
+        let obs = larc_global::normalised(&sims, &self.describer.params.normalise)?;
+        let observation = obs.into_iter().enumerate().map(|(j, s)| (j as u32, s));
         Ok(if exclude_recent > 0 {
+            // Every location ranked first, so that dropping recent ones leaves the best K.
+            let rows = ranked_rows(&self.catalog, traversal, query, observation, 0);
             larc_tfidf::exclude_recent(rows, &self.catalog, exclude_recent, top_k)
         } else {
-            let keep = if top_k == 0 {
-                rows.len()
-            } else {
-                top_k as usize
-            };
-            rows.into_iter().take(keep).collect()
+            ranked_rows(&self.catalog, traversal, query, observation, top_k)
         })
     }
+}
+
+/// A query's scores rows from its observation `(location, score)`: ranked as every scores
+/// table is (score descending, location id ascending), the best `top_k` kept (0: all).
+pub fn ranked_rows(
+    catalog: &LocationCatalog,
+    traversal: &str,
+    query: u32,
+    observation: impl IntoIterator<Item = (u32, f64)>,
+    top_k: u32,
+) -> Vec<ScoreRow> {
+    let mut scored: Vec<larc_tfidf::Scored> = observation
+        .into_iter()
+        .map(|(location, score)| larc_tfidf::Scored { location, score })
+        .collect();
+    scored.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(a.location.cmp(&b.location))
+    });
+    if top_k > 0 {
+        scored.truncate(top_k as usize);
+    }
+    larc_tfidf::score_rows(catalog, traversal, query, &scored)
 }
 
 /// The global descriptors of a table, checked to be of `params`' channel and descriptor length.
 fn read_global(path: &Path, params: &GlobalParams) -> anyhow::Result<Vec<DescriptorRow>> {
     let origin = path.display().to_string();
     let (prov, rows) = tables::read_rows(path, Table::Descriptors, descriptors::from_batch)?;
+    check_global(&prov, params, &origin)?;
+    Ok(rows)
+}
+
+/// Refuses a table that is not global descriptors of `params`' channel and descriptor.
+fn check_global(prov: &Provenance, params: &GlobalParams, origin: &str) -> anyhow::Result<()> {
     if prov.stage != "global" {
         bail!(
             "{origin}: descriptors of stage `{}`, not global descriptors (`larc run` writes them to global/<traversal>.parquet)",
@@ -291,7 +337,16 @@ fn read_global(path: &Path, params: &GlobalParams) -> anyhow::Result<Vec<Descrip
             serde_json::to_string(params)?
         );
     }
-    Ok(rows)
+    Ok(())
+}
+
+/// The name of the scores' normalisation, as the scores table records it (`larc.norm`).
+fn norm_name(params: &GlobalParams) -> String {
+    let method = match params.normalise.method {
+        larc_global::Normalisation::ZExp => "z-exp",
+        larc_global::Normalisation::Softmax => "softmax",
+    };
+    format!("{} {method}", params.channel.name())
 }
 
 /// Scores every query frame of a global descriptors table against the map.
@@ -309,7 +364,9 @@ pub fn global_scores(
         TableReader::open_with_batch_size(&queries.path, Table::Descriptors, READ_BATCH)?;
     let origin = reader.origin();
     let qprov = reader.provenance_or_default();
+    check_global(&qprov, params, &origin)?;
     progress.start("scores", reader.rows);
+    let mut frames = TraversalCounts::new();
     let mut writer = TableWriter::create(out, Table::Scores)?;
     let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
         writer.write(&scores::to_batch(rows)?)?;
@@ -318,6 +375,17 @@ pub fn global_scores(
     let mut pending = Rebatch::new();
     for batch in reader.by_ref() {
         let rows = descriptors::from_batch(&batch?, &origin)?;
+        for r in &rows {
+            let next = frames.entry(r.traversal.clone()).or_insert(0);
+            if r.frame_index != *next {
+                bail!(
+                    "{origin}: {} frame {} where frame {next} was expected (one row per frame, in order)",
+                    r.traversal,
+                    r.frame_index
+                );
+            }
+            *next += 1;
+        }
         let scored: Vec<anyhow::Result<Vec<ScoreRow>>> = rows
             .par_iter()
             .map(|r| {
@@ -338,6 +406,18 @@ pub fn global_scores(
     }
     pending.finish(&mut write)?;
     progress.finish();
+    // The frames the rows hold, never the count the metadata declares.
+    let declared = &qprov.traversals;
+    let agrees = declared
+        .iter()
+        .all(|(t, &n)| frames.get(t).copied().unwrap_or(0) == n)
+        && frames.keys().all(|t| declared.contains_key(t));
+    if !declared.is_empty() && !agrees {
+        bail!("{origin}: larc.traversals declares {declared:?} frames, the rows hold {frames:?}");
+    }
+    for (t, _) in declared.iter().filter(|(_, n)| **n == 0) {
+        frames.insert(t.clone(), 0);
+    }
     let mut prov = Provenance::new(
         Table::Scores,
         "global",
@@ -357,9 +437,9 @@ pub fn global_scores(
         v
     };
     let prov = prov
-        .with_traversals(qprov.traversals)
+        .with_traversals(frames)
         .with_extra("locations", map.catalog.to_json())
-        .with_extra("norm", format!("{} z-exp", params.channel.name()))
+        .with_extra("norm", norm_name(params))
         .with_extra("exclude_recent", exclude_recent.to_string())
         .with_extra("reference", serde_json::to_string(&references)?)
         .with_input(queries.name.clone(), qhash);

@@ -127,17 +127,17 @@ struct Evidence {
 fn evidence(t: &ScoresTable) -> Evidence {
     let norm = t.provenance.extra.get("norm").map(String::as_str);
     match (t.provenance.stage.as_str(), norm) {
-        ("global", Some("thumbnail z-exp")) => Evidence {
+        ("global", Some(n)) if n.starts_with("thumbnail") => Evidence {
             plural: "thumbnail SAD scores",
-            one: "the SAD score of patch-normalised thumbnails (z-exp per query)",
+            one: "the SAD score of patch-normalised thumbnails (normalised per query)",
         },
         ("global", _) => Evidence {
             plural: "shift-HOG scores",
-            one: "the shift-HOG score (z-exp per query)",
+            one: "the shift-HOG score (normalised per query)",
         },
         ("fusion", _) => Evidence {
             plural: "fused scores",
-            one: "the fused score (shift-HOG and TF-IDF, z-exp per query)",
+            one: "the fused score (shift-HOG and TF-IDF, normalised per query)",
         },
         _ => Evidence {
             plural: "TF-IDF scores",

@@ -93,7 +93,7 @@ pub fn compute(
             &at(format!("channels/words/{q}.parquet")),
             out,
             &p.hmm,
-            (p.global.normalise.temperature, p.tfidf.top_k),
+            (&p.global.normalise, p.tfidf.top_k),
             progress,
         ),
         NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(

@@ -195,7 +195,7 @@ fn fusion_nodes(p: &PipelineFile, words_scores: &Node, q: &str) -> [Node; 2] {
     words.name = format!("channels/words/{q}");
     words.rel = format!("{}.parquet", words.name);
     let params = serde_json::json!({
-        "temperature": p.global.normalise.temperature,
+        "normalise": p.global.normalise,
         "top_k": p.tfidf.top_k,
         "hmm": p.hmm,
         "weights": larc_kernels::fusion::WEIGHTS,

@@ -160,7 +160,11 @@ fn z_scores(values: impl Iterator<Item = f64> + Clone, out: &mut [f64]) {
 ///
 /// Fails on invalid parameters, no channels, channels of different lengths, a non-finite
 /// score, or weights that are not finite, non-negative and of positive sum.
-pub fn fused(channels: &[&[f32]], weights: &[f64], params: &NormaliseParams) -> Result<Vec<f64>> {
+pub fn fused<T: Copy + Into<f64>>(
+    channels: &[&[T]],
+    weights: &[f64],
+    params: &NormaliseParams,
+) -> Result<Vec<f64>> {
     params.validate()?;
     let Some(first) = channels.first() else {
         return Err(invalid("channels", 0, "at least one channel is needed"));
@@ -189,18 +193,23 @@ pub fn fused(channels: &[&[f32]], weights: &[f64], params: &NormaliseParams) -> 
                 format!("{} (channel {k})", c.len()),
             ));
         }
-        if let Some((index, v)) = c.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        if let Some((index, v)) = c
+            .iter()
+            .map(|&v| v.into())
+            .enumerate()
+            .find(|(_, v): &(usize, f64)| !v.is_finite())
+        {
             return Err(Error::NotFinite {
                 what: "score",
                 index,
-                value: f64::from(*v),
+                value: v,
             });
         }
     }
     let mut mix = vec![0.0f64; n];
     let mut z = vec![0.0f64; n];
     for (c, &w) in channels.iter().zip(weights) {
-        z_scores(c.iter().map(|&v| f64::from(v)), &mut z);
+        z_scores(c.iter().map(|&v| v.into()), &mut z);
         for (m, &zi) in mix.iter_mut().zip(&z) {
             *m += w / total * zi;
         }
@@ -293,7 +302,7 @@ mod tests {
             .sum();
         assert!((s - 1.0).abs() < 1e-12);
         // Refused: no channels, lengths or weights that do not fit, NaN scores.
-        assert!(fused(&[], &[], &p).is_err());
+        assert!(fused::<f32>(&[], &[], &p).is_err());
         assert!(fused(&[&up, &[1.0, 2.0]], &[1.0, 1.0], &p).is_err());
         assert!(fused(&[&up], &[1.0, 1.0], &p).is_err());
         assert!(fused(&[&up], &[0.0], &p).is_err());
