@@ -454,13 +454,13 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             &task.id, &pipeline, traversal, *shard, *shards, &records, progress,
         )?,
         Work::KeypointsMerge { traversal, shards } => {
-            let n = crate::plan::find(&nodes, &format!("keypoints/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Keypoints(traversal.clone()))?;
             node_task(n, &records, |out| {
                 merge_keypoints(&pipeline, traversal, *shards, &records, out)
             })?
         }
         Work::DescriptorsMerge { traversal, shards } => {
-            let n = crate::plan::find(&nodes, &format!("descriptors/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Histograms(traversal.clone()))?;
             node_task(n, &records, |out| {
                 merge_descriptors(&pipeline, traversal, *shards, &records, out)
             })?
@@ -470,11 +470,11 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shard,
             shards,
         } => {
-            let n = crate::plan::find(&nodes, &format!("words/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Words(traversal.clone()))?;
             words_shard(&task.id, n, traversal, *shard, *shards, &records)?
         }
         Work::WordsMerge { traversal, shards } => {
-            let n = crate::plan::find(&nodes, &format!("words/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Words(traversal.clone()))?;
             node_task(n, &records, |out| {
                 merge_words(n, traversal, *shards, &records, out)
             })?
@@ -484,11 +484,11 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shard,
             shards,
         } => {
-            let n = scores_node(&nodes, query)?;
+            let n = node_of(&nodes, NodeKind::Scores(query.clone()))?;
             scores_shard(&task.id, n, &pipeline, query, *shard, *shards, &records)?
         }
         Work::ScoresMerge { query, shards } => {
-            let n = scores_node(&nodes, query)?;
+            let n = node_of(&nodes, NodeKind::Scores(query.clone()))?;
             node_task(n, &records, |out| {
                 merge_scores(n, &pipeline, query, *shards, &records, out)
             })?
@@ -502,13 +502,13 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
     })
 }
 
-/// The TF-IDF scores node of query traversal `q` (`scores/<q>`, or `channels/words/<q>` in the
-/// fused profile).
-fn scores_node<'a>(nodes: &'a [Node], q: &str) -> anyhow::Result<&'a Node> {
+/// The node of the plan that computes `kind`, whatever the profile names it (the fused profile's
+/// TF-IDF scores are `channels/words/<q>`).
+fn node_of(nodes: &[Node], kind: NodeKind) -> anyhow::Result<&Node> {
     nodes
         .iter()
-        .find(|n| n.kind == NodeKind::Scores(q.to_owned()))
-        .with_context(|| format!("the run's plan has no TF-IDF scores of {q}"))
+        .find(|n| n.kind == kind)
+        .with_context(|| format!("the run's plan has no node {kind:?}"))
 }
 
 /// A task that makes node `n`'s table: reused when its record is current, else computed with
