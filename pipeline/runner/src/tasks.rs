@@ -34,7 +34,6 @@
 //! temporary files and renamed into place; two copies of a task write the same bytes. The
 //! records of finished tasks survive a killed driver, so a rerun resumes.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -397,17 +396,6 @@ impl Records {
             std::fs::create_dir_all(dir)?;
         }
         write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())
-    }
-
-    /// Every finished node's record, for the manifest.
-    pub fn finished(&self, nodes: &[Node]) -> anyhow::Result<BTreeMap<String, ArtifactRecord>> {
-        let mut out = BTreeMap::new();
-        for n in nodes {
-            if let Some(r) = self.node(&n.name)? {
-                out.insert(n.name.clone(), r);
-            }
-        }
-        Ok(out)
     }
 }
 
