@@ -34,6 +34,8 @@
 //! temporary files and renamed into place; two copies of a task write the same bytes. The
 //! records of finished tasks survive a killed driver, so a rerun resumes.
 
+use std::cell::RefCell;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -277,6 +279,9 @@ pub struct TaskOutcome {
 pub struct Records {
     root: PathBuf,
     manifest: Manifest,
+    /// The hashes [`Records::hash`] has checked: a task reads each input's hash for its key and
+    /// again for its provenance, and checking one hashes the whole file.
+    hashes: RefCell<BTreeMap<String, String>>,
 }
 
 /// A shard task's record: its key, its files and what the stage noticed.
@@ -309,6 +314,7 @@ impl Records {
         Ok(Records {
             root: root.to_path_buf(),
             manifest,
+            hashes: RefCell::default(),
         })
     }
 
@@ -355,14 +361,22 @@ impl Records {
         }))
     }
 
-    /// The content hash of node `name`, which must be finished.
+    /// The content hash of node `name`, which must be finished (checked once per task: a task
+    /// reads its inputs, it does not write them).
     pub fn hash(&self, name: &str) -> anyhow::Result<String> {
-        Ok(self
+        if let Some(hash) = self.hashes.borrow().get(name) {
+            return Ok(hash.clone());
+        }
+        let hash = self
             .node(name)?
             .with_context(|| {
                 format!("{name} is not finished (its task has not run, or its file changed)")
             })?
-            .hash)
+            .hash;
+        self.hashes
+            .borrow_mut()
+            .insert(name.to_owned(), hash.clone());
+        Ok(hash)
     }
 
     fn record_node(&self, name: &str, rec: &ArtifactRecord) -> anyhow::Result<()> {
