@@ -414,8 +414,8 @@ impl Records {
 }
 
 /// The shard files of a shard task, relative to the run folder.
-fn shard_file(id: &str, table: &str) -> String {
-    format!("{STATE}/shards/{}.{table}.arrow", escaped(id))
+fn shard_file(id: &str, table: Table) -> String {
+    format!("{STATE}/shards/{}.{}.arrow", escaped(id), table.name())
 }
 
 /// The key inputs of node `n`: its inputs' identities, as the local runner computes them.
@@ -576,7 +576,10 @@ fn frontend_shard(
         FRAME_BATCH,
         range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
     )?;
-    let (kp_file, desc_file) = (shard_file(id, "keypoints"), shard_file(id, "descriptors"));
+    let (kp_file, desc_file) = (
+        shard_file(id, Table::Keypoints),
+        shard_file(id, Table::Descriptors),
+    );
     let mut kp_out = ShardWriter::create(&records.at(&kp_file), Table::Keypoints)?;
     let mut desc_out = ShardWriter::create(&records.at(&desc_file), Table::Descriptors)?;
     let mut notes = KeypointNotes::default();
@@ -643,12 +646,11 @@ fn copy_shards(
     records: &Records,
     ids: &[(String, ShardRecord)],
     table: Table,
-    tag: &str,
     out: &Path,
 ) -> anyhow::Result<TableWriter> {
     let mut writer = TableWriter::create(out, table)?;
     for (id, _) in ids {
-        for batch in ShardReader::open(&records.at(shard_file(id, tag)), table)? {
+        for batch in ShardReader::open(&records.at(shard_file(id, table)), table)? {
             writer.write(&batch?)?;
         }
     }
@@ -663,7 +665,7 @@ fn merge_keypoints(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(records, &parts, Table::Keypoints, "keypoints", out)?;
+    let writer = copy_shards(records, &parts, Table::Keypoints, out)?;
     let frames = records.input(frames_of(t));
     let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
     let fewer: Vec<(String, u32, usize)> = parts
@@ -687,7 +689,7 @@ fn merge_descriptors(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(records, &parts, Table::Descriptors, "descriptors", out)?;
+    let writer = copy_shards(records, &parts, Table::Descriptors, out)?;
     let frames = records.input(frames_of(t));
     let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
     let prov = larc_kernels::histograms::histograms_provenance(
@@ -729,7 +731,7 @@ fn words_shard(
         range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
     )?;
     let origin = reader.origin();
-    let file = shard_file(id, "words");
+    let file = shard_file(id, Table::Words);
     let mut out = ShardWriter::create(&records.at(&file), Table::Words)?;
     let mut done = 0u64;
     for batch in reader.by_ref() {
@@ -762,7 +764,7 @@ fn merge_words(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
-    let writer = copy_shards(records, &parts, Table::Words, "words", out)?;
+    let writer = copy_shards(records, &parts, Table::Words, out)?;
     let vocab_table = records.input("vocabulary.parquet");
     let (vprov, vocab) = larc_kernels::vocabulary::read_vocabulary(&vocab_table.path)?;
     let desc = records.input(format!("descriptors/{t}.parquet"));
@@ -819,7 +821,7 @@ fn scores_shard(
     }
     let job = score_job(p, q, records)?;
     let range = shard_range(job.queries.len() as u64, shard, shards);
-    let file = shard_file(id, "scores");
+    let file = shard_file(id, Table::Scores);
     let mut out = ShardWriter::create(&records.at(&file), Table::Scores)?;
     let mut rows = 0u64;
     job.score(range.start as usize..range.end as usize, |scored, _| {
@@ -860,7 +862,7 @@ fn merge_scores(
     };
     let mut pending = larc_kernels::batches::Rebatch::new();
     for (id, _) in &parts {
-        let path = records.at(shard_file(id, "scores"));
+        let path = records.at(shard_file(id, Table::Scores));
         let origin = path.display().to_string();
         for batch in ShardReader::open(&path, Table::Scores)? {
             pending.push(
