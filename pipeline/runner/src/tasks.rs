@@ -657,6 +657,30 @@ fn copy_shards(
     Ok(writer)
 }
 
+/// `table` (keypoints or descriptors) of traversal `t` from its frontend shards, with the
+/// provenance `provenance` makes of the shards' records, the frames table (name, hash) and its
+/// traversals.
+fn merge_frontend(
+    t: &str,
+    shards: u32,
+    table: Table,
+    records: &Records,
+    out: &Path,
+    provenance: impl FnOnce(
+        &[(String, ShardRecord)],
+        (&str, &str),
+        larc_schemas::TraversalCounts,
+    ) -> anyhow::Result<larc_schemas::Provenance>,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
+    let writer = copy_shards(records, &parts, table, out)?;
+    let frames = records.input(frames_of(t));
+    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
+    let frames_hash = records.hash(&format!("frames/{t}"))?;
+    let prov = provenance(&parts, (&frames.name, &frames_hash), fprov.traversals)?;
+    Ok(writer.finish(&prov)?)
+}
+
 fn merge_keypoints(
     p: &PipelineFile,
     t: &str,
@@ -664,21 +688,20 @@ fn merge_keypoints(
     records: &Records,
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
-    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(records, &parts, Table::Keypoints, out)?;
-    let frames = records.input(frames_of(t));
-    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
-    let fewer: Vec<(String, u32, usize)> = parts
-        .iter()
-        .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
-        .collect();
-    let prov = larc_kernels::keypoints::keypoints_provenance(
-        &p.keypoints,
-        (&frames.name, &records.hash(&format!("frames/{t}"))?),
-        fprov.traversals,
-        &fewer,
-    )?;
-    Ok(writer.finish(&prov)?)
+    merge_frontend(
+        t,
+        shards,
+        Table::Keypoints,
+        records,
+        out,
+        |parts, frames, traversals| {
+            let fewer: Vec<(String, u32, usize)> = parts
+                .iter()
+                .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
+                .collect();
+            larc_kernels::keypoints::keypoints_provenance(&p.keypoints, frames, traversals, &fewer)
+        },
+    )
 }
 
 fn merge_descriptors(
@@ -688,21 +711,25 @@ fn merge_descriptors(
     records: &Records,
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
-    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(records, &parts, Table::Descriptors, out)?;
-    let frames = records.input(frames_of(t));
-    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
-    let prov = larc_kernels::histograms::histograms_provenance(
-        &p.histograms,
-        (&frames.name, &records.hash(&format!("frames/{t}"))?),
-        (
-            &format!("keypoints/{t}.parquet"),
-            &records.hash(&format!("keypoints/{t}"))?,
-        ),
-        fprov.traversals,
-        parts.iter().map(|(_, r)| r.grey_frames).sum(),
-    )?;
-    Ok(writer.finish(&prov)?)
+    merge_frontend(
+        t,
+        shards,
+        Table::Descriptors,
+        records,
+        out,
+        |parts, frames, traversals| {
+            larc_kernels::histograms::histograms_provenance(
+                &p.histograms,
+                frames,
+                (
+                    &format!("keypoints/{t}.parquet"),
+                    &records.hash(&format!("keypoints/{t}"))?,
+                ),
+                traversals,
+                parts.iter().map(|(_, r)| r.grey_frames).sum(),
+            )
+        },
+    )
 }
 
 /// Words of shard `shard` of traversal `t`'s descriptors.
