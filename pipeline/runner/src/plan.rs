@@ -97,10 +97,10 @@ impl Node {
     }
 }
 
-/// Files that kidnapping writes besides its metrics table.
 /// The ground truth the metrics used (written by the metrics node with its table).
 pub const GROUND_TRUTH: &str = "ground_truth.json";
 
+/// Files that kidnapping writes besides its metrics table.
 pub const KIDNAP_EXTRAS: [&str; 3] = [
     "kidnap/outcome.json",
     "kidnap/scores_A.parquet",
