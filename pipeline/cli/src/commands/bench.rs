@@ -37,8 +37,13 @@ pub enum BenchCommand {
         #[arg(long, default_value = "runs/bench_quality")]
         out: PathBuf,
         /// Profiles to run, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "thesis,robust,baseline")]
-        profiles: Vec<String>,
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "thesis,robust,baseline"
+        )]
+        profiles: Vec<super::run::ProfileArg>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -57,14 +62,7 @@ pub fn run(
             profiles,
             json,
         } => {
-            for p in &profiles {
-                if !matches!(p.as_str(), "thesis" | "robust" | "baseline" | "fused") {
-                    anyhow::bail!(
-                        "--profiles: `{p}` is not a profile (thesis, robust, baseline, fused)"
-                    );
-                }
-            }
-            let names: Vec<&str> = profiles.iter().map(String::as_str).collect();
+            let names: Vec<&str> = profiles.iter().map(|p| p.name()).collect();
             let out = std::env::current_dir()?.join(out);
             let rows = larc_runner::quality::quality(&shared, &out, &names, progress)?;
             if json {

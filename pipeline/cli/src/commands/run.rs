@@ -34,13 +34,27 @@ pub struct RunArgs {
     pub engine: EngineArgs,
 }
 
-/// `--profile`.
+/// `--profile` (and `larc bench quality --profiles`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ProfileArg {
     Robust,
     Thesis,
     Baseline,
     Fused,
+}
+
+impl ProfileArg {
+    /// The pipeline file's name of the profile.
+    pub fn name(self) -> &'static str {
+        use larc_runner::pipeline_file::Profile;
+        match self {
+            ProfileArg::Robust => Profile::Robust,
+            ProfileArg::Thesis => Profile::Thesis,
+            ProfileArg::Baseline => Profile::Baseline,
+            ProfileArg::Fused => Profile::Fused,
+        }
+        .name()
+    }
 }
 
 /// Where a run's work is done.
@@ -197,13 +211,7 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
     let base = std::env::current_dir()?;
     let mut sets = a.sets;
     if let Some(p) = a.profile {
-        let name = match p {
-            ProfileArg::Robust => "robust",
-            ProfileArg::Thesis => "thesis",
-            ProfileArg::Baseline => "baseline",
-            ProfileArg::Fused => "fused",
-        };
-        sets.push(format!("profile={name}"));
+        sets.push(format!("profile={}", p.name()));
     }
     let req = RunRequest {
         pipeline: a.pipeline,
