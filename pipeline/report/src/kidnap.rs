@@ -14,6 +14,7 @@ use larc_io::tables;
 use larc_kernels::score::{ScoresTable, read_scores};
 
 use crate::data::{self, Kidnap, Run, Truth};
+use crate::retrieval::MAX_MATRIX_CELLS;
 use crate::{Builder, fmt3, retrieval};
 
 /// One partition of the kidnapping experiment as the figures need it.
@@ -321,6 +322,14 @@ fn score_matrix_figure(k: &Kidnap, part: &Partition, b: &mut Builder) -> anyhow:
         metrics: p,
     } = part;
     let (nq, nl) = (qcat.len(), t.locations.len());
+    if nq.saturating_mul(nl) > MAX_MATRIX_CELLS {
+        b.skip(
+            "3.7",
+            &format!("kidnapping score matrix of partition {name}"),
+            format!("{nq} × {nl} cells is more than the {MAX_MATRIX_CELLS} a readable image holds"),
+        );
+        return Ok(());
+    }
     let mut m = vec![0.0f32; nq * nl];
     for r in &t.rows {
         if let Some(x) = m.get_mut(r.query as usize * nl + r.location as usize)

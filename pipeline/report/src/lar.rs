@@ -7,10 +7,8 @@ use std::collections::BTreeMap;
 use larc_kernels::score::ScoresTable;
 
 use crate::data::{self, Run, Truth};
+use crate::retrieval::MAX_MATRIX_CELLS;
 use crate::{Builder, Labels, file_part, fmt3, query_list, retrieval};
-
-/// Cells above which the score matrix is not drawn (a 5000 × 5000 map).
-const MAX_MATRIX_CELLS: usize = 25_000_000;
 
 /// Figs. 3.4, 3.6 and 3.7 of the run's scores tables, or why they were skipped.
 pub(crate) fn figures(

@@ -165,6 +165,9 @@ pub(crate) fn roc(title: &str, subtitle: &str, curves: &[RocCurve]) -> anyhow::R
     })
 }
 
+/// Cells above which the score matrix is not drawn (a 5000 × 5000 map).
+pub(crate) const MAX_MATRIX_CELLS: usize = 25_000_000;
+
 /// The score matrix of Fig. 3.7.
 pub(crate) struct ScoreMatrix<'a> {
     pub title: String,
