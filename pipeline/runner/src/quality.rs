@@ -60,19 +60,20 @@ pub fn quality(
     cases.push(combined_case(&shared)?);
     let mut rows = Vec::new();
     for case in &cases {
+        // One pipeline per case; each profile is a --set of it.
+        let pipeline = work.join("pipelines").join(format!("{}.toml", case.name));
+        std::fs::create_dir_all(pipeline.parent().unwrap_or(work))?;
+        std::fs::write(&pipeline, &case.text)?;
         for profile in profiles {
             progress.note(&format!(
                 "bench quality: {} with profile {profile}",
                 case.name
             ));
             let out = work.join("runs").join(&case.name).join(profile);
-            let pipeline = work.join("pipelines").join(format!("{}.toml", case.name));
-            std::fs::create_dir_all(pipeline.parent().unwrap_or(work))?;
-            std::fs::write(&pipeline, &case.text)?;
             let t = Instant::now();
             let report = crate::run(
                 &RunRequest {
-                    pipeline: Some(pipeline),
+                    pipeline: Some(pipeline.clone()),
                     out,
                     sets: vec![format!("profile={profile}")],
                     from: Vec::new(),
