@@ -347,14 +347,13 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         from.push((dir.clone(), RunFolder::read_manifest(&dir)?));
     }
     let pipeline = resolve_pipeline(req, base, from.first().map(|(d, _)| d.as_path()))?;
-    let root = run_root(base, &req.out)?;
-    refuse_inputs_in_run_folder(&pipeline, &root)?;
-    let folder = RunFolder::open(&root)?;
-    write_atomic(&root.join("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
+    let force = req.force_stage.as_deref().map(stage_name).transpose()?;
+    let (folder, nodes) = open_run(&pipeline, base, &req.out, progress)?;
+    let root = folder.root.clone();
     let mut exec = Exec {
         folder,
         from,
-        force: req.force_stage.as_deref().map(stage_name).transpose()?,
+        force,
         progress,
         nodes: Vec::new(),
     };
@@ -362,8 +361,6 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     // without it (its tables copied with --from, or the file deleted) computes the metrics again
     // rather than reusing or copying the table without them.
     let metrics_json_missing = !root.join("metrics.json").is_file();
-    let nodes = plan::plan(&pipeline)?;
-    drop_other_pipelines_artifacts(&mut exec.folder, &nodes, progress)?;
     let mut hashes: BTreeMap<String, String> = BTreeMap::new();
     for node in nodes {
         let mut inputs = Vec::with_capacity(node.inputs.len());
@@ -392,6 +389,25 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         metrics: read_metrics_json(&root).unwrap_or_default(),
         run: root,
     })
+}
+
+/// What every engine does first: opens the run folder of `pipeline` at `out` (relative to
+/// `base`; created if new, refused if it holds an input), writes its `pipeline.toml` and
+/// removes the artifacts of an earlier pipeline that this one does not make. The folder and the
+/// plan's nodes.
+pub(crate) fn open_run(
+    pipeline: &PipelineFile,
+    base: &Path,
+    out: &Path,
+    progress: &Progress,
+) -> anyhow::Result<(RunFolder, Vec<plan::Node>)> {
+    let root = run_root(base, out)?;
+    refuse_inputs_in_run_folder(pipeline, &root)?;
+    let mut folder = RunFolder::open(&root)?;
+    write_atomic(&root.join("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
+    let nodes = plan::plan(pipeline)?;
+    drop_other_pipelines_artifacts(&mut folder, &nodes, progress)?;
+    Ok((folder, nodes))
 }
 
 /// The run folder `out` (relative to `base`), created if new, as an absolute path.

@@ -22,7 +22,7 @@ use anyhow::{Context, bail};
 use crate::tasks::{STATE, TaskOutcome, TaskPlan, tasks_of};
 use crate::{NodeReport, NodeStatus, RunReport, RunRequest, read_metrics_json, resolve_pipeline};
 use larc_io::progress::Progress;
-use larc_io::run_folder::{RunFolder, write_atomic};
+use larc_io::run_folder::write_atomic;
 
 /// The driver, carried in the binary and written into the run folder for each run.
 const DRIVER: &str = include_str!("../ray/larc_ray_driver.py");
@@ -75,12 +75,8 @@ pub fn run(
         );
     }
     let pipeline = resolve_pipeline(req, base, None)?;
-    let root = crate::run_root(base, &req.out)?;
-    crate::refuse_inputs_in_run_folder(&pipeline, &root)?;
-    let mut folder = RunFolder::open(&root)?;
-    write_atomic(&root.join("pipeline.toml"), pipeline.to_toml()?.as_bytes())?;
-    let nodes = crate::plan::plan(&pipeline)?;
-    crate::drop_other_pipelines_artifacts(&mut folder, &nodes, progress)?;
+    let (mut folder, nodes) = crate::open_run(&pipeline, base, &req.out, progress)?;
+    let root = folder.root.clone();
     let shards: std::collections::BTreeMap<String, u32> = pipeline
         .used_traversals()
         .into_iter()
