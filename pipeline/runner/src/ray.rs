@@ -23,6 +23,7 @@ use crate::tasks::{STATE, TaskOutcome, TaskPlan, tasks_of};
 use crate::{NodeReport, NodeStatus, RunReport, RunRequest, read_metrics_json, resolve_pipeline};
 use larc_io::progress::Progress;
 use larc_io::run_folder::write_atomic;
+use larc_kernels::batches::FRAME_BATCH;
 
 /// The driver, carried in the binary and written into the run folder for each run.
 const DRIVER: &str = include_str!("../ray/larc_ray_driver.py");
@@ -68,9 +69,9 @@ pub fn run(
     if !req.from.is_empty() {
         bail!("--from copies artifacts of another run folder; use it with the local engine");
     }
-    if options.shard_frames == 0 || !options.shard_frames.is_multiple_of(32) {
+    if options.shard_frames == 0 || !(options.shard_frames as usize).is_multiple_of(FRAME_BATCH) {
         bail!(
-            "--shard-frames {}: shards are whole read batches of 32 frames; give a multiple of 32",
+            "--shard-frames {}: shards are whole read batches of {FRAME_BATCH} frames; give a multiple of {FRAME_BATCH}",
             options.shard_frames
         );
     }
