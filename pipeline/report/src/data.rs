@@ -45,6 +45,8 @@ pub(crate) struct Kidnap {
     pub norm: String,
     /// Per partition and in total, from `kidnap/metrics.parquet` (absent without it).
     pub report: Option<KidnapReport>,
+    /// The rows of `kidnap/metrics.parquet` (absent without it), for the ROC curves.
+    pub metric_rows: Option<Vec<MetricRow>>,
     /// The label map of the pipeline file (`[kidnap] labels`, traversal → place).
     pub labels: BTreeMap<String, String>,
 }
@@ -152,17 +154,18 @@ fn read_kidnap(root: &Path) -> anyhow::Result<Option<Kidnap>> {
             .to_owned()
     };
     let mp = dir.join("metrics.parquet");
-    let report = if mp.is_file() {
-        let (_, rows) = tables::read_rows(&mp, Table::Metrics, larc_schemas::metrics::from_batch)?;
-        Some(kidnap_report(&rows))
+    let metric_rows = if mp.is_file() {
+        Some(tables::read_rows(&mp, Table::Metrics, larc_schemas::metrics::from_batch)?.1)
     } else {
         None
     };
+    let report = metric_rows.as_deref().map(kidnap_report);
     Ok(Some(Kidnap {
         dir,
         location: param("location"),
         norm: param("norm"),
         report,
+        metric_rows,
         labels: pipeline_labels(&root.join("pipeline.toml")),
     }))
 }

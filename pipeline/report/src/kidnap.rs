@@ -7,10 +7,8 @@ use std::collections::BTreeMap;
 
 use anyhow::bail;
 use larc_metrics::retrieval::KidnapPartition;
-use larc_schemas::Table;
 use larc_schemas::location_index::LocationCatalog;
 
-use larc_io::tables;
 use larc_kernels::score::{ScoresTable, read_scores};
 
 use crate::data::{self, Kidnap, Run, Truth};
@@ -252,17 +250,14 @@ fn query_scores_figure(
 
 /// Fig. 3.6: both partitions' ROC curves, from `kidnap/metrics.parquet`.
 fn roc_figure(k: &Kidnap, parts: &[Partition], b: &mut Builder) -> anyhow::Result<()> {
-    let kmetrics = k.dir.join("metrics.parquet");
-    if !kmetrics.is_file() {
+    let Some(rows) = &k.metric_rows else {
         b.skip("3.6", "kidnapping ROC curves", "no kidnap/metrics.parquet");
         return Ok(());
-    }
-    let (_, rows) =
-        tables::read_rows(&kmetrics, Table::Metrics, larc_schemas::metrics::from_batch)?;
+    };
     let curves: Vec<retrieval::RocCurve> = parts
         .iter()
         .filter_map(|part| {
-            let points = Run::roc_curve(&rows, None, Some(part.name));
+            let points = Run::roc_curve(rows, None, Some(part.name));
             (!points.is_empty()).then(|| retrieval::RocCurve {
                 name: format!("partition {}", part.name),
                 auc: part.metrics.as_ref().and_then(|p| p.roc_auc),
