@@ -7,13 +7,12 @@ use std::collections::BTreeMap;
 
 use anyhow::bail;
 use larc_metrics::retrieval::KidnapPartition;
-use larc_schemas::Table;
 use larc_schemas::location_index::LocationCatalog;
 
-use larc_io::tables;
 use larc_kernels::score::{ScoresTable, read_scores};
 
 use crate::data::{self, Kidnap, Run, Truth};
+use crate::retrieval::MAX_MATRIX_CELLS;
 use crate::{Builder, fmt3, retrieval};
 
 /// One partition of the kidnapping experiment as the figures need it.
@@ -251,17 +250,14 @@ fn query_scores_figure(
 
 /// Fig. 3.6: both partitions' ROC curves, from `kidnap/metrics.parquet`.
 fn roc_figure(k: &Kidnap, parts: &[Partition], b: &mut Builder) -> anyhow::Result<()> {
-    let kmetrics = k.dir.join("metrics.parquet");
-    if !kmetrics.is_file() {
+    let Some(rows) = &k.metric_rows else {
         b.skip("3.6", "kidnapping ROC curves", "no kidnap/metrics.parquet");
         return Ok(());
-    }
-    let (_, rows) =
-        tables::read_rows(&kmetrics, Table::Metrics, larc_schemas::metrics::from_batch)?;
+    };
     let curves: Vec<retrieval::RocCurve> = parts
         .iter()
         .filter_map(|part| {
-            let points = Run::roc_curve(&rows, None, Some(part.name));
+            let points = Run::roc_curve(rows, None, Some(part.name));
             (!points.is_empty()).then(|| retrieval::RocCurve {
                 name: format!("partition {}", part.name),
                 auc: part.metrics.as_ref().and_then(|p| p.roc_auc),
@@ -321,6 +317,14 @@ fn score_matrix_figure(k: &Kidnap, part: &Partition, b: &mut Builder) -> anyhow:
         metrics: p,
     } = part;
     let (nq, nl) = (qcat.len(), t.locations.len());
+    if nq.saturating_mul(nl) > MAX_MATRIX_CELLS {
+        b.skip(
+            "3.7",
+            &format!("kidnapping score matrix of partition {name}"),
+            format!("{nq} × {nl} cells is more than the {MAX_MATRIX_CELLS} a readable image holds"),
+        );
+        return Ok(());
+    }
     let mut m = vec![0.0f32; nq * nl];
     for r in &t.rows {
         if let Some(x) = m.get_mut(r.query as usize * nl + r.location as usize)

@@ -34,6 +34,7 @@
 //! temporary files and renamed into place; two copies of a task write the same bytes. The
 //! records of finished tasks survive a killed driver, so a rerun resumes.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -278,6 +279,9 @@ pub struct TaskOutcome {
 pub struct Records {
     root: PathBuf,
     manifest: Manifest,
+    /// The hashes [`Records::hash`] has checked: a task reads each input's hash for its key and
+    /// again for its provenance, and checking one hashes the whole file.
+    hashes: RefCell<BTreeMap<String, String>>,
 }
 
 /// A shard task's record: its key, its files and what the stage noticed.
@@ -310,6 +314,7 @@ impl Records {
         Ok(Records {
             root: root.to_path_buf(),
             manifest,
+            hashes: RefCell::default(),
         })
     }
 
@@ -356,14 +361,22 @@ impl Records {
         }))
     }
 
-    /// The content hash of node `name`, which must be finished.
+    /// The content hash of node `name`, which must be finished (checked once per task: a task
+    /// reads its inputs, it does not write them).
     pub fn hash(&self, name: &str) -> anyhow::Result<String> {
-        Ok(self
+        if let Some(hash) = self.hashes.borrow().get(name) {
+            return Ok(hash.clone());
+        }
+        let hash = self
             .node(name)?
             .with_context(|| {
                 format!("{name} is not finished (its task has not run, or its file changed)")
             })?
-            .hash)
+            .hash;
+        self.hashes
+            .borrow_mut()
+            .insert(name.to_owned(), hash.clone());
+        Ok(hash)
     }
 
     fn record_node(&self, name: &str, rec: &ArtifactRecord) -> anyhow::Result<()> {
@@ -398,22 +411,11 @@ impl Records {
         }
         write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())
     }
-
-    /// Every finished node's record, for the manifest.
-    pub fn finished(&self, nodes: &[Node]) -> anyhow::Result<BTreeMap<String, ArtifactRecord>> {
-        let mut out = BTreeMap::new();
-        for n in nodes {
-            if let Some(r) = self.node(&n.name)? {
-                out.insert(n.name.clone(), r);
-            }
-        }
-        Ok(out)
-    }
 }
 
 /// The shard files of a shard task, relative to the run folder.
-fn shard_file(id: &str, table: &str) -> String {
-    format!("{STATE}/shards/{}.{table}.arrow", escaped(id))
+fn shard_file(id: &str, table: Table) -> String {
+    format!("{STATE}/shards/{}.{}.arrow", escaped(id), table.name())
 }
 
 /// The key inputs of node `n`: its inputs' identities, as the local runner computes them.
@@ -454,13 +456,13 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             &task.id, &pipeline, traversal, *shard, *shards, &records, progress,
         )?,
         Work::KeypointsMerge { traversal, shards } => {
-            let n = crate::plan::find(&nodes, &format!("keypoints/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Keypoints(traversal.clone()))?;
             node_task(n, &records, |out| {
                 merge_keypoints(&pipeline, traversal, *shards, &records, out)
             })?
         }
         Work::DescriptorsMerge { traversal, shards } => {
-            let n = crate::plan::find(&nodes, &format!("descriptors/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Histograms(traversal.clone()))?;
             node_task(n, &records, |out| {
                 merge_descriptors(&pipeline, traversal, *shards, &records, out)
             })?
@@ -470,11 +472,11 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shard,
             shards,
         } => {
-            let n = crate::plan::find(&nodes, &format!("words/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Words(traversal.clone()))?;
             words_shard(&task.id, n, traversal, *shard, *shards, &records)?
         }
         Work::WordsMerge { traversal, shards } => {
-            let n = crate::plan::find(&nodes, &format!("words/{traversal}"))?;
+            let n = node_of(&nodes, NodeKind::Words(traversal.clone()))?;
             node_task(n, &records, |out| {
                 merge_words(n, traversal, *shards, &records, out)
             })?
@@ -484,11 +486,11 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shard,
             shards,
         } => {
-            let n = scores_node(&nodes, query)?;
+            let n = node_of(&nodes, NodeKind::Scores(query.clone()))?;
             scores_shard(&task.id, n, &pipeline, query, *shard, *shards, &records)?
         }
         Work::ScoresMerge { query, shards } => {
-            let n = scores_node(&nodes, query)?;
+            let n = node_of(&nodes, NodeKind::Scores(query.clone()))?;
             node_task(n, &records, |out| {
                 merge_scores(n, &pipeline, query, *shards, &records, out)
             })?
@@ -502,13 +504,13 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
     })
 }
 
-/// The TF-IDF scores node of query traversal `q` (`scores/<q>`, or `channels/words/<q>` in the
-/// fused profile).
-fn scores_node<'a>(nodes: &'a [Node], q: &str) -> anyhow::Result<&'a Node> {
+/// The node of the plan that computes `kind`, whatever the profile names it (the fused profile's
+/// TF-IDF scores are `channels/words/<q>`).
+fn node_of(nodes: &[Node], kind: NodeKind) -> anyhow::Result<&Node> {
     nodes
         .iter()
-        .find(|n| n.kind == NodeKind::Scores(q.to_owned()))
-        .with_context(|| format!("the run's plan has no TF-IDF scores of {q}"))
+        .find(|n| n.kind == kind)
+        .with_context(|| format!("the run's plan has no node {kind:?}"))
 }
 
 /// A task that makes node `n`'s table: reused when its record is current, else computed with
@@ -574,7 +576,10 @@ fn frontend_shard(
         FRAME_BATCH,
         range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
     )?;
-    let (kp_file, desc_file) = (shard_file(id, "keypoints"), shard_file(id, "descriptors"));
+    let (kp_file, desc_file) = (
+        shard_file(id, Table::Keypoints),
+        shard_file(id, Table::Descriptors),
+    );
     let mut kp_out = ShardWriter::create(&records.at(&kp_file), Table::Keypoints)?;
     let mut desc_out = ShardWriter::create(&records.at(&desc_file), Table::Descriptors)?;
     let mut notes = KeypointNotes::default();
@@ -641,16 +646,39 @@ fn copy_shards(
     records: &Records,
     ids: &[(String, ShardRecord)],
     table: Table,
-    tag: &str,
     out: &Path,
 ) -> anyhow::Result<TableWriter> {
     let mut writer = TableWriter::create(out, table)?;
     for (id, _) in ids {
-        for batch in ShardReader::open(&records.at(shard_file(id, tag)), table)? {
+        for batch in ShardReader::open(&records.at(shard_file(id, table)), table)? {
             writer.write(&batch?)?;
         }
     }
     Ok(writer)
+}
+
+/// `table` (keypoints or descriptors) of traversal `t` from its frontend shards, with the
+/// provenance `provenance` makes of the shards' records, the frames table (name, hash) and its
+/// traversals.
+fn merge_frontend(
+    t: &str,
+    shards: u32,
+    table: Table,
+    records: &Records,
+    out: &Path,
+    provenance: impl FnOnce(
+        &[(String, ShardRecord)],
+        (&str, &str),
+        larc_schemas::TraversalCounts,
+    ) -> anyhow::Result<larc_schemas::Provenance>,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
+    let writer = copy_shards(records, &parts, table, out)?;
+    let frames = records.input(frames_of(t));
+    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
+    let frames_hash = records.hash(&format!("frames/{t}"))?;
+    let prov = provenance(&parts, (&frames.name, &frames_hash), fprov.traversals)?;
+    Ok(writer.finish(&prov)?)
 }
 
 fn merge_keypoints(
@@ -660,21 +688,20 @@ fn merge_keypoints(
     records: &Records,
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
-    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(records, &parts, Table::Keypoints, "keypoints", out)?;
-    let frames = records.input(frames_of(t));
-    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
-    let fewer: Vec<(String, u32, usize)> = parts
-        .iter()
-        .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
-        .collect();
-    let prov = larc_kernels::keypoints::keypoints_provenance(
-        &p.keypoints,
-        (&frames.name, &records.hash(&format!("frames/{t}"))?),
-        fprov.traversals,
-        &fewer,
-    )?;
-    Ok(writer.finish(&prov)?)
+    merge_frontend(
+        t,
+        shards,
+        Table::Keypoints,
+        records,
+        out,
+        |parts, frames, traversals| {
+            let fewer: Vec<(String, u32, usize)> = parts
+                .iter()
+                .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
+                .collect();
+            larc_kernels::keypoints::keypoints_provenance(&p.keypoints, frames, traversals, &fewer)
+        },
+    )
 }
 
 fn merge_descriptors(
@@ -684,21 +711,25 @@ fn merge_descriptors(
     records: &Records,
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
-    let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
-    let writer = copy_shards(records, &parts, Table::Descriptors, "descriptors", out)?;
-    let frames = records.input(frames_of(t));
-    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
-    let prov = larc_kernels::histograms::histograms_provenance(
-        &p.histograms,
-        (&frames.name, &records.hash(&format!("frames/{t}"))?),
-        (
-            &format!("keypoints/{t}.parquet"),
-            &records.hash(&format!("keypoints/{t}"))?,
-        ),
-        fprov.traversals,
-        parts.iter().map(|(_, r)| r.grey_frames).sum(),
-    )?;
-    Ok(writer.finish(&prov)?)
+    merge_frontend(
+        t,
+        shards,
+        Table::Descriptors,
+        records,
+        out,
+        |parts, frames, traversals| {
+            larc_kernels::histograms::histograms_provenance(
+                &p.histograms,
+                frames,
+                (
+                    &format!("keypoints/{t}.parquet"),
+                    &records.hash(&format!("keypoints/{t}"))?,
+                ),
+                traversals,
+                parts.iter().map(|(_, r)| r.grey_frames).sum(),
+            )
+        },
+    )
 }
 
 /// Words of shard `shard` of traversal `t`'s descriptors.
@@ -727,7 +758,7 @@ fn words_shard(
         range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
     )?;
     let origin = reader.origin();
-    let file = shard_file(id, "words");
+    let file = shard_file(id, Table::Words);
     let mut out = ShardWriter::create(&records.at(&file), Table::Words)?;
     let mut done = 0u64;
     for batch in reader.by_ref() {
@@ -760,7 +791,7 @@ fn merge_words(
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
-    let writer = copy_shards(records, &parts, Table::Words, "words", out)?;
+    let writer = copy_shards(records, &parts, Table::Words, out)?;
     let vocab_table = records.input("vocabulary.parquet");
     let (vprov, vocab) = larc_kernels::vocabulary::read_vocabulary(&vocab_table.path)?;
     let desc = records.input(format!("descriptors/{t}.parquet"));
@@ -817,7 +848,7 @@ fn scores_shard(
     }
     let job = score_job(p, q, records)?;
     let range = shard_range(job.queries.len() as u64, shard, shards);
-    let file = shard_file(id, "scores");
+    let file = shard_file(id, Table::Scores);
     let mut out = ShardWriter::create(&records.at(&file), Table::Scores)?;
     let mut rows = 0u64;
     job.score(range.start as usize..range.end as usize, |scored, _| {
@@ -858,7 +889,7 @@ fn merge_scores(
     };
     let mut pending = larc_kernels::batches::Rebatch::new();
     for (id, _) in &parts {
-        let path = records.at(shard_file(id, "scores"));
+        let path = records.at(shard_file(id, Table::Scores));
         let origin = path.display().to_string();
         for batch in ShardReader::open(&path, Table::Scores)? {
             pending.push(
