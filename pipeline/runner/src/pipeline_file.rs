@@ -428,14 +428,6 @@ impl PipelineFile {
             return Ok(());
         }
         let name = self.profile.name();
-        // The fusion standardises each channel's scores and maps their mix by z-exp itself.
-        if self.profile == Profile::Fused
-            && self.global.normalise.method != larc_global::Normalisation::ZExp
-        {
-            bail!(
-                "[global.normalise] method = \"softmax\": the fused profile maps its mix of the channels' z-scores by z-exp; a softmax needs profile = \"robust\" or \"baseline\""
-            );
-        }
         if self.tfidf.query != larc_tfidf::Grouping::Image {
             bail!(
                 "[tfidf] query = \"{}\": the {name} profile scores image queries; group queries need profile = \"thesis\"",
@@ -676,22 +668,5 @@ queries = ["b"]
             PipelineFile::parse("[inputs", &[], "p.toml").unwrap_err()
         );
         assert!(err.contains("not valid TOML"), "{err}");
-    }
-
-    #[test]
-    fn a_softmax_is_refused_by_the_fused_profile_which_cannot_apply_it() {
-        let softmax = |profile: &str| {
-            PipelineFile::parse(
-                MINIMAL,
-                &[
-                    format!("profile={profile}"),
-                    "global.normalise.method=\"softmax\"".into(),
-                ],
-                "p.toml",
-            )
-        };
-        assert!(softmax("robust").is_ok());
-        let err = format!("{:#}", softmax("fused").unwrap_err());
-        assert!(err.contains("[global.normalise] method"), "{err}");
     }
 }
