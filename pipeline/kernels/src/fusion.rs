@@ -352,6 +352,25 @@ mod tests {
         }
     }
 
+    /// `normalise.method = "softmax"` acts on the fused observation: it sums to 1.
+    #[test]
+    fn the_normalisation_method_acts_on_the_fused_observation() {
+        let g: Vec<ScoreRow> = [1.0, 0.5, 0.25]
+            .iter()
+            .enumerate()
+            .map(|(l, &s)| row(l as u32, s))
+            .collect();
+        let ch = FrameChannels::new(&g, &[row(1, 2.0)], 3).unwrap();
+        let softmax = larc_global::NormaliseParams {
+            method: larc_global::Normalisation::Softmax,
+            temperature: 1.0,
+        };
+        let s = ch.fused(0.5, &softmax).unwrap();
+        let total: f64 = s.iter().map(|x| x.1).sum();
+        assert!((total - 1.0).abs() < 1e-12, "{s:?}");
+        assert_ne!(s, ch.fused(0.5, &Default::default()).unwrap());
+    }
+
     #[test]
     fn a_score_that_is_not_a_z_exp_score_is_refused() {
         assert!(FrameChannels::new(&[row(0, 0.0)], &[], 1).is_err());
