@@ -7,8 +7,6 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
-
 use crate::error::{Error, Result, io};
 
 /// The topic every synthetic camera publishes on.
@@ -19,50 +17,14 @@ pub const SCHEMA_NAME: &str = "sensor_msgs/msg/CompressedImage";
 pub const FRAME_ID: &str = "camera";
 
 /// The .msg text with its dependencies, as rosbag2 stores it.
-pub const SCHEMA_TEXT: &str = "std_msgs/Header header\nstring format\nuint8[] data\n\
-================================================================================\n\
-MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
-================================================================================\n\
-MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
-
-#[derive(Serialize)]
-struct Time {
-    sec: i32,
-    nanosec: u32,
-}
-
-#[derive(Serialize)]
-struct Header<'a> {
-    stamp: Time,
-    frame_id: &'a str,
-}
-
-/// `sensor_msgs/msg/CompressedImage`, fields in .msg order.
-#[derive(Serialize)]
-struct CompressedImage<'a> {
-    header: Header<'a>,
-    format: &'a str,
-    #[serde(with = "serde_bytes")]
-    data: &'a [u8],
-}
+pub const SCHEMA_TEXT: &str = larc_decode::COMPRESSED_IMAGE_TEXT;
 
 /// Serialises one JPEG frame as a CDR `CompressedImage` stamped `stamp_ns`.
 pub(crate) fn compressed_image(
     jpeg: &[u8],
     stamp_ns: u64,
 ) -> std::result::Result<Vec<u8>, cdr::Error> {
-    let msg = CompressedImage {
-        header: Header {
-            stamp: Time {
-                sec: (stamp_ns / 1_000_000_000) as i32,
-                nanosec: (stamp_ns % 1_000_000_000) as u32,
-            },
-            frame_id: FRAME_ID,
-        },
-        format: "jpeg",
-        data: jpeg,
-    };
-    cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)
+    larc_decode::compressed_image_cdr(stamp_ns as i64, FRAME_ID, "jpeg", jpeg)
 }
 
 /// A path next to `path` for writing before the atomic rename.

@@ -24,7 +24,6 @@ use anyhow::{Context, bail};
 use larc_decode::ImageSchema;
 use larc_schemas::Table;
 use larc_schemas::frames::{self, Frame};
-use larc_schemas::pixels::PixelFormat;
 use serde::Serialize;
 use zenoh::Wait;
 
@@ -33,97 +32,11 @@ use crate::wire::TableMessage;
 use crate::{now_ns, zerr};
 use larc_io::progress::Progress;
 
-/// `sensor_msgs/msg/CompressedImage` as rosbag2 stores its definition.
-pub const COMPRESSED_IMAGE_TEXT: &str = "std_msgs/Header header\nstring format\nuint8[] data\n\
-================================================================================\n\
-MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
-================================================================================\n\
-MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+pub use larc_decode::{COMPRESSED_IMAGE_TEXT, IMAGE_TEXT};
 
-/// `sensor_msgs/msg/Image` as rosbag2 stores its definition.
-pub const IMAGE_TEXT: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n\
-uint8 is_bigendian\nuint32 step\nuint8[] data\n\
-================================================================================\n\
-MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
-================================================================================\n\
-MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
-
-#[derive(Serialize)]
-struct Time {
-    sec: i32,
-    nanosec: u32,
-}
-
-#[derive(Serialize)]
-struct Header<'a> {
-    stamp: Time,
-    frame_id: &'a str,
-}
-
-#[derive(Serialize)]
-struct CompressedImage<'a> {
-    header: Header<'a>,
-    format: &'a str,
-    #[serde(with = "serde_bytes")]
-    data: &'a [u8],
-}
-
-#[derive(Serialize)]
-struct Image<'a> {
-    header: Header<'a>,
-    height: u32,
-    width: u32,
-    encoding: &'a str,
-    is_bigendian: u8,
-    step: u32,
-    #[serde(with = "serde_bytes")]
-    data: &'a [u8],
-}
-
-fn stamp(ns: i64) -> Time {
-    Time {
-        sec: ns.div_euclid(1_000_000_000) as i32,
-        nanosec: ns.rem_euclid(1_000_000_000) as u32,
-    }
-}
-
-/// A larc frame as the ROS 2 message a camera would have sent: `CompressedImage` for JPEG and
-/// PNG frames (the bytes as they are), `Image` for raw frames.
+/// A larc frame as the ROS 2 message a camera would have sent ([`larc_decode::frame_to_cdr`]).
 pub fn frame_to_cdr(frame: &Frame, frame_id: &str) -> anyhow::Result<(ImageSchema, Vec<u8>)> {
-    let header = Header {
-        stamp: stamp(frame.timestamp_ns),
-        frame_id,
-    };
-    let bytes_per_pixel = match frame.format {
-        PixelFormat::Jpeg | PixelFormat::Png => {
-            let msg = CompressedImage {
-                header,
-                format: frame.format.as_str(),
-                data: &frame.data,
-            };
-            return Ok((
-                ImageSchema::Ros2CompressedImage,
-                cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)?,
-            ));
-        }
-        PixelFormat::Rgb8 | PixelFormat::Bgr8 => 3,
-        PixelFormat::Rgba8 | PixelFormat::Bgra8 => 4,
-        PixelFormat::Mono8 => 1,
-        PixelFormat::Mono16 => 2,
-    };
-    let msg = Image {
-        header,
-        height: frame.height,
-        width: frame.width,
-        encoding: frame.format.as_str(),
-        is_bigendian: 0,
-        step: frame.width * bytes_per_pixel,
-        data: &frame.data,
-    };
-    Ok((
-        ImageSchema::Ros2Image,
-        cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)?,
-    ))
+    Ok(larc_decode::frame_to_cdr(frame, frame_id)?)
 }
 
 /// What to record.
@@ -690,6 +603,7 @@ pub fn replay(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use larc_schemas::pixels::PixelFormat;
 
     #[test]
     fn schema_texts_are_recognised_as_images() {

@@ -13,8 +13,11 @@
 //!   (row padding removed, 16-bit samples little-endian).
 //! - [`decode_file`] does the same for the bytes of an image file.
 //! - [`verify`] checks that the pixels really decode (a JPEG that does not decode is bad input).
+//! - [`frame_to_cdr`] and [`compressed_image_cdr`] go the other way: a frame as the ROS 2
+//!   message a camera would have sent (for recordings and replays).
 //! - [`natural_cmp`] orders image files as people number them (`2.jpg` before `10.jpg`).
 
+mod encode;
 mod foxglove;
 mod ros2;
 mod schema;
@@ -25,6 +28,7 @@ use larc_schemas::frames::Frame;
 use larc_schemas::pixels::{self, PixelFormat};
 use serde::{Deserialize, Serialize};
 
+pub use encode::{COMPRESSED_IMAGE_TEXT, IMAGE_TEXT, compressed_image_cdr, frame_to_cdr};
 pub use schema::ImageSchema;
 
 /// `Result` with the decode [`Error`].
