@@ -1027,14 +1027,12 @@ impl Compute {
             dprov.traversals.clone(),
         )?;
         // As the local stage writes them: a words batch per descriptors batch read.
-        let mut rows = Vec::new();
-        for b in batches {
-            rows.extend(words::from_batch(b, "words")?);
-        }
-        let rechunked = rows
-            .chunks(larc_kernels::batches::DESCRIPTOR_BATCH)
-            .map(words::to_batch)
-            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        let rechunked = rechunk(
+            batches,
+            larc_kernels::batches::DESCRIPTOR_BATCH,
+            |b| words::from_batch(b, "words"),
+            words::to_batch,
+        )?;
         write_output(
             options,
             options.stage.output(),
@@ -1068,14 +1066,12 @@ impl Compute {
             ),
         )?;
         // As the local stage writes them: in pieces of WRITE_BATCH rows.
-        let mut rows = Vec::new();
-        for b in batches {
-            rows.extend(scores::from_batch(b, "scores")?);
-        }
-        let one = rows
-            .chunks(larc_kernels::batches::WRITE_BATCH)
-            .map(scores::to_batch)
-            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        let one = rechunk(
+            batches,
+            larc_kernels::batches::WRITE_BATCH,
+            |b| scores::from_batch(b, "scores"),
+            scores::to_batch,
+        )?;
         write_output(options, options.stage.output(), up.traversal, &prov, &one)
     }
 
@@ -1125,6 +1121,23 @@ impl Compute {
         }
         Ok((finished, batches.len() as u64))
     }
+}
+
+/// The rows of `batches` cut again into batches of `size` rows.
+fn rechunk<T>(
+    batches: &[RecordBatch],
+    size: usize,
+    from_batch: impl Fn(&RecordBatch) -> larc_schemas::Result<Vec<T>>,
+    to_batch: impl Fn(&[T]) -> larc_schemas::Result<RecordBatch>,
+) -> anyhow::Result<Vec<RecordBatch>> {
+    let mut rows = Vec::new();
+    for b in batches {
+        rows.extend(from_batch(b)?);
+    }
+    Ok(rows
+        .chunks(size)
+        .map(to_batch)
+        .collect::<larc_schemas::Result<Vec<_>>>()?)
 }
 
 /// The input tables of a finished traversal: their hashes and provenance.
