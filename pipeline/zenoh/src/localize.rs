@@ -695,7 +695,12 @@ impl Live<'_, '_, '_, '_> {
     fn publish(&mut self, mut e: Estimate) -> anyhow::Result<()> {
         e.publish_ns = now_ns();
         e.latency_ns = e.publish_ns - e.receive_ns;
-        let json = serde_json::to_string(&e)?;
+        // The JSON line only when it is published or printed, not per frame for nothing.
+        let json = if self.options.format == Format::Json || self.options.print {
+            serde_json::to_string(&e)?
+        } else {
+            String::new()
+        };
         let bytes = match self.options.format {
             Format::Json => json.clone().into_bytes(),
             Format::Arrow => to_arrow(&e)?,
