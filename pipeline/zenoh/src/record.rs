@@ -142,12 +142,11 @@ type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
 /// What the recorder's subscribers hand over: the arrival time and the sample.
 type Received = (i64, zenoh::sample::Sample);
 
-/// The MCAP file being written: its channels, the next sequence number and the messages
-/// written so far.
+/// The MCAP file being written: its channels and the messages written so far (the count is
+/// also the next message's MCAP sequence number, wrapping).
 struct Recording {
     writer: McapWriter,
     channels: Channels,
-    sequence: u32,
     messages: u64,
 }
 
@@ -157,13 +156,12 @@ impl Recording {
         self.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: channel,
-                sequence: self.sequence,
+                sequence: self.messages as u32,
                 log_time,
                 publish_time: log_time,
             },
             data,
         )?;
-        self.sequence = self.sequence.wrapping_add(1);
         *self.channels.counts.entry(channel).or_default() += 1;
         self.messages += 1;
         Ok(())
@@ -396,7 +394,6 @@ pub fn record(
             schemas: BTreeMap::new(),
             counts: BTreeMap::new(),
         },
-        sequence: 0,
         messages: 0,
     };
     let _flush_point = crate::declare_flush_point(session)?;
