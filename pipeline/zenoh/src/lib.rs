@@ -175,33 +175,20 @@ impl Tls {
                 bail!("{what} {}: no such file", path.display());
             }
         }
-        let path = |p: &PathBuf| serde_json::json!(p.display().to_string());
         let tls = "transport/link/tls";
-        insert(
-            config,
-            &format!("{tls}/root_ca_certificate"),
-            path(&self.ca),
-        )?;
-        insert(
-            config,
-            &format!("{tls}/listen_certificate"),
-            path(&self.cert),
-        )?;
-        insert(
-            config,
-            &format!("{tls}/listen_private_key"),
-            path(&self.key),
-        )?;
-        insert(
-            config,
-            &format!("{tls}/connect_certificate"),
-            path(&self.cert),
-        )?;
-        insert(
-            config,
-            &format!("{tls}/connect_private_key"),
-            path(&self.key),
-        )?;
+        for (key, path) in [
+            ("root_ca_certificate", &self.ca),
+            ("listen_certificate", &self.cert),
+            ("listen_private_key", &self.key),
+            ("connect_certificate", &self.cert),
+            ("connect_private_key", &self.key),
+        ] {
+            insert(
+                config,
+                &format!("{tls}/{key}"),
+                serde_json::json!(path.display().to_string()),
+            )?;
+        }
         insert(
             config,
             &format!("{tls}/enable_mtls"),
