@@ -864,14 +864,12 @@ impl Compute {
         acc: &mut Accumulated,
         progress: &Progress,
     ) -> anyhow::Result<Option<Vec<RecordBatch>>> {
-        let rows_of =
-            |m: &TableMessage| -> anyhow::Result<Vec<RecordBatch>> { Ok(m.batches.clone()) };
         match self.stage {
             Stage::Decode => Ok(None),
             Stage::Keypoints => {
                 let mut frames_in = Vec::new();
-                for b in rows_of(parts[0])? {
-                    frames_in.extend(frames::from_batch(&b, "frames message")?);
+                for b in &parts[0].batches {
+                    frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
                 let mut notes = larc_kernels::keypoints::KeypointNotes::default();
                 let rows = larc_kernels::keypoints::keypoints_batch(
