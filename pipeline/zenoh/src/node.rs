@@ -497,10 +497,14 @@ impl Stream {
         let shard = u32::try_from(m.number(keys::SHARD)?)?;
         if m.is_end() {
             if let Some(s) = m.get(keys::SHARDS) {
-                input.shards = Some(
-                    s.parse()
-                        .with_context(|| format!("{key}: bad larc.shards"))?,
-                );
+                let shards: u32 = s
+                    .parse()
+                    .with_context(|| format!("{key}: bad larc.shards"))?;
+                // The last shard is `shards - 1`: a traversal has at least one.
+                if shards == 0 {
+                    bail!("{key}: larc.shards is 0");
+                }
+                input.shards = Some(shards);
             }
             if m.get(keys::FINAL) == Some("true") {
                 input.last = Some(m.clone());
