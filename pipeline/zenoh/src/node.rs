@@ -769,15 +769,14 @@ struct Finished {
     _tmp: Option<tempfile::TempDir>,
 }
 
-/// Writes a traversal's table into the persist folder, or a temporary one for its identity.
-fn write_output(
+/// Where a traversal's table is written: the persist folder, else a temporary one (kept
+/// alive by the returned directory); and the persisted path.
+fn output_path(
     options: &NodeOptions,
     table: Table,
     traversal: &str,
-    prov: &Provenance,
-    batches: &[RecordBatch],
-) -> anyhow::Result<Finished> {
-    let (path, tmp, persisted) = match &options.persist {
+) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
+    Ok(match &options.persist {
         Some(dir) => {
             let p = dir.join(table_path(table, traversal));
             if let Some(d) = p.parent() {
@@ -788,9 +787,24 @@ fn write_output(
         }
         None => {
             let t = tempfile::tempdir()?;
-            (t.path().join("table.parquet"), Some(t), None)
+            (
+                t.path().join(format!("{}.parquet", table.name())),
+                Some(t),
+                None,
+            )
         }
-    };
+    })
+}
+
+/// Writes a traversal's table into the persist folder, or a temporary one for its identity.
+fn write_output(
+    options: &NodeOptions,
+    table: Table,
+    traversal: &str,
+    prov: &Provenance,
+    batches: &[RecordBatch],
+) -> anyhow::Result<Finished> {
+    let (path, tmp, persisted) = output_path(options, table, traversal)?;
     let mut w = TableWriter::create(&path, table)?;
     for b in batches {
         w.write(b)?;
@@ -1207,27 +1221,6 @@ fn decode_plans(options: &NodeOptions) -> Vec<(String, Vec<PathBuf>)> {
     }
 }
 
-/// Where a traversal's frames table is decoded to: the persist folder, else a temporary one
-/// (kept alive by the returned directory); and the persisted path.
-fn frames_output(
-    options: &NodeOptions,
-    traversal: &str,
-) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
-    Ok(match &options.persist {
-        Some(dir) => {
-            let p = dir.join(table_path(Table::Frames, traversal));
-            if let Some(d) = p.parent() {
-                std::fs::create_dir_all(d)?;
-            }
-            (p.clone(), None, Some(p))
-        }
-        None => {
-            let t = tempfile::tempdir()?;
-            (t.path().join("frames.parquet"), Some(t), None)
-        }
-    })
-}
-
 /// Decodes one traversal into its frames table and publishes it.
 fn decode_traversal(
     session: &zenoh::Session,
@@ -1238,7 +1231,7 @@ fn decode_traversal(
     inputs: Vec<PathBuf>,
     progress: &Progress,
 ) -> anyhow::Result<TraversalDone> {
-    let (path, _tmp, persisted) = frames_output(options, &traversal)?;
+    let (path, _tmp, persisted) = output_path(options, Table::Frames, &traversal)?;
     let req = larc_kernels::decode::DecodeRequest {
         inputs,
         out: path.clone(),
