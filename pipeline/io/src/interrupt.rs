@@ -76,6 +76,25 @@ pub fn forget(path: &Path) {
     live().remove(path);
 }
 
+/// A file registered for removal on interrupt ([`remove_on_interrupt`]) while the guard
+/// lives, and forgotten ([`forget`]) when it is dropped.
+#[must_use = "the file is forgotten as soon as the guard is dropped"]
+pub struct Registered(PathBuf);
+
+impl Registered {
+    /// Registers `path`.
+    pub fn new(path: &Path) -> Registered {
+        remove_on_interrupt(path);
+        Registered(path.to_path_buf())
+    }
+}
+
+impl Drop for Registered {
+    fn drop(&mut self) {
+        forget(&self.0);
+    }
+}
+
 /// Removes every registered file now (what the signal handler does before exiting).
 pub fn remove_registered() {
     for p in live().iter() {

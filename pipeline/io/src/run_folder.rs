@@ -312,9 +312,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .unwrap_or_default();
     let mut tmp = crate::tables::temporary_output(dir, &name)
         .with_context(|| format!("{}: cannot create a temporary file", dir.display()))?;
-    crate::interrupt::remove_on_interrupt(tmp.path());
-    let registered = tmp.path().to_path_buf();
-    let _forget = Forget(&registered);
+    let _registered = crate::interrupt::Registered::new(tmp.path());
     tmp.write_all(bytes)
         .with_context(|| format!("{}: cannot write", path.display()))?;
     tmp.as_file()
@@ -324,15 +322,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .map_err(|e| e.error)
         .with_context(|| format!("{}: cannot rename into place", path.display()))?;
     Ok(())
-}
-
-/// Forgets a temporary file registered for removal on interrupt when dropped.
-struct Forget<'a>(&'a Path);
-
-impl Drop for Forget<'_> {
-    fn drop(&mut self) {
-        crate::interrupt::forget(self.0);
-    }
 }
 
 /// Deletes `.*.tmp` files a killed run left in the folder and its sub-folders.
