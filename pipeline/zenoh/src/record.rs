@@ -386,6 +386,8 @@ pub fn record(
         bail!("give at least one --key KEYEXPR to record");
     }
     let tmp = temporary_recording(&options.out)?;
+    // A second signal ends the process at once: the unfinished file goes with it.
+    let _registered = larc_io::interrupt::Registered::new(tmp.path());
     let file = tmp.as_file().try_clone()?;
     let mut recording = Recording {
         writer: start_mcap(file)?,
