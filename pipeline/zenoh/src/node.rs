@@ -497,10 +497,14 @@ impl Stream {
         let shard = u32::try_from(m.number(keys::SHARD)?)?;
         if m.is_end() {
             if let Some(s) = m.get(keys::SHARDS) {
-                input.shards = Some(
-                    s.parse()
-                        .with_context(|| format!("{key}: bad larc.shards"))?,
-                );
+                let shards: u32 = s
+                    .parse()
+                    .with_context(|| format!("{key}: bad larc.shards"))?;
+                // The last shard is `shards - 1`: a traversal has at least one.
+                if shards == 0 {
+                    bail!("{key}: larc.shards is 0");
+                }
+                input.shards = Some(shards);
             }
             if m.get(keys::FINAL) == Some("true") {
                 input.last = Some(m.clone());
@@ -765,15 +769,14 @@ struct Finished {
     _tmp: Option<tempfile::TempDir>,
 }
 
-/// Writes a traversal's table into the persist folder, or a temporary one for its identity.
-fn write_output(
+/// Where a traversal's table is written: the persist folder, else a temporary one (kept
+/// alive by the returned directory); and the persisted path.
+fn output_path(
     options: &NodeOptions,
     table: Table,
     traversal: &str,
-    prov: &Provenance,
-    batches: &[RecordBatch],
-) -> anyhow::Result<Finished> {
-    let (path, tmp, persisted) = match &options.persist {
+) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
+    Ok(match &options.persist {
         Some(dir) => {
             let p = dir.join(table_path(table, traversal));
             if let Some(d) = p.parent() {
@@ -784,9 +787,24 @@ fn write_output(
         }
         None => {
             let t = tempfile::tempdir()?;
-            (t.path().join("table.parquet"), Some(t), None)
+            (
+                t.path().join(format!("{}.parquet", table.name())),
+                Some(t),
+                None,
+            )
         }
-    };
+    })
+}
+
+/// Writes a traversal's table into the persist folder, or a temporary one for its identity.
+fn write_output(
+    options: &NodeOptions,
+    table: Table,
+    traversal: &str,
+    prov: &Provenance,
+    batches: &[RecordBatch],
+) -> anyhow::Result<Finished> {
+    let (path, tmp, persisted) = output_path(options, table, traversal)?;
     let mut w = TableWriter::create(&path, table)?;
     for b in batches {
         w.write(b)?;
@@ -864,14 +882,12 @@ impl Compute {
         acc: &mut Accumulated,
         progress: &Progress,
     ) -> anyhow::Result<Option<Vec<RecordBatch>>> {
-        let rows_of =
-            |m: &TableMessage| -> anyhow::Result<Vec<RecordBatch>> { Ok(m.batches.clone()) };
         match self.stage {
             Stage::Decode => Ok(None),
             Stage::Keypoints => {
                 let mut frames_in = Vec::new();
-                for b in rows_of(parts[0])? {
-                    frames_in.extend(frames::from_batch(&b, "frames message")?);
+                for b in &parts[0].batches {
+                    frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
                 let mut notes = larc_kernels::keypoints::KeypointNotes::default();
                 let rows = larc_kernels::keypoints::keypoints_batch(
@@ -1027,14 +1043,12 @@ impl Compute {
             dprov.traversals.clone(),
         )?;
         // As the local stage writes them: a words batch per descriptors batch read.
-        let mut rows = Vec::new();
-        for b in batches {
-            rows.extend(words::from_batch(b, "words")?);
-        }
-        let rechunked = rows
-            .chunks(larc_kernels::batches::DESCRIPTOR_BATCH)
-            .map(words::to_batch)
-            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        let rechunked = rechunk(
+            batches,
+            larc_kernels::batches::DESCRIPTOR_BATCH,
+            |b| words::from_batch(b, "words"),
+            words::to_batch,
+        )?;
         write_output(
             options,
             options.stage.output(),
@@ -1068,14 +1082,12 @@ impl Compute {
             ),
         )?;
         // As the local stage writes them: in pieces of WRITE_BATCH rows.
-        let mut rows = Vec::new();
-        for b in batches {
-            rows.extend(scores::from_batch(b, "scores")?);
-        }
-        let one = rows
-            .chunks(larc_kernels::batches::WRITE_BATCH)
-            .map(scores::to_batch)
-            .collect::<larc_schemas::Result<Vec<_>>>()?;
+        let one = rechunk(
+            batches,
+            larc_kernels::batches::WRITE_BATCH,
+            |b| scores::from_batch(b, "scores"),
+            scores::to_batch,
+        )?;
         write_output(options, options.stage.output(), up.traversal, &prov, &one)
     }
 
@@ -1125,6 +1137,23 @@ impl Compute {
         }
         Ok((finished, batches.len() as u64))
     }
+}
+
+/// The rows of `batches` cut again into batches of `size` rows.
+fn rechunk<T>(
+    batches: &[RecordBatch],
+    size: usize,
+    from_batch: impl Fn(&RecordBatch) -> larc_schemas::Result<Vec<T>>,
+    to_batch: impl Fn(&[T]) -> larc_schemas::Result<RecordBatch>,
+) -> anyhow::Result<Vec<RecordBatch>> {
+    let mut rows = Vec::new();
+    for b in batches {
+        rows.extend(from_batch(b)?);
+    }
+    Ok(rows
+        .chunks(size)
+        .map(to_batch)
+        .collect::<larc_schemas::Result<Vec<_>>>()?)
 }
 
 /// The input tables of a finished traversal: their hashes and provenance.
@@ -1192,27 +1221,6 @@ fn decode_plans(options: &NodeOptions) -> Vec<(String, Vec<PathBuf>)> {
     }
 }
 
-/// Where a traversal's frames table is decoded to: the persist folder, else a temporary one
-/// (kept alive by the returned directory); and the persisted path.
-fn frames_output(
-    options: &NodeOptions,
-    traversal: &str,
-) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
-    Ok(match &options.persist {
-        Some(dir) => {
-            let p = dir.join(table_path(Table::Frames, traversal));
-            if let Some(d) = p.parent() {
-                std::fs::create_dir_all(d)?;
-            }
-            (p.clone(), None, Some(p))
-        }
-        None => {
-            let t = tempfile::tempdir()?;
-            (t.path().join("frames.parquet"), Some(t), None)
-        }
-    })
-}
-
 /// Decodes one traversal into its frames table and publishes it.
 fn decode_traversal(
     session: &zenoh::Session,
@@ -1223,7 +1231,7 @@ fn decode_traversal(
     inputs: Vec<PathBuf>,
     progress: &Progress,
 ) -> anyhow::Result<TraversalDone> {
-    let (path, _tmp, persisted) = frames_output(options, &traversal)?;
+    let (path, _tmp, persisted) = output_path(options, Table::Frames, &traversal)?;
     let req = larc_kernels::decode::DecodeRequest {
         inputs,
         out: path.clone(),
