@@ -261,23 +261,6 @@ fn remove_stale_temporaries(dir: &Path, prefix: &str) {
     }
 }
 
-/// A temporary output registered for removal on interrupt ([`crate::interrupt`]) while it
-/// lives.
-struct Registered(PathBuf);
-
-impl Registered {
-    fn new(path: &Path) -> Registered {
-        crate::interrupt::remove_on_interrupt(path);
-        Registered(path.to_path_buf())
-    }
-}
-
-impl Drop for Registered {
-    fn drop(&mut self) {
-        crate::interrupt::forget(&self.0);
-    }
-}
-
 /// Writes one table file atomically.
 pub struct TableWriter {
     table: Table,
@@ -287,7 +270,7 @@ pub struct TableWriter {
     writer: ArrowWriter<HashingFile>,
     rows: u64,
     /// Declared after `temp`: forgotten once the file is renamed or removed.
-    _registered: Registered,
+    _registered: crate::interrupt::Registered,
 }
 
 impl TableWriter {
@@ -306,7 +289,7 @@ impl TableWriter {
         let temp = temporary_output(&dir, &name).map_err(io_err(path))?;
         let file = temp.as_file().try_clone().map_err(io_err(path))?;
         let temp = temp.into_temp_path();
-        let registered = Registered::new(&temp);
+        let registered = crate::interrupt::Registered::new(&temp);
         let schema = table.schema();
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))

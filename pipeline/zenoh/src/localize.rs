@@ -1,7 +1,7 @@
 //! `larc localize`: live localisation of a camera stream against a run's map (LA-RC online).
 //!
 //! Per frame, exactly the offline path of the map run's profile. Robust and baseline: pixels →
-//! the global descriptor ([`larc_kernels::global::global_batch`]) → its z-exp scores against
+//! the global descriptor ([`larc_kernels::global::GlobalDescriber`]) → its z-exp scores against
 //! the map's global descriptors ([`larc_kernels::global::GlobalMap::score_rows`]) → one step of
 //! the forward filter. Thesis: pixels → DoG keypoints ([`larc_keypoints::Detector`])
 //! → histograms ([`larc_histograms::describe_frame`]) → words (the run's vocabulary) → TF-IDF
@@ -53,7 +53,6 @@ pub struct WordsMap {
 /// The robust and baseline profiles' map: the reference frames' global descriptors.
 pub struct GlobalEvidence {
     pub map: larc_kernels::global::GlobalMap,
-    pub params: larc_global::GlobalParams,
     pub exclude_recent: u32,
     pub top_k: u32,
 }
@@ -135,6 +134,12 @@ fn evidence_of(
         };
         return Ok((Evidence::Words(Box::new(words)), catalog));
     }
+    if pipeline.profile == larc_runner::pipeline_file::Profile::Fused {
+        bail!(
+            "{}: the run's profile is fused, whose weight is learned over whole query traversals; live localisation takes a map run of profile robust, baseline or thesis",
+            run.display()
+        );
+    }
     let params = pipeline.global_params();
     let tables: Vec<larc_io::tables::Input> = pipeline
         .roles
@@ -146,7 +151,6 @@ fn evidence_of(
     let catalog = map.catalog.clone();
     let global = GlobalEvidence {
         map,
-        params,
         exclude_recent: pipeline.tfidf.exclude_recent,
         top_k: pipeline.tfidf.top_k,
     };
@@ -316,11 +320,10 @@ impl<'m> Localizer<'m> {
                 }
             }
             (None, Evidence::Global(g)) => {
-                let rows = larc_kernels::global::global_batch(
-                    std::slice::from_ref(frame),
-                    &g.params,
-                    key,
-                )?;
+                let rows = g
+                    .map
+                    .describer()
+                    .describe(std::slice::from_ref(frame), key)?;
                 let values = rows.first().map(|r| r.values.as_slice()).unwrap_or(&[]);
                 let scored = g.map.score_rows(
                     &frame.traversal,
