@@ -40,7 +40,8 @@ pub struct DescriptorRow {
     pub frame_index: u32,
     pub keypoint: u32,
     pub channel: String,
-    /// The histogram, L1-normalised by the histograms stage.
+    /// The histogram, L1-normalised by the histograms stage (or, with its `root` parameter,
+    /// the element-wise square root of the L1-normalised histogram).
     pub values: Vec<f32>,
     /// Patch radius in pixels of the original image.
     pub radius_px: f32,

@@ -44,11 +44,13 @@ pub struct QualityRow {
     pub run_s: f64,
 }
 
-/// Runs every case with every profile under `work` and returns the rows.
+/// Runs every case with every profile under `work`, each run with the pipeline keys `sets`
+/// overridden (the same for every case), and returns the rows.
 pub fn quality(
     shared: &Path,
     work: &Path,
     profiles: &[&str],
+    sets: &[String],
     progress: &Progress,
 ) -> anyhow::Result<Vec<QualityRow>> {
     let shared = shared
@@ -75,7 +77,9 @@ pub fn quality(
                 &RunRequest {
                     pipeline: Some(pipeline.clone()),
                     out,
-                    sets: vec![format!("profile={profile}")],
+                    sets: std::iter::once(format!("profile={profile}"))
+                        .chain(sets.iter().cloned())
+                        .collect(),
                     from: Vec::new(),
                     force_stage: None,
                 },
@@ -84,7 +88,12 @@ pub fn quality(
             )
             .with_context(|| format!("{} with profile {profile}", case.name))?;
             let run_s = t.elapsed().as_secs_f64();
-            rows.extend(rows_of(case, profile, &report, run_s)?);
+            let label = if sets.is_empty() {
+                (*profile).to_owned()
+            } else {
+                format!("{profile} ({})", sets.join(", "))
+            };
+            rows.extend(rows_of(case, &label, &report, run_s)?);
         }
     }
     Ok(rows)

@@ -54,6 +54,16 @@
 //! patch of constant luma, which has no gradient — is defined as uniform: it carries no
 //! information, and uniform is the one distribution that says so without favouring a bin.
 //!
+//! # Lighting
+//!
+//! Three parameters, all off by default (the thesis' histograms), make the channels depend less
+//! on how a place is lit: `gamma` compresses the luma before its gradients are taken (0.5 is
+//! the square-root gamma of HOG, Dalal & Triggs 2005), `edge_clip` block-normalises the edge
+//! channel as HOG's L2-Hys does, and `root` replaces each L1-normalised histogram by its
+//! element-wise square root (RootSIFT, Arandjelović & Zisserman 2012), whose Euclidean distance
+//! — the vocabulary's — is the Hellinger distance of the histograms. With `root` a histogram
+//! has unit L2 norm instead of unit sum.
+//!
 //! # Orientation
 //!
 //! `relative_orientation` (default **off**) measures edge orientations and cell positions

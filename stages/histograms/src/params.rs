@@ -50,6 +50,39 @@ pub struct Params {
     /// Measure edge orientations and cells relative to the keypoint's orientation, and rotate
     /// LBP codes by it to the nearest 45°. Off by default: see the crate documentation.
     pub relative_orientation: bool,
+    /// Power-law (gamma) compression of the luma before its gradients are taken: a sample's
+    /// luma `v` counts as 255 · (v / 255)^`gamma`. 1 (the default) is the luma as it is; 0.5 is
+    /// Dalal & Triggs' square-root gamma, which evens out the gradients of dark and bright
+    /// regions so that a place lit differently has more nearly the same edge histogram. Only
+    /// the edge channel uses it (LBP codes only compare lumas, which a monotone map keeps).
+    #[serde(skip_serializing_if = "is_one")]
+    pub gamma: f32,
+    /// Block normalisation of the edge channel, HOG's L2-Hys (Dalal & Triggs 2005): the edge
+    /// histogram is L2-normalised, every value clipped at `edge_clip`, and the result
+    /// L1-normalised as usual, so that one strong edge (a lamp, a lit window at night) cannot
+    /// dominate the patch. 0 (the default) does not clip; HOG uses 0.2.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub edge_clip: f32,
+    /// Root (Hellinger) normalisation, as RootSIFT (Arandjelović & Zisserman 2012): each
+    /// L1-normalised histogram is replaced by its element-wise square root, so that the
+    /// vocabulary's Euclidean distance between two histograms is their Hellinger distance,
+    /// which weighs a change in a small bin as much as the same relative change in a large one.
+    /// Off by default (the thesis' histograms).
+    #[serde(skip_serializing_if = "is_false")]
+    pub root: bool,
+}
+
+// Serde's `skip_serializing_if` takes references.
+fn is_one(v: &f32) -> bool {
+    *v == 1.0
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 impl Default for Params {
@@ -67,6 +100,9 @@ impl Default for Params {
             edge_cells: 2,
             orientation_bins: 8,
             relative_orientation: false,
+            gamma: 1.0,
+            edge_clip: 0.0,
+            root: false,
         }
     }
 }
@@ -142,6 +178,20 @@ impl Params {
             return Err(bad("edge_cells", self.edge_cells, "1 to 8 cells per side"));
         }
         bins("orientation_bins", self.orientation_bins)?;
+        if !(self.gamma.is_finite() && (0.1..=4.0).contains(&self.gamma)) {
+            return Err(bad(
+                "gamma",
+                self.gamma,
+                "an exponent from 0.1 to 4 (1 = the luma as it is, 0.5 = square-root gamma)",
+            ));
+        }
+        if !(self.edge_clip == 0.0 || (self.edge_clip > 0.0 && self.edge_clip <= 1.0)) {
+            return Err(bad(
+                "edge_clip",
+                self.edge_clip,
+                "0 (no clipping) or a clip value in (0, 1] of the L2-normalised edge histogram (HOG: 0.2)",
+            ));
+        }
         Ok(())
     }
 
@@ -259,6 +309,34 @@ mod tests {
                 },
                 "orientation_bins",
             ),
+            (
+                Params {
+                    gamma: 0.0,
+                    ..Params::default()
+                },
+                "gamma",
+            ),
+            (
+                Params {
+                    gamma: f32::INFINITY,
+                    ..Params::default()
+                },
+                "gamma",
+            ),
+            (
+                Params {
+                    edge_clip: 1.5,
+                    ..Params::default()
+                },
+                "edge_clip",
+            ),
+            (
+                Params {
+                    edge_clip: f32::NAN,
+                    ..Params::default()
+                },
+                "edge_clip",
+            ),
         ];
         for (p, name) in cases {
             let e = p.validate().unwrap_err().to_string();
@@ -276,5 +354,25 @@ mod tests {
         let back: Params = serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
         assert_eq!(back, p);
         assert!(serde_json::from_str::<Params>(r#"{"hue_bin": 6}"#).is_err());
+    }
+
+    #[test]
+    fn the_robust_keys_are_written_only_when_they_act() {
+        // Params are recorded in every descriptors table: the thesis' tables must not change.
+        let thesis = serde_json::to_value(Params::default()).unwrap();
+        for key in ["gamma", "edge_clip", "root"] {
+            assert!(thesis.get(key).is_none(), "{key} in {thesis}");
+        }
+        let robust = Params {
+            gamma: 0.5,
+            edge_clip: 0.2,
+            root: true,
+            ..Params::default()
+        };
+        let json = serde_json::to_value(&robust).unwrap();
+        assert_eq!(json["gamma"], 0.5);
+        assert_eq!(json["root"], true);
+        let back: Params = serde_json::from_value(json).unwrap();
+        assert_eq!(back, robust);
     }
 }

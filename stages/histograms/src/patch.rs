@@ -47,6 +47,40 @@ pub struct Histograms {
 #[derive(Debug, Default)]
 pub struct Scratch {
     column_weights: Vec<f32>,
+    gradient_luma: Option<GammaTable>,
+}
+
+/// The luma each byte value counts as in gradients: 255 · (v / 255)^γ (see `Params::gamma`).
+#[derive(Debug)]
+struct GammaTable {
+    gamma: f32,
+    luma: [f32; 256],
+}
+
+impl GammaTable {
+    fn new(gamma: f32) -> GammaTable {
+        let mut luma = [0.0f32; 256];
+        for (v, l) in luma.iter_mut().enumerate() {
+            // γ = 1 is exactly the byte, so that the thesis' gradients keep their bits.
+            *l = if gamma == 1.0 {
+                v as f32
+            } else {
+                255.0 * (v as f32 / 255.0).powf(gamma)
+            };
+        }
+        GammaTable { gamma, luma }
+    }
+}
+
+impl GammaTable {
+    /// The table in `slot` for `gamma`, built there first if it is missing or for another γ
+    /// (once per frame: a frame's patches share their parameters).
+    fn cached(slot: &mut Option<GammaTable>, gamma: f32) -> &GammaTable {
+        if slot.as_ref().is_some_and(|t| t.gamma != gamma) {
+            *slot = None;
+        }
+        slot.get_or_insert_with(|| GammaTable::new(gamma))
+    }
 }
 
 /// Everything about a frame that its patches share.
@@ -97,6 +131,15 @@ pub fn normalise(h: &mut [f32]) {
     } else {
         let u = 1.0 / h.len().max(1) as f32;
         h.iter_mut().for_each(|v| *v = u);
+    }
+}
+
+/// HOG's L2-Hys clipping: `h` L2-normalised and every value capped at `clip`. A histogram
+/// without mass is left as it is (the L1 normalisation after it makes it uniform).
+pub fn clip_l2(h: &mut [f32], clip: f32) {
+    let norm = h.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if norm > 0.0 && norm.is_finite() {
+        h.iter_mut().for_each(|v| *v = (*v / norm).min(clip));
     }
 }
 
@@ -259,17 +302,29 @@ pub fn describe_spot(ctx: &mut FrameContext<'_>, spot: Spot, params: &Params) ->
     let level = sampling.level;
     let mut samples = 0usize;
     if let Some(plane) = sampling.region().and_then(|r| ctx.pyramid.plane(level, r)) {
+        let Scratch {
+            column_weights,
+            gradient_luma,
+        } = &mut ctx.scratch;
+        let luma = &GammaTable::cached(gradient_luma, params.gamma).luma;
         samples = sampling.sample_disc(
             plane,
-            ctx.image,
-            ctx.grey,
-            &mut ctx.scratch.column_weights,
+            (ctx.image, ctx.grey),
+            (column_weights, luma),
             [&mut colour, &mut edge, &mut texture],
         );
+    }
+    if params.edge_clip > 0.0 {
+        clip_l2(&mut edge, params.edge_clip);
     }
     normalise(&mut colour);
     normalise(&mut edge);
     normalise(&mut texture);
+    if params.root {
+        for h in [&mut colour, &mut edge, &mut texture] {
+            h.iter_mut().for_each(|v| *v = v.sqrt());
+        }
+    }
     Histograms {
         colour,
         edge,
@@ -397,9 +452,8 @@ impl PatchSampling {
     fn sample_disc(
         &self,
         plane: &Plane,
-        image: &RgbImage,
-        grey: bool,
-        weights: &mut Vec<f32>,
+        (image, grey): (&RgbImage, bool),
+        (weights, luma): (&mut Vec<f32>, &[f32; 256]),
         [colour, edge, texture]: [&mut [f32]; 3],
     ) -> usize {
         let PatchSampling {
@@ -483,8 +537,9 @@ impl PatchSampling {
                 .rotate_right(lbp_shift);
                 add(texture, lbp::bin(code), wgt);
 
-                let gx = f32::from(m3[2]) - f32::from(m3[0]);
-                let gy = f32::from(d3[1]) - f32::from(u3[1]);
+                let l = |v: u8| luma[usize::from(v)];
+                let gx = l(m3[2]) - l(m3[0]);
+                let gy = l(d3[1]) - l(u3[1]);
                 // The sample's offset in the patch frame (level units, within ±rl).
                 let kf = k as f32;
                 self.add_gradient(edge, gx, gy, wgt, u + cos_t * kf, v - sin_t * kf);

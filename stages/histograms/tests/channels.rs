@@ -460,9 +460,138 @@ fn arb_params() -> impl Strategy<Value = Params> {
                     edge_cells: cells,
                     orientation_bins: orients,
                     relative_orientation: rel,
+                    ..Params::default()
                 }
             },
         )
+}
+
+/// [`arb_params`] with the illumination-robust keys drawn too.
+fn arb_robust_params() -> impl Strategy<Value = Params> {
+    (
+        arb_params(),
+        0.1f32..4.0,
+        prop_oneof![Just(0.0f32), 0.01f32..1.0],
+        any::<bool>(),
+    )
+        .prop_map(|(p, gamma, edge_clip, root)| Params {
+            gamma,
+            edge_clip,
+            root,
+            ..p
+        })
+}
+
+#[test]
+fn square_root_gamma_evens_out_dark_and_bright_gradients() {
+    // Along x: a bright step 200 → 220 at 20, a fall to 10 at 30 and a dark step 10 → 30 at
+    // 40. The two rising steps (orientation bin 0) are as strong as each other as the luma is,
+    // and lie symmetrically in the left and right cells of the patch centred at 29.5; under
+    // √-gamma the dark one is the stronger (a lamp-lit night scene has its structure in the
+    // shadows). The fall is in bin 4 and does not enter the comparison.
+    let img = image(60, 40, |x, _| {
+        grey(match x {
+            0..20 => 200,
+            20..30 => 220,
+            30..40 => 10,
+            _ => 30,
+        })
+    });
+    let rising = |p: &Params| {
+        let h = describe_patch(&img, 29.5, 20.0, 4.0, 0.0, p).unwrap();
+        let bright = h.edge[edge_bin(0, 0, 0)] + h.edge[edge_bin(1, 0, 0)];
+        let dark = h.edge[edge_bin(0, 1, 0)] + h.edge[edge_bin(1, 1, 0)];
+        (bright, dark, h)
+    };
+    let (bright, dark, plain) = rising(&Params::default());
+    assert!(
+        bright > 0.0 && (dark / bright - 1.0).abs() < 0.02,
+        "{bright} {dark}"
+    );
+    let sqrt_gamma = Params {
+        gamma: 0.5,
+        ..Params::default()
+    };
+    let (bright, dark, robust) = rising(&sqrt_gamma);
+    // 255·√(v/255): (√30 − √10) / (√220 − √200) = 2.315 / 0.690.
+    let want = (30f32.sqrt() - 10f32.sqrt()) / (220f32.sqrt() - 200f32.sqrt());
+    assert!(
+        (dark / bright / want - 1.0).abs() < 0.05,
+        "dark / bright = {}, want {want}",
+        dark / bright
+    );
+    // Colour and texture are untouched by γ (LBP only compares lumas).
+    assert_eq!(plain.texture, robust.texture);
+    assert_eq!(plain.colour, robust.colour);
+}
+
+#[test]
+fn edge_clip_caps_a_dominant_edge_as_hog_l2_hys() {
+    // A strong rising step (0 → 250) in the left cells, a weak fall (250 → 240) in the right.
+    let img = image(60, 40, |x, _| {
+        grey(match x {
+            0..20 => 0,
+            20..40 => 250,
+            _ => 240,
+        })
+    });
+    let p = Params {
+        edge_clip: 0.2,
+        ..Params::default()
+    };
+    let plain = describe_patch(&img, 29.5, 20.0, 4.0, 0.0, &Params::default()).unwrap();
+    let clipped = describe_patch(&img, 29.5, 20.0, 4.0, 0.0, &p).unwrap();
+    let weak = |e: &[f32]| e[edge_bin(0, 1, 4)] + e[edge_bin(1, 1, 4)];
+    // Unclipped the weak edge is 10 / 260 of the mass; clipped it gains several times.
+    assert!(
+        (weak(&plain.edge) - 10.0 / 260.0).abs() < 0.01,
+        "{:?}",
+        plain.edge
+    );
+    assert!(
+        weak(&clipped.edge) > 2.0 * weak(&plain.edge),
+        "{:?}",
+        clipped.edge
+    );
+    // By the definition, from the unclipped histogram (which is proportional to the raw one).
+    let l2 = plain.edge.iter().map(|v| v * v).sum::<f32>().sqrt();
+    let capped: Vec<f32> = plain.edge.iter().map(|v| (v / l2).min(0.2)).collect();
+    let total: f32 = capped.iter().sum();
+    for (c, got) in capped.iter().zip(&clipped.edge) {
+        assert!((c / total - got).abs() < 1e-5, "{:?}", clipped.edge);
+    }
+    // The edge channel only: colour and texture are the thesis' own.
+    assert_eq!(plain.colour, clipped.colour);
+    assert_eq!(plain.texture, clipped.texture);
+}
+
+#[test]
+fn root_normalisation_is_the_square_root_of_the_l1_histogram() {
+    let img = textured(64);
+    let plain = describe_patch(&img, 31.5, 31.5, 5.0, 0.0, &Params::default()).unwrap();
+    let root = describe_patch(
+        &img,
+        31.5,
+        31.5,
+        5.0,
+        0.0,
+        &Params {
+            root: true,
+            ..Params::default()
+        },
+    )
+    .unwrap();
+    for (a, b) in [
+        (&plain.colour, &root.colour),
+        (&plain.edge, &root.edge),
+        (&plain.texture, &root.texture),
+    ] {
+        for (x, y) in a.iter().zip(b.iter()) {
+            assert!(close(x.sqrt(), *y), "{x} {y}");
+        }
+        let squares: f32 = b.iter().map(|v| v * v).sum();
+        assert!(close(squares, 1.0), "{squares}");
+    }
 }
 
 proptest! {
@@ -498,5 +627,35 @@ proptest! {
             prop_assert!((sum - 1.0).abs() < 1e-4, "row {} sums to {}", i, sum);
         }
         prop_assert_eq!(lens[2], TEXTURE_BINS);
+    }
+
+    #[test]
+    fn robust_histograms_are_finite_and_normalised_in_their_own_norm(
+        (w, h) in (1u32..48, 1u32..48),
+        seed in any::<u64>(),
+        params in arb_robust_params(),
+        spots in proptest::collection::vec((0.0f32..1.0, 0.0f32..1.0, 0.2f32..60.0), 1..5),
+    ) {
+        let img = image(w, h, |x, y| {
+            let z = seed ^ (u64::from(x) * 0x9E37_79B9) ^ (u64::from(y) * 0xC2B2_AE35);
+            let z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            [(z >> 24) as u8, (z >> 40) as u8, (z >> 56) as u8]
+        });
+        let kps: Vec<KeypointRow> = spots
+            .iter()
+            .enumerate()
+            .map(|(i, &(fx, fy, sigma))| kp(i as u32, fx * w as f32 - 0.5, fy * h as f32 - 0.5, sigma))
+            .collect();
+        let rows = describe(&img, &kps, &params).unwrap();
+        for (i, r) in rows.iter().enumerate() {
+            prop_assert!(r.values.iter().all(|v| v.is_finite() && *v >= 0.0));
+            // Root-normalised histograms have unit L2 norm (their squares are the L1 histogram).
+            let total: f32 = if params.root {
+                r.values.iter().map(|v| v * v).sum()
+            } else {
+                r.values.iter().sum()
+            };
+            prop_assert!((total - 1.0).abs() < 1e-4, "row {} totals {}", i, total);
+        }
     }
 }

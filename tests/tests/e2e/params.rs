@@ -256,6 +256,10 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
         case(&["histograms.edge_cells=1"], "", Rows(desc)),
         case(&["histograms.orientation_bins=4"], "", Rows(desc)),
         case(&["histograms.relative_orientation=true"], "", Rows(desc)),
+        case(&["histograms.gamma=0.5"], "", Rows(desc)),
+        case(&["histograms.edge_clip=0.2"], "", Rows(desc)),
+        case(&["histograms.root=true"], "", Rows(desc)),
+        case(&["histograms.edge_clip=2.0"], "", Refused("edge_clip")),
         // [vocabulary]
         case(
             &["vocabulary.method=\"residual\""],

@@ -44,6 +44,11 @@ pub enum BenchCommand {
             default_value = "thesis,robust,baseline"
         )]
         profiles: Vec<super::run::ProfileArg>,
+        /// Override a pipeline key in every run, as `larc run --set` (repeatable): one variant
+        /// of the configuration, still the same for every pair. The table's profile column
+        /// names the overrides.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -60,11 +65,12 @@ pub fn run(
             shared,
             out,
             profiles,
+            sets,
             json,
         } => {
             let names: Vec<&str> = profiles.iter().map(|p| p.name()).collect();
             let out = std::env::current_dir()?.join(out);
-            let rows = larc_runner::quality::quality(&shared, &out, &names, progress)?;
+            let rows = larc_runner::quality::quality(&shared, &out, &names, &sets, progress)?;
             if json {
                 outln!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
