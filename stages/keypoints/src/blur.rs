@@ -35,6 +35,11 @@ impl Kernel {
         }
     }
 
+    /// The kernel that leaves an image as it is (radius 0, weight 1).
+    pub(crate) fn identity() -> Kernel {
+        Kernel { half: vec![1.0] }
+    }
+
     pub(crate) fn radius(&self) -> usize {
         self.half.len().saturating_sub(1)
     }

@@ -1,5 +1,9 @@
 //! Scale-space extrema: the 3×3×3 test, the quadratic refinement, the contrast and edge
 //! tests (Lowe 2004 §3–4) and the ranking that keeps the strongest.
+//!
+//! Which keypoints are kept is decided by [`select_covering`]: the N strongest of the whole
+//! image (the thesis), or, with a grid of [`Params::regions`], the strongest of each region in
+//! turn, so that a few very textured parts of a frame cannot take every keypoint.
 
 use std::cmp::Ordering;
 
@@ -311,6 +315,72 @@ pub(crate) fn rank(a: &Keypoint, b: &Keypoint) -> Ordering {
         .then(a.response.total_cmp(&b.response))
 }
 
+/// The region of a grid of `[columns, rows]` over a `width` × `height` image (pixel centres
+/// at integers, so the image spans −0.5 .. width − 0.5) that holds `(x, y)`, row-major.
+fn region_of(x: f32, y: f32, regions: [u32; 2], (width, height): (usize, usize)) -> usize {
+    let cell = |v: f32, n: u32, len: usize| {
+        let i = ((f64::from(v) + 0.5) * f64::from(n) / len.max(1) as f64).floor();
+        // Saturating: a coordinate on the far border (or outside by rounding) stays in the
+        // last region.
+        (i.max(0.0) as usize).min(n.max(1) as usize - 1)
+    };
+    cell(y, regions[1], height) * regions[0] as usize + cell(x, regions[0], width)
+}
+
+/// Indices of the keypoints to keep, strongest first by [`rank`]: at most `n`, and exactly `n`
+/// when there are that many.
+///
+/// With one region these are the `n` strongest. With a grid, each region's keypoints are
+/// ranked, and the regions take turns: round `k` keeps the `k`-th strongest of every region
+/// that still has one, the round's keypoints in [`rank`] order when it would pass `n`. Sorting
+/// by (round, rank) is that procedure in one step; it depends on nothing but the keypoints.
+pub(crate) fn select_covering(
+    keypoints: &[Keypoint],
+    n: usize,
+    regions: [u32; 2],
+    image: (usize, usize),
+) -> Vec<usize> {
+    let by_rank = |a: &usize, b: &usize| match (keypoints.get(*a), keypoints.get(*b)) {
+        (Some(a), Some(b)) => rank(a, b),
+        _ => a.cmp(b),
+    };
+    let mut order: Vec<usize> = (0..keypoints.len()).collect();
+    if regions == [1, 1] {
+        // The thesis' cut: a linear-time selection, then only the kept ones sorted.
+        if order.len() > n {
+            order.select_nth_unstable_by(n, by_rank);
+            order.truncate(n);
+        }
+        order.sort_by(by_rank);
+        return order;
+    }
+    order.sort_by(by_rank);
+    let mut taken = vec![0usize; regions[0] as usize * regions[1] as usize];
+    // (round within its region, position in the whole ranking) of each keypoint.
+    let mut turns: Vec<(usize, usize)> = order
+        .iter()
+        .enumerate()
+        .map(|(pos, &i)| {
+            let round = keypoints
+                .get(i)
+                .map(|k| region_of(k.x, k.y, regions, image))
+                .and_then(|r| taken.get_mut(r))
+                .map_or(0, |t| {
+                    *t += 1;
+                    *t - 1
+                });
+            (round, pos)
+        })
+        .collect();
+    turns.sort_unstable();
+    turns.truncate(n);
+    let mut kept: Vec<usize> = turns.into_iter().map(|(_, pos)| pos).collect();
+    kept.sort_unstable();
+    kept.into_iter()
+        .filter_map(|pos| order.get(pos).copied())
+        .collect()
+}
+
 impl DogPyramid {
     /// All keypoints of the scale space that pass the contrast and edge tests, before the cut
     /// to N, in no particular order, without orientation.
@@ -350,18 +420,16 @@ impl DogPyramid {
             .collect()
     }
 
-    /// The `params.keypoints` strongest keypoints, strongest first, with their orientation.
+    /// The `params.keypoints` strongest keypoints (of each of `params.regions` in turn, see
+    /// [`select_covering`]), strongest first, with their orientation.
     pub fn extrema(&self, params: &Params) -> Vec<Keypoint> {
-        let mut all = self.all_extrema(params);
-        let n = params.keypoints;
-        if all.len() > n {
-            all.select_nth_unstable_by(n, |a, b| rank(&a.1, &b.1));
-            all.truncate(n);
-        }
-        all.sort_by(|a, b| rank(&a.1, &b.1));
+        let all = self.all_extrema(params);
+        let keypoints: Vec<Keypoint> = all.iter().map(|(_, kp)| *kp).collect();
+        let kept = select_covering(&keypoints, params.keypoints, params.regions, self.original);
         let s = self.scales as f64;
         let k_half = 2f64.powf(0.5 / s);
-        all.into_iter()
+        kept.into_iter()
+            .filter_map(|i| all.get(i).copied())
             .map(|(e, mut kp)| {
                 if let Some(oct) = self.octaves.get(e.octave)
                     && let Some(img) = oct.gauss.get(e.layer)
@@ -385,6 +453,112 @@ impl DogPyramid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    fn at(x: f32, y: f32, response: f32) -> Keypoint {
+        Keypoint {
+            x,
+            y,
+            sigma: 2.0,
+            octave: 0,
+            layer: 1,
+            response,
+            orientation: 0.0,
+        }
+    }
+
+    #[test]
+    fn regions_take_turns_so_every_quadrant_with_keypoints_gets_some() {
+        // 100×100: ten strong keypoints top left, two weak ones top right, one bottom left,
+        // none bottom right.
+        let mut kps: Vec<Keypoint> = (0..10)
+            .map(|i| at(10.0 + i as f32, 20.0, 1.0 - 0.01 * i as f32))
+            .collect();
+        kps.push(at(80.0, 10.0, -0.1)); // 10: top right (sign does not matter, |D| does)
+        kps.push(at(60.0, 40.0, 0.05)); // 11: top right
+        kps.push(at(30.0, 70.0, 0.2)); // 12: bottom left
+        let image = (100, 100);
+        // The thesis: the six strongest, all top left.
+        assert_eq!(
+            select_covering(&kps, 6, [1, 1], image),
+            vec![0, 1, 2, 3, 4, 5]
+        );
+        // Round 0 takes 0, 10 and 12; round 1 takes 1 and 11; round 2 only 2 is left.
+        assert_eq!(
+            select_covering(&kps, 6, [2, 2], image),
+            vec![0, 1, 2, 12, 10, 11]
+        );
+        // Cut inside round 1: its strongest (1) before 11.
+        assert_eq!(select_covering(&kps, 4, [2, 2], image), vec![0, 1, 12, 10]);
+        // Fewer keypoints than asked: all of them, strongest first.
+        let all = select_covering(&kps, 50, [2, 2], image);
+        assert_eq!(all, vec![0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 10, 11]);
+        // Columns 4 pixels wide: the top-left ones fall in columns 2 (0, 1), 3 (2..=5) and
+        // 4 (6..=9); round 0 has six regions, the four strongest of them are kept.
+        assert_eq!(select_covering(&kps, 4, [25, 1], image), vec![0, 2, 6, 12]);
+    }
+
+    #[test]
+    fn a_region_border_belongs_to_the_region_after_it() {
+        let image = (100, 60);
+        // Pixel centres at integers: the image spans −0.5 .. 99.5, halves meet at 49.5.
+        assert_eq!(region_of(49.4, 0.0, [2, 2], image), 0);
+        assert_eq!(region_of(49.5, 0.0, [2, 2], image), 1);
+        assert_eq!(region_of(-0.5, -0.5, [2, 2], image), 0);
+        assert_eq!(region_of(99.5, 59.5, [2, 2], image), 3);
+        assert_eq!(region_of(10.0, 29.5, [2, 2], image), 2);
+        assert_eq!(region_of(1000.0, -7.0, [3, 1], image), 2);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        #[test]
+        fn covering_keeps_n_and_is_fair_to_every_region(
+            points in prop::collection::vec((0u32..64, 0u32..48, 1u32..1000), 0..80),
+            n in 1usize..40,
+            cols in 1u32..6,
+            rows in 1u32..6,
+        ) {
+            let image = (64, 48);
+            let kps: Vec<Keypoint> = points
+                .iter()
+                .map(|&(x, y, r)| at(x as f32, y as f32, r as f32 / 1000.0))
+                .collect();
+            let kept = select_covering(&kps, n, [cols, rows], image);
+            prop_assert_eq!(kept.len(), n.min(kps.len()));
+            let mut unique = kept.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            prop_assert_eq!(unique.len(), kept.len());
+            prop_assert!(kept.iter().all(|&i| i < kps.len()));
+            prop_assert!(kept.windows(2).all(|w| rank(&kps[w[0]], &kps[w[1]]).is_le()));
+            // Each region keeps a prefix of its own ranking, and no region keeps more than one
+            // more than a region that had keypoints left over.
+            let regions = (cols * rows) as usize;
+            let region = |i: usize| region_of(kps[i].x, kps[i].y, [cols, rows], image);
+            let mut ranked: Vec<usize> = (0..kps.len()).collect();
+            ranked.sort_by(|&a, &b| rank(&kps[a], &kps[b]));
+            let mut short = usize::MAX;
+            let mut most = 0;
+            // Compared as keypoints, not indices: equal keypoints may be kept in either order.
+            let of = |is: &[usize]| is.iter().map(|&i| kps[i]).collect::<Vec<Keypoint>>();
+            for r in 0..regions {
+                let own: Vec<usize> = ranked.iter().copied().filter(|&i| region(i) == r).collect();
+                let mine: Vec<usize> = kept.iter().copied().filter(|&i| region(i) == r).collect();
+                prop_assert_eq!(of(&own[..mine.len()]), of(&mine));
+                if mine.len() < own.len() {
+                    short = short.min(mine.len());
+                }
+                most = most.max(mine.len());
+            }
+            prop_assert!(short == usize::MAX || most <= short + 1, "{most} vs {short}");
+            if [cols, rows] == [1, 1] {
+                ranked.truncate(n);
+                prop_assert_eq!(of(&kept), of(&ranked));
+            }
+        }
+    }
 
     /// The 26-neighbour test written plainly.
     fn naive(layers: [&[f32]; 3], w: usize, y: usize, x: usize, threshold: f32) -> bool {

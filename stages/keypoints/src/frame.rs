@@ -93,7 +93,7 @@ impl Detector {
             format!(
                 "frame {}/{} ({}): image {}×{} is too small for any keypoint: the detector needs \
                  at least {MIN_OCTAVE_SIDE} pixels on the shorter side at working size \
-                 (working size {ww}×{wh}{})",
+                 (working size {ww}×{wh}{}{})",
                 frame.traversal,
                 frame.frame_index,
                 frame.source,
@@ -103,6 +103,11 @@ impl Detector {
                     ", doubled before detection"
                 } else {
                     "; `upsample` doubles it"
+                },
+                if params.min_working_size == 0 {
+                    "; `min_working_size` enlarges small frames"
+                } else {
+                    ""
                 }
             )
         });

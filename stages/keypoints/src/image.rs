@@ -1,5 +1,6 @@
 //! Floating-point grey images and the resampling the detector needs: area downscaling to the
-//! working size, Lowe's initial doubling and the octave decimation.
+//! working size, bilinear enlargement of small images to the minimum working size, Lowe's
+//! initial doubling and the octave decimation.
 
 use larc_schemas::pixels::GrayImage;
 
@@ -173,6 +174,65 @@ pub(crate) fn resize_area_into(
     }
 }
 
+/// For each output index, the two input indices it interpolates and the weight of the second.
+/// Pixel centres are aligned (output `i` samples input `(i + 0.5) · n_in / n_out − 0.5`, the
+/// map [`crate::DogPyramid`] inverts), clamped to the first and last input sample.
+fn linear_taps(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
+    let scale = n_in as f64 / n_out.max(1) as f64;
+    let last = n_in.saturating_sub(1);
+    (0..n_out)
+        .map(|i| {
+            let u = ((i as f64 + 0.5) * scale - 0.5).clamp(0.0, last as f64);
+            let lo = (u.floor() as usize).min(last);
+            let hi = (lo + 1).min(last);
+            (lo, hi, (u - lo as f64) as f32)
+        })
+        .collect()
+}
+
+/// Bilinear resize of `src` to `width` × `height` into `out`, pixel centres aligned (see
+/// [`linear_taps`]); `row` is scratch. Used to enlarge, where every output pixel lies between
+/// input samples and no prefilter is needed (a downscale takes [`resize_area_into`]).
+pub(crate) fn resize_bilinear_into(
+    src: &GrayF32,
+    width: usize,
+    height: usize,
+    out: &mut GrayF32,
+    row: &mut Vec<f32>,
+) {
+    out.width = width;
+    out.height = height;
+    out.data.clear();
+    out.data.resize(width * height, 0.0);
+    let w = src.width;
+    if w == 0 || src.height == 0 || width == 0 {
+        return;
+    }
+    let cols = linear_taps(w, width);
+    let rows = linear_taps(src.height, height);
+    row.clear();
+    row.resize(w, 0.0);
+    for (out_row, &(y0, y1, ty)) in out.data.chunks_exact_mut(width).zip(&rows) {
+        // Vertical pass over whole input rows (vectorises), then a gather along the row.
+        let (Some(a), Some(b)) = (
+            src.data.get(y0 * w..(y0 + 1) * w),
+            src.data.get(y1 * w..(y1 + 1) * w),
+        ) else {
+            continue;
+        };
+        for ((r, &a), &b) in row.iter_mut().zip(a).zip(b) {
+            *r = a + ty * (b - a);
+        }
+        for (o, &(x0, x1, tx)) in out_row.iter_mut().zip(&cols) {
+            let (a, b) = (
+                row.get(x0).copied().unwrap_or(0.0),
+                row.get(x1).copied().unwrap_or(0.0),
+            );
+            *o = a + tx * (b - a);
+        }
+    }
+}
+
 /// Doubles the image with pixel centres kept on integers: output sample `2i` is input `i`,
 /// `2i + 1` the mean of inputs `i` and `i + 1` (the last one repeated at the border). A
 /// coordinate `u` in the output is `u / 2` in the input.
@@ -256,6 +316,50 @@ mod tests {
         assert_eq!(ramp.resize_area(2, 1).data, vec![2.5, 4.5]);
         // Never enlarges.
         assert_eq!(ramp.resize_area(8, 8), ramp);
+    }
+
+    fn enlarge(img: &GrayF32, width: usize, height: usize) -> GrayF32 {
+        let mut out = GrayF32::default();
+        resize_bilinear_into(img, width, height, &mut out, &mut Vec::new());
+        out
+    }
+
+    #[test]
+    fn bilinear_enlargement_keeps_constants_and_maps_a_ramp_with_centres_aligned() {
+        let flat = GrayF32 {
+            width: 5,
+            height: 3,
+            data: vec![0.375; 15],
+        };
+        let big = enlarge(&flat, 13, 8);
+        assert_eq!((big.width, big.height), (13, 8));
+        assert!(big.data.iter().all(|&v| v == 0.375), "{:?}", big.data);
+        // A ramp v = x over 4 columns, enlarged 4×: output i samples x = (i + 0.5) / 4 − 0.5,
+        // clamped to [0, 3] at both ends.
+        let ramp = GrayF32 {
+            width: 4,
+            height: 2,
+            data: vec![0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0],
+        };
+        let big = enlarge(&ramp, 16, 8);
+        let want: Vec<f32> = (0..16)
+            .map(|i| ((i as f32 + 0.5) / 4.0 - 0.5).clamp(0.0, 3.0))
+            .collect();
+        assert_eq!(&want[..4], &[0.0, 0.0, 0.125, 0.375]);
+        for y in 0..8 {
+            assert_eq!(&big.data[y * 16..(y + 1) * 16], &want[..], "row {y}");
+        }
+        // Along the other axis too: rows 0 and 1 hold 0 and 1, enlarged 3× to 6 rows.
+        let steps = GrayF32 {
+            width: 1,
+            height: 2,
+            data: vec![0.0, 1.0],
+        };
+        let tall = enlarge(&steps, 1, 6);
+        let want = [0.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 1.0];
+        for (got, want) in tall.data.iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{:?}", tall.data);
+        }
     }
 
     #[test]

@@ -6,8 +6,11 @@
 //! # Method
 //!
 //! 1. The image is brought to the working size ([`Params::working_size`], longest side) by area
-//!    averaging, which is the right low-pass for a downscale; it is never enlarged except by the
-//!    optional initial doubling ([`Params::upsample`], Lowe §3.3, octave −1).
+//!    averaging, which is the right low-pass for a downscale. It is enlarged only when asked:
+//!    bilinearly, pixel centres aligned, to [`Params::min_working_size`] when its longest side
+//!    is below that (off by default; the blur assumed in the input then grows by the same
+//!    factor, and once that reaches σ0 no initial blur is added), and by the optional initial
+//!    doubling ([`Params::upsample`], Lowe §3.3, octave −1).
 //! 2. A Gaussian scale space by octaves ([`DogPyramid`]): `s + 3` images per octave
 //!    (`s` = [`Params::scales_per_octave`]), `L(σ) = G(σ) * I` with `σ_i = σ0 · 2^(i/s)`.
 //!    The input is assumed to carry a blur of [`Params::input_sigma`], so the first image is
@@ -24,7 +27,9 @@
 //!    Lowe's 0.03 on a [0, 1] image) or a principal-curvature ratio above `r` (Lowe eq. 4:
 //!    `Tr(H)² / Det(H) < (r + 1)² / r`) are rejected.
 //! 5. The [`Params::keypoints`] keypoints of largest `|D(x̂)|` are kept; ties are broken by
-//!    position so the order is total. Each gets its dominant gradient orientation (Lowe §5:
+//!    position so the order is total. With a grid of [`Params::regions`] (off by default) the
+//!    regions of the image take turns instead, each giving its strongest left, so the kept
+//!    keypoints cover the image. Each gets its dominant gradient orientation (Lowe §5:
 //!    36-bin histogram of gradient orientations weighted by magnitude and by a Gaussian of
 //!    1.5 σ, peak refined by a parabola).
 //!
@@ -66,7 +71,7 @@ mod pyramid;
 pub use draw::{DRAW_RADIUS_PER_SIGMA, draw};
 pub use frame::{Detector, FrameKeypoints, detect, detect_frame, detect_frames};
 pub use image::GrayF32;
-pub use params::Params;
+pub use params::{MAX_MIN_WORKING_SIZE, MAX_REGIONS_PER_AXIS, Params};
 pub use pyramid::{DogPyramid, MIN_OCTAVE_SIDE};
 
 /// `Result` with this crate's [`Error`].

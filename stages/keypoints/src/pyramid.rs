@@ -2,7 +2,7 @@
 
 use crate::blur::{Kernel, blur_rows};
 use crate::extrema::scan_row;
-use crate::image::{GrayF32, decimate2, resize_area_into, upsample2_into};
+use crate::image::{GrayF32, decimate2, resize_area_into, resize_bilinear_into, upsample2_into};
 use crate::{Params, Result};
 
 /// Octaves stop before the shorter side would fall below this many pixels: smaller ones have
@@ -246,16 +246,26 @@ fn stream_octave(
     }
 }
 
-/// The working size for an image: the longest side brought down to `working_size` (0 = keep),
-/// never up.
-pub(crate) fn working_dims(width: usize, height: usize, working_size: u32) -> (usize, usize) {
+/// The working size for an image: the longest side brought down to
+/// [`Params::working_size`] when above it (0 = never), or up to [`Params::min_working_size`]
+/// when below it (0 = never); both sides scaled by the same factor, rounded.
+pub(crate) fn working_dims(width: usize, height: usize, params: &Params) -> (usize, usize) {
     let longest = width.max(height);
-    let target = working_size as usize;
-    if target == 0 || longest <= target {
+    let (most, least) = (
+        params.working_size as usize,
+        params.min_working_size as usize,
+    );
+    let target = if most != 0 && longest > most {
+        most
+    } else if longest != 0 && longest < least {
+        least
+    } else {
         return (width, height);
-    }
+    };
     let scale = target as f64 / longest as f64;
-    let side = |n: usize| ((n as f64 * scale).round() as usize).clamp(1, n);
+    // Neither side exceeds the longer of its own length and the target: the enlargement is
+    // bounded by the validated `min_working_size`.
+    let side = |n: usize| ((n as f64 * scale).round() as usize).clamp(1, n.max(target));
     (side(width), side(height))
 }
 
@@ -287,14 +297,21 @@ impl DogPyramid {
         self.scales = s;
         self.sigma0 = params.sigma0;
         self.original = (image.width, image.height);
-        let (ww, wh) = working_dims(image.width, image.height, params.working_size);
+        let (ww, wh) = working_dims(image.width, image.height, params);
         self.working = (ww, wh);
         let resized = (ww, wh) != (image.width, image.height);
-        if resized {
+        let enlarged = ww.max(wh) > image.width.max(image.height);
+        let mut input_sigma = params.input_sigma;
+        if enlarged {
+            resize_bilinear_into(image, ww, wh, &mut self.work, &mut self.row);
+            // The blur already in the image is enlarged with it, in working pixels. (A
+            // downscale is left as before: its area average is the thesis' setting.)
+            let (fx, fy) = self.scale_factors();
+            input_sigma /= (fx * fy).sqrt();
+        } else if resized {
             resize_area_into(image, ww, wh, &mut self.work, &mut self.row);
         }
         let base: &GrayF32 = if resized { &self.work } else { image };
-        let mut input_sigma = params.input_sigma;
         let base = if params.upsample {
             upsample2_into(base, &mut self.upsampled, &mut self.row);
             input_sigma *= 2.0;
@@ -329,11 +346,18 @@ impl DogPyramid {
                 Kernel::gaussian(prev * (k * k - 1.0).sqrt())
             })
             .collect();
-        let first = Kernel::gaussian(
-            (params.sigma0 * params.sigma0 - input_sigma * input_sigma)
-                .max(0.01)
-                .sqrt(),
-        );
+        // An enlarged image can already carry σ0 or more (σ_in · factor, which validation
+        // cannot know in advance): it then gets no initial blur, and its first image is
+        // blurrier than σ0, so keypoints of the finest layers are reported slightly too small.
+        let first = if input_sigma >= params.sigma0 {
+            Kernel::identity()
+        } else {
+            Kernel::gaussian(
+                (params.sigma0 * params.sigma0 - input_sigma * input_sigma)
+                    .max(0.01)
+                    .sqrt(),
+            )
+        };
 
         let threshold = scan_threshold(params);
         self.candidates.clear();
@@ -381,7 +405,8 @@ impl DogPyramid {
         self.count
     }
 
-    /// Size the detector worked at (after reduction to the working size, before doubling).
+    /// Size the detector worked at (after reduction or enlargement to the working size,
+    /// before doubling).
     pub fn working_size(&self) -> (usize, usize) {
         self.working
     }
@@ -418,7 +443,10 @@ impl DogPyramid {
         ((xw + 0.5) * fx - 0.5, (yw + 0.5) * fy - 0.5)
     }
 
-    /// Original pixels per working pixel, per axis.
+    /// Original pixels per working pixel, per axis: below 1 for an enlarged image. With
+    /// [`DogPyramid::to_original`] this is the inverse of the resampling's pixel-centre map
+    /// (working `i` ↔ original `(i + 0.5) · f − 0.5`), for the area downscale and the bilinear
+    /// enlargement alike.
     pub(crate) fn scale_factors(&self) -> (f64, f64) {
         let (w, h) = self.working;
         (
@@ -514,12 +542,44 @@ mod tests {
         assert!(!candidates.is_empty());
     }
 
+    fn sizes(working_size: u32, min_working_size: u32) -> Params {
+        Params {
+            working_size,
+            min_working_size,
+            ..Params::default()
+        }
+    }
+
     #[test]
-    fn working_size_only_shrinks() {
-        assert_eq!(working_dims(960, 540, 640), (640, 360));
-        assert_eq!(working_dims(540, 960, 640), (360, 640));
-        assert_eq!(working_dims(320, 240, 640), (320, 240));
-        assert_eq!(working_dims(960, 540, 0), (960, 540));
+    fn working_size_shrinks_and_only_min_working_size_enlarges() {
+        assert_eq!(working_dims(960, 540, &sizes(640, 0)), (640, 360));
+        assert_eq!(working_dims(540, 960, &sizes(640, 0)), (360, 640));
+        assert_eq!(working_dims(320, 240, &sizes(640, 0)), (320, 240));
+        assert_eq!(working_dims(960, 540, &sizes(0, 0)), (960, 540));
+        // Enlarged to the minimum: 160×120 × 2, 64×32 × 5; 15×7 × 320/15 = 21.33 (149.3 → 149).
+        assert_eq!(working_dims(160, 120, &sizes(640, 320)), (320, 240));
+        assert_eq!(working_dims(64, 32, &sizes(0, 320)), (320, 160));
+        assert_eq!(working_dims(7, 15, &sizes(640, 320)), (149, 320));
+        // Between the two bounds, or at one, the image is kept; above, shrunk as before.
+        assert_eq!(working_dims(400, 300, &sizes(640, 320)), (400, 300));
+        assert_eq!(working_dims(320, 200, &sizes(640, 320)), (320, 200));
+        assert_eq!(working_dims(960, 540, &sizes(640, 320)), (640, 360));
+        assert_eq!(working_dims(0, 0, &sizes(640, 320)), (0, 0));
+    }
+
+    #[test]
+    fn an_enlarged_image_maps_back_to_original_pixels() {
+        // 40×30 enlarged to 160×120: factor 4 each way, original = (working + 0.5) / 4 − 0.5.
+        let img = GrayF32::new(40, 30);
+        let p = DogPyramid::build(&img, &sizes(640, 160)).unwrap();
+        assert_eq!(p.working_size(), (160, 120));
+        assert_eq!(p.scale_factors(), (0.25, 0.25));
+        assert_eq!(p.to_original(0, 1.5, 117.5), (0.0, 29.0));
+        assert_eq!(p.to_original(0, 79.5, 59.5), (19.5, 14.5));
+        // Octave 1 is half the working resolution: its pixel 2 is working pixel 4.
+        assert_eq!(p.to_original(1, 2.0, 2.0), (0.625, 0.625));
+        assert_eq!(p.sigma_to_original(0, 1.6), 0.4);
+        assert_eq!(p.sigma_to_original(1, 1.6), 0.8);
     }
 
     #[test]

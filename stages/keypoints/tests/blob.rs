@@ -94,6 +94,40 @@ fn the_blob_is_found_through_working_size_and_upsampling() {
 }
 
 #[test]
+fn a_small_image_enlarged_to_min_working_size_finds_the_blob_in_original_pixels() {
+    // 120×90 with a blob of σ 3: at native size it is found; enlarged 2× (input blur 1.0, still
+    // blurred up to σ0) and 5× (input blur 2.5 ≥ σ0: no initial blur) it must come back at the
+    // same place and size in original pixels.
+    let (cx, cy, sigma) = (52.4, 47.7, 3.0);
+    let img = blob(120, 90, cx, cy, sigma, true);
+    for min_working_size in [0, 240, 600] {
+        let params = Params {
+            working_size: 0,
+            min_working_size,
+            ..Params::default()
+        };
+        let mut detector = Detector::new();
+        let kps = detector.detect(&img, &params).unwrap();
+        let expected = match min_working_size {
+            0 => (120, 90),
+            240 => (240, 180),
+            _ => (600, 450),
+        };
+        assert_eq!(detector.pyramid().working_size(), expected);
+        assert_eq!(kps.len(), 1, "{min_working_size}: {kps:?}");
+        let k = kps[0];
+        let dist = ((f64::from(k.x) - cx).powi(2) + (f64::from(k.y) - cy).powi(2)).sqrt();
+        assert!(dist < 0.25, "{min_working_size}: {k:?} is {dist} px off");
+        let err = (f64::from(k.sigma) / sigma - 1.0).abs();
+        assert!(
+            err < 0.10,
+            "{min_working_size}: {k:?}, σ {:.1} % off",
+            100.0 * err
+        );
+    }
+}
+
+#[test]
 fn a_flat_image_and_an_image_too_small_have_no_keypoints() {
     let flat = GrayImage {
         width: 100,
@@ -103,4 +137,19 @@ fn a_flat_image_and_an_image_too_small_have_no_keypoints() {
     assert!(detect(&flat, &Params::default()).unwrap().is_empty());
     let tiny = blob(15, 40, 7.0, 20.0, 2.0, false);
     assert!(detect(&tiny, &Params::default()).unwrap().is_empty());
+    // Enlarged to 64 on the longest side (24×64), it has an octave and finds the blob. (Its
+    // centre falls between two working columns, so the two sides of the plateau can both
+    // survive, a few hundredths of a pixel apart.)
+    let enlarged = Params {
+        min_working_size: 64,
+        ..Params::default()
+    };
+    let kps = detect(&tiny, &enlarged).unwrap();
+    assert!(!kps.is_empty());
+    for k in &kps {
+        assert!(
+            (k.x - 7.0).abs() < 0.1 && (k.y - 20.0).abs() < 0.1,
+            "{kps:?}"
+        );
+    }
 }

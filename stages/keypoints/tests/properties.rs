@@ -1,5 +1,5 @@
-//! Invariants on arbitrary images and parameters: no panics, keypoints inside the image,
-//! ranked, at most N, valid σ and orientation.
+//! Invariants on arbitrary images and parameters (including enlargement and covering regions):
+//! no panics, keypoints inside the image, ranked, at most N, valid σ and orientation.
 
 use larc_keypoints::{Params, detect};
 use larc_schemas::pixels::GrayImage;
@@ -38,13 +38,19 @@ fn params() -> impl Strategy<Value = Params> {
     (
         1usize..60,
         prop_oneof![Just(0u32), 16u32..100],
+        prop_oneof![Just(0u32), 16u32..200],
         1u32..5,
         any::<bool>(),
     )
         .prop_map(
-            |(keypoints, working_size, scales_per_octave, upsample)| Params {
+            |(keypoints, working_size, min_working_size, scales_per_octave, upsample)| Params {
                 keypoints,
                 working_size,
+                // Valid only up to the working size, when there is one.
+                min_working_size: match working_size {
+                    0 => min_working_size,
+                    most => min_working_size.min(most),
+                },
                 scales_per_octave,
                 upsample,
                 ..Params::default()
@@ -70,5 +76,23 @@ proptest! {
         prop_assert!(kps.windows(2).all(|w| w[0].response.abs() >= w[1].response.abs()));
         // Deterministic.
         prop_assert_eq!(detect(&img, &p).unwrap(), kps);
+    }
+
+    #[test]
+    fn covering_regions_keep_as_many_keypoints_chosen_among_all(
+        img in image(),
+        p in params(),
+        cols in 1u32..=16,
+        rows in 1u32..=16,
+    ) {
+        let every = detect(&img, &Params { keypoints: usize::MAX, ..p.clone() }).unwrap();
+        let covering = Params { regions: [cols, rows], ..p.clone() };
+        let kps = detect(&img, &covering).unwrap();
+        prop_assert_eq!(kps.len(), p.keypoints.min(every.len()));
+        for k in &kps {
+            prop_assert!(every.contains(k), "{:?} is not an extremum of the image", k);
+        }
+        prop_assert!(kps.windows(2).all(|w| w[0].response.abs() >= w[1].response.abs()));
+        prop_assert_eq!(detect(&img, &covering).unwrap(), kps);
     }
 }
