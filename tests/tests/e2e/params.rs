@@ -243,6 +243,15 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
         case(&["keypoints.upsample=true"], "", Rows(kp)),
         case(&["keypoints.contrast_threshold=0.2"], "", Rows(kp)),
         case(&["keypoints.edge_ratio=2.0"], "", Rows(kp)),
+        case(&["keypoints.regions=[2,2]"], "", Rows(kp)),
+        case(&["keypoints.regions=[0,2]"], "", Refused("regions")),
+        // The frames are 960×540: enlarged only above that, at native working size.
+        case(&["keypoints.min_working_size=1024"], "native", Rows(kp)),
+        case(
+            &["keypoints.min_working_size=1024"],
+            "",
+            Refused("at most working_size = 640"),
+        ),
         // [histograms]
         case(&["histograms.radius_factor=1.5"], "", Rows(desc)),
         case(&["histograms.min_radius_px=12.0"], "", Rows(desc)),
@@ -354,6 +363,7 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
         ("", vec![]),
         ("learn", vec!["hmm.learn=true".to_owned()]),
         ("group", vec!["kidnap.location=\"group\"".to_owned()]),
+        ("native", vec!["keypoints.working_size=0".to_owned()]),
         (
             "tworefs",
             vec![
