@@ -44,11 +44,13 @@ pub struct QualityRow {
     pub run_s: f64,
 }
 
-/// Runs every case with every profile under `work` and returns the rows.
+/// Runs every case with every profile under `work` and returns the rows. `sets` (`key=value`,
+/// as `larc run --set`) apply to every run after its profile, one configuration for every pair.
 pub fn quality(
     shared: &Path,
     work: &Path,
     profiles: &[&str],
+    sets: &[String],
     progress: &Progress,
 ) -> anyhow::Result<Vec<QualityRow>> {
     let shared = shared
@@ -75,7 +77,9 @@ pub fn quality(
                 &RunRequest {
                     pipeline: Some(pipeline.clone()),
                     out,
-                    sets: vec![format!("profile={profile}")],
+                    sets: std::iter::once(format!("profile={profile}"))
+                        .chain(sets.iter().cloned())
+                        .collect(),
                     from: Vec::new(),
                     force_stage: None,
                 },

@@ -44,6 +44,11 @@ pub enum BenchCommand {
             default_value = "thesis,robust,baseline"
         )]
         profiles: Vec<super::run::ProfileArg>,
+        /// `stage.param=value` applied to every run after its profile, as `larc run --set`
+        /// (e.g. `keypoints.regions=[4,2]`); use another `--out` per configuration, so runs
+        /// of different configurations do not replace each other.
+        #[arg(long = "set")]
+        sets: Vec<String>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -60,11 +65,12 @@ pub fn run(
             shared,
             out,
             profiles,
+            sets,
             json,
         } => {
             let names: Vec<&str> = profiles.iter().map(|p| p.name()).collect();
             let out = std::env::current_dir()?.join(out);
-            let rows = larc_runner::quality::quality(&shared, &out, &names, progress)?;
+            let rows = larc_runner::quality::quality(&shared, &out, &names, &sets, progress)?;
             if json {
                 outln!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
