@@ -466,6 +466,15 @@ fn arb_params() -> impl Strategy<Value = Params> {
         )
 }
 
+/// A `w` × `h` image of seeded colour noise.
+fn noise(w: u32, h: u32, seed: u64) -> RgbImage {
+    image(w, h, |x, y| {
+        let z = seed ^ (u64::from(x) * 0x9E37_79B9) ^ (u64::from(y) * 0xC2B2_AE35);
+        let z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        [(z >> 24) as u8, (z >> 40) as u8, (z >> 56) as u8]
+    })
+}
+
 /// [`arb_params`] with the illumination-robust keys drawn too.
 fn arb_robust_params() -> impl Strategy<Value = Params> {
     (
@@ -603,11 +612,7 @@ proptest! {
         params in arb_params(),
         spots in proptest::collection::vec((0.0f32..1.0, 0.0f32..1.0, 0.2f32..60.0, 0.0f32..7.0), 0..6),
     ) {
-        let img = image(w, h, |x, y| {
-            let z = seed ^ (u64::from(x) * 0x9E37_79B9) ^ (u64::from(y) * 0xC2B2_AE35);
-            let z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            [(z >> 24) as u8, (z >> 40) as u8, (z >> 56) as u8]
-        });
+        let img = noise(w, h, seed);
         let kps: Vec<KeypointRow> = spots
             .iter()
             .enumerate()
@@ -636,11 +641,7 @@ proptest! {
         params in arb_robust_params(),
         spots in proptest::collection::vec((0.0f32..1.0, 0.0f32..1.0, 0.2f32..60.0), 1..5),
     ) {
-        let img = image(w, h, |x, y| {
-            let z = seed ^ (u64::from(x) * 0x9E37_79B9) ^ (u64::from(y) * 0xC2B2_AE35);
-            let z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            [(z >> 24) as u8, (z >> 40) as u8, (z >> 56) as u8]
-        });
+        let img = noise(w, h, seed);
         let kps: Vec<KeypointRow> = spots
             .iter()
             .enumerate()
