@@ -220,23 +220,31 @@ fn latest_session(rate: &str) -> (Vec<serde_json::Value>, String) {
 #[test]
 fn latest_predicts_across_the_frames_it_skips() {
     // The camera must outrun localisation by far, yet leave enough estimates to measure: about
-    // ten frames per estimate (at least seven) and at least ten estimates. How fast a frame is localised
-    // depends on the machine and its load, so the rate is lowered until a session is such a
-    // session. Measured here (a loaded 2-core machine): with the prediction, 11 estimates at
-    // 40×, accuracy 0.91; with one filter step per estimate (as before), 20 at 60×, 0.25.
+    // ten frames per estimate (seven to twelve) and at least ten estimates. How fast a frame is
+    // localised depends on the machine and its load, so the rate is lowered until a session is
+    // such a session; the rates step by about 1.2×, well inside the window's 12 / 7 (frames
+    // per estimate do not scale with the rate: 120× gave 12, 80× 6 on one run), so one of
+    // them lands in it. Measured here (a loaded 2-core machine): with the prediction, 11 estimates
+    // at 40×, accuracy 0.91; with one filter step per estimate (as before), 20 at 60×, 0.25.
+    // On a quiet machine 120× gave 12 estimates 16 frames apart (0.58): sparser than a
+    // session this test is about, hence the upper bound.
     let mut tried = Vec::new();
-    let (es, err) = ["120", "80", "60", "40", "27", "18", "12", "8", "5"]
-        .iter()
-        .find_map(|rate| {
-            let (es, err) = latest_session(rate);
-            let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
-            tried.push(format!(
-                "{rate}×: {} estimates, {skipped} skipped",
-                es.len()
-            ));
-            (es.len() >= 10 && skipped >= 7 * es.len() as u64).then_some((es, err))
-        })
-        .unwrap_or_else(|| panic!("no rate gave a camera far faster than localisation: {tried:?}"));
+    let (es, err) = [
+        "200", "165", "140", "120", "100", "85", "72", "60", "50", "42", "35", "29", "24", "20",
+        "16", "13", "10", "8", "6", "5",
+    ]
+    .iter()
+    .find_map(|rate| {
+        let (es, err) = latest_session(rate);
+        let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
+        tried.push(format!(
+            "{rate}×: {} estimates, {skipped} skipped",
+            es.len()
+        ));
+        let n = es.len() as u64;
+        (n >= 10 && (7 * n..=12 * n).contains(&skipped)).then_some((es, err))
+    })
+    .unwrap_or_else(|| panic!("no rate gave a camera far faster than localisation: {tried:?}"));
     let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
     let missed: u64 = es.iter().map(|e| field(e, "frames_missed")).sum();
     assert_eq!(missed, 0, "nothing is lost on loopback");
