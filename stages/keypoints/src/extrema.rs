@@ -1,7 +1,7 @@
 //! Scale-space extrema: the 3×3×3 test, the quadratic refinement, the contrast and edge
 //! tests (Lowe 2004 §3–4) and the ranking that keeps the strongest.
 //!
-//! Which keypoints are kept is decided by [`select_covering`]: the N strongest of the whole
+//! Which keypoints are kept is decided by [`select_covering_by`]: the N strongest of the whole
 //! image (the thesis), or, with a grid of [`Params::regions`], the strongest of each region in
 //! turn, so that a few very textured parts of a frame cannot take every keypoint.
 
@@ -327,24 +327,38 @@ fn region_of(x: f32, y: f32, regions: [u32; 2], (width, height): (usize, usize))
     cell(y, regions[1], height) * regions[0] as usize + cell(x, regions[0], width)
 }
 
-/// Indices of the keypoints to keep, strongest first by [`rank`]: at most `n`, and exactly `n`
-/// when there are that many.
-///
-/// With one region these are the `n` strongest. With a grid, each region's keypoints are
-/// ranked, and the regions take turns: round `k` keeps the `k`-th strongest of every region
-/// that still has one, the round's keypoints in [`rank`] order when it would pass `n`. Sorting
-/// by (round, rank) is that procedure in one step; it depends on nothing but the keypoints.
+/// [`select_covering_by`] of plain keypoints (the tests' form).
+#[cfg(test)]
 pub(crate) fn select_covering(
     keypoints: &[Keypoint],
     n: usize,
     regions: [u32; 2],
     image: (usize, usize),
 ) -> Vec<usize> {
-    let by_rank = |a: &usize, b: &usize| match (keypoints.get(*a), keypoints.get(*b)) {
+    select_covering_by(keypoints, |k| k, n, regions, image)
+}
+
+/// Indices of the items to keep, strongest first by [`rank`]: at most `n`, and exactly `n`
+/// when there are that many. Each item holds a keypoint, which `keypoint` reads, so that the
+/// detector's candidates need not be copied out to be ranked.
+///
+/// With one region these are the `n` strongest. With a grid, each region's keypoints are
+/// ranked, and the regions take turns: round `k` keeps the `k`-th strongest of every region
+/// that still has one, the round's keypoints in [`rank`] order when it would pass `n`. Sorting
+/// by (round, rank) is that procedure in one step; it depends on nothing but the keypoints.
+pub(crate) fn select_covering_by<T>(
+    items: &[T],
+    keypoint: impl Fn(&T) -> &Keypoint,
+    n: usize,
+    regions: [u32; 2],
+    image: (usize, usize),
+) -> Vec<usize> {
+    let keypoints = |i: usize| items.get(i).map(&keypoint);
+    let by_rank = |a: &usize, b: &usize| match (keypoints(*a), keypoints(*b)) {
         (Some(a), Some(b)) => rank(a, b),
         _ => a.cmp(b),
     };
-    let mut order: Vec<usize> = (0..keypoints.len()).collect();
+    let mut order: Vec<usize> = (0..items.len()).collect();
     if regions == [1, 1] {
         // The thesis' cut: a linear-time selection, then only the kept ones sorted.
         if order.len() > n {
@@ -361,8 +375,7 @@ pub(crate) fn select_covering(
         .iter()
         .enumerate()
         .map(|(pos, &i)| {
-            let round = keypoints
-                .get(i)
+            let round = keypoints(i)
                 .map(|k| region_of(k.x, k.y, regions, image))
                 .and_then(|r| taken.get_mut(r))
                 .map_or(0, |t| {
@@ -421,11 +434,16 @@ impl DogPyramid {
     }
 
     /// The `params.keypoints` strongest keypoints (of each of `params.regions` in turn, see
-    /// [`select_covering`]), strongest first, with their orientation.
+    /// [`select_covering_by`]), strongest first, with their orientation.
     pub fn extrema(&self, params: &Params) -> Vec<Keypoint> {
         let all = self.all_extrema(params);
-        let keypoints: Vec<Keypoint> = all.iter().map(|(_, kp)| *kp).collect();
-        let kept = select_covering(&keypoints, params.keypoints, params.regions, self.original);
+        let kept = select_covering_by(
+            &all,
+            |(_, kp)| kp,
+            params.keypoints,
+            params.regions,
+            self.original,
+        );
         let s = self.scales as f64;
         let k_half = 2f64.powf(0.5 / s);
         kept.into_iter()
