@@ -14,10 +14,66 @@ use larc_schemas::{Provenance, Table, TraversalCounts, posteriors};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, WrittenTable};
 
-/// What the filter stage wrote, and the model it learned when its parameters ask for learning.
+/// What the filter stage wrote, and the model it filtered with.
 pub struct Filtered {
     pub written: WrittenTable,
     pub learned: Option<larc_hmm::LearnedModel>,
+    pub calibration: Option<larc_hmm::Calibration>,
+}
+
+/// The model a filter runs with, from its parameters and the query frames: the calibration of
+/// the observations when `params.calibrate` asks for it ([`larc_hmm::calibrate`]), then EM
+/// when `params.learn` does (on the calibrated observations), else the parameters as given.
+pub struct FilterModel {
+    pub params: larc_hmm::Params,
+    pub calibration: Option<larc_hmm::Calibration>,
+    pub learned: Option<larc_hmm::LearnedModel>,
+}
+
+impl FilterModel {
+    /// Resolves the model; `sequences(budget)` gives the first `budget` query frames, as one
+    /// sequence per query traversal.
+    pub fn resolve(
+        params: &larc_hmm::Params,
+        locations: &LocationCatalog,
+        sequences: impl Fn(usize) -> anyhow::Result<Vec<larc_hmm::QuerySequence>>,
+    ) -> anyhow::Result<FilterModel> {
+        params.validate()?;
+        let (routes, n) = (locations.routes(), locations.len());
+        let calibration = match &params.calibrate {
+            Some(cp) => {
+                let seqs = sequences(cp.max_frames as usize)?;
+                let evidence: Vec<larc_hmm::EvidenceSequence> = seqs
+                    .iter()
+                    .map(|s| larc_hmm::EvidenceSequence::from_observations(s, n, params.unscored))
+                    .collect();
+                Some(
+                    larc_hmm::calibrate(&evidence, &routes, n, params)
+                        .context("calibrating the observations")?,
+                )
+            }
+            None => None,
+        };
+        let calibrated = calibration
+            .as_ref()
+            .map_or_else(|| params.clone(), |c| c.filter_params(params));
+        let learned = match &params.learn {
+            Some(lp) => {
+                let seqs = sequences(lp.max_frames as usize)?;
+                Some(
+                    larc_hmm::learn_sequences(&seqs, &routes, n, &calibrated)
+                        .context("learning the HMM")?,
+                )
+            }
+            None => None,
+        };
+        let params = learned.as_ref().map_or(calibrated, |m| m.params.clone());
+        Ok(FilterModel {
+            params,
+            calibration,
+            learned,
+        })
+    }
 }
 
 /// The scores table the filter reads: its catalogue and query frame counts, refused when its
@@ -96,9 +152,9 @@ impl FilterInput {
 }
 
 /// Runs the HMM filter (thesis eq. 4.1) over a scores table and writes the posteriors. With
-/// `params.learn`, the model is learned from the query frames first (Baum–Welch, at most
-/// `learn.max_frames` of them) and the filter runs with the learned model; the table's
-/// `larc.params` are `params` as given and `larc.learned` the learned model.
+/// `params.calibrate` and/or `params.learn`, the model is resolved from the query frames first
+/// ([`FilterModel::resolve`]) and the filter runs with it; the table's `larc.params` are
+/// `params` as given, `larc.calibration` the calibration and `larc.learned` the learned model.
 ///
 /// Memory holds the map's beliefs and a window of observations, not the scores: each query
 /// traversal's route run and multistart runs are separate passes over the table.
@@ -111,21 +167,16 @@ pub fn filter(
     params.validate()?;
     let input = FilterInput::open(&scores_table.path)?;
     let origin = input.origin.clone();
-    let learned = match &params.learn {
-        Some(lp) => {
-            progress.start("learn", 1);
-            let seqs = input.sequences(lp.max_frames as usize)?;
-            let locations = &input.locations;
-            let model =
-                larc_hmm::learn_sequences(&seqs, &locations.routes(), locations.len(), params)
-                    .with_context(|| format!("{origin}: learning the HMM"))?;
-            progress.inc(1);
-            progress.finish();
-            Some(model)
-        }
-        None => None,
-    };
-    let model = learned.as_ref().map_or(params, |m| &m.params);
+    if params.calibrate.is_some() || params.learn.is_some() {
+        progress.start("learn", 1);
+    }
+    let resolved = FilterModel::resolve(params, &input.locations, |budget| input.sequences(budget))
+        .with_context(|| origin.clone())?;
+    if params.calibrate.is_some() || params.learn.is_some() {
+        progress.inc(1);
+        progress.finish();
+    }
+    let model = &resolved.params;
     let proto = larc_hmm::ForwardFilter::new(&input.locations, model)?;
     if model.full_posterior {
         let lens: Vec<usize> = input.queries.values().map(|&n| n as usize).collect();
@@ -139,7 +190,7 @@ pub fn filter(
         (&scores_table.name, &scores_table.hash()?),
         &input.queries,
         &input.locations,
-        learned.as_ref(),
+        &resolved,
     )?;
     let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
     let mut write = |rows: &[posteriors::PosteriorRow]| -> anyhow::Result<()> {
@@ -176,7 +227,8 @@ pub fn filter(
     progress.finish();
     Ok(Filtered {
         written: writer.finish(&prov)?,
-        learned,
+        learned: resolved.learned,
+        calibration: resolved.calibration,
     })
 }
 
@@ -205,19 +257,53 @@ pub fn learned_json(m: &larc_hmm::LearnedModel) -> serde_json::Value {
     })
 }
 
-/// The model a posteriors table was filtered with: its learned model (`larc.learned`) when it
-/// learned one, else its `larc.params`.
-pub fn filter_model(
+/// The calibration a posteriors table recorded (`larc.calibration`), if it calibrated.
+pub fn recorded_calibration(
     prov: &Provenance,
     origin: &str,
-) -> anyhow::Result<(larc_hmm::Params, Option<larc_hmm::LearnedModel>)> {
+) -> anyhow::Result<Option<larc_hmm::Calibration>> {
+    Ok(prov.extra_json("calibration", origin)?)
+}
+
+/// [`recorded_calibration`] in a few numbers, for reports: the filter's exponent and floor, the
+/// single-frame exponents, τ and the fit.
+pub fn calibration_json(
+    c: &larc_hmm::Calibration,
+    filtered: &larc_hmm::Params,
+) -> serde_json::Value {
+    serde_json::json!({
+        "beta": filtered.beta,
+        "floor": filtered.floor,
+        "weights": c.weights,
+        "single_frame": c.single_frame,
+        "relative_floor": c.floor,
+        "tau": c.tau,
+        "fit": c.fit,
+        "fit_uniform": c.fit_uniform,
+        "rounds": c.rounds,
+        "converged": c.converged,
+        "frames": c.frames,
+    })
+}
+
+/// The model a posteriors table was filtered with: its learned model (`larc.learned`) when it
+/// learned one, else its `larc.params` with its calibration (`larc.calibration`) when it
+/// calibrated, else its `larc.params`.
+pub fn filter_model(prov: &Provenance, origin: &str) -> anyhow::Result<FilterModel> {
     let learned: Option<larc_hmm::LearnedModel> = prov.extra_json("learned", origin)?;
-    if let Some(m) = learned {
-        return Ok((m.params.clone(), Some(m)));
-    }
-    let params: larc_hmm::Params = serde_json::from_value(prov.params.clone())
+    let calibration = recorded_calibration(prov, origin)?;
+    let given: larc_hmm::Params = serde_json::from_value(prov.params.clone())
         .with_context(|| format!("{origin}: the recorded parameters are not HMM parameters"))?;
-    Ok((params, None))
+    let params = match (&learned, &calibration) {
+        (Some(m), _) => m.params.clone(),
+        (None, Some(c)) => c.filter_params(&given),
+        (None, None) => given,
+    };
+    Ok(FilterModel {
+        params,
+        calibration,
+        learned,
+    })
 }
 
 /// The provenance of a posteriors table: the parameters as given, the scores it filtered (name
@@ -228,37 +314,45 @@ pub fn filter_provenance(
     (scores_name, scores_hash): (&str, &str),
     queries: &TraversalCounts,
     locations: &LocationCatalog,
-    learned: Option<&larc_hmm::LearnedModel>,
+    model: &FilterModel,
 ) -> anyhow::Result<Provenance> {
     let mut prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
         .with_input(scores_name, scores_hash)
         .with_traversals(queries.clone())
         .with_extra("locations", locations.to_json());
-    if let Some(m) = learned {
+    if let Some(c) = &model.calibration {
+        prov = prov.with_extra("calibration", serde_json::to_string(c)?);
+    }
+    if let Some(m) = &model.learned {
         prov = prov.with_extra("learned", serde_json::to_string(m)?);
     }
     Ok(prov)
 }
 
 /// [`filter`] over score rows already in memory (the traversal a Zenoh node received): the same
-/// learning and runs, rows in the table's order, with the learned model when it learned.
+/// calibration, learning and runs, rows in the table's order, with the model it filtered with.
 pub fn filter_rows(
     scores: &[scores::ScoreRow],
     locations: &LocationCatalog,
     queries: &TraversalCounts,
     params: &larc_hmm::Params,
-) -> anyhow::Result<(
-    Vec<posteriors::PosteriorRow>,
-    Option<larc_hmm::LearnedModel>,
-)> {
-    params.validate()?;
-    let learned = match &params.learn {
-        Some(_) => {
-            Some(larc_hmm::learn(scores, locations, queries, params).context("learning the HMM")?)
-        }
-        None => None,
-    };
-    let model = learned.as_ref().map_or(params, |m| &m.params);
-    let rows = larc_hmm::filter(scores, locations, queries, model)?;
-    Ok((rows, learned))
+) -> anyhow::Result<(Vec<posteriors::PosteriorRow>, FilterModel)> {
+    let resolved = FilterModel::resolve(params, locations, |budget| {
+        let seqs = larc_hmm::sequences(scores, locations, queries)?;
+        Ok(first_frames(seqs, budget))
+    })?;
+    let rows = larc_hmm::filter(scores, locations, queries, &resolved.params)?;
+    Ok((rows, resolved))
+}
+
+/// The first `budget` frames of `seqs`, shared in sequence order.
+fn first_frames(seqs: Vec<larc_hmm::QuerySequence>, budget: usize) -> Vec<larc_hmm::QuerySequence> {
+    let mut left = budget;
+    seqs.into_iter()
+        .map(|s| {
+            let take = s.len().min(left);
+            left -= take;
+            if take == s.len() { s } else { s.prefix(take) }
+        })
+        .collect()
 }

@@ -53,7 +53,7 @@ pub(crate) fn figures(
         return Ok(());
     };
     let (pprov, prows) = tables::read_rows(ppath, Table::Posteriors, posteriors::from_batch)?;
-    let (params, _) = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())?;
+    let params = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())?.params;
     single_run_figures(run, scores.get(q), q, start, &params, &prows, b)?;
     maxima_figure(run, q, &params, &prows, b)?;
     step_figures(run, b)

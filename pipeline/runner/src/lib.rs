@@ -475,21 +475,25 @@ pub(crate) fn filter_models<'a>(
                     serde_json::Value::Null,
                 )
             });
-        let (params, learned) = larc_kernels::filter::filter_model(&prov, &rel)?;
-        let model = match learned {
+        let fm = larc_kernels::filter::filter_model(&prov, &rel)?;
+        let params = &fm.params;
+        let mut model = match &fm.learned {
             Some(m) => {
-                let mut v = larc_kernels::filter::learned_json(&m);
+                let mut v = larc_kernels::filter::learned_json(m);
                 v["model"] = "learned".into();
                 v
             }
             None => serde_json::json!({
-                "model": "given",
+                "model": if fm.calibration.is_some() { "calibrated" } else { "given" },
                 "transition": params.transition,
                 "transition_start": params.transition_start,
                 "observation": params.observation,
                 "jump": params.jump,
             }),
         };
+        if let Some(c) = &fm.calibration {
+            model["calibration"] = larc_kernels::filter::calibration_json(c, params);
+        }
         models.insert(q.clone(), model);
     }
     Ok(serde_json::Value::Object(models))

@@ -164,7 +164,7 @@ fn filter_model_of(
     run: &Path,
     pipeline: &larc_runner::PipelineFile,
 ) -> anyhow::Result<(larc_hmm::Params, String)> {
-    if pipeline.hmm.learn.is_none() {
+    if pipeline.hmm.learn.is_none() && pipeline.hmm.calibrate.is_none() {
         return Ok((
             pipeline.hmm.clone(),
             "the run's [hmm] parameters".to_owned(),
@@ -178,16 +178,26 @@ fn filter_model_of(
         let origin = path.display().to_string();
         let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Posteriors)?
             .provenance_or_default();
-        if let (params, Some(m)) = larc_kernels::filter::filter_model(&prov, &origin)? {
+        let fm = larc_kernels::filter::filter_model(&prov, &origin)?;
+        if let Some(m) = &fm.learned {
             let source = format!(
                 "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
                 m.initial_log_likelihood, m.log_likelihood
             );
-            return Ok((params, source));
+            return Ok((fm.params, source));
+        }
+        if let Some(c) = &fm.calibration {
+            let source = format!(
+                "the observations' calibration learned from {q} (beta {:.3}, single-frame {:.3} over τ {:.2} frames)",
+                fm.params.beta,
+                c.single_frame.first().copied().unwrap_or(f64::NAN),
+                c.tau
+            );
+            return Ok((fm.params, source));
         }
     }
     bail!(
-        "{}: the run learns its HMM ([hmm.learn]) but no posteriors table holds a learned model; run `larc run` to the end first",
+        "{}: the run learns its HMM ([hmm.learn]) or calibrates its observations ([hmm.calibrate]) but no posteriors table holds what it learned; run `larc run` to the end first",
         run.display()
     )
 }

@@ -1113,7 +1113,7 @@ impl Compute {
             None => bail!("{origin}: no larc.locations metadata"),
         };
         let counts: TraversalCounts = sprov.traversals.clone();
-        let (rows, learned) =
+        let (rows, model) =
             larc_kernels::filter::filter_rows(&acc.scores, &locations, &counts, &self.hmm)
                 .with_context(|| origin.clone())?;
         let batches = rows
@@ -1125,7 +1125,7 @@ impl Compute {
             (&up.input_name(Table::Scores), sh),
             &counts,
             &locations,
-            learned.as_ref(),
+            &model,
         )?;
         let finished = write_output(options, out, traversal, &prov, &batches)?;
         for (seq, b) in batches.iter().enumerate() {

@@ -5,7 +5,7 @@ use std::ops::Range;
 use larc_schemas::location_index::LocationCatalog;
 
 use crate::band::{BandedMatrix, sum};
-use crate::params::Params;
+use crate::params::{Params, Unscored};
 use crate::{Error, Result};
 
 /// Beliefs below this are set to 0 after each step. Far below anything that matters, and it
@@ -32,6 +32,12 @@ pub const MAX_PREDICT_FRAMES: u64 = 10_000;
 /// `o_i = max(s_i / m, floor)^beta`, so a location that scores 0 (or less than `floor · m`)
 /// still keeps `floor^beta` of the best location's weight, and the posterior never collapses.
 /// An empty or all-zero observation is uniform: the step is a prediction only.
+///
+/// **Unscored locations.** With [`Unscored::Floor`] (the thesis) a location the observation does
+/// not list scores 0. With [`Unscored::LowestKept`], when the observation lists fewer than all
+/// N locations (a top-K truncation), every unlisted location scores the lowest listed score:
+/// what the truncation dropped scored at most that, and the floor alone would rank it below
+/// locations the scorer kept.
 #[derive(Clone, Debug)]
 pub struct ForwardFilter {
     routes: Vec<Range<usize>>,
@@ -41,6 +47,7 @@ pub struct ForwardFilter {
     jump: f64,
     floor: f64,
     beta: f64,
+    unscored: Unscored,
     p: Vec<f64>,
     next: Vec<f64>,
     tmp: Vec<f64>,
@@ -74,6 +81,7 @@ impl ForwardFilter {
             params.floor,
             params.beta,
         )
+        .map(|f| f.with_unscored(params.unscored))
     }
 
     /// A filter from bands directly (learned models and tests).
@@ -130,6 +138,7 @@ impl ForwardFilter {
             jump,
             floor,
             beta,
+            unscored: Unscored::Floor,
             p: vec![0.0; n],
             next: vec![0.0; n],
             tmp: vec![0.0; tmp_len],
@@ -143,6 +152,12 @@ impl ForwardFilter {
         };
         f.reset();
         Ok(f)
+    }
+
+    /// The same filter with unlisted locations scored by `unscored` (see the type's docs).
+    pub fn with_unscored(mut self, unscored: Unscored) -> ForwardFilter {
+        self.unscored = unscored;
+        self
     }
 
     /// Back to the uniform belief P_0, as at construction.
@@ -324,14 +339,15 @@ impl ForwardFilter {
         self.gains.clear();
         let mut total = self.n as f64;
         if max > 0.0 {
+            let floor = self.step_floor(observation, max);
             for &(loc, s) in observation {
                 // s / max first: exact for subnormal scores, where floor · max could underflow.
                 let r = s / max;
-                if r > self.floor {
+                if r > floor {
                     let g = if self.beta == 1.0 {
-                        r / self.floor
+                        r / floor
                     } else {
-                        (r / self.floor).powf(self.beta)
+                        (r / floor).powf(self.beta)
                     };
                     self.gains.push((loc, g));
                     total += g - 1.0;
@@ -339,6 +355,20 @@ impl ForwardFilter {
             }
         }
         Ok(total)
+    }
+
+    /// The relative score every unlisted location has in this step: the floor, or with
+    /// [`Unscored::LowestKept`] the lowest listed score when some location is unlisted (never
+    /// below the floor). Gains are relative to it, so unlisted locations keep a gain of 1.
+    fn step_floor(&self, observation: &[(u32, f64)], max: f64) -> f64 {
+        if self.unscored == Unscored::Floor || observation.len() >= self.n {
+            return self.floor;
+        }
+        let lowest = observation
+            .iter()
+            .map(|&(_, s)| s / max)
+            .fold(f64::INFINITY, f64::min);
+        lowest.max(self.floor)
     }
 
     /// `next = O ((1 − jump) T p + jump · u)` route by route; returns Σ next.

@@ -41,12 +41,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::band::{BandedMatrix, sum};
 use crate::filter::{FLUSH, ForwardFilter};
-use crate::params::{MAX_LOG_CONTRAST, Params};
+use crate::params::{MAX_LOG_CONTRAST, Params, Unscored};
 use crate::runs::{QuerySequence, sequences};
 use crate::{Error, Result};
 
 /// Smallest floor and exponent EM may choose.
-const MIN_FLOOR: f64 = 1e-12;
+const MIN_LEARNED_FLOOR: f64 = 1e-12;
 const MIN_BETA: f64 = 1e-3;
 const MAX_BETA: f64 = 100.0;
 
@@ -87,11 +87,12 @@ pub struct LearnStep {
 
 /// The model being learned.
 #[derive(Clone, Debug)]
-struct Model {
-    band: BandedMatrix,
-    jump: f64,
-    beta: f64,
-    floor: f64,
+pub(crate) struct Model {
+    pub band: BandedMatrix,
+    pub jump: f64,
+    pub beta: f64,
+    pub floor: f64,
+    pub unscored: Unscored,
 }
 
 /// Baum–Welch estimation of the prediction band, the jump and the score calibration from the
@@ -160,6 +161,7 @@ pub fn learn_sequences(
         },
         beta: params.beta,
         floor: params.floor,
+        unscored: params.unscored,
     };
 
     let mut history = Vec::new();
@@ -237,7 +239,7 @@ fn within_budget(seqs: &[QuerySequence], budget: usize) -> std::borrow::Cow<'_, 
 /// The parts of ℓ: Σ_t ln c_t (each step's normaliser, observation in floor units), the
 /// calibrated observation summed over all steps and locations, and the number of steps.
 #[derive(Clone, Copy, Debug, Default)]
-struct Evidence {
+pub(crate) struct Evidence {
     log_c: f64,
     z: f64,
     steps: f64,
@@ -317,13 +319,70 @@ fn e_step(
     Ok(total)
 }
 
-/// Scaled forward–backward over one sequence with √T checkpoints of the forward belief.
+/// Scaled forward–backward over one sequence, gathering EM's expected statistics.
 fn forward_backward(
     seq: &QuerySequence,
     routes: &[Range<u32>],
     n: usize,
     model: &Model,
 ) -> Result<Stats> {
+    let mut stats = Stats {
+        band: vec![0.0; model.band.weights().len()],
+        ..Stats::default()
+    };
+    let mut calib_rev: Vec<CalibStep> = Vec::new();
+    let mut dots = vec![0.0; model.band.weights().len()];
+    let route_ranges: Vec<Range<usize>> = routes
+        .iter()
+        .map(|r| r.start as usize..r.end as usize)
+        .collect();
+    let evidence = backward_sweep(seq, routes, n, model, |step| {
+        calib_rev.extend(calibration_step(step.frame, step.alpha_t, step.beta));
+        add_transitions(
+            model,
+            &route_ranges,
+            step.alpha_prev,
+            step.y,
+            step.y_total,
+            &mut dots,
+            &mut stats,
+        );
+    })?;
+    stats.log_likelihood = evidence.log_likelihood(n as f64);
+    stats.evidence = evidence;
+    calib_rev.reverse();
+    stats.calib = calib_rev;
+    Ok(stats)
+}
+
+/// One step of [`backward_sweep`], frames visited last to first.
+pub(crate) struct SweepStep<'a> {
+    /// The frame's index in the sequence (0-based).
+    pub frame_index: usize,
+    /// Its observation.
+    pub frame: &'a [(u32, f64)],
+    /// α̂ before the frame (the belief after the previous frame; uniform before the first).
+    pub alpha_prev: &'a [f64],
+    /// α̂ after the frame: the filtered belief.
+    pub alpha_t: &'a [f64],
+    /// β̂ of the frame: the likelihood of the later frames given each location, scaled.
+    pub beta: &'a [f64],
+    /// The calibrated observation of the frame times β̂, and its sum.
+    pub y: &'a [f64],
+    pub y_total: f64,
+}
+
+/// The scaled forward–backward recursions of `model` over one sequence, with √T checkpoints of
+/// the forward belief so that memory is O(N · √T): calls `visit` once per frame, last frame
+/// first, and returns the forward pass's evidence. α̂_t ∘ β̂_t is the smoothed posterior of
+/// frame t, up to a constant.
+pub(crate) fn backward_sweep(
+    seq: &QuerySequence,
+    routes: &[Range<u32>],
+    n: usize,
+    model: &Model,
+    mut visit: impl FnMut(SweepStep<'_>),
+) -> Result<Evidence> {
     let t_len = seq.len();
     let mut f = ForwardFilter::from_bands(
         routes,
@@ -333,22 +392,15 @@ fn forward_backward(
         model.jump,
         model.floor,
         model.beta,
-    )?;
+    )?
+    .with_unscored(model.unscored);
     let block = ((t_len as f64).sqrt().ceil() as usize).max(1);
     let (checkpoints, evidence) = forward_checkpoints(&mut f, seq, block)?;
 
     let routes: Vec<Range<usize>> = f.routes().to_vec();
-    let mut stats = Stats {
-        log_likelihood: evidence.log_likelihood(n as f64),
-        evidence,
-        band: vec![0.0; model.band.weights().len()],
-        ..Stats::default()
-    };
-    let mut calib_rev: Vec<CalibStep> = Vec::new();
     let keep = 1.0 - model.jump;
     let mut beta = vec![1.0; n];
     let mut y = vec![0.0; n];
-    let mut dots = vec![0.0; model.band.weights().len()];
     let mut alphas: Vec<Vec<f64>> = Vec::new();
     for (k, cp) in checkpoints.iter().enumerate().rev() {
         // Recompute α̂_{t0} ..= α̂_{t1} of this block from its checkpoint.
@@ -367,18 +419,21 @@ fn forward_backward(
         for t in (t0 + 1..=t1).rev() {
             let frame = seq.frame(t - 1);
             let gains = f.calibrated(frame)?;
-            let alpha_t = &alphas[t - t0];
-            let alpha_prev = &alphas[t - t0 - 1];
-            calib_rev.extend(calibration_step(frame, alpha_t, &beta));
             // y = e_t ∘ β̂_t.
             y.copy_from_slice(&beta);
             for &(i, g) in gains {
                 y[i as usize] *= g;
             }
             let y_total = sum(&y);
-            add_transitions(
-                model, &routes, alpha_prev, &y, y_total, &mut dots, &mut stats,
-            );
+            visit(SweepStep {
+                frame_index: t - 1,
+                frame,
+                alpha_prev: &alphas[t - t0 - 1],
+                alpha_t: &alphas[t - t0],
+                beta: &beta,
+                y: &y,
+                y_total,
+            });
             // β̂_{t−1} = Aᵀ y, rescaled to a maximum of 1 (only ratios matter above).
             beta.fill(model.jump * y_total / n as f64);
             for r in &routes {
@@ -403,9 +458,7 @@ fn forward_backward(
             }
         }
     }
-    calib_rev.reverse();
-    stats.calib = calib_rev;
-    Ok(stats)
+    Ok(evidence)
 }
 
 /// The forward pass: α̂_t kept at t = 0, block, 2·block, ... (α̂_0 is the uniform prior), and
@@ -557,6 +610,7 @@ fn m_step(model: &Model, stats: &Stats, n: usize, params: &Params) -> Model {
         jump,
         beta,
         floor,
+        unscored: model.unscored,
     }
 }
 
@@ -632,7 +686,7 @@ fn best_beta(calib: &[CalibStep], n: f64, steps: f64, floor: f64) -> f64 {
 /// raises the objective (a generalised EM step).
 fn best_floor(calib: &[CalibStep], n: f64, steps: f64, beta: f64, floor: f64) -> f64 {
     let q = |lf: f64| calib_q(calib, n, steps, beta, lf.exp()).0;
-    let lo = MIN_FLOOR.ln().max(-MAX_LOG_CONTRAST / beta);
+    let lo = MIN_LEARNED_FLOOR.ln().max(-MAX_LOG_CONTRAST / beta);
     let hi = 0.5f64.ln();
     if lo >= hi {
         return floor;
@@ -662,7 +716,7 @@ fn best_floor(calib: &[CalibStep], n: f64, steps: f64, beta: f64, floor: f64) ->
     }
     let (cand, qcand) = if qc > qd { (c, qc) } else { (d, qd) };
     if qcand > q(floor.ln()) {
-        cand.exp().clamp(MIN_FLOOR, 0.5)
+        cand.exp().clamp(MIN_LEARNED_FLOOR, 0.5)
     } else {
         floor
     }
@@ -684,6 +738,7 @@ mod tests {
             jump: 0.05,
             beta: 1.3,
             floor: 0.05,
+            unscored: Unscored::Floor,
         };
         let frames: Vec<Vec<(u32, f64)>> = (0..11u32)
             .map(|t| match t % 3 {

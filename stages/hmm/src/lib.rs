@@ -24,11 +24,16 @@
 //!   holds the map's beliefs and a window of observations, never the whole sequence.
 //! - [`learn`]: Baum–Welch estimation of the prediction band, the jump and the score
 //!   calibration from unlabelled query sequences (the thesis' future work).
+//! - [`calibrate`]: the calibration of each channel's scores into observations (exponent and
+//!   floor) from the query frames alone, by a criterion that survives correlated frames where
+//!   EM does not: a single-frame fit along the smoothed route, tempered by the evidence's
+//!   autocorrelation time.
 //!
 //! Observations are calibrated as `o_i = max(s_i / max_j s_j, floor)^beta` (see
 //! [`ForwardFilter`]), so zero scores never zero a belief and an empty observation is uniform.
 
 mod band;
+pub mod calibrate;
 mod filter;
 mod learn;
 mod params;
@@ -36,10 +41,12 @@ mod runs;
 mod summary;
 
 pub use band::{BandedMatrix, MAX_BAND};
+pub use calibrate::{Calibration, ChannelFrame, EvidenceSequence, calibrate};
 pub use filter::{FLUSH, ForwardFilter, MAX_PREDICT_FRAMES};
 pub use learn::{LearnStep, LearnedModel, learn, learn_sequences};
 pub use params::{
-    FULL_POSTERIOR_MAX_LOCATIONS, FULL_POSTERIOR_MAX_VALUES, LearnParams, MAX_LOG_CONTRAST, Params,
+    CalibrateParams, FULL_POSTERIOR_MAX_LOCATIONS, FULL_POSTERIOR_MAX_VALUES, LearnParams,
+    MAX_LOG_CONTRAST, MIN_FLOOR, Params, Unscored,
 };
 pub use runs::{
     FrameObservations, MULTISTART_CHUNK, MULTISTART_WINDOW_ENTRIES, MultistartRuns, QuerySequence,

@@ -12,6 +12,10 @@ pub const FULL_POSTERIOR_MAX_VALUES: usize = 50_000_000;
 /// The calibrated observation of the best location is at most `e^MAX_LOG_CONTRAST` times the
 /// floor's; far beyond any useful sharpness, and it keeps every step's sums finite.
 pub const MAX_LOG_CONTRAST: f64 = 600.0;
+/// Smallest floor: far below any useful one (`beta · ln(1/floor)` is bounded by
+/// [`MAX_LOG_CONTRAST`] as well), and a normal float. A calibration with a small `beta` needs
+/// floors below 1e-12: the floor is applied before `beta`.
+pub const MIN_FLOOR: f64 = 1e-300;
 
 /// Parameters of the forward filter (thesis eq. 4.1) and of its runs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -59,6 +63,80 @@ pub struct Params {
         deserialize_with = "learn_section"
     )]
     pub learn: Option<LearnParams>,
+    /// How locations that a frame's scores do not list count (see [`Unscored`]). Written only
+    /// when it is not the thesis' `floor`.
+    #[serde(default, skip_serializing_if = "Unscored::is_floor")]
+    pub unscored: Unscored,
+    /// Calibrate `beta` and `floor` from the query frames first ([`crate::calibrate`]), and
+    /// filter with the calibration. Absent: filter with `beta` and `floor` as given. In a
+    /// pipeline file, `[hmm.calibrate]` (or `calibrate = true`) turns it on.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "calibrate_section"
+    )]
+    pub calibrate: Option<CalibrateParams>,
+}
+
+/// How a location that a frame's scores do not list is scored by the filter.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Unscored {
+    /// As a zero score: the floor (the thesis; right for TF-IDF, where an unlisted location
+    /// shares no word with the query).
+    #[default]
+    Floor,
+    /// As the lowest score the frame lists, when it lists fewer than every location (never below
+    /// the floor): right for scores truncated to the best K, where what was dropped scored at
+    /// most the last one kept.
+    LowestKept,
+}
+
+impl Unscored {
+    fn is_floor(&self) -> bool {
+        *self == Unscored::Floor
+    }
+}
+
+/// Settings of the calibration ([`crate::calibrate`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrateParams {
+    /// Query frames the calibration learns from, at most: the first ones of each query
+    /// traversal, sharing the budget in traversal order (as `learn.max_frames`).
+    pub max_frames: u32,
+    /// Rounds of path → fit → tempering; each stops early when the path no longer changes.
+    pub iterations: u32,
+    /// Half-width, in locations, of the smoothed path's place that the fit credits a frame's
+    /// evidence to (the route's own precision: neighbouring frames look alike).
+    pub window: u32,
+    /// Frames per block when the evidence's autocorrelation time is measured.
+    pub tau_window: u32,
+}
+
+impl Default for CalibrateParams {
+    fn default() -> Self {
+        CalibrateParams {
+            max_frames: 4096,
+            iterations: 4,
+            window: 1,
+            tau_window: 20,
+        }
+    }
+}
+
+/// `calibrate = true | false | { ... }`, as `learn`.
+fn calibrate_section<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Option<CalibrateParams>, D::Error> {
+    let value = serde_json::Value::deserialize(d)?;
+    match value {
+        serde_json::Value::Null => Ok(None),
+        serde_json::Value::Bool(on) => Ok(on.then(CalibrateParams::default)),
+        settings => CalibrateParams::deserialize(&settings)
+            .map(Some)
+            .map_err(serde::de::Error::custom),
+    }
 }
 
 /// `learn = true | false | { ... }`: a bare boolean turns learning on with the default settings
@@ -93,6 +171,8 @@ impl Default for Params {
             multistart: true,
             full_posterior: false,
             learn: None,
+            unscored: Unscored::Floor,
+            calibrate: None,
         }
     }
 }
@@ -154,11 +234,11 @@ impl Params {
                 format!("{} is not a probability in [0, 1]", self.jump),
             );
         }
-        if !(1e-12..=1.0).contains(&self.floor) {
+        if !(MIN_FLOOR..=1.0).contains(&self.floor) {
             return bad(
                 "floor",
                 format!(
-                    "{} is outside [1e-12, 1]; it is the smallest observation relative to the step's best score",
+                    "{} is outside [{MIN_FLOOR:e}, 1]; it is the smallest observation relative to the step's best score",
                     self.floor
                 ),
             );
@@ -184,6 +264,31 @@ impl Params {
         }
         if self.multistart && self.steps == 0 {
             return bad("steps", "multistart runs need at least one step".to_owned());
+        }
+        if let Some(c) = &self.calibrate {
+            if c.max_frames == 0 || c.iterations == 0 {
+                return bad(
+                    "calibrate",
+                    "max_frames and iterations must be at least 1".to_owned(),
+                );
+            }
+            if c.window > 64 || c.tau_window < 2 || c.tau_window > 10_000 {
+                return bad(
+                    "calibrate",
+                    format!(
+                        "window {} must be at most 64 and tau_window {} from 2 to 10000",
+                        c.window, c.tau_window
+                    ),
+                );
+            }
+            if let Some(l) = &self.learn
+                && (l.learn_beta || l.learn_floor)
+            {
+                return bad(
+                    "learn",
+                    "learn_beta and learn_floor cannot be combined with calibrate, which sets beta and floor".to_owned(),
+                );
+            }
         }
         let Some(l) = &self.learn else {
             return Ok(());

@@ -35,9 +35,24 @@ pub struct FilterArgs {
     /// Learn the transition band from the queries first (Baum–Welch) and filter with it.
     #[arg(long)]
     pub learn: bool,
+    /// Calibrate the observations' exponent and floor from the queries first (no ground truth;
+    /// see the README's "Calibration") and filter with them.
+    #[arg(long)]
+    pub calibrate: bool,
+    /// How locations a frame's scores do not list count: `floor` (as a zero score, the thesis)
+    /// or `lowest-kept` (as the lowest listed score: right for top-K truncated scores).
+    #[arg(long, value_enum)]
+    pub unscored: Option<UnscoredArg>,
     /// Print a JSON summary (with the learned model and its whole EM history).
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--unscored`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum UnscoredArg {
+    Floor,
+    LowestKept,
 }
 
 impl FilterArgs {
@@ -65,6 +80,15 @@ impl FilterArgs {
         if self.learn && params.learn.is_none() {
             params.learn = Some(larc_hmm::LearnParams::default());
         }
+        if self.calibrate {
+            params.calibrate = Some(larc_hmm::CalibrateParams::default());
+        }
+        if let Some(u) = self.unscored {
+            params.unscored = match u {
+                UnscoredArg::Floor => larc_hmm::Unscored::Floor,
+                UnscoredArg::LowestKept => larc_hmm::Unscored::LowestKept,
+            };
+        }
         params
     }
 }
@@ -79,15 +103,42 @@ pub fn run(a: FilterArgs, progress: &Progress) -> anyhow::Result<()> {
             "out": written.path,
             "rows": written.rows,
             "learned": filtered.learned,
+            "calibration": filtered.calibration,
         });
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else if progress.verbosity() != Verbosity::Quiet {
+        if let Some(c) = &filtered.calibration {
+            eprintln!("{}", calibration_line(c));
+        }
         if let Some(m) = &filtered.learned {
             eprintln!("{}", learned_line(m));
         }
         eprintln!("wrote {} ({} rows)", written.path.display(), written.rows);
     }
     Ok(())
+}
+
+/// One line on a calibration: the filter's exponents, the single-frame ones, τ and the floor.
+fn calibration_line(c: &larc_hmm::Calibration) -> String {
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|b| format!("{b:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    format!(
+        "calibrated ({} frames of {} sequence(s), {} round(s){}): beta {} = single-frame {} / τ {:.2} frames, floor {:.1e}; fit {:.3} nats/frame (uniform {:.3})",
+        c.frames,
+        c.sequences,
+        c.rounds,
+        if c.converged { ", converged" } else { "" },
+        list(&c.weights),
+        list(&c.single_frame),
+        c.tau,
+        c.floor,
+        c.fit,
+        c.fit_uniform
+    )
 }
 
 /// One line on a learned HMM: the band, the jump, the log-likelihood before and after, and how
