@@ -50,6 +50,7 @@
 
 pub mod normalise;
 pub mod preprocess;
+pub mod regional;
 pub mod shift_hog;
 pub mod thumbnail;
 
@@ -58,6 +59,7 @@ pub use shift_hog::{
     GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
     ShiftMatch, similarity,
 };
+pub use regional::{RegionalDescriber, RegionalDescriptor, RegionalParams, RegionalQuery};
 pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, enhance_contrast};
 
 /// Which whole-image channel describes and scores frames.

@@ -133,3 +133,53 @@ fn shift_hog_recall_at_1_day_to_day_and_day_to_night() {
         }
     }
 }
+
+/// The regional (CoHOG) channel, day_left → day_right: the research prototype (a Python port of
+/// CoHOG at 256 × 256) measured 0.815; the bound guards the recipe, not the rounding. Its
+/// similarity matrix is also complementary to shift-HOG's: where they disagree, fusing them (a
+/// sum of z-scores) finds more places than either.
+#[test]
+fn regional_recall_at_1_day_to_day_and_complements_shift_hog() {
+    let (map, day) = (load("day_left"), load("day_right"));
+    let params = larc_global::RegionalParams::default();
+    let describe = |frames: &[GrayImage]| -> Vec<larc_global::RegionalDescriptor> {
+        frames
+            .par_iter()
+            .map_init(
+                || larc_global::RegionalDescriber::new(&params).unwrap(),
+                |d, f| d.describe(f).unwrap(),
+            )
+            .collect()
+    };
+    let (refs, queries) = (describe(&map), describe(&day));
+    let regional: Vec<f32> = queries
+        .par_iter()
+        .flat_map_iter(|q| {
+            let mut out = vec![0.0; refs.len()];
+            q.query(&params).similarities(&refs, &mut out).unwrap();
+            out
+        })
+        .collect();
+    let r = recall(&regional, FRAMES);
+    eprintln!("regional day_left → day_right Recall@1 {r:.3}");
+    assert!(r >= 0.7, "{r}");
+
+    let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
+    let hq = hog.queries(&hog.describe_all(&day).unwrap()).unwrap();
+    let hr = hog.references(&hog.describe_all(&map).unwrap()).unwrap();
+    let shift = hog.score_matrix(&hq, &hr).unwrap();
+    let z = |row: &[f32]| -> Vec<f32> {
+        let n = row.len() as f32;
+        let mean = row.iter().sum::<f32>() / n;
+        let sd = (row.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();
+        row.iter().map(|v| (v - mean) / sd).collect()
+    };
+    let fused: Vec<f32> = regional
+        .chunks_exact(FRAMES)
+        .zip(shift.chunks_exact(FRAMES))
+        .flat_map(|(a, b)| z(a).into_iter().zip(z(b)).map(|(x, y)| x + y).collect::<Vec<_>>())
+        .collect();
+    let (f, s) = (recall(&fused, FRAMES), recall(&shift, FRAMES));
+    eprintln!("shift-HOG {s:.3}, fused {f:.3}");
+    assert!(f > r.max(s), "fused {f} vs regional {r}, shift-HOG {s}");
+}
