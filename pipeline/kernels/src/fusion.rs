@@ -1,21 +1,26 @@
-//! The fused observation of the `fused` profile: each query frame's scores from the global
-//! channel (shift-HOG) and from TF-IDF over visual words (LA-R, thesis eq. 3.4), each
-//! normalised against that query's own distribution (z-scores over every location), mixed
-//! with a weight `w` (global) and `1 − w` (words), re-standardised and mapped to
-//! `exp((z − z_max) / τ)`: the observation the HMM (thesis eq. 4.1) filters.
+//! The fused observation of the robust and fused profiles: each query frame's scores from
+//! several channels — the whole-image channels (shift-HOG, the regional channel; z-exp scores,
+//! [`crate::global`]) and, in the fused profile, TF-IDF over visual words (LA-R, thesis eq.
+//! 3.4) — combined into one scores table that the HMM (thesis eq. 4.1) filters.
 //!
-//! The weight is learned without ground truth: for every weight of [`WEIGHTS`] the forward
-//! filter runs over the query traversal with the fused observations, and the weight whose
-//! observations the filter predicted best (the largest Σ_t ln P(O_t | O_1..O_{t−1}), the
-//! sequence likelihood Baum–Welch maximises) is kept. The scores table records every weight's
-//! log-likelihood and the one chosen.
+//! Each channel's scores of a frame become log-ratios to its best location, `ℓ_kj`, in units
+//! of the frame's own spread: the z-exp scores' logarithm is `z − z_max` already; TF-IDF scores
+//! are z-scored over every location of the map (unscored ones at 0) first. The fused score is
+//! `exp(Σ_k β_k ℓ_kj − max_i Σ_k β_k ℓ_ki)`, with one exponent per channel learned from the
+//! query traversal without ground truth by [`larc_hmm::calibrate`] (a channel that carries
+//! nothing gets 0; a channel that only adds noise is outweighed): the single-frame exponents
+//! `β¹` are written, so that the table is the fused single-image evidence (LA-R), and the filter
+//! calibrates its own sharpness from it as it does for one channel. The table records every
+//! channel's exponent and the calibration.
 //!
-//! Both channel tables are read a query frame at a time, in lockstep (every scores table is
-//! in query order), so memory holds the map, not the queries.
+//! The channel tables are read a query frame at a time, in lockstep (every scores table is in
+//! query order), twice: once for the first frames the calibration learns from, once to write.
+//! Memory holds the map, the calibration's frames and one frame of each channel.
 
 use std::path::Path;
 
 use anyhow::{Context, bail};
+use larc_hmm::ChannelFrame;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::scores::{self, ScoreRow};
 use larc_schemas::{Provenance, Table};
@@ -25,8 +30,22 @@ use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::{READ_BATCH, Rebatch};
 
-/// The weights of the global channel tried (the words' weight is `1 − w`).
-pub const WEIGHTS: [f64; 11] = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0];
+/// How a channel's scores become log-ratios.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChannelScores {
+    /// `exp(z − z_max)` scores of a whole-image channel: `ℓ = ln s`; locations a top-K
+    /// truncation dropped at the lowest kept.
+    ZExp,
+    /// TF-IDF relevance: z-scored over every location (unscored ones score 0), `ℓ = z − z_max`.
+    Tfidf,
+}
+
+/// One channel of a fusion: its name (as `channels/<name>/`), its scores table, their kind.
+pub struct FusionChannel {
+    pub name: String,
+    pub table: Input,
+    pub kind: ChannelScores,
+}
 
 /// The rows of a scores table one query frame at a time.
 struct FrameCursor {
@@ -36,18 +55,14 @@ struct FrameCursor {
 }
 
 impl FrameCursor {
-    fn open(path: &Path) -> anyhow::Result<(FrameCursor, Provenance)> {
+    fn open(path: &Path) -> anyhow::Result<FrameCursor> {
         let reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
-        let prov = reader.provenance_or_default();
         let origin = reader.origin();
-        Ok((
-            FrameCursor {
-                reader,
-                origin,
-                pending: Default::default(),
-            },
-            prov,
-        ))
+        Ok(FrameCursor {
+            reader,
+            origin,
+            pending: Default::default(),
+        })
     }
 
     /// The rows of frame `(traversal, query)`, which must not come before the cursor.
@@ -85,203 +100,291 @@ impl FrameCursor {
     }
 }
 
-/// One query frame's two channels over the locations the global channel scored: the global
-/// channel's as the logarithm of its z-exp scores (`z − z_max`, an affine image of its
-/// similarities), the words' TF-IDF scores (0 where unscored).
-struct FrameChannels {
-    locations: Vec<u32>,
-    global: Vec<f64>,
-    words: Vec<f64>,
-}
-
-impl FrameChannels {
-    fn new(global: &[ScoreRow], words: &[ScoreRow], n: usize) -> anyhow::Result<FrameChannels> {
-        let mut locations: Vec<u32> = global.iter().map(|r| r.location).collect();
-        locations.sort_unstable();
-        let mut g = vec![0.0; locations.len()];
-        let mut w = vec![0.0; locations.len()];
-        let at = |l: u32| locations.binary_search(&l).ok();
-        for r in global {
-            if r.score <= 0.0 || (r.location as usize) >= n {
+/// One channel's rows of a frame as log-ratios (module docs); `None` when it says nothing of
+/// the frame (no rows, or every location alike).
+fn channel_frame(
+    rows: &[ScoreRow],
+    kind: ChannelScores,
+    n: usize,
+) -> anyhow::Result<Option<ChannelFrame>> {
+    if let Some(r) = rows
+        .iter()
+        .find(|r| r.location as usize >= n || !(r.score.is_finite() && r.score >= 0.0))
+    {
+        bail!(
+            "location {} score {}: not a location of this map with a finite score ≥ 0",
+            r.location,
+            r.score
+        );
+    }
+    let observation: Vec<(u32, f64)> = rows.iter().map(|r| (r.location, r.score)).collect();
+    match kind {
+        ChannelScores::ZExp => {
+            if rows.iter().any(|r| r.score <= 0.0) {
                 bail!(
-                    "global score {} of location {} is not a z-exp score of this map",
-                    r.score,
-                    r.location
+                    "a score of 0 is not a z-exp score (every location scores exp(z − z_max) > 0)"
                 );
             }
-            if let Some(i) = at(r.location) {
-                g[i] = r.score.ln();
+            Ok(ChannelFrame::from_scores(
+                &observation,
+                n,
+                larc_hmm::Unscored::LowestKept,
+            ))
+        }
+        ChannelScores::Tfidf => {
+            let nf = n as f64;
+            let sum: f64 = observation.iter().map(|x| x.1).sum();
+            let sq: f64 = observation.iter().map(|x| x.1 * x.1).sum();
+            let mean = sum / nf;
+            let sd = (sq / nf - mean * mean).max(0.0).sqrt();
+            let max = observation.iter().map(|x| x.1).fold(0.0f64, f64::max);
+            if sd < larc_global::normalise::MIN_STD || max <= 0.0 {
+                return Ok(None);
             }
+            let mut entries: Vec<(u32, f64)> = observation
+                .iter()
+                .map(|&(l, s)| (l, (s - max) / sd))
+                .collect();
+            entries.sort_by_key(|e| e.0);
+            let rest = if entries.len() >= n { 0.0 } else { -max / sd };
+            Ok(Some(ChannelFrame { entries, rest }))
         }
-        for r in words {
-            if let Some(i) = at(r.location) {
-                w[i] = r.score;
-            }
-        }
-        Ok(FrameChannels {
-            global: g,
-            words: w,
-            locations,
-        })
-    }
-
-    /// The fused observation at global weight `w` ([`larc_global::fused`]: each channel
-    /// z-scored, mixed, re-standardised, normalised as `params` say): (location, score), in
-    /// location order.
-    fn fused(
-        &self,
-        w: f64,
-        params: &larc_global::NormaliseParams,
-    ) -> anyhow::Result<Vec<(u32, f64)>> {
-        if self.locations.is_empty() {
-            return Ok(Vec::new());
-        }
-        let obs = larc_global::fused(&[&self.global, &self.words], &[w, 1.0 - w], params)?;
-        Ok(self.locations.iter().copied().zip(obs).collect())
     }
 }
 
-/// The global channel's scores table opened for fusion: its provenance and catalogue.
-struct GlobalScores {
+/// The channels of a fusion opened: the first's catalogue and frames, which every other must
+/// share.
+struct Opened {
     prov: Provenance,
     catalog: LocationCatalog,
+    /// Frames a channel may leave without scores: the first `exclude_recent` of a loop closure.
+    unscored_allowed: u64,
 }
 
-impl GlobalScores {
-    fn open(global: &Input) -> anyhow::Result<GlobalScores> {
-        let reader = TableReader::open(&global.path, Table::Scores)?;
-        let prov = reader.provenance_or_default();
-        let catalog = match prov.extra.get("locations") {
-            Some(text) => LocationCatalog::from_json(text, &global.name)?,
-            None => bail!("{}: no larc.locations metadata", global.name),
+impl Opened {
+    fn open(channels: &[FusionChannel]) -> anyhow::Result<Opened> {
+        let Some(first) = channels.first() else {
+            bail!("a fusion needs at least one channel");
         };
-        Ok(GlobalScores { prov, catalog })
-    }
-
-    /// Frames without a global score: the first `exclude_recent` of a loop closure, no more.
-    fn unscored_allowed(&self) -> u64 {
-        self.prov
-            .extra
-            .get("exclude_recent")
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0)
-    }
-}
-
-/// Walks both channels' tables frame by frame, in the order of the query traversals' frames.
-/// The frames come from the global table's `larc.traversals`, held to its rows: a frame the
-/// global channel did not score (beyond a loop closure's first frames) ends the walk.
-fn each_frame(
-    global: &Input,
-    words: &Input,
-    scores: &GlobalScores,
-    mut f: impl FnMut(&str, u32, &FrameChannels) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
-    let (mut g, _) = FrameCursor::open(&global.path)?;
-    let (mut w, _) = FrameCursor::open(&words.path)?;
-    let n = scores.catalog.len();
-    for (t, &frames) in &scores.prov.traversals {
-        let mut unscored = 0u64;
-        for q in 0..frames {
-            let grows = g.take(t, q)?;
-            if grows.is_empty() {
-                unscored += 1;
-                if unscored > scores.unscored_allowed() {
-                    bail!(
-                        "{}: larc.traversals declares {frames} frames of {t}, but frame {q} has no scores",
-                        global.name
-                    );
+        let mut opened: Option<Opened> = None;
+        for c in channels {
+            let prov = TableReader::open(&c.table.path, Table::Scores)?.provenance_or_default();
+            let Some(text) = prov.extra.get("locations") else {
+                bail!("{}: no larc.locations metadata", c.table.name);
+            };
+            let catalog = LocationCatalog::from_json(text, &c.table.name)?;
+            match &opened {
+                None => {
+                    opened = Some(Opened {
+                        unscored_allowed: prov
+                            .extra
+                            .get("exclude_recent")
+                            .and_then(|v| v.parse().ok())
+                            .unwrap_or(0),
+                        prov,
+                        catalog,
+                    })
+                }
+                Some(o) => {
+                    if catalog != o.catalog || prov.traversals != o.prov.traversals {
+                        bail!(
+                            "{}: scores of another map or other query frames than {} (every channel must score the same queries against the same locations)",
+                            c.table.name,
+                            first.table.name
+                        );
+                    }
                 }
             }
-            let wrows = w.take(t, q)?;
-            let ch = FrameChannels::new(&grows, &wrows, n)
-                .with_context(|| format!("{}: {t} frame {q}", global.name))?;
-            f(t, q, &ch)?;
         }
+        opened.context("no channel opened")
     }
-    Ok(())
+
+    /// Walks every channel's table frame by frame, in the order of the query traversals'
+    /// frames (the first channel's `larc.traversals`, held to the rows): `f(traversal, query,
+    /// channels)` with each channel's log-ratios, until it returns `false`.
+    fn each_frame(
+        &self,
+        channels: &[FusionChannel],
+        mut f: impl FnMut(&str, u32, Vec<Option<ChannelFrame>>) -> anyhow::Result<bool>,
+    ) -> anyhow::Result<()> {
+        let mut cursors = channels
+            .iter()
+            .map(|c| FrameCursor::open(&c.table.path))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let n = self.catalog.len();
+        for (t, &frames) in &self.prov.traversals {
+            let mut unscored = vec![0u64; channels.len()];
+            for q in 0..frames {
+                let mut frame = Vec::with_capacity(channels.len());
+                for ((c, cursor), u) in channels.iter().zip(&mut cursors).zip(&mut unscored) {
+                    let rows = cursor.take(t, q)?;
+                    // A whole-image channel scores every frame (but a loop closure's first);
+                    // TF-IDF has nothing to say of a frame without visual words.
+                    if rows.is_empty() && c.kind == ChannelScores::ZExp {
+                        *u += 1;
+                        if *u > self.unscored_allowed {
+                            bail!(
+                                "{}: larc.traversals declares {frames} frames of {t}, but frame {q} has no scores",
+                                c.table.name
+                            );
+                        }
+                    }
+                    frame.push(
+                        channel_frame(&rows, c.kind, n)
+                            .with_context(|| format!("{}: {t} frame {q}", c.table.name))?,
+                    );
+                }
+                if !f(t, q, frame)? {
+                    return Ok(());
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
-/// Fuses the global and the words scores of one query traversal into its scores table, with
-/// the global weight learned as the module docs say.
+/// The fused observation of one frame with exponents `betas` (module docs): (location,
+/// score) over the locations any channel lists, the best 1.
+fn fused_observation(frame: &[Option<ChannelFrame>], betas: &[f64]) -> Vec<(u32, f64)> {
+    let mut locs: Vec<u32> = frame
+        .iter()
+        .flatten()
+        .flat_map(|c| c.entries.iter().map(|e| e.0))
+        .collect();
+    locs.sort_unstable();
+    locs.dedup();
+    let mut total = vec![0.0f64; locs.len()];
+    for (c, &b) in frame.iter().zip(betas) {
+        let Some(c) = c else { continue };
+        if b == 0.0 {
+            continue;
+        }
+        let mut e = c.entries.iter().peekable();
+        for (l, t) in locs.iter().zip(&mut total) {
+            let v = match e.peek() {
+                Some(&&(el, v)) if el == *l => {
+                    e.next();
+                    v
+                }
+                _ => c.rest,
+            };
+            *t += b * v;
+        }
+    }
+    let max = total.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    locs.into_iter()
+        .zip(total)
+        .map(|(l, t)| {
+            let s = if max.is_finite() {
+                (t - max).exp()
+            } else {
+                1.0
+            };
+            (l, s)
+        })
+        .collect()
+}
+
+/// Fuses the channels' scores of one query traversal into its scores table, with each
+/// channel's exponent learned as the module docs say. `hmm` is the run's filter: its motion
+/// model and `calibrate` settings (the defaults when it has none) are the calibration's.
 pub fn fuse(
-    global: &Input,
-    words: &Input,
+    channels: &[FusionChannel],
     out: &Path,
     hmm: &larc_hmm::Params,
-    (normalise, top_k): (&larc_global::NormaliseParams, u32),
+    top_k: u32,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    normalise.validate()?;
-    let scores = GlobalScores::open(global)?;
-    let w = learn_weight(global, words, &scores, hmm, normalise, progress)?;
-    // The fused scores at that weight.
+    let opened = Opened::open(channels)?;
+    let calibration = learn_weights(channels, &opened, hmm, progress)?;
+    let betas = &calibration.single_frame;
     let mut writer = TableWriter::create(out, Table::Scores)?;
     let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
         writer.write(&scores::to_batch(rows)?)?;
         Ok(())
     };
     let mut pending = Rebatch::new();
-    each_frame(global, words, &scores, |t, q, ch| {
-        let rows =
-            crate::global::ranked_rows(&scores.catalog, t, q, ch.fused(w.0, normalise)?, top_k);
-        pending.push(rows, &mut write)
+    opened.each_frame(channels, |t, q, frame| {
+        let observation = fused_observation(&frame, betas);
+        let rows = crate::global::ranked_rows(&opened.catalog, t, q, observation, top_k);
+        pending.push(rows, &mut write)?;
+        Ok(true)
     })?;
     pending.finish(&mut write)?;
-    let extra = |k: &str| scores.prov.extra.get(k).cloned().unwrap_or_default();
-    let prov = Provenance::new(
+    let extra = |k: &str| opened.prov.extra.get(k).cloned().unwrap_or_default();
+    let names: Vec<&str> = channels.iter().map(|c| c.name.as_str()).collect();
+    let mut prov = Provenance::new(
         Table::Scores,
         "fusion",
-        serde_json::json!({"weights": WEIGHTS, "normalise": normalise, "top_k": top_k, "hmm": hmm}),
-    )
-    .with_input(global.name.clone(), global.hash()?)
-    .with_input(words.name.clone(), words.hash()?)
-    .with_traversals(scores.prov.traversals.clone())
-    .with_extra("locations", scores.catalog.to_json())
-    .with_extra("norm", "fused")
-    .with_extra("fusion_weight", format!("{:.1}", w.0))
-    .with_extra("fusion_log_likelihoods", serde_json::to_string(&w.1)?)
-    .with_extra("reference", extra("reference"))
-    .with_extra("exclude_recent", extra("exclude_recent"));
+        serde_json::json!({"channels": names, "top_k": top_k, "hmm": hmm}),
+    );
+    for c in channels {
+        prov = prov.with_input(c.table.name.clone(), c.table.hash()?);
+    }
+    let weights: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(betas)
+        .map(|(n, b)| ((*n).to_owned(), serde_json::json!(b)))
+        .collect();
+    let prov = prov
+        .with_traversals(opened.prov.traversals.clone())
+        .with_extra("locations", opened.catalog.to_json())
+        .with_extra("norm", "fused")
+        .with_extra("fusion_weights", serde_json::to_string(&weights)?)
+        .with_extra("calibration", serde_json::to_string(&calibration)?)
+        .with_extra("reference", extra("reference"))
+        .with_extra("exclude_recent", extra("exclude_recent"));
     Ok(writer.finish(&prov)?)
 }
 
-/// The global weight of [`WEIGHTS`] whose fused observations the filter predicts best, and
-/// every weight's log-likelihood; each query traversal starts from the uniform belief.
-fn learn_weight(
-    global: &Input,
-    words: &Input,
-    scores: &GlobalScores,
+/// The channels' exponents, learned from the first query frames by [`larc_hmm::calibrate`].
+fn learn_weights(
+    channels: &[FusionChannel],
+    opened: &Opened,
     hmm: &larc_hmm::Params,
-    normalise: &larc_global::NormaliseParams,
     progress: &Progress,
-) -> anyhow::Result<(f64, [f64; WEIGHTS.len()])> {
-    let proto = larc_hmm::ForwardFilter::new(&scores.catalog, hmm)?;
-    let mut filters: Vec<larc_hmm::ForwardFilter> = vec![proto; WEIGHTS.len()];
-    let mut ll = [0.0f64; WEIGHTS.len()];
-    let mut current: Option<String> = None;
-    each_frame(global, words, scores, |t, _, ch| {
-        if current.as_deref() != Some(t) {
-            filters.iter_mut().for_each(larc_hmm::ForwardFilter::reset);
-            current = Some(t.to_owned());
+) -> anyhow::Result<larc_hmm::Calibration> {
+    let mut params = hmm.clone();
+    let settings = params
+        .calibrate
+        .get_or_insert_with(Default::default)
+        .clone();
+    params.learn = None;
+    let budget = settings.max_frames as usize;
+    let mut seqs: Vec<larc_hmm::EvidenceSequence> = Vec::new();
+    let mut taken = 0usize;
+    opened.each_frame(channels, |t, _, frame| {
+        if taken >= budget {
+            return Ok(false);
         }
-        for ((filter, l), &w) in filters.iter_mut().zip(&mut ll).zip(&WEIGHTS) {
-            filter.step(&ch.fused(w, normalise)?)?;
-            *l += filter.log_evidence();
+        if seqs.last().map(|s| s.traversal.as_str()) != Some(t) {
+            seqs.push(larc_hmm::EvidenceSequence {
+                traversal: t.to_owned(),
+                frames: Vec::new(),
+            });
         }
-        Ok(())
+        if let Some(s) = seqs.last_mut() {
+            s.frames.push(frame);
+        }
+        taken += 1;
+        Ok(true)
     })?;
-    let best = (0..WEIGHTS.len())
-        .max_by(|&a, &b| ll[a].total_cmp(&ll[b]).then(b.cmp(&a)))
-        .unwrap_or(WEIGHTS.len() - 1);
-    let w = WEIGHTS[best];
+    let catalog = &opened.catalog;
+    let c = larc_hmm::calibrate(&seqs, &catalog.routes(), catalog.len(), &params)
+        .context("learning the fusion's channel weights")?;
+    let parts: Vec<String> = channels
+        .iter()
+        .zip(&c.single_frame)
+        .map(|(ch, b)| format!("{} {b:.3}", ch.name))
+        .collect();
     progress.note(&format!(
-        "fusion: global weight {w:.1} (log-likelihood {:.1}; words alone {:.1}, global alone {:.1})",
-        ll[best],
-        ll[0],
-        ll[WEIGHTS.len() - 1]
+        "fusion: single-frame exponents {} (τ {:.2} frames; fit {:.3} nats/frame against {:.3} for none)",
+        parts.join(", "),
+        c.tau,
+        c.fit,
+        c.fit_uniform
     ));
-    Ok((w, ll))
+    Ok(c)
 }
 
 #[cfg(test)]
@@ -300,80 +403,72 @@ mod tests {
         }
     }
 
-    /// Weight 1 is the global channel alone: its z-exp scores come back exactly; weight 0 is
-    /// the words alone, unscored locations at the words' lowest level.
+    /// One channel at exponent 1 is its own z-exp scores; at exponent 2 their square.
     #[test]
-    fn the_end_weights_are_each_channel_alone() {
-        let global: Vec<ScoreRow> = [1.0, 0.5, 0.25]
+    fn one_channel_at_exponent_one_is_itself() {
+        let rows: Vec<ScoreRow> = [1.0, 0.5, 0.25]
             .iter()
             .enumerate()
             .map(|(l, &s)| row(l as u32, s))
             .collect();
-        let words = vec![row(2, 3.0)];
-        let ch = FrameChannels::new(&global, &words, 3).unwrap();
-        let g = ch.fused(1.0, &Default::default()).unwrap();
-        // ln s = z − z_max up to a scale: re-standardised and exp'd, the order and the best 1.
-        assert_eq!(g.iter().map(|x| x.0).collect::<Vec<_>>(), vec![0, 1, 2]);
-        assert_eq!(g[0].1, 1.0);
-        assert!(g[0].1 > g[1].1 && g[1].1 > g[2].1);
-        let w = ch.fused(0.0, &Default::default()).unwrap();
-        assert_eq!(w[2].1, 1.0, "the only word match is the best");
-        assert_eq!(w[0].1, w[1].1, "unscored locations are alike");
-        assert!(w[0].1 < 1.0);
-    }
-
-    /// Scaling either channel's scores (a brighter night, a larger vocabulary) changes nothing:
-    /// both are z-normalised per query.
-    #[test]
-    fn fusion_ignores_the_scale_of_each_channel() {
-        let g: Vec<ScoreRow> = [1.0, 0.3, 0.6, 0.1]
-            .iter()
-            .enumerate()
-            .map(|(l, &s)| row(l as u32, s))
-            .collect();
-        let t = vec![row(1, 2.0), row(3, 1.0)];
-        let t10: Vec<ScoreRow> = t.iter().map(|r| row(r.location, r.score * 10.0)).collect();
-        // Global scores raised to a power: ln s scales, z does not change.
-        let g2: Vec<ScoreRow> = g
-            .iter()
-            .map(|r| row(r.location, r.score.powf(3.0)))
-            .collect();
-        let a = FrameChannels::new(&g, &t, 4)
-            .unwrap()
-            .fused(0.6, &Default::default())
-            .unwrap();
-        let b = FrameChannels::new(&g2, &t10, 4)
-            .unwrap()
-            .fused(0.6, &Default::default())
-            .unwrap();
-        for (x, y) in a.iter().zip(&b) {
-            assert_eq!(x.0, y.0);
-            assert!((x.1 - y.1).abs() < 1e-9, "{a:?} {b:?}");
+        let c = channel_frame(&rows, ChannelScores::ZExp, 3).unwrap();
+        let o = fused_observation(std::slice::from_ref(&c), &[1.0]);
+        for (a, b) in o.iter().zip([1.0, 0.5, 0.25]) {
+            assert!((a.1 - b).abs() < 1e-12, "{o:?}");
         }
+        let o2 = fused_observation(&[c], &[2.0]);
+        assert!((o2[1].1 - 0.25).abs() < 1e-12);
     }
 
-    /// `normalise.method = "softmax"` acts on the fused observation: it sums to 1.
+    /// TF-IDF scores are z-scored over the whole map: unscored locations at 0 count, and a
+    /// scale of the scores changes nothing.
     #[test]
-    fn the_normalisation_method_acts_on_the_fused_observation() {
-        let g: Vec<ScoreRow> = [1.0, 0.5, 0.25]
-            .iter()
-            .enumerate()
-            .map(|(l, &s)| row(l as u32, s))
-            .collect();
-        let ch = FrameChannels::new(&g, &[row(1, 2.0)], 3).unwrap();
-        let softmax = larc_global::NormaliseParams {
-            method: larc_global::Normalisation::Softmax,
-            temperature: 1.0,
-        };
-        let s = ch.fused(0.5, &softmax).unwrap();
-        let total: f64 = s.iter().map(|x| x.1).sum();
-        assert!((total - 1.0).abs() < 1e-12, "{s:?}");
-        assert_ne!(s, ch.fused(0.5, &Default::default()).unwrap());
+    fn tfidf_channels_are_z_scored_over_every_location() {
+        let a = channel_frame(&[row(1, 2.0), row(3, 1.0)], ChannelScores::Tfidf, 4)
+            .unwrap()
+            .unwrap();
+        let b = channel_frame(&[row(1, 20.0), row(3, 10.0)], ChannelScores::Tfidf, 4)
+            .unwrap()
+            .unwrap();
+        // s = [0, 2, 0, 1]: mean 0.75, sd √(5/4 − 9/16) = √(11/16).
+        let sd = (11.0f64 / 16.0).sqrt();
+        assert!((a.entries[1].1 - (1.0 - 2.0) / sd).abs() < 1e-12);
+        assert!((a.rest + 2.0 / sd).abs() < 1e-12);
+        for (x, y) in a.entries.iter().zip(&b.entries) {
+            assert!((x.1 - y.1).abs() < 1e-12);
+        }
+        assert!(
+            channel_frame(&[row(0, 1.0), row(1, 1.0)], ChannelScores::Tfidf, 2)
+                .unwrap()
+                .is_none(),
+            "a flat frame says nothing"
+        );
+    }
+
+    /// A channel at exponent 0 is ignored; locations one channel does not list take its rest.
+    #[test]
+    fn a_zero_exponent_ignores_its_channel() {
+        let g = channel_frame(&[row(0, 1.0), row(1, 0.5)], ChannelScores::ZExp, 3)
+            .unwrap()
+            .unwrap();
+        let w = channel_frame(&[row(2, 4.0)], ChannelScores::Tfidf, 3)
+            .unwrap()
+            .unwrap();
+        let both = [Some(g.clone()), Some(w)];
+        let alone = fused_observation(&[Some(g)], &[1.0]);
+        let ignored = fused_observation(&both, &[1.0, 0.0]);
+        // The union lists location 2 (words), at the global channel's lowest kept.
+        assert_eq!(ignored.len(), 3);
+        assert_eq!(&ignored[..2], &alone[..]);
+        assert!((ignored[2].1 - 0.5).abs() < 1e-12);
+        let words_only = fused_observation(&both, &[0.0, 1.0]);
+        assert_eq!(words_only[2].1, 1.0);
     }
 
     #[test]
-    fn a_score_that_is_not_a_z_exp_score_is_refused() {
-        assert!(FrameChannels::new(&[row(0, 0.0)], &[], 1).is_err());
-        assert!(FrameChannels::new(&[row(5, 1.0)], &[], 2).is_err());
+    fn scores_that_cannot_be_channels_are_refused() {
+        assert!(channel_frame(&[row(0, 0.0)], ChannelScores::ZExp, 1).is_err());
+        assert!(channel_frame(&[row(5, 1.0)], ChannelScores::ZExp, 2).is_err());
+        assert!(channel_frame(&[row(0, f64::NAN)], ChannelScores::Tfidf, 2).is_err());
     }
 }

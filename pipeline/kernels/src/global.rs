@@ -14,7 +14,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, bail};
-use larc_global::{Channel, GlobalParams, HogReference, ShiftHog, Thumbnail};
+use larc_global::{
+    Channel, GlobalParams, HogReference, RegionalDescriber, RegionalDescriptor, ShiftHog, Thumbnail,
+};
 use larc_schemas::descriptors::{self, DescriptorRow};
 use larc_schemas::frames::{self, Frame};
 use larc_schemas::location_index::{LocationCatalog, LocationSpan};
@@ -39,7 +41,7 @@ impl GlobalDescriber {
         params.validate()?;
         let hog = match params.channel {
             Channel::ShiftHog => Some(ShiftHog::new(&params.shift_hog)?),
-            Channel::Thumbnail => None,
+            Channel::Thumbnail | Channel::Regional => None,
         };
         Ok(GlobalDescriber {
             params: params.clone(),
@@ -53,15 +55,27 @@ impl GlobalDescriber {
         frames
             .par_iter()
             .map_init(
-                || self.hog.as_ref().map(ShiftHog::describer),
-                |describer, f| self.describe_frame(describer.as_mut(), f, origin),
+                || self.thread_describer(),
+                |describer, f| self.describe_frame(describer, f, origin),
             )
             .collect()
     }
 
+    /// One thread's describer of the channel (its tables and scratch).
+    fn thread_describer(&self) -> anyhow::Result<ThreadDescriber> {
+        Ok(match (self.params.channel, &self.hog) {
+            (Channel::ShiftHog, Some(hog)) => ThreadDescriber::Hog(Box::new(hog.describer())),
+            (Channel::Regional, _) => {
+                ThreadDescriber::Regional(Box::new(RegionalDescriber::new(&self.params.regional)?))
+            }
+            (Channel::ShiftHog, None) => bail!("a shift-HOG describer without its tables"),
+            (Channel::Thumbnail, _) => ThreadDescriber::Thumbnail,
+        })
+    }
+
     fn describe_frame(
         &self,
-        hog: Option<&mut larc_global::HogDescriber>,
+        describer: &mut anyhow::Result<ThreadDescriber>,
         f: &Frame,
         origin: &str,
     ) -> anyhow::Result<DescriptorRow> {
@@ -71,15 +85,17 @@ impl GlobalDescriber {
                 f.traversal, f.frame_index
             )
         };
+        let describer = describer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
         let (w, h) =
             pixels::frame_dimensions(f.format, f.width, f.height, &f.data).with_context(at)?;
         let _share = budget::reserve(pixels::decode_memory(f.format, w, h), || {
             format!("{}: a global descriptor of a {w}×{h} frame", at())
         })?;
         let gray = pixels::decode_gray(f.format, f.width, f.height, &f.data).with_context(at)?;
-        let values = match hog {
-            Some(hog) => hog.describe(&gray).with_context(at)?.cells().to_vec(),
-            None => Thumbnail::new(&gray, &self.params.thumbnail)
+        let values = match describer {
+            ThreadDescriber::Hog(hog) => hog.describe(&gray).with_context(at)?.cells().to_vec(),
+            ThreadDescriber::Regional(r) => r.describe(&gray).with_context(at)?.to_values(),
+            ThreadDescriber::Thumbnail => Thumbnail::new(&gray, &self.params.thumbnail)
                 .with_context(at)?
                 .values()
                 .to_vec(),
@@ -95,6 +111,13 @@ impl GlobalDescriber {
             grey: false,
         })
     }
+}
+
+/// A channel's describer as one thread holds it.
+enum ThreadDescriber {
+    Hog(Box<larc_global::HogDescriber>),
+    Regional(Box<RegionalDescriber>),
+    Thumbnail,
 }
 
 /// The global stage's work on one batch of frames ([`GlobalDescriber::describe`] with a
@@ -116,6 +139,9 @@ pub fn descriptor_params(params: &GlobalParams) -> anyhow::Result<serde_json::Va
         }
         Channel::Thumbnail => {
             serde_json::json!({"channel": params.channel, "thumbnail": params.thumbnail})
+        }
+        Channel::Regional => {
+            serde_json::json!({"channel": params.channel, "regional": params.regional})
         }
     })
 }
@@ -173,6 +199,7 @@ pub struct GlobalMap {
 enum References {
     ShiftHog(Vec<HogReference>),
     Thumbnail(Vec<Thumbnail>),
+    Regional(Vec<RegionalDescriptor>),
 }
 
 impl GlobalMap {
@@ -208,8 +235,14 @@ impl GlobalMap {
                 descriptors.push(r.values);
             }
         }
-        let references = match &describer.hog {
-            Some(hog) => {
+        let references = match (&describer.hog, params.channel) {
+            (_, Channel::Regional) => References::Regional(
+                descriptors
+                    .into_iter()
+                    .map(|v| RegionalDescriptor::from_values(&params.regional, v))
+                    .collect::<Result<_, _>>()?,
+            ),
+            (Some(hog), _) => {
                 let layout = params.shift_hog.layout()?;
                 References::ShiftHog(
                     descriptors
@@ -221,7 +254,7 @@ impl GlobalMap {
                         .collect::<Result<_, _>>()?,
                 )
             }
-            None => References::Thumbnail(
+            (None, _) => References::Thumbnail(
                 descriptors
                     .into_iter()
                     .map(|v| Thumbnail::from_values(&params.thumbnail, v))
@@ -256,6 +289,13 @@ impl GlobalMap {
                 q.sad_row(refs, &mut out)?;
                 // SAD is a difference: its negation is a similarity.
                 Ok(out.into_iter().map(|d| -d).collect())
+            }
+            (References::Regional(refs), _) => {
+                let q = RegionalDescriptor::from_values(&params.regional, values.to_vec())?
+                    .query(&params.regional);
+                let mut out = vec![0.0f32; refs.len()];
+                q.similarities(refs, &mut out)?;
+                Ok(out)
             }
             (References::ShiftHog(_), None) => bail!("a shift-HOG map without its describer"),
         }
@@ -330,6 +370,7 @@ fn check_global(prov: &Provenance, params: &GlobalParams, origin: &str) -> anyho
     if recorded.channel != params.channel
         || recorded.shift_hog != params.shift_hog
         || recorded.thumbnail != params.thumbnail
+        || recorded.regional != params.regional
     {
         bail!(
             "{origin}: made with other global parameters ({}) than these ({})",

@@ -74,28 +74,43 @@ pub fn compute(
                 progress,
             )
         }
-        NodeKind::Global(t) => larc_kernels::global::global_descriptors(
+        NodeKind::Global(c, t) => larc_kernels::global::global_descriptors(
             &Input::in_run(root, frames_of(t)),
             out,
-            &p.global_params(),
+            &p.channel_params(*c),
             progress,
         ),
-        NodeKind::GlobalScores(q) => larc_kernels::global::global_scores(
-            &all("global", &p.roles.reference),
-            &at(format!("global/{q}.parquet")),
-            out,
-            &p.global_params(),
-            (p.tfidf.exclude_recent, p.tfidf.top_k),
-            progress,
-        ),
-        NodeKind::Fusion(q) => larc_kernels::fusion::fuse(
-            &at(format!("channels/global/{q}.parquet")),
-            &at(format!("channels/words/{q}.parquet")),
-            out,
-            &p.hmm,
-            (&p.global.normalise, p.tfidf.top_k),
-            progress,
-        ),
+        NodeKind::GlobalScores(c, q) => {
+            let dir = crate::plan::descriptor_dir(*c);
+            larc_kernels::global::global_scores(
+                &all(dir, &p.roles.reference),
+                &at(format!("{dir}/{q}.parquet")),
+                out,
+                &p.channel_params(*c),
+                (p.tfidf.exclude_recent, p.tfidf.top_k),
+                progress,
+            )
+        }
+        NodeKind::Fusion(q) => {
+            use larc_kernels::fusion::{ChannelScores, FusionChannel};
+            let mut channels: Vec<FusionChannel> = p
+                .global_channels()
+                .iter()
+                .map(|c| FusionChannel {
+                    name: c.name().to_owned(),
+                    table: at(format!("channels/{}/{q}.parquet", c.name())),
+                    kind: ChannelScores::ZExp,
+                })
+                .collect();
+            if p.profile == crate::pipeline_file::Profile::Fused {
+                channels.push(FusionChannel {
+                    name: "words".to_owned(),
+                    table: at(format!("channels/words/{q}.parquet")),
+                    kind: ChannelScores::Tfidf,
+                });
+            }
+            larc_kernels::fusion::fuse(&channels, out, &p.hmm, p.tfidf.top_k, progress)
+        }
         NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(
             &at(format!("scores/{q}.parquet")),
             out,

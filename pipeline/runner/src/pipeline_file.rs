@@ -189,16 +189,18 @@ pub enum Profile {
     /// The thesis, exactly: DoG keypoints, colour/edge/texture histograms, visual words,
     /// TF-IDF relevance (LA-R) and the HMM filter (LA-RC).
     Thesis,
-    /// The default: a whole-image shift-HOG channel (gradient orientations, block-normalised,
-    /// histogram-equalised, matched over small shifts) scored against every location and
-    /// normalised per query, filtered by the same HMM. Survives day → night.
+    /// The default: two whole-image channels, shift-HOG (gradient orientations, block-normalised,
+    /// histogram-equalised, matched over small shifts) and the regional channel (CoHOG: the most
+    /// informative regions, each matched to its best counterpart), each scored against every
+    /// location, fused and calibrated per run without ground truth, filtered by the same HMM.
     #[default]
     Robust,
-    /// The classical baseline every place-recognition paper compares against: SAD on
-    /// patch-normalised 64 × 32 thumbnails (SeqSLAM's front end), filtered by the same HMM.
+    /// The classical baseline every place-recognition paper compares against: SeqSLAM as
+    /// published (patch-normalised 64 × 32 thumbnails, SAD, local contrast enhancement and the
+    /// straight-line sequence search).
     Baseline,
-    /// Both: the robust channel and the thesis' TF-IDF, each query's scores z-normalised per
-    /// channel and mixed with a weight learned from the query frames (no ground truth).
+    /// The robust profile's channels and the thesis' TF-IDF over visual words, fused and
+    /// calibrated together.
     Fused,
 }
 
@@ -213,13 +215,18 @@ impl Profile {
     }
 }
 
-/// `[global]`: the whole-image channel of the robust and baseline profiles (the profile chooses
-/// the channel: shift-HOG or the thumbnail).
+/// `[global]`: the whole-image channels of the robust, fused and baseline profiles (the profile
+/// chooses them; `channels` overrides the robust and fused profiles' choice).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GlobalSection {
+    /// The whole-image channels fused (robust and fused profiles): `shift_hog`, `regional`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub channels: Option<Vec<larc_global::Channel>>,
     pub shift_hog: larc_global::ShiftHogParams,
+    pub regional: larc_global::RegionalParams,
     pub thumbnail: larc_global::ThumbnailParams,
+    pub seqslam: larc_global::SeqSlamParams,
     pub normalise: larc_global::NormaliseParams,
 }
 
@@ -258,6 +265,31 @@ pub struct PipelineFile {
     pub metrics: larc_metrics::retrieval::Params,
     #[serde(default, skip_serializing_if = "GlobalSection::is_default")]
     pub global: GlobalSection,
+}
+
+/// The defaults that depend on the profile, written into the document where it does not set
+/// them, so that the resolved `pipeline.toml` says what ran. Every profile but the thesis
+/// learns its filter per query traversal, without ground truth: it calibrates its observations
+/// (`[hmm] calibrate`), then learns the motion band and jump by Baum–Welch on the calibrated
+/// observations (`[hmm] learn`), and it scores the locations a top-K truncation dropped at the
+/// lowest score kept (`unscored = "lowest_kept"`). The thesis filters its TF-IDF scores with the
+/// thesis' model.
+fn profile_defaults(doc: &mut toml::Table) {
+    let thesis = doc.get("profile").and_then(toml::Value::as_str) == Some("thesis");
+    if thesis {
+        return;
+    }
+    let hmm = doc
+        .entry("hmm".to_owned())
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let Some(hmm) = hmm.as_table_mut() {
+        hmm.entry("calibrate".to_owned())
+            .or_insert(toml::Value::Boolean(true));
+        hmm.entry("learn".to_owned())
+            .or_insert(toml::Value::Boolean(true));
+        hmm.entry("unscored".to_owned())
+            .or_insert_with(|| toml::Value::String("lowest_kept".to_owned()));
+    }
 }
 
 /// Applies `section.key=value` to a TOML document.
@@ -311,6 +343,7 @@ impl PipelineFile {
         for s in sets {
             apply_set(&mut doc, s)?;
         }
+        profile_defaults(&mut doc);
         let file: PipelineFile = doc
             .try_into()
             .with_context(|| format!("{origin}: not a valid pipeline file (profile = \"robust\", \"thesis\", \"baseline\" or \"fused\"; sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, global, hmm, metrics)"))?;
@@ -390,9 +423,12 @@ impl PipelineFile {
         self.tfidf.score_params().validate().context("[tfidf]")?;
         self.hmm.validate().context("[hmm]")?;
         self.metrics.validate().context("[metrics]")?;
-        if self.profile != Profile::Thesis {
-            self.global_params().validate().context("[global]")?;
+        for c in self.global_channels() {
+            self.channel_params(c)
+                .validate()
+                .with_context(|| format!("[global] channel {}", c.name()))?;
         }
+        self.global.seqslam.validate().context("[global.seqslam]")?;
         self.refuse_unused()?;
         self.refuse_unused_by_profile()
     }
@@ -403,17 +439,63 @@ impl PipelineFile {
         matches!(self.profile, Profile::Thesis | Profile::Fused) || self.kidnap.is_some()
     }
 
-    /// The global stage's parameters: the profile's channel with `[global]`.
-    pub fn global_params(&self) -> larc_global::GlobalParams {
-        larc_global::GlobalParams {
-            channel: match self.profile {
-                Profile::Baseline => larc_global::Channel::Thumbnail,
-                _ => larc_global::Channel::ShiftHog,
-            },
-            shift_hog: self.global.shift_hog.clone(),
-            thumbnail: self.global.thumbnail.clone(),
-            normalise: self.global.normalise.clone(),
+    /// The whole-image channels of the profile, in fusion order: none for the thesis, the
+    /// thumbnail for the baseline, `[global] channels` (default shift-HOG and regional) for the
+    /// robust and fused profiles.
+    pub fn global_channels(&self) -> Vec<larc_global::Channel> {
+        use larc_global::Channel;
+        match self.profile {
+            Profile::Thesis => Vec::new(),
+            Profile::Baseline => vec![Channel::Thumbnail],
+            Profile::Robust | Profile::Fused => self
+                .global
+                .channels
+                .clone()
+                .unwrap_or_else(|| vec![Channel::ShiftHog, Channel::Regional]),
         }
+    }
+
+    /// Whether the scores are fused from several channels (the whole-image ones and, in the
+    /// fused profile, the words'), each scored into `channels/<name>/<q>` first.
+    pub fn fuses(&self) -> bool {
+        self.global_channels().len() + usize::from(self.profile == Profile::Fused) > 1
+    }
+
+    /// The global stage's parameters for one channel: the channel with its `[global]` section
+    /// (the other channels' sections at their defaults) and the normalisation.
+    pub fn channel_params(&self, channel: larc_global::Channel) -> larc_global::GlobalParams {
+        use larc_global::Channel;
+        let g = &self.global;
+        larc_global::GlobalParams {
+            channel,
+            shift_hog: if channel == Channel::ShiftHog {
+                g.shift_hog.clone()
+            } else {
+                Default::default()
+            },
+            regional: if channel == Channel::Regional {
+                g.regional.clone()
+            } else {
+                Default::default()
+            },
+            thumbnail: if channel == Channel::Thumbnail {
+                g.thumbnail.clone()
+            } else {
+                Default::default()
+            },
+            normalise: g.normalise.clone(),
+        }
+    }
+
+    /// The first whole-image channel's parameters (the baseline's thumbnail; shift-HOG when the
+    /// profile has none, for the checks of `[global]`).
+    pub fn global_params(&self) -> larc_global::GlobalParams {
+        let first = self
+            .global_channels()
+            .first()
+            .copied()
+            .unwrap_or(larc_global::Channel::ShiftHog);
+        self.channel_params(first)
     }
 
     /// Sections the profile does not use, set to something other than their defaults, are
@@ -428,6 +510,7 @@ impl PipelineFile {
             return Ok(());
         }
         let name = self.profile.name();
+        self.refuse_unused_channels()?;
         if self.tfidf.query != larc_tfidf::Grouping::Image {
             bail!(
                 "[tfidf] query = \"{}\": the {name} profile scores image queries; group queries need profile = \"thesis\"",
@@ -462,6 +545,72 @@ impl PipelineFile {
                     "[{section}] acts on the keypoint channels, which the {name} profile does not use (it localises with [global]); use profile = \"thesis\", or drop the section"
                 );
             }
+        }
+        Ok(())
+    }
+
+    /// `[global]` sections of channels the profile does not use are refused, naming what would
+    /// use them; so are an empty or repeated channel list and channels the profile cannot fuse.
+    fn refuse_unused_channels(&self) -> anyhow::Result<()> {
+        use larc_global::Channel;
+        let name = self.profile.name();
+        let channels = self.global_channels();
+        if let Some(list) = &self.global.channels {
+            if self.profile == Profile::Baseline {
+                bail!(
+                    "[global] channels chooses the robust and fused profiles' whole-image channels; the baseline profile is SeqSLAM on thumbnails"
+                );
+            }
+            if list.is_empty() && self.profile == Profile::Robust {
+                bail!(
+                    "[global] channels is empty: the robust profile needs at least one of shift_hog, regional"
+                );
+            }
+            if list.contains(&Channel::Thumbnail) {
+                bail!(
+                    "[global] channels: thumbnail is the baseline's channel (SeqSLAM); the robust and fused profiles fuse shift_hog and regional"
+                );
+            }
+            let mut sorted = list.clone();
+            sorted.sort_by_key(|c| c.name());
+            sorted.dedup();
+            if sorted.len() != list.len() {
+                bail!("[global] channels names a channel twice: {list:?}");
+            }
+        }
+        let g = &self.global;
+        for (section, channel, set) in [
+            (
+                "shift_hog",
+                Channel::ShiftHog,
+                g.shift_hog != Default::default(),
+            ),
+            (
+                "regional",
+                Channel::Regional,
+                g.regional != Default::default(),
+            ),
+            (
+                "thumbnail",
+                Channel::Thumbnail,
+                g.thumbnail != Default::default(),
+            ),
+        ] {
+            if set && !channels.contains(&channel) {
+                bail!(
+                    "[global.{section}] sets the {section} channel, which the {name} profile's channels ({}) do not include",
+                    channels
+                        .iter()
+                        .map(|c| c.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+        }
+        if g.seqslam != Default::default() && self.profile != Profile::Baseline {
+            bail!(
+                "[global.seqslam] is the baseline profile's sequence search; this pipeline's profile is {name}"
+            );
         }
         Ok(())
     }

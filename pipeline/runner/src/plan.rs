@@ -27,12 +27,14 @@ pub enum NodeKind {
     Index,
     /// `scores/<q>`.
     Scores(String),
-    /// `global/<t>`: whole-image descriptors (the robust and baseline profiles).
-    Global(String),
-    /// `scores/<q>` from the global channel (the robust and baseline profiles), or
-    /// `channels/global/<q>` (the fused profile).
-    GlobalScores(String),
-    /// `scores/<q>` of the fused profile, from `channels/global/<q>` and `channels/words/<q>`.
+    /// `global/<t>` (shift-HOG), `regional/<t>` or `thumbnail/<t>`: a whole-image channel's
+    /// descriptors (the robust, fused and baseline profiles).
+    Global(larc_global::Channel, String),
+    /// A whole-image channel's scores of query traversal `q`: `scores/<q>` when it is the run's
+    /// only channel, else `channels/<channel>/<q>`.
+    GlobalScores(larc_global::Channel, String),
+    /// `scores/<q>` fused from every channel's `channels/<channel>/<q>` (the robust profile's
+    /// two whole-image channels; the fused profile's and the words').
     Fusion(String),
     /// `posteriors/<q>`.
     Posteriors(String),
@@ -125,60 +127,58 @@ pub fn plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     global_plan(p, nodes)
 }
 
-/// The robust and baseline profiles' plan: the thesis plan with the scores made by the global
-/// channel (`global/<t>` of the reference and query traversals), and without the keypoint
-/// channels' nodes unless kidnapping needs its words.
+/// Where a whole-image channel's descriptors go.
+pub fn descriptor_dir(channel: larc_global::Channel) -> &'static str {
+    match channel {
+        larc_global::Channel::ShiftHog => "global",
+        larc_global::Channel::Regional => "regional",
+        larc_global::Channel::Thumbnail => "thumbnail",
+    }
+}
+
+/// The robust, fused and baseline profiles' plan: the thesis plan with the scores made by the
+/// whole-image channels (each channel's descriptors of the reference and query traversals, its
+/// scores, and their fusion when there are several), and without the keypoint channels' nodes
+/// unless the words are a channel (fused) or kidnapping needs them.
 fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>> {
-    let gparams = serde_json::to_value(p.global_params())?;
+    let channels = p.global_channels();
     let mut described: Vec<&String> = p.roles.reference.iter().chain(&p.roles.queries).collect();
     described.sort();
     described.dedup();
-    let fused = p.profile == crate::pipeline_file::Profile::Fused;
+    let words = p.profile == crate::pipeline_file::Profile::Fused;
+    let fuses = p.fuses();
     let mut nodes = Vec::new();
     for n in thesis {
         let keep = match &n.kind {
             NodeKind::Keypoints(_)
             | NodeKind::Histograms(_)
             | NodeKind::Vocabulary
-            | NodeKind::Words(_) => p.kidnap.is_some() || fused,
-            NodeKind::Index => fused,
+            | NodeKind::Words(_) => p.kidnap.is_some() || words,
+            NodeKind::Index => words,
             _ => true,
         };
         match &n.kind {
             NodeKind::Scores(q) => {
-                let mut inputs: Vec<Input> = p
-                    .roles
-                    .reference
-                    .iter()
-                    .map(|t| node("global", t))
-                    .collect();
-                inputs.push(node("global", q));
-                let name = if fused {
-                    format!("channels/global/{q}")
-                } else {
-                    format!("scores/{q}")
-                };
-                nodes.push(Node::new(
-                    NodeKind::GlobalScores(q.clone()),
-                    "scores",
-                    name,
-                    serde_json::json!({"global": gparams, "exclude_recent": p.tfidf.exclude_recent, "top_k": p.tfidf.top_k}),
-                    inputs,
-                ));
-                if fused {
-                    nodes.extend(fusion_nodes(p, &n, q));
+                for &c in &channels {
+                    nodes.push(channel_scores_node(p, c, q, fuses)?);
+                }
+                if fuses {
+                    nodes.extend(fusion_nodes(p, &n, q, &channels, words));
                 }
             }
             NodeKind::Decode(t) if described.contains(&t) => {
                 let t = t.clone();
                 nodes.push(n);
-                nodes.push(Node::new(
-                    NodeKind::Global(t.clone()),
-                    "global",
-                    format!("global/{t}"),
-                    larc_kernels::global::descriptor_params(&p.global_params())?,
-                    vec![node("frames", &t)],
-                ));
+                for &c in &channels {
+                    let dir = descriptor_dir(c);
+                    nodes.push(Node::new(
+                        NodeKind::Global(c, t.clone()),
+                        "global",
+                        format!("{dir}/{t}"),
+                        larc_kernels::global::descriptor_params(&p.channel_params(c))?,
+                        vec![node("frames", &t)],
+                    ));
+                }
             }
             _ if keep => nodes.push(n),
             _ => {}
@@ -187,27 +187,68 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
     Ok(nodes)
 }
 
-/// The fused profile's nodes of query traversal `q` besides its global scores: its TF-IDF
-/// scores (the thesis' node, as `channels/words/<q>`) and the fusion of the two into
-/// `scores/<q>`.
-fn fusion_nodes(p: &PipelineFile, words_scores: &Node, q: &str) -> [Node; 2] {
-    let mut words = words_scores.clone();
-    words.name = format!("channels/words/{q}");
-    words.rel = format!("{}.parquet", words.name);
+/// A whole-image channel's scores of query traversal `q` (`channels/<channel>/<q>` when
+/// `fused`, else `scores/<q>`).
+fn channel_scores_node(
+    p: &PipelineFile,
+    c: larc_global::Channel,
+    q: &str,
+    fused: bool,
+) -> anyhow::Result<Node> {
+    let dir = descriptor_dir(c);
+    let mut inputs: Vec<Input> = p.roles.reference.iter().map(|t| node(dir, t)).collect();
+    inputs.push(node(dir, q));
+    let name = if fused {
+        format!("channels/{}/{q}", c.name())
+    } else {
+        format!("scores/{q}")
+    };
+    let gparams = serde_json::to_value(p.channel_params(c))?;
+    Ok(Node::new(
+        NodeKind::GlobalScores(c, q.to_owned()),
+        "scores",
+        name,
+        serde_json::json!({"global": gparams, "exclude_recent": p.tfidf.exclude_recent, "top_k": p.tfidf.top_k}),
+        inputs,
+    ))
+}
+
+/// The fusion of query traversal `q`'s channels into `scores/<q>`, and, with `words`, the
+/// words' TF-IDF scores (the thesis' node, as `channels/words/<q>`) before it.
+fn fusion_nodes(
+    p: &PipelineFile,
+    words_scores: &Node,
+    q: &str,
+    channels: &[larc_global::Channel],
+    words: bool,
+) -> Vec<Node> {
+    let mut out = Vec::new();
+    let mut inputs: Vec<Input> = channels
+        .iter()
+        .map(|c| node(&format!("channels/{}", c.name()), q))
+        .collect();
+    let mut names: Vec<&str> = channels.iter().map(|c| c.name()).collect();
+    if words {
+        let mut w = words_scores.clone();
+        w.name = format!("channels/words/{q}");
+        w.rel = format!("{}.parquet", w.name);
+        out.push(w);
+        inputs.push(node("channels/words", q));
+        names.push("words");
+    }
     let params = serde_json::json!({
-        "normalise": p.global.normalise,
+        "channels": names,
         "top_k": p.tfidf.top_k,
         "hmm": p.hmm,
-        "weights": larc_kernels::fusion::WEIGHTS,
     });
-    let fusion = Node::new(
+    out.push(Node::new(
         NodeKind::Fusion(q.to_owned()),
         "scores",
         format!("scores/{q}"),
         params,
-        vec![node("channels/global", q), node("channels/words", q)],
-    );
-    [words, fusion]
+        inputs,
+    ));
+    out
 }
 
 /// The thesis' plan: every stage of the keypoint channels, TF-IDF scores.

@@ -55,22 +55,25 @@ pub mod shift_hog;
 pub mod thumbnail;
 
 pub use normalise::{Normalisation, NormaliseParams, fused, normalise, normalised};
+pub use regional::{RegionalDescriber, RegionalDescriptor, RegionalParams, RegionalQuery};
 pub use shift_hog::{
     GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
     ShiftMatch, similarity,
 };
-pub use regional::{RegionalDescriber, RegionalDescriptor, RegionalParams, RegionalQuery};
 pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, enhance_contrast};
 
 /// Which whole-image channel describes and scores frames.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Channel {
-    /// Shift-HOG ([`shift_hog`]): the appearance-robust channel.
+    /// Shift-HOG ([`shift_hog`]): the appearance-robust whole-image channel.
     #[default]
     ShiftHog,
     /// Patch-normalised thumbnails compared by SAD ([`thumbnail`]): the classical baseline.
     Thumbnail,
+    /// The most informative regions, each matched to its best counterpart ([`regional`],
+    /// CoHOG).
+    Regional,
 }
 
 impl Channel {
@@ -79,6 +82,7 @@ impl Channel {
         match self {
             Channel::ShiftHog => "shift_hog",
             Channel::Thumbnail => "thumbnail",
+            Channel::Regional => "regional",
         }
     }
 }
@@ -90,38 +94,54 @@ impl Channel {
 pub struct GlobalParams {
     pub channel: Channel,
     pub shift_hog: ShiftHogParams,
+    /// Written only when set, so that the shift-HOG and thumbnail channels' recorded parameters
+    /// are what they were before the regional channel existed.
+    #[serde(skip_serializing_if = "is_default_regional")]
+    pub regional: RegionalParams,
     pub thumbnail: ThumbnailParams,
     pub normalise: NormaliseParams,
 }
 
+fn is_default_regional(p: &RegionalParams) -> bool {
+    *p == RegionalParams::default()
+}
+
 impl GlobalParams {
-    /// Checks every parameter, and that the parameters of the channel not in use are left at
+    /// Checks every parameter, and that the parameters of the channels not in use are left at
     /// their defaults (a parameter that is accepted must act).
     pub fn validate(&self) -> Result<()> {
         self.normalise.validate()?;
+        let unused = |param: &'static str, set: bool| {
+            if set {
+                Err(invalid(
+                    param,
+                    "(set)",
+                    format!(
+                        "{param} parameters act only with channel = \"{param}\", not {}",
+                        self.channel.name()
+                    ),
+                ))
+            } else {
+                Ok(())
+            }
+        };
         match self.channel {
-            Channel::ShiftHog => {
-                self.shift_hog.validate()?;
-                if self.thumbnail != ThumbnailParams::default() {
-                    return Err(invalid(
-                        "thumbnail",
-                        "(set)",
-                        "thumbnail parameters act only with channel = \"thumbnail\"",
-                    ));
-                }
-            }
-            Channel::Thumbnail => {
-                self.thumbnail.validate()?;
-                if self.shift_hog != ShiftHogParams::default() {
-                    return Err(invalid(
-                        "shift_hog",
-                        "(set)",
-                        "shift_hog parameters act only with channel = \"shift_hog\"",
-                    ));
-                }
-            }
+            Channel::ShiftHog => self.shift_hog.validate()?,
+            Channel::Thumbnail => self.thumbnail.validate()?,
+            Channel::Regional => self.regional.validate()?,
         }
-        Ok(())
+        unused(
+            "shift_hog",
+            self.channel != Channel::ShiftHog && self.shift_hog != ShiftHogParams::default(),
+        )?;
+        unused(
+            "thumbnail",
+            self.channel != Channel::Thumbnail && self.thumbnail != ThumbnailParams::default(),
+        )?;
+        unused(
+            "regional",
+            self.channel != Channel::Regional && self.regional != RegionalParams::default(),
+        )
     }
 }
 

@@ -108,7 +108,11 @@ impl RegionalParams {
             ));
         }
         if self.min_regions == 0 {
-            return Err(invalid("min_regions", 0, "at least one region must be kept"));
+            return Err(invalid(
+                "min_regions",
+                0,
+                "at least one region must be kept",
+            ));
         }
         Ok(())
     }
@@ -320,7 +324,13 @@ impl RegionalDescriber {
             .collect();
         let most: usize = disc.iter().map(|h| 2 * h + 1).sum();
         let clogc = (0..=most)
-            .map(|c| if c == 0 { 0.0 } else { c as f64 * (c as f64).log2() })
+            .map(|c| {
+                if c == 0 {
+                    0.0
+                } else {
+                    c as f64 * (c as f64).log2()
+                }
+            })
             .collect();
         Ok(RegionalDescriber {
             params: params.clone(),
@@ -437,9 +447,11 @@ impl RegionalDescriber {
         let mut out = Vec::with_capacity(rx * ry);
         for y in 0..ry {
             for x in 0..rx {
-                let (x0, y0, x1, y1) = (x * cell, y * cell, x * cell + 2 * cell, y * cell + 2 * cell);
-                let total = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
-                    + sat[y0 * (w + 1) + x0];
+                let (x0, y0, x1, y1) =
+                    (x * cell, y * cell, x * cell + 2 * cell, y * cell + 2 * cell);
+                let total =
+                    sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
+                        + sat[y0 * (w + 1) + x0];
                 out.push((total / area / 8.0) as f32);
             }
         }
@@ -458,18 +470,19 @@ impl RegionalDescriber {
             hist.fill(0);
             let mut count = 0usize;
             let mut s = 0.0f64;
-            let change = |hist: &mut [usize; 256], v: u8, add: bool, count: &mut usize, s: &mut f64| {
-                let c = &mut hist[usize::from(v)];
-                *s -= self.clogc[*c];
-                if add {
-                    *c += 1;
-                    *count += 1;
-                } else {
-                    *c -= 1;
-                    *count -= 1;
-                }
-                *s += self.clogc[*c];
-            };
+            let change =
+                |hist: &mut [usize; 256], v: u8, add: bool, count: &mut usize, s: &mut f64| {
+                    let c = &mut hist[usize::from(v)];
+                    *s -= self.clogc[*c];
+                    if add {
+                        *c += 1;
+                        *count += 1;
+                    } else {
+                        *c -= 1;
+                        *count -= 1;
+                    }
+                    *s += self.clogc[*c];
+                };
             // The disc at x = 0.
             for (k, &half) in self.disc.iter().enumerate() {
                 let Some(yy) = (y + k).checked_sub(r).filter(|&yy| yy < h) else {
@@ -494,7 +507,11 @@ impl RegionalDescriber {
                     }
                 }
                 let n = count as f64;
-                out[y * w + x] = if count == 0 { 0.0 } else { (n.log2() - s / n).max(0.0) };
+                out[y * w + x] = if count == 0 {
+                    0.0
+                } else {
+                    (n.log2() - s / n).max(0.0)
+                };
             }
         }
         out
@@ -509,7 +526,10 @@ mod tests {
         GrayImage {
             width: w,
             height: h,
-            pixels: (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect(),
+            pixels: (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .map(|(x, y)| f(x, y))
+                .collect(),
         }
     }
 
@@ -542,10 +562,14 @@ mod tests {
         let params = RegionalParams::default();
         let mut d = RegionalDescriber::new(&params).unwrap();
         let a = d
-            .describe(&image(320, 240, |x, y| ((x * 7 + y * 13) % 251) as u8 ^ ((x / 9 + y / 5) as u8)))
+            .describe(&image(320, 240, |x, y| {
+                ((x * 7 + y * 13) % 251) as u8 ^ ((x / 9 + y / 5) as u8)
+            }))
             .unwrap();
         let b = d
-            .describe(&image(320, 240, |x, y| (((x / 20) + (y / 20)) % 2 * 200) as u8))
+            .describe(&image(320, 240, |x, y| {
+                (((x / 20) + (y / 20)) % 2 * 200) as u8
+            }))
             .unwrap();
         for row in a.regions().rows() {
             let n: f32 = row.iter().map(|v| v * v).sum();
@@ -572,18 +596,34 @@ mod tests {
         let q = blank.query(&params);
         assert_eq!(q.len(), params.min_regions as usize);
         let mut out = [1.0];
-        q.similarities(std::slice::from_ref(&blank), &mut out).unwrap();
+        q.similarities(std::slice::from_ref(&blank), &mut out)
+            .unwrap();
         assert_eq!(out[0], 0.0);
     }
 
     #[test]
     fn parameters_out_of_range_are_refused() {
         for p in [
-            RegionalParams { cell_px: 1, ..RegionalParams::default() },
-            RegionalParams { width_px: 250, ..RegionalParams::default() },
-            RegionalParams { entropy_threshold: 1.5, ..RegionalParams::default() },
-            RegionalParams { min_regions: 0, ..RegionalParams::default() },
-            RegionalParams { bins: 1, ..RegionalParams::default() },
+            RegionalParams {
+                cell_px: 1,
+                ..RegionalParams::default()
+            },
+            RegionalParams {
+                width_px: 250,
+                ..RegionalParams::default()
+            },
+            RegionalParams {
+                entropy_threshold: 1.5,
+                ..RegionalParams::default()
+            },
+            RegionalParams {
+                min_regions: 0,
+                ..RegionalParams::default()
+            },
+            RegionalParams {
+                bins: 1,
+                ..RegionalParams::default()
+            },
         ] {
             assert!(p.validate().is_err(), "{p:?}");
         }

@@ -177,7 +177,12 @@ fn regional_recall_at_1_day_to_day_and_complements_shift_hog() {
     let fused: Vec<f32> = regional
         .chunks_exact(FRAMES)
         .zip(shift.chunks_exact(FRAMES))
-        .flat_map(|(a, b)| z(a).into_iter().zip(z(b)).map(|(x, y)| x + y).collect::<Vec<_>>())
+        .flat_map(|(a, b)| {
+            z(a).into_iter()
+                .zip(z(b))
+                .map(|(x, y)| x + y)
+                .collect::<Vec<_>>()
+        })
         .collect();
     let (f, s) = (recall(&fused, FRAMES), recall(&shift, FRAMES));
     eprintln!("shift-HOG {s:.3}, fused {f:.3}");
