@@ -283,12 +283,9 @@ impl GlobalMap {
                 let d = larc_global::GlobalDescriptor::from_cells(layout, values.to_vec())?;
                 Ok(hog.score_query(&hog.query(&d)?, refs)?)
             }
-            (References::Thumbnail(refs), _) => {
-                let q = Thumbnail::from_values(&params.thumbnail, values.to_vec())?;
-                let mut out = vec![0.0f32; refs.len()];
-                q.sad_row(refs, &mut out)?;
-                // SAD is a difference: its negation is a similarity.
-                Ok(out.into_iter().map(|d| -d).collect())
+            (References::Thumbnail(_), _) => {
+                // A difference: its negation is a similarity.
+                Ok(self.differences(values)?.into_iter().map(|d| -d).collect())
             }
             (References::Regional(refs), _) => {
                 let q = RegionalDescriptor::from_values(&params.regional, values.to_vec())?
@@ -299,6 +296,18 @@ impl GlobalMap {
             }
             (References::ShiftHog(_), None) => bail!("a shift-HOG map without its describer"),
         }
+    }
+
+    /// The thumbnail differences (SAD, lower = more alike) of one query descriptor to every
+    /// location: what SeqSLAM's sequence search takes. Fails for a map of another channel.
+    pub fn differences(&self, values: &[f32]) -> anyhow::Result<Vec<f32>> {
+        let References::Thumbnail(refs) = &self.references else {
+            bail!("SeqSLAM's differences need a thumbnail map");
+        };
+        let q = Thumbnail::from_values(&self.describer.params.thumbnail, values.to_vec())?;
+        let mut out = vec![0.0f32; refs.len()];
+        q.sad_row(refs, &mut out)?;
+        Ok(out)
     }
 
     /// The scores rows of one query: its similarities normalised into observations (all

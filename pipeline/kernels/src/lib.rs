@@ -27,4 +27,5 @@ pub mod keypoints;
 pub mod kidnap;
 pub mod metrics;
 pub mod score;
+pub mod sequence;
 pub mod vocabulary;

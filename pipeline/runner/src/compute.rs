@@ -118,6 +118,18 @@ pub fn compute(
             progress,
         )?
         .written),
+        NodeKind::Sequence(q) => {
+            let c = larc_global::Channel::Thumbnail;
+            let dir = crate::plan::descriptor_dir(c);
+            larc_kernels::sequence::seqslam(
+                &all(dir, &p.roles.reference),
+                &at(format!("{dir}/{q}.parquet")),
+                out,
+                (&p.channel_params(c), &p.global.seqslam),
+                &p.hmm,
+                progress,
+            )
+        }
         NodeKind::Kidnap => kidnap(p, root, out),
         NodeKind::Metrics => metrics(p, root, out),
     }

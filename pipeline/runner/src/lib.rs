@@ -494,6 +494,12 @@ pub(crate) fn filter_models<'a>(
         if let Some(c) = &fm.calibration {
             model["calibration"] = larc_kernels::filter::calibration_json(c, params);
         }
+        if prov.stage == "sequence" {
+            model = serde_json::json!({
+                "model": "seqslam",
+                "sequence": prov.extra_json::<serde_json::Value>("sequence", &rel)?,
+            });
+        }
         models.insert(q.clone(), model);
     }
     Ok(serde_json::Value::Object(models))

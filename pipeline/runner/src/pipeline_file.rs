@@ -275,8 +275,29 @@ pub struct PipelineFile {
 /// lowest score kept (`unscored = "lowest_kept"`). The thesis filters its TF-IDF scores with the
 /// thesis' model.
 fn profile_defaults(doc: &mut toml::Table) {
-    let thesis = doc.get("profile").and_then(toml::Value::as_str) == Some("thesis");
-    if thesis {
+    let profile = doc.get("profile").and_then(toml::Value::as_str);
+    // The thesis filters as the thesis does.
+    if profile == Some("thesis") {
+        return;
+    }
+    // The baseline is SeqSLAM as published, which has no HMM and, searching trajectories
+    // centred on each frame, no runs from each start.
+    if profile == Some("baseline") {
+        let centred = doc
+            .get("global")
+            .and_then(|g| g.get("seqslam"))
+            .and_then(|s| s.get("centred"))
+            .and_then(toml::Value::as_bool)
+            .unwrap_or(true);
+        if centred
+            && let Some(hmm) = doc
+                .entry("hmm".to_owned())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+        {
+            hmm.entry("multistart".to_owned())
+                .or_insert(toml::Value::Boolean(false));
+        }
         return;
     }
     let hmm = doc
@@ -611,6 +632,27 @@ impl PipelineFile {
             bail!(
                 "[global.seqslam] is the baseline profile's sequence search; this pipeline's profile is {name}"
             );
+        }
+        if self.profile == Profile::Baseline {
+            let rows_only = larc_hmm::Params {
+                top_k: self.hmm.top_k,
+                peak_window: self.hmm.peak_window,
+                steps: self.hmm.steps,
+                route: self.hmm.route,
+                multistart: self.hmm.multistart,
+                full_posterior: self.hmm.full_posterior,
+                ..larc_hmm::Params::default()
+            };
+            if self.hmm != rows_only {
+                bail!(
+                    "[hmm]: the baseline profile matches sequences with SeqSLAM ([global.seqslam]), not the HMM; of [hmm] it uses only top_k, peak_window, steps, route, multistart and full_posterior"
+                );
+            }
+            if g.seqslam.centred && self.hmm.multistart {
+                bail!(
+                    "[hmm] multistart: SeqSLAM's centred search (global.seqslam.centred = true, as published) looks ahead of each frame, so it has no runs from each start; set hmm.multistart = false, or global.seqslam.centred = false for the online search"
+                );
+            }
         }
         Ok(())
     }

@@ -38,6 +38,8 @@ pub enum NodeKind {
     Fusion(String),
     /// `posteriors/<q>`.
     Posteriors(String),
+    /// `posteriors/<q>` of the baseline: SeqSLAM's sequence search over the thumbnails.
+    Sequence(String),
     /// `kidnap`: the thesis §3.2 experiment.
     Kidnap,
     /// `metrics` of everything.
@@ -165,6 +167,15 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
                 if fuses {
                     nodes.extend(fusion_nodes(p, &n, q, &channels, words));
                 }
+            }
+            NodeKind::Posteriors(q) if p.profile == crate::pipeline_file::Profile::Baseline => {
+                let mut n = n.clone();
+                let dir = descriptor_dir(larc_global::Channel::Thumbnail);
+                n.kind = NodeKind::Sequence(q.clone());
+                n.params = serde_json::json!({"hmm": p.hmm, "seqslam": p.global.seqslam, "global": p.channel_params(larc_global::Channel::Thumbnail)});
+                n.inputs = p.roles.reference.iter().map(|t| node(dir, t)).collect();
+                n.inputs.push(node(dir, q));
+                nodes.push(n);
             }
             NodeKind::Decode(t) if described.contains(&t) => {
                 let t = t.clone();

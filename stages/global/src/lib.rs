@@ -60,7 +60,9 @@ pub use shift_hog::{
     GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
     ShiftMatch, similarity,
 };
-pub use thumbnail::{SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, enhance_contrast};
+pub use thumbnail::{
+    SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, centred_scores, enhance_contrast,
+};
 
 /// Which whole-image channel describes and scores frames.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -302,6 +302,10 @@ pub struct SeqSlamParams {
     /// Local contrast enhancement over `contrast_window + 1` references around each one
     /// (SeqSLAM: R = 10); 0 turns it off.
     pub contrast_window: u32,
+    /// OpenSeqSLAM2's search: trajectories centred on the query frame, `sequence_length / 2`
+    /// frames before and after it ([`centred_scores`]; offline, as published). `false`: the
+    /// online form of [`SeqSlam`], trajectories ending at the query frame.
+    pub centred: bool,
 }
 
 impl Default for SeqSlamParams {
@@ -310,8 +314,9 @@ impl Default for SeqSlamParams {
             sequence_length: 10,
             min_velocity: 0.8,
             max_velocity: 1.2,
-            velocity_steps: 9,
+            velocity_steps: 5,
             contrast_window: 10,
+            centred: true,
         }
     }
 }
@@ -460,6 +465,76 @@ fn enhance(d: &[f32], window: usize, routes: &[Range<usize>], out: &mut [f32]) {
             out[r] = ((f64::from(d[r]) - mean) / (sd + 1e-9)) as f32;
         }
     }
+}
+
+/// OpenSeqSLAM2's trajectory search for one query frame (Milford & Wyeth 2012; Talbot et al.
+/// 2018): `window[k]` is the contrast-enhanced difference vector (lower = more alike, one value
+/// per reference) of query frame `t + k − centre`, `window[centre]` that of frame `t` itself.
+/// Each reference `r` scores minus the lowest mean of `window[k][r + ⌊v · (k − centre)⌋]` over
+/// the velocities `v` of `params` (in reference frames per query frame), a trajectory counting
+/// only if it stays inside `r`'s route, as OpenSeqSLAM2 discards trajectories that leave the
+/// map. References no trajectory reaches score the worst score of the others (or 0 if none is
+/// reached). Into `out`; higher = better.
+pub fn centred_scores(
+    window: &[&[f32]],
+    centre: usize,
+    params: &SeqSlamParams,
+    routes: &[Range<u32>],
+    out: &mut [f32],
+) -> Result<()> {
+    params.validate()?;
+    let n = out.len();
+    let routes = check_routes(routes, n)?;
+    if centre >= window.len() {
+        return Err(mismatch(
+            "trajectory centre",
+            format!("below {}", window.len()),
+            centre,
+        ));
+    }
+    if let Some(d) = window.iter().find(|d| d.len() != n) {
+        return Err(mismatch("differences", n, d.len()));
+    }
+    let offsets: Vec<Vec<i64>> = params
+        .velocities()
+        .iter()
+        .map(|v| {
+            (0..window.len())
+                .map(|k| (v * (k as f64 - centre as f64)).floor() as i64)
+                .collect()
+        })
+        .collect();
+    let k_len = window.len() as f32;
+    let mut worst = f32::INFINITY;
+    for route in &routes {
+        let (lo, hi) = (route.start as i64, route.end as i64);
+        for r in route.clone() {
+            let mut best = f32::INFINITY;
+            for offs in &offsets {
+                let (first, last) = (offs[0], offs[offs.len() - 1]);
+                if r as i64 + first < lo || r as i64 + last >= hi {
+                    continue;
+                }
+                let total: f32 = window
+                    .iter()
+                    .zip(offs)
+                    .map(|(d, &o)| d[(r as i64 + o) as usize])
+                    .sum();
+                best = best.min(total / k_len);
+            }
+            out[r] = -best;
+            if best.is_finite() {
+                worst = worst.min(-best);
+            }
+        }
+    }
+    let fill = if worst.is_finite() { worst } else { 0.0 };
+    for v in out.iter_mut() {
+        if !v.is_finite() {
+            *v = fill;
+        }
+    }
+    Ok(())
 }
 
 /// Most difference values a [`SeqSlam`] may hold (`locations · sequence_length`, 1 GiB of

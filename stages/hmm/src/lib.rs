@@ -50,8 +50,8 @@ pub use params::{
 };
 pub use runs::{
     FrameObservations, MULTISTART_CHUNK, MULTISTART_WINDOW_ENTRIES, MultistartRuns, QuerySequence,
-    RouteRun, SequencesBuilder, check_full_posterior, filter, filter_sequences,
-    filter_sequences_with, sequences, summary,
+    RouteRun, RowPlace, SequencesBuilder, check_full_posterior, filter, filter_sequences,
+    filter_sequences_with, posterior_row, sequences, summary,
 };
 pub use summary::{Summary, entropy_bits, peak_entropy, summarize};
 

@@ -2,6 +2,7 @@
 //! Fig. 4.8), written as `posteriors` rows.
 
 use std::collections::VecDeque;
+use std::ops::Range;
 
 use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::LocationCatalog;
@@ -584,7 +585,38 @@ fn row(
     catalog: &LocationCatalog,
     params: &Params,
 ) -> PosteriorRow {
-    let s = summary(f, params);
+    let at = RowPlace {
+        traversal,
+        run,
+        start,
+        step0,
+        query: t,
+    };
+    posterior_row(&at, f.posterior(), f.routes(), catalog, params)
+}
+
+/// Where a `posteriors` row belongs: its run, the run's start, the step (0-based) and the
+/// query frame observed.
+pub struct RowPlace<'a> {
+    pub traversal: &'a str,
+    pub run: RunKind,
+    pub start: usize,
+    pub step0: usize,
+    pub query: usize,
+}
+
+/// The `posteriors` row of a belief over the locations of `catalog` (summing to 1), with
+/// `params`' top K, peak window and full posterior: what every writer of posteriors (the HMM's
+/// runs, and other sequence matchers with a distribution of their own) writes.
+pub fn posterior_row(
+    at: &RowPlace<'_>,
+    belief: &[f64],
+    routes: &[Range<usize>],
+    catalog: &LocationCatalog,
+    params: &Params,
+) -> PosteriorRow {
+    let s = summarize(belief, routes, params.top_k as usize, params.peak_window);
+    let (traversal, run, start, step0, t) = (at.traversal, at.run, at.start, at.step0, at.query);
     let span = catalog.get(s.argmax);
     PosteriorRow {
         query_traversal: traversal.to_owned(),
@@ -602,7 +634,7 @@ fn row(
         top_probabilities: s.top.iter().map(|&(_, p)| p).collect(),
         posterior: params
             .full_posterior
-            .then(|| f.posterior().iter().map(|&p| p as f32).collect()),
+            .then(|| belief.iter().map(|&p| p as f32).collect()),
     }
 }
 
