@@ -799,6 +799,7 @@ mod tests {
             max_velocity: 1.0,
             velocity_steps: 1,
             contrast_window: 0,
+            centred: false,
         };
         let mut s = SeqSlam::with_routes(&p, &[0..2, 2..4], 4).unwrap();
         s.step(&[1.0, 2.0, 3.0, 4.0]).unwrap();
@@ -810,6 +811,45 @@ mod tests {
         assert!((out[2] + 333.0 / 3.0).abs() < 1e-4, "{out:?}");
         assert!((out[3] + 433.0 / 3.0).abs() < 1e-4, "{out:?}");
         assert!((out[0] + 111.0 / 3.0).abs() < 1e-4, "{out:?}");
+    }
+
+    /// OpenSeqSLAM2's search by hand: a 3-frame window centred on frame 1, velocity 1 (offsets
+    /// −1, 0, +1): reference r scores −mean(w0[r − 1], w1[r], w2[r + 1]); references whose
+    /// trajectory leaves the route (0 and 3 here) score the worst reachable one.
+    #[test]
+    fn centred_trajectories_by_hand() {
+        let p = SeqSlamParams {
+            sequence_length: 2,
+            min_velocity: 1.0,
+            max_velocity: 1.0,
+            velocity_steps: 1,
+            contrast_window: 0,
+            centred: true,
+        };
+        let w0 = [1.0f32, 2.0, 3.0, 4.0];
+        let w1 = [10.0f32, 20.0, 30.0, 40.0];
+        let w2 = [100.0f32, 200.0, 300.0, 400.0];
+        let mut out = [0.0f32; 4];
+        let one = [0..4u32, 4..4][..1].to_vec();
+        centred_scores(&[&w0, &w1, &w2], 1, &p, &one, &mut out).unwrap();
+        assert!(
+            (out[1] + (1.0 + 20.0 + 300.0) / 3.0).abs() < 1e-4,
+            "{out:?}"
+        );
+        assert!(
+            (out[2] + (2.0 + 30.0 + 400.0) / 3.0).abs() < 1e-4,
+            "{out:?}"
+        );
+        assert_eq!(out[0], out[2].min(out[1]));
+        assert_eq!(out[3], out[0]);
+        // At a traversal's start the window begins at the centre: offsets 0, +1.
+        centred_scores(&[&w1, &w2], 0, &p, &one, &mut out).unwrap();
+        assert!((out[0] + (10.0 + 200.0) / 2.0).abs() < 1e-4, "{out:?}");
+        // Two routes: no trajectory crosses from one to the other.
+        centred_scores(&[&w0, &w1, &w2], 1, &p, &[0..2, 2..4], &mut out).unwrap();
+        assert!(out.iter().all(|v| v.is_finite()));
+        assert!(centred_scores(&[&w0, &w1], 2, &p, &one, &mut out).is_err());
+        assert!(centred_scores(&[&w0, &[1.0]], 0, &p, &one, &mut out).is_err());
     }
 
     #[test]
@@ -847,9 +887,11 @@ mod tests {
         for p in bad {
             assert!(p.validate().is_err(), "{p:?}");
         }
+        // OpenSeqSLAM2's for d_s = 10: whole moves of 8 to 12 references over the sequence.
         let v = SeqSlamParams::default().velocities();
-        assert_eq!(v.len(), 9);
-        assert_eq!((v[0], v[8]), (0.8, 1.2));
+        assert_eq!(v.len(), 5);
+        assert_eq!((v[0], v[4]), (0.8, 1.2));
+        assert!((v[1] - 0.9).abs() < 1e-12);
         let json = serde_json::to_string(&SeqSlamParams::default()).unwrap();
         let back: SeqSlamParams = serde_json::from_str(&json).unwrap();
         assert_eq!(back, SeqSlamParams::default());
