@@ -100,6 +100,28 @@ impl FrameCursor {
     }
 }
 
+/// One channel's observation `(location, score)` of a frame as log-ratios (module docs), for a
+/// frame scored outside a table (live localisation); `None` when it says nothing of the frame.
+pub fn observation_channel(
+    observation: &[(u32, f64)],
+    kind: ChannelScores,
+    n: usize,
+) -> anyhow::Result<Option<ChannelFrame>> {
+    let rows: Vec<ScoreRow> = observation
+        .iter()
+        .map(|&(location, score)| ScoreRow {
+            query_traversal: String::new(),
+            query: 0,
+            location,
+            location_traversal: String::new(),
+            location_frame: 0,
+            score,
+            rank: 0,
+        })
+        .collect();
+    channel_frame(&rows, kind, n)
+}
+
 /// One channel's rows of a frame as log-ratios (module docs); `None` when it says nothing of
 /// the frame (no rows, or every location alike).
 fn channel_frame(
@@ -245,7 +267,7 @@ impl Opened {
 
 /// The fused observation of one frame with exponents `betas` (module docs): (location,
 /// score) over the locations any channel lists, the best 1.
-fn fused_observation(frame: &[Option<ChannelFrame>], betas: &[f64]) -> Vec<(u32, f64)> {
+pub fn fused_observation(frame: &[Option<ChannelFrame>], betas: &[f64]) -> Vec<(u32, f64)> {
     let mut locs: Vec<u32> = frame
         .iter()
         .flatten()

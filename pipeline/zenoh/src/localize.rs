@@ -50,17 +50,20 @@ pub struct WordsMap {
     pub score: larc_tfidf::ScoreParams,
 }
 
-/// The robust and baseline profiles' map: the reference frames' global descriptors.
+/// One whole-image channel's map: the reference frames' descriptors.
 pub struct GlobalEvidence {
     pub map: larc_kernels::global::GlobalMap,
     pub exclude_recent: u32,
     pub top_k: u32,
 }
 
-/// What a frame is scored against, by the map run's profile.
-pub enum Evidence {
-    Words(Box<WordsMap>),
-    Global(Box<GlobalEvidence>),
+/// What a frame is scored against, by the map run's profile: the thesis' words, the whole-image
+/// channels, or both (fused), with the exponent of each channel when they are fused (the
+/// whole-image channels in order, then the words), learned by the map run.
+pub struct Evidence {
+    pub words: Option<Box<WordsMap>>,
+    pub global: Vec<GlobalEvidence>,
+    pub fusion: Option<Vec<f64>>,
 }
 
 /// What live localisation needs from a run folder.
@@ -120,41 +123,91 @@ fn evidence_of(
     pipeline: &larc_runner::PipelineFile,
     score: larc_tfidf::ScoreParams,
 ) -> anyhow::Result<(Evidence, LocationCatalog)> {
-    if pipeline.profile == larc_runner::pipeline_file::Profile::Thesis {
+    use larc_runner::pipeline_file::Profile;
+    if pipeline.profile == Profile::Baseline {
+        bail!(
+            "{}: the run's profile is baseline, SeqSLAM as published, whose search looks ahead of each frame; live localisation takes a map run of profile robust, fused or thesis",
+            run.display()
+        );
+    }
+    let mut catalog = None;
+    let words = if matches!(pipeline.profile, Profile::Thesis | Profile::Fused) {
         let (_, vocabulary) =
             larc_kernels::vocabulary::read_vocabulary(&run.join("vocabulary.parquet"))?;
         let (_, index) = larc_kernels::index::read_index(&run.join("location_index.parquet"))?;
-        let catalog = index.catalog();
-        let words = WordsMap {
+        catalog = Some(index.catalog());
+        Some(Box::new(WordsMap {
             vocabulary,
             index,
             keypoints: pipeline.keypoints.clone(),
             histograms: pipeline.histograms.clone(),
             score,
-        };
-        return Ok((Evidence::Words(Box::new(words)), catalog));
-    }
-    if pipeline.profile == larc_runner::pipeline_file::Profile::Fused {
-        bail!(
-            "{}: the run's profile is fused, whose weight is learned over whole query traversals; live localisation takes a map run of profile robust, baseline or thesis",
-            run.display()
-        );
-    }
-    let params = pipeline.global_params();
-    let tables: Vec<larc_io::tables::Input> = pipeline
-        .roles
-        .reference
-        .iter()
-        .map(|t| larc_io::tables::Input::in_run(run, format!("global/{t}.parquet")))
-        .collect();
-    let map = larc_kernels::global::GlobalMap::open(&tables, &params)?;
-    let catalog = map.catalog.clone();
-    let global = GlobalEvidence {
-        map,
-        exclude_recent: pipeline.tfidf.exclude_recent,
-        top_k: pipeline.tfidf.top_k,
+        }))
+    } else {
+        None
     };
-    Ok((Evidence::Global(Box::new(global)), catalog))
+    let mut global = Vec::new();
+    for c in pipeline.global_channels() {
+        let dir = larc_runner::plan::descriptor_dir(c);
+        let tables: Vec<larc_io::tables::Input> = pipeline
+            .roles
+            .reference
+            .iter()
+            .map(|t| larc_io::tables::Input::in_run(run, format!("{dir}/{t}.parquet")))
+            .collect();
+        let map = larc_kernels::global::GlobalMap::open(&tables, &pipeline.channel_params(c))?;
+        if let Some(cat) = &catalog
+            && *cat != map.catalog
+        {
+            bail!(
+                "{}: the {} channel's map has other locations than the run's first channel",
+                run.display(),
+                c.name()
+            );
+        }
+        catalog.get_or_insert_with(|| map.catalog.clone());
+        global.push(GlobalEvidence {
+            map,
+            exclude_recent: pipeline.tfidf.exclude_recent,
+            top_k: pipeline.tfidf.top_k,
+        });
+    }
+    let fusion = if pipeline.fuses() {
+        Some(fusion_weights_of(run, pipeline)?)
+    } else {
+        None
+    };
+    let catalog = catalog.context("the run's profile has no channel")?;
+    Ok((
+        Evidence {
+            words,
+            global,
+            fusion,
+        },
+        catalog,
+    ))
+}
+
+/// The channels' exponents a fused run learned: those of its first query traversal's fused
+/// scores (`larc.calibration`), the robot's own camera against this map.
+fn fusion_weights_of(run: &Path, pipeline: &larc_runner::PipelineFile) -> anyhow::Result<Vec<f64>> {
+    for q in &pipeline.roles.queries {
+        let path = run.join("scores").join(format!("{q}.parquet"));
+        if !path.is_file() {
+            continue;
+        }
+        let origin = path.display().to_string();
+        let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Scores)?
+            .provenance_or_default();
+        let c: Option<larc_hmm::Calibration> = prov.extra_json("calibration", &origin)?;
+        if let Some(c) = c {
+            return Ok(c.single_frame);
+        }
+    }
+    bail!(
+        "{}: the run fuses its channels, but no scores table holds the learned channel weights; run `larc run` to the end first",
+        run.display()
+    )
 }
 
 /// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
@@ -286,15 +339,12 @@ struct Observed {
 impl<'m> Localizer<'m> {
     pub fn new(map: &'m Map) -> anyhow::Result<Localizer<'m>> {
         let filter = larc_hmm::ForwardFilter::new(&map.catalog, &map.hmm)?;
-        let words = match &map.evidence {
-            Evidence::Words(w) => Some(WordsScorer {
-                map: w,
-                detector: larc_keypoints::Detector::new(),
-                scorer: Scorer::new(&w.index, w.score.norm, w.score.top_k),
-                terms: larc_tfidf::TermMap::new(&w.index),
-            }),
-            Evidence::Global(_) => None,
-        };
+        let words = map.evidence.words.as_deref().map(|w| WordsScorer {
+            map: w,
+            detector: larc_keypoints::Detector::new(),
+            scorer: Scorer::new(&w.index, w.score.norm, w.score.top_k),
+            terms: larc_tfidf::TermMap::new(&w.index),
+        });
         Ok(Localizer {
             map,
             words,
@@ -303,56 +353,82 @@ impl<'m> Localizer<'m> {
         })
     }
 
-    /// The evidence of one frame, by the map's profile.
+    /// The evidence of one frame, by the map's profile: each channel's scores, fused with the
+    /// map run's exponents when it has several ([`larc_kernels::fusion`]).
     fn observe(&mut self, frame: &Frame, key: &str) -> anyhow::Result<Observed> {
-        let mut observed = match (&mut self.words, &self.map.evidence) {
-            (Some(w), _) => {
-                let kps = w
-                    .detector
-                    .detect_frame(frame, &w.map.keypoints)
-                    .with_context(|| format!("{key}: keypoints"))?;
-                let described =
-                    larc_histograms::describe_frame(frame, &kps.rows, &w.map.histograms)
-                        .with_context(|| format!("{key}: histograms"))?;
-                let words =
-                    larc_kernels::vocabulary::words_batch(&w.map.vocabulary, &described.rows)
-                        .with_context(|| format!("{key}: words"))?;
-                let observation = w
-                    .scorer
+        let n = self.map.catalog.len();
+        let mut channels: Vec<Vec<(u32, f64)>> = Vec::new();
+        for g in &self.map.evidence.global {
+            let rows = g
+                .map
+                .describer()
+                .describe(std::slice::from_ref(frame), key)?;
+            let values = rows.first().map(|r| r.values.as_slice()).unwrap_or(&[]);
+            let scored = g.map.score_rows(
+                &frame.traversal,
+                frame.frame_index,
+                values,
+                g.exclude_recent,
+                g.top_k,
+            )?;
+            channels.push(scored.iter().map(|r| (r.location, r.score)).collect());
+        }
+        let (mut keypoints, mut words_seen) = (0, 0);
+        if let Some(w) = &mut self.words {
+            let kps = w
+                .detector
+                .detect_frame(frame, &w.map.keypoints)
+                .with_context(|| format!("{key}: keypoints"))?;
+            let described = larc_histograms::describe_frame(frame, &kps.rows, &w.map.histograms)
+                .with_context(|| format!("{key}: histograms"))?;
+            let words = larc_kernels::vocabulary::words_batch(&w.map.vocabulary, &described.rows)
+                .with_context(|| format!("{key}: words"))?;
+            channels.push(
+                w.scorer
                     .score_words(&words, &w.terms)
                     .iter()
                     .map(|s| (s.location, s.score))
-                    .collect();
-                Observed {
-                    observation,
-                    keypoints: kps.rows.len() as u32,
-                    words: words.len() as u32,
-                }
-            }
-            (None, Evidence::Global(g)) => {
-                let rows = g
+                    .collect(),
+            );
+            keypoints = kps.rows.len() as u32;
+            words_seen = words.len() as u32;
+        }
+        let mut observation = match &self.map.evidence.fusion {
+            Some(betas) => {
+                let kinds = self
                     .map
-                    .describer()
-                    .describe(std::slice::from_ref(frame), key)?;
-                let values = rows.first().map(|r| r.values.as_slice()).unwrap_or(&[]);
-                let scored = g.map.score_rows(
-                    &frame.traversal,
-                    frame.frame_index,
-                    values,
-                    g.exclude_recent,
-                    g.top_k,
-                )?;
-                Observed {
-                    observation: scored.iter().map(|r| (r.location, r.score)).collect(),
-                    keypoints: 0,
-                    words: 0,
+                    .evidence
+                    .global
+                    .iter()
+                    .map(|_| larc_kernels::fusion::ChannelScores::ZExp)
+                    .chain(
+                        self.words
+                            .iter()
+                            .map(|_| larc_kernels::fusion::ChannelScores::Tfidf),
+                    );
+                let frames = channels
+                    .iter()
+                    .zip(kinds)
+                    .map(|(c, kind)| larc_kernels::fusion::observation_channel(c, kind, n))
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                let fused = larc_kernels::fusion::fused_observation(&frames, betas);
+                let top_k = self.map.evidence.global.first().map_or(0, |g| g.top_k);
+                let mut ranked = fused;
+                ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+                if top_k > 0 {
+                    ranked.truncate(top_k as usize);
                 }
+                ranked
             }
-            (None, Evidence::Words(_)) => bail!("a thesis map without its scorer"),
+            None => channels.into_iter().next().unwrap_or_default(),
         };
         // The offline filter reads a frame's scores in location order.
-        observed.observation.sort_unstable_by_key(|&(l, _)| l);
-        Ok(observed)
+        observation.sort_unstable_by_key(|&(l, _)| l);
+        Ok(Observed {
+            observation,
+            keypoints,
+            words: words_seen,
+        })
     }
 
     /// Predicts across `k` frames that will not be localised (lost or skipped): the robot
