@@ -346,6 +346,19 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
         case(&["hmm.learn.learn_beta=true"], "learn", Rows(post)),
         case(&["hmm.learn.learn_floor=true"], "learn", Rows(post)),
         case(&["hmm.learn.max_frames=10"], "learn", Rows(post)),
+        case(&["hmm.unscored=\"lowest_kept\"", "tfidf.top_k=3"], "", Rows(post)),
+        case(&["hmm.unscored=\"never\""], "", Refused("unscored")),
+        case(&["hmm.calibrate=true"], "", Rows(post)),
+        case(&["hmm.calibrate.max_frames=10"], "calibrate", Rows(post)),
+        case(&["hmm.calibrate.iterations=1"], "calibrate", Rows(post)),
+        case(&["hmm.calibrate.window=4"], "calibrate", Rows(post)),
+        case(&["hmm.calibrate.tau_window=4"], "calibrate", Rows(post)),
+        case(&["hmm.calibrate.tau_window=1"], "calibrate", Refused("tau_window")),
+        case(
+            &["hmm.learn.learn_beta=true"],
+            "calibrate_learn",
+            Refused("cannot be combined with calibrate"),
+        ),
         // [metrics]
         case(&["metrics.ks=[1,3]"], "", Rows("metrics.parquet")),
         case(&["metrics.curve_points=10"], "", Rows("metrics.parquet")),
@@ -366,6 +379,11 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
     let bases = [
         ("", vec![]),
         ("learn", vec!["hmm.learn=true".to_owned()]),
+        ("calibrate", vec!["hmm.calibrate=true".to_owned()]),
+        (
+            "calibrate_learn",
+            vec!["hmm.calibrate=true".to_owned(), "hmm.learn=true".to_owned()],
+        ),
         ("group", vec!["kidnap.location=\"group\"".to_owned()]),
         ("native", vec!["keypoints.working_size=0".to_owned()]),
         (

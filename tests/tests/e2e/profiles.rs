@@ -47,14 +47,21 @@ fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
     let robust = run_metrics(&pipeline, &d.join("robust"), &[]);
     let thesis = run_metrics(&pipeline, &d.join("thesis"), &["--profile", "thesis"]);
     let baseline = run_metrics(&pipeline, &d.join("baseline"), &["--profile", "baseline"]);
-    // The default is robust: the run has global descriptors, no visual words.
-    assert!(d.join("robust/global/day_right.parquet").is_file());
+    // The default is robust: the run has both whole-image channels, no visual words.
+    for t in [
+        "global/day_right.parquet",
+        "regional/day_right.parquet",
+        "channels/shift_hog/night_right.parquet",
+        "channels/regional/night_right.parquet",
+    ] {
+        assert!(d.join("robust").join(t).is_file(), "{t}");
+    }
     assert!(!d.join("robust/words").exists());
     assert!(d.join("thesis/words/day_right.parquet").is_file());
     let (r_lar, r_larc) = (recall(&robust, "lar"), recall(&robust, "larc"));
     let (t_larc, b_larc) = (recall(&thesis, "larc"), recall(&baseline, "larc"));
     assert!(r_lar >= 0.5, "robust LA-R at night {r_lar}");
-    assert!(r_larc >= 0.8, "robust LA-RC at night {r_larc}");
+    assert!(r_larc >= 0.9, "robust LA-RC at night {r_larc}");
     assert!(
         t_larc < 0.3,
         "the thesis at night {t_larc}: the comparison is meaningless"
@@ -64,25 +71,29 @@ fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
         "robust {r_lar}/{r_larc} must beat the baseline {}/{b_larc}",
         recall(&baseline, "lar")
     );
-    // The scores name the channel that made them.
-    let prov = larc([
-        "inspect",
-        &d.join("robust/scores/night_right.parquet")
-            .display()
-            .to_string(),
-        "--json",
-    ])
-    .success();
-    assert!(prov.contains("shift_hog z-exp"), "{prov}");
-    let prov = larc([
-        "inspect",
-        &d.join("baseline/scores/night_right.parquet")
-            .display()
-            .to_string(),
-        "--json",
-    ])
-    .success();
-    assert!(prov.contains("thumbnail z-exp"), "{prov}");
+    // The scores say how they were made: fused from both channels with learned exponents; the
+    // filter's calibration is recorded in the posteriors and metrics.json.
+    let (prov, _, _) = larc_io::tables::peek(&d.join("robust/scores/night_right.parquet")).unwrap();
+    let prov = prov.unwrap();
+    assert_eq!(prov.stage, "fusion");
+    assert_eq!(prov.extra["norm"], "fused");
+    let w: serde_json::Value = serde_json::from_str(&prov.extra["fusion_weights"]).unwrap();
+    assert!(w["shift_hog"].as_f64().unwrap() > 0.0, "{w}");
+    assert!(w["regional"].is_number(), "{w}");
+    let model = &robust["models"]["night_right"];
+    assert_eq!(model["model"], "learned", "{model}");
+    let c = &model["calibration"];
+    assert!(c["tau"].as_f64().unwrap() >= 1.0, "{model}");
+    assert!(c["beta"].as_f64().unwrap() > 0.0, "{model}");
+    // The baseline is SeqSLAM: thumbnail scores (LA-R), posteriors from its sequence search.
+    let (prov, _, _) = larc_io::tables::peek(&d.join("baseline/scores/night_right.parquet")).unwrap();
+    assert_eq!(prov.unwrap().extra["norm"], "thumbnail z-exp");
+    let (prov, _, _) =
+        larc_io::tables::peek(&d.join("baseline/posteriors/night_right.parquet")).unwrap();
+    let prov = prov.unwrap();
+    assert_eq!(prov.stage, "sequence");
+    assert!(prov.extra["sequence"].contains("seqslam"));
+    assert_eq!(baseline["models"]["night_right"]["model"], "seqslam");
 }
 
 #[test]
@@ -105,6 +116,10 @@ fn robust_tables_are_the_same_bytes_for_any_thread_count() {
     for t in [
         "global/day_right.parquet",
         "global/night_right.parquet",
+        "regional/day_right.parquet",
+        "regional/night_right.parquet",
+        "channels/shift_hog/night_right.parquet",
+        "channels/regional/night_right.parquet",
         "scores/night_right.parquet",
         "posteriors/night_right.parquet",
         "metrics.parquet",
@@ -136,7 +151,32 @@ fn sections_a_profile_cannot_use_are_refused() {
         (
             "",
             vec!["global.thumbnail.width_px=32"],
-            "thumbnail parameters act only with channel = \"thumbnail\"",
+            "[global.thumbnail] sets the thumbnail channel, which the robust profile's channels (shift_hog, regional) do not include",
+        ),
+        (
+            "",
+            vec!["global.channels=[\"shift_hog\"]", "global.regional.cell_px=8"],
+            "[global.regional] sets the regional channel",
+        ),
+        (
+            "",
+            vec!["global.seqslam.sequence_length=12"],
+            "[global.seqslam] is the baseline profile's sequence search",
+        ),
+        (
+            "profile = \"baseline\"\n",
+            vec!["hmm.transition=[0.5,0.5]"],
+            "of [hmm] it uses only top_k",
+        ),
+        (
+            "profile = \"baseline\"\n",
+            vec!["hmm.multistart=true"],
+            "SeqSLAM's centred search",
+        ),
+        (
+            "",
+            vec!["global.channels=[]"],
+            "[global] channels is empty",
         ),
         (
             "profile = \"nightvision\"\n",
@@ -188,7 +228,7 @@ fn every_global_key_changes_the_scores() {
     ])
     .success();
     let baseline_scores = scores(&base_baseline);
-    let cases: [(&str, &str, &str); 15] = [
+    let cases: [(&str, &str, &str); 24] = [
         ("robust", "global.shift_hog.width_px=160", "width"),
         ("robust", "global.shift_hog.height_px=80", "height"),
         ("robust", "global.shift_hog.cell_px=16", "cell"),
@@ -204,6 +244,15 @@ fn every_global_key_changes_the_scores() {
         ("baseline", "global.thumbnail.width_px=32", "thumb_width"),
         ("baseline", "global.thumbnail.height_px=16", "thumb_height"),
         ("baseline", "global.thumbnail.patch_px=4", "thumb_patch"),
+        ("robust", "global.channels=[\"shift_hog\"]", "channels"),
+        ("robust", "global.regional.width_px=128", "reg_width"),
+        ("robust", "global.regional.height_px=128", "reg_height"),
+        ("robust", "global.regional.cell_px=32", "reg_cell"),
+        ("robust", "global.regional.bins=4", "reg_bins"),
+        ("robust", "global.regional.signed=false", "reg_signed"),
+        ("robust", "global.regional.entropy_radius_px=2", "reg_radius"),
+        ("robust", "global.regional.entropy_threshold=0.9", "reg_threshold"),
+        ("robust", "global.regional.min_regions=100", "reg_min"),
     ];
     for (profile, set, name) in cases {
         let (from, before) = match profile {
@@ -234,18 +283,63 @@ fn every_global_key_changes_the_scores() {
     }
 }
 
-/// The fused profile keeps both channels' scores (`channels/global`, `channels/words`) and
-/// fuses them with the weight whose observations the filter predicted best, recording every
-/// weight's log-likelihood.
+/// Every `[global.seqslam]` key of the baseline acts on its sequence search (the posteriors).
 #[test]
-fn the_fused_profile_keeps_both_channels_and_records_its_learned_weight() {
+fn every_seqslam_key_changes_the_sequence_search() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let pipeline = night_pipeline(d, "profile = \"baseline\"\n");
+    let p = pipeline.display().to_string();
+    let base = d.join("base");
+    larc(["run", &p, "--out", &base.display().to_string(), "-q"]).success();
+    let post = |run: &Path| std::fs::read(run.join("posteriors/night_right.parquet")).unwrap();
+    for (set, name) in [
+        ("global.seqslam.sequence_length=4", "ds"),
+        ("global.seqslam.min_velocity=0.5", "vmin"),
+        ("global.seqslam.max_velocity=2.0", "vmax"),
+        ("global.seqslam.velocity_steps=3", "steps"),
+        ("global.seqslam.contrast_window=0", "contrast"),
+        ("global.seqslam.centred=false", "online"),
+    ] {
+        let out = d.join(name);
+        let mut args = vec![
+            "run".to_owned(),
+            "--from".to_owned(),
+            base.display().to_string(),
+            "--set".to_owned(),
+            set.to_owned(),
+            "--out".to_owned(),
+            out.display().to_string(),
+            "-q".to_owned(),
+        ];
+        if name == "online" {
+            args.extend(["--set".to_owned(), "hmm.multistart=true".to_owned()]);
+        }
+        larc(&args).success();
+        assert_ne!(post(&out), post(&base), "{set} did not change the posteriors");
+    }
+}
+
+/// The fused profile keeps every channel's scores (`channels/shift_hog`, `channels/regional`,
+/// `channels/words`) and fuses them with exponents learned without ground truth. At night the
+/// words are noise (the thesis is at chance): the fusion must give them (nearly) no weight and
+/// localise as well as the whole-image channels alone — it never loses to its best channel.
+#[test]
+fn the_fused_profile_weighs_out_a_channel_that_is_noise() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
     let out = d.join("fused");
-    run_metrics(&pipeline, &out, &["--profile", "fused"]);
+    let fused = run_metrics(&pipeline, &out, &["--profile", "fused"]);
+    let robust = run_metrics(&pipeline, &d.join("robust"), &["--from", &out.display().to_string()]);
+    let thesis = run_metrics(
+        &pipeline,
+        &d.join("thesis"),
+        &["--profile", "thesis", "--from", &out.display().to_string()],
+    );
     for t in [
-        "channels/global/night_right.parquet",
+        "channels/shift_hog/night_right.parquet",
+        "channels/regional/night_right.parquet",
         "channels/words/night_right.parquet",
     ] {
         assert!(out.join(t).is_file(), "{t}");
@@ -253,13 +347,17 @@ fn the_fused_profile_keeps_both_channels_and_records_its_learned_weight() {
     let (prov, _, _) = larc_io::tables::peek(&out.join("scores/night_right.parquet")).unwrap();
     let prov = prov.unwrap();
     assert_eq!(prov.stage, "fusion");
-    let w: f64 = prov.extra["fusion_weight"].parse().unwrap();
-    let ll: Vec<f64> = serde_json::from_str(&prov.extra["fusion_log_likelihoods"]).unwrap();
-    assert_eq!(ll.len(), 11);
-    let best = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let chosen = ll[(w * 10.0).round() as usize];
-    assert_eq!(
-        chosen, best,
-        "the weight kept is the most likely: {w} of {ll:?}"
+    let w: serde_json::Value = serde_json::from_str(&prov.extra["fusion_weights"]).unwrap();
+    let (hog, words) = (
+        w["shift_hog"].as_f64().unwrap(),
+        w["words"].as_f64().unwrap(),
     );
+    assert!(words <= 0.25 * hog, "the words at night weigh {words} against shift-HOG's {hog}");
+    let (f, r, t) = (
+        recall(&fused, "larc"),
+        recall(&robust, "larc"),
+        recall(&thesis, "larc"),
+    );
+    assert!(t < 0.3, "the words alone at night {t}");
+    assert!(f >= r - 0.02, "fused {f} against the whole-image channels alone {r}");
 }
