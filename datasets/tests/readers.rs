@@ -24,6 +24,7 @@ fn names(paths: &[PathBuf]) -> Vec<String> {
 
 #[test]
 fn gardens_point_is_three_frame_aligned_traversals() {
+    larc_shared_data::require!();
     let root = shared("datasets/gardens_point_walking");
     let Layout::Traversals {
         traversals,
@@ -64,6 +65,7 @@ fn gardens_point_is_three_frame_aligned_traversals() {
 
 #[test]
 fn rtabmap_is_a_sequence_in_numeric_order_with_bmp_ground_truth() {
+    larc_shared_data::require!();
     let root = shared("datasets/rtabmap_samples");
     let Layout::Sequence {
         traversal,
@@ -100,6 +102,7 @@ fn rtabmap_is_a_sequence_in_numeric_order_with_bmp_ground_truth() {
 
 #[test]
 fn mcap_fixtures_and_single_files() {
+    larc_shared_data::require!();
     let root = shared("fixtures/mcap");
     let Layout::Mcap { files, .. } = detect_layout(&root).unwrap() else {
         panic!("not mcap");

@@ -309,6 +309,11 @@ fn check_kidnap_set(root: &Path, m: &Manifest) {
 
 /// The schema, channel and stamps are laid out like the shared ROS 2 fixture.
 fn check_mcap_layout(root: &Path, m: &Manifest) {
+    if !larc_shared_data::part_available_or_skip(
+        "small_synthetic_dataset: its comparison with the shared ROS 2 fixture",
+    ) {
+        return;
+    }
     let fixture = read_bag(Path::new(FIXTURE));
     assert_eq!(fixture.schema.0, SCHEMA_NAME);
     assert_eq!(

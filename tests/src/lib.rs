@@ -22,9 +22,13 @@ pub fn larc_bin() -> PathBuf {
     bin
 }
 
+/// A test that reads the shared recordings starts with `require!();`: without them it says
+/// so and returns (see [`larc_shared_data`]).
+pub use larc_shared_data::require;
+
 /// `../shared` next to the repository.
 pub fn shared() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared")
+    larc_shared_data::root()
 }
 
 /// A file or folder under `../shared/datasets`.

@@ -418,6 +418,7 @@ fn check_summary(md: &str, metrics: &serde_json::Value) {
 
 #[test]
 fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
+    larc_shared_data::require!();
     let f = fixture();
     let r = report_of(&f.full, &ReportOptions::default()).unwrap();
     assert_eq!(r.query.as_deref(), Some("day_right"));
@@ -498,6 +499,7 @@ fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
 /// edited the marks follow the file.
 #[test]
 fn true_matches_come_from_the_ground_truth_the_metrics_wrote() {
+    larc_shared_data::require!();
     let f = fixture();
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
@@ -552,6 +554,7 @@ fn copy_dir(from: &Path, to: &Path) {
 
 #[test]
 fn the_same_run_gives_the_same_bytes() {
+    larc_shared_data::require!();
     let f = fixture();
     let read = |r: &Report| -> Vec<(String, Vec<u8>)> {
         let mut names = pngs_in(&r.dir);
@@ -573,6 +576,7 @@ fn the_same_run_gives_the_same_bytes() {
 
 #[test]
 fn query_and_start_choose_the_single_run_and_bad_ones_are_refused() {
+    larc_shared_data::require!();
     let f = fixture();
     let opts = ReportOptions {
         query: Some("day_right".into()),
@@ -620,6 +624,7 @@ fn query_and_start_choose_the_single_run_and_bad_ones_are_refused() {
 
 #[test]
 fn a_run_without_posteriors_gets_the_la_r_figures_and_says_why_not_the_others() {
+    larc_shared_data::require!();
     let f = fixture();
     let r = report_of(&f.lar_only, &ReportOptions::default()).unwrap();
     let mut theses: Vec<&str> = r.figures.iter().map(|f| f.thesis.as_str()).collect();
@@ -696,6 +701,7 @@ fn a_folder_that_is_not_a_run_folder_is_refused_clearly() {
 
 #[test]
 fn larc_report_prints_the_page_of_a_larc_run_folder() {
+    larc_shared_data::require!();
     // A run folder made by `larc run` from the example pipeline file (three traversals, two
     // query traversals, kidnapping), reported by the `larc` command.
     let bin = env!("CARGO_BIN_EXE_larc");

@@ -96,6 +96,7 @@ fn descriptors(dir: &str, every: usize) -> Vec<DescriptorRow> {
 
 #[test]
 fn vocabularies_train_and_assign_on_every_shared_dataset() {
+    larc_shared_data::require!();
     let sets = [
         ("gardens_point_walking/day_left", 10),
         ("gardens_point_walking/day_right", 10),

@@ -66,6 +66,7 @@ fn seqslam_recall(differences: &[f32], n: usize) -> f64 {
 
 #[test]
 fn shift_hog_recall_at_1_day_to_day_and_day_to_night() {
+    larc_shared_data::require!();
     let t0 = std::time::Instant::now();
     let names = ["day_left", "day_right", "night_right"];
     let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();

@@ -82,6 +82,7 @@ fn assert_valid(rows: &[DescriptorRow], params: &Params) {
 
 #[test]
 fn night_frames_are_grey_with_only_grey_colour_bins() {
+    larc_shared_data::require!();
     let p = Params::default();
     for index in [0, 77, 150] {
         let f = frame("night_right", index);
@@ -104,6 +105,7 @@ fn night_frames_are_grey_with_only_grey_colour_bins() {
 
 #[test]
 fn day_frames_give_finite_normalised_colourful_rows() {
+    larc_shared_data::require!();
     let p = Params::default();
     for (traversal, index) in [("day_left", 0), ("day_left", 120), ("day_right", 60)] {
         let f = frame(traversal, index);
@@ -151,6 +153,7 @@ fn bits(out: &[FrameDescriptors]) -> Vec<Vec<u32>> {
 
 #[test]
 fn batch_is_bit_identical_for_one_and_two_threads_and_matches_single_frames() {
+    larc_shared_data::require!();
     let frames: Vec<Frame> = [
         ("day_left", 10),
         ("day_right", 10),
@@ -190,6 +193,7 @@ fn batch_is_bit_identical_for_one_and_two_threads_and_matches_single_frames() {
 
 #[test]
 fn batch_errors_name_the_frame_and_keypoint() {
+    larc_shared_data::require!();
     let p = Params::default();
     let frames = vec![frame("day_left", 5), frame("night_right", 5)];
     // A frame without keypoints is fine.
@@ -304,6 +308,7 @@ fn grid_keypoints(w: f32, h: f32, dx: f32, dy: f32) -> Vec<KeypointRow> {
 
 #[test]
 fn the_same_place_shifted_by_a_few_pixels_is_closer_than_other_places() {
+    larc_shared_data::require!();
     let p = Params::default();
     for (traversal, index) in [("day_left", 40), ("night_right", 40), ("day_right", 150)] {
         let img = decoded(&frame(traversal, index));
@@ -349,6 +354,7 @@ fn half(img: &RgbImage) -> RgbImage {
 
 #[test]
 fn the_same_place_at_half_the_resolution_is_closer_than_other_places() {
+    larc_shared_data::require!();
     let p = Params::default();
     for (traversal, index) in [("day_left", 90), ("night_right", 90)] {
         let img = decoded(&frame(traversal, index));
@@ -387,6 +393,7 @@ fn the_same_place_at_half_the_resolution_is_closer_than_other_places() {
 
 #[test]
 fn a_keypoint_is_described_the_same_alone_or_with_others() {
+    larc_shared_data::require!();
     // The luma pyramid is computed lazily where patches need it: what else was asked for
     // before must not matter.
     let p = Params::default();

@@ -87,6 +87,7 @@ fn recall(estimates: impl Iterator<Item = (u32, u32)>) -> f64 {
 
 #[test]
 fn filtering_beats_single_images_on_gardens_point() {
+    larc_shared_data::require!();
     let refs = thumbnails("day_left");
     let queries = thumbnails("day_right");
     let catalog = LocationCatalog::new(
@@ -179,6 +180,7 @@ fn filtering_beats_single_images_on_gardens_point() {
 /// the RTAB-Map sequence queried against itself must stay on its own route.
 #[test]
 fn combined_map_keeps_each_query_on_its_own_route() {
+    larc_shared_data::require!();
     let mut refs: Vec<(String, u32, Vec<f64>)> = thumbnails("day_left")
         .into_iter()
         .enumerate()

@@ -67,6 +67,7 @@ fn agreement(a: &[KeypointRow], b: &[KeypointRow], dist: f32) -> f64 {
 
 #[test]
 fn a_grey_image_gives_the_same_keypoints_as_grey_mono_rgb_or_jpeg() {
+    larc_shared_data::require!();
     // Night frames are grey JPEGs: as JPEG, as its decoded RGB (R = G = B) and as mono8 they
     // are one image, so the keypoints must be bit-identical.
     let params = Params::default();
@@ -106,6 +107,7 @@ fn a_grey_image_gives_the_same_keypoints_as_grey_mono_rgb_or_jpeg() {
 
 #[test]
 fn a_colour_jpeg_gives_the_keypoints_of_its_luma() {
+    larc_shared_data::require!();
     // A colour JPEG is detected on its Y channel (decoded straight to luma); the same scene
     // given as the luma of its decoded RGB differs by JPEG's colour rounding (±1 grey level),
     // so the keypoints agree to within a small fraction of a pixel rather than bit for bit.
@@ -133,6 +135,7 @@ fn a_colour_jpeg_gives_the_keypoints_of_its_luma() {
 
 #[test]
 fn output_is_bit_identical_for_one_and_two_threads() {
+    larc_shared_data::require!();
     let params = Params::default();
     let frames: Vec<Frame> = (0..8).map(|i| jpeg_frame("day_right", i * 25)).collect();
     let run = |threads: usize| {
@@ -170,6 +173,7 @@ fn output_is_bit_identical_for_one_and_two_threads() {
 
 #[test]
 fn keypoints_are_in_original_pixels_at_any_working_size() {
+    larc_shared_data::require!();
     // A 960×540 frame at working size 640 (640×360): coordinates cover the original image.
     let f = detect_frame(
         &jpeg_frame("day_left", 60),

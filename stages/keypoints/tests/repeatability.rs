@@ -125,6 +125,7 @@ const REAL_FRAMES: [u32; 5] = [0, 50, 100, 150, 199];
 
 #[test]
 fn real_frames_repeat_under_rotation() {
+    larc_shared_data::require!();
     let mut top20 = Vec::new();
     for i in REAL_FRAMES {
         let g = GrayF32::from_gray(&gray_frame("day_left", i)).unwrap();
@@ -142,6 +143,7 @@ fn real_frames_repeat_under_rotation() {
 
 #[test]
 fn real_frames_repeat_under_scaling_by_two() {
+    larc_shared_data::require!();
     // The original 960×540 frame at working size 480 (area-downscaled by exactly 2 inside the
     // detector) against the same frame at native size: both report original-image pixels, so
     // this also checks the mapping back from the working size. Real 2× pairs are the hardest

@@ -409,6 +409,7 @@ fn report_json_has_the_documented_fields() {
 
 #[test]
 fn rtabmap_ground_truth_image() {
+    larc_shared_data::require!();
     let bytes = std::fs::read(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../../shared/datasets/rtabmap_samples/samples_GT.bmp"

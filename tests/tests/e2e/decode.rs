@@ -18,6 +18,7 @@ fn jpeg_files(dir: &Path) -> Vec<std::path::PathBuf> {
 
 #[test]
 fn gardens_point_recordings_decode_to_the_original_jpegs_with_their_stamps() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     for (name, folder, base_s) in [
         ("gardens_point_day_left.mcap", "day_left", 1_700_000_000i64),
@@ -78,6 +79,7 @@ fn gardens_point_recordings_decode_to_the_original_jpegs_with_their_stamps() {
 
 #[test]
 fn image_folders_decode_the_same_frames_as_their_recordings() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let from_folder = tmp.path().join("folder.parquet");
     larc([
@@ -147,6 +149,7 @@ fn image_folders_decode_the_same_frames_as_their_recordings() {
 
 #[test]
 fn raw_rgb8_and_foxglove_channels_decode_to_the_right_size_and_pixels() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let raw = tmp.path().join("raw.parquet");
     larc([
@@ -222,6 +225,7 @@ fn raw_rgb8_and_foxglove_channels_decode_to_the_right_size_and_pixels() {
 
 #[test]
 fn several_image_topics_are_listed_and_a_missing_topic_is_named() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("f.parquet");
     let err = larc([
@@ -255,6 +259,7 @@ fn several_image_topics_are_listed_and_a_missing_topic_is_named() {
 
 #[test]
 fn time_range_selects_frames_and_counts_from_zero() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("f.parquet");
     larc([
@@ -282,6 +287,7 @@ fn time_range_selects_frames_and_counts_from_zero() {
 
 #[test]
 fn inspect_describes_recordings_and_tables() {
+    require!();
     let v: serde_json::Value = serde_json::from_str(
         &larc([
             "inspect".as_ref(),
@@ -346,6 +352,7 @@ fn assert_nothing_written(dir: &tempfile::TempDir) {
 
 #[test]
 fn a_truncated_recording_is_reported_and_skip_bad_keeps_the_complete_chunks() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let bytes = std::fs::read(fixture("gardens_point_day_left.mcap")).unwrap();
     let cut = tmp.path().join("cut.mcap");
@@ -382,6 +389,7 @@ fn a_truncated_recording_is_reported_and_skip_bad_keeps_the_complete_chunks() {
 
 #[test]
 fn a_chunk_with_a_bad_crc_is_named_and_skip_bad_loses_only_that_chunk() {
+    require!();
     // The rosbags writer leaves chunk CRCs at 0 (unchecked); the foxglove-sdk recording has them.
     let tmp = tempfile::tempdir().unwrap();
     let path = fixture("rtabmap_ros2_and_foxglove.mcap");
@@ -444,6 +452,7 @@ fn day_left_messages() -> Vec<TestMessage> {
 
 #[test]
 fn an_unknown_schema_is_not_an_image_topic_and_a_malformed_one_is_named() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let unknown = tmp.path().join("unknown.mcap");
     write_mcap(
@@ -507,6 +516,7 @@ fn an_unknown_schema_is_not_an_image_topic_and_a_malformed_one_is_named() {
 
 #[test]
 fn cdr_that_does_not_parse_and_a_jpeg_that_does_not_decode_are_named_by_message() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let mut messages = day_left_messages();
     messages[3].data.truncate(20);
@@ -621,6 +631,7 @@ fn raw_message(
 
 #[test]
 fn raw_encodings_decode_and_zero_sized_images_are_rejected() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let schema = {
         let bytes = std::fs::read(fixture("rtabmap_raw_rgb8.mcap")).unwrap();
@@ -701,6 +712,7 @@ fn raw_encodings_decode_and_zero_sized_images_are_rejected() {
 
 #[test]
 fn empty_folders_and_non_recordings_are_rejected() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let empty = tmp.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
@@ -732,6 +744,7 @@ fn empty_folders_and_non_recordings_are_rejected() {
 
 #[test]
 fn a_table_with_a_wrong_column_is_rejected_with_file_column_expected_and_found() {
+    require!();
     use arrow_array::{ArrayRef, RecordBatch, StringArray};
     use std::sync::Arc;
     let tmp = tempfile::tempdir().unwrap();

@@ -95,6 +95,7 @@ fn the_small_demo_runs_both_experiments_well_above_chance() {
 
 #[test]
 fn the_demo_runs_on_a_real_dataset_layout() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("demo");
     let json = larc([

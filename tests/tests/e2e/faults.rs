@@ -151,6 +151,7 @@ pub(crate) fn with_column(
 /// A JPEG whose frame header says it is 0 pixels high, in an otherwise good recording.
 #[test]
 fn a_zero_sized_jpeg_is_named_by_message_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let mut messages: Vec<TestMessage> = read_messages(
         &fixture("gardens_point_day_left.mcap"),
@@ -195,6 +196,7 @@ fn a_zero_sized_jpeg_is_named_by_message_and_nothing_is_written() {
 /// Only one bad message, a JPEG body that does not decode (CompressedImage parses fine).
 #[test]
 fn a_jpeg_that_does_not_decode_in_a_recording_is_named_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let mut messages: Vec<TestMessage> = read_messages(
         &fixture("gardens_point_day_left.mcap"),
@@ -245,6 +247,7 @@ fn a_jpeg_that_does_not_decode_in_a_recording_is_named_and_nothing_is_written() 
 /// Every command that reads a table, given a table of another kind.
 #[test]
 fn a_table_of_the_wrong_kind_is_refused_by_every_command_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -357,6 +360,7 @@ fn a_table_of_the_wrong_kind_is_refused_by_every_command_and_nothing_is_written(
 /// A column missing, and a column of the right name but another type.
 #[test]
 fn missing_or_mistyped_columns_are_named_and_nothing_is_written() {
+    require!();
     use arrow_array::{ArrayRef, RecordBatch};
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
@@ -449,6 +453,7 @@ fn missing_or_mistyped_columns_are_named_and_nothing_is_written() {
 /// NaN and negative scores: the filter and the metrics refuse them, naming file and column.
 #[test]
 fn nan_or_negative_scores_are_refused_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -500,6 +505,7 @@ fn nan_or_negative_scores_are_refused_and_nothing_is_written() {
 /// Descriptors whose colour histograms have another length than the vocabulary's.
 #[test]
 fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -584,6 +590,7 @@ fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() 
 /// stays exactly as it was.
 #[test]
 fn bad_pipeline_files_are_refused_and_leave_the_run_folder_untouched() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let rec = fixture("rtabmap_ros2_and_foxglove.mcap");
@@ -819,11 +826,13 @@ impl RunFolderState {
 
 #[test]
 fn sigkill_at_the_first_ten_of_twenty_seeded_points_then_resume_gives_the_clean_run() {
+    require!();
     kill_and_resume(0..KILLS / 2);
 }
 
 #[test]
 fn sigkill_at_the_last_ten_of_twenty_seeded_points_then_resume_gives_the_clean_run() {
+    require!();
     kill_and_resume(KILLS / 2..KILLS);
 }
 
@@ -834,6 +843,7 @@ fn sigkill_at_the_last_ten_of_twenty_seeded_points_then_resume_gives_the_clean_r
 /// does not round-trip every f64).
 #[test]
 fn metrics_json_survives_a_rerun_a_copy_and_a_lost_file() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_30(tmp.path());
     let a = tmp.path().join("a");
@@ -934,6 +944,7 @@ fn assert_manifest_intact(run: &Path) -> usize {
 /// clean run's tables.
 #[test]
 fn a_full_disk_stops_the_run_clearly_and_keeps_what_was_complete() {
+    require!();
     let Some(disk) = Tmpfs::mount("2M") else {
         eprintln!("skipped: mounting a tmpfs is not permitted here (needs root)");
         return;
@@ -1009,6 +1020,7 @@ fn a_full_disk_stops_the_run_clearly_and_keeps_what_was_complete() {
 /// rerun fails clearly and the previous artifacts and manifest are exactly as they were.
 #[test]
 fn a_full_disk_during_a_rerun_leaves_the_previous_artifacts_intact() {
+    require!();
     let Some(disk) = Tmpfs::mount("16M") else {
         eprintln!("skipped: mounting a tmpfs is not permitted here (needs root)");
         return;
@@ -1108,6 +1120,7 @@ fn wait_for_first_artifact(child: &mut Child, run: &Path) {
 /// folder ends exactly as a clean run of the first pipeline; `larc stage` is refused too.
 #[test]
 fn two_runs_on_one_folder_cannot_corrupt_it_in_either_order() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_30(tmp.path());
     let other = ["--set", "vocabulary.k=8"];

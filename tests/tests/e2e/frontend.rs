@@ -20,6 +20,7 @@ fn decode(input: &Path, out: &Path, extra: &[&str]) {
 
 #[test]
 fn every_recording_gets_keypoints_and_descriptors_identical_for_one_and_two_threads() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let inputs: Vec<(std::path::PathBuf, Vec<&str>)> = vec![
         (fixture("gardens_point_day_left.mcap"), vec![]),
@@ -134,6 +135,7 @@ fn every_recording_gets_keypoints_and_descriptors_identical_for_one_and_two_thre
 
 #[test]
 fn keypoints_draw_writes_one_picture_per_frame_and_bench_reports_json() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let frames = tmp.path().join("frames.parquet");
     decode(&dataset("rtabmap_samples/sequence"), &frames, &[]);
@@ -183,6 +185,7 @@ fn keypoints_draw_writes_one_picture_per_frame_and_bench_reports_json() {
 
 #[test]
 fn histograms_refuse_keypoints_of_other_frames() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a.parquet");
     let b = tmp.path().join("b.parquet");

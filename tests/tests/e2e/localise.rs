@@ -117,6 +117,7 @@ fn dir() -> &'static Path {
 
 #[test]
 fn la_r_day_left_to_day_right_beats_the_thesis_with_every_norm() {
+    require!();
     let mut aucs = Vec::new();
     for norm in ["thesis", "l1", "l2", "cosine", "dbow-l1"] {
         let scores = format!("s_{norm}.parquet");
@@ -159,6 +160,7 @@ fn la_r_day_left_to_day_right_beats_the_thesis_with_every_norm() {
 
 #[test]
 fn kidnapping_with_ten_frame_windows_is_far_above_chance_in_both_partitions() {
+    require!();
     let out = json(larc_in(
         dir(),
         [
@@ -186,6 +188,7 @@ fn kidnapping_with_ten_frame_windows_is_far_above_chance_in_both_partitions() {
 
 #[test]
 fn la_rc_filtering_is_clearly_above_single_image_la_r() {
+    require!();
     larc_in(
         dir(),
         [
@@ -256,6 +259,7 @@ fn la_rc_filtering_is_clearly_above_single_image_la_r() {
 
 #[test]
 fn day_to_night_is_harder_but_still_above_chance() {
+    require!();
     larc_in(
         dir(),
         [

@@ -122,6 +122,7 @@ fn match_bmp(n: usize, is_match: impl Fn(usize, usize) -> bool) -> Vec<u8> {
 
 #[test]
 fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = pipeline_file(dir);
@@ -432,6 +433,7 @@ fn every_pipeline_key_changes_its_artifact_or_the_run_says_why_not() {
 /// the stage that needs its pixels stops.
 #[test]
 fn decode_verify_decides_whether_undecodable_pixels_are_accepted() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let folder = dir.join("frames");

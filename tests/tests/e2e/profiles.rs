@@ -41,6 +41,7 @@ fn recall(m: &serde_json::Value, kind: &str) -> f64 {
 
 #[test]
 fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
@@ -87,6 +88,7 @@ fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
 
 #[test]
 fn robust_tables_are_the_same_bytes_for_any_thread_count() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
@@ -119,6 +121,7 @@ fn robust_tables_are_the_same_bytes_for_any_thread_count() {
 
 #[test]
 fn sections_a_profile_cannot_use_are_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let out = d.join("run").display().to_string();
@@ -168,6 +171,7 @@ fn sections_a_profile_cannot_use_are_refused() {
 /// copied from the base run so that only the global channel is recomputed.
 #[test]
 fn every_global_key_changes_the_scores() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
@@ -239,6 +243,7 @@ fn every_global_key_changes_the_scores() {
 /// weight's log-likelihood.
 #[test]
 fn the_fused_profile_keeps_both_channels_and_records_its_learned_weight() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");

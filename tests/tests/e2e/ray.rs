@@ -191,6 +191,7 @@ if run "$W/bad.toml" --out "$W/bad" 2> "$W/bad.err"; then echo "a failing task p
 
 #[test]
 fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_driver() {
+    require!();
     let Some(venv) = ray_or_skip("ray") else {
         return;
     };

@@ -162,6 +162,7 @@ fn jpeg_of(message: &[u8]) -> Vec<u8> {
 /// gigabytes and abort.
 #[test]
 fn declared_counts_the_file_cannot_back_are_refused_naming_the_key() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -358,6 +359,7 @@ fn declared_counts_the_file_cannot_back_are_refused_naming_the_key() {
 /// anything is sized by the header (it asked for gigabytes before).
 #[test]
 fn a_match_matrix_bmp_larger_than_its_file_is_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -429,6 +431,7 @@ fn frames_table(path: &Path, images: &[(Vec<u8>, larc_schemas::pixels::PixelForm
 /// words for both formats, naming the frame and the budget; below the budget they decode.
 #[test]
 fn frames_over_the_pixel_budget_are_refused_from_the_header_alike_for_jpeg_and_png() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let big = image::DynamicImage::ImageLuma8(image::GrayImage::new(13_000, 13_000));
@@ -591,6 +594,7 @@ fn the_memory_budget_bounds_frames_in_flight_for_any_thread_count() {
 /// reason), counts them and still processes the traversal that follows, then exits cleanly.
 #[test]
 fn a_node_reports_bad_samples_and_keeps_serving() {
+    require!();
     use crate::zenoh_common::*;
     use zenoh::Wait;
     let tmp = tempfile::tempdir().unwrap();
@@ -700,6 +704,7 @@ fn a_node_reports_bad_samples_and_keeps_serving() {
 /// and saying it is truncated; `--skip-bad` skips exactly those frames.
 #[test]
 fn truncated_jpegs_fail_full_verification_at_every_cut_in_folders_and_recordings() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let messages = day_left(4);
@@ -824,6 +829,7 @@ fn every_image_file_of_a_folder_is_a_frame_or_named_in_a_warning() {
 /// link to it, a hard link to it): refused before anything is written, the input unchanged.
 #[test]
 fn an_out_naming_an_input_is_refused_by_every_command() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -976,6 +982,7 @@ fn an_out_naming_an_input_is_refused_by_every_command() {
 /// by the next command writing the same output.
 #[test]
 fn an_interrupted_command_leaves_no_temporary_file_and_stale_ones_are_removed() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let rec = fixture("gardens_point_day_left.mcap");
@@ -1036,6 +1043,7 @@ fn an_interrupted_command_leaves_no_temporary_file_and_stale_ones_are_removed() 
 /// order must be time order".
 #[test]
 fn header_stamps_running_backwards_are_stored_in_frame_order() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let msgs = day_left(12);
@@ -1131,6 +1139,7 @@ fn header_stamps_running_backwards_are_stored_in_frame_order() {
 /// seekable, by decode and inspect, instead of "no image topics".
 #[test]
 fn a_recording_read_from_a_pipe_is_refused_as_not_seekable() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let rec = fixture("rtabmap_ros2_and_foxglove.mcap");
@@ -1174,6 +1183,7 @@ fn a_recording_read_from_a_pipe_is_refused_as_not_seekable() {
 /// listed once, and its messages numbered in file order without repeats.
 #[test]
 fn two_channels_on_one_topic_are_one_topic() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let path = d.join("two.mcap");
@@ -1268,6 +1278,7 @@ fn a_cmyk_jpeg_decodes_through_every_stage() {
 /// same part twice (by another path too), are refused naming the parts; in order they join.
 #[test]
 fn joined_recordings_must_follow_in_time_and_not_repeat() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let msgs = day_left(8);
@@ -1312,6 +1323,7 @@ fn joined_recordings_must_follow_in_time_and_not_repeat() {
 /// instead of "no frame could be decoded".
 #[test]
 fn an_empty_time_window_is_named() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let rec = fixture("gardens_point_day_left.mcap");
     for window in [
@@ -1358,6 +1370,7 @@ fn folder_rates_that_overflow_timestamps_are_refused() {
 /// vocabulary are refused, instead of scores that are all zero.
 #[test]
 fn levels_and_word_ids_the_vocabulary_lacks_are_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -1419,6 +1432,7 @@ fn levels_and_word_ids_the_vocabulary_lacks_are_refused() {
 /// metrics do.
 #[test]
 fn filter_refuses_scores_that_contradict_their_catalogue() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -1454,6 +1468,7 @@ fn filter_refuses_scores_that_contradict_their_catalogue() {
 /// keeps the complete artifacts and leaves no lock.
 #[test]
 fn a_refused_or_failed_first_run_leaves_no_run_folder_and_no_lock() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     std::fs::create_dir(d.join("bad")).unwrap();

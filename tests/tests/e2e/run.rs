@@ -80,6 +80,7 @@ fn manifest(run: &Path) -> serde_json::Value {
 
 #[test]
 fn a_run_writes_every_table_and_reruns_only_what_changed() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_file(tmp.path());
     let run_a = tmp.path().join("a");
@@ -292,6 +293,7 @@ fn a_run_writes_every_table_and_reruns_only_what_changed() {
 
 #[test]
 fn a_killed_run_resumes_to_the_same_tables_and_a_second_writer_is_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_file(tmp.path());
     let clean = tmp.path().join("clean");
@@ -366,6 +368,7 @@ fn artifacts_and_temps(run: &Path) -> Vec<String> {
 
 #[test]
 fn pipeline_files_with_unknown_keys_or_impossible_parameters_are_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_file(tmp.path());
     let out = tmp.path().join("run");
@@ -424,6 +427,7 @@ fn modes(root: &Path) -> BTreeMap<String, u32> {
 /// stays atomic.
 #[test]
 fn outputs_have_the_usual_mode_of_new_files() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = pipeline_file(dir);
@@ -474,6 +478,7 @@ fn outputs_have_the_usual_mode_of_new_files() {
 /// --learn` says what it learned in one line (the whole EM history with `--json`).
 #[test]
 fn a_pipeline_that_learns_filters_with_the_learned_model_everywhere() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = pipeline_file(dir);

@@ -55,6 +55,7 @@ fn tables(run: &Path) -> BTreeMap<String, Vec<u8>> {
 
 #[test]
 fn a_second_pipeline_into_a_run_folder_leaves_only_its_own_artifacts() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let first = pipeline(dir, "first.toml", "day_right", true);
@@ -101,6 +102,7 @@ fn a_second_pipeline_into_a_run_folder_leaves_only_its_own_artifacts() {
 
 #[test]
 fn the_demo_refuses_a_folder_it_did_not_make() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("mine");
     std::fs::create_dir_all(out.join("pipelines")).unwrap();

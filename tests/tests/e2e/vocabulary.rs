@@ -7,6 +7,7 @@ use larc_schemas::{Table, vocabulary, words};
 
 #[test]
 fn both_methods_round_trip_through_parquet_and_are_deterministic() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     larc_in(
@@ -224,6 +225,7 @@ fn both_methods_round_trip_through_parquet_and_are_deterministic() {
 
 #[test]
 fn loop_closure_on_rtabmap_counts_first_visits_as_queries_without_a_match() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),

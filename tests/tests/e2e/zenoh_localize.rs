@@ -52,6 +52,7 @@ fn json_messages(path: &Path) -> Vec<serde_json::Value> {
 
 #[test]
 fn ros2_camera_frames_give_the_offline_route_run_frame_for_frame() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = write_pipeline(dir, None);
@@ -154,6 +155,7 @@ fn ros2_camera_frames_give_the_offline_route_run_frame_for_frame() {
 
 #[test]
 fn larc_frames_in_arrow_estimates_out() {
+    require!();
     arrow_estimates_are_the_offline_route_run("thesis");
 }
 
@@ -161,6 +163,7 @@ fn larc_frames_in_arrow_estimates_out() {
 /// the global channel and gives the offline route run too.
 #[test]
 fn a_robust_map_localises_live_as_offline() {
+    require!();
     arrow_estimates_are_the_offline_route_run("robust");
 }
 

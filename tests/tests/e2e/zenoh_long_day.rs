@@ -105,6 +105,7 @@ fn wait_for_estimates(p: &Proc, n: usize, timeout: Duration) {
 /// the robot is.
 #[test]
 fn a_router_restart_is_reported_frame_by_frame_and_predicted_across() {
+    require!();
     let map = map();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
@@ -219,6 +220,7 @@ fn latest_session(rate: &str) -> (Vec<serde_json::Value>, String) {
 
 #[test]
 fn latest_predicts_across_the_frames_it_skips() {
+    require!();
     // The camera must outrun localisation by far, yet leave enough estimates to measure: about
     // ten frames per estimate (seven to twelve) and at least ten estimates. How fast a frame is
     // localised depends on the machine and its load, so the rate is lowered until a session is
@@ -287,6 +289,7 @@ fn latest_predicts_across_the_frames_it_skips() {
 /// decode` reads back, and `larc localize` with its summary.
 #[test]
 fn ctrl_c_finishes_the_recording_and_the_localisation_summary() {
+    require!();
     let map = map();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();

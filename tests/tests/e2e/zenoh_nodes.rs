@@ -31,6 +31,7 @@ fn node(dir: &Path, stage: &str, run: &str, ep: &str, extra: &[&str]) -> Proc {
 
 #[test]
 fn a_chain_of_nodes_persists_the_local_run_folder_and_record_replays_it() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = write_pipeline(dir, None);
@@ -161,6 +162,7 @@ fn a_chain_of_nodes_persists_the_local_run_folder_and_record_replays_it() {
 
 #[test]
 fn a_slow_subscriber_loses_nothing() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let ep = endpoint();

@@ -73,6 +73,7 @@ fn identity(dir: &Path, name: &str, ca: &Authority) -> Identity {
 
 #[test]
 fn localisation_over_mutual_tls_and_strangers_are_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = write_pipeline(dir, Some(5.8));
