@@ -291,6 +291,105 @@ pub fn file_matches(path: &Path, rec: &ArtifactRecord) -> bool {
     }
 }
 
+/// Why file `rel` of run folder `root` is not what the manifest records for artifact `name`
+/// (`expected` is its recorded content identity), or `None` when it is.
+fn mismatch(root: &Path, name: &str, rel: &str, expected: &str) -> Option<String> {
+    let path = root.join(rel);
+    let found = match std::fs::metadata(&path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Some(format!(
+                "{}: missing; the manifest records it as (part of) artifact `{name}`, with content {expected}",
+                path.display()
+            ));
+        }
+        Err(e) => return Some(format!("{}: cannot read ({e})", path.display())),
+        Ok(m) if !m.is_file() => {
+            return Some(format!(
+                "{}: {}, where the manifest records a file of artifact `{name}`",
+                path.display(),
+                crate::tables::file_kind(&m)
+            ));
+        }
+        Ok(_) => crate::tables::hash_file(&path),
+    };
+    match found {
+        Ok(h) if h == expected => None,
+        Ok(h) => Some(format!(
+            "{}: its content is {h}, but the manifest records {expected} for artifact `{name}`: the file changed after larc wrote it",
+            path.display()
+        )),
+        Err(e) => Some(format!("{}: cannot read ({e})", path.display())),
+    }
+}
+
+/// Checks artifact `name`'s file and extra files against the manifest record `rec`: an error
+/// names the first file that is missing or changed, the content recorded and the content found.
+pub fn verify_artifact(root: &Path, name: &str, rec: &ArtifactRecord) -> anyhow::Result<()> {
+    let files = std::iter::once((rec.path.as_str(), rec.hash.as_str())).chain(
+        rec.extra_files
+            .iter()
+            .map(|(rel, hash)| (rel.as_str(), hash.as_str())),
+    );
+    for (rel, expected) in files {
+        if !inside_folder(rel) {
+            bail!(
+                "{}: artifact `{name}` names {rel}, which is not a file inside the run folder",
+                root.join(MANIFEST).display()
+            );
+        }
+        if let Some(why) = mismatch(root, name, rel, expected) {
+            bail!("{why}");
+        }
+    }
+    Ok(())
+}
+
+impl Manifest {
+    /// The artifact that file `rel` (relative to the run folder) belongs to, as its table or
+    /// as one of its extra files: (name, record, recorded content identity).
+    pub fn owner_of(&self, rel: &str) -> Option<(&str, &ArtifactRecord, &str)> {
+        self.artifacts.iter().find_map(|(name, rec)| {
+            if rec.path == rel {
+                return Some((name.as_str(), rec, rec.hash.as_str()));
+            }
+            rec.extra_files
+                .iter()
+                .find(|(p, _)| p == rel)
+                .map(|(_, h)| (name.as_str(), rec, h.as_str()))
+        })
+    }
+}
+
+/// What a command that reads a run folder's files says when one cannot be trusted: how to make
+/// it again.
+pub fn remake_hint(root: &Path) -> String {
+    format!(
+        "run the pipeline on the folder again to remake what changed (`larc run {} --out {}`; unchanged artifacts are reused)",
+        root.join("pipeline.toml").display(),
+        root.display()
+    )
+}
+
+/// Checks that each of `files` (relative to run folder `root`) is a file the manifest records,
+/// with its recorded content, before a command uses it; the error names the file, what was
+/// recorded, what was found and how to recover.
+pub fn verify_files(root: &Path, manifest: &Manifest, files: &[String]) -> anyhow::Result<()> {
+    for rel in files {
+        let Some((name, _, expected)) = manifest.owner_of(rel) else {
+            bail!(
+                "{}: not an artifact of the run (its manifest {} records no such file), so it cannot be checked; {}",
+                root.join(rel).display(),
+                root.join(MANIFEST).display(),
+                remake_hint(root)
+            );
+        };
+        if let Some(why) = mismatch(root, name, rel, expected) {
+            bail!("{why}; {}", remake_hint(root));
+        }
+    }
+    Ok(())
+}
+
 /// Whether an artifact's extra files are all there with their recorded content.
 pub fn extras_match(root: &Path, rec: &ArtifactRecord) -> bool {
     rec.extra_files.iter().all(|(rel, hash)| {

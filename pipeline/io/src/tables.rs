@@ -115,6 +115,33 @@ pub fn hash_file(path: &Path) -> Result<String> {
     Ok(identity(hasher.finalize()))
 }
 
+/// What kind of file system entry `meta` describes, in words for messages (`a FIFO`, `a
+/// socket`, …). Used where a special file must be named rather than read: reading a FIFO
+/// blocks until someone writes to it.
+pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        if t.is_fifo() {
+            return "a FIFO (named pipe)";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+        if t.is_block_device() || t.is_char_device() {
+            return "a device";
+        }
+    }
+    if meta.is_dir() {
+        "a folder"
+    } else if meta.is_file() {
+        "a file"
+    } else {
+        "a special file"
+    }
+}
+
 /// A table a stage reads: the path it is opened at, and the name the tables made from it record
 /// in their provenance. A run's artifacts are named relative to their run folder (so every run
 /// folder records its inputs the same way, wherever it is and whatever the working directory);

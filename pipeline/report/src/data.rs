@@ -67,6 +67,55 @@ pub(crate) struct Run {
     pub kidnap: Option<Kidnap>,
     /// The profile of the run's `pipeline.toml` (`thesis` for a run from before profiles).
     pub profile: String,
+    /// Files the report reads that the manifest does not record (a folder put together by
+    /// hand), which could not be checked.
+    pub unverified: Vec<String>,
+}
+
+/// The folders and files of a run that the report reads.
+const READ: [&str; 5] = ["frames/", "scores/", "posteriors/", "channels/", "kidnap/"];
+
+/// Checks every artifact the report reads against the manifest before anything is drawn: a
+/// figure or a number from an edited, truncated or lost file would be reported as the run's.
+/// Returns the files it reads that no record covers (they are named in the report's notes).
+fn verify_inputs(root: &Path, manifest: &Manifest) -> anyhow::Result<Vec<String>> {
+    let hint = || larc_io::run_folder::remake_hint(root);
+    for (name, rec) in &manifest.artifacts {
+        let read = READ.iter().any(|d| rec.path.starts_with(d))
+            || rec.path == "metrics.parquet"
+            || rec.extra_files.iter().any(|(p, _)| p == "metrics.json");
+        if read {
+            larc_io::run_folder::verify_artifact(root, name, rec)
+                .map_err(|e| anyhow::anyhow!("{e:#}; {}", hint()))?;
+        }
+    }
+    if let Some(rec) = manifest.artifacts.get("metrics")
+        && !rec.extra_files.iter().any(|(p, _)| p == "metrics.json")
+    {
+        bail!(
+            "{}: the manifest records the metrics without the content of metrics.json (a folder made by an earlier larc), so it cannot be checked; {}",
+            root.join("metrics.json").display(),
+            hint()
+        );
+    }
+    let mut unverified = Vec::new();
+    let mut files: Vec<String> = ["metrics.json", "metrics.parquet"]
+        .iter()
+        .map(|f| (*f).to_owned())
+        .collect();
+    for dir in ["frames", "scores", "posteriors", "kidnap"] {
+        for path in tables_in(&root.join(dir))?.into_values() {
+            if let Ok(rel) = path.strip_prefix(root) {
+                files.push(rel.to_string_lossy().into_owned());
+            }
+        }
+    }
+    for rel in files {
+        if root.join(&rel).is_file() && manifest.owner_of(&rel).is_none() {
+            unverified.push(rel);
+        }
+    }
+    Ok(unverified)
 }
 
 impl Run {
@@ -84,6 +133,7 @@ impl Run {
                 root.display()
             )
         })?;
+        let unverified = verify_inputs(root, &manifest)?;
         let metrics_path = root.join("metrics.json");
         let (metrics, has_metrics_json) = if metrics_path.is_file() {
             let text = std::fs::read_to_string(&metrics_path)
@@ -117,6 +167,7 @@ impl Run {
             metric_rows,
             kidnap,
             profile,
+            unverified,
         })
     }
 

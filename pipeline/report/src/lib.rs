@@ -141,6 +141,12 @@ pub fn report(run_dir: &Path, opts: &ReportOptions) -> anyhow::Result<Report> {
         skipped: Vec::new(),
         notes: Vec::new(),
     };
+    if !run.unverified.is_empty() {
+        b.notes.push(format!(
+            "not checked against the manifest (it does not record them): {}",
+            run.unverified.join(", ")
+        ));
+    }
     let mut scores: BTreeMap<String, ScoresTable> = BTreeMap::new();
     for (name, path) in &run.scores {
         scores.insert(name.clone(), read_scores(path)?);

@@ -138,6 +138,16 @@ impl Exec<'_> {
         let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
         let key = artifact_key(stage, &n.params, &key_inputs_with_extras(&inputs, &extras));
         let forced = self.force == Some(stage);
+        // A record of this key whose files changed (edited, truncated, lost) is not reused:
+        // the run says which file and makes the artifact again.
+        if !forced
+            && let Some(rec) = self.folder.manifest.artifacts.get(name)
+            && rec.key == key
+            && let Err(why) = larc_io::run_folder::verify_artifact(&self.folder.root, name, rec)
+        {
+            self.progress
+                .note(&format!("{name}: not reused, {why:#}; making it again"));
+        }
         if !forced && let Some(rec) = self.folder.current(name, &key) {
             self.progress.note(&format!("{name}: current, reused"));
             self.nodes.push(NodeReport {
@@ -357,10 +367,6 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         progress,
         nodes: Vec::new(),
     };
-    // metrics.json is written with the metrics table, before the node is recorded. A folder
-    // without it (its tables copied with --from, or the file deleted) computes the metrics again
-    // rather than reusing or copying the table without them.
-    let metrics_json_missing = !root.join("metrics.json").is_file();
     let mut hashes: BTreeMap<String, String> = BTreeMap::new();
     for node in nodes {
         let mut inputs = Vec::with_capacity(node.inputs.len());
@@ -372,9 +378,6 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
                 plan::Input::File(f) => file_identity(f)
                     .with_context(|| format!("{}: input {}", node.name, f.display()))?,
             });
-        }
-        if node.kind == plan::NodeKind::Metrics && metrics_json_missing {
-            exec.force = Some("metrics");
         }
         let hash = exec.node(&node, inputs, |out| {
             compute::compute(&node, &pipeline, &root, out, progress)

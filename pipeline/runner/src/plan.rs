@@ -100,6 +100,10 @@ impl Node {
 /// The ground truth the metrics used (written by the metrics node with its table).
 pub const GROUND_TRUTH: &str = "ground_truth.json";
 
+/// The metrics in JSON (written by the metrics node with its table; `report` and `compare`
+/// read it, so it is verified like the table).
+pub const METRICS_JSON: &str = "metrics.json";
+
 /// Files that kidnapping writes besides its metrics table.
 pub const KIDNAP_EXTRAS: [&str; 3] = [
     "kidnap/outcome.json",
@@ -320,7 +324,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         serde_json::json!({"ground_truth": p.ground_truth, "metrics": p.metrics}),
         metric_inputs,
     );
-    metrics.extras = vec![GROUND_TRUTH.to_owned()];
+    metrics.extras = vec![GROUND_TRUTH.to_owned(), METRICS_JSON.to_owned()];
     nodes.push(metrics);
     Ok(nodes)
 }

@@ -636,6 +636,23 @@ fn shard_records(
             })?;
             let rec: ShardRecord = serde_json::from_str(&text)
                 .with_context(|| format!("{}: not a shard record", path.display()))?;
+            // What is merged is what the shard task wrote: a shard file replaced, truncated or
+            // lost since then fails the merge (and the run), naming it; the shard's next run
+            // finds its record stale and computes it again.
+            for (file, expected) in &rec.files {
+                let at = records.at(file);
+                let found = tables::hash_file(&at);
+                if found.as_ref().ok() != Some(expected) {
+                    bail!(
+                        "shard {id}: {} is not the file its task wrote (recorded {expected}, found {}); nothing was merged. Run the same `larc run` again: the shard is computed again and merged",
+                        at.display(),
+                        match found {
+                            Ok(h) => h,
+                            Err(e) => format!("an unreadable file: {e}"),
+                        }
+                    );
+                }
+            }
             Ok((id, rec))
         })
         .collect()

@@ -89,6 +89,7 @@ impl Map {
                 score.query
             );
         }
+        verify_map(run, &pipeline)?;
         let (evidence, catalog) = evidence_of(run, &pipeline, score)?;
         let mut reference_times = BTreeMap::new();
         let mut traversals: Vec<&str> = catalog
@@ -112,6 +113,37 @@ impl Map {
             reference_times,
         })
     }
+}
+
+/// Checks the map's tables against the run's manifest before any is loaded: a robot must not
+/// localise against a table that changed after the run made it.
+fn verify_map(run: &Path, pipeline: &larc_runner::PipelineFile) -> anyhow::Result<()> {
+    let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
+    let refs = &pipeline.roles.reference;
+    let mut files: Vec<String> = if pipeline.profile == larc_runner::pipeline_file::Profile::Thesis
+    {
+        vec!["vocabulary.parquet".into(), "location_index.parquet".into()]
+    } else {
+        refs.iter().map(|t| format!("global/{t}.parquet")).collect()
+    };
+    let present = |rel: &String| run.join(rel).is_file();
+    files.extend(
+        refs.iter()
+            .map(|t| format!("frames/{t}.parquet"))
+            .filter(present),
+    );
+    if pipeline.hmm.learn.is_some() {
+        files.extend(
+            pipeline
+                .roles
+                .queries
+                .iter()
+                .map(|q| format!("posteriors/{q}.parquet"))
+                .filter(present),
+        );
+    }
+    larc_io::run_folder::verify_files(run, &manifest, &files)
+        .with_context(|| format!("--map {}: the map cannot be trusted", run.display()))
 }
 
 /// What a run's frames are scored against, by its profile, and the map's locations.

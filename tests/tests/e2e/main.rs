@@ -15,6 +15,7 @@ mod ray;
 mod robustness;
 mod run;
 mod run_folders;
+mod verified;
 mod vocabulary;
 mod zenoh_common;
 mod zenoh_localize;

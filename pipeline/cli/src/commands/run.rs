@@ -338,6 +338,14 @@ fn read_params(run: &Path) -> anyhow::Result<serde_json::Value> {
     Ok(serde_json::to_value(t)?)
 }
 
+/// `metrics.json` of run folder `run`, checked against the run's manifest first: a number
+/// edited after the run is not the run's.
+fn read_run_metrics(run: &Path) -> anyhow::Result<serde_json::Value> {
+    let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
+    larc_io::run_folder::verify_files(run, &manifest, &["metrics.json".to_owned()])?;
+    read_json(&run.join("metrics.json"))
+}
+
 pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     let (mut pa, mut pb, mut ma, mut mb) = (
         BTreeMap::new(),
@@ -347,8 +355,8 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     );
     leaves("", &read_params(&a.a)?, &mut pa);
     leaves("", &read_params(&a.b)?, &mut pb);
-    leaves("", &read_json(&a.a.join("metrics.json"))?, &mut ma);
-    leaves("", &read_json(&a.b.join("metrics.json"))?, &mut mb);
+    leaves("", &read_run_metrics(&a.a)?, &mut ma);
+    leaves("", &read_run_metrics(&a.b)?, &mut mb);
     let keys = |x: &BTreeMap<String, serde_json::Value>,
                 y: &BTreeMap<String, serde_json::Value>|
      -> Vec<String> {

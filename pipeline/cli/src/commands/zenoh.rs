@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use anyhow::Context;
 use larc_io::progress::Progress;
+use larc_runner::pipeline_file::Profile;
 use larc_zenoh::{Mode, Role, ZenohOptions};
 
 fn parse_on_off(s: &str) -> Result<bool, String> {
@@ -166,7 +168,48 @@ pub struct NodeArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// The table a node takes from `--map RUN` (the words node the vocabulary, the score node the
+/// location index), checked first: the map must be a run whose profile made it (thesis or
+/// fused), and the table what the run's manifest records.
+fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::Stage) -> anyhow::Result<()> {
+    use larc_zenoh::node::Stage;
+    let (table, what) = match stage {
+        Stage::Words => (
+            "vocabulary.parquet",
+            "the words node needs the map's vocabulary",
+        ),
+        Stage::Score => (
+            "location_index.parquet",
+            "the score node needs the map's TF-IDF location index",
+        ),
+        _ => return Ok(()),
+    };
+    let pipeline = larc_runner::PipelineFile::read(&map.join("pipeline.toml"), &[])
+        .with_context(|| format!("--map {}: not a run folder", map.display()))?;
+    let manifest = larc_io::run_folder::RunFolder::read_manifest(map)?;
+    if manifest.owner_of(table).is_none() && !matches!(pipeline.profile, Profile::Thesis) {
+        anyhow::bail!(
+            "--map {}: {what} ({table}), which a run of profile {} does not make: it localises with whole-image descriptors (global/<traversal>.parquet), not visual words. This node needs a thesis map (`larc run PIPELINE --profile thesis --out RUN`), or give --{} FILE",
+            map.display(),
+            pipeline.profile.name(),
+            if stage == Stage::Words {
+                "vocabulary"
+            } else {
+                "index"
+            }
+        );
+    }
+    larc_io::run_folder::verify_files(map, &manifest, &[table.to_owned()])
+        .with_context(|| format!("--map {}", map.display()))
+}
+
 pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
+    if let Some(map) = &a.map
+        && a.vocabulary.is_none()
+        && a.index.is_none()
+    {
+        check_node_map(map, a.stage)?;
+    }
     let from_map = |name: &str| a.map.as_ref().map(|m| m.join(name));
     let options = larc_zenoh::node::NodeOptions {
         stage: a.stage,
