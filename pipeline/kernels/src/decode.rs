@@ -184,15 +184,21 @@ fn list_folder(dir: &Path) -> anyhow::Result<Listing> {
         let entry = entry.with_context(|| format!("{}: cannot list the folder", dir.display()))?;
         let path = entry.path();
         let hidden = entry.file_name().as_encoded_bytes().first() == Some(&b'.');
-        let is_dir = std::fs::metadata(&path)
-            .map(|m| m.is_dir())
-            .unwrap_or(false);
+        let meta = std::fs::metadata(&path).ok();
+        let is_dir = meta.as_ref().is_some_and(|m| m.is_dir());
         if is_dir {
             if !hidden {
                 dirs.push(path);
             }
         } else if is_image_file(&path) {
-            if hidden {
+            if let Some(m) = meta.as_ref().filter(|m| !m.is_file()) {
+                // Reading a FIFO waits for a writer: a special file is named, never read.
+                warnings.push(format!(
+                    "{}: {}, not an image file: not a frame",
+                    path.display(),
+                    tables::file_kind(m)
+                ));
+            } else if hidden {
                 warnings.push(format!(
                     "{}: a hidden file (its name starts with `.`) is not a frame",
                     path.display()

@@ -20,14 +20,16 @@ PLAN.json:
                 "resources": {"node2": 1}}]} # optional custom resources (pins to nodes)
 
 Progress: one JSON object per line on stdout (nothing else is ever written there):
-    {"event": "start", "tasks": N, "nodes": [...]}
+    {"event": "connecting", "address": ADDR}   # the address answers as a Ray head; ray.init
+    {"event": "start", "tasks": N, "nodes": [...], "gcs": "HOST:PORT"}
+    {"event": "error", "error": "..."}          # the run cannot go on (Ray unreachable, ...)
     {"event": "submitted", "task": ID}
     {"event": "done", "task": ID, "node": NODE_ID, "attempts": K, "seconds": S, "stdout": "..."}
     {"event": "failed", "task": ID, "error": "...", "exit_code": C|null, "stderr": "..."}
     {"event": "skipped", "task": ID, "because": DEP_ID}
     {"event": "finished", "done": N, "failed": N, "skipped": N, "seconds": S}
 Exit status: 0 when every task succeeded, 1 when any failed or was skipped, 2 on a bad plan,
-3 when Ray could not be reached, 4 when this Python has no Ray, 130 when interrupted (SIGINT,
+3 when Ray could not be reached or its head died, 4 when this Python has no Ray, 130 when interrupted (SIGINT,
 SIGTERM, or the larc that started it died; in-flight tasks cancelled).
 """
 
@@ -63,6 +65,11 @@ class ShardFailed(Exception):
         return f"task {self.task_id}: process exited with {self.exit_code}"
 
 
+def escaped(task_id):
+    """A task id as one file name, as larc names its records: `%` and `/` percent-encoded."""
+    return task_id.replace("%", "%25").replace("/", "%2F")
+
+
 def run_subprocess(task_id, argv, cwd, env, timeout, attempts_dir):
     """Body of one Ray task (runs on a worker, on any node)."""
     import ctypes
@@ -75,7 +82,7 @@ def run_subprocess(task_id, argv, cwd, env, timeout, attempts_dir):
     attempts = None
     if attempts_dir:
         # One marker per attempt on the shared filesystem: counts retries, names the nodes.
-        d = os.path.join(attempts_dir, task_id.replace("/", "%"))
+        d = os.path.join(attempts_dir, escaped(task_id))
         os.makedirs(d, exist_ok=True)
         with open(os.path.join(d, f"{time.time_ns()}-{os.getpid()}"), "w") as f:
             json.dump({"node": node_id, "pid": os.getpid()}, f)
@@ -101,6 +108,60 @@ def run_subprocess(task_id, argv, cwd, env, timeout, attempts_dir):
     return {"node": node_id, "pid": os.getpid(), "attempts": attempts,
             "seconds": round(time.monotonic() - t, 3),
             "stdout": p.stdout[-2000:].decode("utf-8", "replace")}
+
+
+def split_address(address):
+    host, _, port = address.rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def probe_gcs(address, timeout=5.0):
+    """Why `address` is not a Ray head's GCS port, or None. The GCS is a gRPC server: it
+    answers an HTTP/2 connection preface with a SETTINGS frame at once."""
+    import socket
+    try:
+        host, port = split_address(address)
+    except ValueError:
+        return f"--address {address}: expected HOST:PORT (the head's GCS port, 6379 by default)"
+    try:
+        conn = socket.create_connection((host, port), timeout=timeout)
+    except OSError as e:
+        return f"cannot reach Ray at {address}: {e}"
+    if os.environ.get("RAY_USE_TLS", "0") not in ("", "0"):
+        conn.close()  # a TLS GCS does not speak plain HTTP/2; ray.init will tell
+        return None
+    try:
+        conn.sendall(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")
+        reply = b""
+        while len(reply) < 9:
+            chunk = conn.recv(9 - len(reply))
+            if not chunk:
+                break
+            reply += chunk
+    except socket.timeout:
+        return (f"{address} accepts connections but is not a Ray head: it sent nothing within "
+                f"{timeout:.0f} s of a gRPC greeting (give the head's GCS address, HOST:PORT of "
+                f"`ray start --head --port=PORT`)")
+    except OSError as e:
+        return f"{address}: the connection failed during a gRPC greeting: {e}"
+    finally:
+        conn.close()
+    if len(reply) < 4 or reply[3] != 0x04:
+        shown = reply[:9].decode("ascii", "replace") if reply else "nothing"
+        return (f"{address} is not a Ray head: it answered a gRPC greeting with {shown!r} "
+                f"(give the head's GCS address, HOST:PORT of `ray start --head --port=PORT`)")
+    return None
+
+
+def gcs_alive(address, timeout=2.0):
+    """Whether the GCS still accepts connections (the head has not died)."""
+    import socket
+    try:
+        host, port = split_address(address)
+        socket.create_connection((host, port), timeout=timeout).close()
+        return True
+    except (OSError, ValueError):
+        return False
 
 
 def load_plan(path):
@@ -165,14 +226,13 @@ def main():
         return 4
 
     if a.address and not a.address.startswith("ray://") and a.address != "auto":
-        # ray.init() retries an unreachable GCS for minutes; fail fast instead.
-        import socket
-        host, _, port = a.address.rpartition(":")
-        try:
-            socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
-        except (OSError, ValueError) as e:
-            emit(event="error", error=f"cannot reach Ray at {a.address}: {e}")
+        # ray.init() retries an unreachable GCS for minutes, and waits as long on a listener
+        # that is not Ray: fail fast instead, saying which.
+        problem = probe_gcs(a.address)
+        if problem:
+            emit(event="error", error=problem)
             return 3
+    emit(event="connecting", address=a.address or "a local cluster")
 
     init_kw = dict(log_to_driver=False, configure_logging=True, logging_level="warning")
     if a.address:
@@ -201,7 +261,11 @@ def main():
     attempts_dir = os.path.join(plan["state"], "attempts") if plan.get("state") else None
     remote = ray.remote(run_subprocess)
     nodes = [n["NodeID"] for n in ray.nodes() if n["Alive"]]
-    emit(event="start", tasks=len(tasks), nodes=nodes,
+    try:
+        gcs = ray.get_runtime_context().gcs_address
+    except Exception:  # an older Ray: the head is not watched
+        gcs = None
+    emit(event="start", tasks=len(tasks), nodes=nodes, gcs=gcs,
          init_seconds=round(time.monotonic() - T0, 3))
 
     pending_deps = {i: set(t.get("deps", [])) for i, t in tasks.items()}
@@ -239,7 +303,7 @@ def main():
         if not attempts_dir:
             return None
         try:
-            return len(os.listdir(os.path.join(attempts_dir, i.replace("/", "%"))))
+            return len(os.listdir(os.path.join(attempts_dir, escaped(i))))
         except OSError:
             return 0
 
@@ -253,7 +317,21 @@ def main():
                     emit(event="skipped", task=u, because=j)
                     stack.append(u)
 
+    # A head that dies takes the GCS with it; Ray's own clients notice only after a minute of
+    # reconnecting (and then exit with the cause in their logs). The driver checks the GCS port
+    # every few seconds and ends the run at once, saying so.
+    last_check, unreachable = time.monotonic(), 0
     while ready or in_flight:
+        if gcs and time.monotonic() - last_check >= 2.0:
+            last_check = time.monotonic()
+            unreachable = 0 if gcs_alive(gcs) else unreachable + 1
+            if unreachable >= 3:
+                emit(event="error",
+                     error=(f"the Ray head at {gcs} stopped answering while {len(in_flight)} "
+                            f"task(s) ran (its GCS refuses connections: the head died or was "
+                            f"stopped); the finished tasks are kept, and a rerun on a running "
+                            f"cluster resumes from them"))
+                return 3
         if os.getppid() != parent:
             interrupted.append("parent exited")
         if interrupted:

@@ -261,10 +261,16 @@ pub(crate) fn file_identity(path: &Path) -> anyhow::Result<String> {
                     .unwrap_or_default()
                     .as_bytes(),
             );
-            if f.is_dir() {
+            let meta =
+                std::fs::metadata(&f).with_context(|| format!("{}: cannot read", f.display()))?;
+            if meta.is_dir() {
                 h.update(file_identity(&f)?.as_bytes());
-            } else {
+            } else if meta.is_file() {
                 h.update(larc_io::tables::hash_file(&f)?.as_bytes());
+            } else {
+                // A FIFO, socket or device is not read (reading a FIFO waits for a writer, and
+                // decode takes no frame from it): its name and kind are its identity.
+                h.update(larc_io::tables::file_kind(&meta).as_bytes());
             }
         }
         Ok(larc_io::tables::identity(h.finalize()))

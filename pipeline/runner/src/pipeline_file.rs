@@ -260,6 +260,24 @@ pub struct PipelineFile {
     pub global: GlobalSection,
 }
 
+/// An input must be a recording (a regular file) or a folder: a FIFO, socket or device would
+/// block the run when it is hashed for the artifact keys (and `larc decode` refuses them: it
+/// reads a recording's summary at its end and seeks back). A path that does not exist is left
+/// to the stages, which name it.
+fn refuse_special_file(name: &str, path: &Path) -> anyhow::Result<()> {
+    let Ok(meta) = std::fs::metadata(path) else {
+        return Ok(());
+    };
+    if meta.is_file() || meta.is_dir() {
+        return Ok(());
+    }
+    bail!(
+        "[inputs.{name}] {}: {}, not a recording or an image folder; give the recording's file (a pipe or FIFO cannot be read twice: copy it to a file first)",
+        path.display(),
+        larc_io::tables::file_kind(&meta)
+    )
+}
+
 /// Applies `section.key=value` to a TOML document.
 fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
     let (key, value) = set
@@ -532,6 +550,9 @@ impl PipelineFile {
     pub fn check_inputs(&self) -> anyhow::Result<()> {
         let mut any_folder = false;
         for (name, i) in &self.inputs {
+            for f in i.files() {
+                refuse_special_file(name, &f)?;
+            }
             let folders = i.files().iter().filter(|p| p.is_dir()).count();
             any_folder |= folders > 0;
             if folders > 0 && folders == i.files().len() {

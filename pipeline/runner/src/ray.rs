@@ -16,6 +16,8 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
@@ -45,7 +47,14 @@ pub struct RayOptions {
     /// Retries of a task whose larc exited non-zero (0: a failed task fails the run). Tasks
     /// whose worker or node died are retried by Ray in any case (3 times).
     pub retry_failed: u32,
+    /// How long the driver may take to reach the cluster (or start a local one) and report its
+    /// first task; the run then fails saying what it waited for.
+    pub connect_timeout: Duration,
 }
+
+/// How long reaching a Ray cluster may take by default: a local cluster starts in about 10 s
+/// on a quiet 2-core machine, a running one answers in about a second.
+pub const DEFAULT_CONNECT_TIMEOUT: Duration = Duration::from_secs(60);
 
 impl Default for RayOptions {
     fn default() -> Self {
@@ -55,6 +64,7 @@ impl Default for RayOptions {
             larc: None,
             shard_frames: DEFAULT_SHARD_FRAMES,
             retry_failed: 0,
+            connect_timeout: DEFAULT_CONNECT_TIMEOUT,
         }
     }
 }
@@ -102,16 +112,28 @@ pub fn run(
         serde_json::to_string_pretty(&plan)?.as_bytes(),
     )?;
 
-    let outcomes = drive(&root, &plan, options, progress)?;
+    let outcomes = match drive(&root, &plan, options, progress) {
+        Ok(o) => o,
+        Err(e) => {
+            // A run that finished no task leaves no task state behind: a refused first run
+            // leaves no run folder (what a task finished stays, to resume from).
+            if !any_task_finished(&state) {
+                return Err(remove_state(&state, e));
+            }
+            return Err(e);
+        }
+    };
 
-    // Every node finished: its task's record goes into the manifest.
+    // Every task reported success: each node's record, with its files checked against it,
+    // goes into the manifest; a node without one fails the run.
     let records = crate::tasks::Records::open(&root)?;
     let mut reports = Vec::new();
     for n in &nodes {
         let rec = records.node(&n.name)?.with_context(|| {
             format!(
-                "{}: every task finished but this artifact has no current record",
-                n.name
+                "{}: the Ray driver reported its task done, but the artifact has no record whose files match ({}); the run is not complete. Run the same command again: tasks whose outputs are intact are not run again",
+                n.name,
+                root.join(STATE).join("records").display()
             )
         })?;
         let outcome = outcomes.iter().find(|o| o.task == n.name);
@@ -134,6 +156,31 @@ pub fn run(
         metrics: read_metrics_json(&root).unwrap_or_default(),
         run: root,
         nodes: reports,
+    })
+}
+
+/// Removes the task state of a run that finished nothing; the driver's log, which the error
+/// names, is kept in the temporary folder (the error then names it there).
+fn remove_state(state: &Path, e: anyhow::Error) -> anyhow::Error {
+    let log = state.join("driver.log");
+    let mut text = format!("{e:#}");
+    if std::fs::metadata(&log).is_ok_and(|m| m.len() > 0) {
+        let kept = std::env::temp_dir().join(format!("larc-ray-driver.{}.log", std::process::id()));
+        if std::fs::copy(&log, &kept).is_ok() {
+            text = text.replace(&log.display().to_string(), &kept.display().to_string());
+        }
+    }
+    let _ = std::fs::remove_dir_all(state);
+    anyhow::anyhow!(text)
+}
+
+/// Whether a task of the run in `state` has a record (node or shard): its output is worth
+/// keeping for a rerun.
+fn any_task_finished(state: &Path) -> bool {
+    ["records", "shards"].iter().any(|d| {
+        std::fs::read_dir(state.join(d))
+            .map(|mut entries| entries.next().is_some())
+            .unwrap_or(false)
     })
 }
 
@@ -252,13 +299,78 @@ fn drive(
             )
         })?;
     let stdout = child.stdout.take().context("the Ray driver's output")?;
+    // The driver's lines arrive on a channel, so that every wait below has a bound.
+    let (tx, rx) = mpsc::channel::<std::io::Result<String>>();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let end = line.is_err();
+            if tx.send(line).is_err() || end {
+                return;
+            }
+        }
+    });
+    let target = options.address.as_deref().map_or_else(
+        || "a local Ray cluster".to_owned(),
+        |a| format!("Ray at {a}"),
+    );
+    progress.note(&format!(
+        "ray: reaching {target} with {} (waiting up to {:.0} s for the run to start)",
+        python.display(),
+        options.connect_timeout.as_secs_f64()
+    ));
+    let started = Instant::now();
     let mut events = DriverEvents::default();
-    for line in BufReader::new(stdout).lines() {
-        let line = line.context("reading the Ray driver's output")?;
-        let Ok(e) = serde_json::from_str::<Event>(&line) else {
-            continue;
-        };
-        events.handle(e, options, progress);
+    let mut quiet_since = Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_secs(1)) {
+            Ok(line) => {
+                let line = match line {
+                    Ok(l) => l,
+                    Err(e) => {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        return Err(e).context("reading the Ray driver's output");
+                    }
+                };
+                if let Ok(e) = serde_json::from_str::<Event>(&line) {
+                    events.handle(e, options, progress);
+                    quiet_since = Instant::now();
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if !events.started && started.elapsed() >= options.connect_timeout {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    progress.finish();
+                    bail!(
+                        "{target} did not start the run within {:.0} s ({}): is it a Ray head's GCS address (HOST:PORT of `ray start --head --port=PORT`), and is {} a Python with Ray? (--connect-timeout waits longer){}",
+                        options.connect_timeout.as_secs_f64(),
+                        if events.connecting {
+                            "it answered, but ray.init did not return"
+                        } else {
+                            "the driver reported nothing"
+                        },
+                        python.display(),
+                        log_tail(&log_path)
+                    );
+                }
+                if events.started && quiet_since.elapsed() >= Duration::from_secs(60) {
+                    progress.note(&format!(
+                        "ray: still waiting for {} running task(s): {}",
+                        events.running.len(),
+                        events
+                            .running
+                            .iter()
+                            .take(5)
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ));
+                    quiet_since = Instant::now();
+                }
+            }
+        }
     }
     let status = child.wait().context("waiting for the Ray driver")?;
     progress.finish();
@@ -266,9 +378,12 @@ fn drive(
         outcomes,
         failures,
         fatal,
+        started: driver_started,
+        finished,
+        ..
     } = events;
     if let Some(e) = fatal {
-        bail!("Ray: {e} (driver log: {})", log_path.display());
+        bail!("Ray: {e}{}", log_tail(&log_path));
     }
     if !failures.is_empty() {
         bail!(
@@ -279,11 +394,64 @@ fn drive(
     }
     if !status.success() {
         bail!(
-            "the Ray driver exited with {status} (driver log: {})",
-            log_path.display()
+            "the Ray driver exited with {status} before the run ended{}",
+            log_tail(&log_path)
+        );
+    }
+    if !driver_started || !finished {
+        bail!(
+            "the Ray driver (`{}`) exited without {}: no task was run through Ray. Is it a Python with Ray 2.61 (`V/bin/python -c 'import ray'`)?{}",
+            python.display(),
+            if driver_started {
+                "reporting that its tasks finished"
+            } else {
+                "reaching a cluster"
+            },
+            log_tail(&log_path)
         );
     }
     Ok(outcomes)
+}
+
+/// The lines of the driver's log that say what went wrong (Ray's errors, a Python traceback),
+/// or its last lines, for an error message that names the cause; with the log's path.
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    let telling: Vec<&str> = lines
+        .iter()
+        .copied()
+        // Ray says on every start that it found no route to a public resolver: not a cause.
+        .filter(|l| !l.contains("Failed to determine local IP"))
+        .filter(|l| {
+            let l = l.to_ascii_lowercase();
+            [
+                "error",
+                "failed",
+                "exception",
+                "died",
+                "check failed",
+                "gcs",
+                "refused",
+            ]
+            .iter()
+            .any(|w| l.contains(w))
+        })
+        .collect();
+    let picked = if telling.is_empty() { &lines } else { &telling };
+    let tail: Vec<&str> = picked.iter().rev().take(5).rev().copied().collect();
+    if tail.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "\n  driver log {}:\n    {}",
+            path.display(),
+            tail.iter()
+                .map(|l| l.chars().take(300).collect::<String>())
+                .collect::<Vec<_>>()
+                .join("\n    ")
+        )
+    }
 }
 
 /// Writes the driver's plan: every task with its dependencies and the `larc task` command
@@ -327,14 +495,30 @@ struct DriverEvents {
     outcomes: Vec<TaskOutcome>,
     failures: Vec<String>,
     fatal: Option<String>,
+    /// The driver answered (`connecting`: the address is a Ray head), reached the cluster
+    /// (`start`) and ran every task (`finished`).
+    connecting: bool,
+    started: bool,
+    finished: bool,
+    /// Tasks submitted and not yet done, failed or skipped.
+    running: std::collections::BTreeSet<String>,
 }
 
 impl DriverEvents {
     /// Takes one event into account, reporting it on `progress`.
     fn handle(&mut self, e: Event, options: &RayOptions, progress: &Progress) {
         let task = e.task.clone().unwrap_or_default();
+        if matches!(e.event.as_str(), "done" | "failed" | "skipped") {
+            self.running.remove(&task);
+        }
         match e.event.as_str() {
+            "connecting" => self.connecting = true,
+            "submitted" => {
+                self.running.insert(task);
+            }
+            "finished" => self.finished = true,
             "start" => {
+                self.started = true;
                 let nodes = e.nodes.as_ref().map_or(0, Vec::len);
                 progress.note(&format!(
                     "ray: {} tasks on {nodes} node(s) ({})",

@@ -299,8 +299,10 @@ pub struct ShardRecord {
     pub grey_frames: u64,
 }
 
+/// A task id as one file name: `/` (which separates the parts of an id) and `%` (which the
+/// escape uses) percent-encoded, so that different ids never share a file.
 fn escaped(id: &str) -> String {
-    id.replace('/', "%")
+    id.replace('%', "%25").replace('/', "%2F")
 }
 
 impl Records {

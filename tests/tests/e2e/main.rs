@@ -17,6 +17,7 @@ mod run;
 mod run_folders;
 mod verified;
 mod vocabulary;
+mod waits;
 mod zenoh_common;
 mod zenoh_localize;
 mod zenoh_long_day;

@@ -2,10 +2,12 @@
 //! a network and PID namespace the test makes (`unshare -n -p -f --mount-proc`: only a loopback
 //! interface exists, and every Ray process dies with the namespace), with a fresh auth token.
 //!
-//! One cluster serves three runs, each compared byte for byte with the local engine's tables:
+//! One cluster serves these runs, each compared byte for byte with the local engine's tables:
 //! the Gardens Point pipeline; a run during which the second node's processes are killed
-//! (SIGKILL, by PID) while one of its tasks runs; and a run whose `larc run` is killed, then
-//! run again, resuming from the tasks that had finished.
+//! (SIGKILL, by PID) while one of its tasks runs; a run whose `larc run` is killed, then run
+//! again, resuming from the tasks that had finished; a run whose shard file is replaced before
+//! its merge (the merge refuses it, the rerun makes it again); and, last, a run whose head is
+//! killed (SIGKILL, by PID) while its tasks run, which fails saying so at once.
 //!
 //! Ray comes from the virtual environment `$LARC_RAY_VENV` (default
 //! `~/.cache/larc/ray-2.61.0`, as `.ci/run` makes it). Without it, or without permission to
@@ -187,6 +189,49 @@ run "$W/small.toml" --out "$W/resumed" --json > "$W/resumed.json"
 
 # 4. A task that fails is a failure of the run, never a success, and what needs it does not run.
 if run "$W/bad.toml" --out "$W/bad" 2> "$W/bad.err"; then echo "a failing task passed" >&2; exit 1; fi
+
+# 5. A shard file replaced before its merge (two shards per traversal): the merge refuses it,
+# naming it, and a rerun makes the shard again and ends with the clean tables.
+run32() { "$LARC" run "$@" --engine ray --address 127.0.0.1:6390 --ray-python "$VENV/bin/python" --shard-frames 32 -q; }
+run32_bg() { exec "$LARC" run "$@" --engine ray --address 127.0.0.1:6390 --ray-python "$VENV/bin/python" --shard-frames 32 -q; }
+run32_bg "$W/small.toml" --out "$W/tampered" &
+larc=$!
+for _ in $(seq 1 1200); do
+    if ls "$W"/tampered/.larc/records 2>/dev/null | grep -q 'frames%2Fday_left'; then break; fi
+    sleep 0.05
+done
+kill -9 $larc; wait $larc 2>/dev/null || true
+sleep 2
+# Every shard of day_left's front end (as many as the plan cut; shards are cut from an estimate,
+# so some may be empty), then one non-empty shard's keypoints file in the place of another's.
+for id in $(grep -o '"frontend/day_left/[0-9]*"' "$W/tampered/.larc/plan.json" | tr -d '"' | sort -u); do
+    "$LARC" task "$W/tampered" "$id" -q > /dev/null
+done
+shards="$W/tampered/.larc/shards"
+set -- $(ls -S "$shards"/frontend%2Fday_left%2F*.keypoints.arrow | head -2)
+cmp -s "$1" "$2" && { echo "no two different shard files" >&2; exit 1; }
+cp "$1" "$2"
+basename "$2" > "$W/tampered_victim"
+rm -f "$W/tampered/.larc/records/keypoints%2Fday_left.json"
+if "$LARC" task "$W/tampered" keypoints/day_left -q > /dev/null 2> "$W/tampered.err"; then
+    echo "a replaced shard file was merged" >&2; exit 1
+fi
+run32 "$W/small.toml" --out "$W/tampered"
+
+# 6. The head killed while tasks run: the run fails at once, with the cause in larc's output.
+run_bg "$W/small.toml" --out "$W/headless" 2> "$W/headless.err" &
+larc=$!
+for _ in $(seq 1 1200); do
+    if [ "$(ls "$W"/headless/.larc/records 2>/dev/null | wc -l)" -ge 2 ]; then break; fi
+    sleep 0.05
+done
+gcs=$(pgrep -f -- "gcs_server" | head -1)
+raylet1=$(pgrep -f -- "raylet/raylet .*--temp_dir=$T/h" | head -1)
+[ -n "$gcs" ] && [ -n "$raylet1" ] || { echo "no head processes found" >&2; exit 1; }
+killed_at=$(date +%s.%N)
+kill -9 $gcs $raylet1
+if wait $larc; then echo "a run whose head died succeeded" >&2; exit 1; fi
+awk "BEGIN { print $(date +%s.%N) - $killed_at }" > "$W/headless_seconds"
 "#;
 
 #[test]
@@ -270,4 +315,29 @@ fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_drive
         "{err}"
     );
     assert!(!w.join("bad/metrics.json").exists());
+    // The replaced shard file was named, with what its task had written, and never merged; the
+    // rerun computed the shard again and ended with the clean tables.
+    let err = std::fs::read_to_string(w.join("tampered.err")).unwrap();
+    let victim = std::fs::read_to_string(w.join("tampered_victim")).unwrap();
+    assert!(
+        err.contains(victim.trim())
+            && err.contains("is not the file its task wrote")
+            && err.contains("Run the same `larc run` again"),
+        "{err}"
+    );
+    assert_same_run(&w.join("local_small"), &w.join("tampered"));
+    // The head's death was said by larc itself, within seconds (Ray's own clients wait a
+    // minute, then exit with the cause in their logs).
+    let err = std::fs::read_to_string(w.join("headless.err")).unwrap();
+    assert!(
+        err.contains("the Ray head at") && err.contains("stopped answering"),
+        "{err}"
+    );
+    let seconds: f64 = std::fs::read_to_string(w.join("headless_seconds"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(seconds < 45.0, "{seconds} s to notice the head died: {err}");
+    eprintln!("ray: a dead head was reported {seconds:.1} s after it died");
 }

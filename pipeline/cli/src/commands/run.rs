@@ -88,6 +88,19 @@ pub struct EngineArgs {
     /// Ray: retries of a task whose larc failed (a task whose node died is always retried).
     #[arg(long, value_name = "N")]
     pub retry_failed: Option<u32>,
+    /// Ray: give up after this many seconds without reaching the cluster (or starting a local
+    /// one), saying what was waited for (default 60).
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub connect_timeout: Option<std::time::Duration>,
+}
+
+fn parse_seconds(s: &str) -> Result<std::time::Duration, String> {
+    s.trim_end_matches('s')
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v > 0.0 && *v < 1e9)
+        .map(std::time::Duration::from_secs_f64)
+        .ok_or_else(|| format!("`{s}` is not a positive number of seconds"))
 }
 
 impl EngineArgs {
@@ -100,6 +113,7 @@ impl EngineArgs {
                 ("--larc-bin", self.larc_bin.is_some()),
                 ("--shard-frames", self.shard_frames.is_some()),
                 ("--retry-failed", self.retry_failed.is_some()),
+                ("--connect-timeout", self.connect_timeout.is_some()),
             ];
             if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
                 anyhow::bail!("{flag} is an option of the Ray engine; add --engine ray");
@@ -113,6 +127,7 @@ impl EngineArgs {
             larc: self.larc_bin.clone(),
             shard_frames: self.shard_frames.unwrap_or(d.shard_frames),
             retry_failed: self.retry_failed.unwrap_or(d.retry_failed),
+            connect_timeout: self.connect_timeout.unwrap_or(d.connect_timeout),
         }))
     }
 }
