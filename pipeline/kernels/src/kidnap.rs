@@ -197,5 +197,8 @@ pub fn render(o: &KidnapOutcome) -> String {
         "both       {:>7}/{:<7}  {:>8.3}  {:>6.1}\n",
         o.report.correct, o.report.queries, o.report.accuracy, o.report.chance_correct
     );
+    for w in &o.report.warnings {
+        s += &format!("      NOT A MEASUREMENT: {w}\n");
+    }
     s
 }

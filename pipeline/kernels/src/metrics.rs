@@ -318,7 +318,32 @@ pub fn route_metrics(
             }
         }
     }
-    let report = acc.finish().with_context(|| origin.clone())?;
+    let mut report = acc.finish().with_context(|| origin.clone())?;
+    // What the ground truth makes of the map (every pair a match, one location) is seen from
+    // the scores' catalogues; the filter's numbers share it.
+    // (A map of one location is the route metrics' own warning.)
+    if let Some(path) = scores_path
+        && !matches!(spec, TruthSpec::Labels)
+        && catalog.len() >= 2
+    {
+        report.warnings.extend(truth_warnings(path, spec)?);
+    }
     let metric_rows = larc_metrics::route::to_metric_rows(&report);
     Ok((report, metric_rows))
+}
+
+/// What the ground truth `spec` makes of a scores table's queries and map, when it makes
+/// their metrics meaningless ([`larc_metrics::retrieval::truth_warnings`]).
+pub fn truth_warnings(scores_path: &Path, spec: &TruthSpec) -> anyhow::Result<Vec<String>> {
+    let (t, _) = open_scores(scores_path)?;
+    let truth = query_truth(scores_path, spec)?;
+    let queries = truth.queries.len() as u64;
+    let locations = t.locations.len() as u64;
+    let positives: u64 = truth.queries.iter().map(|q| q.locations.len() as u64).sum();
+    Ok(larc_metrics::retrieval::truth_warnings(
+        queries,
+        locations,
+        positives,
+        (queries * locations).saturating_sub(positives),
+    ))
 }

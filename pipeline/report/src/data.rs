@@ -255,6 +255,7 @@ pub(crate) fn kidnap_report(rows: &[MetricRow]) -> KidnapReport {
                 locations: value(g, "queries", None)
                     .and_then(|r| r.denominator)
                     .unwrap_or(0),
+                warnings: Vec::new(),
             }
         })
         .collect();
@@ -270,6 +271,7 @@ pub(crate) fn kidnap_report(rows: &[MetricRow]) -> KidnapReport {
         correct,
         queries,
         partitions,
+        warnings: Vec::new(),
     }
 }
 

@@ -275,6 +275,67 @@ pub struct RetrievalReport {
     /// The most score rows any query has: with top-K scores, Recall@K for larger K and the
     /// ROC's low-score end only see what was kept.
     pub max_rows_per_query: u64,
+    /// What makes these numbers no measurement of the scores, when something does: a map of
+    /// one location, ground truth under which every pair (or none) is a match, best answers
+    /// decided by tie-breaks ([`evaluation_warnings`]). Absent when nothing does.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+}
+
+/// A share of the queries above which answers decided by tie-breaks make Recall@1 a
+/// measurement of the tie-break rather than of the scores.
+pub const TIE_WARNING_FRACTION: f64 = 0.05;
+
+/// Why a retrieval evaluation of `queries` queries against `locations` locations, with
+/// `positives` and `negatives` true and false (query, location) pairs, measures nothing about
+/// the scores: each reason says what makes the numbers meaningless. Empty when nothing does.
+pub fn truth_warnings(queries: u64, locations: u64, positives: u64, negatives: u64) -> Vec<String> {
+    let mut w = Vec::new();
+    if queries == 0 {
+        return w;
+    }
+    if locations < 2 {
+        w.push(format!(
+            "the map has {locations} location(s): every query's answer is forced (chance of a correct answer 1.0), so Recall@K says only which queries the ground truth matches to it; a map needs at least 2 locations"
+        ));
+    } else if negatives == 0 {
+        w.push(format!(
+            "every (query, location) pair is a true match ({positives} positive, 0 negative pairs; e.g. a tolerance as wide as the map): Recall@K is 1 whatever the scores, and ROC AUC is undefined"
+        ));
+    } else if positives == 0 {
+        w.push(
+            "no query has a true match: Recall@K is 0 whatever the scores (is the ground truth for these traversals?)"
+                .to_owned(),
+        );
+    } else {
+        let chance = positives as f64 / (queries as f64 * locations as f64);
+        if chance >= 0.5 {
+            w.push(format!(
+                "a location chosen at random is a true match with probability {chance:.2} (each query matches {:.0} of the {locations} locations on average): Recall@1 near 1 says little about the scores",
+                positives as f64 / queries as f64
+            ));
+        }
+    }
+    w
+}
+
+/// [`truth_warnings`] and the tie-breaks: `tie_decided` queries whose best score is shared by
+/// a true match and a wrong location (their hit or miss is the tie-break's: the lowest
+/// location id), out of `queries`.
+pub fn evaluation_warnings(
+    queries: u64,
+    locations: u64,
+    positives: u64,
+    negatives: u64,
+    tie_decided: u64,
+) -> Vec<String> {
+    let mut w = truth_warnings(queries, locations, positives, negatives);
+    if queries > 0 && tie_decided as f64 >= TIE_WARNING_FRACTION * queries as f64 {
+        w.push(format!(
+            "for {tie_decided} of {queries} queries the best score is shared by a true match and a wrong location, so whether the answer is right is decided by the tie-break (the lowest location id), not by the scores (blank, uniform or tiny frames describe no place)"
+        ));
+    }
+    w
 }
 
 /// One point of a curve.
@@ -422,6 +483,8 @@ struct Tally {
     scored_negatives: u64,
     /// Each query's answer: (best score, correct), for the PR curve.
     answers: Vec<(f64, bool)>,
+    /// Queries whose best score is shared by a true match and a wrong location.
+    tie_decided: u64,
 }
 
 impl<'a> RetrievalAccumulator<'a> {
@@ -607,6 +670,11 @@ impl<'a> RetrievalAccumulator<'a> {
         }
         if let Some(&(loc, s, _)) = rows.first() {
             t.answers.push((s, is_match(loc)));
+            let mut tied = rows.iter().take_while(|r| r.1 == s).map(|r| is_match(r.0));
+            let first = tied.next().unwrap_or(false);
+            if tied.any(|m| m != first) {
+                t.tie_decided += 1;
+            }
         }
         rows.clear();
         self.open += 1;
@@ -737,6 +805,13 @@ impl RetrievalTally {
             positive_pairs: t.positives,
             negative_pairs: negatives,
             max_rows_per_query: t.max_rows,
+            warnings: evaluation_warnings(
+                q_total,
+                self.locations,
+                t.positives,
+                negatives,
+                t.tie_decided,
+            ),
         };
         let rows = metric_rows(&report, &roc, &pr, &self.params, group);
         Ok(Evaluation {
@@ -1292,6 +1367,10 @@ pub struct KidnapPartition {
     pub roc_auc: Option<f64>,
     pub queries_without_match: u64,
     pub locations: u64,
+    /// What makes the partition's numbers meaningless, when something does (a partition of
+    /// one location: a forced choice among one is no choice).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// All partitions and their total.
@@ -1302,6 +1381,9 @@ pub struct KidnapReport {
     pub queries: u64,
     pub accuracy: f64,
     pub chance_correct: f64,
+    /// The partitions' warnings, each named by its partition.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Forced choice of one partition: scores of query groups (`queries`, as in `larc.queries`)
@@ -1357,6 +1439,7 @@ pub fn kidnap_partition(
         roc_auc: r.roc_auc,
         queries_without_match: r.queries_without_match,
         locations: r.locations,
+        warnings: r.warnings.clone(),
     };
     let mut rows = eval.rows;
     rows.push(MetricRow {
@@ -1375,12 +1458,21 @@ pub fn kidnap(partitions: Vec<KidnapPartition>) -> (KidnapReport, Vec<MetricRow>
     let correct = partitions.iter().map(|p| p.correct).sum();
     let queries = partitions.iter().map(|p| p.queries).sum();
     let chance_correct = partitions.iter().map(|p| p.chance_correct).sum();
+    let warnings = partitions
+        .iter()
+        .flat_map(|p| {
+            p.warnings
+                .iter()
+                .map(move |w| format!("partition {}: {w}", p.partition))
+        })
+        .collect();
     let report = KidnapReport {
         correct,
         queries,
         accuracy: ratio(correct, queries),
         chance_correct,
         partitions,
+        warnings,
     };
     let rows = vec![MetricRow {
         metric: "kidnap_accuracy".into(),

@@ -289,6 +289,12 @@ pub struct RouteReport {
     pub all: RouteSummary,
     /// Per query traversal, by name.
     pub traversals: Vec<RouteSummary>,
+    /// What makes these numbers no measurement of the filter, when something does: a map of
+    /// one location, ground truth under which every pair is a match (added by the caller
+    /// from the scores, [`crate::retrieval::truth_warnings`]), estimates whose argmax is
+    /// decided by a tie-break. Absent when nothing does.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// One point of the maxima map (thesis Fig. 4.8): the argmax of one run after one step.
@@ -415,6 +421,10 @@ pub struct RouteAccumulator<'a> {
     pooled_route_entropy: f64,
     pooled_route_misses: u64,
     pooled_peak: BTreeMap<u32, f64>,
+    /// Route-run estimates whose most probable locations are tied between a true match and a
+    /// wrong one (the estimate is the tie-break's), and all route-run estimates.
+    route_tie_decided: u64,
+    route_rows: u64,
 }
 
 /// What one query traversal has added up.
@@ -431,6 +441,11 @@ struct TraversalAcc {
     lar_frame: Option<u32>,
     lar_best: Option<(f64, u32)>,
     lar_correct: u64,
+    /// The open frame's score rows and their lowest score; frames closed so far whose every
+    /// location scored the same (their observation says nothing).
+    lar_rows: u64,
+    lar_low: f64,
+    lar_flat: u64,
 }
 
 #[derive(Default)]
@@ -461,6 +476,8 @@ impl<'a> RouteAccumulator<'a> {
             pooled_route_entropy: 0.0,
             pooled_route_misses: 0,
             pooled_peak: BTreeMap::new(),
+            route_tie_decided: 0,
+            route_rows: 0,
         }
     }
 
@@ -518,6 +535,22 @@ impl<'a> RouteAccumulator<'a> {
                 t.route_entropy += row.entropy;
                 self.pooled_route_entropy += row.entropy;
                 self.pooled_route_misses += u64::from(miss);
+                self.route_rows += 1;
+                if let Some(&top) = row.top_probabilities.first() {
+                    let mut tied = row
+                        .top_locations
+                        .iter()
+                        .zip(&row.top_probabilities)
+                        .take_while(|(_, p)| **p == top)
+                        .filter_map(|(l, _)| catalog.get(*l))
+                        .map(|span| {
+                            truth.matches(&row.query_traversal, &t.reference, row.query, span)
+                        });
+                    let first = tied.next().unwrap_or(false);
+                    if tied.any(|m| m != first) {
+                        self.route_tie_decided += 1;
+                    }
+                }
             }
             RunKind::Multistart => {
                 let without_match = !truth.has_match(
@@ -583,6 +616,8 @@ impl<'a> RouteAccumulator<'a> {
         if better {
             t.lar_best = Some((r.score, r.location));
         }
+        t.lar_rows += 1;
+        t.lar_low = t.lar_low.min(r.score);
         Ok(())
     }
 
@@ -646,13 +681,38 @@ impl<'a> RouteAccumulator<'a> {
                 self.pooled_route_entropy / route_queries as f64
             });
         }
+        let mut warnings = Vec::new();
+        if catalog.len() < 2 {
+            warnings.push(format!(
+                "the map has {} location(s): every estimate is forced, so Recall@1 says only which frames the ground truth matches to it; a map needs at least 2 locations",
+                catalog.len()
+            ));
+        }
+        let flat: u64 = self.traversals.values().map(|t| t.lar_flat).sum();
+        if self.with_scores && queries > 0 && flat as f64 >= FLAT_WARNING_FRACTION * queries as f64
+        {
+            warnings.push(format!(
+                "for {flat} of {queries} query frames every location scored the same: the filter had no evidence there, and its estimates follow the motion model from the route's start, not the images"
+            ));
+        }
+        let (tied, rows) = (self.route_tie_decided, self.route_rows);
+        if rows > 0 && tied as f64 >= crate::retrieval::TIE_WARNING_FRACTION * rows as f64 {
+            warnings.push(format!(
+                "for {tied} of {rows} route estimates the most probable locations are tied between a true match and a wrong one, so whether the estimate is right is decided by the tie-break (the lowest location id), not by the evidence"
+            ));
+        }
         Ok(RouteReport {
             tolerance: truth.tolerance,
             all,
             traversals: parts,
+            warnings,
         })
     }
 }
+
+/// A share of the query frames above which frames whose observation is flat (every location
+/// scored the same) make the filter's Recall@1 a measurement of its motion model.
+pub const FLAT_WARNING_FRACTION: f64 = 0.5;
 
 /// The state of query traversal `name`, started on its first row.
 fn traversal_acc<'m>(
@@ -682,6 +742,9 @@ fn traversal_acc<'m>(
                 lar_frame: None,
                 lar_best: None,
                 lar_correct: 0,
+                lar_rows: 0,
+                lar_low: f64::INFINITY,
+                lar_flat: 0,
             },
         );
     }
@@ -696,6 +759,14 @@ fn traversal_acc<'m>(
 impl TraversalAcc {
     /// Counts the best score of the frame being read, if any.
     fn close_lar_frame(&mut self, name: &str, catalog: &LocationCatalog, truth: &RouteTruth) {
+        if let Some((best, _)) = self.lar_best
+            && self.lar_rows == catalog.len() as u64
+            && self.lar_low == best
+        {
+            self.lar_flat += 1;
+        }
+        self.lar_rows = 0;
+        self.lar_low = f64::INFINITY;
         if let (Some(q), Some((_, l))) = (self.lar_frame, self.lar_best.take())
             && catalog
                 .get(l)

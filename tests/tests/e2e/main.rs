@@ -5,6 +5,7 @@
 //! parallel (a binary per file would run them one file after another) and links once.
 
 mod decode;
+mod degenerate;
 mod demo;
 mod faults;
 mod frontend;

@@ -102,6 +102,7 @@ pub fn run(a: MetricsArgs) -> anyhow::Result<()> {
         );
     } else {
         print_rows(&rows);
+        super::run::print_warnings(&json.get("warnings").cloned().unwrap_or_default());
     }
     Ok(())
 }

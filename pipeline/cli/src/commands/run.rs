@@ -194,6 +194,7 @@ fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
             f("roc_auc"),
             f("pr_auc")
         );
+        print_warnings(&m["warnings"]);
     }
     for (q, m) in r.metrics["larc"].as_object().into_iter().flatten() {
         let step = |k: &str, i: usize| {
@@ -213,8 +214,25 @@ fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
             step("mean_entropy", 3),
             step("mean_entropy", 9)
         );
+        print_warnings(&m["warnings"]);
+    }
+    if r.metrics["kidnap"]["warnings"].is_array() {
+        outln!("kidnapping:");
+        print_warnings(&r.metrics["kidnap"]["warnings"]);
     }
     Ok(())
+}
+
+/// The reasons a line of numbers above measures nothing (`warnings` of metrics.json), under it.
+pub(crate) fn print_warnings(w: &serde_json::Value) {
+    for w in w
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|w| w.as_str())
+    {
+        outln!("      NOT A MEASUREMENT: {w}");
+    }
 }
 
 pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
