@@ -171,8 +171,7 @@ impl RunFolder {
         let manifest = if manifest_path.is_file() {
             let text = std::fs::read_to_string(&manifest_path)
                 .with_context(|| format!("{}: cannot read", manifest_path.display()))?;
-            serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a larc manifest", manifest_path.display()))?
+            parse_manifest(&text, &manifest_path)?
         } else {
             Manifest {
                 larc_version: larc_schemas::LARC_VERSION.to_owned(),
@@ -191,8 +190,7 @@ impl RunFolder {
         let path = root.join(MANIFEST);
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("{}: not a run folder (no {MANIFEST})", root.display()))?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a larc manifest", path.display()))
+        parse_manifest(&text, &path)
     }
 
     /// The absolute path of an artifact file.
@@ -279,6 +277,25 @@ impl RunFolder {
         let text = serde_json::to_string_pretty(&self.manifest)?;
         write_atomic(&self.root.join(MANIFEST), text.as_bytes())
     }
+}
+
+/// A manifest's text, or an error that says what is wrong with it and how to recover: the
+/// manifest is larc's only record of how the folder's artifacts were made, so a damaged one
+/// cannot be trusted for any of them.
+fn parse_manifest(text: &str, path: &Path) -> anyhow::Result<Manifest> {
+    serde_json::from_str(text).map_err(|e| {
+        let root = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        anyhow::anyhow!(
+            "{}: not a larc manifest ({e}); it was edited or damaged, so the folder's artifacts cannot be checked against it. To recover, move it aside (`mv {} {}.damaged`) and run `larc run PIPELINE --out {}` again: every artifact is then made anew (or give --out a new folder)",
+            path.display(),
+            path.display(),
+            path.display(),
+            root.display()
+        )
+    })
 }
 
 /// Whether a file still is what the manifest recorded (size, then content hash).

@@ -65,7 +65,9 @@ impl InputSpec {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Roles {
-    /// Traversals whose descriptors train the vocabulary.
+    /// Traversals whose descriptors train the vocabulary (only the profiles that use visual
+    /// words need them: thesis, fused, or any profile with `[kidnap]`).
+    #[serde(default)]
     pub vocabulary: Vec<String>,
     /// The map: its images are the known locations. Several traversals are several routes.
     pub reference: Vec<String>,

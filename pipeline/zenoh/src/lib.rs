@@ -41,6 +41,7 @@ pub mod localize;
 pub mod node;
 pub mod record;
 pub mod sequence;
+pub mod tls;
 pub mod wire;
 
 use std::net::TcpListener;
@@ -171,7 +172,7 @@ impl Tls {
             ("--tls-cert", &self.cert),
             ("--tls-key", &self.key),
         ] {
-            if !path.is_file() {
+            if !path.exists() {
                 bail!("{what} {}: no such file", path.display());
             }
         }
@@ -328,6 +329,11 @@ impl ZenohOptions {
         }
         if connect.is_empty() {
             connect = endpoints("connect/endpoints");
+        }
+        // TLS files are checked now, not when the first link is opened: a bad one would be
+        // reported as an endpoint that cannot be reached, after the whole timeout.
+        if listen.iter().chain(&connect).any(|e| e.starts_with("tls/")) {
+            tls::check(&config)?;
         }
         Ok(Resolved {
             config,

@@ -4,6 +4,7 @@
 //! One test binary, one module per area, so that `cargo test` runs every end-to-end test in
 //! parallel (a binary per file would run them one file after another) and links once.
 
+mod causes;
 mod decode;
 mod degenerate;
 mod demo;
