@@ -6,6 +6,7 @@
 //!   runs. The one place a table is opened, so another store (an object store) can come here
 //!   without touching a stage.
 //! - [`run_folder`]: run folders, their manifest and lock.
+//! - [`names`]: file names made from names users choose, distinct for distinct names.
 //! - [`mcap_source`]: MCAP recordings read as a stream, one chunk at a time.
 //! - [`spill`]: on-disk sorting for the metrics (the ROC's scored pairs).
 //! - [`progress`]: progress bars and notes on stderr.
@@ -13,6 +14,7 @@
 
 pub mod interrupt;
 pub mod mcap_source;
+pub mod names;
 pub mod progress;
 pub mod run_folder;
 pub mod spill;

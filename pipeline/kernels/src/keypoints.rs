@@ -142,7 +142,7 @@ fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Re
             .context("drawn image has the wrong size")?;
         let name = format!(
             "{}_{:06}.png",
-            f.traversal.replace(['/', ':'], "_"),
+            larc_io::names::file_part(&f.traversal),
             f.frame_index
         );
         let path = dir.join(name);

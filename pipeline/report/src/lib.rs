@@ -294,17 +294,10 @@ fn query_list(t: &ScoresTable, traversal: &str) -> Vec<(u32, u32, u32)> {
     }
 }
 
-/// A traversal name as part of a file name.
+/// A traversal name as part of a file name: readable, and distinct for distinct names (`n 1`
+/// and `n_1`, `夜` and `昼` get figures of their own; [`larc_io::names::file_part`]).
 fn file_part(name: &str) -> String {
-    name.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
+    larc_io::names::file_part(name)
 }
 
 /// Figures of an earlier report that this one did not draw (their inputs are gone).

@@ -160,6 +160,12 @@ fn run_one(
     Ok((run, result?))
 }
 
+/// A folder's name as a traversal name: the characters a traversal name cannot hold (`/`,
+/// `\`, `:`) become `_`.
+fn traversal_part(name: &str) -> String {
+    name.replace(['/', '\\', ':'], "_")
+}
+
 fn traversal_name(file: &str) -> String {
     Path::new(file)
         .with_extension("")
@@ -324,15 +330,16 @@ fn real(
                     dir.display()
                 );
             }
-            let names: Vec<String> = traversals
-                .iter()
-                .map(|t| t.name.replace(['/', '\\', ':', ' '], "_"))
-                .collect();
+            // Folder names as traversal names, told apart where the characters a traversal
+            // name cannot hold made two of them one.
+            let folders: Vec<String> = traversals.iter().map(|t| t.name.clone()).collect();
+            let names = larc_io::names::distinct(&folders, traversal_part);
             let mut inputs = String::new();
             for (t, n) in traversals.iter().zip(&names) {
                 let _ = writeln!(
                     inputs,
-                    "[inputs.{n}]\npath = {}\n",
+                    "[inputs.{}]\npath = {}\n",
+                    toml_str(n),
                     toml_str(&t.dir.to_string_lossy())
                 );
             }
@@ -378,16 +385,28 @@ fn real(
             // Kidnapping: each place's panoramas alternate between the two sets.
             let (mut a, mut b, mut inputs, mut labels) =
                 (Vec::new(), Vec::new(), String::new(), String::new());
+            // `place_panorama`, told apart where two (place, panorama) pairs give one name.
+            let pairs: Vec<String> = places
+                .iter()
+                .flat_map(|p| {
+                    p.panoramas
+                        .iter()
+                        .map(|q| format!("{}\0{}", p.name, q.name))
+                })
+                .collect();
+            let mut names =
+                larc_io::names::distinct(&pairs, |pair| traversal_part(&pair.replace('\0', "_")))
+                    .into_iter();
             for place in &places {
                 for (i, pano) in place.panoramas.iter().enumerate() {
-                    let name =
-                        format!("{}_{}", place.name, pano.name).replace(['/', '\\', ':', ' '], "_");
+                    let name = names.next().unwrap_or_default();
                     let _ = writeln!(
                         inputs,
-                        "[inputs.{name}]\npath = {}\n",
+                        "[inputs.{}]\npath = {}\n",
+                        toml_str(&name),
                         toml_str(&pano.dir.to_string_lossy())
                     );
-                    let _ = writeln!(labels, "{name} = {}", toml_str(&place.name));
+                    let _ = writeln!(labels, "{} = {}", toml_str(&name), toml_str(&place.name));
                     if i % 2 == 0 {
                         a.push(name)
                     } else {

@@ -99,9 +99,12 @@ impl Stage {
     }
 }
 
-/// The path of a traversal's table in a run folder, as `larc run` lays it out.
+/// The path of a traversal's table in a run folder, as `larc run` lays it out. The traversal
+/// name comes from the network (or a recording's file and topic, `bag:/camera/image`): one
+/// that is not a plain file name is made one that no other name shares, so it never reaches
+/// another folder (`/`, `..`) or another traversal's file ([`larc_io::names::file_part`]).
 pub fn table_path(table: Table, traversal: &str) -> PathBuf {
-    PathBuf::from(table.name()).join(format!("{traversal}.parquet"))
+    PathBuf::from(table.name()).join(format!("{}.parquet", larc_io::names::file_part(traversal)))
 }
 
 /// What a node is asked to do.

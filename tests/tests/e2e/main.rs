@@ -11,6 +11,7 @@ mod demo;
 mod faults;
 mod frontend;
 mod localise;
+mod names;
 mod params;
 mod profiles;
 mod ray;
