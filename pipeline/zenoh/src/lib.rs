@@ -463,6 +463,8 @@ pub fn wait_for_subscriber(publisher: &zenoh::pubsub::Publisher<'_>, timeout: Du
 
 /// Declares this session's flush point, `larc/flush/<zid>`: every larc consumer (node, worker
 /// inputs aside, `localize`, `record`) has one, so that publishers can wait for it ([`flush`]).
+/// Consumers declare it after their subscribers (declarations travel in order), so a flush
+/// point that answers a query is one whose subscribers a router already knows.
 pub fn declare_flush_point(session: &Session) -> anyhow::Result<zenoh::query::Queryable<()>> {
     let key = format!("{ROOT}/flush/{}", session.zid());
     session

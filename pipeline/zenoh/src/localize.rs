@@ -778,7 +778,6 @@ pub fn run_live(
         .wait()
         .map_err(zerr(format!("declaring the publisher {}", options.publish)))?;
     // Arrival is stamped in the callback, before any queueing.
-    let _flush_point = crate::declare_flush_point(session)?;
     let inbox = Arc::new(Inbox::new(
         if options.latest { 1 } else { 64 },
         options.latest,
@@ -789,6 +788,8 @@ pub fn run_live(
         .callback(move |s| cb_inbox.push((now_ns(), s)))
         .wait()
         .map_err(zerr(format!("subscribing to {}", options.topic)))?;
+    // After the subscriber: a flush point that answers is one whose subscriber is declared.
+    let _flush_point = crate::declare_flush_point(session)?;
     // Ctrl-C ends the session with its summary, not the process.
     let _graceful = larc_io::interrupt::Graceful::hold();
     progress.note(&format!(

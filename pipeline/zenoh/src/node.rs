@@ -240,9 +240,10 @@ pub fn run_node(
         return run_decode(session, options, progress);
     }
     let compute = Compute::new(options)?;
-    let _flush_point = crate::declare_flush_point(session)?;
     let prefix = run_prefix(&options.run);
     let (rx, _subscribers) = subscribe_inputs(session, options, &prefix, progress)?;
+    // After the subscribers: a flush point that answers is one whose subscribers are declared.
+    let _flush_point = crate::declare_flush_point(session)?;
     let started = Instant::now();
     let mut serving = Serving {
         session,

@@ -726,48 +726,88 @@ fn splitmix(state: &mut u64) -> u64 {
 
 /// Seed of the kill points (recorded in the report).
 const KILL_SEED: u64 = 0x1a4c_2010;
-/// Kill points in all: the run's duration is cut into this many equal slices and each kill
-/// falls at a seeded random moment of its own slice, so the kills cover every stage.
+/// Kill points in all: the run's artifacts, in the order they are made, are cut into this many
+/// equal slices and each kill falls at a seeded random point of its own slice, so the kills
+/// cover every stage.
 const KILLS: usize = 20;
 
+/// Where a kill falls: once `after` artifacts are complete (the manifest records them), a
+/// `fraction` of the time the next artifact took in the clean run.
+struct KillPoint {
+    after: usize,
+    fraction: f64,
+}
+
 /// Kills `larc run` with SIGKILL at the kill points `range` (of [`KILLS`]), reruns it to the end
-/// each time, and checks the folder against an uninterrupted run.
+/// each time, and checks the folder against an uninterrupted run. The kills are placed by the
+/// run's progress (artifacts complete), not by fractions of a clean run's wall time: a killed
+/// run slower than the clean one (a busy machine) is still killed in the stage it was meant
+/// to be killed in.
 fn kill_and_resume(range: std::ops::Range<usize>) {
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_30(tmp.path());
     let clean = tmp.path().join("clean");
     let t = Instant::now();
-    let out = spawn_run(&pipeline, &clean, &[])
-        .wait_with_output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let report = larc([
+        "run".as_ref(),
+        pipeline.as_os_str(),
+        "--out".as_ref(),
+        clean.as_os_str(),
+        "--json".as_ref(),
+        "-q".as_ref(),
+    ])
+    .success();
     let duration = t.elapsed();
+    // The artifacts in the order the run made them, with the time each took.
+    let report: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let walls: Vec<f64> = report["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["wall_s"].as_f64().unwrap())
+        .collect();
+    let n = walls.len();
+    assert!(n >= 10, "{report}");
     let mut state = KILL_SEED;
-    let fractions: Vec<f64> = (0..KILLS)
+    let points: Vec<KillPoint> = (0..KILLS)
         .map(|i| {
-            (i as f64 + (splitmix(&mut state) >> 11) as f64 / (1u64 << 53) as f64) / KILLS as f64
+            let u = (splitmix(&mut state) >> 11) as f64 / (1u64 << 53) as f64;
+            let at = (i as f64 + u) / KILLS as f64 * n as f64;
+            KillPoint {
+                after: (at as usize).min(n - 1),
+                fraction: at.fract(),
+            }
         })
         .collect();
     let mut killed_midway = 0;
     let mut log = Vec::new();
     for i in range.clone() {
         let run = tmp.path().join(format!("killed_{i}"));
-        let delay = duration.mul_f64(fractions[i]);
+        let p = &points[i];
         let mut child = spawn_run(&pipeline, &run, &[]);
-        std::thread::sleep(delay);
-        let running = child.try_wait().unwrap().is_none();
+        // Until `after` artifacts are complete (or the run ended), then into the next one.
+        let mut running = true;
+        while RunFolderState::read(&run).artifacts < p.after {
+            if child.try_wait().unwrap().is_some() {
+                running = false;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let delay = Duration::from_secs_f64(walls[p.after] * p.fraction);
+        if running {
+            std::thread::sleep(delay);
+            running = child.try_wait().unwrap().is_none();
+        }
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
         let done = RunFolderState::read(&run);
         killed_midway += usize::from(running && !done.finished);
         log.push(format!(
-            "kill {i}: {:.0} ms ({:.3} of the run), {} artifacts complete{}",
+            "kill {i}: after {} of {n} artifacts + {:.0} ms ({:.2} of the next), {} artifacts complete{}",
+            p.after,
             delay.as_secs_f64() * 1e3,
-            fractions[i],
+            p.fraction,
             done.artifacts,
             if running {
                 ""
@@ -782,7 +822,7 @@ fn kill_and_resume(range: std::ops::Range<usize>) {
             "resume after kill {i} failed: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        assert_same_run(&clean, &run, &format!("kill {i} at {delay:?}"));
+        assert_same_run(&clean, &run, &format!("kill {i}"));
         let temps: Vec<_> = files_under(&run)
             .into_iter()
             .filter(|p| p.to_string_lossy().ends_with(".tmp"))

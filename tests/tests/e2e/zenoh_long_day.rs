@@ -192,9 +192,18 @@ fn a_router_restart_is_reported_frame_by_frame_and_predicted_across() {
 /// them, so the estimates stay on the robot (without the prediction, the belief moves at most
 /// two locations per estimate while the robot moved ten, and accuracy within ±2 frames falls
 /// to about 0.25).
-/// One `--latest` session fed `day_right` at `rate` times its speed; the estimates and the
-/// summary.
-fn latest_session(rate: &str) -> (Vec<serde_json::Value>, String) {
+#[test]
+fn latest_predicts_across_the_frames_it_skips() {
+    require!();
+    // The camera outruns localisation by construction, not by a rate that suits one machine's
+    // load: the test is the camera, and publishes day_right in bursts of BURST frames, each
+    // burst as fast as Zenoh takes it, the next only once the localizer has estimated the last
+    // frame of the one before (which `--latest` never skips: nothing newer came). While the
+    // localizer works on a burst's first frame the others arrive, and all but the newest are
+    // skipped. How many estimates a burst gets depends on the machine; what is asserted holds
+    // for any number: every skipped frame is counted, and the filter, predicting across them,
+    // stays on the robot.
+    const BURST: usize = 10;
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let ep = endpoint();
@@ -207,46 +216,30 @@ fn latest_session(rate: &str) -> (Vec<serde_json::Value>, String) {
         ],
     );
     loc.wait_for(1, |l| l.contains("subscribed"), LIMIT);
-    let input = fixture("gardens_point_day_right.mcap")
-        .canonicalize()
-        .unwrap();
-    let mut replay = Proc::start("replay", dir, &replay_args(&input, "rmw_zenoh", rate, &ep));
-    replay.success(LIMIT);
-    std::thread::sleep(Duration::from_secs(2));
+    let camera = Camera::connect(&ep);
+    let frames = read_messages(
+        &fixture("gardens_point_day_right.mcap"),
+        "/camera/image/compressed",
+    );
+    assert_eq!(frames.len(), 200);
+    for (b, burst) in frames.chunks(BURST).enumerate() {
+        for (k, m) in burst.iter().enumerate() {
+            camera.publish((b * BURST + k) as u64, m);
+        }
+        let last = (b * BURST + burst.len() - 1) as i64;
+        let deadline = Instant::now() + LIMIT;
+        while !estimates(&loc).iter().any(|e| true_frame(e) == last) {
+            assert!(
+                Instant::now() < deadline,
+                "no estimate of frame {last} within {LIMIT:?}:\n{}",
+                loc.err_text()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
     sigint(&loc);
     loc.success(LIMIT);
-    (estimates(&loc), loc.err_text())
-}
-
-#[test]
-fn latest_predicts_across_the_frames_it_skips() {
-    require!();
-    // The camera must outrun localisation by far, yet leave enough estimates to measure: about
-    // ten frames per estimate (seven to twelve) and at least ten estimates. How fast a frame is
-    // localised depends on the machine and its load, so the rate is lowered until a session is
-    // such a session; the rates step by about 1.2×, well inside the window's 12 / 7 (frames
-    // per estimate do not scale with the rate: 120× gave 12, 80× 6 on one run), so one of
-    // them lands in it. Measured here (a loaded 2-core machine): with the prediction, 11 estimates
-    // at 40×, accuracy 0.91; with one filter step per estimate (as before), 20 at 60×, 0.25.
-    // On a quiet machine 120× gave 12 estimates 16 frames apart (0.58): sparser than a
-    // session this test is about, hence the upper bound.
-    let mut tried = Vec::new();
-    let (es, err) = [
-        "200", "165", "140", "120", "100", "85", "72", "60", "50", "42", "35", "29", "24", "20",
-        "16", "13", "10", "8", "6", "5",
-    ]
-    .iter()
-    .find_map(|rate| {
-        let (es, err) = latest_session(rate);
-        let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
-        tried.push(format!(
-            "{rate}×: {} estimates, {skipped} skipped",
-            es.len()
-        ));
-        let n = es.len() as u64;
-        (n >= 10 && (7 * n..=12 * n).contains(&skipped)).then_some((es, err))
-    })
-    .unwrap_or_else(|| panic!("no rate gave a camera far faster than localisation: {tried:?}"));
+    let (es, err) = (estimates(&loc), loc.err_text());
     let skipped: u64 = es.iter().map(|e| field(e, "frames_skipped")).sum();
     let missed: u64 = es.iter().map(|e| field(e, "frames_missed")).sum();
     assert_eq!(missed, 0, "nothing is lost on loopback");
@@ -261,13 +254,21 @@ fn latest_predicts_across_the_frames_it_skips() {
         );
         previous = frame;
     }
-    let tail = 199 - previous as u64;
+    assert_eq!(previous, 199, "the last frame is estimated");
+    assert_eq!(
+        es.len() as u64 + skipped,
+        200,
+        "every frame is estimated or skipped"
+    );
     assert!(
-        err.contains(&format!("{} skipped for newer ones", skipped + tail)),
-        "the summary counts every skipped frame ({skipped} before the last estimate, {tail} after):\n{err}"
+        err.contains(&format!("{skipped} skipped for newer ones")),
+        "the summary counts every skipped frame ({skipped}):\n{err}"
     );
     let acc = accuracy(&es);
-    eprintln!("--latest: {tried:?}, accuracy {acc}");
+    eprintln!(
+        "--latest, bursts of {BURST}: {} estimates, {skipped} frames skipped, accuracy {acc}",
+        es.len()
+    );
     let detail: Vec<String> = es
         .iter()
         .map(|e| {
@@ -279,10 +280,71 @@ fn latest_predicts_across_the_frames_it_skips() {
             )
         })
         .collect();
+    // Most frames were passed over: the camera did outrun localisation (on any machine the
+    // burst's frames arrive while its first is being localised).
     assert!(
-        acc >= 0.6,
-        "LA-RC under --latest ({tried:?}): {acc}\n{detail:?}"
+        skipped >= 100,
+        "only {skipped} of 200 frames skipped: {detail:?}"
     );
+    assert!(acc >= 0.6, "LA-RC under --latest: {acc}\n{detail:?}");
+}
+
+/// The test's camera: ROS 2 CompressedImage messages on an rmw_zenoh key, each with the
+/// attachment (sequence number, source time) `larc replay` gives it, published with
+/// congestion control Block (nothing dropped).
+struct Camera {
+    _session: zenoh::Session,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    gid: [u8; 16],
+}
+
+impl Camera {
+    fn connect(ep: &str) -> Camera {
+        use zenoh::Wait;
+        let mut config = zenoh::Config::default();
+        config.insert_json5("mode", "\"client\"").unwrap();
+        config
+            .insert_json5("connect/endpoints", &format!("[\"{ep}\"]"))
+            .unwrap();
+        config
+            .insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        let session = zenoh::open(config).wait().unwrap();
+        let key = larc_zenoh::record::ros_key(
+            larc_zenoh::record::KeyStyle::RmwZenoh,
+            0,
+            "/camera/image/compressed",
+            "sensor_msgs/msg/CompressedImage",
+        );
+        let publisher = session
+            .declare_publisher(key)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
+            .wait()
+            .unwrap();
+        assert!(
+            larc_zenoh::wait_for_subscriber(&publisher, LIMIT),
+            "the localizer's subscription never arrived"
+        );
+        Camera {
+            _session: session,
+            publisher,
+            gid: *b"larc-test-camera",
+        }
+    }
+
+    fn publish(&self, seq: u64, m: &TestMessage) {
+        use zenoh::Wait;
+        self.publisher
+            .put(m.data.clone())
+            .attachment(larc_zenoh::sequence::attachment(
+                seq,
+                i64::try_from(m.log_time).unwrap(),
+                &self.gid,
+            ))
+            .wait()
+            .unwrap();
+    }
 }
 
 /// Ctrl-C ends `larc record` with a complete MCAP file of everything it received, which `larc

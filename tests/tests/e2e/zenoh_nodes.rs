@@ -10,7 +10,9 @@ use crate::zenoh_common::*;
 use larc_e2e::*;
 use larc_schemas::Table;
 
-const LIMIT: Duration = Duration::from_secs(150);
+/// A bound on every wait, for a test that hangs; far above what a loaded machine needs (the
+/// tests wait for progress, never for a time).
+const LIMIT: Duration = Duration::from_secs(600);
 
 fn node(dir: &Path, stage: &str, run: &str, ep: &str, extra: &[&str]) -> Proc {
     let mut args = vec![
@@ -21,7 +23,7 @@ fn node(dir: &Path, stage: &str, run: &str, ep: &str, extra: &[&str]) -> Proc {
         "--connect",
         ep,
         "--timeout",
-        "140",
+        "590",
     ];
     args.extend_from_slice(extra);
     let mut p = Proc::start(stage, dir, &args);
@@ -45,7 +47,7 @@ fn a_chain_of_nodes_persists_the_local_run_folder_and_record_replays_it() {
     let mut router = Proc::start(
         "router",
         dir,
-        &["router", "--listen", &ep, "--duration", "150"],
+        &["router", "--listen", &ep, "--duration", "900"],
     );
     router.wait_for(1, |l| l.starts_with("router "), LIMIT);
     let persist = ["--persist", ".", "--exit-after", "1"];
@@ -169,7 +171,7 @@ fn a_slow_subscriber_loses_nothing() {
     let mut router = Proc::start(
         "router",
         dir,
-        &["router", "--listen", &ep, "--duration", "150"],
+        &["router", "--listen", &ep, "--duration", "900"],
     );
     router.wait_for(1, |l| l.starts_with("router "), LIMIT);
     // The keypoints node takes tens of milliseconds per frame and queues one message: the
@@ -207,6 +209,9 @@ fn a_slow_subscriber_loses_nothing() {
         ],
     );
     rec.wait_for(1, |l| l.starts_with("record: subscribed"), LIMIT);
+    // Both subscriptions known to the router before the first frame is published (the decode
+    // node waits only for one subscriber): "subscribed" on a consumer's stderr is not that.
+    wait_for_consumers(&ep, 2, LIMIT);
     let input = fixture("gardens_point_day_right.mcap")
         .canonicalize()
         .unwrap();

@@ -178,6 +178,48 @@ impl Drop for Proc {
     }
 }
 
+/// Waits until `n` larc consumers reachable through the router at `ep` are subscribed: their
+/// flush points (`larc/flush/<zid>`, declared after their subscribers) answer a query sent
+/// through the router, which therefore knows their subscriptions. A consumer that printed
+/// "subscribed" may not be known to the router yet: a publisher starting then can have its
+/// first samples routed to the others only. Progress, not time: this returns as soon as the
+/// router knows them, on any machine.
+pub fn wait_for_consumers(ep: &str, n: usize, timeout: Duration) {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"client\"").unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!("[\"{ep}\"]"))
+        .unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    let deadline = Instant::now() + timeout;
+    loop {
+        let replies = session
+            .get("larc/flush/*")
+            .target(zenoh::query::QueryTarget::All)
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .timeout(Duration::from_secs(2))
+            .wait()
+            .unwrap();
+        // One answer per flush point (each answers with the query's key).
+        let mut answered = 0;
+        while let Ok(r) = replies.recv() {
+            answered += usize::from(r.result().is_ok());
+        }
+        if answered >= n {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{answered} of {n} consumers known to the router at {ep} within {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// A pipeline file over the Gardens Point fixtures, day_left the map and day_right the query,
 /// optionally only the first `seconds` of each recording.
 pub fn write_pipeline(dir: &Path, seconds: Option<f64>) -> PathBuf {
