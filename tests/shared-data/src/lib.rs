@@ -14,9 +14,13 @@ use std::path::PathBuf;
 /// The environment variable that makes the shared recordings required.
 pub const REQUIRE: &str = "LARC_REQUIRE_SHARED";
 
-/// `../shared` beside the repository.
+/// `../shared` beside the repository (this crate is `<repository>/tests/shared-data`).
 pub fn root() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared"))
+    let here = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    match here.ancestors().nth(3) {
+        Some(beside) => beside.join("shared"),
+        None => here.join("../../../shared"),
+    }
 }
 
 /// Whether the shared recordings are there (their two folders).
