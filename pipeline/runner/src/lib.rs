@@ -138,6 +138,16 @@ impl Exec<'_> {
         let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
         let key = artifact_key(stage, &n.params, &key_inputs_with_extras(&inputs, &extras));
         let forced = self.force == Some(stage);
+        // A record of this key whose files changed (edited, truncated, lost) is not reused:
+        // the run says which file and makes the artifact again.
+        if !forced
+            && let Some(rec) = self.folder.manifest.artifacts.get(name)
+            && rec.key == key
+            && let Err(why) = larc_io::run_folder::verify_artifact(&self.folder.root, name, rec)
+        {
+            self.progress
+                .note(&format!("{name}: not reused, {why:#}; making it again"));
+        }
         if !forced && let Some(rec) = self.folder.current(name, &key) {
             self.progress.note(&format!("{name}: current, reused"));
             self.nodes.push(NodeReport {
@@ -251,10 +261,16 @@ pub(crate) fn file_identity(path: &Path) -> anyhow::Result<String> {
                     .unwrap_or_default()
                     .as_bytes(),
             );
-            if f.is_dir() {
+            let meta =
+                std::fs::metadata(&f).with_context(|| format!("{}: cannot read", f.display()))?;
+            if meta.is_dir() {
                 h.update(file_identity(&f)?.as_bytes());
-            } else {
+            } else if meta.is_file() {
                 h.update(larc_io::tables::hash_file(&f)?.as_bytes());
+            } else {
+                // A FIFO, socket or device is not read (reading a FIFO waits for a writer, and
+                // decode takes no frame from it): its name and kind are its identity.
+                h.update(larc_io::tables::file_kind(&meta).as_bytes());
             }
         }
         Ok(larc_io::tables::identity(h.finalize()))
@@ -357,10 +373,6 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         progress,
         nodes: Vec::new(),
     };
-    // metrics.json is written with the metrics table, before the node is recorded. A folder
-    // without it (its tables copied with --from, or the file deleted) computes the metrics again
-    // rather than reusing or copying the table without them.
-    let metrics_json_missing = !root.join("metrics.json").is_file();
     let mut hashes: BTreeMap<String, String> = BTreeMap::new();
     for node in nodes {
         let mut inputs = Vec::with_capacity(node.inputs.len());
@@ -372,9 +384,6 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
                 plan::Input::File(f) => file_identity(f)
                     .with_context(|| format!("{}: input {}", node.name, f.display()))?,
             });
-        }
-        if node.kind == plan::NodeKind::Metrics && metrics_json_missing {
-            exec.force = Some("metrics");
         }
         let hash = exec.node(&node, inputs, |out| {
             compute::compute(&node, &pipeline, &root, out, progress)

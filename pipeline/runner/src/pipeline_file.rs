@@ -65,7 +65,9 @@ impl InputSpec {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Roles {
-    /// Traversals whose descriptors train the vocabulary.
+    /// Traversals whose descriptors train the vocabulary (only the profiles that use visual
+    /// words need them: thesis, fused, or any profile with `[kidnap]`).
+    #[serde(default)]
     pub vocabulary: Vec<String>,
     /// The map: its images are the known locations. Several traversals are several routes.
     pub reference: Vec<String>,
@@ -311,6 +313,24 @@ fn profile_defaults(doc: &mut toml::Table) {
         hmm.entry("unscored".to_owned())
             .or_insert_with(|| toml::Value::String("lowest_kept".to_owned()));
     }
+}
+
+/// An input must be a recording (a regular file) or a folder: a FIFO, socket or device would
+/// block the run when it is hashed for the artifact keys (and `larc decode` refuses them: it
+/// reads a recording's summary at its end and seeks back). A path that does not exist is left
+/// to the stages, which name it.
+fn refuse_special_file(name: &str, path: &Path) -> anyhow::Result<()> {
+    let Ok(meta) = std::fs::metadata(path) else {
+        return Ok(());
+    };
+    if meta.is_file() || meta.is_dir() {
+        return Ok(());
+    }
+    bail!(
+        "[inputs.{name}] {}: {}, not a recording or an image folder; give the recording's file (a pipe or FIFO cannot be read twice: copy it to a file first)",
+        path.display(),
+        larc_io::tables::file_kind(&meta)
+    )
 }
 
 /// Applies `section.key=value` to a TOML document.
@@ -723,6 +743,9 @@ impl PipelineFile {
     pub fn check_inputs(&self) -> anyhow::Result<()> {
         let mut any_folder = false;
         for (name, i) in &self.inputs {
+            for f in i.files() {
+                refuse_special_file(name, &f)?;
+            }
             let folders = i.files().iter().filter(|p| p.is_dir()).count();
             any_folder |= folders > 0;
             if folders > 0 && folders == i.files().len() {

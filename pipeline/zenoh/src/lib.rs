@@ -41,6 +41,7 @@ pub mod localize;
 pub mod node;
 pub mod record;
 pub mod sequence;
+pub mod tls;
 pub mod wire;
 
 use std::net::TcpListener;
@@ -171,7 +172,7 @@ impl Tls {
             ("--tls-cert", &self.cert),
             ("--tls-key", &self.key),
         ] {
-            if !path.is_file() {
+            if !path.exists() {
                 bail!("{what} {}: no such file", path.display());
             }
         }
@@ -329,6 +330,11 @@ impl ZenohOptions {
         if connect.is_empty() {
             connect = endpoints("connect/endpoints");
         }
+        // TLS files are checked now, not when the first link is opened: a bad one would be
+        // reported as an endpoint that cannot be reached, after the whole timeout.
+        if listen.iter().chain(&connect).any(|e| e.starts_with("tls/")) {
+            tls::check(&config)?;
+        }
         Ok(Resolved {
             config,
             mode,
@@ -457,6 +463,8 @@ pub fn wait_for_subscriber(publisher: &zenoh::pubsub::Publisher<'_>, timeout: Du
 
 /// Declares this session's flush point, `larc/flush/<zid>`: every larc consumer (node, worker
 /// inputs aside, `localize`, `record`) has one, so that publishers can wait for it ([`flush`]).
+/// Consumers declare it after their subscribers (declarations travel in order), so a flush
+/// point that answers a query is one whose subscribers a router already knows.
 pub fn declare_flush_point(session: &Session) -> anyhow::Result<zenoh::query::Queryable<()>> {
     let key = format!("{ROOT}/flush/{}", session.zid());
     session

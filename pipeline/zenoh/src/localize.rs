@@ -92,6 +92,7 @@ impl Map {
                 score.query
             );
         }
+        verify_map(run, &pipeline)?;
         let (evidence, catalog) = evidence_of(run, &pipeline, score)?;
         let mut reference_times = BTreeMap::new();
         let mut traversals: Vec<&str> = catalog
@@ -115,6 +116,37 @@ impl Map {
             reference_times,
         })
     }
+}
+
+/// Checks the map's tables against the run's manifest before any is loaded: a robot must not
+/// localise against a table that changed after the run made it.
+fn verify_map(run: &Path, pipeline: &larc_runner::PipelineFile) -> anyhow::Result<()> {
+    let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
+    let refs = &pipeline.roles.reference;
+    let mut files: Vec<String> = if pipeline.profile == larc_runner::pipeline_file::Profile::Thesis
+    {
+        vec!["vocabulary.parquet".into(), "location_index.parquet".into()]
+    } else {
+        refs.iter().map(|t| format!("global/{t}.parquet")).collect()
+    };
+    let present = |rel: &String| run.join(rel).is_file();
+    files.extend(
+        refs.iter()
+            .map(|t| format!("frames/{t}.parquet"))
+            .filter(present),
+    );
+    if pipeline.hmm.learn.is_some() {
+        files.extend(
+            pipeline
+                .roles
+                .queries
+                .iter()
+                .map(|q| format!("posteriors/{q}.parquet"))
+                .filter(present),
+        );
+    }
+    larc_io::run_folder::verify_files(run, &manifest, &files)
+        .with_context(|| format!("--map {}: the map cannot be trusted", run.display()))
 }
 
 /// What a run's frames are scored against, by its profile, and the map's locations.
@@ -832,7 +864,6 @@ pub fn run_live(
         .wait()
         .map_err(zerr(format!("declaring the publisher {}", options.publish)))?;
     // Arrival is stamped in the callback, before any queueing.
-    let _flush_point = crate::declare_flush_point(session)?;
     let inbox = Arc::new(Inbox::new(
         if options.latest { 1 } else { 64 },
         options.latest,
@@ -843,6 +874,8 @@ pub fn run_live(
         .callback(move |s| cb_inbox.push((now_ns(), s)))
         .wait()
         .map_err(zerr(format!("subscribing to {}", options.topic)))?;
+    // After the subscriber: a flush point that answers is one whose subscriber is declared.
+    let _flush_point = crate::declare_flush_point(session)?;
     // Ctrl-C ends the session with its summary, not the process.
     let _graceful = larc_io::interrupt::Graceful::hold();
     progress.note(&format!(

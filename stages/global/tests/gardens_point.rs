@@ -66,6 +66,7 @@ fn seqslam_recall(differences: &[f32], n: usize) -> f64 {
 
 #[test]
 fn shift_hog_recall_at_1_day_to_day_and_day_to_night() {
+    larc_shared_data::require!();
     let t0 = std::time::Instant::now();
     let names = ["day_left", "day_right", "night_right"];
     let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
@@ -140,6 +141,7 @@ fn shift_hog_recall_at_1_day_to_day_and_day_to_night() {
 /// sum of z-scores) finds more places than either.
 #[test]
 fn regional_recall_at_1_day_to_day_and_complements_shift_hog() {
+    larc_shared_data::require!();
     let (map, day) = (load("day_left"), load("day_right"));
     let params = larc_global::RegionalParams::default();
     let describe = |frames: &[GrayImage]| -> Vec<larc_global::RegionalDescriptor> {

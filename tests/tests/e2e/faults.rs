@@ -151,6 +151,7 @@ pub(crate) fn with_column(
 /// A JPEG whose frame header says it is 0 pixels high, in an otherwise good recording.
 #[test]
 fn a_zero_sized_jpeg_is_named_by_message_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let mut messages: Vec<TestMessage> = read_messages(
         &fixture("gardens_point_day_left.mcap"),
@@ -195,6 +196,7 @@ fn a_zero_sized_jpeg_is_named_by_message_and_nothing_is_written() {
 /// Only one bad message, a JPEG body that does not decode (CompressedImage parses fine).
 #[test]
 fn a_jpeg_that_does_not_decode_in_a_recording_is_named_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let mut messages: Vec<TestMessage> = read_messages(
         &fixture("gardens_point_day_left.mcap"),
@@ -245,6 +247,7 @@ fn a_jpeg_that_does_not_decode_in_a_recording_is_named_and_nothing_is_written() 
 /// Every command that reads a table, given a table of another kind.
 #[test]
 fn a_table_of_the_wrong_kind_is_refused_by_every_command_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -357,6 +360,7 @@ fn a_table_of_the_wrong_kind_is_refused_by_every_command_and_nothing_is_written(
 /// A column missing, and a column of the right name but another type.
 #[test]
 fn missing_or_mistyped_columns_are_named_and_nothing_is_written() {
+    require!();
     use arrow_array::{ArrayRef, RecordBatch};
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
@@ -449,6 +453,7 @@ fn missing_or_mistyped_columns_are_named_and_nothing_is_written() {
 /// NaN and negative scores: the filter and the metrics refuse them, naming file and column.
 #[test]
 fn nan_or_negative_scores_are_refused_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -500,6 +505,7 @@ fn nan_or_negative_scores_are_refused_and_nothing_is_written() {
 /// Descriptors whose colour histograms have another length than the vocabulary's.
 #[test]
 fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     small_tables(d);
@@ -584,6 +590,7 @@ fn a_vocabulary_from_another_channel_layout_is_refused_and_nothing_is_written() 
 /// stays exactly as it was.
 #[test]
 fn bad_pipeline_files_are_refused_and_leave_the_run_folder_untouched() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let rec = fixture("rtabmap_ros2_and_foxglove.mcap");
@@ -719,48 +726,88 @@ fn splitmix(state: &mut u64) -> u64 {
 
 /// Seed of the kill points (recorded in the report).
 const KILL_SEED: u64 = 0x1a4c_2010;
-/// Kill points in all: the run's duration is cut into this many equal slices and each kill
-/// falls at a seeded random moment of its own slice, so the kills cover every stage.
+/// Kill points in all: the run's artifacts, in the order they are made, are cut into this many
+/// equal slices and each kill falls at a seeded random point of its own slice, so the kills
+/// cover every stage.
 const KILLS: usize = 20;
 
+/// Where a kill falls: once `after` artifacts are complete (the manifest records them), a
+/// `fraction` of the time the next artifact took in the clean run.
+struct KillPoint {
+    after: usize,
+    fraction: f64,
+}
+
 /// Kills `larc run` with SIGKILL at the kill points `range` (of [`KILLS`]), reruns it to the end
-/// each time, and checks the folder against an uninterrupted run.
+/// each time, and checks the folder against an uninterrupted run. The kills are placed by the
+/// run's progress (artifacts complete), not by fractions of a clean run's wall time: a killed
+/// run slower than the clean one (a busy machine) is still killed in the stage it was meant
+/// to be killed in.
 fn kill_and_resume(range: std::ops::Range<usize>) {
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_30(tmp.path());
     let clean = tmp.path().join("clean");
     let t = Instant::now();
-    let out = spawn_run(&pipeline, &clean, &[])
-        .wait_with_output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let report = larc([
+        "run".as_ref(),
+        pipeline.as_os_str(),
+        "--out".as_ref(),
+        clean.as_os_str(),
+        "--json".as_ref(),
+        "-q".as_ref(),
+    ])
+    .success();
     let duration = t.elapsed();
+    // The artifacts in the order the run made them, with the time each took.
+    let report: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let walls: Vec<f64> = report["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["wall_s"].as_f64().unwrap())
+        .collect();
+    let n = walls.len();
+    assert!(n >= 10, "{report}");
     let mut state = KILL_SEED;
-    let fractions: Vec<f64> = (0..KILLS)
+    let points: Vec<KillPoint> = (0..KILLS)
         .map(|i| {
-            (i as f64 + (splitmix(&mut state) >> 11) as f64 / (1u64 << 53) as f64) / KILLS as f64
+            let u = (splitmix(&mut state) >> 11) as f64 / (1u64 << 53) as f64;
+            let at = (i as f64 + u) / KILLS as f64 * n as f64;
+            KillPoint {
+                after: (at as usize).min(n - 1),
+                fraction: at.fract(),
+            }
         })
         .collect();
     let mut killed_midway = 0;
     let mut log = Vec::new();
     for i in range.clone() {
         let run = tmp.path().join(format!("killed_{i}"));
-        let delay = duration.mul_f64(fractions[i]);
+        let p = &points[i];
         let mut child = spawn_run(&pipeline, &run, &[]);
-        std::thread::sleep(delay);
-        let running = child.try_wait().unwrap().is_none();
+        // Until `after` artifacts are complete (or the run ended), then into the next one.
+        let mut running = true;
+        while RunFolderState::read(&run).artifacts < p.after {
+            if child.try_wait().unwrap().is_some() {
+                running = false;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let delay = Duration::from_secs_f64(walls[p.after] * p.fraction);
+        if running {
+            std::thread::sleep(delay);
+            running = child.try_wait().unwrap().is_none();
+        }
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
         let done = RunFolderState::read(&run);
         killed_midway += usize::from(running && !done.finished);
         log.push(format!(
-            "kill {i}: {:.0} ms ({:.3} of the run), {} artifacts complete{}",
+            "kill {i}: after {} of {n} artifacts + {:.0} ms ({:.2} of the next), {} artifacts complete{}",
+            p.after,
             delay.as_secs_f64() * 1e3,
-            fractions[i],
+            p.fraction,
             done.artifacts,
             if running {
                 ""
@@ -775,7 +822,7 @@ fn kill_and_resume(range: std::ops::Range<usize>) {
             "resume after kill {i} failed: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        assert_same_run(&clean, &run, &format!("kill {i} at {delay:?}"));
+        assert_same_run(&clean, &run, &format!("kill {i}"));
         let temps: Vec<_> = files_under(&run)
             .into_iter()
             .filter(|p| p.to_string_lossy().ends_with(".tmp"))
@@ -819,11 +866,13 @@ impl RunFolderState {
 
 #[test]
 fn sigkill_at_the_first_ten_of_twenty_seeded_points_then_resume_gives_the_clean_run() {
+    require!();
     kill_and_resume(0..KILLS / 2);
 }
 
 #[test]
 fn sigkill_at_the_last_ten_of_twenty_seeded_points_then_resume_gives_the_clean_run() {
+    require!();
     kill_and_resume(KILLS / 2..KILLS);
 }
 
@@ -834,6 +883,7 @@ fn sigkill_at_the_last_ten_of_twenty_seeded_points_then_resume_gives_the_clean_r
 /// does not round-trip every f64).
 #[test]
 fn metrics_json_survives_a_rerun_a_copy_and_a_lost_file() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_30(tmp.path());
     let a = tmp.path().join("a");
@@ -934,6 +984,7 @@ fn assert_manifest_intact(run: &Path) -> usize {
 /// clean run's tables.
 #[test]
 fn a_full_disk_stops_the_run_clearly_and_keeps_what_was_complete() {
+    require!();
     let Some(disk) = Tmpfs::mount("2M") else {
         eprintln!("skipped: mounting a tmpfs is not permitted here (needs root)");
         return;
@@ -1009,6 +1060,7 @@ fn a_full_disk_stops_the_run_clearly_and_keeps_what_was_complete() {
 /// rerun fails clearly and the previous artifacts and manifest are exactly as they were.
 #[test]
 fn a_full_disk_during_a_rerun_leaves_the_previous_artifacts_intact() {
+    require!();
     let Some(disk) = Tmpfs::mount("16M") else {
         eprintln!("skipped: mounting a tmpfs is not permitted here (needs root)");
         return;
@@ -1108,6 +1160,7 @@ fn wait_for_first_artifact(child: &mut Child, run: &Path) {
 /// folder ends exactly as a clean run of the first pipeline; `larc stage` is refused too.
 #[test]
 fn two_runs_on_one_folder_cannot_corrupt_it_in_either_order() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let pipeline = pipeline_30(tmp.path());
     let other = ["--set", "vocabulary.k=8"];

@@ -41,6 +41,7 @@ fn recall(m: &serde_json::Value, kind: &str) -> f64 {
 
 #[test]
 fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
@@ -98,6 +99,7 @@ fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
 
 #[test]
 fn robust_tables_are_the_same_bytes_for_any_thread_count() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
@@ -134,6 +136,7 @@ fn robust_tables_are_the_same_bytes_for_any_thread_count() {
 
 #[test]
 fn sections_a_profile_cannot_use_are_refused() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let out = d.join("run").display().to_string();
@@ -208,6 +211,7 @@ fn sections_a_profile_cannot_use_are_refused() {
 /// copied from the base run so that only the global channel is recomputed.
 #[test]
 fn every_global_key_changes_the_scores() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
@@ -286,6 +290,7 @@ fn every_global_key_changes_the_scores() {
 /// Every `[global.seqslam]` key of the baseline acts on its sequence search (the posteriors).
 #[test]
 fn every_seqslam_key_changes_the_sequence_search() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "profile = \"baseline\"\n");
@@ -326,6 +331,7 @@ fn every_seqslam_key_changes_the_sequence_search() {
 /// localise as well as the whole-image channels alone — it never loses to its best channel.
 #[test]
 fn the_fused_profile_weighs_out_a_channel_that_is_noise() {
+    require!();
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");

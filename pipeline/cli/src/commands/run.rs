@@ -88,6 +88,19 @@ pub struct EngineArgs {
     /// Ray: retries of a task whose larc failed (a task whose node died is always retried).
     #[arg(long, value_name = "N")]
     pub retry_failed: Option<u32>,
+    /// Ray: give up after this many seconds without reaching the cluster (or starting a local
+    /// one), saying what was waited for (default 60).
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub connect_timeout: Option<std::time::Duration>,
+}
+
+fn parse_seconds(s: &str) -> Result<std::time::Duration, String> {
+    s.trim_end_matches('s')
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v > 0.0 && *v < 1e9)
+        .map(std::time::Duration::from_secs_f64)
+        .ok_or_else(|| format!("`{s}` is not a positive number of seconds"))
 }
 
 impl EngineArgs {
@@ -100,6 +113,7 @@ impl EngineArgs {
                 ("--larc-bin", self.larc_bin.is_some()),
                 ("--shard-frames", self.shard_frames.is_some()),
                 ("--retry-failed", self.retry_failed.is_some()),
+                ("--connect-timeout", self.connect_timeout.is_some()),
             ];
             if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
                 anyhow::bail!("{flag} is an option of the Ray engine; add --engine ray");
@@ -113,6 +127,7 @@ impl EngineArgs {
             larc: self.larc_bin.clone(),
             shard_frames: self.shard_frames.unwrap_or(d.shard_frames),
             retry_failed: self.retry_failed.unwrap_or(d.retry_failed),
+            connect_timeout: self.connect_timeout.unwrap_or(d.connect_timeout),
         }))
     }
 }
@@ -179,6 +194,7 @@ fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
             f("roc_auc"),
             f("pr_auc")
         );
+        print_warnings(&m["warnings"]);
     }
     for (q, m) in r.metrics["larc"].as_object().into_iter().flatten() {
         let step = |k: &str, i: usize| {
@@ -198,8 +214,25 @@ fn print_report(r: &RunReport, json: bool) -> anyhow::Result<()> {
             step("mean_entropy", 3),
             step("mean_entropy", 9)
         );
+        print_warnings(&m["warnings"]);
+    }
+    if r.metrics["kidnap"]["warnings"].is_array() {
+        outln!("kidnapping:");
+        print_warnings(&r.metrics["kidnap"]["warnings"]);
     }
     Ok(())
+}
+
+/// The reasons a line of numbers above measures nothing (`warnings` of metrics.json), under it.
+pub(crate) fn print_warnings(w: &serde_json::Value) {
+    for w in w
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|w| w.as_str())
+    {
+        outln!("      NOT A MEASUREMENT: {w}");
+    }
 }
 
 pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
@@ -338,6 +371,14 @@ fn read_params(run: &Path) -> anyhow::Result<serde_json::Value> {
     Ok(serde_json::to_value(t)?)
 }
 
+/// `metrics.json` of run folder `run`, checked against the run's manifest first: a number
+/// edited after the run is not the run's.
+fn read_run_metrics(run: &Path) -> anyhow::Result<serde_json::Value> {
+    let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
+    larc_io::run_folder::verify_files(run, &manifest, &["metrics.json".to_owned()])?;
+    read_json(&run.join("metrics.json"))
+}
+
 pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     let (mut pa, mut pb, mut ma, mut mb) = (
         BTreeMap::new(),
@@ -347,8 +388,8 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     );
     leaves("", &read_params(&a.a)?, &mut pa);
     leaves("", &read_params(&a.b)?, &mut pb);
-    leaves("", &read_json(&a.a.join("metrics.json"))?, &mut ma);
-    leaves("", &read_json(&a.b.join("metrics.json"))?, &mut mb);
+    leaves("", &read_run_metrics(&a.a)?, &mut ma);
+    leaves("", &read_run_metrics(&a.b)?, &mut mb);
     let keys = |x: &BTreeMap<String, serde_json::Value>,
                 y: &BTreeMap<String, serde_json::Value>|
      -> Vec<String> {
