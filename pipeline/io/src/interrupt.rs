@@ -14,6 +14,12 @@
 //! holds a [`Graceful`] guard instead: while one is held, the first signal only sets
 //! [`stop_requested`], the command finishes its output (a complete recording, a summary) and
 //! exits normally; a second signal ends the process at once, as above.
+//!
+//! A library caller that handles signals itself (the Python package, whose Ctrl-C is Python's)
+//! asks the work in progress to stop with [`cancel`]: from then on every table write fails
+//! with [`crate::tables::TableError::Interrupted`], so a stage ends at its next batch, its
+//! error unwinds as any error does (temporary files removed, run folder lock released) and the
+//! caller reports the interrupt; [`clear_cancel`] lets the next piece of work run.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -25,6 +31,24 @@ static LIVE: Mutex<BTreeSet<PathBuf>> = Mutex::new(BTreeSet::new());
 static GRACEFUL: AtomicUsize = AtomicUsize::new(0);
 /// A signal arrived while a [`Graceful`] guard was held.
 static STOP: AtomicBool = AtomicBool::new(false);
+/// A library caller asked the work in progress to stop ([`cancel`]).
+static CANCEL: AtomicBool = AtomicBool::new(false);
+
+/// Asks the work in progress in this process to stop at its next table write (see the module
+/// docs); for callers that handle signals themselves.
+pub fn cancel() {
+    CANCEL.store(true, Ordering::SeqCst);
+}
+
+/// Whether [`cancel`] was called since the last [`clear_cancel`].
+pub fn cancelled() -> bool {
+    CANCEL.load(Ordering::SeqCst)
+}
+
+/// Lets work run again after [`cancel`].
+pub fn clear_cancel() {
+    CANCEL.store(false, Ordering::SeqCst);
+}
 
 /// While held, the first `SIGINT`/`SIGTERM`/`SIGHUP` asks the holder to stop
 /// ([`stop_requested`]) instead of ending the process.

@@ -1,8 +1,9 @@
 //! Progress reporting: a bar with counts and rate on a terminal, a few plain log lines
-//! otherwise, nothing with `--quiet`.
+//! otherwise, nothing with `--quiet`; or every line to a [`LineSink`] (a library's log, such as
+//! Python's `logging`).
 
 use std::io::IsTerminal;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -15,11 +16,26 @@ pub enum Verbosity {
     Verbose,
 }
 
+/// What a line of progress is, for a [`LineSink`] that files lines by importance.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LineKind {
+    /// A line for the user ([`Progress::note`]): a node computed or reused, a warning.
+    Note,
+    /// A stage started or finished, with its count and rate.
+    Stage,
+    /// A stage's count so far (verbose only).
+    Count,
+}
+
+/// Where a [`Progress`] made by [`Progress::to_sink`] sends its lines instead of stderr.
+pub type LineSink = Arc<dyn Fn(LineKind, &str) + Send + Sync>;
+
 /// Progress of one stage at a time. Cheap to call from many threads.
 pub struct Progress {
     verbosity: Verbosity,
     terminal: bool,
     state: Mutex<Option<Stage>>,
+    sink: Option<LineSink>,
 }
 
 struct Stage {
@@ -38,6 +54,26 @@ impl Progress {
             verbosity,
             terminal: std::io::stderr().is_terminal(),
             state: Mutex::new(None),
+            sink: None,
+        }
+    }
+
+    /// Progress whose every line goes to `sink` (never a bar, nothing on stderr): for library
+    /// callers with a log of their own. `verbosity` chooses the lines as for stderr.
+    pub fn to_sink(verbosity: Verbosity, sink: LineSink) -> Progress {
+        Progress {
+            verbosity,
+            terminal: false,
+            state: Mutex::new(None),
+            sink: Some(sink),
+        }
+    }
+
+    /// Writes one line to the sink, or to stderr.
+    fn line(&self, kind: LineKind, text: &str) {
+        match &self.sink {
+            Some(sink) => sink(kind, text),
+            None => eprintln!("{text}"),
         }
     }
 
@@ -59,7 +95,7 @@ impl Progress {
         let state = self.state.lock().unwrap_or_else(|e| e.into_inner());
         match state.as_ref().and_then(|s| s.bar.as_ref()) {
             Some(bar) => bar.println(text),
-            None => eprintln!("{text}"),
+            None => self.line(LineKind::Note, text),
         }
     }
 
@@ -80,7 +116,7 @@ impl Progress {
             bar
         });
         if bar.is_none() && self.verbosity != Verbosity::Quiet {
-            eprintln!("{name}: started ({total} items)");
+            self.line(LineKind::Stage, &format!("{name}: started ({total} items)"));
         }
         let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
         *state = Some(Stage {
@@ -104,7 +140,10 @@ impl Progress {
                 && s.total > 0
                 && s.done >= s.next_log.max(1)
             {
-                eprintln!("{}: {}/{}", s.name, s.done, s.total);
+                self.line(
+                    LineKind::Count,
+                    &format!("{}: {}/{}", s.name, s.done, s.total),
+                );
                 s.next_log = s.done + s.total / 4;
             }
         }
@@ -144,7 +183,10 @@ impl Progress {
                 } else {
                     0.0
                 };
-                eprintln!("{}: {} items in {secs:.1} s ({rate:.1}/s)", s.name, s.done);
+                self.line(
+                    LineKind::Stage,
+                    &format!("{}: {} items in {secs:.1} s ({rate:.1}/s)", s.name, s.done),
+                );
             }
         }
     }

@@ -57,6 +57,9 @@ pub enum TableError {
     /// A shard file of a distributed run that cannot be written or read.
     #[error("{}: shard file: {problem}", path.display())]
     Shard { path: PathBuf, problem: String },
+    /// The caller asked the work to stop ([`crate::interrupt::cancel`]); nothing was written.
+    #[error("{path}: interrupted; the table was not written")]
+    Interrupted { path: String },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> TableError + '_ {
@@ -314,8 +317,14 @@ impl TableWriter {
         })
     }
 
-    /// Appends a batch of the table (built by the table's `to_batch`).
+    /// Appends a batch of the table (built by the table's `to_batch`). Fails once the caller
+    /// asked the work to stop ([`crate::interrupt::cancel`]): a stage ends at its next batch.
     pub fn write(&mut self, batch: &RecordBatch) -> Result<()> {
+        if crate::interrupt::cancelled() {
+            return Err(TableError::Interrupted {
+                path: self.path.display().to_string(),
+            });
+        }
         if batch.schema().fields() != self.schema.fields() {
             return Err(TableError::WrongBatch {
                 path: self.path.display().to_string(),
