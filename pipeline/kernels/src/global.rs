@@ -179,15 +179,30 @@ impl GlobalMap {
     /// Reads the reference traversals' global descriptors (tables of one channel, made with
     /// `params`).
     pub fn open(tables_given: &[Input], params: &GlobalParams) -> anyhow::Result<GlobalMap> {
-        let describer = GlobalDescriber::new(params)?;
-        let mut by_traversal: BTreeMap<String, Vec<DescriptorRow>> = BTreeMap::new();
+        // The parameters first, as before any table is read.
+        params.validate()?;
+        let mut rows = Vec::new();
         let mut inputs = Vec::new();
         for input in tables_given {
-            let rows = read_global(&input.path, params)?;
-            for r in rows {
-                by_traversal.entry(r.traversal.clone()).or_default().push(r);
-            }
+            rows.extend(read_global(&input.path, params)?);
             inputs.push((input.name.clone(), input.hash()?));
+        }
+        let mut map = GlobalMap::from_descriptors(rows, params)?;
+        map.inputs = inputs;
+        Ok(map)
+    }
+
+    /// The map of reference descriptor rows already in memory (made with `params`, as
+    /// [`GlobalDescriber::describe`] makes them): one location per frame, traversals in name
+    /// order, each traversal's frames in order from 0.
+    pub fn from_descriptors(
+        rows: Vec<DescriptorRow>,
+        params: &GlobalParams,
+    ) -> anyhow::Result<GlobalMap> {
+        let describer = GlobalDescriber::new(params)?;
+        let mut by_traversal: BTreeMap<String, Vec<DescriptorRow>> = BTreeMap::new();
+        for r in rows {
+            by_traversal.entry(r.traversal.clone()).or_default().push(r);
         }
         let mut spans = Vec::new();
         let mut descriptors = Vec::new();
@@ -232,7 +247,7 @@ impl GlobalMap {
             describer,
             references,
             catalog: LocationCatalog::new(spans),
-            inputs,
+            inputs: Vec::new(),
         })
     }
 
