@@ -19,9 +19,12 @@
 //! - [`ray`], [`tasks`]: the Ray engine: the plan as tasks (shards and merges), each run by
 //!   `larc task` on a node of the cluster, merged into tables identical to a local run's.
 //! - [`demo`]: `larc demo`, the thesis' experiments on synthetic data.
+//! - [`live`]: live localisation against a run's map, one frame at a time, without a transport
+//!   (`larc localize` and the Python package call it).
 
 pub mod compute;
 pub mod demo;
+pub mod live;
 pub mod pipeline_file;
 pub mod plan;
 pub mod quality;

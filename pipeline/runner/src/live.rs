@@ -1,0 +1,391 @@
+//! Live localisation without a transport: a run folder's map ([`Map`]) and the filter over it,
+//! one frame at a time ([`Localizer`]). `larc localize` (Zenoh, `larc-zenoh`) and the Python
+//! package's `Localizer` call it; neither computes anything of its own.
+//!
+//! Per frame, exactly the offline path of the map run's profile. Robust and baseline: pixels →
+//! the global descriptor ([`larc_kernels::global::GlobalDescriber`]) → its z-exp scores against
+//! the map's global descriptors ([`larc_kernels::global::GlobalMap::score_rows`]) → one step of
+//! the forward filter. Thesis: pixels → DoG keypoints ([`larc_keypoints::Detector`])
+//! → histograms ([`larc_histograms::describe_frame`]) → words (the run's vocabulary) → TF-IDF
+//! scores against the run's location index (thesis eq. 3.4, [`larc_tfidf::Scorer`], query terms
+//! built as [`larc_tfidf::Queries`] builds them) → one step of the forward filter (thesis eq.
+//! 4.1, [`larc_hmm::ForwardFilter`]) with the run's HMM parameters → the belief's summary. Fed
+//! the frames of a query traversal in order, the estimates are the offline `route` run of
+//! `posteriors/<traversal>.parquet`, step for step.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use larc_schemas::frames::Frame;
+use larc_schemas::location_index::LocationCatalog;
+use larc_tfidf::{Grouping, Scorer, TfidfIndex};
+use serde::Serialize;
+
+/// The thesis profile's map: visual words and their TF-IDF index.
+pub struct WordsMap {
+    pub vocabulary: larc_clustering::Vocabulary,
+    pub index: TfidfIndex,
+    pub keypoints: larc_keypoints::Params,
+    pub histograms: larc_histograms::Params,
+    pub score: larc_tfidf::ScoreParams,
+}
+
+/// The robust and baseline profiles' map: the reference frames' global descriptors.
+pub struct GlobalEvidence {
+    pub map: larc_kernels::global::GlobalMap,
+    pub exclude_recent: u32,
+    pub top_k: u32,
+}
+
+/// What a frame is scored against, by the map run's profile.
+pub enum Evidence {
+    Words(Box<WordsMap>),
+    Global(Box<GlobalEvidence>),
+}
+
+/// What live localisation needs from a run folder.
+pub struct Map {
+    pub evidence: Evidence,
+    pub catalog: LocationCatalog,
+    pub hmm: larc_hmm::Params,
+    /// Which HMM that is: the run's `[hmm]` as given, or the model learned from one of its
+    /// query traversals.
+    pub hmm_source: String,
+    /// Capture time of each reference frame, when the run has the frames tables.
+    pub reference_times: BTreeMap<(String, u32), i64>,
+}
+
+impl Map {
+    /// Loads `RUN/vocabulary.parquet`, `RUN/location_index.parquet` and the parameters of
+    /// `RUN/pipeline.toml` (and the reference frames' timestamps from `RUN/frames/`).
+    pub fn load(run: &Path) -> anyhow::Result<Map> {
+        let pipeline = crate::PipelineFile::read(&run.join("pipeline.toml"), &[])
+            .with_context(|| format!("{}: not a run folder", run.display()))?;
+        let score = pipeline.tfidf.score_params();
+        if score.query != Grouping::Image {
+            bail!(
+                "{}: the run scores `{}` queries; live localisation scores one image at a time (tfidf.query = \"image\")",
+                run.display(),
+                score.query
+            );
+        }
+        let (evidence, catalog) = evidence_of(run, &pipeline, score)?;
+        let mut reference_times = BTreeMap::new();
+        let mut traversals: Vec<&str> = catalog
+            .spans()
+            .iter()
+            .map(|s| s.traversal.as_str())
+            .collect();
+        traversals.dedup();
+        for t in traversals {
+            let path = run.join("frames").join(format!("{t}.parquet"));
+            if path.is_file() {
+                reference_times.extend(larc_kernels::index::read_timestamps(&[path])?);
+            }
+        }
+        let (hmm, hmm_source) = filter_model_of(run, &pipeline)?;
+        Ok(Map {
+            evidence,
+            catalog,
+            hmm,
+            hmm_source,
+            reference_times,
+        })
+    }
+}
+
+/// What a run's frames are scored against, by its profile, and the map's locations.
+fn evidence_of(
+    run: &Path,
+    pipeline: &crate::PipelineFile,
+    score: larc_tfidf::ScoreParams,
+) -> anyhow::Result<(Evidence, LocationCatalog)> {
+    if pipeline.profile == crate::pipeline_file::Profile::Thesis {
+        let (_, vocabulary) =
+            larc_kernels::vocabulary::read_vocabulary(&run.join("vocabulary.parquet"))?;
+        let (_, index) = larc_kernels::index::read_index(&run.join("location_index.parquet"))?;
+        let catalog = index.catalog();
+        let words = WordsMap {
+            vocabulary,
+            index,
+            keypoints: pipeline.keypoints.clone(),
+            histograms: pipeline.histograms.clone(),
+            score,
+        };
+        return Ok((Evidence::Words(Box::new(words)), catalog));
+    }
+    if pipeline.profile == crate::pipeline_file::Profile::Fused {
+        bail!(
+            "{}: the run's profile is fused, whose weight is learned over whole query traversals; live localisation takes a map run of profile robust, baseline or thesis",
+            run.display()
+        );
+    }
+    let params = pipeline.global_params();
+    let tables: Vec<larc_io::tables::Input> = pipeline
+        .roles
+        .reference
+        .iter()
+        .map(|t| larc_io::tables::Input::in_run(run, format!("global/{t}.parquet")))
+        .collect();
+    let map = larc_kernels::global::GlobalMap::open(&tables, &params)?;
+    let catalog = map.catalog.clone();
+    let global = GlobalEvidence {
+        map,
+        exclude_recent: pipeline.tfidf.exclude_recent,
+        top_k: pipeline.tfidf.top_k,
+    };
+    Ok((Evidence::Global(Box::new(global)), catalog))
+}
+
+/// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
+/// model learned from its first query traversal that has posteriors (the robot's motion along
+/// the map is what EM learns, and the run's queries are such motion).
+fn filter_model_of(
+    run: &Path,
+    pipeline: &crate::PipelineFile,
+) -> anyhow::Result<(larc_hmm::Params, String)> {
+    if pipeline.hmm.learn.is_none() {
+        return Ok((
+            pipeline.hmm.clone(),
+            "the run's [hmm] parameters".to_owned(),
+        ));
+    }
+    for q in &pipeline.roles.queries {
+        let path = run.join("posteriors").join(format!("{q}.parquet"));
+        if !path.is_file() {
+            continue;
+        }
+        let origin = path.display().to_string();
+        let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Posteriors)?
+            .provenance_or_default();
+        if let (params, Some(m)) = larc_kernels::filter::filter_model(&prov, &origin)? {
+            let source = format!(
+                "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
+                m.initial_log_likelihood, m.log_likelihood
+            );
+            return Ok((params, source));
+        }
+    }
+    bail!(
+        "{}: the run learns its HMM ([hmm.learn]) but no posteriors table holds a learned model; run `larc run` to the end first",
+        run.display()
+    )
+}
+
+/// One of the most probable locations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopLocation {
+    pub location: u32,
+    pub traversal: String,
+    pub frame: u32,
+    pub probability: f64,
+}
+
+/// The filtered location estimate of one frame, as published.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Estimate {
+    /// Frames localised since the start (0-based): the filter's step − 1.
+    pub seq: u64,
+    /// Capture time of the frame (its header stamp; the receive time when it has none).
+    pub timestamp_ns: i64,
+    /// Where the frame came from: the key expression it arrived on.
+    pub key: String,
+    /// The frame's traversal and index as it arrived (larc frames), or `live` and the frame's
+    /// place in the camera's stream (ROS 2 frames: it advances by the frames passed over,
+    /// missed or skipped, so it keeps the camera's numbering).
+    pub traversal: String,
+    pub frame_index: u32,
+    /// The most probable location (argmax of the belief; ties: lowest id).
+    pub location: u32,
+    /// The location's reference traversal and first frame.
+    pub reference_traversal: String,
+    pub reference_frame: u32,
+    /// Capture time of that reference frame, when the map has its frames table.
+    pub reference_timestamp_ns: Option<i64>,
+    /// Its probability.
+    pub probability: f64,
+    /// Positional entropy of the belief in bits (thesis eq. 4.2).
+    pub entropy: f64,
+    /// The entropy within the peak window around the argmax, in bits.
+    pub peak_entropy: f64,
+    /// The `hmm.top_k` most probable locations, most probable first.
+    pub top: Vec<TopLocation>,
+    /// Keypoints and words found in the frame.
+    pub keypoints: u32,
+    pub words: u32,
+    /// When the frame's message arrived (ns since the Unix epoch).
+    pub receive_ns: i64,
+    /// When the estimate was published (ns since the Unix epoch).
+    pub publish_ns: i64,
+    /// Computing time of this frame, decode to estimate.
+    pub processing_ns: u64,
+    /// `publish_ns − receive_ns`: processing plus time spent queued.
+    pub latency_ns: i64,
+    /// Frames of this frame's source that never arrived since its previous estimate (a gap in
+    /// the source's sequence numbers); the filter predicted across them.
+    pub frames_missed: u64,
+    /// Frames of this source that arrived but were skipped for a newer one (`--latest`) since
+    /// its previous estimate; the filter predicted across them too.
+    pub frames_skipped: u64,
+}
+
+/// The live filter over a map, one frame at a time.
+pub struct Localizer<'m> {
+    map: &'m Map,
+    words: Option<WordsScorer<'m>>,
+    filter: larc_hmm::ForwardFilter,
+    steps: u64,
+}
+
+/// The thesis profile's per-frame state: the keypoint detector's buffers and the scorer's.
+struct WordsScorer<'m> {
+    map: &'m WordsMap,
+    detector: larc_keypoints::Detector,
+    scorer: Scorer<'m>,
+    terms: larc_tfidf::TermMap,
+}
+
+/// One frame's evidence: its observation (location, score) in location order, and the number
+/// of keypoints and words it had (0 for a whole-image channel).
+struct Observed {
+    observation: Vec<(u32, f64)>,
+    keypoints: u32,
+    words: u32,
+}
+
+impl<'m> Localizer<'m> {
+    pub fn new(map: &'m Map) -> anyhow::Result<Localizer<'m>> {
+        let filter = larc_hmm::ForwardFilter::new(&map.catalog, &map.hmm)?;
+        let words = match &map.evidence {
+            Evidence::Words(w) => Some(WordsScorer {
+                map: w,
+                detector: larc_keypoints::Detector::new(),
+                scorer: Scorer::new(&w.index, w.score.norm, w.score.top_k),
+                terms: larc_tfidf::TermMap::new(&w.index),
+            }),
+            Evidence::Global(_) => None,
+        };
+        Ok(Localizer {
+            map,
+            words,
+            filter,
+            steps: 0,
+        })
+    }
+
+    /// The evidence of one frame, by the map's profile.
+    fn observe(&mut self, frame: &Frame, key: &str) -> anyhow::Result<Observed> {
+        let mut observed = match (&mut self.words, &self.map.evidence) {
+            (Some(w), _) => {
+                let kps = w
+                    .detector
+                    .detect_frame(frame, &w.map.keypoints)
+                    .with_context(|| format!("{key}: keypoints"))?;
+                let described =
+                    larc_histograms::describe_frame(frame, &kps.rows, &w.map.histograms)
+                        .with_context(|| format!("{key}: histograms"))?;
+                let words =
+                    larc_kernels::vocabulary::words_batch(&w.map.vocabulary, &described.rows)
+                        .with_context(|| format!("{key}: words"))?;
+                let observation = w
+                    .scorer
+                    .score_words(&words, &w.terms)
+                    .iter()
+                    .map(|s| (s.location, s.score))
+                    .collect();
+                Observed {
+                    observation,
+                    keypoints: kps.rows.len() as u32,
+                    words: words.len() as u32,
+                }
+            }
+            (None, Evidence::Global(g)) => {
+                let rows = g
+                    .map
+                    .describer()
+                    .describe(std::slice::from_ref(frame), key)?;
+                let values = rows.first().map(|r| r.values.as_slice()).unwrap_or(&[]);
+                let scored = g.map.score_rows(
+                    &frame.traversal,
+                    frame.frame_index,
+                    values,
+                    g.exclude_recent,
+                    g.top_k,
+                )?;
+                Observed {
+                    observation: scored.iter().map(|r| (r.location, r.score)).collect(),
+                    keypoints: 0,
+                    words: 0,
+                }
+            }
+            (None, Evidence::Words(_)) => bail!("a thesis map without its scorer"),
+        };
+        // The offline filter reads a frame's scores in location order.
+        observed.observation.sort_unstable_by_key(|&(l, _)| l);
+        Ok(observed)
+    }
+
+    /// Predicts across `k` frames that will not be localised (lost or skipped): the robot
+    /// moved while they passed.
+    pub fn predict_frames(&mut self, k: u64) {
+        self.filter.predict_frames(k);
+    }
+
+    /// Back to the uniform belief (a robot put somewhere else).
+    pub fn reset(&mut self) {
+        self.filter.reset();
+        self.steps = 0;
+    }
+
+    /// Localises one frame: returns the estimate without its publish stamps.
+    pub fn step(&mut self, frame: &Frame, key: &str, receive_ns: i64) -> anyhow::Result<Estimate> {
+        let t0 = Instant::now();
+        let observed = self.observe(frame, key)?;
+        self.filter.step(&observed.observation)?;
+        let s = larc_hmm::summary(&self.filter, &self.map.hmm);
+        let span = |l: u32| self.map.catalog.get(l);
+        let (ref_t, ref_f) = span(s.argmax)
+            .map(|sp| (sp.traversal.clone(), sp.first_frame))
+            .unwrap_or_default();
+        let seq = self.steps;
+        self.steps += 1;
+        Ok(Estimate {
+            seq,
+            timestamp_ns: frame.timestamp_ns,
+            key: key.to_owned(),
+            traversal: frame.traversal.clone(),
+            frame_index: frame.frame_index,
+            location: s.argmax,
+            reference_timestamp_ns: self
+                .map
+                .reference_times
+                .get(&(ref_t.clone(), ref_f))
+                .copied(),
+            reference_traversal: ref_t,
+            reference_frame: ref_f,
+            probability: s.probability,
+            entropy: s.entropy,
+            peak_entropy: s.peak_entropy,
+            top: s
+                .top
+                .iter()
+                .map(|&(l, p)| TopLocation {
+                    location: l,
+                    traversal: span(l).map(|x| x.traversal.clone()).unwrap_or_default(),
+                    frame: span(l).map_or(0, |x| x.first_frame),
+                    probability: p,
+                })
+                .collect(),
+            keypoints: observed.keypoints,
+            words: observed.words,
+            receive_ns,
+            publish_ns: 0,
+            processing_ns: t0.elapsed().as_nanos() as u64,
+            latency_ns: 0,
+            frames_missed: 0,
+            frames_skipped: 0,
+        })
+    }
+}
