@@ -1,0 +1,81 @@
+"""larc.Localizer is `larc localize` without Zenoh: fed a query traversal's frames in order,
+its estimates are the run's offline `route` run, step for step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import larc
+from conftest import frames, linked_folder, pipeline
+
+N = 40
+
+
+@pytest.fixture(scope="module")
+def maps(tmp_path_factory, gardens):
+    tmp = tmp_path_factory.mktemp("live")
+    inputs = {
+        "day_left": linked_folder(tmp / "day_left", frames(gardens / "day_left", N)),
+        "day_right": linked_folder(tmp / "day_right", frames(gardens / "day_right", N)),
+    }
+    out = {}
+    for profile in ("robust", "thesis"):
+        pipe = pipeline(tmp / f"{profile}.toml", inputs, "day_left", ["day_right"], profile)
+        out[profile] = larc.run(pipe, out=tmp / profile)
+    return out
+
+
+def route(run):
+    t = pq.read_table(run.path / "posteriors" / "day_right.parquet").to_pydict()
+    rows = [i for i, r in enumerate(t["run"]) if r == "route"]
+    return {k: [t[k][i] for i in rows] for k in ("argmax", "argmax_frame", "probability", "entropy", "peak_entropy")}
+
+
+@pytest.mark.parametrize("profile,how", [("robust", "gray"), ("thesis", "bytes")])
+def test_estimates_are_the_offline_route_run(maps, gardens, profile, how):
+    run = maps[profile]
+    loc = larc.Localizer(run.path)
+    assert loc.locations == N and "[hmm]" in loc.hmm
+    offline = route(run)
+    for step, f in enumerate(frames(gardens / "day_right", N)):
+        # The robust map describes the JPEG's luma; the thesis map its colour and luma: bytes
+        # give both exactly as the run decoded them.
+        image = larc.read_image(f, mode="gray") if how == "gray" else f.read_bytes()
+        e = loc.observe(image)
+        assert isinstance(e, larc.Estimate)
+        assert (e.seq, e.frame_index) == (step, step)
+        assert e.location == offline["argmax"][step]
+        assert e.reference_traversal == "day_left" and e.reference_frame == offline["argmax_frame"][step]
+        assert e.probability == offline["probability"][step]
+        assert e.entropy == offline["entropy"][step]
+        assert e.peak_entropy == offline["peak_entropy"][step]
+        assert e.top[0][0] == e.location and e.top[0][3] == e.probability
+        assert (e.keypoints > 0) == (profile == "thesis")
+    # Back to the uniform belief: the first estimate again.
+    loc.reset()
+    first = frames(gardens / "day_right", 1)[0]
+    again = loc.observe(larc.read_image(first, mode="gray") if how == "gray" else first.read_bytes())
+    assert again.seq == 0 and again.probability == offline["probability"][0]
+
+
+def test_predicting_across_lost_frames_moves_the_belief(maps, gardens):
+    files = frames(gardens / "day_right", 12)
+    a, b = larc.Localizer(maps["robust"].path), larc.Localizer(maps["robust"].path)
+    for f in files[:6]:
+        image = larc.read_image(f, mode="gray")
+        a.observe(image)
+        b.observe(image)
+    b.predict(frames=3)
+    ea, eb = a.observe(larc.read_image(files[6], mode="gray")), b.observe(larc.read_image(files[9], mode="gray"))
+    assert (ea.frame_index, eb.frame_index) == (6, 9)
+    assert eb.location != ea.location or eb.probability != ea.probability
+
+
+def test_observe_takes_one_image(maps):
+    loc = larc.Localizer(maps["robust"].path)
+    with pytest.raises(ValueError, match=r"observe takes one image, not 2"):
+        loc.observe(np.zeros((2, 64, 64, 1), np.uint8))
+    with pytest.raises(TypeError, match=r"dtype float64"):
+        loc.observe(np.zeros((64, 64)))
