@@ -84,11 +84,12 @@ def _toml(value: Any) -> str:
             raise ValueError(f"{value} is not a TOML number")
         return repr(value)
     if isinstance(value, (str, os.PathLike)):
-        return json.dumps(os.fspath(value))
+        # JSON's escapes are TOML's, but for the \uD83D surrogate pairs of ensure_ascii.
+        return json.dumps(os.fspath(value), ensure_ascii=False)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
     if isinstance(value, Mapping):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml(v)}" for k, v in value.items()) + "}"
+        return "{" + ", ".join(f"{_toml(str(k))} = {_toml(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"{type(value).__name__} is not a pipeline value (bool, number, string, list, dict)")
 
 
