@@ -1,7 +1,7 @@
 """What larc.describe costs against the global stage of `larc run` on the same frames, and the
 overhead of one call on one frame, measured in one process.
 
-    python python/benches/describe.py [--frames 200] [--repeat 5]
+    python python/benches/describe.py [--frames 200] [--repeat 7]
 
 Needs the extension built in release (`maturin develop --release -m python/Cargo.toml`, or
 `pip install ./python`) and the Gardens Point frames in ../shared. The global stage's time is
@@ -27,19 +27,10 @@ import larc
 SHARED = pathlib.Path(__file__).resolve().parents[2].parent / "shared"
 
 
-def median_time(f, repeat):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
     folder = SHARED / "datasets" / "gardens_point_walking" / "day_left"
     files = sorted(folder.glob("Image*.jpg"))[: args.frames]
@@ -47,48 +38,88 @@ def main() -> int:
         print(f"{folder}: {len(files)} frames, {args.frames} wanted", file=sys.stderr)
         return 2
     n = len(files)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = pathlib.Path(tmp)
-        frames = tmp / "day_left"
-        frames.mkdir()
-        for f in files:
-            (frames / f.name).symlink_to(f)
-        pipe = tmp / "p.toml"
-        pipe.write_text(
-            f'profile = "robust"\n[inputs.day_left]\npath = "{frames}"\n'
-            '[roles]\nvocabulary = []\nreference = ["day_left"]\nqueries = ["day_left"]\n'
-        )
-        stage = []
-        for i in range(args.repeat):
-            run = larc.run(pipe, out=tmp / f"run{i}")
-            stage.append(next(x["wall_s"] for x in run.nodes if x["name"] == "global/day_left"))
-        stage_s = statistics.median(stage)
-
     jpeg = [f.read_bytes() for f in files]
     grey = [larc.read_image(f, mode="gray") for f in files]
     rgb = [larc.read_image(f) for f in files]
-    larc.describe(jpeg[:4])  # warm up (thread pool, tables)
-    bytes_s = median_time(lambda: larc.describe(jpeg), args.repeat)
-    grey_s = median_time(lambda: larc.describe(grey), args.repeat)
-    rgb_s = median_time(lambda: larc.describe(rgb), args.repeat)
-
-    # One frame per call, every frame: the per-call overhead is what a call costs beyond the
-    # frame's share of a batch call.
-    one_s = median_time(lambda: [larc.describe(g) for g in grey], args.repeat) / n
     tiny = np.zeros((16, 16), np.uint8)
-    tiny_s = median_time(lambda: [larc.describe(tiny) for _ in range(1000)], args.repeat) / 1000
+    larc.describe(jpeg[:4])  # warm up (thread pool, tables)
 
-    ms = lambda s: f"{s * 1e3:8.1f} ms"  # noqa: E731
-    per = lambda s: f"{s / n * 1e3:6.2f} ms/frame"  # noqa: E731
-    print(f"{n} Gardens Point day_left frames (960×540 JPEG), shift-HOG, {args.repeat} repeats, medians")
-    print(f"larc run, global stage (frames table → descriptors table) {ms(stage_s)}  {per(stage_s)}")
-    print(f"larc.describe, JPEG bytes (decode + describe)             {ms(bytes_s)}  {per(bytes_s)}  {bytes_s / stage_s:.2f} × the stage")
-    print(f"larc.describe, grey arrays (describe only)                {ms(grey_s)}  {per(grey_s)}  {grey_s / stage_s:.2f} × the stage")
-    print(f"larc.describe, RGB arrays (luma + describe)               {ms(rgb_s)}  {per(rgb_s)}  {rgb_s / stage_s:.2f} × the stage")
-    print(f"one call per grey frame                                   {one_s * 1e3:8.3f} ms/call (batch: {grey_s / n * 1e3:.3f} ms/frame; overhead {max(one_s - grey_s / n, 0) * 1e6:.0f} µs/call)")
-    print(f"one call on a 16×16 image                                 {tiny_s * 1e6:8.0f} µs/call")
-    if bytes_s > 1.10 * stage_s:
-        print(f"describe on JPEG bytes costs {bytes_s / stage_s:.2f} × the stage, more than 1.10 ×", file=sys.stderr)
+    def timed(f):
+        t = time.perf_counter()
+        f()
+        return time.perf_counter() - t
+
+    # Rounds that interleave the stage and the calls, so that a change in the machine's load
+    # (it is shared) falls on all of them alike; medians over the rounds.
+    times = {k: [] for k in ("stage", "bytes", "grey", "rgb", "one", "tiny")}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        folder = tmp / "day_left"
+        folder.mkdir()
+        for f in files:
+            (folder / f.name).symlink_to(f)
+        pipe = tmp / "p.toml"
+        pipe.write_text(
+            f'profile = "robust"\n[inputs.day_left]\npath = "{folder}"\n'
+            '[roles]\nvocabulary = []\nreference = ["day_left"]\nqueries = ["day_left"]\n'
+        )
+        for i in range(args.repeat):
+            run = larc.run(pipe, out=tmp / f"run{i}")
+            times["stage"].append(next(x["wall_s"] for x in run.nodes if x["name"] == "global/day_left"))
+            times["bytes"].append(timed(lambda: larc.describe(jpeg)))
+            times["grey"].append(timed(lambda: larc.describe(grey)))
+            times["rgb"].append(timed(lambda: larc.describe(rgb)))
+            times["one"].append(timed(lambda: [larc.describe(g) for g in grey]) / n)
+            times["tiny"].append(timed(lambda: [larc.describe(tiny) for _ in range(1000)]) / 1000)
+    m = {k: statistics.median(v) for k, v in times.items()}
+    stage_s = m["stage"]
+
+    def line(what, s):
+        return f"{what:<58} {s * 1e3:8.1f} ms  {s / n * 1e3:6.2f} ms/frame  {s / stage_s:.2f} × the stage"
+
+    print(f"{n} Gardens Point day_left frames (960×540 JPEG), shift-HOG, {args.repeat} interleaved rounds, medians")
+    print(f"{'larc run, global stage (frames table → descriptors table)':<58} {stage_s * 1e3:8.1f} ms  {stage_s / n * 1e3:6.2f} ms/frame")
+    print(line("larc.describe, JPEG bytes (decode + describe: the same work)", m["bytes"]))
+    print(line("larc.describe, grey arrays (describe only)", m["grey"]))
+    print(line("larc.describe, RGB arrays (copy, luma, describe)", m["rgb"]))
+    print(f"{'one call per frame (grey 960×540), 200 calls':<58} {m['one'] * 1e3:8.3f} ms/call")
+    print(f"{'one call on a 16×16 image (the fixed cost of a call)':<58} {m['tiny'] * 1e6:8.0f} µs/call")
+
+    # RGB against the same work: raw rgb8 frames (RTAB-Map's recording), which the stage turns
+    # into luma as describe does RGB arrays.
+    mcap = SHARED / "fixtures" / "mcap" / "rtabmap_raw_rgb8.mcap"
+    if mcap.is_file():
+        raw = {"stage": [], "rgb": []}
+        with tempfile.TemporaryDirectory() as tmp:
+            tmp = pathlib.Path(tmp)
+            pipe = tmp / "rgb.toml"
+            pipe.write_text(
+                f'profile = "robust"\n[inputs.rtab]\npath = "{mcap}"\n'
+                '[roles]\nvocabulary = []\nreference = ["rtab"]\nqueries = ["rtab"]\n'
+            )
+            frames = None
+            for i in range(args.repeat):
+                run = larc.run(pipe, out=tmp / f"run{i}")
+                raw["stage"].append(next(x["wall_s"] for x in run.nodes if x["name"] == "global/rtab"))
+                if frames is None:
+                    t = run.table("frames/rtab").to_pydict()
+                    assert set(t["format"]) == {"rgb8"}
+                    frames = [
+                        np.frombuffer(d, np.uint8).reshape(h, w, 3)
+                        for d, w, h in zip(t["data"], t["width"], t["height"])
+                    ]
+                raw["rgb"].append(timed(lambda: larc.describe(frames)))
+        r = {k: statistics.median(v) for k, v in raw.items()}
+        k = len(frames)
+        h, w, _ = frames[0].shape
+        print(f"{k} RTAB-Map frames ({w}×{h} raw rgb8), shift-HOG, {args.repeat} rounds, medians")
+        print(f"{'larc run, global stage (frames table → descriptors table)':<58} {r['stage'] * 1e3:8.1f} ms  {r['stage'] / k * 1e3:6.2f} ms/frame")
+        print(
+            f"{'larc.describe, the same RGB arrays':<58} {r['rgb'] * 1e3:8.1f} ms  {r['rgb'] / k * 1e3:6.2f} ms/frame  "
+            f"{r['rgb'] / r['stage']:.2f} × the stage"
+        )
+    if m["bytes"] > 1.10 * stage_s:
+        print(f"describe on JPEG bytes costs {m['bytes'] / stage_s:.2f} × the stage, more than 1.10 ×", file=sys.stderr)
         return 1
     return 0
 

@@ -13,7 +13,7 @@
 //! [`keypoints_batch`]: larc_kernels::keypoints::keypoints_batch
 //! [`descriptors_batch`]: larc_kernels::histograms::descriptors_batch
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, bail};
 use larc_global::{Channel, GlobalParams, NormaliseParams};
@@ -78,6 +78,29 @@ fn global_params(channel: Channel, params: Option<&str>) -> anyhow::Result<Globa
         .with_context(|| format!("params of channel {name} (the keys of [global.{name}])"))?;
     params.validate()?;
     Ok(params)
+}
+
+/// The describer of the last whole-image parameters used, kept: building one (shift-HOG's
+/// tables) costs more than describing a small image, and a loop over frames asks for the
+/// same one every time.
+static DESCRIBER: Mutex<Option<(GlobalParams, Arc<GlobalDescriber>)>> = Mutex::new(None);
+
+/// The describer of `params` (validated).
+fn describer(params: &GlobalParams) -> anyhow::Result<Arc<GlobalDescriber>> {
+    let mut last = DESCRIBER.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((p, d)) = last.as_ref()
+        && p == params
+    {
+        return Ok(d.clone());
+    }
+    let d = Arc::new(GlobalDescriber::new(params)?);
+    *last = Some((params.clone(), d.clone()));
+    Ok(d)
+}
+
+/// Batches of the kernels in `n` images, for [`work::run_sized`].
+fn batches(n: usize) -> usize {
+    n.div_ceil(larc_kernels::batches::FRAME_BATCH)
 }
 
 /// The thesis channel's parameters: `{"keypoints": {...}, "histograms": {...}}` (the pipeline
@@ -235,9 +258,9 @@ pub fn describe<'py>(
     );
     match kind {
         Kind::Global(ch) => {
-            let (rows, gp) = work::run(py, &[], || {
+            let (rows, gp) = work::run_sized(py, batches(pixels.len()), &[], || {
                 let gp = global_params(ch, params)?;
-                let describer = GlobalDescriber::new(&gp)?;
+                let describer = describer(&gp)?;
                 Ok((global_rows(&describer, IMAGES, &pixels)?, gp))
             })?;
             if output == "numpy" {
@@ -255,7 +278,7 @@ pub fn describe<'py>(
             Ok(("arrow", arrow_stream(py, &rows, &prov)?))
         }
         Kind::Thesis => {
-            let ((rows, grey), hist) = work::run(py, &[], || {
+            let ((rows, grey), hist) = work::run_sized(py, batches(pixels.len()), &[], || {
                 let p = thesis_params(params)?;
                 let out = thesis_rows(&p, &pixels)?;
                 Ok((out, p.1))
@@ -405,7 +428,12 @@ pub fn similarity<'py>(
     let q = Side::read(queries, "queries")?;
     let r = Side::read(references, "references")?;
     let (qv, rv) = (q.view("queries")?, r.view("references")?);
-    let (values, n_q, n_r, normalised) = work::run(py, &[], || {
+    let images = |v: &SideView<'_>| match v {
+        SideView::Images(p) => p.len(),
+        SideView::Descriptors { rows, .. } => *rows,
+    };
+    let sized = batches(images(&qv) + images(&rv));
+    let (values, n_q, n_r, normalised) = work::run_sized(py, sized, &[], || {
         let gp = global_params(ch, params)?;
         let norm: Option<NormaliseParams> = normalise
             .map(|text| {
@@ -417,7 +445,7 @@ pub fn similarity<'py>(
         if let Some(n) = &norm {
             n.validate()?;
         }
-        let describer = GlobalDescriber::new(&gp)?;
+        let describer = describer(&gp)?;
         let refs = side_values(&describer, ch, &rv, "references")?;
         let n_r = refs.len();
         let map = GlobalMap::from_descriptors(refs, &gp)?;

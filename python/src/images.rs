@@ -17,6 +17,7 @@ use numpy::{
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyList, PyTuple};
+use rayon::prelude::*;
 
 use crate::error::larc_error;
 
@@ -251,8 +252,9 @@ pub fn batches(
     mut each: impl FnMut(&[Frame]) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     for (b, chunk) in images.chunks(FRAME_BATCH).enumerate() {
+        // Copied in parallel, as the kernels then work on them.
         let frames = chunk
-            .iter()
+            .par_iter()
             .enumerate()
             .map(|(i, p)| frame(traversal, index(b * FRAME_BATCH + i)?, *p))
             .collect::<anyhow::Result<Vec<Frame>>>()?;

@@ -65,13 +65,7 @@ pub fn run<T: Send>(
                     Err(RecvTimeoutError::Timeout) => {}
                 }
             }
-            let outcome = worker.join().map_err(|panic| {
-                panic
-                    .downcast_ref::<&str>()
-                    .map(|s| (*s).to_owned())
-                    .or_else(|| panic.downcast_ref::<String>().cloned())
-                    .unwrap_or_else(|| "no message".to_owned())
-            });
+            let outcome = worker.join().map_err(message);
             (outcome, signal)
         })
     });
@@ -83,10 +77,45 @@ pub fn run<T: Send>(
     match outcome {
         Ok(Ok(value)) => Ok(value),
         Ok(Err(e)) => Err(larc_error(&e, renames)),
-        Err(panic) => Err(PyRuntimeError::new_err(format!(
-            "larc failed unexpectedly (a bug in larc, please report it): {panic}"
-        ))),
+        Err(panic) => Err(bug(&panic)),
     }
+}
+
+/// [`run`] for work of `batches` batches: one batch (an image, a few dozen) is done on this
+/// thread, detached from the interpreter, without the worker thread (its start costs as much
+/// as describing a small image); a signal is then seen when the call returns, as between
+/// batches.
+pub fn run_sized<T: Send>(
+    py: Python<'_>,
+    batches: usize,
+    renames: &[(String, String)],
+    work: impl FnOnce() -> anyhow::Result<T> + Send,
+) -> PyResult<T> {
+    if batches > 1 {
+        return run(py, renames, work);
+    }
+    let outcome =
+        py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)).map_err(message));
+    match outcome {
+        Ok(Ok(value)) => Ok(value),
+        Ok(Err(e)) => Err(larc_error(&e, renames)),
+        Err(panic) => Err(bug(&panic)),
+    }
+}
+
+/// A panic's message.
+fn message(panic: Box<dyn std::any::Any + Send>) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".to_owned())
+}
+
+fn bug(panic: &str) -> PyErr {
+    PyRuntimeError::new_err(format!(
+        "larc failed unexpectedly (a bug in larc, please report it): {panic}"
+    ))
 }
 
 /// Progress lines to the Python logger `larc`: notes (a node computed or reused, `warning:`
