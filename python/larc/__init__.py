@@ -134,6 +134,10 @@ class Run:
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r})"
 
+    def __fspath__(self) -> str:
+        """A Run is its folder's path: ``Localizer(run)``, ``os.fspath(run)``."""
+        return os.fspath(self.path)
+
     @property
     def metrics(self) -> dict:
         """``metrics.json``: LA-R (``lar``) and LA-RC (``larc``) metrics per query traversal,

@@ -36,7 +36,7 @@ def route(run):
 @pytest.mark.parametrize("profile,how", [("robust", "gray"), ("thesis", "bytes")])
 def test_estimates_are_the_offline_route_run(maps, gardens, profile, how):
     run = maps[profile]
-    loc = larc.Localizer(run.path)
+    loc = larc.Localizer(run)  # a Run is its folder's path
     assert loc.locations == N and "[hmm]" in loc.hmm
     offline = route(run)
     for step, f in enumerate(frames(gardens / "day_right", N)):
