@@ -33,10 +33,10 @@ fn shared() -> PathBuf {
 
 /// The thesis map of the bench.
 fn words_map(map: &Map) -> &WordsMap {
-    match &map.evidence {
-        Evidence::Words(w) => w,
-        Evidence::Global(_) => panic!("the bench builds a thesis map"),
-    }
+    map.evidence
+        .words
+        .as_deref()
+        .expect("the bench builds a thesis map")
 }
 
 struct Setup {
@@ -119,13 +119,17 @@ fn setup() -> &'static Setup {
             larc_kernels::vocabulary::read_vocabulary(&d.join("v.parquet")).unwrap();
         let catalog = index.catalog();
         let map = Map {
-            evidence: Evidence::Words(Box::new(WordsMap {
-                vocabulary,
-                index,
-                keypoints: kp,
-                histograms: hp,
-                score: larc_tfidf::ScoreParams::default(),
-            })),
+            evidence: Evidence {
+                words: Some(Box::new(WordsMap {
+                    vocabulary,
+                    index,
+                    keypoints: kp,
+                    histograms: hp,
+                    score: larc_tfidf::ScoreParams::default(),
+                })),
+                global: Vec::new(),
+                fusion: None,
+            },
             catalog,
             hmm: larc_hmm::Params::default(),
             hmm_source: "the thesis' HMM".to_owned(),
