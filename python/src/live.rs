@@ -30,7 +30,11 @@ type Filter<'m> = live::Localizer<'m>;
 /// and its HMM; `observe(image)` localises the next image of the robot's camera (a numpy
 /// `uint8` array, H×W or H×W×3, or JPEG/PNG bytes) and returns its `Estimate`. Fed the frames
 /// of a traversal in order, the estimates are the `route` run of the map run's posteriors for
-/// that traversal, step for step.
+/// that traversal, step for step, unless the observations stop fitting the belief: with
+/// `relocalise_after` (nats, default ln 100) a kidnapped robot's belief is handed over to a
+/// filter started afresh when the images fit it decisively better (`Estimate.relocalised`);
+/// `None` never relocalises, as
+/// the offline route run.
 #[pyclass(name = "Localizer", module = "larc")]
 pub struct PyLocalizer {
     cell: Mutex<LiveCell>,
@@ -50,12 +54,19 @@ impl PyLocalizer {
 #[pymethods]
 impl PyLocalizer {
     #[new]
-    fn new(py: Python<'_>, map_run: PathBuf) -> PyResult<PyLocalizer> {
+    #[pyo3(signature = (map_run, relocalise_after = Some(larc_hmm::DEFAULT_LOST_AFTER)))]
+    fn new(
+        py: Python<'_>,
+        map_run: PathBuf,
+        relocalise_after: Option<f64>,
+    ) -> PyResult<PyLocalizer> {
         let run = map_run.clone();
         let cell = py
             .detach(|| -> anyhow::Result<LiveCell> {
                 let map = Map::load(&run)?;
-                LiveCell::try_new(map, |m| live::Localizer::new(m))
+                LiveCell::try_new(map, |m| {
+                    live::Localizer::new(m)?.relocalise_after(relocalise_after)
+                })
             })
             .map_err(|e| larc_error(&e, &[]))?;
         let (locations, hmm_source) = (
@@ -163,6 +174,11 @@ pub struct Estimate {
     words: u32,
     /// Computing time of this image, pixels to estimate.
     processing_ns: u64,
+    /// The belief was handed over at this image to a filter started afresh a few images ago,
+    /// which explained them decisively better (a kidnapped robot).
+    relocalised: bool,
+    /// The evidence so far that the robot is not where the belief says, nats.
+    lost_evidence: f64,
 }
 
 impl From<live::Estimate> for Estimate {
@@ -185,6 +201,8 @@ impl From<live::Estimate> for Estimate {
             keypoints: e.keypoints,
             words: e.words,
             processing_ns: e.processing_ns,
+            relocalised: e.relocalised,
+            lost_evidence: e.lost_evidence,
         }
     }
 }

@@ -79,3 +79,34 @@ def test_observe_takes_one_image(maps):
         loc.observe(np.zeros((2, 64, 64, 1), np.uint8))
     with pytest.raises(TypeError, match=r"dtype float64"):
         loc.observe(np.zeros((64, 64)))
+
+
+def test_a_kidnapped_robot_is_found_again(maps, gardens):
+    """The route's second half, then the robot carried back to its start: the default
+    relocalises within a few frames; relocalise_after=None is the thesis' filter, which stays lost."""
+    files = frames(gardens / "day_right", N)
+    order = list(range(N // 2, N)) + list(range(N // 2))
+    half = N // 2
+    images = [larc.read_image(files[i], mode="gray") for i in order]
+
+    def run(loc):
+        return [loc.observe(im) for im in images]
+
+    def settled_after(est, start, window=5):
+        ok = [abs(e.reference_frame - order[i]) <= 2 for i, e in enumerate(est)]
+        return next((i - start for i in range(start, len(est) - window) if all(ok[i:i + window])), None)
+
+    found = run(larc.Localizer(maps["robust"].path))
+    relocalised = [i for i, e in enumerate(found) if e.relocalised]
+    assert relocalised and min(relocalised) >= half, relocalised
+    assert settled_after(found, half) is not None and settled_after(found, half) <= 8, settled_after(found, half)
+    assert all(e.lost_evidence >= 0 for e in found)
+
+    lost = run(larc.Localizer(maps["robust"].path, relocalise_after=None))
+    assert not any(e.relocalised for e in lost)
+    assert sum(abs(e.reference_frame - order[i]) <= 2 for i, e in enumerate(lost) if i >= half) < half // 2
+
+
+def test_a_threshold_that_is_not_positive_is_refused(maps):
+    with pytest.raises(larc.LarcError, match=r"relocalise_after"):
+        larc.Localizer(maps["robust"].path, relocalise_after=0.0)

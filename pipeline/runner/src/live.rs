@@ -105,8 +105,7 @@ impl Map {
 fn verify_map(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Result<()> {
     let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
     let refs = &pipeline.roles.reference;
-    let mut files: Vec<String> = if pipeline.profile == crate::pipeline_file::Profile::Thesis
-    {
+    let mut files: Vec<String> = if pipeline.profile == crate::pipeline_file::Profile::Thesis {
         vec!["vocabulary.parquet".into(), "location_index.parquet".into()]
     } else {
         refs.iter().map(|t| format!("global/{t}.parquet")).collect()
@@ -287,6 +286,9 @@ pub struct Estimate {
     pub timestamp_ns: i64,
     /// Where the frame came from: the key expression it arrived on.
     pub key: String,
+    /// Which camera on that key (`larc localize` keeps a belief per source: the key with a
+    /// ROS 2 publisher's id, or a larc frame's traversal); empty from the Python `Localizer`.
+    pub source: String,
     /// The frame's traversal and index as it arrived (larc frames), or `live` and the frame's
     /// place in the camera's stream (ROS 2 frames: it advances by the frames passed over,
     /// missed or skipped, so it keeps the camera's numbering).
@@ -324,6 +326,14 @@ pub struct Estimate {
     /// Frames of this source that arrived but were skipped for a newer one (`--latest`) since
     /// its previous estimate; the filter predicted across them too.
     pub frames_skipped: u64,
+    /// The belief was handed over at this frame to a filter started from the uniform prior a
+    /// few frames ago: those frames were decisively likelier if the robot had been moved than
+    /// where the filter had it ([`larc_hmm::relocalise`]: a kidnapped or restarted robot).
+    pub relocalised: bool,
+    /// The evidence accumulated so far that the robot was moved, in nats (0 while the belief
+    /// explains the frames at least as well as a fresh start; it hands over above the
+    /// threshold).
+    pub lost_evidence: f64,
 }
 
 /// The live filter over a map, one frame at a time.
@@ -331,6 +341,8 @@ pub struct Localizer<'m> {
     map: &'m Map,
     words: Option<WordsScorer<'m>>,
     filter: larc_hmm::ForwardFilter,
+    /// Whether the observations still fit the belief; `None`: never relocalise.
+    lost: Option<larc_hmm::Relocaliser>,
     steps: u64,
 }
 
@@ -363,8 +375,17 @@ impl<'m> Localizer<'m> {
             map,
             words,
             filter,
+            lost: Some(larc_hmm::Relocaliser::new(larc_hmm::DEFAULT_LOST_AFTER)?),
             steps: 0,
         })
+    }
+
+    /// Relocalises when the evidence that the robot is lost exceeds `threshold` nats (the
+    /// default is [`larc_hmm::DEFAULT_LOST_AFTER`]), or never with `None`: the thesis' filter,
+    /// which the offline route run is.
+    pub fn relocalise_after(mut self, threshold: Option<f64>) -> anyhow::Result<Localizer<'m>> {
+        self.lost = threshold.map(larc_hmm::Relocaliser::new).transpose()?;
+        Ok(self)
     }
 
     /// The evidence of one frame, by the map's profile: each channel's scores, fused with the
@@ -454,6 +475,9 @@ impl<'m> Localizer<'m> {
     /// Back to the uniform belief (a robot put somewhere else).
     pub fn reset(&mut self) {
         self.filter.reset();
+        if let Some(d) = &mut self.lost {
+            d.reset();
+        }
         self.steps = 0;
     }
 
@@ -462,6 +486,12 @@ impl<'m> Localizer<'m> {
         let t0 = Instant::now();
         let observed = self.observe(frame, key)?;
         self.filter.step(&observed.observation)?;
+        // Lost: a filter started afresh since the frames stopped fitting takes over.
+        let relocalised = match &mut self.lost {
+            Some(r) => r.follow(&mut self.filter, &observed.observation)?,
+            None => false,
+        };
+        let lost_evidence = self.lost.as_ref().map_or(0.0, |d| d.evidence());
         let s = larc_hmm::summary(&self.filter, &self.map.hmm);
         let span = |l: u32| self.map.catalog.get(l);
         let (ref_t, ref_f) = span(s.argmax)
@@ -473,6 +503,7 @@ impl<'m> Localizer<'m> {
             seq,
             timestamp_ns: frame.timestamp_ns,
             key: key.to_owned(),
+            source: String::new(),
             traversal: frame.traversal.clone(),
             frame_index: frame.frame_index,
             location: s.argmax,
@@ -504,6 +535,8 @@ impl<'m> Localizer<'m> {
             latency_ns: 0,
             frames_missed: 0,
             frames_skipped: 0,
+            relocalised,
+            lost_evidence,
         })
     }
 }

@@ -117,6 +117,9 @@ pub struct LiveOptions {
     pub duration: Option<Duration>,
     /// Also print every estimate as a JSON line on stdout.
     pub print: bool,
+    /// Restart a source's belief when the evidence that its robot is lost exceeds this many
+    /// nats ([`larc_hmm::relocalise`]); `None`: never (the thesis' filter, as offline).
+    pub relocalise_after: Option<f64>,
 }
 
 /// What a live session did.
@@ -131,6 +134,12 @@ pub struct LiveReport {
     /// gaps.
     pub frames_missed: u64,
     pub gaps: u64,
+    /// Camera sources localised, each with a belief of its own.
+    pub sources: u64,
+    /// Beliefs restarted because the observations no longer fit them (a kidnapped robot).
+    pub relocalisations: u64,
+    /// Resets asked for on `<publish>/reset`.
+    pub resets: u64,
     /// Whether a signal ended the session.
     pub interrupted: bool,
     /// Processing time per frame, ms: median, 90th and 99th percentile, largest.
@@ -237,9 +246,15 @@ impl Inbox {
     }
 }
 
+/// Most camera sources one session localises, each with its own belief.
+pub const MAX_SOURCES: usize = 16;
+
 /// A live session's state between samples.
 struct Live<'m, 'o, 'p, 'e> {
-    localizer: Localizer<'m>,
+    map: &'m Map,
+    /// One filter per camera source ([`source_of`]): two cameras on one key are two robots'
+    /// (or one robot's two) views, and one belief fed both would jump between them.
+    localizers: BTreeMap<String, Localizer<'m>>,
     publisher: zenoh::pubsub::Publisher<'static>,
     pool: rayon::ThreadPool,
     options: &'o LiveOptions,
@@ -252,7 +267,17 @@ struct Live<'m, 'o, 'p, 'e> {
     lat_ms: Vec<f64>,
 }
 
-impl Live<'_, '_, '_, '_> {
+/// Which camera a frame is from: a ROS 2 sample's key and publisher id (when its attachment
+/// has one), a larc frame's traversal, or else the key alone (a `zenoh-bridge-ros2dds` sample
+/// says nothing more, so two cameras bridged onto one key cannot be told apart).
+fn source_of(key: &str, gid: Option<&[u8; 16]>, larc_traversal: Option<&str>) -> String {
+    match larc_traversal {
+        Some(t) => format!("{key} (traversal {t})"),
+        None => crate::sequence::source_name(key, gid),
+    }
+}
+
+impl<'m> Live<'m, '_, '_, '_> {
     /// How many frames of `source` were passed over before frame `sequence`, of which
     /// `skipped` were dropped on purpose; logs a gap and counts it. Returns the frames missed.
     fn account(&mut self, source: &str, sequence: u64, skipped: u64) -> u64 {
@@ -276,6 +301,47 @@ impl Live<'_, '_, '_, '_> {
         missed
     }
 
+    /// Makes the filter of `source` on its first frame; false past [`MAX_SOURCES`].
+    fn open_source(&mut self, source: &str) -> anyhow::Result<bool> {
+        if !self.localizers.contains_key(source) {
+            if self.localizers.len() >= MAX_SOURCES {
+                return Ok(false);
+            }
+            if let Some(first) = self.localizers.keys().next() {
+                self.progress.note(&format!(
+                    "localize: another camera source on {}: {source} (besides {first}); each source is localised with a belief of its own, and its estimates name it (`source`)",
+                    self.options.topic
+                ));
+            }
+            let l = Localizer::new(self.map)?.relocalise_after(self.options.relocalise_after)?;
+            self.localizers.insert(source.to_owned(), l);
+            self.report.sources += 1;
+        }
+        Ok(true)
+    }
+
+    /// A message or frame that could not be localised: counted and said, and the robot moved
+    /// on while it passed (its source's filter predicts across it).
+    fn bad_frame(&mut self, source: Option<&str>, what: &str) {
+        self.report.bad_messages += 1;
+        self.progress.note(&format!("localize: skipped {what}"));
+        if let Some(l) = source.and_then(|s| self.localizers.get_mut(s)) {
+            l.predict_frames(1);
+        }
+    }
+
+    /// Back to the uniform belief for every source (`<publish>/reset`).
+    fn reset(&mut self) {
+        for l in self.localizers.values_mut() {
+            l.reset();
+        }
+        self.report.resets += 1;
+        self.progress.note(&format!(
+            "localize: reset by a message on {}/reset: every source starts again from the uniform belief",
+            self.options.publish
+        ));
+    }
+
     /// Localises the frames of one sample and publishes their estimates.
     fn sample(
         &mut self,
@@ -286,15 +352,16 @@ impl Live<'_, '_, '_, '_> {
         let key = sample.key_expr().to_string();
         let payload = sample.payload().to_bytes();
         self.report.frames_skipped += skipped;
+        let larc_frames = crate::camera::is_arrow(&payload);
         // A ROS 2 sample's place in its stream is in its attachment; larc frames carry theirs.
-        let ros_missed = match sample
+        let stamp = sample
             .attachment()
             .and_then(|a| crate::sequence::read_attachment(&a.to_bytes()))
-        {
-            Some(st) if !crate::camera::is_arrow(&payload) => {
-                let source = crate::sequence::source_name(&key, st.gid.as_ref());
-                Some(self.account(&source, st.sequence, skipped))
-            }
+            .filter(|_| !larc_frames);
+        let ros_source = (!larc_frames)
+            .then(|| source_of(&key, stamp.as_ref().and_then(|s| s.gid.as_ref()), None));
+        let ros_missed = match (&stamp, &ros_source) {
+            (Some(st), Some(source)) => Some(self.account(source, st.sequence, skipped)),
             _ => None,
         };
         let ros_passed = ros_missed.unwrap_or(0) + skipped;
@@ -304,28 +371,61 @@ impl Live<'_, '_, '_, '_> {
         let frames = match crate::camera::frames_of(&key, &payload, "live", index, receive_ns) {
             Ok(f) => f,
             Err(e) => {
-                self.report.bad_messages += 1;
-                self.progress
-                    .note(&format!("skipped a message on {key}: {e:#}"));
+                self.next_index = index.wrapping_add(1);
+                self.bad_frame(ros_source.as_deref(), &format!("a message on {key}: {e:#}"));
                 return Ok(());
             }
         };
-        let larc_frames = crate::camera::is_arrow(&payload);
         for (i, frame) in frames.iter().enumerate() {
             let skipped_here = if i == 0 { skipped } else { 0 };
-            let missed = if larc_frames {
+            let (source, missed) = if larc_frames {
                 let seq = u64::from(frame.frame_index);
-                self.account(&frame.traversal, seq, skipped_here)
+                let missed = self.account(&frame.traversal, seq, skipped_here);
+                (source_of(&key, None, Some(&frame.traversal)), missed)
             } else {
-                ros_missed.unwrap_or(0)
+                (
+                    ros_source.clone().unwrap_or_else(|| key.clone()),
+                    ros_missed.unwrap_or(0),
+                )
             };
-            self.localizer.predict_frames(missed + skipped_here);
             self.next_index = frame.frame_index.wrapping_add(1);
-            let mut e = self
+            let opened = self.open_source(&source)?;
+            let (Some(localizer), true) = (self.localizers.get_mut(&source), opened) else {
+                self.bad_frame(None, &format!(
+                    "frame {} of {source}: already {MAX_SOURCES} camera sources on {}; give each camera a key of its own",
+                    frame.frame_index, self.options.topic
+                ));
+                continue;
+            };
+            localizer.predict_frames(missed + skipped_here);
+            let estimate = self
                 .pool
-                .install(|| self.localizer.step(frame, &key, receive_ns))?;
+                .install(|| localizer.step(frame, &key, receive_ns));
+            let mut e = match estimate {
+                Ok(e) => e,
+                Err(err) => {
+                    // One bad frame (a truncated JPEG, a frame over the pixel budget) is not the
+                    // end of a live session.
+                    self.bad_frame(
+                        Some(&source),
+                        &format!(
+                            "frame {} of {source}: {err:#}; the filter predicts across it",
+                            frame.frame_index
+                        ),
+                    );
+                    continue;
+                }
+            };
+            if e.relocalised {
+                self.report.relocalisations += 1;
+                self.progress.note(&format!(
+                    "localize: {source}: relocalised at frame {} (the observations were decisively likelier anywhere than where the belief was); now at location {} ({} frame {}), p = {:.3}",
+                    frame.frame_index, e.location, e.reference_traversal, e.reference_frame, e.probability
+                ));
+            }
             e.frames_missed = missed;
             e.frames_skipped = skipped_here;
+            e.source = source;
             self.publish(e)?;
         }
         Ok(())
@@ -367,6 +467,9 @@ pub fn run_live(
     mut emit: impl FnMut(&str),
 ) -> anyhow::Result<LiveReport> {
     let map = Map::load(&options.map)?;
+    if let Some(t) = options.relocalise_after {
+        larc_hmm::Relocaliser::new(t).context("--relocalise-after")?;
+    }
     // One core: the budget is stated for one, and a robot has other work for the rest.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -392,20 +495,35 @@ pub fn run_live(
         .callback(move |s| cb_inbox.push((now_ns(), s)))
         .wait()
         .map_err(zerr(format!("subscribing to {}", options.topic)))?;
-    // After the subscriber: a flush point that answers is one whose subscriber is declared.
+    // Any sample on `<publish>/reset` puts every belief back to uniform before the next frame
+    // (the robot was carried elsewhere, and whoever carried it says so).
+    let reset_key = format!("{}/reset", options.publish);
+    let reset_asked = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let cb_reset = reset_asked.clone();
+    let _reset_subscriber = session
+        .declare_subscriber(reset_key.clone())
+        .callback(move |_| cb_reset.store(true, std::sync::atomic::Ordering::SeqCst))
+        .wait()
+        .map_err(zerr(format!("subscribing to {reset_key}")))?;
+    // After the subscribers: a flush point that answers is one whose subscribers are declared.
     let _flush_point = crate::declare_flush_point(session)?;
     // Ctrl-C ends the session with its summary, not the process.
     let _graceful = larc_io::interrupt::Graceful::hold();
     progress.note(&format!(
-        "localize: {} locations, filtering with {}; camera {} → estimates {} ({:?}); subscribed",
+        "localize: {} locations, filtering with {}, {}; camera {} → estimates {} ({:?}), reset on {reset_key}; subscribed",
         map.catalog.len(),
         map.hmm_source,
+        match options.relocalise_after {
+            Some(t) => format!("relocalising after {t:.2} nats of evidence that the robot is lost"),
+            None => "never relocalising".to_owned(),
+        },
         options.topic,
         options.publish,
         options.format
     ));
     let mut live = Live {
-        localizer: Localizer::new(&map)?,
+        map: &map,
+        localizers: BTreeMap::new(),
         publisher,
         pool,
         options,
@@ -427,6 +545,9 @@ pub fn run_live(
             || options.duration.is_some_and(|d| started.elapsed() >= d)
         {
             break;
+        }
+        if reset_asked.swap(false, std::sync::atomic::Ordering::SeqCst) {
+            live.reset();
         }
         let Some(((receive_ns, sample), skipped)) = inbox.pop(Duration::from_millis(100)) else {
             continue;

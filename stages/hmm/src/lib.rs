@@ -28,6 +28,9 @@
 //!   floor) from the query frames alone, by a criterion that survives correlated frames where
 //!   EM does not: a single-frame fit along the smoothed route, tempered by the evidence's
 //!   autocorrelation time.
+//! - [`relocalise`]: whether the observations still fit the belief (a kidnapped robot), as a
+//!   CUSUM of their likelihood under the filter against a filter started afresh, which takes
+//!   over when it explains them decisively better.
 //!
 //! Observations are calibrated as `o_i = max(s_i / max_j s_j, floor)^beta` (see
 //! [`ForwardFilter`]), so zero scores never zero a belief and an empty observation is uniform.
@@ -37,6 +40,7 @@ pub mod calibrate;
 mod filter;
 mod learn;
 mod params;
+pub mod relocalise;
 mod runs;
 mod summary;
 
@@ -48,6 +52,7 @@ pub use params::{
     CalibrateParams, FULL_POSTERIOR_MAX_LOCATIONS, FULL_POSTERIOR_MAX_VALUES, LearnParams,
     MAX_LOG_CONTRAST, MIN_FLOOR, Params, Unscored,
 };
+pub use relocalise::{DEFAULT_LOST_AFTER, Relocaliser};
 pub use runs::{
     FrameObservations, MULTISTART_CHUNK, MULTISTART_WINDOW_ENTRIES, MultistartRuns, QuerySequence,
     RouteRun, RowPlace, SequencesBuilder, check_full_posterior, filter, filter_sequences,

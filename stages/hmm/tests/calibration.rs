@@ -48,7 +48,15 @@ fn synthetic(seed: u64) -> (Vec<usize>, Vec<Vec<(u32, f64)>>) {
     let mut frames = Vec::with_capacity(T);
     for _ in 0..T {
         let u = rng.next();
-        at = (at + if u < 0.25 { 0 } else if u < 0.75 { 1 } else { 2 }).min(N - 1);
+        at = (at
+            + if u < 0.25 {
+                0
+            } else if u < 0.75 {
+                1
+            } else {
+                2
+            })
+        .min(N - 1);
         truth.push(at);
         // Spatially smoothed fresh noise, mixed into the persistent noise.
         let fresh: Vec<f64> = (0..N).map(|_| rng.gauss()).collect();
@@ -173,7 +181,11 @@ fn the_criterion_finds_the_known_calibration_where_em_over_sharpens() {
             calibrated.beta,
             oracle.0
         );
-        assert!(ours >= oracle.2 - 0.07, "seed {seed}: {ours} against {}", oracle.2);
+        assert!(
+            ours >= oracle.2 - 0.07,
+            "seed {seed}: {ours} against {}",
+            oracle.2
+        );
         // EM sharpens beyond both (more than half again the criterion's) and localises worse.
         assert!(
             em.params.beta > 1.5 * calibrated.beta.max(oracle.0),
@@ -182,7 +194,10 @@ fn the_criterion_finds_the_known_calibration_where_em_over_sharpens() {
             calibrated.beta,
             oracle.0
         );
-        assert!(em_acc < ours - 0.05, "seed {seed}: EM {em_acc} against {ours}");
+        assert!(
+            em_acc < ours - 0.05,
+            "seed {seed}: EM {em_acc} against {ours}"
+        );
     }
 }
 

@@ -15,6 +15,7 @@ mod names;
 mod params;
 mod profiles;
 mod ray;
+mod relocalise;
 mod robustness;
 mod run;
 mod run_folders;

@@ -87,7 +87,8 @@ fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
     assert!(c["tau"].as_f64().unwrap() >= 1.0, "{model}");
     assert!(c["beta"].as_f64().unwrap() > 0.0, "{model}");
     // The baseline is SeqSLAM: thumbnail scores (LA-R), posteriors from its sequence search.
-    let (prov, _, _) = larc_io::tables::peek(&d.join("baseline/scores/night_right.parquet")).unwrap();
+    let (prov, _, _) =
+        larc_io::tables::peek(&d.join("baseline/scores/night_right.parquet")).unwrap();
     assert_eq!(prov.unwrap().extra["norm"], "thumbnail z-exp");
     let (prov, _, _) =
         larc_io::tables::peek(&d.join("baseline/posteriors/night_right.parquet")).unwrap();
@@ -158,7 +159,10 @@ fn sections_a_profile_cannot_use_are_refused() {
         ),
         (
             "",
-            vec!["global.channels=[\"shift_hog\"]", "global.regional.cell_px=8"],
+            vec![
+                "global.channels=[\"shift_hog\"]",
+                "global.regional.cell_px=8",
+            ],
             "[global.regional] sets the regional channel",
         ),
         (
@@ -176,11 +180,7 @@ fn sections_a_profile_cannot_use_are_refused() {
             vec!["hmm.multistart=true"],
             "SeqSLAM's centred search",
         ),
-        (
-            "",
-            vec!["global.channels=[]"],
-            "[global] channels is empty",
-        ),
+        ("", vec!["global.channels=[]"], "[global] channels is empty"),
         (
             "profile = \"nightvision\"\n",
             vec![],
@@ -254,8 +254,16 @@ fn every_global_key_changes_the_scores() {
         ("robust", "global.regional.cell_px=32", "reg_cell"),
         ("robust", "global.regional.bins=4", "reg_bins"),
         ("robust", "global.regional.signed=false", "reg_signed"),
-        ("robust", "global.regional.entropy_radius_px=2", "reg_radius"),
-        ("robust", "global.regional.entropy_threshold=0.9", "reg_threshold"),
+        (
+            "robust",
+            "global.regional.entropy_radius_px=2",
+            "reg_radius",
+        ),
+        (
+            "robust",
+            "global.regional.entropy_threshold=0.9",
+            "reg_threshold",
+        ),
         ("robust", "global.regional.min_regions=100", "reg_min"),
     ];
     for (profile, set, name) in cases {
@@ -321,7 +329,11 @@ fn every_seqslam_key_changes_the_sequence_search() {
             args.extend(["--set".to_owned(), "hmm.multistart=true".to_owned()]);
         }
         larc(&args).success();
-        assert_ne!(post(&out), post(&base), "{set} did not change the posteriors");
+        assert_ne!(
+            post(&out),
+            post(&base),
+            "{set} did not change the posteriors"
+        );
     }
 }
 
@@ -337,7 +349,11 @@ fn the_fused_profile_weighs_out_a_channel_that_is_noise() {
     let pipeline = night_pipeline(d, "");
     let out = d.join("fused");
     let fused = run_metrics(&pipeline, &out, &["--profile", "fused"]);
-    let robust = run_metrics(&pipeline, &d.join("robust"), &["--from", &out.display().to_string()]);
+    let robust = run_metrics(
+        &pipeline,
+        &d.join("robust"),
+        &["--from", &out.display().to_string()],
+    );
     let thesis = run_metrics(
         &pipeline,
         &d.join("thesis"),
@@ -358,12 +374,18 @@ fn the_fused_profile_weighs_out_a_channel_that_is_noise() {
         w["shift_hog"].as_f64().unwrap(),
         w["words"].as_f64().unwrap(),
     );
-    assert!(words <= 0.25 * hog, "the words at night weigh {words} against shift-HOG's {hog}");
+    assert!(
+        words <= 0.25 * hog,
+        "the words at night weigh {words} against shift-HOG's {hog}"
+    );
     let (f, r, t) = (
         recall(&fused, "larc"),
         recall(&robust, "larc"),
         recall(&thesis, "larc"),
     );
     assert!(t < 0.3, "the words alone at night {t}");
-    assert!(f >= r - 0.02, "fused {f} against the whole-image channels alone {r}");
+    assert!(
+        f >= r - 0.02,
+        "fused {f} against the whole-image channels alone {r}"
+    );
 }

@@ -216,7 +216,7 @@ fn latest_predicts_across_the_frames_it_skips() {
         ],
     );
     loc.wait_for(1, |l| l.contains("subscribed"), LIMIT);
-    let camera = Camera::connect(&ep);
+    let camera = Camera::connect(&ep, *b"larc-test-camera");
     let frames = read_messages(
         &fixture("gardens_point_day_right.mcap"),
         "/camera/image/compressed",
@@ -287,64 +287,6 @@ fn latest_predicts_across_the_frames_it_skips() {
         "only {skipped} of 200 frames skipped: {detail:?}"
     );
     assert!(acc >= 0.6, "LA-RC under --latest: {acc}\n{detail:?}");
-}
-
-/// The test's camera: ROS 2 CompressedImage messages on an rmw_zenoh key, each with the
-/// attachment (sequence number, source time) `larc replay` gives it, published with
-/// congestion control Block (nothing dropped).
-struct Camera {
-    _session: zenoh::Session,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    gid: [u8; 16],
-}
-
-impl Camera {
-    fn connect(ep: &str) -> Camera {
-        use zenoh::Wait;
-        let mut config = zenoh::Config::default();
-        config.insert_json5("mode", "\"client\"").unwrap();
-        config
-            .insert_json5("connect/endpoints", &format!("[\"{ep}\"]"))
-            .unwrap();
-        config
-            .insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
-        let session = zenoh::open(config).wait().unwrap();
-        let key = larc_zenoh::record::ros_key(
-            larc_zenoh::record::KeyStyle::RmwZenoh,
-            0,
-            "/camera/image/compressed",
-            "sensor_msgs/msg/CompressedImage",
-        );
-        let publisher = session
-            .declare_publisher(key)
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
-            .wait()
-            .unwrap();
-        assert!(
-            larc_zenoh::wait_for_subscriber(&publisher, LIMIT),
-            "the localizer's subscription never arrived"
-        );
-        Camera {
-            _session: session,
-            publisher,
-            gid: *b"larc-test-camera",
-        }
-    }
-
-    fn publish(&self, seq: u64, m: &TestMessage) {
-        use zenoh::Wait;
-        self.publisher
-            .put(m.data.clone())
-            .attachment(larc_zenoh::sequence::attachment(
-                seq,
-                i64::try_from(m.log_time).unwrap(),
-                &self.gid,
-            ))
-            .wait()
-            .unwrap();
-    }
 }
 
 /// Ctrl-C ends `larc record` with a complete MCAP file of everything it received, which `larc

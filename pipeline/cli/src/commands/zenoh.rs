@@ -277,6 +277,14 @@ pub struct LocalizeArgs {
     /// Also print every estimate as a JSON line on stdout.
     #[arg(long)]
     pub print: bool,
+    /// Hand the belief over to a filter started afresh (uniform prior) when the frames since
+    /// the belief stopped fitting them are this many nats likelier under the fresh one: a
+    /// kidnapped or restarted robot is found again. Default ln 100, Jeffreys' "decisive".
+    #[arg(long, value_name = "NATS", default_value_t = larc_hmm::DEFAULT_LOST_AFTER)]
+    pub relocalise_after: f64,
+    /// Never relocalise: the thesis' filter exactly, as the offline route run.
+    #[arg(long, conflicts_with = "relocalise_after")]
+    pub no_relocalise: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -294,6 +302,7 @@ pub fn localize(a: LocalizeArgs, progress: &Progress) -> anyhow::Result<()> {
             count: a.count,
             duration: a.duration,
             print: a.print,
+            relocalise_after: (!a.no_relocalise).then_some(a.relocalise_after),
         },
         progress,
         |line| outln!("{line}"),
@@ -302,13 +311,16 @@ pub fn localize(a: LocalizeArgs, progress: &Progress) -> anyhow::Result<()> {
     let [l50, l90, l99, lmax] = report.latency_ms;
     // Also after Ctrl-C: the session's summary is its result.
     progress.note(&format!(
-        "localize: {} estimates{}; {} frame(s) never arrived ({} gap(s)), {} skipped for newer ones, {} bad message(s); processing ms p50 {p50:.1} p90 {p90:.1} p99 {p99:.1} max {max:.1}; arrival to publish ms p50 {l50:.1} p90 {l90:.1} p99 {l99:.1} max {lmax:.1}",
+        "localize: {} estimates{} from {} source(s), {} relocalisation(s), {} reset(s); {} frame(s) never arrived ({} gap(s)), {} skipped for newer ones, {} bad message(s); processing ms p50 {p50:.1} p90 {p90:.1} p99 {p99:.1} max {max:.1}; arrival to publish ms p50 {l50:.1} p90 {l90:.1} p99 {l99:.1} max {lmax:.1}",
         report.estimates,
         if report.interrupted {
             " (interrupted)"
         } else {
             ""
         },
+        report.sources,
+        report.relocalisations,
+        report.resets,
         report.frames_missed,
         report.gaps,
         report.frames_skipped,

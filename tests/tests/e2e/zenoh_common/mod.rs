@@ -178,13 +178,8 @@ impl Drop for Proc {
     }
 }
 
-/// Waits until `n` larc consumers reachable through the router at `ep` are subscribed: their
-/// flush points (`larc/flush/<zid>`, declared after their subscribers) answer a query sent
-/// through the router, which therefore knows their subscriptions. A consumer that printed
-/// "subscribed" may not be known to the router yet: a publisher starting then can have its
-/// first samples routed to the others only. Progress, not time: this returns as soon as the
-/// router knows them, on any machine.
-pub fn wait_for_consumers(ep: &str, n: usize, timeout: Duration) {
+/// A Zenoh client session of the test's own, connected to `ep` only (no scouting).
+pub fn client_session(ep: &str) -> zenoh::Session {
     use zenoh::Wait;
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"client\"").unwrap();
@@ -194,7 +189,18 @@ pub fn wait_for_consumers(ep: &str, n: usize, timeout: Duration) {
     config
         .insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
-    let session = zenoh::open(config).wait().unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
+/// Waits until `n` larc consumers reachable through the router at `ep` are subscribed: their
+/// flush points (`larc/flush/<zid>`, declared after their subscribers) answer a query sent
+/// through the router, which therefore knows their subscriptions. A consumer that printed
+/// "subscribed" may not be known to the router yet: a publisher starting then can have its
+/// first samples routed to the others only. Progress, not time: this returns as soon as the
+/// router knows them, on any machine.
+pub fn wait_for_consumers(ep: &str, n: usize, timeout: Duration) {
+    use zenoh::Wait;
+    let session = client_session(ep);
     let deadline = Instant::now() + timeout;
     loop {
         let replies = session
@@ -301,4 +307,55 @@ pub fn local_run(dir: &Path, pipeline: &Path, out: &str) {
             "-q".as_ref(),
         ],
     );
+}
+
+/// The test's camera: ROS 2 CompressedImage messages on an rmw_zenoh key, each with the
+/// attachment (sequence number, source time) `larc replay` gives it, published with
+/// congestion control Block (nothing dropped).
+pub struct Camera {
+    _session: zenoh::Session,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    gid: [u8; 16],
+}
+
+impl Camera {
+    /// A camera publishing as publisher `gid`.
+    pub fn connect(ep: &str, gid: [u8; 16]) -> Camera {
+        use zenoh::Wait;
+        let session = client_session(ep);
+        let key = larc_zenoh::record::ros_key(
+            larc_zenoh::record::KeyStyle::RmwZenoh,
+            0,
+            "/camera/image/compressed",
+            "sensor_msgs/msg/CompressedImage",
+        );
+        let publisher = session
+            .declare_publisher(key)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
+            .wait()
+            .unwrap();
+        assert!(
+            larc_zenoh::wait_for_subscriber(&publisher, Duration::from_secs(150)),
+            "the localizer's subscription never arrived"
+        );
+        Camera {
+            _session: session,
+            publisher,
+            gid,
+        }
+    }
+
+    pub fn publish(&self, seq: u64, m: &TestMessage) {
+        use zenoh::Wait;
+        self.publisher
+            .put(m.data.clone())
+            .attachment(larc_zenoh::sequence::attachment(
+                seq,
+                i64::try_from(m.log_time).unwrap(),
+                &self.gid,
+            ))
+            .wait()
+            .unwrap();
+    }
 }

@@ -1,0 +1,251 @@
+//! Is the robot still where the belief says it is? Detecting a lost filter (a kidnapped or
+//! restarted robot) from the observations alone, and finding the robot again.
+//!
+//! With the thesis' HMM (eq. 4.1) and no jump term, a belief that has settled on the wrong
+//! place never leaves it: the transition model gives no mass to where the robot really is, and
+//! every observation is multiplied into a prediction that is zero there. The observations say
+//! so, if something else predicts them better.
+//!
+//! That something is a filter started afresh from the uniform belief — the robot could be
+//! anywhere. One is started every [`FRESH_EVERY`] frames and each runs for [`FRESH_FOR`]
+//! frames, so that whenever the robot was moved, one of them started after it. Each filter's
+//! [`ForwardFilter::log_evidence`] is ln P(O_t | O_<t) under its own prediction, so for a fresh
+//! filter started at frame τ
+//!
+//! `S_t = Σ_{τ ≤ s ≤ t} ln P_fresh(O_s | O_τ..O_{s−1}) − ln P_main(O_s | O_<s)`
+//!
+//! is the log-likelihood ratio of "the robot was put somewhere at frame τ" against "it is where
+//! the filter has it", over the frames since τ (a CUSUM over candidate change points, one per
+//! fresh filter). While the main filter is right, a fresh one starts behind it (it knows
+//! nothing yet) and, once it has localised, predicts no better: its `S` stays below 0. When the
+//! main filter is wrong, a fresh filter that has localised since the move predicts every frame
+//! better, and when its `S` exceeds a threshold in nats it becomes the belief — already
+//! localised, so the estimate is right at once. The default threshold, ln 100 ≈ 4.6, is the
+//! "decisive" evidence of Jeffreys' scale: the frames since τ are together a hundred times
+//! likelier if the robot was moved. It is a statement about evidence, not a value fitted to a
+//! dataset; so are the schedule's constants, which bound the delay (at most `FRESH_EVERY`
+//! frames until a fresh filter starts after the move) and the cost.
+//!
+//! Cost: `FRESH_FOR / FRESH_EVERY` more filter steps per frame, each O(N · band) — small
+//! beside scoring a frame against the map.
+//!
+//! [`ForwardFilter::log_evidence`]: crate::ForwardFilter::log_evidence
+
+use crate::{Error, ForwardFilter, Result};
+
+/// The default threshold, nats: ln 100, Jeffreys' "decisive" evidence.
+pub const DEFAULT_LOST_AFTER: f64 = 4.605_170_185_988_091;
+/// A fresh filter starts every this many frames.
+pub const FRESH_EVERY: u64 = 10;
+/// Frames each fresh filter runs: long enough to localise from nothing along a route.
+pub const FRESH_FOR: u64 = 40;
+
+/// A filter started from the uniform belief at some frame, and its evidence against the main
+/// filter since then.
+#[derive(Clone, Debug)]
+struct Fresh {
+    filter: ForwardFilter,
+    age: u64,
+    sum: f64,
+}
+
+/// Watches a filter's evidence against fresh filters' and hands over to a fresh one when the
+/// robot was moved (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Relocaliser {
+    threshold: f64,
+    fresh: Vec<Fresh>,
+    /// Filters' buffers kept for the next starts (a start allocates nothing).
+    spare: Vec<ForwardFilter>,
+    frames: u64,
+}
+
+impl Relocaliser {
+    /// Hands over when the evidence that the robot was moved exceeds `threshold` nats (finite
+    /// and positive).
+    pub fn new(threshold: f64) -> Result<Relocaliser> {
+        if !(threshold.is_finite() && threshold > 0.0) {
+            return Err(Error::InvalidParam {
+                param: "relocalise_after",
+                problem: format!(
+                    "{threshold}: the evidence that the robot is lost must be a positive number of nats (default ln 100 = {DEFAULT_LOST_AFTER:.2})"
+                ),
+            });
+        }
+        Ok(Relocaliser {
+            threshold,
+            fresh: Vec::new(),
+            spare: Vec::new(),
+            frames: 0,
+        })
+    }
+
+    /// Takes the observation `main` has just stepped with. Returns true when `main` was lost:
+    /// it now holds the belief of the fresh filter that explained the frames since its start
+    /// decisively better, and the watch starts again.
+    pub fn follow(&mut self, main: &mut ForwardFilter, observation: &[(u32, f64)]) -> Result<bool> {
+        let main_evidence = main.log_evidence();
+        for f in &mut self.fresh {
+            f.filter.step(observation)?;
+            f.sum += f.filter.log_evidence() - main_evidence;
+            f.age += 1;
+        }
+        if self.frames.is_multiple_of(FRESH_EVERY) {
+            let mut filter = self.spare.pop().unwrap_or_else(|| main.clone());
+            filter.reset();
+            filter.step(observation)?;
+            let sum = filter.log_evidence() - main_evidence;
+            self.fresh.push(Fresh {
+                filter,
+                age: 1,
+                sum,
+            });
+        }
+        self.frames += 1;
+        let best = self
+            .fresh
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| f.sum.is_finite())
+            .max_by(|a, b| a.1.sum.total_cmp(&b.1.sum))
+            .map(|(i, f)| (i, f.sum));
+        if let Some((i, sum)) = best
+            && sum > self.threshold
+        {
+            let mut winner = self.fresh.swap_remove(i);
+            std::mem::swap(main, &mut winner.filter);
+            self.spare.push(winner.filter);
+            self.stand_down();
+            return Ok(true);
+        }
+        // Old fresh filters have localised wherever the main one is: they prove nothing more.
+        while let Some(i) = self.fresh.iter().position(|f| f.age >= FRESH_FOR) {
+            let f = self.fresh.swap_remove(i);
+            self.spare.push(f.filter);
+        }
+        Ok(false)
+    }
+
+    /// The evidence so far that the robot was moved, nats: the best fresh filter's, or 0 while
+    /// the main filter explains the frames at least as well as every fresh one.
+    pub fn evidence(&self) -> f64 {
+        self.fresh
+            .iter()
+            .map(|f| f.sum)
+            .filter(|s| s.is_finite())
+            .fold(0.0, f64::max)
+    }
+
+    /// The threshold, nats.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    /// Forgets the watch (after the main filter was reset): fresh filters start again from the
+    /// next frame.
+    pub fn reset(&mut self) {
+        self.stand_down();
+    }
+
+    fn stand_down(&mut self) {
+        self.spare.extend(self.fresh.drain(..).map(|f| f.filter));
+        self.frames = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Params;
+
+    /// A route of `n` locations seen with observations peaked at `at` (a Gaussian bump of
+    /// width 2 over a flat level) plus a seeded pseudo-random ripple.
+    fn observation(n: u32, at: u32, seed: &mut u64) -> Vec<(u32, f64)> {
+        (0..n)
+            .map(|l| {
+                *seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let ripple = (*seed >> 40) as f64 / (1u64 << 24) as f64;
+                let d = f64::from(l) - f64::from(at);
+                (l, 0.2 + 0.3 * ripple + (-d * d / 8.0).exp())
+            })
+            .collect()
+    }
+
+    fn filter(n: u32) -> ForwardFilter {
+        ForwardFilter::with_routes(&[0..n], n as usize, &Params::default()).unwrap()
+    }
+
+    #[test]
+    fn a_robot_moved_to_the_route_start_is_found_again_within_a_few_frames() {
+        let n = 200;
+        let (mut main, mut r, mut seed) =
+            (filter(n), Relocaliser::new(DEFAULT_LOST_AFTER).unwrap(), 7);
+        // Along the route's second half (the thesis' motion: about one location a frame)...
+        for t in 0..60u32 {
+            let o = observation(n, 140 + t, &mut seed);
+            main.step(&o).unwrap();
+            assert!(
+                !r.follow(&mut main, &o).unwrap(),
+                "relocalised on the route at {t}"
+            );
+        }
+        let settled = main
+            .posterior()
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap()
+            .0;
+        assert!((settled as i64 - 199).abs() <= 3, "{settled}");
+        // ...then carried back to the start.
+        let mut handed_over_at = None;
+        for t in 0..30u32 {
+            let o = observation(n, t, &mut seed);
+            main.step(&o).unwrap();
+            if r.follow(&mut main, &o).unwrap() {
+                handed_over_at = Some(t);
+                break;
+            }
+        }
+        let t = handed_over_at.expect("never relocalised");
+        assert!(t <= 8, "relocalised {t} frames after the kidnap");
+        let at = main
+            .posterior()
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap()
+            .0;
+        assert!(
+            (at as i64 - i64::from(t)).abs() <= 2,
+            "after relocalising the belief is at {at}, the robot at {t}"
+        );
+        assert_eq!(r.evidence(), 0.0);
+    }
+
+    #[test]
+    fn a_robot_on_its_route_is_never_relocalised_even_through_bad_frames() {
+        let n = 300;
+        let (mut main, mut r, mut seed) =
+            (filter(n), Relocaliser::new(DEFAULT_LOST_AFTER).unwrap(), 11);
+        for t in 0..280u32 {
+            // Every 7th frame shows somewhere else entirely (a passing occluder, a bad match).
+            let at = if t % 7 == 3 { (t * 37 + 101) % n } else { t };
+            let o = observation(n, at, &mut seed);
+            main.step(&o).unwrap();
+            assert!(
+                !r.follow(&mut main, &o).unwrap(),
+                "relocalised on the route at frame {t}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_thresholds_are_refused() {
+        for t in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(Relocaliser::new(t).is_err());
+        }
+    }
+}
