@@ -154,6 +154,7 @@ impl Relocaliser {
 }
 
 #[cfg(test)]
+#[allow(clippy::single_range_in_vec_init)]
 mod tests {
     use super::*;
     use crate::Params;

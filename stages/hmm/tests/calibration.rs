@@ -14,7 +14,7 @@
 //! the truth (the oracle). The criterion must land near it without the truth, where EM (which
 //! treats every frame as new evidence) must sharpen far beyond it and localise worse.
 
-#![allow(clippy::unwrap_used, clippy::panic)]
+#![allow(clippy::unwrap_used, clippy::panic, clippy::single_range_in_vec_init)]
 
 use larc_hmm::{
     CalibrateParams, EvidenceSequence, ForwardFilter, LearnParams, Params, QuerySequence, Unscored,
@@ -253,7 +253,7 @@ fn fusion_ignores_a_noise_channel_and_gains_from_two_good_ones() {
                 .map(|(g, o)| vec![g[0].clone(), Some(o.clone())])
                 .collect(),
         };
-        let c = larc_hmm::calibrate(&[ev.clone()], &routes, N, &base).unwrap();
+        let c = larc_hmm::calibrate(std::slice::from_ref(&ev), &routes, N, &base).unwrap();
         // The fused observation with the learned exponents, then the filter as the run does.
         let fused: Vec<Vec<(u32, f64)>> = ev
             .frames
@@ -279,7 +279,7 @@ fn fusion_ignores_a_noise_channel_and_gains_from_two_good_ones() {
         (c, accuracy(&p, &truth, &fused))
     };
     let alone = {
-        let c = larc_hmm::calibrate(&[good.clone()], &routes, N, &base).unwrap();
+        let c = larc_hmm::calibrate(std::slice::from_ref(&good), &routes, N, &base).unwrap();
         accuracy(&c.filter_params(&base), &truth, &frames)
     };
     let second_alone = {
@@ -287,7 +287,7 @@ fn fusion_ignores_a_noise_channel_and_gains_from_two_good_ones() {
             traversal: "q".into(),
             frames: second.iter().map(|o| vec![Some(o.clone())]).collect(),
         };
-        let c = larc_hmm::calibrate(&[ev.clone()], &routes, N, &base).unwrap();
+        let c = larc_hmm::calibrate(std::slice::from_ref(&ev), &routes, N, &base).unwrap();
         let obs: Vec<Vec<(u32, f64)>> = second
             .iter()
             .map(|o| o.entries.iter().map(|&(j, v)| (j, v.exp())).collect())
