@@ -243,12 +243,13 @@ def describe(
     ``images``: numpy ``uint8`` arrays (H×W grey, H×W×3 RGB, H×W×1), a stack of them
     (N×H×W×3, N×H×W×1), a list of them, or JPEG/PNG bytes. ``channel``: one of
     :data:`CHANNELS`. ``params``: the channel's parameters, as in a pipeline file
-    (``[global.shift_hog]`` for ``shift_hog``, ``[global.thumbnail]`` for ``thumbnail``,
+    (``[global.shift_hog]`` for ``shift_hog``, ``[global.regional]`` for ``regional``,
+    ``[global.thumbnail]`` for ``thumbnail``,
     ``{"keypoints": {...}, "histograms": {...}}`` for ``thesis``).
 
     Whole-image channels give a float32 matrix, one row per image (``output="numpy"``, the
     default), equal bit for bit to the ``values`` of ``global/<t>.parquet`` of a run on the
-    same pixels; ``output="arrow"`` gives that table. The thesis channel (keypoints and
+    same pixels (``regional/<t>.parquet`` for ``regional``); ``output="arrow"`` gives that table. The thesis channel (keypoints and
     their colour, edge and texture histograms) gives the descriptors table ``larc
     histograms`` writes.
     """
@@ -268,7 +269,7 @@ def similarity(
 
     ``queries`` and ``references`` are images (as :func:`describe` takes them) or the float32
     matrices :func:`describe` returned for the channel. Higher is more alike: shift-HOG's
-    shifted correlation, the thumbnail's negated SAD (float32). With ``normalise``
+    shifted correlation, the regional channel's mean best region match, the thumbnail's negated SAD (float32). With ``normalise``
     (``"z_exp"``, ``"softmax"`` or ``{"method": ..., "temperature": ...}``, as
     ``[global.normalise]``) each query's row becomes the observations the scores stage writes
     (float64): a robust run's ``scores/<q>.parquet`` as a matrix.
