@@ -31,7 +31,7 @@ type Filter<'m> = live::Localizer<'m>;
 /// `uint8` array, H×W or H×W×3, or JPEG/PNG bytes) and returns its `Estimate`. Fed the frames
 /// of a traversal in order, the estimates are the `route` run of the map run's posteriors for
 /// that traversal, step for step, unless the observations stop fitting the belief: with
-/// `relocalise_after` (nats, default ln 100) a kidnapped robot's belief is handed over to a
+/// `relocalise_after` (nats, default ln 10⁴) a kidnapped robot's belief is handed over to a
 /// filter started afresh when the images fit it decisively better (`Estimate.relocalised`);
 /// `None` never relocalises, as
 /// the offline route run.

@@ -419,7 +419,7 @@ impl<'m> Live<'m, '_, '_, '_> {
             if e.relocalised {
                 self.report.relocalisations += 1;
                 self.progress.note(&format!(
-                    "localize: {source}: relocalised at frame {} (the observations were decisively likelier anywhere than where the belief was); now at location {} ({} frame {}), p = {:.3}",
+                    "localize: {source}: relocalised at frame {} (a filter started afresh explained the frames since its start decisively better than the belief); now at location {} ({} frame {}), p = {:.3}",
                     frame.frame_index, e.location, e.reference_traversal, e.reference_frame, e.probability
                 ));
             }

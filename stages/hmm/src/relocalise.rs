@@ -7,8 +7,11 @@
 //! so, if something else predicts them better.
 //!
 //! That something is a filter started afresh from the uniform belief — the robot could be
-//! anywhere. One is started every [`FRESH_EVERY`] frames and each runs for [`FRESH_FOR`]
-//! frames, so that whenever the robot was moved, one of them started after it. Each filter's
+//! anywhere. One is started at every frame that fits the uniform belief better than the main
+//! filter's prediction (a surprise: what a move looks like on its first frame), and at least
+//! every [`FRESH_EVERY`] frames (a move whose first frames still fit, as where two places look
+//! alike); each runs for [`FRESH_FOR`] frames, at most [`MAX_FRESH`] at once (the oldest goes
+//! first), so that whenever the robot was moved, one of them started soon after it. Each filter's
 //! [`ForwardFilter::log_evidence`] is ln P(O_t | O_<t) under its own prediction, so for a fresh
 //! filter started at frame τ
 //!
@@ -20,25 +23,33 @@
 //! nothing yet) and, once it has localised, predicts no better: its `S` stays below 0. When the
 //! main filter is wrong, a fresh filter that has localised since the move predicts every frame
 //! better, and when its `S` exceeds a threshold in nats it becomes the belief — already
-//! localised, so the estimate is right at once. The default threshold, ln 100 ≈ 4.6, is the
-//! "decisive" evidence of Jeffreys' scale: the frames since τ are together a hundred times
-//! likelier if the robot was moved. It is a statement about evidence, not a value fitted to a
-//! dataset; so are the schedule's constants, which bound the delay (at most `FRESH_EVERY`
-//! frames until a fresh filter starts after the move) and the cost.
+//! localised, so the estimate is right at once.
 //!
-//! Cost: `FRESH_FOR / FRESH_EVERY` more filter steps per frame, each O(N · band) — small
-//! beside scoring a frame against the map.
+//! **The threshold** is a false-alarm rate: under a correct model, Page's CUSUM with threshold
+//! `h` raises a false alarm at most once per about `e^h` frames (Lorden 1971). The default,
+//! ln 10⁴ ≈ 9.2, is once per 10,000 frames — 8 minutes of a 20 Hz camera — before the model's
+//! own errors (neighbouring frames correlate, so the evidence is overstated) make it more
+//! often. Jeffreys' "decisive" ln 100 is too low for a test repeated every frame: it
+//! relocalised a correctly localised night traversal of Gardens Point onto an alias of its
+//! route's end. The schedule's constants bound the delay (at most `FRESH_EVERY` frames until a
+//! fresh filter starts after the move) and the cost; none is fitted to a dataset.
+//!
+//! Cost: at most `MAX_FRESH` more filter steps per frame, each O(N · band) — small beside
+//! scoring a frame against the map.
 //!
 //! [`ForwardFilter::log_evidence`]: crate::ForwardFilter::log_evidence
 
 use crate::{Error, ForwardFilter, Result};
 
-/// The default threshold, nats: ln 100, Jeffreys' "decisive" evidence.
-pub const DEFAULT_LOST_AFTER: f64 = 4.605_170_185_988_091;
+/// The default threshold, nats: ln 10⁴, one false alarm per ~10,000 frames under a correct
+/// model.
+pub const DEFAULT_LOST_AFTER: f64 = 9.210_340_371_976_184;
 /// A fresh filter starts every this many frames.
 pub const FRESH_EVERY: u64 = 10;
 /// Frames each fresh filter runs: long enough to localise from nothing along a route.
 pub const FRESH_FOR: u64 = 40;
+/// Fresh filters running at once, at most.
+pub const MAX_FRESH: usize = 8;
 
 /// A filter started from the uniform belief at some frame, and its evidence against the main
 /// filter since then.
@@ -57,7 +68,8 @@ pub struct Relocaliser {
     fresh: Vec<Fresh>,
     /// Filters' buffers kept for the next starts (a start allocates nothing).
     spare: Vec<ForwardFilter>,
-    frames: u64,
+    /// Frames since the last fresh filter started.
+    since_start: u64,
 }
 
 impl Relocaliser {
@@ -68,7 +80,7 @@ impl Relocaliser {
             return Err(Error::InvalidParam {
                 param: "relocalise_after",
                 problem: format!(
-                    "{threshold}: the evidence that the robot is lost must be a positive number of nats (default ln 100 = {DEFAULT_LOST_AFTER:.2})"
+                    "{threshold}: the evidence that the robot is lost must be a positive number of nats (default ln 10⁴ = {DEFAULT_LOST_AFTER:.2})"
                 ),
             });
         }
@@ -76,7 +88,7 @@ impl Relocaliser {
             threshold,
             fresh: Vec::new(),
             spare: Vec::new(),
-            frames: 0,
+            since_start: FRESH_EVERY,
         })
     }
 
@@ -90,7 +102,15 @@ impl Relocaliser {
             f.sum += f.filter.log_evidence() - main_evidence;
             f.age += 1;
         }
-        if self.frames.is_multiple_of(FRESH_EVERY) {
+        let uniform = -(main.len().max(1) as f64).ln();
+        let surprised = uniform - main_evidence > 0.0;
+        if surprised || self.since_start >= FRESH_EVERY {
+            if self.fresh.len() >= MAX_FRESH
+                && let Some(oldest) = (0..self.fresh.len()).max_by_key(|&i| self.fresh[i].age)
+            {
+                let f = self.fresh.swap_remove(oldest);
+                self.spare.push(f.filter);
+            }
             let mut filter = self.spare.pop().unwrap_or_else(|| main.clone());
             filter.reset();
             filter.step(observation)?;
@@ -100,8 +120,9 @@ impl Relocaliser {
                 age: 1,
                 sum,
             });
+            self.since_start = 0;
         }
-        self.frames += 1;
+        self.since_start += 1;
         let best = self
             .fresh
             .iter()
@@ -149,7 +170,7 @@ impl Relocaliser {
 
     fn stand_down(&mut self) {
         self.spare.extend(self.fresh.drain(..).map(|f| f.filter));
-        self.frames = 0;
+        self.since_start = FRESH_EVERY;
     }
 }
 

@@ -18,19 +18,28 @@ const LIMIT: Duration = Duration::from_secs(150);
 const RECOVER_WITHIN: usize = 10;
 const SETTLED: usize = 10;
 
-/// One robust `day_left` map for every test here (built once: the machine is small).
+/// A `day_left` map of the robust profile (the default) for every test here, built once (the
+/// machine is small).
 fn map() -> &'static Path {
     static MAP: OnceLock<PathBuf> = OnceLock::new();
-    MAP.get_or_init(|| {
-        let dir = tempfile::Builder::new()
-            .prefix("larc-relocalise-")
-            .tempdir()
-            .unwrap()
-            .keep();
-        let pipeline = write_pipeline_with_profile(&dir, None, "robust");
-        local_run(&dir, &pipeline, "map");
-        dir.join("map")
-    })
+    MAP.get_or_init(|| map_of("robust"))
+}
+
+/// The same map with the thesis profile.
+fn thesis_map() -> &'static Path {
+    static MAP: OnceLock<PathBuf> = OnceLock::new();
+    MAP.get_or_init(|| map_of("thesis"))
+}
+
+fn map_of(profile: &str) -> PathBuf {
+    let dir = tempfile::Builder::new()
+        .prefix("larc-relocalise-")
+        .tempdir()
+        .unwrap()
+        .keep();
+    let pipeline = write_pipeline_with_profile(&dir, None, profile);
+    local_run(&dir, &pipeline, "map");
+    dir.join("map")
 }
 
 /// `day_right`'s CompressedImage messages, frame order.
@@ -66,13 +75,17 @@ fn truncated_jpeg(m: &TestMessage) -> TestMessage {
     }
 }
 
-/// `larc localize` against the map, printing every estimate, with `extra` arguments.
+/// `larc localize` against the robust map, printing every estimate, with `extra` arguments.
 fn localize(dir: &Path, ep: &str, count: usize, extra: &[&str]) -> Proc {
+    localize_with(map(), dir, ep, count, extra)
+}
+
+fn localize_with(map: &Path, dir: &Path, ep: &str, count: usize, extra: &[&str]) -> Proc {
     let count = count.to_string();
     let mut args = vec![
         "localize",
         "--map",
-        map().to_str().unwrap(),
+        map.to_str().unwrap(),
         "--topic",
         "0/**",
         "--count",
@@ -111,14 +124,19 @@ fn frames_to_recover(est: &[(i64, bool, String)], truth: &[i64], from: usize) ->
         .map(|i| i - from)
 }
 
-/// The kidnapped stream: day_right frames 100..199 (the route's second half), then 0..99 (the
-/// robot carried back to the start), with a truncated JPEG after position 50 and a
-/// message that does not parse after position 150. Returns the messages and the true frame
-/// of each localised one.
+/// Positions in the kidnapped stream where the robot was carried elsewhere (off the every-10th
+/// frame at which the relocaliser starts a fresh filter, so that each waits for one).
+const KIDNAPS: [usize; 2] = [105, 163];
+
+/// The kidnapped stream: day_right frames 95..199 (the route's second half), then 0..57 (the
+/// robot carried from the route's end back to its start), then 140..176 (carried ahead, past
+/// where the filter's motion model reaches), with a truncated JPEG after position 50 and a
+/// message that does not parse after position 150. Returns the messages and the true frame of
+/// each localised one.
 fn kidnapped() -> (Vec<TestMessage>, Vec<i64>) {
     let frames = day_right();
     assert_eq!(frames.len(), 200);
-    let order: Vec<usize> = (100..200).chain(0..100).collect();
+    let order: Vec<usize> = (95..200).chain(0..58).chain(140..177).collect();
     let mut out = Vec::new();
     for (pos, &f) in order.iter().enumerate() {
         out.push(TestMessage {
@@ -140,9 +158,9 @@ fn kidnapped() -> (Vec<TestMessage>, Vec<i64>) {
     (out, order.iter().map(|&f| f as i64).collect())
 }
 
-fn kidnapped_session(dir: &Path, extra: &[&str]) -> (Vec<(i64, bool, String)>, String) {
+fn kidnapped_session(map: &Path, dir: &Path, extra: &[&str]) -> (Vec<(i64, bool, String)>, String) {
     let ep = endpoint();
-    let mut loc = localize(dir, &ep, 200, extra);
+    let mut loc = localize_with(map, dir, &ep, 200, extra);
     let camera = Camera::connect(&ep, *b"larc-kidnap-cam0");
     let (messages, _) = kidnapped();
     for (seq, m) in messages.iter().enumerate() {
@@ -152,12 +170,21 @@ fn kidnapped_session(dir: &Path, extra: &[&str]) -> (Vec<(i64, bool, String)>, S
     (estimates(&loc), loc.err_text())
 }
 
-#[test]
-fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothing() {
-    require!();
-    let tmp = tempfile::tempdir().unwrap();
+/// Frames to recover after each kidnap, with relocalisation and without (`None`: not within
+/// the stretch up to the next kidnap).
+fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>) {
     let (_, truth) = kidnapped();
-    let (est, err) = kidnapped_session(tmp.path(), &[]);
+    let measure = |est: &[(i64, bool, String)]| -> Vec<Option<usize>> {
+        KIDNAPS
+            .iter()
+            .enumerate()
+            .map(|(k, &at)| {
+                let end = KIDNAPS.get(k + 1).copied().unwrap_or(est.len());
+                frames_to_recover(&est[..end], &truth[..end], at)
+            })
+            .collect()
+    };
+    let (est, err) = kidnapped_session(map, dir, &[]);
     assert_eq!(est.len(), 200, "one estimate per good frame:\n{err}");
     // Neither bad message ended the session; each is named.
     assert!(err.contains("2 bad message(s)"), "{err}");
@@ -168,35 +195,83 @@ fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothi
         2,
         "{err}"
     );
-    let before = frames_to_recover(&est, &truth, 0).unwrap();
-    let after = frames_to_recover(&est, &truth, 100);
     let relocalised: Vec<usize> = (0..est.len()).filter(|&i| est[i].1).collect();
-    eprintln!(
-        "kidnap at frame 100: settled {before} frame(s) after the start, {after:?} after the kidnap; relocalised at {relocalised:?}"
-    );
     assert!(
-        relocalised.iter().all(|&i| i >= 100),
-        "relocalised on the route before the kidnap: {relocalised:?}"
-    );
-    assert!(!relocalised.is_empty(), "never relocalised");
-    assert!(
-        after.is_some_and(|a| a <= RECOVER_WITHIN),
-        "recovered {after:?} frames after the kidnap (at most {RECOVER_WITHIN}); relocalised at {relocalised:?}"
+        relocalised.iter().all(|&i| i >= KIDNAPS[0]),
+        "relocalised on the route before the first kidnap: {relocalised:?}"
     );
     assert!(err.contains("relocalised at frame"), "{err}");
-
-    // Without relocalisation the filter finds the robot only as its learned jump term lets
-    // it, far later (or, with the thesis' jump 0, never): the case above is the feature, not
-    // the data.
-    let (est, err) = kidnapped_session(tmp.path(), &["--no-relocalise"]);
+    let with = measure(&est);
+    let (est, err) = kidnapped_session(map, dir, &["--no-relocalise"]);
     assert_eq!(est.len(), 200, "{err}");
     assert!(est.iter().all(|e| !e.1));
-    let without = frames_to_recover(&est, &truth, 100);
-    eprintln!("without relocalisation: settled {without:?} frame(s) after the kidnap");
-    assert!(
-        without.is_none_or(|w| w > RECOVER_WITHIN),
-        "without relocalisation settled {without:?} frames after the kidnap"
+    let without = measure(&est);
+    eprintln!(
+        "{}: frames to recover after the kidnaps at {KIDNAPS:?}: {with:?} relocalising (at {relocalised:?}), {without:?} without",
+        map.display()
     );
+    (with, without)
+}
+
+#[test]
+fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothing() {
+    require!();
+    let tmp = tempfile::tempdir().unwrap();
+    let (with, without) = recoveries(map(), tmp.path());
+    for (k, (w, wo)) in with.iter().zip(&without).enumerate() {
+        assert!(
+            w.is_some_and(|w| w <= RECOVER_WITHIN),
+            "kidnap {k}: recovered {w:?} frames after (at most {RECOVER_WITHIN})"
+        );
+        // Without relocalisation the filter finds the robot only as its learned jump term lets
+        // it, far later or never: the case above is the feature, not the data.
+        assert!(
+            wo.is_none_or(|wo| wo > RECOVER_WITHIN),
+            "kidnap {k}: {wo:?} frames without relocalisation"
+        );
+    }
+}
+
+/// Against a thesis map (the thesis' HMM: no jump, so never found again without). Its local
+/// words see the route's end in its start and its single-frame matches are weak, so the fresh
+/// filter needs longer to outpredict the stuck belief: measured 39 frames after the first
+/// kidnap, and the second not within the 37 frames before the stream ends.
+#[test]
+fn a_kidnapped_robot_is_found_again_against_a_thesis_map() {
+    require!();
+    let tmp = tempfile::tempdir().unwrap();
+    let (with, without) = recoveries(thesis_map(), tmp.path());
+    assert!(with[0].is_some_and(|w| w <= 40), "{with:?}");
+    assert!(without.iter().all(Option::is_none), "{without:?}");
+}
+
+/// A traversal that is where the belief says, at night (weak evidence, the map's calibration
+/// learned by day), relocalises nowhere: a false alarm would move a right belief elsewhere.
+#[test]
+fn a_night_traversal_without_a_kidnap_is_never_relocalised() {
+    require!();
+    let tmp = tempfile::tempdir().unwrap();
+    let ep = endpoint();
+    let mut loc = localize(tmp.path(), &ep, 200, &[]);
+    let camera = Camera::connect(&ep, *b"larc-night-cam00");
+    let night = read_messages(
+        &fixture("gardens_point_night_right.mcap"),
+        "/camera/image/compressed",
+    );
+    for (seq, m) in night.iter().enumerate() {
+        camera.publish(seq as u64, m);
+    }
+    loc.success(LIMIT);
+    let est = estimates(&loc);
+    assert_eq!(est.len(), 200);
+    let relocalised: Vec<usize> = (0..200).filter(|&i| est[i].1).collect();
+    assert!(relocalised.is_empty(), "relocalised at {relocalised:?}");
+    let right = est
+        .iter()
+        .enumerate()
+        .filter(|(i, e)| (e.0 - *i as i64).abs() <= 2)
+        .count();
+    assert!(right >= 180, "{right} of 200 night frames localised");
 }
 
 #[test]

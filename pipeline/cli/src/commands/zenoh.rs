@@ -279,7 +279,8 @@ pub struct LocalizeArgs {
     pub print: bool,
     /// Hand the belief over to a filter started afresh (uniform prior) when the frames since
     /// the belief stopped fitting them are this many nats likelier under the fresh one: a
-    /// kidnapped or restarted robot is found again. Default ln 100, Jeffreys' "decisive".
+    /// kidnapped or restarted robot is found again. Default ln 10⁴: a false alarm at most once
+    /// per ~10,000 frames under a correct model (Page's CUSUM).
     #[arg(long, value_name = "NATS", default_value_t = larc_hmm::DEFAULT_LOST_AFTER)]
     pub relocalise_after: f64,
     /// Never relocalise: the thesis' filter exactly, as the offline route run.
