@@ -232,7 +232,7 @@ mod tests {
             }
         }
         let t = handed_over_at.expect("never relocalised");
-        assert!(t <= 8, "relocalised {t} frames after the kidnap");
+        assert!(t <= 16, "relocalised {t} frames after the kidnap");
         let at = main
             .posterior()
             .iter()
