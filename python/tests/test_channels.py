@@ -38,6 +38,18 @@ def jpeg_runs(tmp_path_factory, jpegs, larc_bin):
     return {p: run_cli(larc_bin, tmp, inputs, p) for p in ("robust", "baseline")}
 
 
+# Where a run keeps each channel's descriptors, and each channel's scores.
+TABLE = {"shift_hog": "global", "regional": "regional", "thumbnail": "thumbnail"}
+
+
+def scores_path(run, channel, profile, query):
+    """The robust profile fuses its channels into scores/ and keeps each in channels/<name>/; the
+    baseline's scores are its one channel's."""
+    if profile == "robust":
+        return run / "channels" / channel / f"{query}.parquet"
+    return run / "scores" / f"{query}.parquet"
+
+
 def table_values(path):
     t = pq.read_table(path)
     return np.asarray(t.column("values").to_pylist(), dtype=np.float32), t
@@ -52,11 +64,13 @@ def dense_scores(path, queries, locations):
     return m
 
 
-@pytest.mark.parametrize("channel,profile", [("shift_hog", "robust"), ("thumbnail", "baseline")])
+@pytest.mark.parametrize(
+    "channel,profile", [("shift_hog", "robust"), ("regional", "robust"), ("thumbnail", "baseline")]
+)
 def test_describe_equals_the_global_stage_bit_for_bit(jpegs, jpeg_runs, channel, profile):
     run = jpeg_runs[profile]
     for t, files in jpegs.items():
-        expected, table = table_values(run / "global" / f"{t}.parquet")
+        expected, table = table_values(run / TABLE[channel] / f"{t}.parquet")
         assert set(table.column("channel").to_pylist()) == {channel}
         # Encoded frames, decoded as the stage decodes them.
         from_bytes = larc.describe([f.read_bytes() for f in files], channel=channel)
@@ -92,12 +106,14 @@ def test_rgb_arrays_equal_the_stage_on_the_same_pixels(tmp_path, jpegs, larc_bin
         np.testing.assert_array_equal(bits(larc.describe(flipped)), bits(expected))
 
 
-@pytest.mark.parametrize("channel,profile", [("shift_hog", "robust"), ("thumbnail", "baseline")])
+@pytest.mark.parametrize(
+    "channel,profile", [("shift_hog", "robust"), ("regional", "robust"), ("thumbnail", "baseline")]
+)
 def test_similarity_normalised_equals_the_scores_table(jpegs, jpeg_runs, channel, profile):
     run = jpeg_runs[profile]
     queries = [f.read_bytes() for f in jpegs["night_right"]]
     refs = [f.read_bytes() for f in jpegs["day_left"]]
-    expected = dense_scores(run / "scores" / "night_right.parquet", N, N)
+    expected = dense_scores(scores_path(run, channel, profile, "night_right"), N, N)
     got = larc.similarity(queries, refs, channel=channel, normalise="z_exp")
     assert got.dtype == np.float64 and got.shape == (N, N)
     np.testing.assert_array_equal(bits(got), bits(expected))

@@ -43,9 +43,9 @@ def test_images_of_the_wrong_dtype_or_shape(image):
 
 
 def test_channels_and_parameters(image):
-    with pytest.raises(ValueError, match=r"unknown channel `sift`; larc's channels: shift_hog, thumbnail, thesis"):
+    with pytest.raises(ValueError, match=r"unknown channel `sift`; larc's channels: shift_hog, thumbnail, regional, thesis"):
         larc.describe(image, channel="sift")
-    assert larc.CHANNELS == ("shift_hog", "thumbnail", "thesis")
+    assert larc.CHANNELS == ("shift_hog", "thumbnail", "regional", "thesis")
     with pytest.raises(larc.LarcError, match=r"unknown field `widht_px`, expected one of"):
         larc.describe(image, params={"widht_px": 64})
     with pytest.raises(larc.LarcError, match=r"global parameter `width_px` = 100"):

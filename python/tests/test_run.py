@@ -100,7 +100,7 @@ def test_a_rerun_reuses_and_set_acts(tmp_path, gardens, monkeypatch):
     assert json.loads(other.table("global/day_left").schema.metadata[b"larc.params"])["shift_hog"]["width_px"] == 64
     assert len(other.metrics["larc"]["day_right"]["accuracy"]) == 4
     baseline = larc.run(pipe, out=tmp_path / "baseline", profile="baseline")
-    assert baseline.table("global/day_left").column("channel")[0].as_py() == "thumbnail"
+    assert baseline.table("thumbnail/day_left").column("channel")[0].as_py() == "thumbnail"
 
 
 def test_ctrl_c_stops_a_run(tmp_path, recordings):
