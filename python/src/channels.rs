@@ -27,7 +27,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-use crate::images::{self, Held, Pixels};
+use crate::images::{self, Held, Pixels, c_contiguous};
 use crate::work;
 
 /// What a channel is computed by.
@@ -313,13 +313,7 @@ impl<'py> Side<'py> {
             let py = obj.py();
             let float = a.dtype().is_equiv_to(&numpy::dtype::<f32>(py));
             if float && a.ndim() == 2 {
-                let a = if a.is_c_contiguous() {
-                    a.clone()
-                } else {
-                    py.import("numpy")?
-                        .call_method1("ascontiguousarray", (a,))?
-                        .cast_into::<numpy::PyUntypedArray>()?
-                };
+                let a = c_contiguous(a)?;
                 return Ok(Side::Descriptors(
                     a.cast_into::<numpy::PyArray2<f32>>()?.readonly(),
                 ));

@@ -180,14 +180,9 @@ impl<'py> HeldItem<'py> {
                 shape_text(&shape)
             )));
         }
-        let array = if array.is_c_contiguous() {
-            array.clone()
-        } else {
-            py.import("numpy")?
-                .call_method1("ascontiguousarray", (array,))?
-                .cast_into::<numpy::PyUntypedArray>()?
-        };
-        let array = array.cast_into::<PyArrayDyn<u8>>()?.readonly();
+        let array = c_contiguous(array)?
+            .cast_into::<PyArrayDyn<u8>>()?
+            .readonly();
         Ok(HeldItem::Array {
             array,
             count,
@@ -321,4 +316,19 @@ pub fn read_image<'py>(
     } else {
         Ok(flat.reshape([h, w, 3])?.into_any())
     }
+}
+
+/// The array itself when it is C-contiguous (read in place), else a C-contiguous copy made by
+/// numpy (`numpy.ascontiguousarray`).
+pub(crate) fn c_contiguous<'py>(
+    a: &Bound<'py, numpy::PyUntypedArray>,
+) -> PyResult<Bound<'py, numpy::PyUntypedArray>> {
+    if a.is_c_contiguous() {
+        return Ok(a.clone());
+    }
+    a.py()
+        .import("numpy")?
+        .call_method1("ascontiguousarray", (a,))?
+        .cast_into::<numpy::PyUntypedArray>()
+        .map_err(Into::into)
 }

@@ -44,13 +44,7 @@ fn read_matrix<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Values<'py>> {
             crate::images::shape_text(a.shape())
         )));
     }
-    let a = if a.is_c_contiguous() {
-        a.clone()
-    } else {
-        py.import("numpy")?
-            .call_method1("ascontiguousarray", (a,))?
-            .cast_into::<numpy::PyUntypedArray>()?
-    };
+    let a = crate::images::c_contiguous(a)?;
     let dtype = a.dtype();
     if dtype.is_equiv_to(&numpy::dtype::<f64>(py)) {
         Ok(Values::F64(

@@ -315,7 +315,6 @@ impl<'m> Live<'m, '_, '_, '_> {
             }
             let l = Localizer::new(self.map)?.relocalise_after(self.options.relocalise_after)?;
             self.localizers.insert(source.to_owned(), l);
-            self.report.sources += 1;
         }
         Ok(true)
     }
@@ -559,6 +558,7 @@ pub fn run_live(
     // The last estimates reach larc subscribers (a recorder) before the session closes.
     crate::flush(session, Duration::from_secs(30));
     let mut report = live.report;
+    report.sources = live.localizers.len() as u64;
     report.processing_ms = quantiles(live.proc_ms);
     report.latency_ms = quantiles(live.lat_ms);
     Ok(report)

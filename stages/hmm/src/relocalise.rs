@@ -157,11 +157,6 @@ impl Relocaliser {
             .fold(0.0, f64::max)
     }
 
-    /// The threshold, nats.
-    pub fn threshold(&self) -> f64 {
-        self.threshold
-    }
-
     /// Forgets the watch (after the main filter was reset): fresh filters start again from the
     /// next frame.
     pub fn reset(&mut self) {
@@ -195,6 +190,10 @@ mod tests {
             .collect()
     }
 
+    fn argmax(p: &[f64]) -> usize {
+        crate::summarize(p, &[0..p.len()], 1, 20).argmax as usize
+    }
+
     fn filter(n: u32) -> ForwardFilter {
         ForwardFilter::with_routes(&[0..n], n as usize, &Params::default()).unwrap()
     }
@@ -213,13 +212,7 @@ mod tests {
                 "relocalised on the route at {t}"
             );
         }
-        let settled = main
-            .posterior()
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .unwrap()
-            .0;
+        let settled = argmax(main.posterior());
         assert!((settled as i64 - 199).abs() <= 3, "{settled}");
         // ...then carried back to the start.
         let mut handed_over_at = None;
@@ -233,13 +226,7 @@ mod tests {
         }
         let t = handed_over_at.expect("never relocalised");
         assert!(t <= 16, "relocalised {t} frames after the kidnap");
-        let at = main
-            .posterior()
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .unwrap()
-            .0;
+        let at = argmax(main.posterior());
         assert!(
             (at as i64 - i64::from(t)).abs() <= 2,
             "after relocalising the belief is at {at}, the robot at {t}"
