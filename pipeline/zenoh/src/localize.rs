@@ -388,12 +388,14 @@ impl<'m> Live<'m, '_, '_, '_> {
                 )
             };
             self.next_index = frame.frame_index.wrapping_add(1);
-            let opened = self.open_source(&source)?;
-            let (Some(localizer), true) = (self.localizers.get_mut(&source), opened) else {
+            if !self.open_source(&source)? {
                 self.bad_frame(None, &format!(
                     "frame {} of {source}: already {MAX_SOURCES} camera sources on {}; give each camera a key of its own",
                     frame.frame_index, self.options.topic
                 ));
+                continue;
+            }
+            let Some(localizer) = self.localizers.get_mut(&source) else {
                 continue;
             };
             localizer.predict_frames(missed + skipped_here);

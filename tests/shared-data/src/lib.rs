@@ -42,17 +42,7 @@ pub fn available_or_skip(module: &str) -> bool {
         .name()
         .filter(|n| *n != "main")
         .map_or_else(|| module.to_owned(), str::to_owned);
-    let why = format!(
-        "the shared recordings are not at {} (README, \"Getting the recordings\")",
-        root().display()
-    );
-    assert!(
-        std::env::var_os(REQUIRE).is_none(),
-        "{test}: {REQUIRE} is set but {why}"
-    );
-    // Straight to the terminal: the test harness captures what a passing test prints.
-    let _ = writeln!(std::io::stderr(), "{test}: SKIPPED, did not run: {why}");
-    false
+    part_available_or_skip(&test)
 }
 
 /// Whether `part` of a test that otherwise runs without them (a comparison with a shared
@@ -69,6 +59,7 @@ pub fn part_available_or_skip(part: &str) -> bool {
         std::env::var_os(REQUIRE).is_none(),
         "{part}: {REQUIRE} is set but {why}"
     );
+    // Straight to the terminal: the test harness captures what a passing test prints.
     let _ = writeln!(std::io::stderr(), "{part}: SKIPPED, did not run: {why}");
     false
 }
