@@ -204,14 +204,9 @@ fn evidence_of(
 /// The channels' exponents a fused run learned: those of its first query traversal's fused
 /// scores (`larc.calibration`), the robot's own camera against this map.
 fn fusion_weights_of(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Result<Vec<f64>> {
-    for q in &pipeline.roles.queries {
-        let path = run.join("scores").join(format!("{q}.parquet"));
-        if !path.is_file() {
-            continue;
-        }
-        let origin = path.display().to_string();
-        let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Scores)?
-            .provenance_or_default();
+    for (_, origin, prov) in query_provenances(run, pipeline, "scores", larc_schemas::Table::Scores)
+    {
+        let prov = prov?;
         let c: Option<larc_hmm::Calibration> = prov.extra_json("calibration", &origin)?;
         if let Some(c) = c {
             return Ok(c.single_frame);
@@ -221,6 +216,26 @@ fn fusion_weights_of(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Resu
         "{}: the run fuses its channels, but no scores table holds the learned channel weights; run `larc run` to the end first",
         run.display()
     )
+}
+
+/// The provenance of each query traversal's `table` in the run folder (`scores/<q>` or
+/// `posteriors/<q>`), in the pipeline's query order, skipping queries without one: the query,
+/// the file's name for errors, its provenance.
+fn query_provenances<'a>(
+    run: &'a Path,
+    pipeline: &'a crate::PipelineFile,
+    folder: &'a str,
+    table: larc_schemas::Table,
+) -> impl Iterator<Item = (&'a str, String, anyhow::Result<larc_schemas::Provenance>)> + 'a {
+    pipeline.roles.queries.iter().filter_map(move |q| {
+        let path = run.join(folder).join(format!("{q}.parquet"));
+        path.is_file().then(|| {
+            let prov = larc_io::tables::TableReader::open(&path, table)
+                .map(|r| r.provenance_or_default())
+                .map_err(anyhow::Error::from);
+            (q.as_str(), path.display().to_string(), prov)
+        })
+    })
 }
 
 /// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
@@ -236,15 +251,10 @@ fn filter_model_of(
             "the run's [hmm] parameters".to_owned(),
         ));
     }
-    for q in &pipeline.roles.queries {
-        let path = run.join("posteriors").join(format!("{q}.parquet"));
-        if !path.is_file() {
-            continue;
-        }
-        let origin = path.display().to_string();
-        let prov = larc_io::tables::TableReader::open(&path, larc_schemas::Table::Posteriors)?
-            .provenance_or_default();
-        let fm = larc_kernels::filter::filter_model(&prov, &origin)?;
+    for (q, origin, prov) in
+        query_provenances(run, pipeline, "posteriors", larc_schemas::Table::Posteriors)
+    {
+        let fm = larc_kernels::filter::filter_model(&prov?, &origin)?;
         if let Some(m) = &fm.learned {
             let source = format!(
                 "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
