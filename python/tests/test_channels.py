@@ -171,26 +171,28 @@ def test_thesis_channel_equals_keypoints_and_histograms(tmp_path, jpegs, larc_bi
 
 
 def test_the_gil_is_released_while_larc_works(jpegs):
-    """Python code runs on other threads while describe works."""
+    """Python code runs on other threads while describe works: this thread ticks during the
+    call (with the GIL held for the call, no tick could fall inside it)."""
     import threading
     import time
 
     images = [larc.read_image(f, mode="gray") for f in jpegs["day_left"]] * 4
     done = threading.Event()
-    ticks = 0
+    call = []
 
     def work():
+        call.append(time.perf_counter())
         larc.describe(images)
+        call.append(time.perf_counter())
         done.set()
 
+    ticks = []
     t = threading.Thread(target=work)
-    start = time.perf_counter()
     t.start()
     while not done.is_set():
-        ticks += 1
+        ticks.append(time.perf_counter())
         time.sleep(0.001)
     t.join()
-    elapsed = time.perf_counter() - start
-    assert elapsed > 0.05, "enough work to see"
-    # With the GIL held for the call, this thread would not run until it returned.
-    assert ticks > 10, (ticks, elapsed)
+    start, end = call
+    inside = sum(start < tick < end for tick in ticks)
+    assert inside >= 3, (inside, end - start)
