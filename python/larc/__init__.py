@@ -193,7 +193,7 @@ def run(
 ) -> Run:
     """Runs a pipeline file into the run folder ``out``, as ``larc run PIPELINE --out OUT``.
 
-    ``profile`` is ``--profile`` (robust, thesis, baseline, fused); ``set`` maps
+    ``profile`` is ``--profile`` (fused, the default, robust, thesis, baseline); ``set`` maps
     ``"section.key"`` to a value, as ``--set section.key=value`` (``{"keypoints.regions": [4, 2]}``).
     Reruns reuse what is current. Relative paths are resolved from the working directory, as
     the command resolves them. Returns the :class:`Run`.

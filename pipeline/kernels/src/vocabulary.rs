@@ -29,9 +29,6 @@ fn read_matrices(paths: &[Input]) -> anyhow::Result<BTreeMap<String, Matrix>> {
     for path in paths {
         read_into(&path.path, &mut out)?;
     }
-    if out.is_empty() {
-        bail!("the descriptors tables have no rows: there is nothing to train a vocabulary on");
-    }
     Ok(out)
 }
 
@@ -108,7 +105,22 @@ pub fn train_many(
         offset += m.rows as u64 * u64::from(params.depth);
         channels.push(v);
     }
-    let vocab = Vocabulary::from_channels(channels)?;
+    let vocab = if channels.is_empty() {
+        // Blank or tiny frames where the detector found no keypoint: a vocabulary of no words,
+        // so that the run goes on and says so (the words score every location alike; fused,
+        // they are weighed out; alone, the metrics flag the tie-break) instead of failing.
+        progress.note(&format!(
+            "{}: no descriptors to train a vocabulary on (the detector found no keypoint in the training frames): the vocabulary has no words, so every location scores alike by its words",
+            descriptors
+                .iter()
+                .map(|d| d.path.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+        Vocabulary::empty(params.method, params.k)
+    } else {
+        Vocabulary::from_channels(channels)?
+    };
     progress.finish();
     let mut prov = Provenance::new(
         Table::Vocabulary,

@@ -66,7 +66,8 @@ impl InputSpec {
 #[serde(deny_unknown_fields)]
 pub struct Roles {
     /// Traversals whose descriptors train the vocabulary (only the profiles that use visual
-    /// words need them: thesis, fused, or any profile with `[kidnap]`).
+    /// words need them: thesis, fused, or any profile with `[kidnap]`; the fused profile, the
+    /// default, trains on the `reference` traversals when none are named).
     #[serde(default)]
     pub vocabulary: Vec<String>,
     /// The map: its images are the known locations. Several traversals are several routes.
@@ -191,18 +192,19 @@ pub enum Profile {
     /// The thesis, exactly: DoG keypoints, colour/edge/texture histograms, visual words,
     /// TF-IDF relevance (LA-R) and the HMM filter (LA-RC).
     Thesis,
-    /// The default: two whole-image channels, shift-HOG (gradient orientations, block-normalised,
+    /// Two whole-image channels, shift-HOG (gradient orientations, block-normalised,
     /// histogram-equalised, matched over small shifts) and the regional channel (CoHOG: the most
     /// informative regions, each matched to its best counterpart), each scored against every
     /// location, fused and calibrated per run without ground truth, filtered by the same HMM.
-    #[default]
     Robust,
     /// The classical baseline every place-recognition paper compares against: SeqSLAM as
     /// published (patch-normalised 64 × 32 thumbnails, SAD, local contrast enhancement and the
     /// straight-line sequence search).
     Baseline,
-    /// The robust profile's channels and the thesis' TF-IDF over visual words, fused and
-    /// calibrated together.
+    /// The default: the robust profile's channels and the thesis' TF-IDF over visual words,
+    /// fused and calibrated together per run (a channel that carries little is weighed down).
+    /// It filters at least as well as the robust profile on every shared pair.
+    #[default]
     Fused,
 }
 
@@ -242,7 +244,7 @@ impl GlobalSection {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PipelineFile {
-    /// What evidence the run localises with (default: robust).
+    /// What evidence the run localises with (default: fused).
     #[serde(default)]
     pub profile: Profile,
     pub inputs: BTreeMap<String, InputSpec>,
@@ -277,7 +279,20 @@ pub struct PipelineFile {
 /// lowest score kept (`unscored = "lowest_kept"`). The thesis filters its TF-IDF scores with the
 /// thesis' model.
 fn profile_defaults(doc: &mut toml::Table) {
-    let profile = doc.get("profile").and_then(toml::Value::as_str);
+    let profile = doc
+        .get("profile")
+        .and_then(toml::Value::as_str)
+        .map(str::to_owned);
+    let profile = profile.as_deref();
+    // The fused profile (the default) trains its vocabulary on the map unless told otherwise:
+    // a pipeline file names the map and its queries, and localises.
+    if matches!(profile, None | Some("fused"))
+        && let Some(roles) = doc.get_mut("roles").and_then(toml::Value::as_table_mut)
+        && !roles.contains_key("vocabulary")
+        && let Some(reference) = roles.get("reference").cloned()
+    {
+        roles.insert("vocabulary".to_owned(), reference);
+    }
     // The thesis filters as the thesis does.
     if profile == Some("thesis") {
         return;
@@ -828,7 +843,7 @@ queries = ["b"]
     #[test]
     fn defaults_are_the_thesis_and_sets_override_them() {
         let p = PipelineFile::parse(MINIMAL, &[], "p.toml").unwrap();
-        assert_eq!(p.profile, Profile::Robust, "the default profile");
+        assert_eq!(p.profile, Profile::Fused, "the default profile");
         assert_eq!(p.keypoints.keypoints, 20);
         assert_eq!(p.hmm.transition, vec![0.25, 0.5, 0.25]);
         assert_eq!(p.ground_truth.tolerance, 2);

@@ -358,6 +358,23 @@ impl Vocabulary {
         })
     }
 
+    /// The vocabulary of no channel: what training on no descriptors gives (blank or tiny
+    /// frames where the detector finds no keypoint). It has no words, so every descriptor is
+    /// wordless and every location scores alike; the profiles that fuse the words with other
+    /// channels weigh them out, and the metrics flag a run of words alone as a tie-break.
+    pub fn empty(method: Method, k: u32) -> Vocabulary {
+        Vocabulary {
+            method,
+            k,
+            channels: Vec::new(),
+        }
+    }
+
+    /// Whether the vocabulary has no channel (see [`Vocabulary::empty`]).
+    pub fn is_empty(&self) -> bool {
+        self.channels.is_empty()
+    }
+
     /// The method every channel was trained with.
     pub fn method(&self) -> Method {
         self.method
@@ -368,13 +385,14 @@ impl Vocabulary {
         self.k
     }
 
-    /// The deepest level over all channels.
+    /// The deepest level over all channels (1 for an empty vocabulary: its one level has no
+    /// word, so that a words table of it is still a valid table).
     pub fn depth(&self) -> u32 {
         self.channels
             .iter()
             .map(ChannelVocabulary::depth)
             .max()
-            .unwrap_or(0)
+            .unwrap_or(1)
     }
 
     /// The channels, sorted by name.
@@ -417,9 +435,6 @@ impl Vocabulary {
         for r in rows {
             groups.entry(r.channel.as_str()).or_default().push(r);
         }
-        if groups.is_empty() {
-            return Err(Error::EmptyVocabulary);
-        }
         let mut channels = Vec::with_capacity(groups.len());
         for (channel, rows) in groups {
             let model = match method {
@@ -442,8 +457,21 @@ impl Vocabulary {
     /// The `words` table of a `descriptors` table: one row per descriptor, in the same order,
     /// with the descriptor's full label path (which levels count is the index stage's choice).
     /// Rejects descriptors of a channel the vocabulary lacks or of another length than its
-    /// centroids, and values that are not finite, naming the row.
+    /// centroids, and values that are not finite, naming the row. An empty vocabulary
+    /// ([`Vocabulary::empty`]) gives every descriptor the empty path: it has no words.
     pub fn assign(&self, rows: &[DescriptorRow]) -> Result<Vec<WordRow>> {
+        if self.is_empty() {
+            return Ok(rows
+                .iter()
+                .map(|r| WordRow {
+                    traversal: r.traversal.clone(),
+                    frame_index: r.frame_index,
+                    keypoint: r.keypoint,
+                    channel: r.channel.clone(),
+                    path: Vec::new(),
+                })
+                .collect());
+        }
         let mut which = Vec::with_capacity(rows.len());
         let mut last: Option<(&str, usize)> = None;
         for (i, r) in rows.iter().enumerate() {

@@ -167,7 +167,14 @@ fn malformed_tree_tables_are_rejected_with_the_node_at_fault() {
     let e = rejected(&r.to_rows(), Method::Tree);
     assert!(e.contains("did you mean --method residual?"), "{e}");
 
-    assert!(rejected(&[], Method::Tree).contains("no rows"));
+    // No rows is the vocabulary of no descriptors: it has no words, and every descriptor
+    // gets the empty path (a channel it does not know included).
+    let empty = Vocabulary::from_rows(&[], Method::Tree, 5).unwrap();
+    assert!(empty.is_empty());
+    let (_, descriptors) = trained(Method::Tree);
+    let words = empty.assign(&descriptors).unwrap();
+    assert_eq!(words.len(), descriptors.len());
+    assert!(words.iter().all(|w| w.path.is_empty()));
 
     // A chain deeper than paths can hold.
     let mut chain = vec![VocabularyNode {

@@ -186,6 +186,12 @@ fn blank_and_one_pixel_frames_are_flagged_as_tie_breaks() {
             Some("b"),
             "every location scored the same",
         );
+        // The default fuses the visual words too: with no keypoint to train on, its vocabulary
+        // has no words (the run goes on), and the whole-image channels are flagged alike.
+        let run_dir = dir.join(name);
+        assert!(run_dir.join("channels/words/b.parquet").is_file());
+        let (_, words, _) = larc_io::tables::peek(&run_dir.join("vocabulary.parquet")).unwrap();
+        assert_eq!(words, 0, "a vocabulary of no descriptors has no words");
         let scores = dir.join(name).join("scores/b.parquet");
         let metrics = larc([
             "metrics".as_ref(),

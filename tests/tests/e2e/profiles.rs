@@ -45,10 +45,10 @@ fn the_robust_profile_localises_at_night_where_the_thesis_is_at_chance() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
-    let robust = run_metrics(&pipeline, &d.join("robust"), &[]);
+    let robust = run_metrics(&pipeline, &d.join("robust"), &["--profile", "robust"]);
     let thesis = run_metrics(&pipeline, &d.join("thesis"), &["--profile", "thesis"]);
     let baseline = run_metrics(&pipeline, &d.join("baseline"), &["--profile", "baseline"]);
-    // The default is robust: the run has both whole-image channels, no visual words.
+    // The robust profile has both whole-image channels, no visual words.
     for t in [
         "global/day_right.parquet",
         "regional/day_right.parquet",
@@ -148,17 +148,22 @@ fn sections_a_profile_cannot_use_are_refused() {
             "[global] is the whole-image channel of the robust and baseline profiles",
         ),
         (
-            "",
+            "profile = \"robust\"\n",
             vec!["keypoints.keypoints=30"],
             "[keypoints] acts on the keypoint channels",
         ),
         (
-            "",
+            "profile = \"robust\"\n",
             vec!["global.thumbnail.width_px=32"],
             "[global.thumbnail] sets the thumbnail channel, which the robust profile's channels (shift_hog, regional) do not include",
         ),
         (
             "",
+            vec!["global.thumbnail.width_px=32"],
+            "[global.thumbnail] sets the thumbnail channel, which the fused profile's channels (shift_hog, regional) do not include",
+        ),
+        (
+            "profile = \"robust\"\n",
             vec![
                 "global.channels=[\"shift_hog\"]",
                 "global.regional.cell_px=8",
@@ -180,7 +185,11 @@ fn sections_a_profile_cannot_use_are_refused() {
             vec!["hmm.multistart=true"],
             "SeqSLAM's centred search",
         ),
-        ("", vec!["global.channels=[]"], "[global] channels is empty"),
+        (
+            "profile = \"robust\"\n",
+            vec!["global.channels=[]"],
+            "[global] channels is empty",
+        ),
         (
             "profile = \"nightvision\"\n",
             vec![],
@@ -347,12 +356,13 @@ fn the_fused_profile_weighs_out_a_channel_that_is_noise() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let pipeline = night_pipeline(d, "");
+    // The fused profile is the default: no profile named.
     let out = d.join("fused");
-    let fused = run_metrics(&pipeline, &out, &["--profile", "fused"]);
+    let fused = run_metrics(&pipeline, &out, &[]);
     let robust = run_metrics(
         &pipeline,
         &d.join("robust"),
-        &["--from", &out.display().to_string()],
+        &["--profile", "robust", "--from", &out.display().to_string()],
     );
     let thesis = run_metrics(
         &pipeline,

@@ -1,5 +1,5 @@
 //! Live sessions that recover (issue 26, item 1), on real Zenoh on loopback against a robust
-//! `day_left` map (the default profile), fed Gardens Point `day_right` frames by a camera in
+//! `day_left` map, fed Gardens Point `day_right` frames by a camera in
 //! the test: a robot kidnapped from the route's end back to its start is found again within a
 //! few frames; a truncated JPEG and a message that does not parse end nothing; a
 //! reset on `<publish>/reset` restarts the belief; two cameras on one key are two beliefs.
@@ -18,7 +18,7 @@ const LIMIT: Duration = Duration::from_secs(150);
 const RECOVER_WITHIN: usize = 10;
 const SETTLED: usize = 10;
 
-/// A `day_left` map of the robust profile (the default) for every test here, built once (the
+/// A `day_left` map of the robust profile for every test here, built once (the
 /// machine is small).
 fn map() -> &'static Path {
     static MAP: OnceLock<PathBuf> = OnceLock::new();

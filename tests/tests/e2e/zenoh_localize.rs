@@ -159,12 +159,21 @@ fn larc_frames_in_arrow_estimates_out() {
     arrow_estimates_are_the_offline_route_run("thesis");
 }
 
-/// A map run with the robust profile (the default): the live path describes each frame with
-/// the global channel and gives the offline route run too.
+/// A map run with the robust profile: the live path describes each frame with both
+/// whole-image channels and gives the offline route run too.
 #[test]
 fn a_robust_map_localises_live_as_offline() {
     require!();
     arrow_estimates_are_the_offline_route_run("robust");
+}
+
+/// A map run with the fused profile (the default): the live path describes each frame with
+/// the whole-image channels and its visual words, fuses them with the map's exponents and
+/// gives the offline route run too.
+#[test]
+fn a_fused_map_localises_live_as_offline() {
+    require!();
+    arrow_estimates_are_the_offline_route_run("fused");
 }
 
 fn arrow_estimates_are_the_offline_route_run(profile: &str) {

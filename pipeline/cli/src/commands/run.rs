@@ -19,9 +19,9 @@ pub struct RunArgs {
     /// Override a parameter: stage.param=value (TOML value), repeatable.
     #[arg(long = "set")]
     pub sets: Vec<String>,
-    /// The evidence to localise with, instead of the pipeline file's `profile`: robust (the
-    /// default: whole-image shift-HOG), thesis (the thesis exactly), baseline (SAD thumbnails),
-    /// fused (shift-HOG and TF-IDF, mixed with a weight learned from the queries).
+    /// The evidence to localise with, instead of the pipeline file's `profile`: fused (the
+    /// default: shift-HOG, regional and TF-IDF words, fused and calibrated per run), robust
+    /// (the two whole-image channels alone), thesis (the thesis exactly), baseline (SeqSLAM).
     #[arg(long, value_enum)]
     pub profile: Option<ProfileArg>,
     /// Reuse the artifacts of another run whose inputs and parameters are unchanged (repeatable).
