@@ -8,6 +8,7 @@ mod causes;
 mod decode;
 mod degenerate;
 mod demo;
+mod docs;
 mod faults;
 mod frontend;
 mod localise;
