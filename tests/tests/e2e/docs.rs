@@ -2,6 +2,7 @@
 //! crates' READMEs reaches a file of the repository (and a heading of it, for `#anchor`s), and
 //! every `cargo bench -p CRATE --bench NAME` it shows names a bench that exists, and every
 //! repository path it quotes (`pipeline/kernels/src/fusion.rs`) is there.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
