@@ -9,6 +9,7 @@
 //! - [`global`]: the whole-image channel (shift-HOG, or the SAD thumbnail baseline) and its scores.
 //! - [`fusion`]: the fused profile's observation (both channels, a weight learned from the queries).
 //! - [`index`], [`score`], [`filter`], [`metrics`]: LA-R and LA-RC over tables.
+//! - [`stage`]: the one list of stages ([`stage::StageId`]).
 //! - [`batches`]: the batch sizes that decide tables' bytes.
 //! - [`kidnap`]: the thesis' kidnapping experiment.
 //! - [`inspect`]: what a file is.
@@ -28,4 +29,5 @@ pub mod kidnap;
 pub mod metrics;
 pub mod score;
 pub mod sequence;
+pub mod stage;
 pub mod vocabulary;

@@ -84,44 +84,13 @@ pub struct RunReport {
     pub metrics: serde_json::Value,
 }
 
-/// The stages of the graph, in order, as `larc stage NAME` knows them.
-pub const STAGES: [&str; 11] = [
-    "decode",
-    "keypoints",
-    "histograms",
-    "vocabulary",
-    "words",
-    "index",
-    "global",
-    "scores",
-    "posteriors",
-    "kidnap",
-    "metrics",
-];
-
-/// Maps the names people use to the graph's stage names.
-pub fn stage_name(name: &str) -> anyhow::Result<&'static str> {
-    let canonical = match name {
-        "frames" => "decode",
-        "descriptors" => "histograms",
-        "assign" => "words",
-        "location_index" | "tfidf" => "index",
-        "score" => "scores",
-        "filter" | "hmm" => "posteriors",
-        other => other,
-    };
-    STAGES
-        .iter()
-        .copied()
-        .find(|s| *s == canonical)
-        .with_context(|| format!("unknown stage `{name}`; stages: {}", STAGES.join(", ")))
-}
+pub use larc_kernels::stage::StageId;
 
 /// The state of a run while its nodes execute.
 struct Exec<'a> {
     folder: RunFolder,
     from: Vec<(PathBuf, larc_io::run_folder::Manifest)>,
-    force: Option<&'static str>,
+    force: Option<StageId>,
     progress: &'a Progress,
     nodes: Vec<NodeReport>,
 }
@@ -139,7 +108,11 @@ impl Exec<'_> {
     ) -> anyhow::Result<String> {
         let (name, stage, rel) = (n.name.as_str(), n.stage, n.rel.as_str());
         let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
-        let key = artifact_key(stage, &n.params, &key_inputs_with_extras(&inputs, &extras));
+        let key = artifact_key(
+            stage.name(),
+            &n.params,
+            &key_inputs_with_extras(&inputs, &extras),
+        );
         let forced = self.force == Some(stage);
         // A record of this key whose files changed (edited, truncated, lost) is not reused:
         // the run says which file and makes the artifact again.
@@ -155,7 +128,7 @@ impl Exec<'_> {
             self.progress.note(&format!("{name}: current, reused"));
             self.nodes.push(NodeReport {
                 name: name.to_owned(),
-                stage: stage.to_owned(),
+                stage: stage.name().to_owned(),
                 status: NodeStatus::Reused,
                 rows: rec.rows,
                 wall_s: rec.wall_s,
@@ -200,7 +173,7 @@ impl Exec<'_> {
                 .note(&format!("{name}: copied from {}", root.display()));
             self.nodes.push(NodeReport {
                 name: name.to_owned(),
-                stage: stage.to_owned(),
+                stage: stage.name().to_owned(),
                 status: NodeStatus::Copied,
                 rows,
                 wall_s: wall,
@@ -223,7 +196,7 @@ impl Exec<'_> {
         ));
         self.nodes.push(NodeReport {
             name: name.to_owned(),
-            stage: stage.to_owned(),
+            stage: stage.name().to_owned(),
             status: NodeStatus::Computed,
             rows: written.rows,
             wall_s,
@@ -310,7 +283,7 @@ pub(crate) fn artifact_record(
         .map(|p| (p.table.name().to_owned(), p.schema_version))
         .unwrap_or_default();
     Ok(ArtifactRecord {
-        stage: n.stage.to_owned(),
+        stage: n.stage.name().to_owned(),
         table: table.0,
         schema_version: table.1,
         path: n.rel.clone(),
@@ -366,7 +339,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         from.push((dir.clone(), RunFolder::read_manifest(&dir)?));
     }
     let pipeline = resolve_pipeline(req, base, from.first().map(|(d, _)| d.as_path()))?;
-    let force = req.force_stage.as_deref().map(stage_name).transpose()?;
+    let force = req.force_stage.as_deref().map(StageId::parse).transpose()?;
     let (folder, nodes) = open_run(&pipeline, base, &req.out, progress)?;
     let root = folder.root.clone();
     let mut exec = Exec {

@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::PipelineFile;
+use larc_kernels::stage::StageId;
 
 /// What a node computes.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -60,8 +61,8 @@ pub enum Input {
 pub struct Node {
     /// The manifest name: `frames/day_left`, `vocabulary`, …
     pub name: String,
-    /// The stage that makes it (`decode`, `keypoints`, …; `larc stage NAME` takes these).
-    pub stage: &'static str,
+    /// The stage that makes it (`larc stage NAME` takes its name).
+    pub stage: StageId,
     /// Its file, relative to the run folder.
     pub rel: String,
     /// Files the stage writes besides its table, relative to the run folder.
@@ -76,7 +77,7 @@ pub struct Node {
 impl Node {
     fn new(
         kind: NodeKind,
-        stage: &'static str,
+        stage: StageId,
         name: String,
         params: serde_json::Value,
         inputs: Vec<Input>,
@@ -188,7 +189,7 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
                     let dir = descriptor_dir(c);
                     nodes.push(Node::new(
                         NodeKind::Global(c, t.clone()),
-                        "global",
+                        StageId::Global,
                         format!("{dir}/{t}"),
                         larc_kernels::global::descriptor_params(&p.channel_params(c))?,
                         vec![node("frames", &t)],
@@ -221,7 +222,7 @@ fn channel_scores_node(
     let gparams = serde_json::to_value(p.channel_params(c))?;
     Ok(Node::new(
         NodeKind::GlobalScores(c, q.to_owned()),
-        "scores",
+        StageId::Scores,
         name,
         serde_json::json!({"global": gparams, "exclude_recent": p.tfidf.exclude_recent, "top_k": p.tfidf.top_k}),
         inputs,
@@ -258,7 +259,7 @@ fn fusion_nodes(
     });
     out.push(Node::new(
         NodeKind::Fusion(q.to_owned()),
-        "scores",
+        StageId::Scores,
         format!("scores/{q}"),
         params,
         inputs,
@@ -275,21 +276,21 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         let decode_params = serde_json::json!({"decode": p.decode, "input": {"topics": input.topics, "start": input.start, "end": input.end}});
         nodes.push(Node::new(
             NodeKind::Decode(t.clone()),
-            "decode",
+            StageId::Decode,
             format!("frames/{t}"),
             decode_params,
             input.files().into_iter().map(Input::File).collect(),
         ));
         nodes.push(Node::new(
             NodeKind::Keypoints(t.clone()),
-            "keypoints",
+            StageId::Keypoints,
             format!("keypoints/{t}"),
             serde_json::to_value(&p.keypoints)?,
             vec![node("frames", t)],
         ));
         nodes.push(Node::new(
             NodeKind::Histograms(t.clone()),
-            "histograms",
+            StageId::Histograms,
             format!("descriptors/{t}"),
             serde_json::to_value(&p.histograms)?,
             vec![node("frames", t), node("keypoints", t)],
@@ -297,7 +298,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     }
     nodes.push(Node::new(
         NodeKind::Vocabulary,
-        "vocabulary",
+        StageId::Vocabulary,
         "vocabulary".to_owned(),
         serde_json::to_value(&p.vocabulary)?,
         p.roles
@@ -309,7 +310,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     for t in &traversals {
         nodes.push(Node::new(
             NodeKind::Words(t.clone()),
-            "words",
+            StageId::Words,
             format!("words/{t}"),
             serde_json::json!({}),
             vec![Input::Node("vocabulary".to_owned()), node("descriptors", t)],
@@ -322,7 +323,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     }
     nodes.push(Node::new(
         NodeKind::Index,
-        "index",
+        StageId::Index,
         "location_index".to_owned(),
         serde_json::to_value(&iparams)?,
         index_inputs,
@@ -337,7 +338,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         }
         nodes.push(Node::new(
             NodeKind::Scores(q.clone()),
-            "scores",
+            StageId::Scores,
             format!("scores/{q}"),
             serde_json::json!({"score": sparams, "exclude_recent": p.tfidf.exclude_recent}),
             inputs,
@@ -346,7 +347,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         if sparams.query == larc_tfidf::Grouping::Image {
             nodes.push(Node::new(
                 NodeKind::Posteriors(q.clone()),
-                "posteriors",
+                StageId::Posteriors,
                 format!("posteriors/{q}"),
                 serde_json::to_value(&p.hmm)?,
                 vec![node("scores", q)],
@@ -359,7 +360,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     if let Some(k) = &p.kidnap {
         let mut kidnap = Node::new(
             NodeKind::Kidnap,
-            "kidnap",
+            StageId::Kidnap,
             "kidnap".to_owned(),
             serde_json::json!({"kidnap": k, "norm": p.tfidf.norm}),
             k.a.iter().chain(&k.b).map(|t| node("words", t)).collect(),
@@ -371,7 +372,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     }
     let mut metrics = Node::new(
         NodeKind::Metrics,
-        "metrics",
+        StageId::Metrics,
         "metrics".to_owned(),
         serde_json::json!({"ground_truth": p.ground_truth, "metrics": p.metrics}),
         metric_inputs,

@@ -139,7 +139,7 @@ pub fn run(
         let outcome = outcomes.iter().find(|o| o.task == n.name);
         reports.push(NodeReport {
             name: n.name.clone(),
-            stage: n.stage.to_owned(),
+            stage: n.stage.name().to_owned(),
             status: match outcome.map(|o| o.status.as_str()) {
                 Some("computed") => NodeStatus::Computed,
                 _ => NodeStatus::Reused,

@@ -525,7 +525,7 @@ fn node_task(
     let inputs = key_inputs(n, records)?;
     let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
     let key = artifact_key(
-        n.stage,
+        n.stage.name(),
         &n.params,
         &crate::key_inputs_with_extras(&inputs, &extras),
     );

@@ -44,59 +44,23 @@ use crate::{from_key_chunk, key_chunk, run_prefix, zerr};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
 
-/// A stage that runs as a node.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    Decode,
-    Keypoints,
-    Histograms,
-    Words,
-    Score,
-    Filter,
-}
+pub use larc_kernels::stage::StageId;
 
-impl std::str::FromStr for Stage {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> anyhow::Result<Stage> {
-        Ok(match s {
-            "decode" | "frames" => Stage::Decode,
-            "keypoints" => Stage::Keypoints,
-            "histograms" | "descriptors" => Stage::Histograms,
-            "words" | "assign" => Stage::Words,
-            "score" | "scores" => Stage::Score,
-            "filter" | "posteriors" | "hmm" => Stage::Filter,
-            other => bail!(
-                "`{other}` does not run as a node; node stages: decode, keypoints, histograms, words, score, filter"
-            ),
-        })
+/// The stage `larc node NAME` runs (a name or alias of [`StageId`]), refused unless it streams.
+pub fn node_stage(name: &str) -> anyhow::Result<StageId> {
+    let stage = StageId::parse(name)?;
+    if !stage.streams() {
+        let nodes: Vec<&str> = StageId::ALL
+            .into_iter()
+            .filter(|s| s.streams())
+            .map(StageId::name)
+            .collect();
+        bail!(
+            "`{name}` does not run as a node; node stages: {}",
+            nodes.join(", ")
+        );
     }
-}
-
-impl Stage {
-    /// The tables the node subscribes to.
-    pub fn inputs(self) -> &'static [Table] {
-        match self {
-            Stage::Decode => &[],
-            Stage::Keypoints => &[Table::Frames],
-            Stage::Histograms => &[Table::Frames, Table::Keypoints],
-            Stage::Words => &[Table::Descriptors],
-            Stage::Score => &[Table::Words],
-            Stage::Filter => &[Table::Scores],
-        }
-    }
-
-    /// The table the node publishes.
-    pub fn output(self) -> Table {
-        match self {
-            Stage::Decode => Table::Frames,
-            Stage::Keypoints => Table::Keypoints,
-            Stage::Histograms => Table::Descriptors,
-            Stage::Words => Table::Words,
-            Stage::Score => Table::Scores,
-            Stage::Filter => Table::Posteriors,
-        }
-    }
+    Ok(stage)
 }
 
 /// The path of a traversal's table in a run folder, as `larc run` lays it out. The traversal
@@ -110,7 +74,7 @@ pub fn table_path(table: Table, traversal: &str) -> PathBuf {
 /// What a node is asked to do.
 #[derive(Clone, Debug)]
 pub struct NodeOptions {
-    pub stage: Stage,
+    pub stage: StageId,
     /// The run id: `larc/<run>/...`.
     pub run: String,
     /// Recordings (decode).
@@ -155,7 +119,7 @@ pub struct TraversalDone {
 /// What a node did.
 #[derive(Clone, Debug, Serialize)]
 pub struct NodeReport {
-    pub stage: Stage,
+    pub stage: StageId,
     pub traversals: Vec<TraversalDone>,
     /// Samples that were not larc messages this node could use, or whose traversal could not
     /// be processed: each was reported (key and reason) and the node went on serving.
@@ -236,7 +200,7 @@ pub fn run_node(
     options: &NodeOptions,
     progress: &Progress,
 ) -> anyhow::Result<NodeReport> {
-    if options.stage == Stage::Decode {
+    if options.stage == StageId::Decode {
         return run_decode(session, options, progress);
     }
     let compute = Compute::new(options)?;
@@ -291,7 +255,7 @@ fn subscribe_inputs(
 )> {
     let (tx, rx) = std::sync::mpsc::sync_channel::<InputSample>(options.queue.max(1));
     let mut subscribers = Vec::new();
-    for table in options.stage.inputs() {
+    for table in options.stage.stream_inputs() {
         let key = match &options.traversal {
             Some(t) => format!("{prefix}/{}/{}/*", table.name(), key_chunk(t)),
             None => format!("{prefix}/{}/**", table.name()),
@@ -311,7 +275,7 @@ fn subscribe_inputs(
                 .wait()
                 .map_err(zerr(format!("subscribing to {key}")))?,
         );
-        progress.note(&format!("node {:?}: subscribed to {key}", options.stage));
+        progress.note(&format!("node {}: subscribed to {key}", options.stage));
     }
     drop(tx);
     Ok((rx, subscribers))
@@ -327,7 +291,7 @@ fn check_timeout(
         && started.elapsed() > t
     {
         bail!(
-            "node {:?}: {} of {} traversals complete after {:.0} s",
+            "node {}: {} of {} traversals complete after {:.0} s",
             options.stage,
             report.traversals.len(),
             options.exit_after.unwrap_or(0),
@@ -358,7 +322,7 @@ impl Serving<'_> {
     fn bad(&mut self, key: &str, what: &str, e: &dyn std::fmt::Display) {
         self.report.bad_samples += 1;
         self.progress.note(&format!(
-            "node {:?}: bad sample on {key}: {what}{e} ({} bad so far)",
+            "node {}: bad sample on {key}: {what}{e} ({} bad so far)",
             self.options.stage, self.report.bad_samples
         ));
     }
@@ -388,7 +352,7 @@ impl Serving<'_> {
         let stream = self
             .streams
             .entry(traversal.clone())
-            .or_insert_with(|| Stream::new(&traversal, self.options.stage.inputs()));
+            .or_insert_with(|| Stream::new(&traversal, self.options.stage.stream_inputs()));
         if let Err(e) = stream.add(message, key) {
             if new {
                 self.streams.remove(&traversal);
@@ -417,7 +381,7 @@ impl Serving<'_> {
         match advanced {
             Ok(Some(done)) => {
                 self.progress.note(&format!(
-                    "node {:?}: traversal {} done ({} messages in, {} out, {} rows)",
+                    "node {}: traversal {} done ({} messages in, {} out, {} rows)",
                     self.options.stage,
                     done.traversal,
                     done.messages_in,
@@ -539,7 +503,7 @@ impl Stream {
         let Some(total) = self.inputs.values().find_map(|i| i.shards) else {
             return Ok(None);
         };
-        let filter = options.stage == Stage::Filter;
+        let filter = options.stage == StageId::Posteriors;
         self.close_shards(session, prefix, out_table, &closable, total, filter)?;
         let all_closable = (0..total)
             .all(|s| self.shards_closed.contains(&s) || closable.iter().any(|(c, _)| *c == s));
@@ -708,7 +672,7 @@ impl Stream {
         total: u32,
     ) -> anyhow::Result<TraversalDone> {
         let out_table = options.stage.output();
-        let filter = options.stage == Stage::Filter;
+        let filter = options.stage == StageId::Posteriors;
         let out_key = |shard: u32| shard_key(prefix, out_table, &self.traversal, shard);
         let (written, extra_messages) = compute.finish(
             &self.traversal,
@@ -824,7 +788,7 @@ fn write_output(
 
 /// A stage's computation and what it loaded once.
 struct Compute {
-    stage: Stage,
+    stage: StageId,
     keypoints: larc_keypoints::Params,
     histograms: larc_histograms::Params,
     vocabulary: Option<(PathBuf, String, Provenance, larc_clustering::Vocabulary)>,
@@ -846,22 +810,24 @@ impl Compute {
         let hmm: larc_hmm::Params = section_params(p, "hmm", s)?;
         hmm.validate()?;
         let vocabulary = match (options.stage, &options.vocabulary) {
-            (Stage::Words, Some(v)) => {
+            (StageId::Words, Some(v)) => {
                 let (prov, vocab) = larc_kernels::vocabulary::read_vocabulary(v)?;
                 Some((v.clone(), tables::hash_file(v)?, prov, vocab))
             }
-            (Stage::Words, None) => bail!("the words node needs --vocabulary FILE (or --map RUN)"),
+            (StageId::Words, None) => {
+                bail!("the words node needs --vocabulary FILE (or --map RUN)")
+            }
             _ => None,
         };
         let index = match (options.stage, &options.index) {
-            (Stage::Score, Some(i)) => {
+            (StageId::Scores, Some(i)) => {
                 let (prov, index) = larc_kernels::index::read_index(i)?;
                 Some((i.clone(), tables::hash_file(i)?, prov, index))
             }
-            (Stage::Score, None) => bail!("the score node needs --index FILE (or --map RUN)"),
+            (StageId::Scores, None) => bail!("the score node needs --index FILE (or --map RUN)"),
             _ => None,
         };
-        if options.stage == Stage::Score && tfidf.query != larc_tfidf::Grouping::Image {
+        if options.stage == StageId::Scores && tfidf.query != larc_tfidf::Grouping::Image {
             bail!(
                 "the score node scores image queries (tfidf.query = \"image\"); group queries need whole traversals: use `larc score`"
             );
@@ -887,8 +853,8 @@ impl Compute {
         progress: &Progress,
     ) -> anyhow::Result<Option<Vec<RecordBatch>>> {
         match self.stage {
-            Stage::Decode => Ok(None),
-            Stage::Keypoints => {
+            StageId::Decode => Ok(None),
+            StageId::Keypoints => {
                 let mut frames_in = Vec::new();
                 for b in &parts[0].batches {
                     frames_in.extend(frames::from_batch(b, "frames message")?);
@@ -904,7 +870,7 @@ impl Compute {
                 acc.fewer.insert(at, notes.fewer);
                 Ok(Some(vec![keypoints::to_batch(&rows)?]))
             }
-            Stage::Histograms => {
+            StageId::Histograms => {
                 let (mut f, mut k) = (Vec::new(), Vec::new());
                 for p in parts {
                     for b in &p.batches {
@@ -919,7 +885,7 @@ impl Compute {
                 acc.grey_frames += grey;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
-            Stage::Words => {
+            StageId::Words => {
                 let (_, _, _, vocab) = self.vocabulary.as_ref().context("no vocabulary")?;
                 let mut d = Vec::new();
                 for b in &parts[0].batches {
@@ -928,7 +894,7 @@ impl Compute {
                 let w = larc_kernels::vocabulary::words_batch(vocab, &d)?;
                 Ok(Some(vec![words::to_batch(&w)?]))
             }
-            Stage::Score => {
+            StageId::Scores => {
                 let (_, _, _, index) = self.index.as_ref().context("no index")?;
                 let mut w = Vec::new();
                 for b in &parts[0].batches {
@@ -942,12 +908,13 @@ impl Compute {
                 )?;
                 Ok(Some(vec![scores::to_batch(&rows)?]))
             }
-            Stage::Filter => {
+            StageId::Posteriors => {
                 for b in &parts[0].batches {
                     acc.scores.extend(scores::from_batch(b, "scores message")?);
                 }
                 Ok(None)
             }
+            other => bail!("{other} does not run as a node"),
         }
     }
 
@@ -970,12 +937,13 @@ impl Compute {
         };
         let batches: Vec<RecordBatch> = output.values().flatten().cloned().collect();
         match self.stage {
-            Stage::Decode => bail!("decode finishes elsewhere"),
-            Stage::Keypoints => Ok((self.finish_keypoints(&up, acc, options, &batches)?, 0)),
-            Stage::Histograms => Ok((self.finish_histograms(&up, acc, options, &batches)?, 0)),
-            Stage::Words => Ok((self.finish_words(&up, options, &batches)?, 0)),
-            Stage::Score => Ok((self.finish_scores(&up, options, &batches)?, 0)),
-            Stage::Filter => self.finish_filter(&up, acc, options, session, out_key),
+            StageId::Decode => bail!("decode finishes elsewhere"),
+            StageId::Keypoints => Ok((self.finish_keypoints(&up, acc, options, &batches)?, 0)),
+            StageId::Histograms => Ok((self.finish_histograms(&up, acc, options, &batches)?, 0)),
+            StageId::Words => Ok((self.finish_words(&up, options, &batches)?, 0)),
+            StageId::Scores => Ok((self.finish_scores(&up, options, &batches)?, 0)),
+            StageId::Posteriors => self.finish_filter(&up, acc, options, session, out_key),
+            other => bail!("{other} does not run as a node"),
         }
     }
 
@@ -1194,7 +1162,7 @@ fn run_decode(
     let plans = decode_plans(options);
     let prefix = run_prefix(&options.run);
     let mut report = NodeReport {
-        stage: Stage::Decode,
+        stage: StageId::Decode,
         traversals: Vec::new(),
         bad_samples: 0,
     };

@@ -308,7 +308,7 @@ pub fn task(a: TaskArgs, progress: &Progress) -> anyhow::Result<()> {
 }
 
 pub fn stage(a: StageArgs, progress: &Progress) -> anyhow::Result<()> {
-    larc_runner::stage_name(&a.name)?;
+    larc_runner::StageId::parse(&a.name)?;
     let run = a
         .run
         .canonicalize()

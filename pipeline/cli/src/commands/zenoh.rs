@@ -112,7 +112,8 @@ pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
 #[derive(clap::Args, Debug)]
 pub struct NodeArgs {
     /// decode, keypoints, histograms, words, score or filter.
-    pub stage: larc_zenoh::node::Stage,
+    #[arg(value_parser = larc_zenoh::node::node_stage)]
+    pub stage: larc_zenoh::node::StageId,
     /// decode: the recordings (MCAP files or image folders) to decode and publish.
     pub inputs: Vec<PathBuf>,
     /// The run id: tables go on larc/<RUN_ID>/<table>/<traversal>/<shard>.
@@ -171,14 +172,14 @@ pub struct NodeArgs {
 /// The table a node takes from `--map RUN` (the words node the vocabulary, the score node the
 /// location index), checked first: the map must be a run whose profile made it (thesis or
 /// fused), and the table what the run's manifest records.
-fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::Stage) -> anyhow::Result<()> {
-    use larc_zenoh::node::Stage;
+fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::StageId) -> anyhow::Result<()> {
+    use larc_zenoh::node::StageId;
     let (table, what) = match stage {
-        Stage::Words => (
+        StageId::Words => (
             "vocabulary.parquet",
             "the words node needs the map's vocabulary",
         ),
-        Stage::Score => (
+        StageId::Scores => (
             "location_index.parquet",
             "the score node needs the map's TF-IDF location index",
         ),
@@ -192,7 +193,7 @@ fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::Stage) -> anyh
             "--map {}: {what} ({table}), which a run of profile {} does not make: it localises with whole-image descriptors (global/<traversal>.parquet), not visual words. This node needs a thesis map (`larc run PIPELINE --profile thesis --out RUN`), or give --{} FILE",
             map.display(),
             pipeline.profile.name(),
-            if stage == Stage::Words {
+            if stage == StageId::Words {
                 "vocabulary"
             } else {
                 "index"
@@ -231,14 +232,14 @@ pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
     };
     let (session, resolved) = a.zenoh.options().open(Role::Node, progress)?;
     progress.note(&format!(
-        "node {:?}: {:?}, listen {:?}, connect {:?}",
+        "node {}: {:?}, listen {:?}, connect {:?}",
         options.stage, resolved.mode, resolved.listen, resolved.connect
     ));
     let report = larc_zenoh::node::run_node(&session, &options, progress)?;
     // What was published reaches the larc nodes downstream before the session closes.
     larc_zenoh::flush(&session, Duration::from_secs(60));
     progress.note(&format!(
-        "node {:?}: {} traversal(s) done, {} bad sample(s) reported and skipped",
+        "node {}: {} traversal(s) done, {} bad sample(s) reported and skipped",
         options.stage,
         report.traversals.len(),
         report.bad_samples

@@ -1,0 +1,269 @@
+//! The stages of larc: the one list of them, each with what it is called, what it reads and
+//! writes, which section of a pipeline file sets it, and how it is batched. The planner, the
+//! engines, `larc stage`, the Zenoh nodes and the report name a stage by a [`StageId`], never
+//! by a string of their own.
+//!
+//! The stages follow the thesis: decode, the DoG keypoints and histograms around them (§2), the
+//! vocabulary and words (§3.1), the TF-IDF index and relevance scores (LA-R, eq. 3.1–3.4), the
+//! whole-image channels beside them, the HMM filter (LA-RC, eq. 4.1), the kidnapping experiment
+//! (§3.2) and the metrics.
+
+use larc_schemas::Table;
+use serde::{Deserialize, Serialize};
+
+use crate::batches::{DESCRIPTOR_BATCH, FRAME_BATCH, READ_BATCH};
+
+/// A stage of the graph.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageId {
+    /// Recordings and image folders into `frames`.
+    Decode,
+    /// DoG keypoints of each frame.
+    Keypoints,
+    /// Colour, edge and texture histograms around each keypoint.
+    Histograms,
+    /// The visual vocabulary, trained on the vocabulary traversals' descriptors.
+    Vocabulary,
+    /// Each descriptor's word.
+    Words,
+    /// The TF-IDF location index of the map.
+    Index,
+    /// A whole-image channel's descriptors (shift-HOG, regional, thumbnail).
+    Global,
+    /// Scores of every query against the map: TF-IDF relevance (LA-R), a whole-image
+    /// channel's, or their fusion.
+    Scores,
+    /// The filtered estimates along a route (LA-RC), or SeqSLAM's sequence search.
+    Posteriors,
+    /// The thesis' kidnapping experiment.
+    Kidnap,
+    /// Recall@K, ROC/PR AUC, per-step accuracy, entropy of everything.
+    Metrics,
+}
+
+/// A name that is no stage's.
+#[derive(Debug, thiserror::Error)]
+#[error("unknown stage `{name}`; stages: {}", StageId::names().join(", "))]
+pub struct UnknownStage {
+    pub name: String,
+}
+
+impl StageId {
+    /// Every stage, in pipeline order.
+    pub const ALL: [StageId; 11] = [
+        StageId::Decode,
+        StageId::Keypoints,
+        StageId::Histograms,
+        StageId::Vocabulary,
+        StageId::Words,
+        StageId::Index,
+        StageId::Global,
+        StageId::Scores,
+        StageId::Posteriors,
+        StageId::Kidnap,
+        StageId::Metrics,
+    ];
+
+    /// Its name: in the manifest, `larc stage NAME`, `larc node NAME` and provenance.
+    pub fn name(self) -> &'static str {
+        match self {
+            StageId::Decode => "decode",
+            StageId::Keypoints => "keypoints",
+            StageId::Histograms => "histograms",
+            StageId::Vocabulary => "vocabulary",
+            StageId::Words => "words",
+            StageId::Index => "index",
+            StageId::Global => "global",
+            StageId::Scores => "scores",
+            StageId::Posteriors => "posteriors",
+            StageId::Kidnap => "kidnap",
+            StageId::Metrics => "metrics",
+        }
+    }
+
+    /// The other names people use for it: its table's, its command's, its method's.
+    pub fn aliases(self) -> &'static [&'static str] {
+        match self {
+            StageId::Decode => &["frames"],
+            StageId::Histograms => &["descriptors"],
+            StageId::Words => &["assign"],
+            StageId::Index => &["location_index", "tfidf"],
+            StageId::Scores => &["score"],
+            StageId::Posteriors => &["filter", "hmm"],
+            StageId::Keypoints
+            | StageId::Vocabulary
+            | StageId::Global
+            | StageId::Kidnap
+            | StageId::Metrics => &[],
+        }
+    }
+
+    /// The stage a name or alias means.
+    pub fn parse(name: &str) -> Result<StageId, UnknownStage> {
+        StageId::ALL
+            .into_iter()
+            .find(|s| s.name() == name || s.aliases().contains(&name))
+            .ok_or_else(|| UnknownStage {
+                name: name.to_owned(),
+            })
+    }
+
+    /// Every stage's name, in pipeline order.
+    pub fn names() -> Vec<&'static str> {
+        StageId::ALL.into_iter().map(StageId::name).collect()
+    }
+
+    /// The tables it reads (besides parameters and files outside the run).
+    pub fn inputs(self) -> &'static [Table] {
+        match self {
+            StageId::Decode => &[],
+            StageId::Keypoints | StageId::Global => &[Table::Frames],
+            StageId::Histograms => &[Table::Frames, Table::Keypoints],
+            StageId::Vocabulary => &[Table::Descriptors],
+            StageId::Words => &[Table::Vocabulary, Table::Descriptors],
+            StageId::Index => &[Table::Words],
+            StageId::Scores => &[Table::LocationIndex, Table::Words, Table::Descriptors],
+            StageId::Posteriors => &[Table::Scores],
+            StageId::Kidnap => &[Table::Frames, Table::Words],
+            StageId::Metrics => &[Table::Scores, Table::Posteriors],
+        }
+    }
+
+    /// The table it writes.
+    pub fn output(self) -> Table {
+        match self {
+            StageId::Decode => Table::Frames,
+            StageId::Keypoints => Table::Keypoints,
+            StageId::Histograms | StageId::Global => Table::Descriptors,
+            StageId::Vocabulary => Table::Vocabulary,
+            StageId::Words => Table::Words,
+            StageId::Index => Table::LocationIndex,
+            StageId::Scores => Table::Scores,
+            StageId::Posteriors => Table::Posteriors,
+            StageId::Kidnap | StageId::Metrics => Table::Metrics,
+        }
+    }
+
+    /// The section of a pipeline file that sets it.
+    pub fn section(self) -> &'static str {
+        match self {
+            StageId::Decode => "decode",
+            StageId::Keypoints => "keypoints",
+            StageId::Histograms => "histograms",
+            StageId::Vocabulary | StageId::Words => "vocabulary",
+            StageId::Index | StageId::Scores => "tfidf",
+            StageId::Global => "global",
+            StageId::Posteriors => "hmm",
+            StageId::Kidnap => "kidnap",
+            StageId::Metrics => "metrics",
+        }
+    }
+
+    /// Rows of its input per batch, where its batches decide its table's bytes (every path
+    /// cuts them alike; a Ray shard is whole batches of them).
+    pub fn batch_rows(self) -> Option<usize> {
+        match self {
+            StageId::Keypoints | StageId::Histograms | StageId::Global => Some(FRAME_BATCH),
+            StageId::Words => Some(DESCRIPTOR_BATCH),
+            StageId::Scores | StageId::Posteriors => Some(READ_BATCH),
+            StageId::Decode
+            | StageId::Vocabulary
+            | StageId::Index
+            | StageId::Kidnap
+            | StageId::Metrics => None,
+        }
+    }
+
+    /// Whether it runs as a streaming Zenoh node (`larc node NAME`): a stage whose work is a
+    /// traversal at a time, a message at a time.
+    pub fn streams(self) -> bool {
+        matches!(
+            self,
+            StageId::Decode
+                | StageId::Keypoints
+                | StageId::Histograms
+                | StageId::Words
+                | StageId::Scores
+                | StageId::Posteriors
+        )
+    }
+
+    /// The tables a streaming stage takes a traversal at a time (a node's subscriptions); its
+    /// other inputs are the map's (the vocabulary, the location index), given whole. Empty for
+    /// decode (its input is recordings) and for the stages that do not stream.
+    pub fn stream_inputs(self) -> &'static [Table] {
+        match self {
+            StageId::Keypoints => &[Table::Frames],
+            StageId::Histograms => &[Table::Frames, Table::Keypoints],
+            StageId::Words => &[Table::Descriptors],
+            StageId::Scores => &[Table::Words],
+            StageId::Posteriors => &[Table::Scores],
+            StageId::Decode
+            | StageId::Vocabulary
+            | StageId::Index
+            | StageId::Global
+            | StageId::Kidnap
+            | StageId::Metrics => &[],
+        }
+    }
+}
+
+impl std::fmt::Display for StageId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for StageId {
+    type Err = UnknownStage;
+    fn from_str(s: &str) -> Result<StageId, UnknownStage> {
+        StageId::parse(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_name_and_alias_means_one_stage() {
+        let mut seen = std::collections::BTreeMap::new();
+        for s in StageId::ALL {
+            for n in std::iter::once(s.name()).chain(s.aliases().iter().copied()) {
+                assert_eq!(seen.insert(n, s), None, "`{n}` names two stages");
+                assert_eq!(StageId::parse(n).unwrap(), s);
+            }
+            // The name is what serde writes, so the manifest and the list agree.
+            assert_eq!(serde_json::to_value(s).unwrap(), s.name());
+        }
+        let err = StageId::parse("nightvision").unwrap_err().to_string();
+        assert!(
+            err.contains("`nightvision`") && err.contains("decode, keypoints"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_node_subscribes_to_inputs_of_its_stage() {
+        for s in StageId::ALL {
+            assert!(
+                s.stream_inputs().iter().all(|t| s.inputs().contains(t)),
+                "{s}"
+            );
+            assert!(s.streams() || s.stream_inputs().is_empty(), "{s}");
+        }
+    }
+
+    #[test]
+    fn a_stage_reads_only_what_earlier_stages_write() {
+        for (i, s) in StageId::ALL.into_iter().enumerate() {
+            for t in s.inputs() {
+                assert!(
+                    StageId::ALL[..i].iter().any(|e| e.output() == *t),
+                    "{s} reads {t:?}, which no earlier stage writes"
+                );
+            }
+        }
+    }
+}
