@@ -552,8 +552,8 @@ impl Ord for Pending {
     }
 }
 
-/// Work for one frame slot: what to decode and where it goes.
-enum Work {
+/// The job of one frame slot: what to decode and where it goes.
+enum FrameJob {
     Message {
         schema: Result<ImageSchema, String>,
         message: RawMessage,
@@ -565,10 +565,10 @@ enum Work {
     },
 }
 
-impl Work {
+impl FrameJob {
     fn run(self, params: &Params) -> Result<Frame, (FramePlace, String)> {
         match self {
-            Work::Message {
+            FrameJob::Message {
                 schema,
                 message,
                 place,
@@ -584,7 +584,7 @@ impl Work {
                     Err(e) => Err((place, e.to_string())),
                 }
             }
-            Work::File { path, place } => {
+            FrameJob::File { path, place } => {
                 let decoded: Result<DecodedImage, String> = std::fs::read(&path)
                     .map_err(|e| e.to_string())
                     .and_then(|bytes| larc_decode::decode_file(&bytes).map_err(|e| e.to_string()))
@@ -606,7 +606,7 @@ impl Work {
 /// the output does not depend on the thread count.
 struct BatchSink<'a> {
     writer: TableWriter,
-    work: Vec<Work>,
+    work: Vec<FrameJob>,
     params: &'a Params,
     skip_bad: bool,
     skipped: Vec<Skipped>,
@@ -618,7 +618,7 @@ struct BatchSink<'a> {
 }
 
 impl BatchSink<'_> {
-    fn push(&mut self, w: Work) -> anyhow::Result<()> {
+    fn push(&mut self, w: FrameJob) -> anyhow::Result<()> {
         self.work.push(w);
         if self.work.len() >= BATCH {
             self.flush()?;
@@ -884,7 +884,7 @@ fn decode_traversals(
                             topic: None,
                             message_index: i as u64,
                         };
-                        sink.push(Work::File {
+                        sink.push(FrameJob::File {
                             path: f.clone(),
                             place,
                         })?;
@@ -1167,7 +1167,7 @@ impl Emitter<'_> {
         *frame_index = frame_index
             .checked_add(1)
             .context("more than 4 billion frames in one traversal")?;
-        sink.push(Work::Message {
+        sink.push(FrameJob::Message {
             schema,
             message: p.message,
             place,

@@ -354,10 +354,10 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         let mut inputs = Vec::with_capacity(node.inputs.len());
         for i in &node.inputs {
             inputs.push(match i {
-                plan::Input::Node(n) => hashes.get(n).cloned().with_context(|| {
+                plan::Source::Node(n) => hashes.get(n).cloned().with_context(|| {
                     format!("{}: its input {n} is not in the plan before it", node.name)
                 })?,
-                plan::Input::File(f) => file_identity(f)
+                plan::Source::File(f) => file_identity(f)
                     .with_context(|| format!("{}: input {}", node.name, f.display()))?,
             });
         }

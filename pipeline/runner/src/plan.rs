@@ -49,7 +49,7 @@ pub enum NodeKind {
 
 /// Where a node's input comes from, for its key.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Input {
+pub enum Source {
     /// Another node's artifact (its content hash).
     Node(String),
     /// A file or folder outside the run (its content identity).
@@ -70,7 +70,7 @@ pub struct Node {
     /// The parameters its key covers.
     pub params: serde_json::Value,
     /// What it reads, in key order.
-    pub inputs: Vec<Input>,
+    pub inputs: Vec<Source>,
     pub kind: NodeKind,
 }
 
@@ -80,7 +80,7 @@ impl Node {
         stage: StageId,
         name: String,
         params: serde_json::Value,
-        inputs: Vec<Input>,
+        inputs: Vec<Source>,
     ) -> Node {
         Node {
             rel: format!("{name}.parquet"),
@@ -96,8 +96,8 @@ impl Node {
     /// The names of the nodes it reads.
     pub fn upstream(&self) -> impl Iterator<Item = &str> {
         self.inputs.iter().filter_map(|i| match i {
-            Input::Node(n) => Some(n.as_str()),
-            Input::File(_) => None,
+            Source::Node(n) => Some(n.as_str()),
+            Source::File(_) => None,
         })
     }
 }
@@ -116,8 +116,8 @@ pub const KIDNAP_EXTRAS: [&str; 3] = [
     "kidnap/scores_B.parquet",
 ];
 
-fn node(kind: &str, t: &str) -> Input {
-    Input::Node(format!("{kind}/{t}"))
+fn node(kind: &str, t: &str) -> Source {
+    Source::Node(format!("{kind}/{t}"))
 }
 
 /// Whether a grouping needs frame timestamps (time windows).
@@ -212,7 +212,7 @@ fn channel_scores_node(
     fused: bool,
 ) -> anyhow::Result<Node> {
     let dir = descriptor_dir(c);
-    let mut inputs: Vec<Input> = p.roles.reference.iter().map(|t| node(dir, t)).collect();
+    let mut inputs: Vec<Source> = p.roles.reference.iter().map(|t| node(dir, t)).collect();
     inputs.push(node(dir, q));
     let name = if fused {
         format!("channels/{}/{q}", c.name())
@@ -239,7 +239,7 @@ fn fusion_nodes(
     words: bool,
 ) -> Vec<Node> {
     let mut out = Vec::new();
-    let mut inputs: Vec<Input> = channels
+    let mut inputs: Vec<Source> = channels
         .iter()
         .map(|c| node(&format!("channels/{}", c.name()), q))
         .collect();
@@ -279,7 +279,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
             StageId::Decode,
             format!("frames/{t}"),
             decode_params,
-            input.files().into_iter().map(Input::File).collect(),
+            input.files().into_iter().map(Source::File).collect(),
         ));
         nodes.push(Node::new(
             NodeKind::Keypoints(t.clone()),
@@ -313,11 +313,15 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
             StageId::Words,
             format!("words/{t}"),
             serde_json::json!({}),
-            vec![Input::Node("vocabulary".to_owned()), node("descriptors", t)],
+            vec![
+                Source::Node("vocabulary".to_owned()),
+                node("descriptors", t),
+            ],
         ));
     }
     let iparams = p.tfidf.index_params();
-    let mut index_inputs: Vec<Input> = p.roles.reference.iter().map(|t| node("words", t)).collect();
+    let mut index_inputs: Vec<Source> =
+        p.roles.reference.iter().map(|t| node("words", t)).collect();
     if needs_time(iparams.location) {
         index_inputs.extend(p.roles.reference.iter().map(|t| node("frames", t)));
     }
@@ -332,7 +336,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     let mut metric_scores = Vec::new();
     let mut metric_posteriors = Vec::new();
     for q in &p.roles.queries {
-        let mut inputs = vec![Input::Node("location_index".to_owned()), node("words", q)];
+        let mut inputs = vec![Source::Node("location_index".to_owned()), node("words", q)];
         if needs_time(sparams.query) {
             inputs.push(node("frames", q));
         }
@@ -355,7 +359,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
             metric_posteriors.push(node("posteriors", q));
         }
     }
-    let mut metric_inputs: Vec<Input> = sorted(metric_scores);
+    let mut metric_inputs: Vec<Source> = sorted(metric_scores);
     metric_inputs.extend(sorted(metric_posteriors));
     if let Some(k) = &p.kidnap {
         let mut kidnap = Node::new(
@@ -368,7 +372,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         kidnap.rel = "kidnap/metrics.parquet".to_owned();
         kidnap.extras = KIDNAP_EXTRAS.iter().map(|e| (*e).to_owned()).collect();
         nodes.push(kidnap);
-        metric_inputs.push(Input::Node("kidnap".to_owned()));
+        metric_inputs.push(Source::Node("kidnap".to_owned()));
     }
     let mut metrics = Node::new(
         NodeKind::Metrics,
@@ -383,9 +387,9 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
 }
 
 /// Inputs in name order (the metrics' key lists its scores, then its posteriors, by query name).
-fn sorted(mut inputs: Vec<Input>) -> Vec<Input> {
+fn sorted(mut inputs: Vec<Source>) -> Vec<Source> {
     inputs.sort_by(|a, b| match (a, b) {
-        (Input::Node(a), Input::Node(b)) => a.cmp(b),
+        (Source::Node(a), Source::Node(b)) => a.cmp(b),
         _ => std::cmp::Ordering::Equal,
     });
     inputs

@@ -41,7 +41,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::plan::{Input, Node, NodeKind, frames_of};
+use crate::plan::{Node, NodeKind, Source, frames_of};
 use crate::{PipelineFile, compute};
 use larc_io::progress::Progress;
 use larc_io::run_folder::{ArtifactRecord, Manifest, RunFolder, artifact_key, write_atomic};
@@ -425,8 +425,8 @@ fn key_inputs(n: &Node, records: &Records) -> anyhow::Result<Vec<String>> {
     let mut out = Vec::with_capacity(n.inputs.len());
     for i in &n.inputs {
         out.push(match i {
-            Input::Node(name) => records.hash(name)?,
-            Input::File(f) => crate::file_identity(f)
+            Source::Node(name) => records.hash(name)?,
+            Source::File(f) => crate::file_identity(f)
                 .with_context(|| format!("{}: input {}", n.name, f.display()))?,
         });
     }

@@ -118,7 +118,7 @@ pub struct TraversalDone {
 
 /// What a node did.
 #[derive(Clone, Debug, Serialize)]
-pub struct NodeReport {
+pub struct NodeSummary {
     pub stage: StageId,
     pub traversals: Vec<TraversalDone>,
     /// Samples that were not larc messages this node could use, or whose traversal could not
@@ -199,7 +199,7 @@ pub fn run_node(
     session: &zenoh::Session,
     options: &NodeOptions,
     progress: &Progress,
-) -> anyhow::Result<NodeReport> {
+) -> anyhow::Result<NodeSummary> {
     if options.stage == StageId::Decode {
         return run_decode(session, options, progress);
     }
@@ -217,7 +217,7 @@ pub fn run_node(
         compute,
         streams: BTreeMap::new(),
         dropped: BTreeSet::new(),
-        report: NodeReport {
+        report: NodeSummary {
             stage: options.stage,
             traversals: Vec::new(),
             bad_samples: 0,
@@ -285,7 +285,7 @@ fn subscribe_inputs(
 fn check_timeout(
     options: &NodeOptions,
     started: Instant,
-    report: &NodeReport,
+    report: &NodeSummary,
 ) -> anyhow::Result<()> {
     if let Some(t) = options.timeout
         && started.elapsed() > t
@@ -312,7 +312,7 @@ struct Serving<'a> {
     /// Traversals dropped because one of their messages could not be processed: what else
     /// comes of them is counted, not processed.
     dropped: BTreeSet<String>,
-    report: NodeReport,
+    report: NodeSummary,
 }
 
 impl Serving<'_> {
@@ -409,7 +409,7 @@ impl Serving<'_> {
 
 /// One input table of one traversal as it arrives.
 #[derive(Default)]
-struct Input {
+struct ArrivingTable {
     data: BTreeMap<(u32, u32), TableMessage>,
     ends: BTreeMap<u32, TableMessage>,
     shards: Option<u32>,
@@ -419,7 +419,7 @@ struct Input {
 /// A traversal flowing through the node.
 struct Stream {
     traversal: String,
-    inputs: BTreeMap<Table, Input>,
+    inputs: BTreeMap<Table, ArrivingTable>,
     processed: BTreeSet<(u32, u32)>,
     /// Output batches by (shard, seq), for the persisted table.
     output: BTreeMap<(u32, u32), Vec<RecordBatch>>,
@@ -446,7 +446,10 @@ impl Stream {
     fn new(traversal: &str, tables: &[Table]) -> Stream {
         Stream {
             traversal: traversal.to_owned(),
-            inputs: tables.iter().map(|t| (*t, Input::default())).collect(),
+            inputs: tables
+                .iter()
+                .map(|t| (*t, ArrivingTable::default()))
+                .collect(),
             processed: BTreeSet::new(),
             output: BTreeMap::new(),
             shards_closed: BTreeSet::new(),
@@ -1153,7 +1156,7 @@ fn run_decode(
     session: &zenoh::Session,
     options: &NodeOptions,
     progress: &Progress,
-) -> anyhow::Result<NodeReport> {
+) -> anyhow::Result<NodeSummary> {
     if options.inputs.is_empty() {
         bail!("the decode node needs recordings or image folders to decode");
     }
@@ -1161,7 +1164,7 @@ fn run_decode(
         section_params(options.pipeline.as_deref(), "decode", &options.sets)?;
     let plans = decode_plans(options);
     let prefix = run_prefix(&options.run);
-    let mut report = NodeReport {
+    let mut report = NodeSummary {
         stage: StageId::Decode,
         traversals: Vec::new(),
         bad_samples: 0,
