@@ -414,34 +414,152 @@ fn norm_name(params: &GlobalParams) -> String {
     format!("{} {method}", params.channel.name())
 }
 
-/// Scores every query frame of a global descriptors table against the map.
-pub fn global_scores(
-    map_tables: &[Input],
-    queries: &Input,
-    out: &Path,
-    params: &GlobalParams,
-    (exclude_recent, top_k): (u32, u32),
-    progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
-    let map = GlobalMap::open(map_tables, params)?;
-    let qhash = queries.hash()?;
-    let mut reader =
-        TableReader::open_with_batch_size(&queries.path, Table::Descriptors, READ_BATCH)?;
-    let origin = reader.origin();
-    let qprov = reader.provenance_or_default();
-    check_global(&qprov, params, &origin)?;
-    progress.start("scores", reader.rows);
-    let mut frames = TraversalCounts::new();
-    let mut writer = TableWriter::create(out, Table::Scores)?;
-    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
-        writer.write(&scores::to_batch(rows)?)?;
-        Ok(())
-    };
-    let mut pending = Rebatch::new();
-    for batch in reader.by_ref() {
-        let rows = descriptors::from_batch(&batch?, &origin)?;
-        for r in &rows {
-            let next = frames.entry(r.traversal.clone()).or_insert(0);
+/// The scores of one query traversal's global descriptors against the map: what the local
+/// stage and a Ray shard (a range of the query table's read batches) both run, and the table's
+/// provenance, which only the whole table's frame counts decide.
+pub struct GlobalScoreJob {
+    map: GlobalMap,
+    queries: Input,
+    queries_hash: String,
+    declared: TraversalCounts,
+    params: GlobalParams,
+    exclude_recent: u32,
+    top_k: u32,
+}
+
+impl GlobalScoreJob {
+    /// Reads the map and checks the query table is global descriptors of `params`' channel.
+    pub fn open(
+        map_tables: &[Input],
+        queries: &Input,
+        params: &GlobalParams,
+        (exclude_recent, top_k): (u32, u32),
+    ) -> anyhow::Result<GlobalScoreJob> {
+        let map = GlobalMap::open(map_tables, params)?;
+        let queries_hash = queries.hash()?;
+        let reader =
+            TableReader::open_with_batch_size(&queries.path, Table::Descriptors, READ_BATCH)?;
+        let qprov = reader.provenance_or_default();
+        check_global(&qprov, params, &reader.origin())?;
+        Ok(GlobalScoreJob {
+            map,
+            queries: queries.clone(),
+            queries_hash,
+            declared: qprov.traversals,
+            params: params.clone(),
+            exclude_recent,
+            top_k,
+        })
+    }
+
+    /// The query table's read batches, all of them or a shard's range.
+    pub fn batches(&self) -> anyhow::Result<u64> {
+        Ok(tables::peek(&self.queries.path)?
+            .1
+            .div_ceil(READ_BATCH as u64))
+    }
+
+    /// Scores the query rows of read batches `range`, in order, handing each query's rows to
+    /// `sink`; the rows seen go to `order` when given (the whole table's frame check).
+    pub fn score(
+        &self,
+        range: std::ops::Range<u64>,
+        mut order: Option<&mut QueryOrder>,
+        progress: &Progress,
+        mut sink: impl FnMut(Vec<ScoreRow>) -> anyhow::Result<()>,
+    ) -> anyhow::Result<u64> {
+        let mut reader = TableReader::open_rows(
+            &self.queries.path,
+            Table::Descriptors,
+            READ_BATCH,
+            range.start * READ_BATCH as u64..range.end * READ_BATCH as u64,
+        )?;
+        let origin = reader.origin();
+        let mut done = 0u64;
+        for batch in reader.by_ref() {
+            let rows = descriptors::from_batch(&batch?, &origin)?;
+            if let Some(order) = order.as_deref_mut() {
+                order.push(&rows, &origin)?;
+            }
+            let scored: Vec<anyhow::Result<Vec<ScoreRow>>> = rows
+                .par_iter()
+                .map(|r| {
+                    self.map
+                        .score_rows(
+                            &r.traversal,
+                            r.frame_index,
+                            &r.values,
+                            self.exclude_recent,
+                            self.top_k,
+                        )
+                        .with_context(|| {
+                            format!("{origin}: {} frame {}", r.traversal, r.frame_index)
+                        })
+                })
+                .collect();
+            for s in scored {
+                sink(s?)?;
+            }
+            progress.inc(rows.len() as u64);
+            done += rows.len() as u64;
+        }
+        Ok(done)
+    }
+
+    /// Checks the whole query table's frame order and counts its frames (what a merge of
+    /// shards does, since each shard saw a part).
+    pub fn count_queries(&self) -> anyhow::Result<TraversalCounts> {
+        let mut reader =
+            TableReader::open_with_batch_size(&self.queries.path, Table::Descriptors, READ_BATCH)?;
+        let origin = reader.origin();
+        let mut order = QueryOrder::default();
+        for batch in reader.by_ref() {
+            order.push(&descriptors::from_batch(&batch?, &origin)?, &origin)?;
+        }
+        order.finish(&self.declared, &origin)
+    }
+
+    /// The scores table's provenance, for the frame counts the rows hold.
+    pub fn provenance(&self, frames: TraversalCounts) -> anyhow::Result<Provenance> {
+        let mut prov = Provenance::new(
+            Table::Scores,
+            "global",
+            serde_json::json!({"global": self.params, "exclude_recent": self.exclude_recent, "top_k": self.top_k}),
+        );
+        for (name, hash) in &self.map.inputs {
+            prov = prov.with_input(name.clone(), hash.clone());
+        }
+        let references: Vec<&str> = {
+            let mut v: Vec<&str> = self
+                .map
+                .catalog
+                .spans()
+                .iter()
+                .map(|s| s.traversal.as_str())
+                .collect();
+            v.dedup();
+            v
+        };
+        Ok(prov
+            .with_traversals(frames)
+            .with_extra("locations", self.map.catalog.to_json())
+            .with_extra("norm", norm_name(&self.params))
+            .with_extra("exclude_recent", self.exclude_recent.to_string())
+            .with_extra("reference", serde_json::to_string(&references)?)
+            .with_input(self.queries.name.clone(), self.queries_hash.clone()))
+    }
+}
+
+/// The frames of a query table, checked to come one row per frame, in order from 0.
+#[derive(Default)]
+pub struct QueryOrder {
+    frames: TraversalCounts,
+}
+
+impl QueryOrder {
+    pub fn push(&mut self, rows: &[DescriptorRow], origin: &str) -> anyhow::Result<()> {
+        for r in rows {
+            let next = self.frames.entry(r.traversal.clone()).or_insert(0);
             if r.frame_index != *next {
                 bail!(
                     "{origin}: {} frame {} where frame {next} was expected (one row per frame, in order)",
@@ -451,62 +569,55 @@ pub fn global_scores(
             }
             *next += 1;
         }
-        let scored: Vec<anyhow::Result<Vec<ScoreRow>>> = rows
-            .par_iter()
-            .map(|r| {
-                map.score_rows(
-                    &r.traversal,
-                    r.frame_index,
-                    &r.values,
-                    exclude_recent,
-                    top_k,
-                )
-                .with_context(|| format!("{origin}: {} frame {}", r.traversal, r.frame_index))
-            })
-            .collect();
-        for s in scored {
-            pending.push(s?, &mut write)?;
-        }
-        progress.inc(rows.len() as u64);
+        Ok(())
     }
+
+    /// The frames the rows held, never the count the metadata declares (which must agree).
+    pub fn finish(
+        mut self,
+        declared: &TraversalCounts,
+        origin: &str,
+    ) -> anyhow::Result<TraversalCounts> {
+        let agrees = declared
+            .iter()
+            .all(|(t, &n)| self.frames.get(t).copied().unwrap_or(0) == n)
+            && self.frames.keys().all(|t| declared.contains_key(t));
+        if !declared.is_empty() && !agrees {
+            bail!(
+                "{origin}: larc.traversals declares {declared:?} frames, the rows hold {:?}",
+                self.frames
+            );
+        }
+        for (t, _) in declared.iter().filter(|(_, n)| **n == 0) {
+            self.frames.insert(t.clone(), 0);
+        }
+        Ok(self.frames)
+    }
+}
+
+/// Scores every query frame of a global descriptors table against the map.
+pub fn global_scores(
+    map_tables: &[Input],
+    queries: &Input,
+    out: &Path,
+    params: &GlobalParams,
+    (exclude_recent, top_k): (u32, u32),
+    progress: &Progress,
+) -> anyhow::Result<WrittenTable> {
+    let job = GlobalScoreJob::open(map_tables, queries, params, (exclude_recent, top_k))?;
+    progress.start("scores", tables::peek(&queries.path)?.1);
+    let mut writer = TableWriter::create(out, Table::Scores)?;
+    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
+        writer.write(&scores::to_batch(rows)?)?;
+        Ok(())
+    };
+    let mut pending = Rebatch::new();
+    let mut order = QueryOrder::default();
+    job.score(0..job.batches()?, Some(&mut order), progress, |rows| {
+        pending.push(rows, &mut write)
+    })?;
     pending.finish(&mut write)?;
     progress.finish();
-    // The frames the rows hold, never the count the metadata declares.
-    let declared = &qprov.traversals;
-    let agrees = declared
-        .iter()
-        .all(|(t, &n)| frames.get(t).copied().unwrap_or(0) == n)
-        && frames.keys().all(|t| declared.contains_key(t));
-    if !declared.is_empty() && !agrees {
-        bail!("{origin}: larc.traversals declares {declared:?} frames, the rows hold {frames:?}");
-    }
-    for (t, _) in declared.iter().filter(|(_, n)| **n == 0) {
-        frames.insert(t.clone(), 0);
-    }
-    let mut prov = Provenance::new(
-        Table::Scores,
-        "global",
-        serde_json::json!({"global": params, "exclude_recent": exclude_recent, "top_k": top_k}),
-    );
-    for (name, hash) in &map.inputs {
-        prov = prov.with_input(name.clone(), hash.clone());
-    }
-    let references: Vec<&str> = {
-        let mut v: Vec<&str> = map
-            .catalog
-            .spans()
-            .iter()
-            .map(|s| s.traversal.as_str())
-            .collect();
-        v.dedup();
-        v
-    };
-    let prov = prov
-        .with_traversals(frames)
-        .with_extra("locations", map.catalog.to_json())
-        .with_extra("norm", norm_name(params))
-        .with_extra("exclude_recent", exclude_recent.to_string())
-        .with_extra("reference", serde_json::to_string(&references)?)
-        .with_input(queries.name.clone(), qhash);
-    Ok(writer.finish(&prov)?)
+    let frames = order.finish(&job.declared, &queries.path.display().to_string())?;
+    Ok(writer.finish(&job.provenance(frames)?)?)
 }

@@ -82,6 +82,10 @@ pub struct RunReport {
     pub run: PathBuf,
     pub nodes: Vec<NodeReport>,
     pub metrics: serde_json::Value,
+    /// How a distributed run was cut: its tasks by kind (`node`, `frontend_shard`,
+    /// `global_scores_shard`, …); absent for a local run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tasks: Option<BTreeMap<String, u64>>,
 }
 
 pub use larc_kernels::stage::StageId;
@@ -370,6 +374,7 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     // serde_json's float parsing does not round-trip every value, so rewriting it changed the
     // last digit of some metrics on reruns that recomputed nothing.
     Ok(RunReport {
+        tasks: None,
         nodes: exec.nodes,
         metrics: read_metrics_json(&root).unwrap_or_default(),
         run: root,

@@ -152,7 +152,12 @@ pub fn run(
     // The run is in the manifest; the tasks' state is not needed any more.
     std::fs::remove_dir_all(&state)
         .with_context(|| format!("{}: cannot remove", state.display()))?;
+    let mut tasks = std::collections::BTreeMap::new();
+    for t in &plan.tasks {
+        *tasks.entry(t.work.kind().to_owned()).or_insert(0) += 1;
+    }
     Ok(RunReport {
+        tasks: Some(tasks),
         metrics: read_metrics_json(&root).unwrap_or_default(),
         run: root,
         nodes: reports,

@@ -97,6 +97,50 @@ pub enum Work {
         query: String,
         shards: u32,
     },
+    /// A whole-image channel's descriptors of shard `shard` of a traversal's frames.
+    GlobalShard {
+        channel: larc_global::Channel,
+        traversal: String,
+        shard: u32,
+        shards: u32,
+    },
+    GlobalMerge {
+        channel: larc_global::Channel,
+        traversal: String,
+        shards: u32,
+    },
+    /// A whole-image channel's scores of shard `shard` of a query traversal's queries.
+    GlobalScoresShard {
+        channel: larc_global::Channel,
+        query: String,
+        shard: u32,
+        shards: u32,
+    },
+    GlobalScoresMerge {
+        channel: larc_global::Channel,
+        query: String,
+        shards: u32,
+    },
+}
+
+impl Work {
+    /// Its kind, as the task plan names it (`"kind"` of its JSON).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Work::Node { .. } => "node",
+            Work::FrontendShard { .. } => "frontend_shard",
+            Work::KeypointsMerge { .. } => "keypoints_merge",
+            Work::DescriptorsMerge { .. } => "descriptors_merge",
+            Work::WordsShard { .. } => "words_shard",
+            Work::WordsMerge { .. } => "words_merge",
+            Work::ScoresShard { .. } => "scores_shard",
+            Work::ScoresMerge { .. } => "scores_merge",
+            Work::GlobalShard { .. } => "global_shard",
+            Work::GlobalMerge { .. } => "global_merge",
+            Work::GlobalScoresShard { .. } => "global_scores_shard",
+            Work::GlobalScoresMerge { .. } => "global_scores_merge",
+        }
+    }
 }
 
 /// One task: an id (a node's name for the task that makes its table), what it does, and the
@@ -220,6 +264,42 @@ pub fn tasks_of(nodes: &[Node], shards: impl Fn(&str) -> u32, shard_frames: u32)
                 tasks.push(Task {
                     id: n.name.clone(),
                     work: Work::ScoresMerge {
+                        query: q.clone(),
+                        shards: k,
+                    },
+                    deps: ids,
+                });
+            }
+            NodeKind::Global(c, t) => {
+                let k = shards(t);
+                let ids = shard_tasks(&mut tasks, n, k, |s| Work::GlobalShard {
+                    channel: *c,
+                    traversal: t.clone(),
+                    shard: s,
+                    shards: k,
+                });
+                tasks.push(Task {
+                    id: n.name.clone(),
+                    work: Work::GlobalMerge {
+                        channel: *c,
+                        traversal: t.clone(),
+                        shards: k,
+                    },
+                    deps: ids,
+                });
+            }
+            NodeKind::GlobalScores(c, q) => {
+                let k = shards(q);
+                let ids = shard_tasks(&mut tasks, n, k, |s| Work::GlobalScoresShard {
+                    channel: *c,
+                    query: q.clone(),
+                    shard: s,
+                    shards: k,
+                });
+                tasks.push(Task {
+                    id: n.name.clone(),
+                    work: Work::GlobalScoresMerge {
+                        channel: *c,
                         query: q.clone(),
                         shards: k,
                     },
@@ -489,12 +569,91 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shards,
         } => {
             let n = node_of(&nodes, NodeKind::Scores(query.clone()))?;
-            scores_shard(&task.id, n, &pipeline, query, *shard, *shards, &records)?
+            scores_shard(&task.id, n, &pipeline, query, (*shard, *shards), &records)?
         }
         Work::ScoresMerge { query, shards } => {
             let n = node_of(&nodes, NodeKind::Scores(query.clone()))?;
             node_task(n, &records, |out| {
                 merge_scores(n, &pipeline, query, *shards, &records, out)
+            })?
+        }
+        Work::GlobalShard {
+            channel,
+            traversal,
+            shard,
+            shards,
+        } => {
+            let n = node_of(&nodes, NodeKind::Global(*channel, traversal.clone()))?;
+            let params = pipeline.channel_params(*channel);
+            table_shard(
+                &task.id,
+                n,
+                (*shard, *shards),
+                &records,
+                Table::Descriptors,
+                |out| {
+                    global_shard(
+                        &params,
+                        traversal,
+                        (*shard, *shards),
+                        &records,
+                        out,
+                        progress,
+                    )
+                },
+            )?
+        }
+        Work::GlobalMerge {
+            channel,
+            traversal,
+            shards,
+        } => {
+            let n = node_of(&nodes, NodeKind::Global(*channel, traversal.clone()))?;
+            node_task(n, &records, |out| {
+                merge_global(
+                    n,
+                    &pipeline.channel_params(*channel),
+                    traversal,
+                    *shards,
+                    &records,
+                    out,
+                )
+            })?
+        }
+        Work::GlobalScoresShard {
+            channel,
+            query,
+            shard,
+            shards,
+        } => {
+            let n = node_of(&nodes, NodeKind::GlobalScores(*channel, query.clone()))?;
+            let job = global_score_job(&pipeline, *channel, query, &records)?;
+            table_shard(
+                &task.id,
+                n,
+                (*shard, *shards),
+                &records,
+                Table::Scores,
+                |out| {
+                    let range = shard_range(job.batches()?, *shard, *shards);
+                    job.score(range, None, progress, |rows| {
+                        out.write(&larc_schemas::scores::to_batch(&rows)?)?;
+                        Ok(())
+                    })
+                },
+            )?
+        }
+        Work::GlobalScoresMerge {
+            channel,
+            query,
+            shards,
+        } => {
+            let n = node_of(&nodes, NodeKind::GlobalScores(*channel, query.clone()))?;
+            node_task(n, &records, |out| {
+                let job = global_score_job(&pipeline, *channel, query, &records)?;
+                let parts = shard_records(&records, &n.name, *shards)?;
+                let writer = rebatch_shards(&records, &parts, out)?;
+                Ok(writer.finish(&job.provenance(job.count_queries()?)?)?)
             })?
         }
     };
@@ -760,46 +919,29 @@ fn words_shard(
     shards: u32,
     records: &Records,
 ) -> anyhow::Result<(&'static str, u64)> {
-    let mut inputs = key_inputs(n, records)?;
-    inputs.push(format!("{shard}/{shards}"));
-    let key = artifact_key("words shard", &n.params, &inputs);
-    if let Some(rec) = records.shard(id, &key)? {
-        return Ok(("reused", rec.rows));
-    }
-    let (_, vocab) = larc_kernels::vocabulary::read_vocabulary(&records.at("vocabulary.parquet"))?;
-    let desc_path = records.at(format!("descriptors/{t}.parquet"));
-    let rows = tables::peek(&desc_path)?.1;
-    let range = shard_range(rows.div_ceil(DESCRIPTOR_BATCH as u64), shard, shards);
-    let mut reader = TableReader::open_rows(
-        &desc_path,
-        Table::Descriptors,
-        DESCRIPTOR_BATCH,
-        range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
-    )?;
-    let origin = reader.origin();
-    let file = shard_file(id, Table::Words);
-    let mut out = ShardWriter::create(&records.at(&file), Table::Words)?;
-    let mut done = 0u64;
-    for batch in reader.by_ref() {
-        let rows = larc_schemas::descriptors::from_batch(&batch?, &origin)?;
-        let words = larc_kernels::vocabulary::words_batch(&vocab, &rows)
-            .with_context(|| format!("{origin}: applying the vocabulary"))?;
-        out.write(&larc_schemas::words::to_batch(&words)?)?;
-        done += rows.len() as u64;
-    }
-    out.finish()?;
-    let hash = tables::hash_file(&records.at(&file))?;
-    records.record_shard(
-        id,
-        &ShardRecord {
-            key,
-            files: vec![(file, hash)],
-            rows: done,
-            keypoints: KeypointNotes::default(),
-            grey_frames: 0,
-        },
-    )?;
-    Ok(("computed", done))
+    table_shard(id, n, (shard, shards), records, Table::Words, |out| {
+        let (_, vocab) =
+            larc_kernels::vocabulary::read_vocabulary(&records.at("vocabulary.parquet"))?;
+        let desc_path = records.at(format!("descriptors/{t}.parquet"));
+        let rows = tables::peek(&desc_path)?.1;
+        let range = shard_range(rows.div_ceil(DESCRIPTOR_BATCH as u64), shard, shards);
+        let mut reader = TableReader::open_rows(
+            &desc_path,
+            Table::Descriptors,
+            DESCRIPTOR_BATCH,
+            range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
+        )?;
+        let origin = reader.origin();
+        let mut done = 0u64;
+        for batch in reader.by_ref() {
+            let rows = larc_schemas::descriptors::from_batch(&batch?, &origin)?;
+            let words = larc_kernels::vocabulary::words_batch(&vocab, &rows)
+                .with_context(|| format!("{origin}: applying the vocabulary"))?;
+            out.write(&larc_schemas::words::to_batch(&words)?)?;
+            done += rows.len() as u64;
+        }
+        Ok(done)
+    })
 }
 
 fn merge_words(
@@ -849,32 +991,61 @@ fn score_job(
 }
 
 /// Scores of shard `shard` of query traversal `q`'s queries.
-#[allow(clippy::too_many_arguments)]
 fn scores_shard(
     id: &str,
     n: &Node,
     p: &PipelineFile,
     q: &str,
-    shard: u32,
+    (shard, shards): (u32, u32),
+    records: &Records,
+) -> anyhow::Result<(&'static str, u64)> {
+    table_shard(id, n, (shard, shards), records, Table::Scores, |out| {
+        let job = score_job(p, q, records)?;
+        let range = shard_range(job.queries.len() as u64, shard, shards);
+        let mut rows = 0u64;
+        job.score(range.start as usize..range.end as usize, |scored, _| {
+            rows += scored.len() as u64;
+            out.write(&larc_schemas::scores::to_batch(&scored)?)?;
+            Ok(())
+        })?;
+        Ok(rows)
+    })
+}
+
+fn merge_scores(
+    n: &Node,
+    p: &PipelineFile,
+    q: &str,
     shards: u32,
     records: &Records,
+    out: &Path,
+) -> anyhow::Result<WrittenTable> {
+    let parts = shard_records(records, &n.name, shards)?;
+    let job = score_job(p, q, records)?;
+    let writer = rebatch_shards(records, &parts, out)?;
+    Ok(writer.finish(&job.provenance()?)?)
+}
+
+/// A shard task of node `n` that writes one shard file of `table`: reused when its record is
+/// current, else `work` writes the shard's rows through the shard writer (returning how many
+/// input rows it read), and the file is recorded with its hash.
+fn table_shard(
+    id: &str,
+    n: &Node,
+    (shard, shards): (u32, u32),
+    records: &Records,
+    table: Table,
+    work: impl FnOnce(&mut ShardWriter) -> anyhow::Result<u64>,
 ) -> anyhow::Result<(&'static str, u64)> {
     let mut inputs = key_inputs(n, records)?;
     inputs.push(format!("{shard}/{shards}"));
-    let key = artifact_key("scores shard", &n.params, &inputs);
+    let key = artifact_key(&format!("{} shard", n.stage), &n.params, &inputs);
     if let Some(rec) = records.shard(id, &key)? {
         return Ok(("reused", rec.rows));
     }
-    let job = score_job(p, q, records)?;
-    let range = shard_range(job.queries.len() as u64, shard, shards);
-    let file = shard_file(id, Table::Scores);
-    let mut out = ShardWriter::create(&records.at(&file), Table::Scores)?;
-    let mut rows = 0u64;
-    job.score(range.start as usize..range.end as usize, |scored, _| {
-        rows += scored.len() as u64;
-        out.write(&larc_schemas::scores::to_batch(&scored)?)?;
-        Ok(())
-    })?;
+    let file = shard_file(id, table);
+    let mut out = ShardWriter::create(&records.at(&file), table)?;
+    let rows = work(&mut out)?;
     out.finish()?;
     let hash = tables::hash_file(&records.at(&file))?;
     records.record_shard(
@@ -890,24 +1061,96 @@ fn scores_shard(
     Ok(("computed", rows))
 }
 
-fn merge_scores(
+/// A whole-image channel's descriptors of shard `shard` of traversal `t`'s frames, one batch
+/// per frames batch, as the local stage writes them.
+fn global_shard(
+    params: &larc_global::GlobalParams,
+    t: &str,
+    (shard, shards): (u32, u32),
+    records: &Records,
+    out: &mut ShardWriter,
+    progress: &Progress,
+) -> anyhow::Result<u64> {
+    let describer = larc_kernels::global::GlobalDescriber::new(params)?;
+    let frames_path = records.at(frames_of(t));
+    let rows = tables::peek(&frames_path)?.1;
+    let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
+    let mut reader = TableReader::open_rows(
+        &frames_path,
+        Table::Frames,
+        FRAME_BATCH,
+        range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
+    )?;
+    let origin = reader.origin();
+    let mut done = 0u64;
+    for batch in reader.by_ref() {
+        let frames = larc_schemas::frames::from_batch(&batch?, &origin)?;
+        let described = describer.describe(&frames, &origin)?;
+        out.write(&larc_schemas::descriptors::to_batch(&described)?)?;
+        progress.inc(frames.len() as u64);
+        done += frames.len() as u64;
+    }
+    Ok(done)
+}
+
+/// A whole-image channel's descriptors of traversal `t` from its shards.
+fn merge_global(
     n: &Node,
-    p: &PipelineFile,
-    q: &str,
+    params: &larc_global::GlobalParams,
+    t: &str,
     shards: u32,
     records: &Records,
     out: &Path,
 ) -> anyhow::Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
-    let job = score_job(p, q, records)?;
-    // Re-batched as the local stage writes them (the shards' batches are its pieces).
+    let writer = copy_shards(records, &parts, Table::Descriptors, out)?;
+    let frames = records.input(frames_of(t));
+    let fprov = TableReader::open(&frames.path, Table::Frames)?.provenance_or_default();
+    let frames_hash = records.hash(&format!("frames/{t}"))?;
+    let prov = larc_kernels::global::global_provenance(
+        params,
+        (&frames.name, &frames_hash),
+        fprov.traversals,
+    )?;
+    Ok(writer.finish(&prov)?)
+}
+
+/// The global score stage's inputs for query traversal `q`, read as the local stage reads them.
+fn global_score_job(
+    p: &PipelineFile,
+    channel: larc_global::Channel,
+    q: &str,
+    records: &Records,
+) -> anyhow::Result<larc_kernels::global::GlobalScoreJob> {
+    let dir = crate::plan::descriptor_dir(channel);
+    let map: Vec<tables::Input> = p
+        .roles
+        .reference
+        .iter()
+        .map(|t| records.input(format!("{dir}/{t}.parquet")))
+        .collect();
+    larc_kernels::global::GlobalScoreJob::open(
+        &map,
+        &records.input(format!("{dir}/{q}.parquet")),
+        &p.channel_params(channel),
+        (p.tfidf.exclude_recent, p.tfidf.top_k),
+    )
+}
+
+/// The shards' score rows in shard order, re-batched as the local stage writes them (the
+/// shards' batches are its pieces).
+fn rebatch_shards(
+    records: &Records,
+    parts: &[(String, ShardRecord)],
+    out: &Path,
+) -> anyhow::Result<TableWriter> {
     let mut writer = TableWriter::create(out, Table::Scores)?;
     let mut write = |rows: &[larc_schemas::scores::ScoreRow]| -> anyhow::Result<()> {
         writer.write(&larc_schemas::scores::to_batch(rows)?)?;
         Ok(())
     };
     let mut pending = larc_kernels::batches::Rebatch::new();
-    for (id, _) in &parts {
+    for (id, _) in parts {
         let path = records.at(shard_file(id, Table::Scores));
         let origin = path.display().to_string();
         for batch in ShardReader::open(&path, Table::Scores)? {
@@ -918,5 +1161,105 @@ fn merge_scores(
         }
     }
     pending.finish(&mut write)?;
-    Ok(writer.finish(&job.provenance()?)?)
+    Ok(writer)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_task_kind_is_the_name_its_plan_gives_it() {
+        let c = larc_global::Channel::Regional;
+        let (t, q) = ("day_left".to_owned(), "day_right".to_owned());
+        for w in [
+            Work::Node {
+                node: "index".into(),
+            },
+            Work::FrontendShard {
+                traversal: t.clone(),
+                shard: 0,
+                shards: 2,
+            },
+            Work::KeypointsMerge {
+                traversal: t.clone(),
+                shards: 2,
+            },
+            Work::DescriptorsMerge {
+                traversal: t.clone(),
+                shards: 2,
+            },
+            Work::WordsShard {
+                traversal: t.clone(),
+                shard: 1,
+                shards: 2,
+            },
+            Work::WordsMerge {
+                traversal: t.clone(),
+                shards: 2,
+            },
+            Work::ScoresShard {
+                query: q.clone(),
+                shard: 0,
+                shards: 1,
+            },
+            Work::ScoresMerge {
+                query: q.clone(),
+                shards: 1,
+            },
+            Work::GlobalShard {
+                channel: c,
+                traversal: t.clone(),
+                shard: 0,
+                shards: 2,
+            },
+            Work::GlobalMerge {
+                channel: c,
+                traversal: t.clone(),
+                shards: 2,
+            },
+            Work::GlobalScoresShard {
+                channel: c,
+                query: q.clone(),
+                shard: 0,
+                shards: 2,
+            },
+            Work::GlobalScoresMerge {
+                channel: c,
+                query: q.clone(),
+                shards: 2,
+            },
+        ] {
+            let json = serde_json::to_value(&w).unwrap();
+            assert_eq!(json["kind"], w.kind(), "{json}");
+            let back: Work = serde_json::from_value(json).unwrap();
+            assert_eq!(back, w);
+        }
+    }
+
+    #[test]
+    fn whole_image_channels_are_cut_into_shards_and_merged() {
+        let p = PipelineFile::parse(
+            "profile = \"robust\"\n[inputs.a]\npath = \"a\"\n[inputs.b]\npath = \"b\"\n[roles]\nreference = [\"a\"]\nqueries = [\"b\"]\n",
+            &[],
+            "p.toml",
+        );
+        let p = p.unwrap();
+        let nodes = crate::plan::plan(&p).unwrap();
+        let plan = tasks_of(&nodes, |_| 3, 96);
+        let count = |kind: &str| plan.tasks.iter().filter(|t| t.work.kind() == kind).count();
+        // Two channels: each traversal's descriptors and the query's scores in three shards.
+        assert_eq!(count("global_shard"), 2 * 2 * 3);
+        assert_eq!(count("global_merge"), 2 * 2);
+        assert_eq!(count("global_scores_shard"), 2 * 3);
+        assert_eq!(count("global_scores_merge"), 2);
+        // Every task comes after what it needs.
+        let mut done = std::collections::BTreeSet::new();
+        for t in &plan.tasks {
+            for d in &t.deps {
+                assert!(done.contains(d.as_str()), "{} before {d}", t.id);
+            }
+            done.insert(t.id.as_str());
+        }
+    }
 }

@@ -3,7 +3,8 @@
 //! interface exists, and every Ray process dies with the namespace), with a fresh auth token.
 //!
 //! One cluster serves these runs, each compared byte for byte with the local engine's tables:
-//! the Gardens Point pipeline; a run during which the second node's processes are killed
+//! the Gardens Point pipeline; the default (fused) profile cut into two shards per traversal,
+//! its whole-image channels' descriptors and scores sharded like the front end; a run during which the second node's processes are killed
 //! (SIGKILL, by PID) while one of its tasks runs; a run whose `larc run` is killed, then run
 //! again, resuming from the tasks that had finished; a run whose shard file is replaced before
 //! its merge (the merge refuses it, the rerun makes it again); and, last, a run whose head is
@@ -121,6 +122,18 @@ fn small_pipeline(dir: &Path) -> PathBuf {
     path
 }
 
+/// The small pipeline with the default profile (no profile named, no kidnapping).
+fn default_pipeline(dir: &Path) -> PathBuf {
+    let text = format!(
+        "[inputs.day_left]\npath = \"{}\"\nend = \"+11.8\"\n[inputs.day_right]\npath = \"{}\"\nend = \"+11.8\"\n[roles]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n",
+        fixture("gardens_point_day_left.mcap").display(),
+        fixture("gardens_point_day_right.mcap").display()
+    );
+    let path = dir.join("default.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// The whole Gardens Point pipeline (examples/gardens_point.toml) with absolute paths.
 fn gardens_point(dir: &Path) -> PathBuf {
     let example = std::fs::read_to_string(
@@ -160,6 +173,8 @@ run_bg() { exec "$LARC" run "$@" --engine ray --address 127.0.0.1:6390 --ray-pyt
 
 # 1. The Gardens Point pipeline.
 run "$W/gardens_point.toml" --out "$W/gp"
+# 1b. The default profile, two shards per traversal: the whole-image channels are sharded too.
+"$LARC" run "$W/default.toml" --out "$W/default" --engine ray --address 127.0.0.1:6390 --ray-python "$VENV/bin/python" --shard-frames 32 -q --json > "$W/default.json"
 
 # 2. The second node killed while one of its tasks runs.
 raylet2=$(pgrep -f -- "raylet/raylet .*--temp_dir=$T/n" | head -1)
@@ -249,6 +264,7 @@ fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_drive
         .unwrap();
     let gp = gardens_point(w);
     let small = small_pipeline(w);
+    let default = default_pipeline(w);
     // A pipeline whose second input is not a recording (it decodes only when its task runs).
     std::fs::write(w.join("not_a_recording.mcap"), b"\x89MCAP0\r\nnot really").unwrap();
     std::fs::write(
@@ -280,7 +296,7 @@ fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_drive
         std::fs::read_to_string(t.path().join("head.log")).unwrap_or_default()
     );
     // The local engine's runs of the same pipelines.
-    for (pipeline, name) in [(&gp, "gp"), (&small, "small")] {
+    for (pipeline, name) in [(&gp, "gp"), (&small, "small"), (&default, "default")] {
         larc([
             "run",
             &pipeline.display().to_string(),
@@ -291,6 +307,20 @@ fn runs_on_a_ray_cluster_equal_local_runs_through_a_lost_node_and_a_killed_drive
         .success();
     }
     assert_same_run(&w.join("local_gp"), &w.join("gp"));
+    // The default profile's whole-image channels ran as shards (two per traversal) and merged
+    // into the local run's tables.
+    assert_same_run(&w.join("local_default"), &w.join("default"));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(w.join("default.json")).unwrap()).unwrap();
+    let tasks = &report["tasks"];
+    // Two whole-image channels, cut as the front end and the TF-IDF scores are (shards are cut
+    // from the recordings' frame counts, so some may be empty): two shards per traversal or more.
+    let n = |kind: &str| tasks[kind].as_u64().unwrap_or(0);
+    assert!(n("frontend_shard") >= 4, "{tasks}");
+    assert_eq!(n("global_shard"), 2 * n("frontend_shard"), "{tasks}");
+    assert_eq!(n("global_merge"), 4, "{tasks}");
+    assert_eq!(n("global_scores_shard"), 2 * n("scores_shard"), "{tasks}");
+    assert_eq!(n("global_scores_merge"), 2, "{tasks}");
     // A task was running on the second node when it was killed; the run still finished.
     let during = std::fs::read_to_string(w.join("killed_during")).unwrap();
     assert!(!during.trim().is_empty());
