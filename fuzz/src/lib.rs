@@ -56,11 +56,11 @@ fn check_image(img: &DecodedImage) {
 }
 
 /// The MCAP frame source as `larc decode` drives it: every message of the file through
-/// [`larc_io::mcap_source::McapMessages`] (going on after skippable errors, as `--skip-bad` does),
+/// [`larc_ingest::mcap_source::McapMessages`] (going on after skippable errors, as `--skip-bad` does),
 /// each image channel's schema recognised once and its messages parsed; then the summary
 /// `larc inspect` and topic selection read from the same bytes as a file.
 pub fn mcap_source(data: &[u8]) {
-    let mut reader = larc_io::mcap_source::McapMessages::from_reader(
+    let mut reader = larc_ingest::mcap_source::McapMessages::from_reader(
         Path::new("fuzz.mcap"),
         std::io::Cursor::new(data.to_vec()),
     );
@@ -98,8 +98,8 @@ pub fn mcap_source(data: &[u8]) {
         }
     }
     let path = scratch("input.mcap", data);
-    if larc_io::mcap_source::is_mcap(&path) {
-        let _ = larc_io::mcap_source::summarize(&path);
+    if larc_ingest::mcap_source::is_mcap(&path) {
+        let _ = larc_ingest::mcap_source::summarize(&path);
     }
 }
 

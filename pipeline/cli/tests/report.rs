@@ -34,13 +34,13 @@ fn build_run(root: &Path) {
     let p = |rel: &str| root.join(rel);
     let i = |rel: &str| larc_io::tables::Input::in_run(root, rel);
     for t in ["day_left", "day_right"] {
-        let req = larc_kernels::decode::DecodeRequest {
+        let req = larc_ingest::decode::DecodeRequest {
             inputs: vec![shared(&format!("fixtures/mcap/gardens_point_{t}.mcap"))],
             out: p(&format!("frames/{t}.parquet")),
             traversal: Some(t.to_owned()),
             ..Default::default()
         };
-        larc_kernels::decode::decode(&req, &progress).unwrap();
+        larc_ingest::decode::decode(&req, &progress).unwrap();
         larc_kernels::keypoints::keypoints(
             &i(&format!("frames/{t}.parquet")),
             &p(&format!("keypoints/{t}.parquet")),

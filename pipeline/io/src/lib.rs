@@ -7,15 +7,11 @@
 //!   without touching a stage.
 //! - [`run_folder`]: run folders, their manifest and lock.
 //! - [`names`]: file names made from names users choose, distinct for distinct names.
-//! - [`mcap_source`]: MCAP recordings read as a stream, one chunk at a time.
-//! - [`spill`]: on-disk sorting for the metrics (the ROC's scored pairs).
 //! - [`progress`]: progress bars and notes on stderr.
 //! - [`interrupt`]: what SIGINT, SIGTERM and SIGHUP clean up.
 
 pub mod interrupt;
-pub mod mcap_source;
 pub mod names;
 pub mod progress;
 pub mod run_folder;
-pub mod spill;
 pub mod tables;

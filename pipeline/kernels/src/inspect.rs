@@ -5,7 +5,8 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde_json::json;
 
-use larc_io::{mcap_source, tables};
+use larc_ingest::mcap_source;
+use larc_io::tables;
 
 /// The description as JSON (printed as text or with `--json`).
 pub fn inspect(path: &Path) -> anyhow::Result<serde_json::Value> {

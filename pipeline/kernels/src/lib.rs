@@ -1,9 +1,8 @@
 //! larc's stage kernels: each stage's work on one batch, the provenance of the table it
 //! writes and the batch sizes that decide the table's bytes, and the stage commands over whole
-//! tables built from them. Every path that runs a stage (a local run, `larc stage`, the
+//! tables built from them (decoding recordings is `larc-ingest`'s). Every path that runs a stage (a local run, `larc stage`, the
 //! single-stage commands, a Ray task, a Zenoh node, live localisation) calls these.
 //!
-//! - [`decode`]: recordings and image folders into a frames table.
 //! - [`keypoints`], [`histograms`]: the vision front end over batches of frames.
 //! - [`vocabulary`]: training a vocabulary, words of descriptors.
 //! - [`global`]: the whole-image channel (shift-HOG, or the SAD thumbnail baseline) and its scores.
@@ -13,11 +12,11 @@
 //! - [`batches`]: the batch sizes that decide tables' bytes.
 //! - [`kidnap`]: the thesis' kidnapping experiment.
 //! - [`inspect`]: what a file is.
+//! - [`spill`]: on-disk sorting for the metrics (the ROC's scored pairs).
 //! - [`bench`]: `larc bench frontend`.
 
 pub mod batches;
 pub mod bench;
-pub mod decode;
 pub mod filter;
 pub mod fusion;
 pub mod global;
@@ -29,5 +28,6 @@ pub mod kidnap;
 pub mod metrics;
 pub mod score;
 pub mod sequence;
+pub mod spill;
 pub mod stage;
 pub mod vocabulary;

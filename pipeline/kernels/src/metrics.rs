@@ -231,7 +231,7 @@ pub fn retrieval_metrics(
     let mut acc =
         larc_metrics::retrieval::RetrievalAccumulator::new(&t.locations, &universe, &truth, params)
             .with_context(|| origin.clone())?;
-    let mut pairs = larc_io::spill::PairSort::new();
+    let mut pairs = crate::spill::PairSort::new();
     let mut push = |p| pairs.push(p);
     for batch in reader.by_ref() {
         for row in scores::from_batch(&batch?, &origin)? {
@@ -239,7 +239,7 @@ pub fn retrieval_metrics(
         }
     }
     let tally = acc.finish(&mut push).with_context(|| origin.clone())?;
-    let mut groups = larc_io::spill::GroupFile::new()?;
+    let mut groups = crate::spill::GroupFile::new()?;
     let count = tally.group_pairs(pairs.sorted()?, &mut |g| groups.push(g))?;
     let eval = tally
         .evaluate(count, groups.read()?, None)

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use larc_io::mcap_source::{McapError, McapMessages};
+use larc_ingest::mcap_source::{McapError, McapMessages};
 use larc_schemas::Table;
 
 fn input(name: &str) -> PathBuf {
@@ -31,7 +31,7 @@ fn a_string_longer_than_its_record_is_malformed_before_mcap_allocates_it() {
         other => panic!("expected a malformed-file error, got {other:?}"),
     }
     assert!(reader.next_message().is_none(), "reading stops after it");
-    let summary = larc_io::mcap_source::summarize(&path).unwrap();
+    let summary = larc_ingest::mcap_source::summarize(&path).unwrap();
     assert!(
         summary
             .problems
@@ -67,7 +67,7 @@ fn a_record_longer_than_the_file_is_a_truncated_recording() {
 /// length one byte too long is refused, the exact length passes.
 #[test]
 fn every_length_field_is_checked_against_its_record() {
-    use larc_io::mcap_source::check_record;
+    use larc_ingest::mcap_source::check_record;
     let string = |s: &str| {
         [
             (s.len() as u32).to_le_bytes().to_vec(),
@@ -161,9 +161,9 @@ fn a_chunk_index_map_of_partial_entries_is_malformed_before_mcap_overruns_it() {
         ]
         .concat()
     };
-    assert!(larc_io::mcap_source::check_record(0x08, &index(10)).is_ok());
+    assert!(larc_ingest::mcap_source::check_record(0x08, &index(10)).is_ok());
     assert!(
-        larc_io::mcap_source::check_record(0x08, &index(11))
+        larc_ingest::mcap_source::check_record(0x08, &index(11))
             .unwrap_err()
             .contains("not a whole number")
     );

@@ -144,10 +144,10 @@ fn decode(
     let input = &p.inputs[t];
     let bound = |b: &Option<String>| {
         b.as_deref()
-            .map(larc_kernels::decode::TimeBound::parse)
+            .map(larc_ingest::decode::TimeBound::parse)
             .transpose()
     };
-    let req = larc_kernels::decode::DecodeRequest {
+    let req = larc_ingest::decode::DecodeRequest {
         inputs: input.files(),
         out: out.to_path_buf(),
         topics: input.topics.clone(),
@@ -157,7 +157,7 @@ fn decode(
         end: bound(&input.end)?,
         params: p.decode.clone(),
     };
-    let summary = larc_kernels::decode::decode(&req, progress)?;
+    let summary = larc_ingest::decode::decode(&req, progress)?;
     Ok(WrittenTable {
         path: summary.out,
         rows: summary.rows,

@@ -266,8 +266,8 @@ fn downsampled(
     }
     std::fs::create_dir_all(dir)?;
     let frames = dir.with_extension("frames.parquet");
-    larc_kernels::decode::decode(
-        &larc_kernels::decode::DecodeRequest {
+    larc_ingest::decode::decode(
+        &larc_ingest::decode::DecodeRequest {
             inputs: vec![recording.to_path_buf()],
             out: frames.clone(),
             ..Default::default()

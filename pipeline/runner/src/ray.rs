@@ -199,7 +199,7 @@ fn estimate_frames(files: &[PathBuf], topics: &[String]) -> u64 {
             if f.is_dir() {
                 return std::fs::read_dir(f).map_or(0, |d| d.count() as u64);
             }
-            match larc_io::mcap_source::summarize(f) {
+            match larc_ingest::mcap_source::summarize(f) {
                 Ok(s) => s
                     .channels
                     .iter()

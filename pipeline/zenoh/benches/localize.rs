@@ -54,8 +54,8 @@ fn setup() -> &'static Setup {
         let d = dir.path();
         let p = Progress::hidden();
         let frames = d.join("frames.parquet");
-        larc_kernels::decode::decode(
-            &larc_kernels::decode::DecodeRequest {
+        larc_ingest::decode::decode(
+            &larc_ingest::decode::DecodeRequest {
                 inputs: vec![shared().join("fixtures/mcap/gardens_point_day_left.mcap")],
                 out: frames.clone(),
                 traversal: Some("day_left".into()),

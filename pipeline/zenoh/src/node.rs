@@ -1207,7 +1207,7 @@ fn decode_traversal(
     progress: &Progress,
 ) -> anyhow::Result<TraversalDone> {
     let (path, _tmp, persisted) = output_path(options, Table::Frames, &traversal)?;
-    let req = larc_kernels::decode::DecodeRequest {
+    let req = larc_ingest::decode::DecodeRequest {
         inputs,
         out: path.clone(),
         topics: options.topics.clone(),
@@ -1217,7 +1217,7 @@ fn decode_traversal(
         end: None,
         params: params.clone(),
     };
-    larc_kernels::decode::decode(&req, progress)?;
+    larc_ingest::decode::decode(&req, progress)?;
     let hash = tables::hash_file(&path)?;
     let reader =
         TableReader::open_with_batch_size(&path, Table::Frames, options.frames_per_message.max(1))?;

@@ -505,7 +505,7 @@ pub fn replay(
     options: &ReplayOptions,
     progress: &Progress,
 ) -> anyhow::Result<ReplayReport> {
-    let mut reader = larc_io::mcap_source::McapMessages::open(&options.input)?;
+    let mut reader = larc_ingest::mcap_source::McapMessages::open(&options.input)?;
     let mut publishers: BTreeMap<String, zenoh::pubsub::Publisher<'static>> = BTreeMap::new();
     let mut report = ReplayReport {
         messages: 0,

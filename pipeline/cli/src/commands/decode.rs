@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
+use larc_ingest::decode::{DecodeRequest, DecodeSummary, TimeBound};
 use larc_io::progress::{Progress, Verbosity};
-use larc_kernels::decode::{DecodeRequest, DecodeSummary, TimeBound};
 
 /// Recordings (MCAP) and image folders into a frames table.
 #[derive(clap::Args, Debug)]
@@ -74,7 +74,7 @@ pub fn run(a: DecodeArgs, progress: &Progress) -> anyhow::Result<()> {
             "--fps gives image folders their timestamps; every input here is a recording with its own"
         );
     }
-    let summary = larc_kernels::decode::decode(&req, progress)?;
+    let summary = larc_ingest::decode::decode(&req, progress)?;
     print_summary(&summary, progress.verbosity());
     Ok(())
 }

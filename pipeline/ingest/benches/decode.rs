@@ -12,8 +12,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use larc_ingest::decode::{DecodeRequest, decode};
 use larc_io::progress::Progress;
-use larc_kernels::decode::{DecodeRequest, decode};
 use rayon::prelude::*;
 
 fn shared() -> PathBuf {

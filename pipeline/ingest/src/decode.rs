@@ -20,7 +20,7 @@ use larc_schemas::{Provenance, Table, TraversalCounts};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use larc_io::mcap_source::{self, McapMessages, RawMessage};
+use crate::mcap_source::{self, McapMessages, RawMessage};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, TableWriter};
 

@@ -157,7 +157,7 @@ impl McapMessages {
     /// The content identity of the file, once it was read to its end without a fatal error.
     pub fn identity(&self) -> Option<String> {
         self.complete
-            .then(|| crate::tables::identity(self.hasher.finalize()))
+            .then(|| larc_io::tables::identity(self.hasher.finalize()))
     }
 
     /// Bytes read so far.
