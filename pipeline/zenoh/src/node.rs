@@ -144,6 +144,36 @@ fn bad_input(e: anyhow::Error) -> anyhow::Error {
     anyhow::Error::new(BadInput(format!("{e:#}")))
 }
 
+/// The section of a pipeline file a node of `stage` reads its parameters from (the words node
+/// reads none: its vocabulary is the map's, whole).
+fn node_section(stage: StageId) -> Option<&'static str> {
+    (stage != StageId::Words).then(|| stage.section())
+}
+
+/// Refuses a `--set` that would not act: one for a section this node does not read (it would
+/// be another stage's parameter), or not of the form `section.key=value`.
+pub fn check_node_sets(stage: StageId, sets: &[String]) -> anyhow::Result<()> {
+    for s in sets {
+        let key = s
+            .split_once('=')
+            .map(|(k, _)| k.trim())
+            .with_context(|| format!("--set `{s}`: expected section.key=value"))?;
+        let Some((section, _)) = key.split_once('.') else {
+            bail!("--set `{s}`: the key must name a section and a parameter");
+        };
+        if node_section(stage) != Some(section) {
+            bail!(
+                "--set `{s}`: the {stage} node {}; [{section}] is another stage's, so this would not act",
+                match node_section(stage) {
+                    Some(own) => format!("reads only [{own}]"),
+                    None => "takes no parameters (its vocabulary is the map's)".to_owned(),
+                }
+            );
+        }
+    }
+    Ok(())
+}
+
 /// A stage's parameters: the pipeline file's section (if given), `--set section.key=value`
 /// on top, the thesis' defaults for the rest.
 pub fn section_params<T: serde::de::DeserializeOwned>(
@@ -802,6 +832,7 @@ struct Compute {
 
 impl Compute {
     fn new(options: &NodeOptions) -> anyhow::Result<Compute> {
+        check_node_sets(options.stage, &options.sets)?;
         let p = options.pipeline.as_deref();
         let s = &options.sets;
         let keypoints: larc_keypoints::Params = section_params(p, "keypoints", s)?;
@@ -1160,6 +1191,7 @@ fn run_decode(
     if options.inputs.is_empty() {
         bail!("the decode node needs recordings or image folders to decode");
     }
+    check_node_sets(StageId::Decode, &options.sets)?;
     let params: larc_decode::Params =
         section_params(options.pipeline.as_deref(), "decode", &options.sets)?;
     let plans = decode_plans(options);
@@ -1339,4 +1371,40 @@ fn publish_frames(
         ends.encode(shard, seq, rows_in_shard, true)?,
     )?;
     Ok(sent)
+}
+
+#[cfg(test)]
+mod set_tests {
+    use super::*;
+
+    #[test]
+    fn a_set_for_a_section_the_node_does_not_read_is_refused() {
+        let sets = |v: &[&str]| v.iter().map(|s| (*s).to_owned()).collect::<Vec<_>>();
+        check_node_sets(StageId::Keypoints, &sets(&["keypoints.keypoints=30"])).unwrap();
+        check_node_sets(StageId::Posteriors, &sets(&["hmm.jump=0.01"])).unwrap();
+        check_node_sets(StageId::Scores, &sets(&["tfidf.top_k=5"])).unwrap();
+        for (stage, set, says) in [
+            (
+                StageId::Posteriors,
+                "keypoints.keypoints=30",
+                "reads only [hmm]",
+            ),
+            (StageId::Scores, "hmm.jump=0.1", "reads only [tfidf]"),
+            (StageId::Words, "vocabulary.k=4", "takes no parameters"),
+            (
+                StageId::Keypoints,
+                "keypoint.keypoints=30",
+                "[keypoint] is another stage's",
+            ),
+            (StageId::Decode, "decode", "expected section.key=value"),
+        ] {
+            let err = check_node_sets(stage, &sets(&[set]))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains(says) && err.contains(set.split('=').next().unwrap()),
+                "{err}"
+            );
+        }
+    }
 }

@@ -205,6 +205,8 @@ fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::StageId) -> an
 }
 
 pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
+    // A parameter that would not act is refused before anything waits on the network.
+    larc_zenoh::node::check_node_sets(a.stage, &a.sets)?;
     if let Some(map) = &a.map
         && a.vocabulary.is_none()
         && a.index.is_none()
