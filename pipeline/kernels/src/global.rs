@@ -28,6 +28,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::{FRAME_BATCH, READ_BATCH, Rebatch};
+use crate::stage::{BatchStage, drive, row_batches};
 
 /// The global channel's describer, built once for many frames (the shift-HOG tables and the
 /// parameters checked once).
@@ -113,6 +114,30 @@ impl GlobalDescriber {
     }
 }
 
+/// The global stage: a whole-image channel's descriptor of each frame of a batch.
+pub struct GlobalStage {
+    describer: GlobalDescriber,
+    /// The frames' table, for errors.
+    origin: String,
+}
+
+impl GlobalStage {
+    pub fn new(params: &GlobalParams, origin: String) -> anyhow::Result<GlobalStage> {
+        Ok(GlobalStage {
+            describer: GlobalDescriber::new(params)?,
+            origin,
+        })
+    }
+}
+
+impl BatchStage for GlobalStage {
+    type In = Vec<Frame>;
+    type Out = Vec<DescriptorRow>;
+    fn process(&mut self, frames: &Vec<Frame>, _: &Progress) -> anyhow::Result<Self::Out> {
+        self.describer.describe(frames, &self.origin)
+    }
+}
+
 /// A channel's describer as one thread holds it.
 enum ThreadDescriber {
     Hog(Box<larc_global::HogDescriber>),
@@ -167,20 +192,22 @@ pub fn global_descriptors(
     params: &GlobalParams,
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
-    let describer = GlobalDescriber::new(params)?;
     let hash = frames_table.hash()?;
-    let mut reader =
-        TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
-    let origin = reader.origin();
+    let reader = TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
     let fprov = reader.provenance_or_default();
     progress.start("global", reader.rows);
     let mut writer = TableWriter::create(out, Table::Descriptors)?;
-    for batch in reader.by_ref() {
-        let batch = frames::from_batch(&batch?, &origin)?;
-        let rows = describer.describe(&batch, &origin)?;
-        writer.write(&descriptors::to_batch(&rows)?)?;
-        progress.inc(batch.len() as u64);
-    }
+    let mut stage = GlobalStage::new(params, reader.origin())?;
+    drive(
+        row_batches(reader, frames::from_batch),
+        &mut stage,
+        progress,
+        |frames, rows| {
+            writer.write(&descriptors::to_batch(&rows)?)?;
+            progress.inc(frames.len() as u64);
+            Ok(())
+        },
+    )?;
     progress.finish();
     let prov = global_provenance(params, (&frames_table.name, &hash), fprov.traversals)?;
     Ok(writer.finish(&prov)?)

@@ -13,6 +13,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::FRAME_BATCH;
+use crate::stage::{BatchStage, drive, row_batches};
 
 /// The provenance of a descriptors table (shared like [`keypoints_provenance`]).
 pub fn histograms_provenance(
@@ -123,7 +124,7 @@ pub fn histograms(
     params.validate()?;
     let frames_hash = frames.hash()?;
     let keypoints_hash = keypoints.hash()?;
-    let mut frames_reader =
+    let frames_reader =
         TableReader::open_with_batch_size(&frames.path, Table::Frames, FRAME_BATCH)?;
     let frames_origin = frames_reader.origin();
     let fprov = frames_reader.provenance_or_default();
@@ -132,19 +133,21 @@ pub fn histograms(
     let mut kstream = KeypointStream::new(kreader);
     progress.start("histograms", frames_reader.rows);
     let mut writer = TableWriter::create(out, Table::Descriptors)?;
-    let mut grey_frames = 0u64;
-    for batch in frames_reader.by_ref() {
-        let batch = frames::from_batch(&batch?, &frames_origin)?;
-        let mut kps = Vec::new();
-        for f in &batch {
-            kps.extend(kstream.take_frame(&f.traversal, f.frame_index)?);
+    let mut stage = HistogramsStage::new(params, format!("{frames_origin} with {korigin}"));
+    // Each frames batch with its frames' keypoints, read in step.
+    let batches = row_batches(frames_reader, frames::from_batch).map(|batch| {
+        let frames = batch?;
+        let mut keypoints = Vec::new();
+        for f in &frames {
+            keypoints.extend(kstream.take_frame(&f.traversal, f.frame_index)?);
         }
-        let (rows, grey) = descriptors_batch(&batch, &kps, params)
-            .with_context(|| format!("{frames_origin} with {korigin}"))?;
-        grey_frames += grey;
+        Ok(FramesWithKeypoints { frames, keypoints })
+    });
+    drive(batches, &mut stage, progress, |batch, rows| {
         writer.write(&descriptors::to_batch(&rows)?)?;
-        progress.inc(batch.len() as u64);
-    }
+        progress.inc(batch.frames.len() as u64);
+        Ok(())
+    })?;
     kstream.expect_end(&frames_origin)?;
     progress.finish();
     let prov = histograms_provenance(
@@ -152,7 +155,52 @@ pub fn histograms(
         (&frames.name, &frames_hash),
         (&keypoints.name, &keypoints_hash),
         fprov.traversals,
-        grey_frames,
+        stage.grey_frames,
     )?;
     Ok(writer.finish(&prov)?)
+}
+
+/// A batch of frames and their keypoints: what the histograms stage describes.
+pub struct FramesWithKeypoints {
+    pub frames: Vec<Frame>,
+    pub keypoints: Vec<KeypointRow>,
+}
+
+/// The histograms stage: each batch's descriptors ([`descriptors_batch`]), and how many of its
+/// frames were grey.
+pub struct HistogramsStage<'p> {
+    params: &'p larc_histograms::Params,
+    /// The tables described, for errors.
+    origin: String,
+    pub grey_frames: u64,
+}
+
+impl<'p> HistogramsStage<'p> {
+    pub fn new(params: &'p larc_histograms::Params, origin: String) -> HistogramsStage<'p> {
+        HistogramsStage {
+            params,
+            origin,
+            grey_frames: 0,
+        }
+    }
+
+    /// The descriptors of `frames` around `keypoints` (theirs, in frame order).
+    pub fn describe(
+        &mut self,
+        frames: &[Frame],
+        keypoints: &[KeypointRow],
+    ) -> anyhow::Result<Vec<descriptors::DescriptorRow>> {
+        let (rows, grey) = descriptors_batch(frames, keypoints, self.params)
+            .with_context(|| self.origin.clone())?;
+        self.grey_frames += grey;
+        Ok(rows)
+    }
+}
+
+impl BatchStage for HistogramsStage<'_> {
+    type In = FramesWithKeypoints;
+    type Out = Vec<descriptors::DescriptorRow>;
+    fn process(&mut self, batch: &FramesWithKeypoints, _: &Progress) -> anyhow::Result<Self::Out> {
+        self.describe(&batch.frames, &batch.keypoints)
+    }
 }

@@ -16,6 +16,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::FRAME_BATCH;
+use crate::stage::{BatchStage, drive, row_batches};
 
 /// What the keypoints stage noticed about individual frames.
 #[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
@@ -41,30 +42,55 @@ pub fn keypoints(
             .with_context(|| format!("{}: cannot create the drawing folder", dir.display()))?;
     }
     let input = frames_table.hash()?;
-    let mut reader =
-        TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
-    let origin = reader.origin();
+    let reader = TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
     let fprov = reader.provenance_or_default();
     progress.start("keypoints", reader.rows);
     let mut writer = TableWriter::create(out, Table::Keypoints)?;
-    let mut notes = KeypointNotes::default();
-    for batch in reader.by_ref() {
-        let frames = frames::from_batch(&batch?, &origin)?;
-        let rows = keypoints_batch(&frames, params, &origin, &mut notes, progress)?;
+    let mut stage = KeypointsStage::new(params, reader.origin());
+    let frames = row_batches(reader, frames::from_batch);
+    drive(frames, &mut stage, progress, |frames, rows| {
         if let Some(dir) = draw {
-            draw_frames(dir, &frames, &rows)?;
+            draw_frames(dir, frames, &rows)?;
         }
         writer.write(&keypoints::to_batch(&rows)?)?;
         progress.inc(frames.len() as u64);
-    }
+        Ok(())
+    })?;
     progress.finish();
     let prov = keypoints_provenance(
         params,
         (&frames_table.name, &input),
         fprov.traversals,
-        &notes.fewer,
+        &stage.notes.fewer,
     )?;
-    Ok((writer.finish(&prov)?, notes))
+    Ok((writer.finish(&prov)?, stage.notes))
+}
+
+/// The keypoints stage: DoG keypoints of each batch of frames ([`keypoints_batch`]), and what
+/// it noticed about them.
+pub struct KeypointsStage<'p> {
+    params: &'p larc_keypoints::Params,
+    /// The frames' table, for errors.
+    origin: String,
+    pub notes: KeypointNotes,
+}
+
+impl<'p> KeypointsStage<'p> {
+    pub fn new(params: &'p larc_keypoints::Params, origin: String) -> KeypointsStage<'p> {
+        KeypointsStage {
+            params,
+            origin,
+            notes: KeypointNotes::default(),
+        }
+    }
+}
+
+impl BatchStage for KeypointsStage<'_> {
+    type In = Vec<Frame>;
+    type Out = Vec<KeypointRow>;
+    fn process(&mut self, frames: &Vec<Frame>, progress: &Progress) -> anyhow::Result<Self::Out> {
+        keypoints_batch(frames, self.params, &self.origin, &mut self.notes, progress)
+    }
 }
 
 /// The keypoints stage's work on one batch of frames ([`FRAME_BATCH`] of a frames table, as

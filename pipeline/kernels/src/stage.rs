@@ -8,10 +8,51 @@
 //! whole-image channels beside them, the HMM filter (LA-RC, eq. 4.1), the kidnapping experiment
 //! (§3.2) and the metrics.
 
+use arrow_array::RecordBatch;
+use larc_io::progress::Progress;
+use larc_io::tables::TableReader;
 use larc_schemas::Table;
 use serde::{Deserialize, Serialize};
 
 use crate::batches::{DESCRIPTOR_BATCH, FRAME_BATCH, READ_BATCH};
+
+/// A stage's work on one batch: what every engine runs. The local stage, a Ray shard (a row
+/// range of the same table) and a Zenoh node (a message) hand it the same batches, so they
+/// write the same bytes; what it noticed stays in the stage value, for its provenance.
+pub trait BatchStage {
+    /// One batch of what it reads (frames, descriptors, …).
+    type In;
+    /// The rows it makes of that batch, written as one batch.
+    type Out;
+    fn process(&mut self, batch: &Self::In, progress: &Progress) -> anyhow::Result<Self::Out>;
+}
+
+/// The one loop: every batch of `source` through `stage`, each result to `sink` with the batch
+/// it came from. Engines differ only in their source (a table, a row range of it, messages)
+/// and their sink (a table writer, a shard file, a publisher).
+pub fn drive<S: BatchStage>(
+    source: impl IntoIterator<Item = anyhow::Result<S::In>>,
+    stage: &mut S,
+    progress: &Progress,
+    mut sink: impl FnMut(&S::In, S::Out) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    for batch in source {
+        let batch = batch?;
+        let out = stage.process(&batch, progress)?;
+        sink(&batch, out)?;
+    }
+    Ok(())
+}
+
+/// The record batches of `reader` (a whole table or a row range of it) as typed rows, by the
+/// schema's `from_batch`: the source of every table-reading engine.
+pub fn row_batches<T>(
+    mut reader: TableReader,
+    from_batch: fn(&RecordBatch, &str) -> larc_schemas::Result<Vec<T>>,
+) -> impl Iterator<Item = anyhow::Result<Vec<T>>> {
+    let origin = reader.origin();
+    std::iter::from_fn(move || reader.next().map(|b| Ok(from_batch(&b?, &origin)?)))
+}
 
 /// A stage of the graph.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]

@@ -16,6 +16,8 @@ use larc_schemas::{Provenance, Table, descriptors, vocabulary, words};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
+use crate::stage::{BatchStage, drive, row_batches};
+
 /// One channel's descriptors as a flat matrix.
 struct Matrix {
     dim: usize,
@@ -176,26 +178,28 @@ pub fn assign(
     let (vprov, vocab) = read_vocabulary(&vocabulary.path)?;
     let vocab_hash = vocabulary.hash()?;
     let desc_hash = descriptors_table.hash()?;
-    let mut reader = TableReader::open_with_batch_size(
+    let reader = TableReader::open_with_batch_size(
         &descriptors_table.path,
         Table::Descriptors,
         crate::batches::DESCRIPTOR_BATCH,
     )?;
-    let origin = reader.origin();
     let dprov = reader.provenance_or_default();
     progress.start("words", reader.rows);
     let mut writer = TableWriter::create(out, Table::Words)?;
-    for batch in reader.by_ref() {
-        let rows = descriptors::from_batch(&batch?, &origin)?;
-        let words = words_batch(&vocab, &rows).with_context(|| {
-            format!(
-                "{origin}: applying the vocabulary {}",
-                vocabulary.path.display()
-            )
-        })?;
+    let mut stage = WordsStage::new(
+        &vocab,
+        format!(
+            "{}: applying the vocabulary {}",
+            reader.origin(),
+            vocabulary.path.display()
+        ),
+    );
+    let batches = row_batches(reader, descriptors::from_batch);
+    drive(batches, &mut stage, progress, |rows, words| {
         writer.write(&words::to_batch(&words)?)?;
         progress.inc(rows.len() as u64);
-    }
+        Ok(())
+    })?;
     progress.finish();
     let prov = words_provenance(
         &vocab,
@@ -205,6 +209,31 @@ pub fn assign(
         dprov.traversals,
     )?;
     Ok(writer.finish(&prov)?)
+}
+
+/// The words stage: each descriptor's word ([`words_batch`]).
+pub struct WordsStage<'v> {
+    vocab: &'v Vocabulary,
+    /// What is being assigned, for errors.
+    origin: String,
+}
+
+impl<'v> WordsStage<'v> {
+    pub fn new(vocab: &'v Vocabulary, origin: String) -> WordsStage<'v> {
+        WordsStage { vocab, origin }
+    }
+}
+
+impl BatchStage for WordsStage<'_> {
+    type In = Vec<descriptors::DescriptorRow>;
+    type Out = Vec<words::WordRow>;
+    fn process(
+        &mut self,
+        rows: &Vec<descriptors::DescriptorRow>,
+        _: &Progress,
+    ) -> anyhow::Result<Self::Out> {
+        words_batch(self.vocab, rows).with_context(|| self.origin.clone())
+    }
 }
 
 /// The words stage's work on one batch of descriptors (a [`crate::batches::DESCRIPTOR_BATCH`]

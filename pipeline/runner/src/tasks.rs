@@ -47,7 +47,11 @@ use larc_io::progress::Progress;
 use larc_io::run_folder::{ArtifactRecord, Manifest, RunFolder, artifact_key, write_atomic};
 use larc_io::tables::{self, ShardReader, ShardWriter, TableReader, TableWriter, WrittenTable};
 use larc_kernels::batches::{DESCRIPTOR_BATCH, FRAME_BATCH};
-use larc_kernels::keypoints::KeypointNotes;
+use larc_kernels::global::GlobalStage;
+use larc_kernels::histograms::HistogramsStage;
+use larc_kernels::keypoints::{KeypointNotes, KeypointsStage};
+use larc_kernels::stage::{drive, row_batches};
+use larc_kernels::vocabulary::WordsStage;
 use larc_schemas::Table;
 
 /// Where a distributed run keeps its plan, shards and task records, inside the run folder.
@@ -555,7 +559,7 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
             shards,
         } => {
             let n = node_of(&nodes, NodeKind::Words(traversal.clone()))?;
-            words_shard(&task.id, n, traversal, *shard, *shards, &records)?
+            words_shard(&task.id, n, traversal, *shard, *shards, &records, progress)?
         }
         Work::WordsMerge { traversal, shards } => {
             let n = node_of(&nodes, NodeKind::Words(traversal.clone()))?;
@@ -731,7 +735,7 @@ fn frontend_shard(
     let origin = frames_path.display().to_string();
     let rows = tables::peek(&frames_path)?.1;
     let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
-    let mut reader = TableReader::open_rows(
+    let reader = TableReader::open_rows(
         &frames_path,
         Table::Frames,
         FRAME_BATCH,
@@ -743,26 +747,22 @@ fn frontend_shard(
     );
     let mut kp_out = ShardWriter::create(&records.at(&kp_file), Table::Keypoints)?;
     let mut desc_out = ShardWriter::create(&records.at(&desc_file), Table::Descriptors)?;
-    let mut notes = KeypointNotes::default();
-    let mut grey_frames = 0;
+    // The front end's two stages on each batch: the keypoints, then their histograms.
+    let mut keypoints = KeypointsStage::new(&p.keypoints, origin.clone());
+    let mut histograms = HistogramsStage::new(
+        &p.histograms,
+        format!("{origin}: shard {shard} of {shards}"),
+    );
     let mut frames_done = 0u64;
-    for batch in reader.by_ref() {
-        let frames = larc_schemas::frames::from_batch(&batch?, &origin)?;
-        let kps = larc_kernels::keypoints::keypoints_batch(
-            &frames,
-            &p.keypoints,
-            &origin,
-            &mut notes,
-            progress,
-        )?;
+    let frames = row_batches(reader, larc_schemas::frames::from_batch);
+    drive(frames, &mut keypoints, progress, |frames, kps| {
         kp_out.write(&larc_schemas::keypoints::to_batch(&kps)?)?;
-        let (desc, grey) =
-            larc_kernels::histograms::descriptors_batch(&frames, &kps, &p.histograms)
-                .with_context(|| format!("{origin}: shard {shard} of {shards}"))?;
-        grey_frames += grey;
+        let desc = histograms.describe(frames, &kps)?;
         desc_out.write(&larc_schemas::descriptors::to_batch(&desc)?)?;
         frames_done += frames.len() as u64;
-    }
+        Ok(())
+    })?;
+    let (notes, grey_frames) = (keypoints.notes, histograms.grey_frames);
     kp_out.finish()?;
     desc_out.finish()?;
     let files = [kp_file, desc_file]
@@ -918,6 +918,7 @@ fn words_shard(
     shard: u32,
     shards: u32,
     records: &Records,
+    progress: &Progress,
 ) -> anyhow::Result<(&'static str, u64)> {
     table_shard(id, n, (shard, shards), records, Table::Words, |out| {
         let (_, vocab) =
@@ -925,21 +926,23 @@ fn words_shard(
         let desc_path = records.at(format!("descriptors/{t}.parquet"));
         let rows = tables::peek(&desc_path)?.1;
         let range = shard_range(rows.div_ceil(DESCRIPTOR_BATCH as u64), shard, shards);
-        let mut reader = TableReader::open_rows(
+        let reader = TableReader::open_rows(
             &desc_path,
             Table::Descriptors,
             DESCRIPTOR_BATCH,
             range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
         )?;
-        let origin = reader.origin();
+        let mut stage = WordsStage::new(
+            &vocab,
+            format!("{}: applying the vocabulary", reader.origin()),
+        );
         let mut done = 0u64;
-        for batch in reader.by_ref() {
-            let rows = larc_schemas::descriptors::from_batch(&batch?, &origin)?;
-            let words = larc_kernels::vocabulary::words_batch(&vocab, &rows)
-                .with_context(|| format!("{origin}: applying the vocabulary"))?;
+        let batches = row_batches(reader, larc_schemas::descriptors::from_batch);
+        drive(batches, &mut stage, progress, |rows, words| {
             out.write(&larc_schemas::words::to_batch(&words)?)?;
             done += rows.len() as u64;
-        }
+            Ok(())
+        })?;
         Ok(done)
     })
 }
@@ -1071,25 +1074,23 @@ fn global_shard(
     out: &mut ShardWriter,
     progress: &Progress,
 ) -> anyhow::Result<u64> {
-    let describer = larc_kernels::global::GlobalDescriber::new(params)?;
     let frames_path = records.at(frames_of(t));
     let rows = tables::peek(&frames_path)?.1;
     let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
-    let mut reader = TableReader::open_rows(
+    let reader = TableReader::open_rows(
         &frames_path,
         Table::Frames,
         FRAME_BATCH,
         range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
     )?;
-    let origin = reader.origin();
+    let mut stage = GlobalStage::new(params, reader.origin())?;
     let mut done = 0u64;
-    for batch in reader.by_ref() {
-        let frames = larc_schemas::frames::from_batch(&batch?, &origin)?;
-        let described = describer.describe(&frames, &origin)?;
+    let frames = row_batches(reader, larc_schemas::frames::from_batch);
+    drive(frames, &mut stage, progress, |frames, described| {
         out.write(&larc_schemas::descriptors::to_batch(&described)?)?;
-        progress.inc(frames.len() as u64);
         done += frames.len() as u64;
-    }
+        Ok(())
+    })?;
     Ok(done)
 }
 

@@ -44,7 +44,11 @@ use crate::{from_key_chunk, key_chunk, run_prefix, zerr};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
 
+use larc_kernels::histograms::HistogramsStage;
+use larc_kernels::keypoints::KeypointsStage;
+use larc_kernels::stage::BatchStage;
 pub use larc_kernels::stage::StageId;
+use larc_kernels::vocabulary::WordsStage;
 
 /// The stage `larc node NAME` runs (a name or alias of [`StageId`]), refused unless it streams.
 pub fn node_stage(name: &str) -> anyhow::Result<StageId> {
@@ -888,20 +892,16 @@ impl Compute {
     ) -> anyhow::Result<Option<Vec<RecordBatch>>> {
         match self.stage {
             StageId::Decode => Ok(None),
+            // The stages' own batch work, as the local and Ray engines run it; a message is a
+            // batch.
             StageId::Keypoints => {
                 let mut frames_in = Vec::new();
                 for b in &parts[0].batches {
                     frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
-                let mut notes = larc_kernels::keypoints::KeypointNotes::default();
-                let rows = larc_kernels::keypoints::keypoints_batch(
-                    &frames_in,
-                    &self.keypoints,
-                    "frames message",
-                    &mut notes,
-                    progress,
-                )?;
-                acc.fewer.insert(at, notes.fewer);
+                let mut stage = KeypointsStage::new(&self.keypoints, "frames message".into());
+                let rows = stage.process(&frames_in, progress)?;
+                acc.fewer.insert(at, stage.notes.fewer);
                 Ok(Some(vec![keypoints::to_batch(&rows)?]))
             }
             StageId::Histograms => {
@@ -914,9 +914,10 @@ impl Compute {
                         }
                     }
                 }
-                let (rows, grey) =
-                    larc_kernels::histograms::descriptors_batch(&f, &k, &self.histograms)?;
-                acc.grey_frames += grey;
+                let mut stage =
+                    HistogramsStage::new(&self.histograms, "frames and keypoints messages".into());
+                let rows = stage.describe(&f, &k)?;
+                acc.grey_frames += stage.grey_frames;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
             StageId::Words => {
@@ -925,7 +926,8 @@ impl Compute {
                 for b in &parts[0].batches {
                     d.extend(descriptors::from_batch(b, "descriptors message")?);
                 }
-                let w = larc_kernels::vocabulary::words_batch(vocab, &d)?;
+                let w =
+                    WordsStage::new(vocab, "descriptors message".into()).process(&d, progress)?;
                 Ok(Some(vec![words::to_batch(&w)?]))
             }
             StageId::Scores => {
