@@ -407,3 +407,133 @@ pub fn find<'a>(nodes: &'a [Node], name: &str) -> anyhow::Result<&'a Node> {
 pub fn frames_of(t: &str) -> PathBuf {
     Path::new("frames").join(format!("{t}.parquet"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plan of a two-traversal pipeline (map `a`, query `b`) with `head` (a profile line)
+    /// and `tail` (more sections).
+    fn plan_of(head: &str, tail: &str) -> Vec<Node> {
+        let text = format!(
+            "{head}\n[inputs.a]\npath = \"a\"\n[inputs.b]\npath = \"b\"\n[roles]\nreference = [\"a\"]\nqueries = [\"b\"]\n{tail}"
+        );
+        // The profiles that train a vocabulary on purpose name its traversals.
+        let sets = if head.contains("thesis") || tail.contains("[kidnap]") {
+            vec!["roles.vocabulary=[\"a\"]".to_owned()]
+        } else {
+            Vec::new()
+        };
+        plan(&PipelineFile::parse(&text, &sets, "p.toml").unwrap()).unwrap()
+    }
+
+    fn names_of(nodes: &[Node]) -> Vec<&str> {
+        nodes.iter().map(|n| n.name.as_str()).collect()
+    }
+
+    /// Every node's inputs are nodes before it, and no two nodes make one artifact.
+    fn assert_ordered(nodes: &[Node]) {
+        let mut seen = std::collections::BTreeSet::new();
+        for n in nodes {
+            for up in n.upstream() {
+                assert!(
+                    seen.contains(up),
+                    "{} reads {up}, which comes later",
+                    n.name
+                );
+            }
+            assert!(seen.insert(n.name.as_str()), "{} twice", n.name);
+        }
+    }
+
+    #[test]
+    fn the_default_fuses_both_whole_image_channels_and_the_words() {
+        let nodes = plan_of("", "");
+        assert_ordered(&nodes);
+        let names = names_of(&nodes);
+        for n in [
+            "frames/a",
+            "global/a",
+            "regional/b",
+            "keypoints/a",
+            "vocabulary",
+            "location_index",
+            "channels/shift_hog/b",
+            "channels/regional/b",
+            "channels/words/b",
+            "scores/b",
+            "posteriors/b",
+            "metrics",
+        ] {
+            assert!(names.contains(&n), "{n} is not in {names:?}");
+        }
+        // The vocabulary is trained on the map when no traversals are named for it.
+        let vocabulary = nodes.iter().find(|n| n.name == "vocabulary").unwrap();
+        assert_eq!(vocabulary.upstream().collect::<Vec<_>>(), ["descriptors/a"]);
+        let fusion = nodes.iter().find(|n| n.name == "scores/b").unwrap();
+        assert_eq!(fusion.kind, NodeKind::Fusion("b".into()));
+        assert_eq!(fusion.stage, StageId::Scores);
+    }
+
+    #[test]
+    fn the_robust_profile_has_no_keypoints_unless_kidnapping_needs_them() {
+        let nodes = plan_of("profile = \"robust\"", "");
+        assert_ordered(&nodes);
+        let names = names_of(&nodes);
+        assert!(names.contains(&"channels/regional/b"), "{names:?}");
+        for n in ["keypoints/a", "vocabulary", "words/b", "channels/words/b"] {
+            assert!(!names.contains(&n), "{n} in {names:?}");
+        }
+        let kidnap = plan_of(
+            "profile = \"robust\"",
+            "[kidnap]\na = [\"a\"]\nb = [\"b\"]\n",
+        );
+        assert!(names_of(&kidnap).contains(&"kidnap"));
+        assert!(names_of(&kidnap).contains(&"words/a"));
+    }
+
+    #[test]
+    fn one_channel_writes_the_scores_itself_and_the_baseline_searches_sequences() {
+        let nodes = plan_of(
+            "profile = \"robust\"",
+            "[global]\nchannels = [\"shift_hog\"]\n",
+        );
+        let scores = nodes.iter().find(|n| n.name == "scores/b").unwrap();
+        assert_eq!(
+            scores.kind,
+            NodeKind::GlobalScores(larc_global::Channel::ShiftHog, "b".into())
+        );
+        let baseline = plan_of("profile = \"baseline\"", "");
+        assert_ordered(&baseline);
+        let posteriors = baseline.iter().find(|n| n.name == "posteriors/b").unwrap();
+        assert_eq!(posteriors.kind, NodeKind::Sequence("b".into()));
+        assert!(names_of(&baseline).contains(&"thumbnail/a"));
+    }
+
+    #[test]
+    fn the_thesis_plan_is_the_thesis_pipeline_in_stage_order() {
+        let nodes = plan_of("profile = \"thesis\"", "");
+        assert_ordered(&nodes);
+        // Each traversal's front end, then the map, the scores, the filter and the metrics.
+        assert_eq!(
+            names_of(&nodes),
+            [
+                "frames/a",
+                "keypoints/a",
+                "descriptors/a",
+                "frames/b",
+                "keypoints/b",
+                "descriptors/b",
+                "vocabulary",
+                "words/a",
+                "words/b",
+                "location_index",
+                "scores/b",
+                "posteriors/b",
+                "metrics"
+            ]
+        );
+        let after_front_end: Vec<StageId> = nodes[6..].iter().map(|n| n.stage).collect();
+        assert!(after_front_end.is_sorted(), "{after_front_end:?}");
+    }
+}

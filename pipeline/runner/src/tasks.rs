@@ -244,71 +244,75 @@ pub fn tasks_of(nodes: &[Node], shards: impl Fn(&str) -> u32, shard_frames: u32)
             }
             NodeKind::Words(t) => {
                 let k = shards(t);
-                let ids = shard_tasks(&mut tasks, n, k, |s| Work::WordsShard {
-                    traversal: t.clone(),
-                    shard: s,
-                    shards: k,
-                });
-                tasks.push(Task {
-                    id: n.name.clone(),
-                    work: Work::WordsMerge {
+                sharded(
+                    &mut tasks,
+                    n,
+                    k,
+                    |s| Work::WordsShard {
+                        traversal: t.clone(),
+                        shard: s,
+                        shards: k,
+                    },
+                    Work::WordsMerge {
                         traversal: t.clone(),
                         shards: k,
                     },
-                    deps: ids,
-                });
+                );
             }
             NodeKind::Scores(q) => {
                 let k = shards(q);
-                let ids = shard_tasks(&mut tasks, n, k, |s| Work::ScoresShard {
-                    query: q.clone(),
-                    shard: s,
-                    shards: k,
-                });
-                tasks.push(Task {
-                    id: n.name.clone(),
-                    work: Work::ScoresMerge {
+                sharded(
+                    &mut tasks,
+                    n,
+                    k,
+                    |s| Work::ScoresShard {
+                        query: q.clone(),
+                        shard: s,
+                        shards: k,
+                    },
+                    Work::ScoresMerge {
                         query: q.clone(),
                         shards: k,
                     },
-                    deps: ids,
-                });
+                );
             }
             NodeKind::Global(c, t) => {
                 let k = shards(t);
-                let ids = shard_tasks(&mut tasks, n, k, |s| Work::GlobalShard {
-                    channel: *c,
-                    traversal: t.clone(),
-                    shard: s,
-                    shards: k,
-                });
-                tasks.push(Task {
-                    id: n.name.clone(),
-                    work: Work::GlobalMerge {
+                sharded(
+                    &mut tasks,
+                    n,
+                    k,
+                    |s| Work::GlobalShard {
+                        channel: *c,
+                        traversal: t.clone(),
+                        shard: s,
+                        shards: k,
+                    },
+                    Work::GlobalMerge {
                         channel: *c,
                         traversal: t.clone(),
                         shards: k,
                     },
-                    deps: ids,
-                });
+                );
             }
             NodeKind::GlobalScores(c, q) => {
                 let k = shards(q);
-                let ids = shard_tasks(&mut tasks, n, k, |s| Work::GlobalScoresShard {
-                    channel: *c,
-                    query: q.clone(),
-                    shard: s,
-                    shards: k,
-                });
-                tasks.push(Task {
-                    id: n.name.clone(),
-                    work: Work::GlobalScoresMerge {
+                sharded(
+                    &mut tasks,
+                    n,
+                    k,
+                    |s| Work::GlobalScoresShard {
+                        channel: *c,
+                        query: q.clone(),
+                        shard: s,
+                        shards: k,
+                    },
+                    Work::GlobalScoresMerge {
                         channel: *c,
                         query: q.clone(),
                         shards: k,
                     },
-                    deps: ids,
-                });
+                );
             }
             _ => tasks.push(Task {
                 id: n.name.clone(),
@@ -324,6 +328,16 @@ pub fn tasks_of(nodes: &[Node], shards: impl Fn(&str) -> u32, shard_frames: u32)
         shard_frames,
         tasks,
     }
+}
+
+/// Adds `k` shard tasks of node `n` and the merge task that makes its table from them.
+fn sharded(tasks: &mut Vec<Task>, n: &Node, k: u32, shard: impl Fn(u32) -> Work, merge: Work) {
+    let deps = shard_tasks(tasks, n, k, shard);
+    tasks.push(Task {
+        id: n.name.clone(),
+        work: merge,
+        deps,
+    });
 }
 
 /// Adds `k` shard tasks of node `n` (ids `<node>/<s>`, after the node's inputs); their ids.
