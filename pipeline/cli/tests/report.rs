@@ -168,7 +168,8 @@ fn build_run(root: &Path) {
     write_manifest(root);
     std::fs::write(
         p("pipeline.toml"),
-        "[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n\n[ground_truth]\ntolerance = 2\n",
+        // What `larc run` writes: the resolved pipeline (its inputs need not be here).
+        "profile = \"thesis\"\n[inputs.day_left]\npath = \"day_left.mcap\"\n[inputs.day_right]\npath = \"day_right.mcap\"\n[roles]\nvocabulary = [\"day_left\"]\nreference = [\"day_left\"]\nqueries = [\"day_right\"]\n\n[ground_truth]\ntolerance = 2\n",
     )
     .unwrap();
 }

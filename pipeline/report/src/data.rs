@@ -65,7 +65,8 @@ pub(crate) struct Run {
     pub frames: BTreeMap<String, PathBuf>,
     /// The kidnapping experiment, when both partitions' scores are there.
     pub kidnap: Option<Kidnap>,
-    /// The profile of the run's `pipeline.toml` (`thesis` for a run from before profiles).
+    /// The profile of the run's resolved `pipeline.toml` (`thesis` for a run from before
+    /// profiles, or a folder no `larc run` made).
     pub profile: String,
     /// Files the report reads that the manifest does not record (a folder put together by
     /// hand), which could not be checked.
@@ -155,7 +156,9 @@ impl Run {
             None
         };
         let kidnap = read_kidnap(root)?;
-        let profile = pipeline_profile(&root.join("pipeline.toml"));
+        let profile = larc_config::PipelineFile::read_run(root)?
+            .map_or("thesis", |p| p.profile.name())
+            .to_owned();
         Ok(Run {
             scores: tables_in(&root.join("scores"))?,
             posteriors: tables_in(&root.join("posteriors"))?,
@@ -217,7 +220,10 @@ fn read_kidnap(root: &Path) -> anyhow::Result<Option<Kidnap>> {
         norm: param("norm"),
         report,
         metric_rows,
-        labels: pipeline_labels(&root.join("pipeline.toml")),
+        labels: larc_config::PipelineFile::read_run(root)?
+            .and_then(|p| p.kidnap)
+            .map(|k| k.labels)
+            .unwrap_or_default(),
     }))
 }
 
@@ -273,34 +279,6 @@ pub(crate) fn kidnap_report(rows: &[MetricRow]) -> KidnapReport {
         partitions,
         warnings: Vec::new(),
     }
-}
-
-/// `[kidnap] labels` of the run's pipeline file, if it has any.
-/// The `profile` of a pipeline file; `thesis` when it names none (a run from before profiles).
-fn pipeline_profile(path: &Path) -> String {
-    std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
-        .and_then(|doc| doc.get("profile")?.as_str().map(str::to_owned))
-        .unwrap_or_else(|| "thesis".to_owned())
-}
-
-fn pipeline_labels(path: &Path) -> BTreeMap<String, String> {
-    let Some(doc) = std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
-    else {
-        return BTreeMap::new();
-    };
-    doc.get("kidnap")
-        .and_then(|k| k.get("labels"))
-        .and_then(|l| l.as_table())
-        .map(|t| {
-            t.iter()
-                .filter_map(|(k, v)| Some((k.clone(), v.as_str()?.to_owned())))
-                .collect()
-        })
-        .unwrap_or_default()
 }
 
 /// `<dir>/<name>.parquet` files by name, sorted; an absent folder has none.

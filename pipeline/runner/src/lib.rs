@@ -25,7 +25,8 @@
 pub mod compute;
 pub mod demo;
 pub mod live;
-pub mod pipeline_file;
+/// Pipeline files (the `larc-config` crate, which the report and the Zenoh nodes read too).
+pub use larc_config as pipeline_file;
 pub mod plan;
 pub mod quality;
 pub mod ray;
@@ -38,10 +39,10 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
+pub use larc_config::PipelineFile;
 use larc_io::progress::Progress;
 use larc_io::run_folder::{ArtifactRecord, RunFolder, artifact_key, write_atomic};
 use larc_io::tables::WrittenTable;
-pub use pipeline_file::PipelineFile;
 
 /// What to run.
 #[derive(Clone, Debug, Default)]

@@ -830,7 +830,7 @@ struct Compute {
     histograms: larc_histograms::Params,
     vocabulary: Option<(PathBuf, String, Provenance, larc_clustering::Vocabulary)>,
     index: Option<(PathBuf, String, Provenance, larc_tfidf::TfidfIndex)>,
-    tfidf: larc_runner::pipeline_file::TfidfSection,
+    tfidf: larc_config::TfidfSection,
     hmm: larc_hmm::Params,
 }
 
@@ -843,7 +843,7 @@ impl Compute {
         keypoints.validate()?;
         let histograms: larc_histograms::Params = section_params(p, "histograms", s)?;
         histograms.validate()?;
-        let tfidf: larc_runner::pipeline_file::TfidfSection = section_params(p, "tfidf", s)?;
+        let tfidf: larc_config::TfidfSection = section_params(p, "tfidf", s)?;
         tfidf.score_params().validate()?;
         let hmm: larc_hmm::Params = section_params(p, "hmm", s)?;
         hmm.validate()?;

@@ -46,7 +46,7 @@ pub enum ProfileArg {
 impl ProfileArg {
     /// The pipeline file's name of the profile.
     pub fn name(self) -> &'static str {
-        use larc_runner::pipeline_file::Profile;
+        use larc_config::Profile;
         match self {
             ProfileArg::Robust => Profile::Robust,
             ProfileArg::Thesis => Profile::Thesis,

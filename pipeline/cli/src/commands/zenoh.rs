@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use larc_config::Profile;
 use larc_io::progress::Progress;
-use larc_runner::pipeline_file::Profile;
 use larc_zenoh::{Mode, Role, ZenohOptions};
 
 fn parse_on_off(s: &str) -> Result<bool, String> {
@@ -185,7 +185,7 @@ fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::StageId) -> an
         ),
         _ => return Ok(()),
     };
-    let pipeline = larc_runner::PipelineFile::read(&map.join("pipeline.toml"), &[])
+    let pipeline = larc_config::PipelineFile::read(&map.join("pipeline.toml"), &[])
         .with_context(|| format!("--map {}: not a run folder", map.display()))?;
     let manifest = larc_io::run_folder::RunFolder::read_manifest(map)?;
     if manifest.owner_of(table).is_none() && !matches!(pipeline.profile, Profile::Thesis) {

@@ -407,6 +407,28 @@ impl PipelineFile {
         Ok(file)
     }
 
+    /// The resolved pipeline of run folder `root`: its `pipeline.toml`, as the run wrote it, or
+    /// `None` for a folder no `larc run` made (tables written by the stage commands). A folder
+    /// from before profiles names none: it ran the thesis.
+    pub fn read_run(root: &Path) -> anyhow::Result<Option<PipelineFile>> {
+        let path = root.join("pipeline.toml");
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => {
+                return Err(e).with_context(|| format!("{}: cannot read", path.display()));
+            }
+        };
+        let doc: toml::Table =
+            toml::from_str(&text).with_context(|| format!("{}: not valid TOML", path.display()))?;
+        let sets = if doc.contains_key("profile") {
+            Vec::new()
+        } else {
+            vec!["profile=thesis".to_owned()]
+        };
+        PipelineFile::parse(&text, &sets, &path.display().to_string()).map(Some)
+    }
+
     /// Reads a pipeline file.
     pub fn read(path: &Path, sets: &[String]) -> anyhow::Result<PipelineFile> {
         let text = std::fs::read_to_string(path)
