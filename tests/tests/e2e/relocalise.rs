@@ -25,6 +25,12 @@ fn map() -> &'static Path {
     MAP.get_or_init(|| map_of("robust"))
 }
 
+/// The same map with the fused profile (the default).
+fn fused_map() -> &'static Path {
+    static MAP: OnceLock<PathBuf> = OnceLock::new();
+    MAP.get_or_init(|| map_of("fused"))
+}
+
 /// The same map with the thesis profile.
 fn thesis_map() -> &'static Path {
     static MAP: OnceLock<PathBuf> = OnceLock::new();
@@ -225,6 +231,25 @@ fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothi
         );
         // Without relocalisation the filter finds the robot only as its learned jump term lets
         // it, far later or never: the case above is the feature, not the data.
+        assert!(
+            wo.is_none_or(|wo| wo > RECOVER_WITHIN),
+            "kidnap {k}: {wo:?} frames without relocalisation"
+        );
+    }
+}
+
+/// Against a map of the default (fused) profile, whose words add to the whole-image channels:
+/// found again as against the robust map.
+#[test]
+fn a_kidnapped_robot_is_found_again_against_a_default_map() {
+    require!();
+    let tmp = tempfile::tempdir().unwrap();
+    let (with, without) = recoveries(fused_map(), tmp.path());
+    for (k, (w, wo)) in with.iter().zip(&without).enumerate() {
+        assert!(
+            w.is_some_and(|w| w <= RECOVER_WITHIN),
+            "kidnap {k}: recovered {w:?} frames after (at most {RECOVER_WITHIN})"
+        );
         assert!(
             wo.is_none_or(|wo| wo > RECOVER_WITHIN),
             "kidnap {k}: {wo:?} frames without relocalisation"
