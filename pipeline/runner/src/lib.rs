@@ -13,8 +13,8 @@
 //! ([`larc_io::tables::Input::in_run`]), so the same inputs and parameters give byte-identical
 //! tables in any run folder.
 //!
-//! - [`pipeline_file`]: pipeline files, `--set`, and the checks of every key.
-//! - [`plan`]: the nodes of a run (artifact, stage, parameters, inputs, extra files).
+//! - [`pipeline_file`], [`plan`]: the pipeline file and the nodes of a run (artifact, stage,
+//!   parameters, inputs, extra files), from `larc-config`.
 //! - [`compute`]: what each node computes, by calling its kernel.
 //! - [`ray`], [`tasks`]: the Ray engine: the plan as tasks (shards and merges), each run by
 //!   `larc task` on a node of the cluster, merged into tables identical to a local run's.
@@ -25,9 +25,9 @@
 pub mod compute;
 pub mod demo;
 pub mod live;
-/// Pipeline files (the `larc-config` crate, which the report and the Zenoh nodes read too).
-pub use larc_config as pipeline_file;
-pub mod plan;
+/// Pipeline files and their plans (the `larc-config` crate, which the report and the Zenoh
+/// nodes read too).
+pub use larc_config::{pipeline_file, plan};
 pub mod quality;
 pub mod ray;
 pub mod tasks;

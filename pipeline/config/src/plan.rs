@@ -128,7 +128,7 @@ pub fn needs_time(g: larc_tfidf::Grouping) -> bool {
 /// The nodes of a (validated, path-resolved) pipeline, in execution order.
 pub fn plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     let nodes = thesis_plan(p)?;
-    if p.profile == crate::pipeline_file::Profile::Thesis {
+    if p.profile == crate::Profile::Thesis {
         return Ok(nodes);
     }
     global_plan(p, nodes)
@@ -152,7 +152,7 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
     let mut described: Vec<&String> = p.roles.reference.iter().chain(&p.roles.queries).collect();
     described.sort();
     described.dedup();
-    let words = p.profile == crate::pipeline_file::Profile::Fused;
+    let words = p.profile == crate::Profile::Fused;
     let fuses = p.fuses();
     let mut nodes = Vec::new();
     for n in thesis {
@@ -173,7 +173,7 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
                     nodes.extend(fusion_nodes(p, &n, q, &channels, words));
                 }
             }
-            NodeKind::Posteriors(q) if p.profile == crate::pipeline_file::Profile::Baseline => {
+            NodeKind::Posteriors(q) if p.profile == crate::Profile::Baseline => {
                 let mut n = n.clone();
                 let dir = descriptor_dir(larc_global::Channel::Thumbnail);
                 n.kind = NodeKind::Sequence(q.clone());
