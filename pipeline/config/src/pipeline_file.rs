@@ -238,6 +238,31 @@ impl GlobalSection {
     fn is_default(&self) -> bool {
         *self == GlobalSection::default()
     }
+
+    /// The parameters of one whole-image channel: its own section and the normalisation, the
+    /// other channels' sections at their defaults (so that they do not enter its key).
+    pub fn channel_params(&self, channel: larc_global::Channel) -> larc_global::GlobalParams {
+        use larc_global::Channel;
+        larc_global::GlobalParams {
+            channel,
+            shift_hog: if channel == Channel::ShiftHog {
+                self.shift_hog.clone()
+            } else {
+                Default::default()
+            },
+            regional: if channel == Channel::Regional {
+                self.regional.clone()
+            } else {
+                Default::default()
+            },
+            thumbnail: if channel == Channel::Thumbnail {
+                self.thumbnail.clone()
+            } else {
+                Default::default()
+            },
+            normalise: self.normalise.clone(),
+        }
+    }
 }
 
 /// A whole pipeline file.
@@ -542,27 +567,7 @@ impl PipelineFile {
     /// The global stage's parameters for one channel: the channel with its `[global]` section
     /// (the other channels' sections at their defaults) and the normalisation.
     pub fn channel_params(&self, channel: larc_global::Channel) -> larc_global::GlobalParams {
-        use larc_global::Channel;
-        let g = &self.global;
-        larc_global::GlobalParams {
-            channel,
-            shift_hog: if channel == Channel::ShiftHog {
-                g.shift_hog.clone()
-            } else {
-                Default::default()
-            },
-            regional: if channel == Channel::Regional {
-                g.regional.clone()
-            } else {
-                Default::default()
-            },
-            thumbnail: if channel == Channel::Thumbnail {
-                g.thumbnail.clone()
-            } else {
-                Default::default()
-            },
-            normalise: g.normalise.clone(),
-        }
+        self.global.channel_params(channel)
     }
 
     /// The first whole-image channel's parameters (the baseline's thumbnail; shift-HOG when the

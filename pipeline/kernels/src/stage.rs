@@ -224,6 +224,7 @@ impl StageId {
             StageId::Decode
                 | StageId::Keypoints
                 | StageId::Histograms
+                | StageId::Global
                 | StageId::Words
                 | StageId::Scores
                 | StageId::Posteriors
@@ -235,7 +236,7 @@ impl StageId {
     /// decode (its input is recordings) and for the stages that do not stream.
     pub fn stream_inputs(self) -> &'static [Table] {
         match self {
-            StageId::Keypoints => &[Table::Frames],
+            StageId::Keypoints | StageId::Global => &[Table::Frames],
             StageId::Histograms => &[Table::Frames, Table::Keypoints],
             StageId::Words => &[Table::Descriptors],
             StageId::Scores => &[Table::Words],
@@ -243,7 +244,6 @@ impl StageId {
             StageId::Decode
             | StageId::Vocabulary
             | StageId::Index
-            | StageId::Global
             | StageId::Kidnap
             | StageId::Metrics => &[],
         }

@@ -67,6 +67,27 @@ pub fn node_stage(name: &str) -> anyhow::Result<StageId> {
     Ok(stage)
 }
 
+/// What a node publishes and persists: its table, under the folder (and key) `larc run` gives
+/// that artifact — the table's name, or a whole-image channel's own (`global`, `regional`,
+/// `thumbnail`), so that two descriptors tables of one run never share a key.
+#[derive(Clone, Copy, Debug)]
+pub struct Output {
+    pub table: Table,
+    pub dir: &'static str,
+}
+
+impl Output {
+    /// The output of the node `options` describe.
+    pub fn of(options: &NodeOptions) -> Output {
+        let table = options.stage.output();
+        let dir = match options.stage {
+            StageId::Global => larc_config::plan::descriptor_dir(options.channel),
+            _ => table.name(),
+        };
+        Output { table, dir }
+    }
+}
+
 /// The path of a traversal's table in a run folder, as `larc run` lays it out. The traversal
 /// name comes from the network (or a recording's file and topic, `bag:/camera/image`): one
 /// that is not a plain file name is made one that no other name shares, so it never reaches
@@ -95,6 +116,8 @@ pub struct NodeOptions {
     pub sets: Vec<String>,
     pub vocabulary: Option<PathBuf>,
     pub index: Option<PathBuf>,
+    /// global: the whole-image channel it describes.
+    pub channel: larc_global::Channel,
     /// decode: frames per message (32 = the local stage's batches).
     pub frames_per_message: usize,
     /// decode: messages per shard.
@@ -533,15 +556,15 @@ impl Stream {
         options: &NodeOptions,
         progress: &Progress,
     ) -> anyhow::Result<Option<TraversalDone>> {
-        let out_table = options.stage.output();
-        self.process_ready(session, prefix, out_table, compute, progress)?;
+        let out = Output::of(options);
+        self.process_ready(session, prefix, out, compute, progress)?;
         let closable = self.closable_shards()?;
         // Every end-of-stream says how many shards the traversal has.
         let Some(total) = self.inputs.values().find_map(|i| i.shards) else {
             return Ok(None);
         };
         let filter = options.stage == StageId::Posteriors;
-        self.close_shards(session, prefix, out_table, &closable, total, filter)?;
+        self.close_shards(session, prefix, out, &closable, total, filter)?;
         let all_closable = (0..total)
             .all(|s| self.shards_closed.contains(&s) || closable.iter().any(|(c, _)| *c == s));
         if !all_closable || !self.inputs.values().all(|i| i.last.is_some()) {
@@ -559,7 +582,7 @@ impl Stream {
         &mut self,
         session: &zenoh::Session,
         prefix: &str,
-        out_table: Table,
+        out: Output,
         compute: &mut Compute,
         progress: &Progress,
     ) -> anyhow::Result<()> {
@@ -590,13 +613,13 @@ impl Stream {
                 i.data.remove(&k);
             }
             if let Some(batches) = batches {
-                let m = TableMessage::new(out_table, batches.clone())
+                let m = TableMessage::new(out.table, batches.clone())
                     .with(keys::TRAVERSAL, &self.traversal)
                     .with(keys::SHARD, k.0)
                     .with(keys::SEQ, k.1);
                 put(
                     session,
-                    &shard_key(prefix, out_table, &self.traversal, k.0),
+                    &shard_key(prefix, out.dir, &self.traversal, k.0),
                     m.encode()?,
                 )?;
                 self.messages_out += 1;
@@ -649,7 +672,7 @@ impl Stream {
         &mut self,
         session: &zenoh::Session,
         prefix: &str,
-        out_table: Table,
+        out: Output,
         closable: &[(u32, u64)],
         total: u32,
         filter: bool,
@@ -662,7 +685,7 @@ impl Stream {
             }
             self.shards_closed.insert(*shard);
             let (n, rows) = self.shard_output(*shard);
-            let m = TableMessage::new(out_table, vec![])
+            let m = TableMessage::new(out.table, vec![])
                 .with(keys::TRAVERSAL, &self.traversal)
                 .with(keys::SHARD, shard)
                 .with(keys::END_OF_STREAM, "true")
@@ -671,7 +694,7 @@ impl Stream {
                 .with(keys::SHARDS, total);
             put(
                 session,
-                &shard_key(prefix, out_table, &self.traversal, *shard),
+                &shard_key(prefix, out.dir, &self.traversal, *shard),
                 m.encode()?,
             )?;
         }
@@ -708,9 +731,9 @@ impl Stream {
         upstream: &BTreeMap<Table, (String, Provenance)>,
         total: u32,
     ) -> anyhow::Result<TraversalDone> {
-        let out_table = options.stage.output();
+        let out = Output::of(options);
         let filter = options.stage == StageId::Posteriors;
-        let out_key = |shard: u32| shard_key(prefix, out_table, &self.traversal, shard);
+        let out_key = |shard: u32| shard_key(prefix, out.dir, &self.traversal, shard);
         let (written, extra_messages) = compute.finish(
             &self.traversal,
             &self.output,
@@ -729,7 +752,7 @@ impl Stream {
             let (n, rows) = self.shard_output(last_shard);
             (n as u64, rows)
         };
-        let end = TableMessage::new(out_table, vec![])
+        let end = TableMessage::new(out.table, vec![])
             .with(keys::TRAVERSAL, &self.traversal)
             .with(keys::SHARD, last_shard)
             .with(keys::END_OF_STREAM, "true")
@@ -751,9 +774,9 @@ impl Stream {
     }
 }
 
-/// The key of one shard of a traversal's output table.
-fn shard_key(prefix: &str, table: Table, traversal: &str, shard: u32) -> String {
-    format!("{prefix}/{}/{}/{shard}", table.name(), key_chunk(traversal))
+/// The key of one shard of a traversal's output table (under its artifact's folder name).
+fn shard_key(prefix: &str, dir: &str, traversal: &str, shard: u32) -> String {
+    format!("{prefix}/{dir}/{}/{shard}", key_chunk(traversal))
 }
 
 fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
@@ -778,12 +801,14 @@ struct Finished {
 /// alive by the returned directory); and the persisted path.
 fn output_path(
     options: &NodeOptions,
-    table: Table,
     traversal: &str,
 ) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
     Ok(match &options.persist {
         Some(dir) => {
-            let p = dir.join(table_path(table, traversal));
+            let out = Output::of(options);
+            let p = dir
+                .join(out.dir)
+                .join(format!("{}.parquet", larc_io::names::file_part(traversal)));
             if let Some(d) = p.parent() {
                 std::fs::create_dir_all(d)
                     .with_context(|| format!("{}: cannot create", d.display()))?;
@@ -793,7 +818,8 @@ fn output_path(
         None => {
             let t = tempfile::tempdir()?;
             (
-                t.path().join(format!("{}.parquet", table.name())),
+                t.path()
+                    .join(format!("{}.parquet", Output::of(options).dir)),
                 Some(t),
                 None,
             )
@@ -804,13 +830,12 @@ fn output_path(
 /// Writes a traversal's table into the persist folder, or a temporary one for its identity.
 fn write_output(
     options: &NodeOptions,
-    table: Table,
     traversal: &str,
     prov: &Provenance,
     batches: &[RecordBatch],
 ) -> anyhow::Result<Finished> {
-    let (path, tmp, persisted) = output_path(options, table, traversal)?;
-    let mut w = TableWriter::create(&path, table)?;
+    let (path, tmp, persisted) = output_path(options, traversal)?;
+    let mut w = TableWriter::create(&path, options.stage.output())?;
     for b in batches {
         w.write(b)?;
     }
@@ -832,6 +857,8 @@ struct Compute {
     index: Option<(PathBuf, String, Provenance, larc_tfidf::TfidfIndex)>,
     tfidf: larc_config::TfidfSection,
     hmm: larc_hmm::Params,
+    /// The global node's channel parameters and stage.
+    global: Option<(larc_global::GlobalParams, larc_kernels::global::GlobalStage)>,
 }
 
 impl Compute {
@@ -847,6 +874,15 @@ impl Compute {
         tfidf.score_params().validate()?;
         let hmm: larc_hmm::Params = section_params(p, "hmm", s)?;
         hmm.validate()?;
+        let global = if options.stage == StageId::Global {
+            let section: larc_config::GlobalSection = section_params(p, "global", s)?;
+            let params = section.channel_params(options.channel);
+            params.validate()?;
+            let stage = larc_kernels::global::GlobalStage::new(&params, "frames message".into())?;
+            Some((params, stage))
+        } else {
+            None
+        };
         let vocabulary = match (options.stage, &options.vocabulary) {
             (StageId::Words, Some(v)) => {
                 let (prov, vocab) = larc_kernels::vocabulary::read_vocabulary(v)?;
@@ -878,6 +914,7 @@ impl Compute {
             index,
             tfidf,
             hmm,
+            global,
         })
     }
 
@@ -918,6 +955,15 @@ impl Compute {
                     HistogramsStage::new(&self.histograms, "frames and keypoints messages".into());
                 let rows = stage.describe(&f, &k)?;
                 acc.grey_frames += stage.grey_frames;
+                Ok(Some(vec![descriptors::to_batch(&rows)?]))
+            }
+            StageId::Global => {
+                let (_, stage) = self.global.as_mut().context("no global channel")?;
+                let mut frames_in = Vec::new();
+                for b in &parts[0].batches {
+                    frames_in.extend(frames::from_batch(b, "frames message")?);
+                }
+                let rows = stage.process(&frames_in, progress)?;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
             StageId::Words => {
@@ -976,6 +1022,7 @@ impl Compute {
             StageId::Decode => bail!("decode finishes elsewhere"),
             StageId::Keypoints => Ok((self.finish_keypoints(&up, acc, options, &batches)?, 0)),
             StageId::Histograms => Ok((self.finish_histograms(&up, acc, options, &batches)?, 0)),
+            StageId::Global => Ok((self.finish_global(&up, options, &batches)?, 0)),
             StageId::Words => Ok((self.finish_words(&up, options, &batches)?, 0)),
             StageId::Scores => Ok((self.finish_scores(&up, options, &batches)?, 0)),
             StageId::Posteriors => self.finish_filter(&up, acc, options, session, out_key),
@@ -999,13 +1046,24 @@ impl Compute {
             fprov.traversals.clone(),
             &fewer,
         )?;
-        write_output(
-            options,
-            options.stage.output(),
-            up.traversal,
-            &prov,
-            batches,
-        )
+        write_output(options, up.traversal, &prov, batches)
+    }
+
+    /// A whole-image channel's descriptors table, with the frames' provenance.
+    fn finish_global(
+        &self,
+        up: &Upstream<'_>,
+        options: &NodeOptions,
+        batches: &[RecordBatch],
+    ) -> anyhow::Result<Finished> {
+        let (hash, fprov) = up.get(Table::Frames)?;
+        let (params, _) = self.global.as_ref().context("no global channel")?;
+        let prov = larc_kernels::global::global_provenance(
+            params,
+            (&up.input_name(Table::Frames), hash),
+            fprov.traversals.clone(),
+        )?;
+        write_output(options, up.traversal, &prov, batches)
     }
 
     /// The descriptors table, with the frames' and keypoints' provenance.
@@ -1025,13 +1083,7 @@ impl Compute {
             fprov.traversals.clone(),
             acc.grey_frames,
         )?;
-        write_output(
-            options,
-            options.stage.output(),
-            up.traversal,
-            &prov,
-            batches,
-        )
+        write_output(options, up.traversal, &prov, batches)
     }
 
     /// The words table, rechunked as the local stage writes it.
@@ -1057,13 +1109,7 @@ impl Compute {
             |b| words::from_batch(b, "words"),
             words::to_batch,
         )?;
-        write_output(
-            options,
-            options.stage.output(),
-            up.traversal,
-            &prov,
-            &rechunked,
-        )
+        write_output(options, up.traversal, &prov, &rechunked)
     }
 
     /// The scores table, rechunked as the local stage writes it.
@@ -1096,7 +1142,7 @@ impl Compute {
             |b| scores::from_batch(b, "scores"),
             scores::to_batch,
         )?;
-        write_output(options, options.stage.output(), up.traversal, &prov, &one)
+        write_output(options, up.traversal, &prov, &one)
     }
 
     /// Filters the traversal's scores, writes the posteriors table and publishes it; returns
@@ -1135,7 +1181,7 @@ impl Compute {
             &locations,
             &model,
         )?;
-        let finished = write_output(options, out, traversal, &prov, &batches)?;
+        let finished = write_output(options, traversal, &prov, &batches)?;
         for (seq, b) in batches.iter().enumerate() {
             let m = TableMessage::new(out, vec![b.clone()])
                 .with(keys::TRAVERSAL, traversal)
@@ -1240,7 +1286,7 @@ fn decode_traversal(
     inputs: Vec<PathBuf>,
     progress: &Progress,
 ) -> anyhow::Result<TraversalDone> {
-    let (path, _tmp, persisted) = output_path(options, Table::Frames, &traversal)?;
+    let (path, _tmp, persisted) = output_path(options, &traversal)?;
     let req = larc_ingest::decode::DecodeRequest {
         inputs,
         out: path.clone(),

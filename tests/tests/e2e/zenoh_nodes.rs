@@ -1,5 +1,6 @@
 //! Stages as Zenoh nodes, each its own `larc node` process on loopback: the chain persists the
-//! local run's tables byte for byte, `larc record` captures the stream as an MCAP file that
+//! local run's tables byte for byte (the thesis' stages, and the whole-image channels of the
+//! default profile), `larc record` captures the stream as an MCAP file that
 //! `larc decode` reads back, and a slow subscriber loses nothing.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -29,6 +30,86 @@ fn node(dir: &Path, stage: &str, run: &str, ep: &str, extra: &[&str]) -> Proc {
     let mut p = Proc::start(stage, dir, &args);
     p.wait_for(1, |l| l.contains("subscribed to"), LIMIT);
     p
+}
+
+/// The default profile's whole-image channels as nodes: `larc node global` for shift-HOG and
+/// for the regional channel, fed by the decode node, persist the local run's descriptors.
+#[test]
+fn the_whole_image_channels_run_as_nodes_and_persist_the_local_runs_descriptors() {
+    require!();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let pipeline = write_pipeline_with_profile(dir, None, "robust");
+    local_run(dir, &pipeline, "local");
+    let nodes = dir.join("nodes");
+    std::fs::create_dir(&nodes).unwrap();
+    let ep = endpoint();
+    let mut router = Proc::start(
+        "router",
+        dir,
+        &["router", "--listen", &ep, "--duration", "900"],
+    );
+    router.wait_for(1, |l| l.starts_with("router "), LIMIT);
+    let map = dir.join("local").display().to_string();
+    let args = |channel: &'static str| {
+        [
+            "--persist",
+            ".",
+            "--exit-after",
+            "1",
+            "--map",
+            &map,
+            "--channel",
+            channel,
+        ]
+        .to_vec()
+    };
+    let mut channels = vec![
+        node(&nodes, "global", "channels", &ep, &args("shift-hog")),
+        node(&nodes, "global", "channels", &ep, &args("regional")),
+    ];
+    let input = fixture("gardens_point_day_right.mcap")
+        .canonicalize()
+        .unwrap();
+    let mut decode = Proc::start(
+        "decode",
+        &nodes,
+        &[
+            "node".as_ref(),
+            "decode".as_ref(),
+            input.as_os_str(),
+            "--traversal".as_ref(),
+            "day_right".as_ref(),
+            "--run".as_ref(),
+            "channels".as_ref(),
+            "--persist".as_ref(),
+            ".".as_ref(),
+            "--connect".as_ref(),
+            ep.as_ref(),
+        ],
+    );
+    decode.success(LIMIT);
+    for n in &mut channels {
+        n.success(LIMIT);
+        assert!(
+            n.err_text().contains("traversal day_right done"),
+            "{}",
+            n.err_text()
+        );
+    }
+    for rel in ["global/day_right.parquet", "regional/day_right.parquet"] {
+        assert!(
+            same_bytes(&dir.join("local").join(rel), &nodes.join(rel)),
+            "{rel} differs from the local run's"
+        );
+    }
+    // A channel is the global node's alone.
+    let err = larc_in(
+        dir,
+        ["node", "keypoints", "--run", "x", "--channel", "regional"],
+    )
+    .failure();
+    assert!(err.contains("--channel is the global node's"), "{err}");
 }
 
 #[test]

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use larc_config::Profile;
 use larc_io::progress::Progress;
+use larc_zenoh::node::StageId;
 use larc_zenoh::{Mode, Role, ZenohOptions};
 
 fn parse_on_off(s: &str) -> Result<bool, String> {
@@ -108,12 +109,34 @@ pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
     }
 }
 
+/// A whole-image channel, as `--channel` names it.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum ChannelArg {
+    ShiftHog,
+    Regional,
+    Thumbnail,
+}
+
+impl ChannelArg {
+    fn channel(self) -> larc_global::Channel {
+        match self {
+            ChannelArg::ShiftHog => larc_global::Channel::ShiftHog,
+            ChannelArg::Regional => larc_global::Channel::Regional,
+            ChannelArg::Thumbnail => larc_global::Channel::Thumbnail,
+        }
+    }
+}
+
 /// `larc node STAGE --run RUN_ID [INPUTS...] [--persist RUN_DIR]`
 #[derive(clap::Args, Debug)]
 pub struct NodeArgs {
-    /// decode, keypoints, histograms, words, score or filter.
+    /// decode, keypoints, histograms, global, words, score or filter.
     #[arg(value_parser = larc_zenoh::node::node_stage)]
-    pub stage: larc_zenoh::node::StageId,
+    pub stage: StageId,
+    /// global: the whole-image channel (shift_hog, regional, thumbnail), published and
+    /// persisted as `larc run` names its descriptors (global/, regional/, thumbnail/).
+    #[arg(long, value_enum)]
+    pub channel: Option<ChannelArg>,
     /// decode: the recordings (MCAP files or image folders) to decode and publish.
     pub inputs: Vec<PathBuf>,
     /// The run id: tables go on larc/<RUN_ID>/<table>/<traversal>/<shard>.
@@ -172,8 +195,7 @@ pub struct NodeArgs {
 /// The table a node takes from `--map RUN` (the words node the vocabulary, the score node the
 /// location index), checked first: the map must be a run whose profile made it (thesis or
 /// fused), and the table what the run's manifest records.
-fn check_node_map(map: &std::path::Path, stage: larc_zenoh::node::StageId) -> anyhow::Result<()> {
-    use larc_zenoh::node::StageId;
+fn check_node_map(map: &std::path::Path, stage: StageId) -> anyhow::Result<()> {
     let (table, what) = match stage {
         StageId::Words => (
             "vocabulary.parquet",
@@ -225,6 +247,13 @@ pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
         sets: a.sets,
         vocabulary: a.vocabulary.or_else(|| from_map("vocabulary.parquet")),
         index: a.index.or_else(|| from_map("location_index.parquet")),
+        channel: match (a.stage, a.channel) {
+            (StageId::Global, c) => c.map(ChannelArg::channel).unwrap_or_default(),
+            (stage, Some(_)) => {
+                anyhow::bail!("--channel is the global node's; the {stage} node has no channel")
+            }
+            (_, None) => Default::default(),
+        },
         frames_per_message: a.frames_per_message,
         shard_messages: a.shard_messages,
         exit_after: a.exit_after,
