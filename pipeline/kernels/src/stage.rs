@@ -285,6 +285,74 @@ mod tests {
         );
     }
 
+    /// A stage that doubles every score and counts its batches.
+    struct Doubling {
+        batches: usize,
+    }
+
+    impl BatchStage for Doubling {
+        type In = Vec<larc_schemas::scores::ScoreRow>;
+        type Out = Vec<f64>;
+        fn process(&mut self, batch: &Self::In, _: &Progress) -> anyhow::Result<Vec<f64>> {
+            self.batches += 1;
+            Ok(batch.iter().map(|r| 2.0 * r.score).collect())
+        }
+    }
+
+    fn score(query: u32, score: f64) -> larc_schemas::scores::ScoreRow {
+        larc_schemas::scores::ScoreRow {
+            query_traversal: "q".into(),
+            query,
+            location: 0,
+            location_traversal: "m".into(),
+            location_frame: 0,
+            score,
+            rank: 1,
+        }
+    }
+
+    #[test]
+    fn drive_runs_every_batch_of_a_table_row_range_in_order_and_stops_at_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("scores.parquet");
+        let rows: Vec<_> = (0..10).map(|i| score(i, f64::from(i))).collect();
+        let prov = larc_schemas::Provenance::new(Table::Scores, "test", serde_json::json!({}));
+        larc_io::tables::write_table(
+            &path,
+            &prov,
+            &[larc_schemas::scores::to_batch(&rows).unwrap()],
+        )
+        .unwrap();
+        // Rows 3..9 in batches of 4: two batches, the second short.
+        let reader = TableReader::open_rows(&path, Table::Scores, 4, 3..9).unwrap();
+        let mut stage = Doubling { batches: 0 };
+        let mut seen = Vec::new();
+        let progress = Progress::hidden();
+        drive(
+            row_batches(reader, larc_schemas::scores::from_batch),
+            &mut stage,
+            &progress,
+            |batch, doubled| {
+                assert_eq!(batch.len(), doubled.len());
+                seen.extend(doubled);
+                Ok(())
+            },
+        )
+        .unwrap();
+        assert_eq!(stage.batches, 2);
+        assert_eq!(seen, [6.0, 8.0, 10.0, 12.0, 14.0, 16.0]);
+        // A source that fails ends the loop with its error; nothing after it is processed.
+        let source = vec![
+            Ok(vec![score(0, 1.0)]),
+            Err(anyhow::anyhow!("message 2 is not a scores batch")),
+            Ok(vec![score(2, 3.0)]),
+        ];
+        let mut stage = Doubling { batches: 0 };
+        let err = drive(source, &mut stage, &progress, |_, _| Ok(())).unwrap_err();
+        assert!(err.to_string().contains("message 2"), "{err}");
+        assert_eq!(stage.batches, 1);
+    }
+
     #[test]
     fn a_node_subscribes_to_inputs_of_its_stage() {
         for s in StageId::ALL {
