@@ -495,41 +495,34 @@ impl GlobalScoreJob {
         progress: &Progress,
         mut sink: impl FnMut(Vec<ScoreRow>) -> anyhow::Result<()>,
     ) -> anyhow::Result<u64> {
-        let mut reader = TableReader::open_rows(
+        let reader = TableReader::open_rows(
             &self.queries.path,
             Table::Descriptors,
             READ_BATCH,
             range.start * READ_BATCH as u64..range.end * READ_BATCH as u64,
         )?;
         let origin = reader.origin();
+        let mut stage = GlobalScoreStage {
+            job: self,
+            origin: origin.clone(),
+        };
         let mut done = 0u64;
-        for batch in reader.by_ref() {
-            let rows = descriptors::from_batch(&batch?, &origin)?;
+        // Each batch's frame order is checked as it is read, before it is scored.
+        let queries = row_batches(reader, descriptors::from_batch).map(|batch| {
+            let rows = batch?;
             if let Some(order) = order.as_deref_mut() {
                 order.push(&rows, &origin)?;
             }
-            let scored: Vec<anyhow::Result<Vec<ScoreRow>>> = rows
-                .par_iter()
-                .map(|r| {
-                    self.map
-                        .score_rows(
-                            &r.traversal,
-                            r.frame_index,
-                            &r.values,
-                            self.exclude_recent,
-                            self.top_k,
-                        )
-                        .with_context(|| {
-                            format!("{origin}: {} frame {}", r.traversal, r.frame_index)
-                        })
-                })
-                .collect();
+            Ok(rows)
+        });
+        drive(queries, &mut stage, progress, |rows, scored| {
             for s in scored {
-                sink(s?)?;
+                sink(s)?;
             }
             progress.inc(rows.len() as u64);
             done += rows.len() as u64;
-        }
+            Ok(())
+        })?;
         Ok(done)
     }
 
@@ -574,6 +567,41 @@ impl GlobalScoreJob {
             .with_extra("exclude_recent", self.exclude_recent.to_string())
             .with_extra("reference", serde_json::to_string(&references)?)
             .with_input(self.queries.name.clone(), self.queries_hash.clone()))
+    }
+}
+
+/// The scores stage of a whole-image channel: each query descriptor of a batch scored against
+/// the map (in parallel over the batch), one list of rows per query, in order.
+struct GlobalScoreStage<'j> {
+    job: &'j GlobalScoreJob,
+    /// The query table, for errors.
+    origin: String,
+}
+
+impl BatchStage for GlobalScoreStage<'_> {
+    type In = Vec<DescriptorRow>;
+    type Out = Vec<Vec<ScoreRow>>;
+    fn process(&mut self, rows: &Vec<DescriptorRow>, _: &Progress) -> anyhow::Result<Self::Out> {
+        let job = self.job;
+        // Collected whole, then in order: the error reported is the first query's, whatever
+        // the thread count.
+        let scored: Vec<anyhow::Result<Vec<ScoreRow>>> = rows
+            .par_iter()
+            .map(|r| {
+                job.map
+                    .score_rows(
+                        &r.traversal,
+                        r.frame_index,
+                        &r.values,
+                        job.exclude_recent,
+                        job.top_k,
+                    )
+                    .with_context(|| {
+                        format!("{}: {} frame {}", self.origin, r.traversal, r.frame_index)
+                    })
+            })
+            .collect();
+        scored.into_iter().collect()
     }
 }
 
