@@ -155,8 +155,10 @@ impl Run {
         } else {
             None
         };
-        let kidnap = read_kidnap(root)?;
-        let profile = larc_config::PipelineFile::read_run(root)?
+        let pipeline = larc_config::PipelineFile::read_run(root)?;
+        let kidnap = read_kidnap(root, pipeline.as_ref())?;
+        let profile = pipeline
+            .as_ref()
             .map_or("thesis", |p| p.profile.name())
             .to_owned();
         Ok(Run {
@@ -192,8 +194,12 @@ impl Run {
     }
 }
 
-/// The kidnapping experiment's files and numbers, when `kidnap/scores_{A,B}.parquet` exist.
-fn read_kidnap(root: &Path) -> anyhow::Result<Option<Kidnap>> {
+/// The kidnapping experiment's files and numbers, when `kidnap/scores_{A,B}.parquet` exist;
+/// its labels from the run's `pipeline`.
+fn read_kidnap(
+    root: &Path,
+    pipeline: Option<&larc_config::PipelineFile>,
+) -> anyhow::Result<Option<Kidnap>> {
     let dir = root.join("kidnap");
     let a = dir.join("scores_A.parquet");
     if !(a.is_file() && dir.join("scores_B.parquet").is_file()) {
@@ -220,9 +226,9 @@ fn read_kidnap(root: &Path) -> anyhow::Result<Option<Kidnap>> {
         norm: param("norm"),
         report,
         metric_rows,
-        labels: larc_config::PipelineFile::read_run(root)?
-            .and_then(|p| p.kidnap)
-            .map(|k| k.labels)
+        labels: pipeline
+            .and_then(|p| p.kidnap.as_ref())
+            .map(|k| k.labels.clone())
             .unwrap_or_default(),
     }))
 }
