@@ -219,18 +219,17 @@ fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>
     (with, without)
 }
 
-#[test]
-fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothing() {
-    require!();
+/// Kidnapped twice against `map`: found again within [`RECOVER_WITHIN`] frames each time.
+/// Without relocalisation the filter finds the robot only as its learned jump term lets it, far
+/// later or never: the recovery is the feature, not the data.
+fn assert_found_again_within_a_few_frames(map: &Path) {
     let tmp = tempfile::tempdir().unwrap();
-    let (with, without) = recoveries(map(), tmp.path());
+    let (with, without) = recoveries(map, tmp.path());
     for (k, (w, wo)) in with.iter().zip(&without).enumerate() {
         assert!(
             w.is_some_and(|w| w <= RECOVER_WITHIN),
             "kidnap {k}: recovered {w:?} frames after (at most {RECOVER_WITHIN})"
         );
-        // Without relocalisation the filter finds the robot only as its learned jump term lets
-        // it, far later or never: the case above is the feature, not the data.
         assert!(
             wo.is_none_or(|wo| wo > RECOVER_WITHIN),
             "kidnap {k}: {wo:?} frames without relocalisation"
@@ -238,23 +237,18 @@ fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothi
     }
 }
 
+#[test]
+fn a_kidnapped_robot_is_found_again_within_a_few_frames_and_bad_frames_end_nothing() {
+    require!();
+    assert_found_again_within_a_few_frames(map());
+}
+
 /// Against a map of the default (fused) profile, whose words add to the whole-image channels:
 /// found again as against the robust map.
 #[test]
 fn a_kidnapped_robot_is_found_again_against_a_default_map() {
     require!();
-    let tmp = tempfile::tempdir().unwrap();
-    let (with, without) = recoveries(fused_map(), tmp.path());
-    for (k, (w, wo)) in with.iter().zip(&without).enumerate() {
-        assert!(
-            w.is_some_and(|w| w <= RECOVER_WITHIN),
-            "kidnap {k}: recovered {w:?} frames after (at most {RECOVER_WITHIN})"
-        );
-        assert!(
-            wo.is_none_or(|wo| wo > RECOVER_WITHIN),
-            "kidnap {k}: {wo:?} frames without relocalisation"
-        );
-    }
+    assert_found_again_within_a_few_frames(fused_map());
 }
 
 /// Against a thesis map (the thesis' HMM: no jump, so never found again without). Its local

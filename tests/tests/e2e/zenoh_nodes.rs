@@ -32,6 +32,41 @@ fn node(dir: &Path, stage: &str, run: &str, ep: &str, extra: &[&str]) -> Proc {
     p
 }
 
+/// A router on `ep` for a test's nodes (so that a chain does not depend on one of them).
+fn router(dir: &Path, ep: &str) -> Proc {
+    let mut router = Proc::start(
+        "router",
+        dir,
+        &["router", "--listen", ep, "--duration", "900"],
+    );
+    router.wait_for(1, |l| l.starts_with("router "), LIMIT);
+    router
+}
+
+/// The decode node publishing Gardens Point `day_right` on run `run`, persisting into `dir`.
+fn decode_day_right(dir: &Path, run: &str, ep: &str) -> Proc {
+    let input = fixture("gardens_point_day_right.mcap")
+        .canonicalize()
+        .unwrap();
+    Proc::start(
+        "decode",
+        dir,
+        &[
+            "node".as_ref(),
+            "decode".as_ref(),
+            input.as_os_str(),
+            "--traversal".as_ref(),
+            "day_right".as_ref(),
+            "--run".as_ref(),
+            run.as_ref(),
+            "--persist".as_ref(),
+            ".".as_ref(),
+            "--connect".as_ref(),
+            ep.as_ref(),
+        ],
+    )
+}
+
 /// The default profile's whole-image channels as nodes: `larc node global` for shift-HOG and
 /// for the regional channel, fed by the decode node, persist the local run's descriptors.
 #[test]
@@ -44,12 +79,7 @@ fn the_whole_image_channels_run_as_nodes_and_persist_the_local_runs_descriptors(
     let nodes = dir.join("nodes");
     std::fs::create_dir(&nodes).unwrap();
     let ep = endpoint();
-    let mut router = Proc::start(
-        "router",
-        dir,
-        &["router", "--listen", &ep, "--duration", "900"],
-    );
-    router.wait_for(1, |l| l.starts_with("router "), LIMIT);
+    let _router = router(dir, &ep);
     let map = dir.join("local").display().to_string();
     let args = |channel: &'static str| {
         [
@@ -68,27 +98,7 @@ fn the_whole_image_channels_run_as_nodes_and_persist_the_local_runs_descriptors(
         node(&nodes, "global", "channels", &ep, &args("shift-hog")),
         node(&nodes, "global", "channels", &ep, &args("regional")),
     ];
-    let input = fixture("gardens_point_day_right.mcap")
-        .canonicalize()
-        .unwrap();
-    let mut decode = Proc::start(
-        "decode",
-        &nodes,
-        &[
-            "node".as_ref(),
-            "decode".as_ref(),
-            input.as_os_str(),
-            "--traversal".as_ref(),
-            "day_right".as_ref(),
-            "--run".as_ref(),
-            "channels".as_ref(),
-            "--persist".as_ref(),
-            ".".as_ref(),
-            "--connect".as_ref(),
-            ep.as_ref(),
-        ],
-    );
-    decode.success(LIMIT);
+    decode_day_right(&nodes, "channels", &ep).success(LIMIT);
     for n in &mut channels {
         n.success(LIMIT);
         assert!(
@@ -125,12 +135,7 @@ fn a_chain_of_nodes_persists_the_local_run_folder_and_record_replays_it() {
         std::fs::copy(dir.join("local").join(f), nodes.join(f)).unwrap();
     }
     let ep = endpoint();
-    let mut router = Proc::start(
-        "router",
-        dir,
-        &["router", "--listen", &ep, "--duration", "900"],
-    );
-    router.wait_for(1, |l| l.starts_with("router "), LIMIT);
+    let _router = router(dir, &ep);
     let persist = ["--persist", ".", "--exit-after", "1"];
     let mut chain = vec![
         node(&nodes, "keypoints", "chain", &ep, &persist),
@@ -168,27 +173,7 @@ fn a_chain_of_nodes_persists_the_local_run_folder_and_record_replays_it() {
         ],
     );
     rec.wait_for(1, |l| l.starts_with("record: subscribed"), LIMIT);
-    let input = fixture("gardens_point_day_right.mcap")
-        .canonicalize()
-        .unwrap();
-    let mut decode = Proc::start(
-        "decode",
-        &nodes,
-        &[
-            "node".as_ref(),
-            "decode".as_ref(),
-            input.as_os_str(),
-            "--traversal".as_ref(),
-            "day_right".as_ref(),
-            "--run".as_ref(),
-            "chain".as_ref(),
-            "--persist".as_ref(),
-            ".".as_ref(),
-            "--connect".as_ref(),
-            ep.as_ref(),
-        ],
-    );
-    decode.success(LIMIT);
+    decode_day_right(&nodes, "chain", &ep).success(LIMIT);
     for n in &mut chain {
         n.success(LIMIT);
         assert!(
@@ -249,12 +234,7 @@ fn a_slow_subscriber_loses_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let ep = endpoint();
-    let mut router = Proc::start(
-        "router",
-        dir,
-        &["router", "--listen", &ep, "--duration", "900"],
-    );
-    router.wait_for(1, |l| l.starts_with("router "), LIMIT);
+    let _router = router(dir, &ep);
     // The keypoints node takes tens of milliseconds per frame and queues one message: the
     // decode node, which could publish the 200 frames in a blink, has to wait for it.
     let mut kp = node(
