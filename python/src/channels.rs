@@ -269,13 +269,9 @@ pub fn describe<'py>(
             }
             // The global stage's provenance, without an input file (the images came from
             // Python): a table pyarrow writes from it is read back as global descriptors.
-            let prov = descriptor_params(&gp)
-                .map(|p| {
-                    Provenance::new(Table::Descriptors, "global", p)
-                        .with_traversals(counts)
-                        .with_extra("channel", gp.channel.name())
-                })
-                .map_err(|e| crate::error::larc_error(&e, &[]))?;
+            let prov = Provenance::new(Table::Descriptors, "global", descriptor_params(&gp))
+                .with_traversals(counts)
+                .with_extra("channel", gp.channel.name());
             Ok(("arrow", arrow_stream(py, &rows, &prov)?))
         }
         Kind::Thesis => {

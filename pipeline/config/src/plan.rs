@@ -191,7 +191,7 @@ fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>>
                         NodeKind::Global(c, t.clone()),
                         StageId::Global,
                         format!("{dir}/{t}"),
-                        larc_kernels::global::descriptor_params(&p.channel_params(c))?,
+                        larc_kernels::global::descriptor_params(&p.channel_params(c)),
                         vec![node("frames", &t)],
                     ));
                 }

@@ -157,8 +157,8 @@ pub fn global_batch(
 
 /// The parameters a global descriptor depends on: the channel and its descriptor's (not the
 /// normalisation of scores, which acts later).
-pub fn descriptor_params(params: &GlobalParams) -> anyhow::Result<serde_json::Value> {
-    Ok(match params.channel {
+pub fn descriptor_params(params: &GlobalParams) -> serde_json::Value {
+    match params.channel {
         Channel::ShiftHog => {
             serde_json::json!({"channel": params.channel, "shift_hog": params.shift_hog})
         }
@@ -168,7 +168,7 @@ pub fn descriptor_params(params: &GlobalParams) -> anyhow::Result<serde_json::Va
         Channel::Regional => {
             serde_json::json!({"channel": params.channel, "regional": params.regional})
         }
-    })
+    }
 }
 
 /// The provenance of a global descriptors table.
@@ -178,7 +178,7 @@ pub fn global_provenance(
     traversals: TraversalCounts,
 ) -> anyhow::Result<Provenance> {
     Ok(
-        Provenance::new(Table::Descriptors, "global", descriptor_params(params)?)
+        Provenance::new(Table::Descriptors, "global", descriptor_params(params))
             .with_input(frames_name, frames_hash)
             .with_traversals(traversals)
             .with_extra("channel", params.channel.name()),
