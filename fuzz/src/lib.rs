@@ -452,6 +452,15 @@ pub fn pipeline_file(data: &[u8]) {
     };
     match larc_runner::PipelineFile::parse(&resolved, &[], "resolved.toml") {
         Ok(again) => assert!(again == file, "the resolved pipeline differs:\n{resolved}"),
-        Err(e) => panic!("the resolved pipeline does not parse: {e:#}\n{resolved}"),
+        Err(e) => {
+            // The error and its sources, as `larc` prints them.
+            let mut text = e.to_string();
+            let mut source = std::error::Error::source(&e);
+            while let Some(s) = source {
+                text.push_str(&format!(": {s}"));
+                source = s.source();
+            }
+            panic!("the resolved pipeline does not parse: {text}\n{resolved}")
+        }
     }
 }

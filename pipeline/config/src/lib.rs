@@ -5,8 +5,11 @@
 //!
 //! - [`pipeline_file`]: pipeline files, `--set`, the profiles' defaults and checks.
 //! - [`plan`]: the artifacts of a pipeline, per profile.
+//! - [`Error`]: what is wrong with a pipeline file, and where.
 
+mod error;
 pub mod pipeline_file;
 pub mod plan;
 
+pub use error::{Error, Result};
 pub use pipeline_file::*;

@@ -27,8 +27,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result};
 
 /// One input: a traversal, named by its key in `[inputs]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -359,25 +360,25 @@ fn profile_defaults(doc: &mut toml::Table) {
 /// block the run when it is hashed for the artifact keys (and `larc decode` refuses them: it
 /// reads a recording's summary at its end and seeks back). A path that does not exist is left
 /// to the stages, which name it.
-fn refuse_special_file(name: &str, path: &Path) -> anyhow::Result<()> {
+fn refuse_special_file(name: &str, path: &Path) -> Result<()> {
     let Ok(meta) = std::fs::metadata(path) else {
         return Ok(());
     };
     if meta.is_file() || meta.is_dir() {
         return Ok(());
     }
-    bail!(
-        "[inputs.{name}] {}: {}, not a recording or an image folder; give the recording's file (a pipe or FIFO cannot be read twice: copy it to a file first)",
-        path.display(),
-        larc_io::tables::file_kind(&meta)
-    )
+    Err(Error::SpecialFile {
+        input: name.to_owned(),
+        path: path.to_path_buf(),
+        kind: larc_io::tables::file_kind(&meta),
+    })
 }
 
 /// Applies `section.key=value` to a TOML document.
-fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
-    let (key, value) = set
-        .split_once('=')
-        .with_context(|| format!("--set `{set}`: expected section.key=value"))?;
+fn apply_set(doc: &mut toml::Table, set: &str) -> Result<()> {
+    let (key, value) = set.split_once('=').ok_or_else(|| Error::SetSyntax {
+        set: set.to_owned(),
+    })?;
     let path: Vec<&str> = key.trim().split('.').collect();
     if path == ["profile"] {
         doc.insert(
@@ -387,7 +388,9 @@ fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
         return Ok(());
     }
     if path.len() < 2 || path.iter().any(|p| p.is_empty()) {
-        bail!("--set `{set}`: the key must name a section and a parameter, e.g. tfidf.norm=l2");
+        return Err(Error::SetKey {
+            set: set.to_owned(),
+        });
     }
     let value = value.trim();
     let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
@@ -406,9 +409,10 @@ fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
         if entry.is_bool() {
             *entry = toml::Value::Table(toml::Table::new());
         }
-        table = entry
-            .as_table_mut()
-            .with_context(|| format!("--set `{set}`: `{part}` is not a section"))?;
+        table = entry.as_table_mut().ok_or_else(|| Error::SetNotSection {
+            set: set.to_owned(),
+            part: (*part).to_owned(),
+        })?;
     }
     if let Some(last) = path.last() {
         table.insert((*last).to_owned(), parsed);
@@ -418,34 +422,40 @@ fn apply_set(doc: &mut toml::Table, set: &str) -> anyhow::Result<()> {
 
 impl PipelineFile {
     /// Parses pipeline TOML, applying `--set` overrides; `origin` names it in errors.
-    pub fn parse(text: &str, sets: &[String], origin: &str) -> anyhow::Result<PipelineFile> {
-        let mut doc: toml::Table =
-            toml::from_str(text).with_context(|| format!("{origin}: not valid TOML"))?;
+    pub fn parse(text: &str, sets: &[String], origin: &str) -> Result<PipelineFile> {
+        let mut doc: toml::Table = toml::from_str(text).map_err(|source| Error::NotToml {
+            origin: origin.to_owned(),
+            source,
+        })?;
         for s in sets {
             apply_set(&mut doc, s)?;
         }
         profile_defaults(&mut doc);
-        let file: PipelineFile = doc
-            .try_into()
-            .with_context(|| format!("{origin}: not a valid pipeline file (profile = \"robust\", \"thesis\", \"baseline\" or \"fused\"; sections: inputs, roles, ground_truth, kidnap, decode, keypoints, histograms, vocabulary, tfidf, global, hmm, metrics)"))?;
-        file.validate().with_context(|| origin.to_owned())?;
+        let file: PipelineFile = doc.try_into().map_err(|source| Error::NotPipelineFile {
+            origin: origin.to_owned(),
+            source,
+        })?;
+        file.validate().map_err(|source| Error::Invalid {
+            origin: origin.to_owned(),
+            source: Box::new(source),
+        })?;
         Ok(file)
     }
 
     /// The resolved pipeline of run folder `root`: its `pipeline.toml`, as the run wrote it, or
     /// `None` for a folder no `larc run` made (tables written by the stage commands). A folder
     /// from before profiles names none: it ran the thesis.
-    pub fn read_run(root: &Path) -> anyhow::Result<Option<PipelineFile>> {
+    pub fn read_run(root: &Path) -> Result<Option<PipelineFile>> {
         let path = root.join("pipeline.toml");
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => {
-                return Err(e).with_context(|| format!("{}: cannot read", path.display()));
-            }
+            Err(source) => return Err(Error::ReadRun { path, source }),
         };
-        let doc: toml::Table =
-            toml::from_str(&text).with_context(|| format!("{}: not valid TOML", path.display()))?;
+        let doc: toml::Table = toml::from_str(&text).map_err(|source| Error::NotToml {
+            origin: path.display().to_string(),
+            source,
+        })?;
         let sets = if doc.contains_key("profile") {
             Vec::new()
         } else {
@@ -455,49 +465,51 @@ impl PipelineFile {
     }
 
     /// Reads a pipeline file.
-    pub fn read(path: &Path, sets: &[String]) -> anyhow::Result<PipelineFile> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("{}: cannot read the pipeline file", path.display()))?;
+    pub fn read(path: &Path, sets: &[String]) -> Result<PipelineFile> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::ReadPipelineFile {
+            path: path.to_path_buf(),
+            source,
+        })?;
         PipelineFile::parse(&text, sets, &path.display().to_string())
     }
 
     /// Checks roles against inputs and every stage's parameters.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> Result<()> {
         if self.inputs.is_empty() {
-            bail!("[inputs] names no recordings");
+            return Err(Error::NoInputs);
         }
         for (name, i) in &self.inputs {
             if i.files().is_empty() {
-                bail!("[inputs.{name}] needs `path` (a recording or image folder) or `paths`");
+                return Err(Error::InputWithoutPath {
+                    input: name.clone(),
+                });
             }
             if name.is_empty() || name.contains(['/', '\\', ':']) {
-                bail!("input name `{name}` cannot be a traversal name (no '/', '\\\\' or ':')");
+                return Err(Error::InputName {
+                    input: name.clone(),
+                });
             }
         }
-        let known = |role: &str, names: &[String]| -> anyhow::Result<()> {
+        let known = |role: &'static str, names: &[String]| -> Result<()> {
             for n in names {
                 if !self.inputs.contains_key(n) {
-                    bail!(
-                        "[roles] {role}: `{n}` is not one of the inputs ({})",
-                        self.inputs.keys().cloned().collect::<Vec<_>>().join(", ")
-                    );
+                    return Err(Error::UnknownTraversal {
+                        role,
+                        name: n.clone(),
+                        inputs: self.inputs.keys().cloned().collect::<Vec<_>>().join(", "),
+                    });
                 }
             }
             Ok(())
         };
         if self.roles.reference.is_empty() {
-            bail!("[roles] needs `reference` traversals");
+            return Err(Error::NoReference);
         }
         if self.roles.vocabulary.is_empty() && self.uses_words() {
-            bail!(
-                "[roles] needs `vocabulary` traversals: the {} profile{} trains a vocabulary",
-                self.profile.name(),
-                if self.profile == Profile::Thesis {
-                    ""
-                } else {
-                    " with [kidnap]"
-                }
-            );
+            return Err(Error::NoVocabulary {
+                profile: self.profile.name(),
+                with_kidnap: self.profile != Profile::Thesis,
+            });
         }
         known("vocabulary", &self.roles.vocabulary)?;
         known("reference", &self.roles.reference)?;
@@ -505,33 +517,36 @@ impl PipelineFile {
         if let Some(k) = &self.kidnap {
             known("kidnap.a", &k.a)?;
             known("kidnap.b", &k.b)?;
-            let g: larc_tfidf::Grouping =
-                k.location.parse().with_context(|| "[kidnap] location")?;
+            let g: larc_tfidf::Grouping = k.location.parse().map_err(Error::KidnapLocation)?;
             if g == larc_tfidf::Grouping::Image {
-                bail!("[kidnap] location must group images: group, window:N or time:S");
+                return Err(Error::KidnapImages);
             }
         }
         for (q, r) in &self.ground_truth.settings {
             if !self.roles.queries.contains(q) || !self.roles.reference.contains(r) {
-                bail!(
-                    "[ground_truth.settings] `{q} = \"{r}\"`: the key must be a query traversal and the value a reference traversal"
-                );
+                return Err(Error::Settings {
+                    query: q.clone(),
+                    reference: r.clone(),
+                });
             }
         }
-        self.decode.validate().context("[decode]")?;
-        self.keypoints.validate().context("[keypoints]")?;
-        self.histograms.validate().context("[histograms]")?;
-        self.vocabulary.validate().context("[vocabulary]")?;
-        self.tfidf.index_params().validate().context("[tfidf]")?;
-        self.tfidf.score_params().validate().context("[tfidf]")?;
-        self.hmm.validate().context("[hmm]")?;
-        self.metrics.validate().context("[metrics]")?;
+        self.decode.validate().map_err(Error::Decode)?;
+        self.keypoints.validate().map_err(Error::Keypoints)?;
+        self.histograms.validate().map_err(Error::Histograms)?;
+        self.vocabulary.validate().map_err(Error::Vocabulary)?;
+        self.tfidf.index_params().validate().map_err(Error::Tfidf)?;
+        self.tfidf.score_params().validate().map_err(Error::Tfidf)?;
+        self.hmm.validate().map_err(Error::Hmm)?;
+        self.metrics.validate().map_err(Error::Metrics)?;
         for c in self.global_channels() {
             self.channel_params(c)
                 .validate()
-                .with_context(|| format!("[global] channel {}", c.name()))?;
+                .map_err(|source| Error::GlobalChannel {
+                    channel: c.name(),
+                    source,
+                })?;
         }
-        self.global.seqslam.validate().context("[global.seqslam]")?;
+        self.global.seqslam.validate().map_err(Error::Seqslam)?;
         self.refuse_unused()?;
         self.refuse_unused_by_profile()
     }
@@ -583,22 +598,20 @@ impl PipelineFile {
 
     /// Sections the profile does not use, set to something other than their defaults, are
     /// errors naming the profile that would use them.
-    fn refuse_unused_by_profile(&self) -> anyhow::Result<()> {
+    fn refuse_unused_by_profile(&self) -> Result<()> {
         if self.profile == Profile::Thesis {
             if !self.global.is_default() {
-                bail!(
-                    "[global] is the whole-image channel of the robust and baseline profiles; this pipeline's profile is thesis"
-                );
+                return Err(Error::GlobalInThesis);
             }
             return Ok(());
         }
         let name = self.profile.name();
         self.refuse_unused_channels()?;
         if self.tfidf.query != larc_tfidf::Grouping::Image {
-            bail!(
-                "[tfidf] query = \"{}\": the {name} profile scores image queries; group queries need profile = \"thesis\"",
-                self.tfidf.query
-            );
+            return Err(Error::GroupQueries {
+                query: self.tfidf.query,
+                profile: name,
+            });
         }
         if self.uses_words() {
             return Ok(());
@@ -624,9 +637,10 @@ impl PipelineFile {
         ];
         for (section, set) in keypoint_sections {
             if set {
-                bail!(
-                    "[{section}] acts on the keypoint channels, which the {name} profile does not use (it localises with [global]); use profile = \"thesis\", or drop the section"
-                );
+                return Err(Error::KeypointSection {
+                    section,
+                    profile: name,
+                });
             }
         }
         Ok(())
@@ -634,31 +648,25 @@ impl PipelineFile {
 
     /// `[global]` sections of channels the profile does not use are refused, naming what would
     /// use them; so are an empty or repeated channel list and channels the profile cannot fuse.
-    fn refuse_unused_channels(&self) -> anyhow::Result<()> {
+    fn refuse_unused_channels(&self) -> Result<()> {
         use larc_global::Channel;
         let name = self.profile.name();
         let channels = self.global_channels();
         if let Some(list) = &self.global.channels {
             if self.profile == Profile::Baseline {
-                bail!(
-                    "[global] channels chooses the robust and fused profiles' whole-image channels; the baseline profile is SeqSLAM on thumbnails"
-                );
+                return Err(Error::BaselineChannels);
             }
             if list.is_empty() && self.profile == Profile::Robust {
-                bail!(
-                    "[global] channels is empty: the robust profile needs at least one of shift_hog, regional"
-                );
+                return Err(Error::NoChannels);
             }
             if list.contains(&Channel::Thumbnail) {
-                bail!(
-                    "[global] channels: thumbnail is the baseline's channel (SeqSLAM); the robust and fused profiles fuse shift_hog and regional"
-                );
+                return Err(Error::ThumbnailChannel);
             }
             let mut sorted = list.clone();
             sorted.sort_by_key(|c| c.name());
             sorted.dedup();
             if sorted.len() != list.len() {
-                bail!("[global] channels names a channel twice: {list:?}");
+                return Err(Error::RepeatedChannel { list: list.clone() });
             }
         }
         let g = &self.global;
@@ -680,20 +688,19 @@ impl PipelineFile {
             ),
         ] {
             if set && !channels.contains(&channel) {
-                bail!(
-                    "[global.{section}] sets the {section} channel, which the {name} profile's channels ({}) do not include",
-                    channels
+                return Err(Error::UnusedChannel {
+                    section,
+                    profile: name,
+                    channels: channels
                         .iter()
                         .map(|c| c.name())
                         .collect::<Vec<_>>()
-                        .join(", ")
-                );
+                        .join(", "),
+                });
             }
         }
         if g.seqslam != Default::default() && self.profile != Profile::Baseline {
-            bail!(
-                "[global.seqslam] is the baseline profile's sequence search; this pipeline's profile is {name}"
-            );
+            return Err(Error::SeqslamOutsideBaseline { profile: name });
         }
         if self.profile == Profile::Baseline {
             let rows_only = larc_hmm::Params {
@@ -706,14 +713,10 @@ impl PipelineFile {
                 ..larc_hmm::Params::default()
             };
             if self.hmm != rows_only {
-                bail!(
-                    "[hmm]: the baseline profile matches sequences with SeqSLAM ([global.seqslam]), not the HMM; of [hmm] it uses only top_k, peak_window, steps, route, multistart and full_posterior"
-                );
+                return Err(Error::BaselineHmm);
             }
             if g.seqslam.centred && self.hmm.multistart {
-                bail!(
-                    "[hmm] multistart: SeqSLAM's centred search (global.seqslam.centred = true, as published) looks ahead of each frame, so it has no runs from each start; set hmm.multistart = false, or global.seqslam.centred = false for the online search"
-                );
+                return Err(Error::CentredMultistart);
             }
         }
         Ok(())
@@ -721,50 +724,40 @@ impl PipelineFile {
 
     /// A parameter set to something other than its default that cannot act in this pipeline is
     /// an error, never silence: it names the parameter and what it would need.
-    fn refuse_unused(&self) -> anyhow::Result<()> {
+    fn refuse_unused(&self) -> Result<()> {
         let vocabulary = larc_clustering::Params::default();
         if self.vocabulary.method == larc_clustering::Method::Residual
             && self.vocabulary.min_split != vocabulary.min_split
         {
-            bail!(
-                "[vocabulary] min_split limits which tree nodes are split; method = \"residual\" has no tree (use method = \"tree\" or drop min_split)"
-            );
+            return Err(Error::ResidualMinSplit);
         }
         let hmm = larc_hmm::Params::default();
         if !self.hmm.multistart && self.hmm.steps != hmm.steps {
-            bail!(
-                "[hmm] steps is the length of the multistart runs, which multistart = false turns off"
-            );
+            return Err(Error::StepsWithoutMultistart);
         }
         if self.tfidf.query != larc_tfidf::Grouping::Image && self.hmm != hmm {
-            bail!(
-                "[hmm] filters image queries along the route; tfidf.query = \"{}\" makes group queries, which are not filtered",
-                self.tfidf.query
-            );
+            return Err(Error::HmmGroupQueries {
+                query: self.tfidf.query,
+            });
         }
         let gt = &self.ground_truth;
         let table = gt.matches_bmp.is_some() || gt.matches_csv.is_some();
         if gt.matches_bmp.is_some() && gt.matches_csv.is_some() {
-            bail!("[ground_truth] give matches_bmp or matches_csv, not both");
+            return Err(Error::TwoMatchTables);
         }
         if table && gt.tolerance != GroundTruthSpec::default().tolerance {
-            bail!(
-                "[ground_truth] tolerance is for frame-aligned ground truth; a match matrix or CSV lists the matches themselves"
-            );
+            return Err(Error::ToleranceWithTable);
         }
         if table && !gt.settings.is_empty() {
-            bail!(
-                "[ground_truth] settings pair frame-aligned traversals; with a match matrix or CSV the matches say which reference each query follows"
-            );
+            return Err(Error::SettingsWithTable);
         }
         if let Some(k) = &self.kidnap
             && !k.labels.is_empty()
             && k.location != "group"
         {
-            bail!(
-                "[kidnap] labels name the place of each traversal, for location = \"group\"; location = \"{}\" has windows of frames, not traversals, as locations",
-                k.location
-            );
+            return Err(Error::LabelsWithoutGroups {
+                location: k.location.clone(),
+            });
         }
         if self.tfidf.exclude_recent > 0
             && !self
@@ -773,16 +766,14 @@ impl PipelineFile {
                 .iter()
                 .any(|q| self.roles.reference.contains(q))
         {
-            bail!(
-                "[tfidf] exclude_recent keeps a traversal scored against itself (loop closure) from matching its own recent frames; no query traversal here is also a reference"
-            );
+            return Err(Error::ExcludeRecentWithoutLoop);
         }
         Ok(())
     }
 
     /// Checks what depends on the kind of each input (an image folder or a recording); call it
     /// once the paths are resolved.
-    pub fn check_inputs(&self) -> anyhow::Result<()> {
+    pub fn check_inputs(&self) -> Result<()> {
         let mut any_folder = false;
         for (name, i) in &self.inputs {
             for f in i.files() {
@@ -797,18 +788,17 @@ impl PipelineFile {
                     ("end", i.end.is_some()),
                 ] {
                     if set {
-                        bail!(
-                            "[inputs.{name}] {key}: selects messages of an MCAP recording; {} is an image folder (its frame i is at i / folder_fps seconds)",
-                            i.files()[0].display()
-                        );
+                        return Err(Error::FolderSelection {
+                            input: name.clone(),
+                            key,
+                            folder: i.files()[0].clone(),
+                        });
                     }
                 }
             }
         }
         if !any_folder && self.decode.folder_fps != larc_decode::Params::default().folder_fps {
-            bail!(
-                "[decode] folder_fps gives the frames of image folders their timestamps; every input of this pipeline is a recording with its own"
-            );
+            return Err(Error::FolderFpsUnused);
         }
         Ok(())
     }
@@ -847,7 +837,7 @@ impl PipelineFile {
     }
 
     /// The resolved file as TOML.
-    pub fn to_toml(&self) -> anyhow::Result<String> {
+    pub fn to_toml(&self) -> Result<String> {
         Ok(toml::to_string_pretty(self)?)
     }
 }
@@ -855,6 +845,17 @@ impl PipelineFile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The error and its sources, as the binary prints them (anyhow's `{:#}`).
+    fn chain(e: &Error) -> String {
+        let mut text = e.to_string();
+        let mut source = std::error::Error::source(e);
+        while let Some(s) = source {
+            text.push_str(&format!(": {s}"));
+            source = s.source();
+        }
+        text
+    }
 
     const MINIMAL: &str = r#"
 [inputs.a]
@@ -894,35 +895,29 @@ queries = ["b"]
 
     #[test]
     fn unknown_keys_and_impossible_parameters_are_errors_that_say_where() {
-        let err = format!(
-            "{:#}",
-            PipelineFile::parse(MINIMAL, &["tfidf.nrom=l2".into()], "p.toml").unwrap_err()
-        );
+        let err =
+            chain(&PipelineFile::parse(MINIMAL, &["tfidf.nrom=l2".into()], "p.toml").unwrap_err());
         assert!(err.contains("p.toml") && err.contains("nrom"), "{err}");
-        let err = format!(
-            "{:#}",
-            PipelineFile::parse(MINIMAL, &["vocabulary.k=0".into()], "p.toml").unwrap_err()
-        );
+        let err =
+            chain(&PipelineFile::parse(MINIMAL, &["vocabulary.k=0".into()], "p.toml").unwrap_err());
         assert!(err.contains("[vocabulary]"), "{err}");
-        let err = format!(
-            "{:#}",
-            PipelineFile::parse(
+        // The chain reads as it did with anyhow's contexts: where, then the stage's message.
+        assert!(
+            err.starts_with("p.toml: [vocabulary]: clustering parameter `k`"),
+            "{err}"
+        );
+        let err = chain(
+            &PipelineFile::parse(
                 &MINIMAL.replace("queries = [\"b\"]", "queries = [\"c\"]"),
                 &[],
-                "p.toml"
+                "p.toml",
             )
-            .unwrap_err()
+            .unwrap_err(),
         );
         assert!(err.contains("`c` is not one of the inputs"), "{err}");
-        let err = format!(
-            "{:#}",
-            PipelineFile::parse(MINIMAL, &["norm".into()], "p.toml").unwrap_err()
-        );
+        let err = chain(&PipelineFile::parse(MINIMAL, &["norm".into()], "p.toml").unwrap_err());
         assert!(err.contains("section.key=value"), "{err}");
-        let err = format!(
-            "{:#}",
-            PipelineFile::parse("[inputs", &[], "p.toml").unwrap_err()
-        );
+        let err = chain(&PipelineFile::parse("[inputs", &[], "p.toml").unwrap_err());
         assert!(err.contains("not valid TOML"), "{err}");
     }
 }

@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::PipelineFile;
+use crate::{Error, PipelineFile, Result};
 use larc_kernels::stage::StageId;
 
 /// What a node computes.
@@ -126,7 +126,7 @@ pub fn needs_time(g: larc_tfidf::Grouping) -> bool {
 }
 
 /// The nodes of a (validated, path-resolved) pipeline, in execution order.
-pub fn plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
+pub fn plan(p: &PipelineFile) -> Result<Vec<Node>> {
     let nodes = thesis_plan(p)?;
     if p.profile == crate::Profile::Thesis {
         return Ok(nodes);
@@ -147,7 +147,7 @@ pub fn descriptor_dir(channel: larc_global::Channel) -> &'static str {
 /// whole-image channels (each channel's descriptors of the reference and query traversals, its
 /// scores, and their fusion when there are several), and without the keypoint channels' nodes
 /// unless the words are a channel (fused) or kidnapping needs them.
-fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> anyhow::Result<Vec<Node>> {
+fn global_plan(p: &PipelineFile, thesis: Vec<Node>) -> Result<Vec<Node>> {
     let channels = p.global_channels();
     let mut described: Vec<&String> = p.roles.reference.iter().chain(&p.roles.queries).collect();
     described.sort();
@@ -210,7 +210,7 @@ fn channel_scores_node(
     c: larc_global::Channel,
     q: &str,
     fused: bool,
-) -> anyhow::Result<Node> {
+) -> Result<Node> {
     let dir = descriptor_dir(c);
     let mut inputs: Vec<Source> = p.roles.reference.iter().map(|t| node(dir, t)).collect();
     inputs.push(node(dir, q));
@@ -268,7 +268,7 @@ fn fusion_nodes(
 }
 
 /// The thesis' plan: every stage of the keypoint channels, TF-IDF scores.
-fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
+fn thesis_plan(p: &PipelineFile) -> Result<Vec<Node>> {
     let mut nodes = Vec::new();
     let traversals = p.used_traversals();
     for t in &traversals {
@@ -396,11 +396,13 @@ fn sorted(mut inputs: Vec<Source>) -> Vec<Source> {
 }
 
 /// The node called `name`.
-pub fn find<'a>(nodes: &'a [Node], name: &str) -> anyhow::Result<&'a Node> {
+pub fn find<'a>(nodes: &'a [Node], name: &str) -> Result<&'a Node> {
     nodes
         .iter()
         .find(|n| n.name == name)
-        .ok_or_else(|| anyhow::anyhow!("the run has no artifact `{name}`"))
+        .ok_or_else(|| Error::NoArtifact {
+            name: name.to_owned(),
+        })
 }
 
 /// The frames table of a traversal, relative to the run folder.
