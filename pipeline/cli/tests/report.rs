@@ -256,7 +256,7 @@ fn fixture() -> &'static Fixture {
 fn report_of(run: &Path, opts: &ReportOptions) -> anyhow::Result<Report> {
     static LOCK: Mutex<()> = Mutex::new(());
     let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    report(run, opts)
+    Ok(report(run, opts)?)
 }
 
 /// PNG file names referenced by a page (`(x.png)` in Markdown, `src="x.png"` in HTML).
@@ -673,7 +673,7 @@ fn a_folder_that_is_not_a_run_folder_is_refused_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let err = format!(
         "{:#}",
-        report(dir.path(), &ReportOptions::default()).unwrap_err()
+        anyhow::Error::from(report(dir.path(), &ReportOptions::default()).unwrap_err())
     );
     assert!(
         err.contains("not a run folder") && err.contains("manifest.json"),
@@ -686,7 +686,7 @@ fn a_folder_that_is_not_a_run_folder_is_refused_clearly() {
     let missing = dir.path().join("nowhere");
     let err = format!(
         "{:#}",
-        report(&missing, &ReportOptions::default()).unwrap_err()
+        anyhow::Error::from(report(&missing, &ReportOptions::default()).unwrap_err())
     );
     assert!(
         err.contains("nowhere") && err.contains("not a run folder"),
@@ -695,7 +695,7 @@ fn a_folder_that_is_not_a_run_folder_is_refused_clearly() {
     std::fs::write(dir.path().join("manifest.json"), "{\"not\": 1}").unwrap();
     let err = format!(
         "{:#}",
-        report(dir.path(), &ReportOptions::default()).unwrap_err()
+        anyhow::Error::from(report(dir.path(), &ReportOptions::default()).unwrap_err())
     );
     assert!(err.contains("not a larc manifest"), "{err}");
 }

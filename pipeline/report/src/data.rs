@@ -5,7 +5,6 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_metrics::retrieval::{KidnapPartition, KidnapReport, RetrievalReport, TrueMatches};
 use larc_metrics::route::RouteReport;
 use larc_schemas::Table;
@@ -16,6 +15,8 @@ use serde::Deserialize;
 
 use larc_io::run_folder::{Manifest, RunFolder};
 use larc_io::tables;
+
+use crate::{Error, Result};
 
 /// `metrics.json` of a run folder.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -79,25 +80,28 @@ const READ: [&str; 5] = ["frames/", "scores/", "posteriors/", "channels/", "kidn
 /// Checks every artifact the report reads against the manifest before anything is drawn: a
 /// figure or a number from an edited, truncated or lost file would be reported as the run's.
 /// Returns the files it reads that no record covers (they are named in the report's notes).
-fn verify_inputs(root: &Path, manifest: &Manifest) -> anyhow::Result<Vec<String>> {
+fn verify_inputs(root: &Path, manifest: &Manifest) -> Result<Vec<String>> {
     let hint = || larc_io::run_folder::remake_hint(root);
     for (name, rec) in &manifest.artifacts {
         let read = READ.iter().any(|d| rec.path.starts_with(d))
             || rec.path == "metrics.parquet"
             || rec.extra_files.iter().any(|(p, _)| p == "metrics.json");
         if read {
-            larc_io::run_folder::verify_artifact(root, name, rec)
-                .map_err(|e| anyhow::anyhow!("{e:#}; {}", hint()))?;
+            larc_io::run_folder::verify_artifact(root, name, rec).map_err(|problem| {
+                Error::Unverified {
+                    problem,
+                    hint: hint(),
+                }
+            })?;
         }
     }
     if let Some(rec) = manifest.artifacts.get("metrics")
         && !rec.extra_files.iter().any(|(p, _)| p == "metrics.json")
     {
-        bail!(
-            "{}: the manifest records the metrics without the content of metrics.json (a folder made by an earlier larc), so it cannot be checked; {}",
-            root.join("metrics.json").display(),
-            hint()
-        );
+        return Err(Error::MetricsJsonUnrecorded {
+            path: root.join("metrics.json"),
+            hint: hint(),
+        });
     }
     let mut unverified = Vec::new();
     let mut files: Vec<String> = ["metrics.json", "metrics.parquet"]
@@ -121,30 +125,28 @@ fn verify_inputs(root: &Path, manifest: &Manifest) -> anyhow::Result<Vec<String>
 
 impl Run {
     /// Opens `root`: it must hold a larc manifest; everything else is optional.
-    pub fn open(root: &Path) -> anyhow::Result<Run> {
+    pub fn open(root: &Path) -> Result<Run> {
         if !root.is_dir() {
-            bail!(
-                "{}: not a run folder (no such folder); give the folder `larc run --out` wrote",
-                root.display()
-            );
+            return Err(Error::NoSuchFolder {
+                path: root.to_path_buf(),
+            });
         }
-        let manifest = RunFolder::read_manifest(root).with_context(|| {
-            format!(
-                "{}: `larc report` needs a run folder written by `larc run`",
-                root.display()
-            )
+        let manifest = RunFolder::read_manifest(root).map_err(|source| Error::NotRunFolder {
+            path: root.to_path_buf(),
+            source,
         })?;
         let unverified = verify_inputs(root, &manifest)?;
         let metrics_path = root.join("metrics.json");
         let (metrics, has_metrics_json) = if metrics_path.is_file() {
-            let text = std::fs::read_to_string(&metrics_path)
-                .with_context(|| format!("{}: cannot read", metrics_path.display()))?;
-            let m: RunMetrics = serde_json::from_str(&text).with_context(|| {
-                format!(
-                    "{}: not larc metrics (expected {{\"lar\": {{…}}, \"larc\": {{…}}, \"kidnap\": …}})",
-                    metrics_path.display()
-                )
+            let text = std::fs::read_to_string(&metrics_path).map_err(|source| Error::Read {
+                path: metrics_path.clone(),
+                source,
             })?;
+            let m: RunMetrics =
+                serde_json::from_str(&text).map_err(|source| Error::NotMetrics {
+                    path: metrics_path.clone(),
+                    source,
+                })?;
             (m, true)
         } else {
             (RunMetrics::default(), false)
@@ -199,7 +201,7 @@ impl Run {
 fn read_kidnap(
     root: &Path,
     pipeline: Option<&larc_config::PipelineFile>,
-) -> anyhow::Result<Option<Kidnap>> {
+) -> Result<Option<Kidnap>> {
     let dir = root.join("kidnap");
     let a = dir.join("scores_A.parquet");
     if !(a.is_file() && dir.join("scores_B.parquet").is_file()) {
@@ -288,15 +290,17 @@ pub(crate) fn kidnap_report(rows: &[MetricRow]) -> KidnapReport {
 }
 
 /// `<dir>/<name>.parquet` files by name, sorted; an absent folder has none.
-fn tables_in(dir: &Path) -> anyhow::Result<BTreeMap<String, PathBuf>> {
+fn tables_in(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
     let mut out = BTreeMap::new();
     if !dir.is_dir() {
         return Ok(out);
     }
-    for entry in
-        std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?
-    {
-        let path = entry?.path();
+    let list = |source| Error::List {
+        path: dir.to_path_buf(),
+        source,
+    };
+    for entry in std::fs::read_dir(dir).map_err(list)? {
+        let path = entry.map_err(list)?.path();
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
         if let Some(name) = name
             && !name.starts_with('.')

@@ -5,7 +5,6 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::bail;
 use larc_metrics::retrieval::KidnapPartition;
 use larc_schemas::location_index::LocationCatalog;
 
@@ -13,7 +12,7 @@ use larc_kernels::score::{ScoresTable, read_scores};
 
 use crate::data::{self, Kidnap, Run, Truth};
 use crate::retrieval::MAX_MATRIX_CELLS;
-use crate::{Builder, fmt3, retrieval};
+use crate::{Builder, Error, Result, fmt3, retrieval};
 
 /// One partition of the kidnapping experiment as the figures need it.
 struct Partition {
@@ -29,7 +28,7 @@ struct Partition {
 }
 
 /// Figs. 3.4, 3.6 and 3.7 of the kidnapping experiment, or why they were skipped.
-pub(crate) fn figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow::Result<()> {
+pub(crate) fn figures(run: &Run, start: Option<u32>, b: &mut Builder) -> Result<()> {
     let Some(k) = &run.kidnap else {
         for (fig, what) in [
             (
@@ -55,17 +54,16 @@ pub(crate) fn figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow:
 }
 
 /// Both partitions' scores, with true locations checked against the forced-choice count.
-fn read_partitions(k: &Kidnap) -> anyhow::Result<Vec<Partition>> {
+fn read_partitions(k: &Kidnap) -> Result<Vec<Partition>> {
     let dir = &k.dir;
     let kidnap = k.report.as_ref();
     let mut parts = Vec::new();
     for name in ["A", "B"] {
-        let t = read_scores(&dir.join(format!("scores_{name}.parquet")))?;
+        let t = read_scores(&dir.join(format!("scores_{name}.parquet"))).map_err(Error::Kernels)?;
         let Some(qcat) = t.queries.clone() else {
-            bail!(
-                "{}: kidnap scores without query groups (no larc.queries)",
-                dir.join(format!("scores_{name}.parquet")).display()
-            );
+            return Err(Error::KidnapWithoutGroups {
+                path: dir.join(format!("scores_{name}.parquet")),
+            });
         };
         let grouping = grouping_of(&t);
         let truth = kidnap_truth(&qcat, &t.locations, &grouping, &k.labels)?;
@@ -127,7 +125,7 @@ fn kidnap_truth(
     locations: &LocationCatalog,
     grouping: &str,
     map: &BTreeMap<String, String>,
-) -> anyhow::Result<Truth> {
+) -> Result<Truth> {
     use larc_metrics::retrieval::{GroundTruth, QueryUniverse, true_matches};
     let truth = GroundTruth::Labels {
         queries: queries
@@ -171,7 +169,7 @@ fn query_scores_figure(
     part: &Partition,
     start: Option<u32>,
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let Partition {
         name,
         scores: t,
@@ -249,7 +247,7 @@ fn query_scores_figure(
 }
 
 /// Fig. 3.6: both partitions' ROC curves, from `kidnap/metrics.parquet`.
-fn roc_figure(k: &Kidnap, parts: &[Partition], b: &mut Builder) -> anyhow::Result<()> {
+fn roc_figure(k: &Kidnap, parts: &[Partition], b: &mut Builder) -> Result<()> {
     let Some(rows) = &k.metric_rows else {
         b.skip("3.6", "kidnapping ROC curves", "no kidnap/metrics.parquet");
         return Ok(());
@@ -308,7 +306,7 @@ fn roc_figure(k: &Kidnap, parts: &[Partition], b: &mut Builder) -> anyhow::Resul
 }
 
 /// Fig. 3.7 for one partition: every query group against every known location group.
-fn score_matrix_figure(k: &Kidnap, part: &Partition, b: &mut Builder) -> anyhow::Result<()> {
+fn score_matrix_figure(k: &Kidnap, part: &Partition, b: &mut Builder) -> Result<()> {
     let Partition {
         name,
         scores: t,

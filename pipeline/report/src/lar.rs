@@ -8,7 +8,7 @@ use larc_kernels::score::ScoresTable;
 
 use crate::data::{self, Run, Truth};
 use crate::retrieval::MAX_MATRIX_CELLS;
-use crate::{Builder, Labels, file_part, fmt3, query_list, retrieval};
+use crate::{Builder, Error, Labels, Result, file_part, fmt3, query_list, retrieval};
 
 /// Figs. 3.4, 3.6 and 3.7 of the run's scores tables, or why they were skipped.
 pub(crate) fn figures(
@@ -17,7 +17,7 @@ pub(crate) fn figures(
     query: Option<&str>,
     start: Option<u32>,
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     if scores.is_empty() {
         for (fig, what) in [
             ("3.4", "TF-IDF scores of one query"),
@@ -43,7 +43,7 @@ fn query_scores_figure(
     query: Option<&str>,
     start: Option<u32>,
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let (Some(q), Some(start), Some(t)) = (query, start, query.and_then(|q| scores.get(q))) else {
         b.skip(
             "3.4",
@@ -153,7 +153,7 @@ fn channel_figures(
     (id, qname): (u32, &str),
     truth: &Result<Truth, String>,
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     for channel in ["global", "words"] {
         let path = run
             .root
@@ -163,7 +163,7 @@ fn channel_figures(
         if !path.is_file() {
             continue;
         }
-        let t = larc_kernels::score::read_scores(&path)?;
+        let t = larc_kernels::score::read_scores(&path).map_err(Error::Kernels)?;
         let v = scores_of_query(&t, q, id);
         let labels = Labels::of(&t.locations);
         let label = |j: u32| labels.label(j);
@@ -268,11 +268,7 @@ fn query_scores_caption(
 }
 
 /// Fig. 3.6: the ROC curves of every query traversal, from `metrics.parquet`.
-fn roc_figure(
-    run: &Run,
-    scores: &BTreeMap<String, ScoresTable>,
-    b: &mut Builder,
-) -> anyhow::Result<()> {
+fn roc_figure(run: &Run, scores: &BTreeMap<String, ScoresTable>, b: &mut Builder) -> Result<()> {
     let Some(rows) = &run.metric_rows else {
         b.skip(
             "3.6",
@@ -330,7 +326,7 @@ fn roc_figure(
 }
 
 /// Fig. 3.7: the score matrix of query traversal `q`, unless it is empty or too large.
-fn score_matrix_figure(run: &Run, q: &str, t: &ScoresTable, b: &mut Builder) -> anyhow::Result<()> {
+fn score_matrix_figure(run: &Run, q: &str, t: &ScoresTable, b: &mut Builder) -> Result<()> {
     let queries = query_list(t, q);
     let (nq, nl) = (queries.len(), t.locations.len());
     if nq == 0 || nl == 0 {

@@ -6,7 +6,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_hmm::QuerySequence;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::posteriors::{PosteriorRow, RunKind};
@@ -16,7 +15,7 @@ use larc_io::tables;
 use larc_kernels::score::ScoresTable;
 
 use crate::data::{self, Run, Truth};
-use crate::{Builder, Labels, file_part, route};
+use crate::{Builder, Error, Labels, Result, file_part, route};
 
 const LARC_FIGURES: [(&str, &str); 6] = [
     ("4.3–4.5", "posterior histograms of one run"),
@@ -34,7 +33,7 @@ pub(crate) fn figures(
     query: Option<&str>,
     start: Option<u32>,
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let (Some(q), Some(start)) = (query, start) else {
         for (fig, what) in LARC_FIGURES {
             b.skip(fig, what, "the run has no posteriors (LA-RC did not run)");
@@ -53,7 +52,9 @@ pub(crate) fn figures(
         return Ok(());
     };
     let (pprov, prows) = tables::read_rows(ppath, Table::Posteriors, posteriors::from_batch)?;
-    let params = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())?.params;
+    let params = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())
+        .map_err(Error::Kernels)?
+        .params;
     single_run_figures(run, scores.get(q), q, start, &params, &prows, b)?;
     maxima_figure(run, q, &params, &prows, b)?;
     step_figures(run, b)
@@ -95,7 +96,7 @@ fn single_run_figures(
     params: &larc_hmm::Params,
     prows: &[PosteriorRow],
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let single = [LARC_FIGURES[0], LARC_FIGURES[1], LARC_FIGURES[2]];
     let Some(t) = t else {
         for (fig, what) in single {
@@ -117,8 +118,13 @@ fn single_run_figures(
         }
         return Ok(());
     }
-    let seqs = larc_hmm::sequences(&t.rows, &t.locations, &t.provenance.traversals)
-        .with_context(|| format!("{}: scores", q))?;
+    let seqs =
+        larc_hmm::sequences(&t.rows, &t.locations, &t.provenance.traversals).map_err(|source| {
+            Error::Sequences {
+                query: q.to_owned(),
+                source,
+            }
+        })?;
     let Some(seq) = seqs.iter().find(|s| s.traversal == q) else {
         for (fig, what) in single {
             b.skip(
@@ -191,7 +197,7 @@ fn check_against_table(
 }
 
 /// Figs. 4.3–4.5: the posterior after each of the first four steps, and the images.
-fn convergence_figure(sr: &SingleRun<'_>, b: &mut Builder) -> anyhow::Result<()> {
+fn convergence_figure(sr: &SingleRun<'_>, b: &mut Builder) -> Result<()> {
     let SingleRun {
         run,
         scores: t,
@@ -286,7 +292,7 @@ fn convergence_pictures(
     t: &ScoresTable,
     q: &str,
     last: &route::Step,
-) -> anyhow::Result<(Vec<route::Picture>, Vec<String>)> {
+) -> Result<(Vec<route::Picture>, Vec<String>)> {
     let mut pictures = Vec::new();
     let mut missing = Vec::new();
     match run.frames.get(q) {
@@ -324,7 +330,7 @@ fn convergence_pictures(
 }
 
 /// Fig. 4.6: the positional entropy of the run, and its part within the peak window.
-fn entropy_figure(sr: &SingleRun<'_>, b: &mut Builder) -> anyhow::Result<()> {
+fn entropy_figure(sr: &SingleRun<'_>, b: &mut Builder) -> Result<()> {
     let SingleRun {
         q,
         start,
@@ -390,7 +396,7 @@ fn entropy_figure(sr: &SingleRun<'_>, b: &mut Builder) -> anyhow::Result<()> {
 }
 
 /// Fig. 4.7: the run re-filtered with each of the thesis' three transition matrices.
-fn transitions_figure(sr: &SingleRun<'_>, b: &mut Builder) -> anyhow::Result<()> {
+fn transitions_figure(sr: &SingleRun<'_>, b: &mut Builder) -> Result<()> {
     let SingleRun {
         scores: t,
         seq,
@@ -463,7 +469,7 @@ fn maxima_figure(
     params: &larc_hmm::Params,
     prows: &[PosteriorRow],
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let (fig, what) = LARC_FIGURES[3];
     let multi: Vec<&PosteriorRow> = prows
         .iter()
@@ -481,7 +487,7 @@ fn maxima_figure(
     let (pprov, _, _) = tables::peek(&ppath)?;
     let catalog = match pprov.as_ref().and_then(|p| p.extra.get("locations")) {
         Some(text) => LocationCatalog::from_json(text, &ppath.display().to_string())?,
-        None => bail!("{}: no larc.locations metadata", ppath.display()),
+        None => return Err(Error::NoLocations { path: ppath }),
     };
     let starts = pprov
         .as_ref()
@@ -575,7 +581,7 @@ fn maxima_figure(
 }
 
 /// Figs. 4.9 and 4.12 from the per-step statistics of `metrics.json`, every query traversal.
-fn step_figures(run: &Run, b: &mut Builder) -> anyhow::Result<()> {
+fn step_figures(run: &Run, b: &mut Builder) -> Result<()> {
     let summaries: Vec<(String, &larc_metrics::route::RouteSummary)> = run
         .metrics
         .larc
@@ -609,7 +615,7 @@ fn step_figures(run: &Run, b: &mut Builder) -> anyhow::Result<()> {
 fn entropy_boxes_figure(
     summaries: &[(String, &larc_metrics::route::RouteSummary)],
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let panels: Vec<(String, Vec<larc_metrics::route::StepStats>)> = summaries
         .iter()
         .map(|(q, s)| (q.clone(), s.per_step.clone()))
@@ -659,7 +665,7 @@ fn entropy_boxes_figure(
 fn misses_figure(
     summaries: &[(String, &larc_metrics::route::RouteSummary)],
     b: &mut Builder,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let lines: Vec<route::MissLines> = summaries
         .iter()
         .map(|(q, s)| route::MissLines {
@@ -716,14 +722,19 @@ fn misses_figure(
 }
 
 /// Decodes one frame of a frames table (read in small batches; only that frame is decoded).
-fn load_frame(path: &Path, traversal: &str, frame: u32) -> anyhow::Result<Option<image::RgbImage>> {
+fn load_frame(path: &Path, traversal: &str, frame: u32) -> Result<Option<image::RgbImage>> {
     let mut reader = tables::TableReader::open_with_batch_size(path, Table::Frames, 16)?;
     let origin = reader.origin();
     for batch in reader.by_ref() {
         for f in frames::from_batch(&batch?, &origin)? {
             if f.traversal == traversal && f.frame_index == frame {
                 let rgb = larc_schemas::pixels::decode_rgb(f.format, f.width, f.height, &f.data)
-                    .with_context(|| format!("{origin}: {traversal} frame {frame}"))?;
+                    .map_err(|source| Error::Frame {
+                        origin: origin.clone(),
+                        traversal: traversal.to_owned(),
+                        frame,
+                        source: Box::new(source),
+                    })?;
                 return Ok(image::RgbImage::from_raw(rgb.width, rgb.height, rgb.pixels));
             }
         }

@@ -24,6 +24,7 @@
 //! gives the same bytes.
 
 mod data;
+mod error;
 mod kidnap;
 mod lar;
 mod larc;
@@ -35,12 +36,12 @@ mod route;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_schemas::location_index::LocationCatalog;
 use serde::Serialize;
 
 use data::Run;
 pub use data::RunMetrics;
+pub use error::{Error, Result};
 
 use larc_io::run_folder::write_atomic;
 use larc_kernels::score::{ScoresTable, read_scores};
@@ -108,8 +109,8 @@ impl Builder {
         title: &str,
         caption: String,
         png: plot::Png,
-    ) -> anyhow::Result<()> {
-        write_atomic(&self.dir.join(&file), &png.bytes)?;
+    ) -> Result<()> {
+        write_atomic(&self.dir.join(&file), &png.bytes).map_err(Error::Write)?;
         self.figures.push(Figure {
             thesis: thesis.to_owned(),
             file,
@@ -131,10 +132,13 @@ impl Builder {
 }
 
 /// Writes `run/report/` and returns what it holds.
-pub fn report(run_dir: &Path, opts: &ReportOptions) -> anyhow::Result<Report> {
+pub fn report(run_dir: &Path, opts: &ReportOptions) -> Result<Report> {
     let run = Run::open(run_dir)?;
     let dir = run_dir.join("report");
-    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|source| Error::Create {
+        path: dir.clone(),
+        source,
+    })?;
     let mut b = Builder {
         dir: dir.clone(),
         figures: Vec::new(),
@@ -149,7 +153,7 @@ pub fn report(run_dir: &Path, opts: &ReportOptions) -> anyhow::Result<Report> {
     }
     let mut scores: BTreeMap<String, ScoresTable> = BTreeMap::new();
     for (name, path) in &run.scores {
-        scores.insert(name.clone(), read_scores(path)?);
+        scores.insert(name.clone(), read_scores(path).map_err(Error::Kernels)?);
     }
     let query = select_query(&run, opts)?;
     let start = match &query {
@@ -173,14 +177,14 @@ pub fn report(run_dir: &Path, opts: &ReportOptions) -> anyhow::Result<Report> {
         notes: b.notes,
     };
     let page = page::Page::new(&run, &report);
-    write_atomic(&report.markdown, page.markdown().as_bytes())?;
-    write_atomic(&report.index_html, page.html().as_bytes())?;
+    write_atomic(&report.markdown, page.markdown().as_bytes()).map_err(Error::Write)?;
+    write_atomic(&report.index_html, page.html().as_bytes()).map_err(Error::Write)?;
     Ok(report)
 }
 
 /// The query traversal asked for (it must exist), else the first with posteriors, else with
 /// scores.
-fn select_query(run: &Run, opts: &ReportOptions) -> anyhow::Result<Option<String>> {
+fn select_query(run: &Run, opts: &ReportOptions) -> Result<Option<String>> {
     if let Some(q) = &opts.query {
         if run.scores.contains_key(q) || run.posteriors.contains_key(q) {
             return Ok(Some(q.clone()));
@@ -191,14 +195,14 @@ fn select_query(run: &Run, opts: &ReportOptions) -> anyhow::Result<Option<String
             .chain(run.posteriors.keys())
             .map(String::as_str)
             .collect();
-        bail!(
-            "--query {q}: the run has no scores or posteriors of that traversal (it has: {})",
-            if known.is_empty() {
+        return Err(Error::UnknownQuery {
+            query: q.clone(),
+            known: if known.is_empty() {
                 "none".to_owned()
             } else {
                 known.join(", ")
-            }
-        );
+            },
+        });
     }
     Ok(run
         .posteriors
@@ -210,17 +214,14 @@ fn select_query(run: &Run, opts: &ReportOptions) -> anyhow::Result<Option<String
 
 /// The start asked for (it must be a frame of the query traversal), else the middle of the
 /// traversal, early enough for ten steps where the traversal is long enough.
-fn select_start(
-    query: &str,
-    scores: Option<&ScoresTable>,
-    asked: Option<u32>,
-) -> anyhow::Result<u32> {
+fn select_start(query: &str, scores: Option<&ScoresTable>, asked: Option<u32>) -> Result<u32> {
     let frames = scores.and_then(|s| s.provenance.traversals.get(query).copied());
     match (asked, frames) {
-        (Some(s), Some(n)) if s >= n => bail!(
-            "--start {s}: {query} has {n} query frames (0..={})",
-            n.saturating_sub(1)
-        ),
+        (Some(s), Some(n)) if s >= n => Err(Error::StartOutOfRange {
+            start: s,
+            query: query.to_owned(),
+            frames: n,
+        }),
         (Some(s), _) => Ok(s),
         (None, Some(n)) => Ok((n / 2).min(n.saturating_sub(10))),
         (None, None) => Ok(0),
@@ -301,11 +302,13 @@ fn file_part(name: &str) -> String {
 }
 
 /// Figures of an earlier report that this one did not draw (their inputs are gone).
-fn remove_stale_figures(dir: &Path, figures: &[Figure]) -> anyhow::Result<()> {
-    for entry in
-        std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?
-    {
-        let path = entry?.path();
+fn remove_stale_figures(dir: &Path, figures: &[Figure]) -> Result<()> {
+    let list = |source| Error::List {
+        path: dir.to_path_buf(),
+        source,
+    };
+    for entry in std::fs::read_dir(dir).map_err(list)? {
+        let path = entry.map_err(list)?.path();
         let name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -314,8 +317,10 @@ fn remove_stale_figures(dir: &Path, figures: &[Figure]) -> anyhow::Result<()> {
             && name.ends_with(".png")
             && !figures.iter().any(|f| f.file == name)
         {
-            std::fs::remove_file(&path)
-                .with_context(|| format!("{}: cannot remove a stale figure", path.display()))?;
+            std::fs::remove_file(&path).map_err(|source| Error::RemoveStale {
+                path: path.clone(),
+                source,
+            })?;
         }
     }
     Ok(())
@@ -326,5 +331,43 @@ fn fmt3(v: Option<f64>) -> String {
     match v {
         Some(x) if x.is_finite() => format!("{x:.3}"),
         _ => "–".to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error and its sources, as the binary prints them (anyhow's `{:#}`).
+    fn chain(e: &Error) -> String {
+        let mut text = e.to_string();
+        let mut source = std::error::Error::source(e);
+        while let Some(s) = source {
+            text.push_str(&format!(": {s}"));
+            source = s.source();
+        }
+        text
+    }
+
+    #[test]
+    fn a_folder_without_a_manifest_is_refused_with_the_whole_chain() {
+        let missing = Path::new(env!("CARGO_MANIFEST_DIR")).join("no-such-run");
+        let err = report(&missing, &ReportOptions::default()).unwrap_err();
+        assert!(matches!(err, Error::NoSuchFolder { .. }), "{err:?}");
+        assert!(chain(&err).ends_with(
+            "not a run folder (no such folder); give the folder `larc run --out` wrote"
+        ));
+        // The crate's own folder is a folder, but no run folder: nothing is written into it.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let err = chain(&report(&dir, &ReportOptions::default()).unwrap_err());
+        assert!(
+            err.starts_with(&format!(
+                "{}: `larc report` needs a run folder written by `larc run`: {}: not a run folder (no manifest.json)",
+                dir.display(),
+                dir.display()
+            )),
+            "{err}"
+        );
+        assert!(!dir.join("report").exists());
     }
 }

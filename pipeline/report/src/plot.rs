@@ -8,10 +8,11 @@
 use std::ops::Range;
 use std::sync::OnceLock;
 
-use anyhow::{Context, anyhow};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+
+use crate::{Error, Result};
 
 /// The font family every text uses (DejaVu Sans, registered from the embedded file).
 pub(crate) const FONT: &str = "sans-serif";
@@ -19,18 +20,12 @@ pub(crate) const FONT: &str = "sans-serif";
 static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// Registers the embedded font once; plotters' `ab_glyph` text has no other source of glyphs.
-pub(crate) fn ensure_font() -> anyhow::Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED.get_or_init(|| {
         plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok()
     });
-    if ok {
-        Ok(())
-    } else {
-        Err(anyhow!(
-            "the embedded DejaVu Sans font could not be loaded (a larc build defect)"
-        ))
-    }
+    if ok { Ok(()) } else { Err(Error::Font) }
 }
 
 /// A finished figure: PNG bytes and the image size.
@@ -48,12 +43,12 @@ pub(crate) type Chart<'a, 'b> =
 
 /// Plotters' errors carry the backend's error type; figures only need the message.
 pub(crate) trait Drawn<T> {
-    fn drawn(self) -> anyhow::Result<T>;
+    fn drawn(self) -> Result<T>;
 }
 
 impl<T, E: std::fmt::Display> Drawn<T> for Result<T, E> {
-    fn drawn(self) -> anyhow::Result<T> {
-        self.map_err(|e| anyhow!("drawing a figure: {e}"))
+    fn drawn(self) -> Result<T> {
+        self.map_err(|e| Error::Draw(e.to_string()))
     }
 }
 
@@ -61,8 +56,8 @@ impl<T, E: std::fmt::Display> Drawn<T> for Result<T, E> {
 pub(crate) fn render(
     width: u32,
     height: u32,
-    draw: impl FnOnce(&Area<'_>) -> anyhow::Result<()>,
-) -> anyhow::Result<Png> {
+    draw: impl FnOnce(&Area<'_>) -> Result<()>,
+) -> Result<Png> {
     ensure_font()?;
     let mut buf = vec![255u8; width as usize * height as usize * 3];
     {
@@ -77,7 +72,7 @@ pub(crate) fn render(
     })
 }
 
-fn encode_png(rgb: &[u8], width: u32, height: u32) -> anyhow::Result<Vec<u8>> {
+fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>> {
     use image::ImageEncoder;
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new_with_quality(
@@ -86,7 +81,7 @@ fn encode_png(rgb: &[u8], width: u32, height: u32) -> anyhow::Result<Vec<u8>> {
         image::codecs::png::FilterType::Adaptive,
     )
     .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-    .context("encoding a PNG")?;
+    .map_err(Error::EncodePng)?;
     Ok(bytes)
 }
 
@@ -119,11 +114,7 @@ pub(crate) const TICKS: u32 = 13;
 pub(crate) const LEGEND: u32 = 14;
 
 /// Splits off a header with a title (and an optional smaller second line); returns the rest.
-pub(crate) fn titled<'a>(
-    area: &Area<'a>,
-    title: &str,
-    subtitle: Option<&str>,
-) -> anyhow::Result<Area<'a>> {
+pub(crate) fn titled<'a>(area: &Area<'a>, title: &str, subtitle: Option<&str>) -> Result<Area<'a>> {
     let h = if subtitle.is_some() { 54 } else { 34 };
     let (head, rest) = area.split_vertically(h);
     let (w, _) = head.dim_in_pixel();
@@ -159,7 +150,7 @@ pub(crate) fn chart<'a, 'b>(
     area: &'a Area<'b>,
     x: Range<f64>,
     y: Range<f64>,
-) -> anyhow::Result<Chart<'a, 'b>> {
+) -> Result<Chart<'a, 'b>> {
     ChartBuilder::on(area)
         .margin(12)
         .margin_left(8)
@@ -178,7 +169,7 @@ pub(crate) fn axes(
     x_fmt: &dyn Fn(&f64) -> String,
     y_fmt: &dyn Fn(&f64) -> String,
     grid: bool,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let mut mesh = chart.configure_mesh();
     mesh.x_desc(x_desc)
         .y_desc(y_desc)
@@ -200,7 +191,7 @@ pub(crate) fn axes(
 pub(crate) fn legend<'a, 'b: 'a>(
     chart: &mut Chart<'a, 'b>,
     pos: SeriesLabelPosition,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     chart
         .configure_series_labels()
         .position(pos)
@@ -248,9 +239,9 @@ pub(crate) fn fit(img: &image::RgbImage, max_w: u32, max_h: u32) -> image::RgbIm
 }
 
 /// Blits an RGB picture with its top-left corner at pixel `(x, y)` of `area`.
-pub(crate) fn blit(area: &Area<'_>, img: image::RgbImage, x: i32, y: i32) -> anyhow::Result<()> {
+pub(crate) fn blit(area: &Area<'_>, img: image::RgbImage, x: i32, y: i32) -> Result<()> {
     let (w, h) = img.dimensions();
     let elem = BitMapElement::<(i32, i32)>::with_owned_buffer((x, y), (w, h), img.into_raw())
-        .context("a picture buffer of the wrong size (a larc defect)")?;
+        .ok_or(Error::PictureBuffer)?;
     area.draw(&elem).drawn()
 }

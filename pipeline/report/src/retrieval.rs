@@ -3,6 +3,7 @@
 
 use plotters::prelude::*;
 
+use crate::Result;
 use crate::plot::{self, Drawn, Png};
 
 /// One query's scores over every location, for Fig. 3.4.
@@ -21,7 +22,7 @@ pub(crate) struct QueryScores<'a> {
 }
 
 /// Fig. 3.4: a bar per location, true matches black, the others grey, the best marked.
-pub(crate) fn query_scores(q: &QueryScores<'_>) -> anyhow::Result<Png> {
+pub(crate) fn query_scores(q: &QueryScores<'_>) -> Result<Png> {
     let n = q.scores.len();
     let max = q.scores.iter().copied().fold(0.0f64, f64::max);
     let best = best_location(&q.scores);
@@ -119,7 +120,7 @@ pub(crate) struct RocCurve {
 }
 
 /// Fig. 3.6: ROC curves with their AUC in the legend and the chance diagonal in red.
-pub(crate) fn roc(title: &str, subtitle: &str, curves: &[RocCurve]) -> anyhow::Result<Png> {
+pub(crate) fn roc(title: &str, subtitle: &str, curves: &[RocCurve]) -> Result<Png> {
     plot::render(720, 680, |root| {
         let area = plot::titled(root, title, Some(subtitle))?;
         let mut chart = plot::chart(&area, 0.0..1.0, 0.0..1.0)?;
@@ -187,7 +188,7 @@ pub(crate) struct ScoreMatrix<'a> {
 /// Fig. 3.7: queries left to right, locations bottom to top, darker = higher score (each query
 /// scaled to its own best), true matches marked in red. The grey image is built with the
 /// `image` crate and blitted; plotters draws the axes and the marks.
-pub(crate) fn score_matrix(m: &ScoreMatrix<'_>) -> anyhow::Result<Png> {
+pub(crate) fn score_matrix(m: &ScoreMatrix<'_>) -> Result<Png> {
     let (q, n) = (m.queries.max(1), m.locations.max(1));
     // About 640 px on the long side, whole pixels per cell when the matrix is small.
     let long = q.max(n) as f64;

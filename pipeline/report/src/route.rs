@@ -2,13 +2,13 @@
 //! images (Figs. 4.3–4.5), positional entropy per step (Figs. 4.6, 4.7), the maxima maps
 //! (Fig. 4.8), entropy box plots (Fig. 4.9) and misses per step (Fig. 4.12).
 
-use anyhow::Context;
 use larc_hmm::{ForwardFilter, QuerySequence, Summary};
 use larc_metrics::route::StepStats;
 use larc_schemas::location_index::LocationCatalog;
 use plotters::prelude::*;
 
 use crate::plot::{self, Drawn, Png};
+use crate::{Error, Result};
 
 /// The belief after one step of a filter run.
 pub(crate) struct Step {
@@ -28,13 +28,16 @@ pub(crate) fn run_filter(
     params: &larc_hmm::Params,
     start: u32,
     steps: u32,
-) -> anyhow::Result<Vec<Step>> {
-    let mut f = ForwardFilter::new(catalog, params).context("setting up the HMM filter")?;
+) -> Result<Vec<Step>> {
+    let mut f = ForwardFilter::new(catalog, params).map_err(Error::FilterSetup)?;
     let end = (start as usize + steps as usize).min(seq.len());
     let mut out = Vec::new();
     for t in start as usize..end {
-        f.step(seq.frame(t))
-            .with_context(|| format!("filtering {} frame {t}", seq.traversal))?;
+        f.step(seq.frame(t)).map_err(|source| Error::FilterStep {
+            traversal: seq.traversal.clone(),
+            frame: t,
+            source,
+        })?;
         out.push(Step {
             step: (t - start as usize + 1) as u32,
             query: t as u32,
@@ -63,7 +66,7 @@ pub(crate) struct Convergence<'a> {
     pub pictures: Vec<Picture>,
 }
 
-pub(crate) fn convergence(c: &Convergence<'_>) -> anyhow::Result<Png> {
+pub(crate) fn convergence(c: &Convergence<'_>) -> Result<Png> {
     let with_pictures = !c.pictures.is_empty();
     let width = if with_pictures { 1500 } else { 1000 };
     let panel_h = 235;
@@ -168,7 +171,7 @@ pub(crate) fn convergence(c: &Convergence<'_>) -> anyhow::Result<Png> {
 }
 
 /// A small heading over a panel; returns the rest of the panel.
-fn panel_title<'a>(area: &plot::Area<'a>, text: &str) -> anyhow::Result<plot::Area<'a>> {
+fn panel_title<'a>(area: &plot::Area<'a>, text: &str) -> Result<plot::Area<'a>> {
     let (head, rest) = area.split_vertically(24);
     head.draw(&Text::new(
         text.to_owned(),
@@ -204,7 +207,7 @@ pub(crate) fn entropy_lines(
     lines: &[EntropyLine],
     uniform: f64,
     legend_at: SeriesLabelPosition,
-) -> anyhow::Result<Png> {
+) -> Result<Png> {
     let steps = lines
         .iter()
         .flat_map(|l| l.points.iter().map(|p| p.0))
@@ -309,7 +312,7 @@ pub(crate) fn maxima(
     starts: u32,
     locations: u32,
     y_desc: &str,
-) -> anyhow::Result<Png> {
+) -> Result<Png> {
     let cols = panels.len().max(1);
     plot::render(520 * cols as u32, 600, |root| {
         let area = plot::titled(root, title, Some(subtitle))?;
@@ -378,7 +381,7 @@ pub(crate) fn entropy_boxes(
     title: &str,
     subtitle: &str,
     panels: &[(String, Vec<StepStats>)],
-) -> anyhow::Result<Png> {
+) -> Result<Png> {
     let cols = panels.len().max(1);
     let top = panels
         .iter()
@@ -480,7 +483,7 @@ pub(crate) struct MissLines {
 }
 
 /// Fig. 4.12: the fraction of misses per step (and, dashed, of wrong estimates).
-pub(crate) fn misses(title: &str, subtitle: &str, lines: &[MissLines]) -> anyhow::Result<Png> {
+pub(crate) fn misses(title: &str, subtitle: &str, lines: &[MissLines]) -> Result<Png> {
     let last = lines
         .iter()
         .flat_map(|l| l.misses.iter().map(|p| p.0))

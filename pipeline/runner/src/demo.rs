@@ -555,6 +555,7 @@ fn write_report(run: &Path, progress: &Progress) -> Option<PathBuf> {
     match larc_report::report(run, &larc_report::ReportOptions::default()) {
         Ok(r) => Some(r.index_html),
         Err(e) => {
+            let e = anyhow::Error::from(e);
             progress.note(&format!("demo: no report for {}: {e:#}", run.display()));
             None
         }
