@@ -413,6 +413,7 @@ fn parquet_tables_at(path: &std::path::Path) {
                 }
                 Table::Scores => larc_schemas::scores::from_batch(&batch, &origin).map(|r| r.len()),
                 Table::Posteriors => posteriors::from_batch(&batch, &origin).map(|r| r.len()),
+                Table::Truth => larc_schemas::truth::from_batch(&batch, &origin).map(|r| r.len()),
                 Table::Metrics => metrics::from_batch(&batch, &origin).map(|r| r.len()),
             };
             if let Ok(n) = rows {

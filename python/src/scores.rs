@@ -263,12 +263,14 @@ pub fn metrics_tables(
         let spec = truth.spec()?;
         let mut out = serde_json::Map::new();
         if let Some(s) = &scores {
+            let truth = larc_kernels::metrics::resolve_truth(s, &spec)?;
             let (report, _) =
-                larc_kernels::metrics::retrieval_metrics(s, &spec, &Default::default())?;
+                larc_kernels::metrics::retrieval_metrics(s, &truth, &Default::default())?;
             out.insert("lar".into(), serde_json::to_value(&report)?);
         }
         if let Some(p) = &posteriors {
-            let (report, _) = larc_kernels::metrics::route_metrics(p, scores.as_deref(), &spec)?;
+            let truth = larc_kernels::metrics::resolve_truth(p, &spec)?;
+            let (report, _) = larc_kernels::metrics::route_metrics(p, scores.as_deref(), &truth)?;
             out.insert("larc".into(), serde_json::to_value(&report)?);
         }
         if out.is_empty() {

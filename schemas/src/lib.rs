@@ -24,6 +24,7 @@
 //! | [`location_index`] | index | location |
 //! | [`scores`] | score | (query, location) pair kept |
 //! | [`posteriors`] | filter | query step of a filter run |
+//! | [`truth`] | truth | query: its true locations in the map |
 //! | [`metrics`] | metrics | metric value or curve point |
 //!
 //! [`columns`] has the typed column accessors the stages' Arrow adapters use, and [`pixels`]
@@ -42,6 +43,7 @@ pub mod posteriors;
 mod provenance;
 pub mod scores;
 mod table;
+pub mod truth;
 pub mod vocabulary;
 pub mod words;
 

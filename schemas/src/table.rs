@@ -7,7 +7,8 @@ use arrow_schema::{Schema, SchemaRef};
 use crate::error::{Result, SchemaError};
 use crate::provenance::{KEY_SCHEMA_VERSION, KEY_TABLE};
 use crate::{
-    descriptors, frames, keypoints, location_index, metrics, posteriors, scores, vocabulary, words,
+    descriptors, frames, keypoints, location_index, metrics, posteriors, scores, truth, vocabulary,
+    words,
 };
 
 /// A table that crosses a stage boundary.
@@ -21,12 +22,13 @@ pub enum Table {
     LocationIndex,
     Scores,
     Posteriors,
+    Truth,
     Metrics,
 }
 
 impl Table {
     /// Every table, in data-flow order.
-    pub const ALL: [Table; 9] = [
+    pub const ALL: [Table; 10] = [
         Table::Frames,
         Table::Keypoints,
         Table::Descriptors,
@@ -35,6 +37,7 @@ impl Table {
         Table::LocationIndex,
         Table::Scores,
         Table::Posteriors,
+        Table::Truth,
         Table::Metrics,
     ];
 
@@ -49,6 +52,7 @@ impl Table {
             Table::LocationIndex => "location_index",
             Table::Scores => "scores",
             Table::Posteriors => "posteriors",
+            Table::Truth => "truth",
             Table::Metrics => "metrics",
         }
     }
@@ -69,6 +73,7 @@ impl Table {
             Table::LocationIndex => location_index::VERSION,
             Table::Scores => scores::VERSION,
             Table::Posteriors => posteriors::VERSION,
+            Table::Truth => truth::VERSION,
             Table::Metrics => metrics::VERSION,
         }
     }
@@ -84,6 +89,7 @@ impl Table {
             Table::LocationIndex => location_index::schema(),
             Table::Scores => scores::schema(),
             Table::Posteriors => posteriors::schema(),
+            Table::Truth => truth::schema(),
             Table::Metrics => metrics::schema(),
         }
     }

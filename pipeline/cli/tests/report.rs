@@ -101,24 +101,23 @@ fn build_run(root: &Path) {
         &progress,
     )
     .unwrap();
-    let (lar, mut rows) = larc_kernels::metrics::retrieval_metrics(
-        &scores,
+    // The ground truth the metrics count against, as the truth stage writes it.
+    std::fs::create_dir_all(p("truth")).unwrap();
+    larc_kernels::metrics::truth(
+        &i("scores/day_right.parquet"),
         &larc_kernels::metrics::TruthSpec::FrameAligned {
             tolerance: 2,
             settings: vec![],
         },
-        &Default::default(),
+        serde_json::json!({}),
+        &p("truth/day_right.parquet"),
     )
     .unwrap();
-    let (larc_report, larc_rows) = larc_kernels::metrics::route_metrics(
-        &posteriors,
-        Some(&scores),
-        &larc_kernels::metrics::TruthSpec::FrameAligned {
-            tolerance: 2,
-            settings: vec![],
-        },
-    )
-    .unwrap();
+    let truth = larc_kernels::metrics::read_truth(&p("truth/day_right.parquet")).unwrap();
+    let (lar, mut rows) =
+        larc_kernels::metrics::retrieval_metrics(&scores, &truth, &Default::default()).unwrap();
+    let (larc_report, larc_rows) =
+        larc_kernels::metrics::route_metrics(&posteriors, Some(&scores), &truth).unwrap();
     rows.extend(larc_rows);
     let (kidnap, kidnap_rows) = larc_kernels::kidnap::kidnap(
         &[i("words/day_left.parquet")],
@@ -138,20 +137,6 @@ fn build_run(root: &Path) {
     std::fs::write(
         p("metrics.json"),
         serde_json::to_string_pretty(&metrics).unwrap(),
-    )
-    .unwrap();
-    // The ground truth the metrics used, as the metrics stage writes it with its table.
-    let truth = larc_kernels::metrics::query_truth(
-        &scores,
-        &larc_kernels::metrics::TruthSpec::FrameAligned {
-            tolerance: 2,
-            settings: vec![],
-        },
-    )
-    .unwrap();
-    std::fs::write(
-        p("ground_truth.json"),
-        serde_json::json!({"queries": {"day_right": truth}}).to_string(),
     )
     .unwrap();
     let prov = larc_schemas::Provenance::new(
@@ -214,9 +199,10 @@ fn fixture() -> &'static Fixture {
         o.remove("larc");
         o.remove("kidnap");
         std::fs::write(lar_only.join("metrics.json"), m.to_string()).unwrap();
+        std::fs::create_dir_all(lar_only.join("truth")).unwrap();
         std::fs::copy(
-            full.join("ground_truth.json"),
-            lar_only.join("ground_truth.json"),
+            full.join("truth/day_right.parquet"),
+            lar_only.join("truth/day_right.parquet"),
         )
         .unwrap();
         let (_, rows) = larc_io::tables::read_rows(
@@ -484,7 +470,7 @@ fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
         md.contains("Profile: `thesis`"),
         "a run whose pipeline names no profile"
     );
-    // True matches are the metrics' own (ground_truth.json), named in the captions.
+    // True matches are the metrics' own (truth/day_right.parquet), named in the captions.
     let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
     assert!(
         fig34
@@ -495,38 +481,49 @@ fn a_full_run_gets_every_figure_inline_with_the_metrics_numbers() {
     );
 }
 
-/// The report marks the true matches the metrics wrote, never ones it rebuilt: with
-/// `ground_truth.json` gone the captions say the marks are left out and why; with the file
-/// edited the marks follow the file.
+/// The report marks the true matches the metrics counted against, never ones it rebuilt:
+/// with `truth/day_right.parquet` gone the captions say the marks are left out and why; with
+/// the table rewritten the marks follow it.
 #[test]
-fn true_matches_come_from_the_ground_truth_the_metrics_wrote() {
+fn true_matches_come_from_the_truth_table_the_metrics_read() {
     larc_shared_data::require!();
     let f = fixture();
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     copy_dir(&f.full, &run);
-    std::fs::remove_file(run.join("ground_truth.json")).unwrap();
+    let table = run.join("truth/day_right.parquet");
+    std::fs::remove_file(&table).unwrap();
     let r = report_of(&run, &ReportOptions::default()).unwrap();
     let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
     assert!(
         fig34
             .caption
-            .contains("true matches not marked: the run has no ground_truth.json"),
+            .contains("true matches not marked: the run has no truth/day_right.parquet"),
         "{}",
         fig34.caption
     );
     // Every query's matches replaced by location 0 alone: one true match for the picked query.
-    let mut doc: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(f.full.join("ground_truth.json")).unwrap())
-            .unwrap();
-    for q in doc["queries"]["day_right"]["queries"]
-        .as_array_mut()
-        .unwrap()
-    {
-        q["locations"] = serde_json::json!([0]);
-    }
-    doc["queries"]["day_right"]["description"] = "edited by hand".into();
-    std::fs::write(run.join("ground_truth.json"), doc.to_string()).unwrap();
+    let mut truth =
+        larc_kernels::metrics::read_truth(&f.full.join("truth/day_right.parquet")).unwrap();
+    truth.meta.caption = "edited by hand".into();
+    let rows: Vec<_> = truth
+        .rows()
+        .iter()
+        .cloned()
+        .map(|mut r| {
+            r.locations = vec![0];
+            r
+        })
+        .collect();
+    let prov =
+        larc_schemas::Provenance::new(larc_schemas::Table::Truth, "truth", serde_json::json!({}))
+            .with_extra(larc_schemas::truth::META_KEY, truth.meta.to_json());
+    larc_io::tables::write_table(
+        &table,
+        &prov,
+        &[larc_schemas::truth::to_batch(&rows).unwrap()],
+    )
+    .unwrap();
     let r = report_of(&run, &ReportOptions::default()).unwrap();
     let fig34 = r.figures.iter().find(|f| f.thesis == "3.4").unwrap();
     assert!(

@@ -41,6 +41,9 @@ pub enum NodeKind {
     Posteriors(String),
     /// `posteriors/<q>` of the baseline: SeqSLAM's sequence search over the thumbnails.
     Sequence(String),
+    /// `truth/<q>`: the ground truth of query traversal `q` resolved against the map of its
+    /// scores.
+    Truth(String),
     /// `kidnap`: the thesis §3.2 experiment.
     Kidnap,
     /// `metrics` of everything.
@@ -102,18 +105,18 @@ impl Node {
     }
 }
 
-/// The ground truth the metrics used (written by the metrics node with its table).
-pub const GROUND_TRUTH: &str = "ground_truth.json";
-
 /// The metrics in JSON (written by the metrics node with its table; `report` and `compare`
 /// read it, so it is verified like the table).
 pub const METRICS_JSON: &str = "metrics.json";
 
-/// Files that kidnapping writes besides its metrics table.
-pub const KIDNAP_EXTRAS: [&str; 3] = [
+/// Files that kidnapping writes besides its metrics table: each partition's scores and the
+/// truth its forced choices were counted against.
+pub const KIDNAP_EXTRAS: [&str; 5] = [
     "kidnap/outcome.json",
     "kidnap/scores_A.parquet",
     "kidnap/scores_B.parquet",
+    "kidnap/truth_A.parquet",
+    "kidnap/truth_B.parquet",
 ];
 
 fn node(kind: &str, t: &str) -> Source {
@@ -335,6 +338,7 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
     let sparams = p.tfidf.score_params();
     let mut metric_scores = Vec::new();
     let mut metric_posteriors = Vec::new();
+    let mut metric_truths = Vec::new();
     for q in &p.roles.queries {
         let mut inputs = vec![Source::Node("location_index".to_owned()), node("words", q)];
         if needs_time(sparams.query) {
@@ -358,9 +362,12 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
             ));
             metric_posteriors.push(node("posteriors", q));
         }
+        nodes.push(truth_node(p, q)?);
+        metric_truths.push(node("truth", q));
     }
     let mut metric_inputs: Vec<Source> = sorted(metric_scores);
     metric_inputs.extend(sorted(metric_posteriors));
+    metric_inputs.extend(sorted(metric_truths));
     if let Some(k) = &p.kidnap {
         let mut kidnap = Node::new(
             NodeKind::Kidnap,
@@ -381,9 +388,29 @@ fn thesis_plan(p: &PipelineFile) -> anyhow::Result<Vec<Node>> {
         serde_json::json!({"ground_truth": p.ground_truth, "metrics": p.metrics}),
         metric_inputs,
     );
-    metrics.extras = vec![GROUND_TRUTH.to_owned(), METRICS_JSON.to_owned()];
+    metrics.extras = vec![METRICS_JSON.to_owned()];
     nodes.push(metrics);
     Ok(nodes)
+}
+
+/// `truth/<q>`: the `[ground_truth]` resolved for the queries of `scores/<q>` (its catalogues)
+/// and the match file it names, if any.
+fn truth_node(p: &PipelineFile, q: &str) -> anyhow::Result<Node> {
+    let gt = &p.ground_truth;
+    let mut inputs = vec![node("scores", q)];
+    inputs.extend(
+        [&gt.matches_bmp, &gt.matches_csv]
+            .into_iter()
+            .flatten()
+            .map(|f| Source::File(f.clone())),
+    );
+    Ok(Node::new(
+        NodeKind::Truth(q.to_owned()),
+        StageId::Truth,
+        format!("truth/{q}"),
+        serde_json::json!({"ground_truth": gt}),
+        inputs,
+    ))
 }
 
 /// Inputs in name order (the metrics' key lists its scores, then its posteriors, by query name).
@@ -514,7 +541,8 @@ mod tests {
     fn the_thesis_plan_is_the_thesis_pipeline_in_stage_order() {
         let nodes = plan_of("profile = \"thesis\"", "");
         assert_ordered(&nodes);
-        // Each traversal's front end, then the map, the scores, the filter and the metrics.
+        // Each traversal's front end, then the map, the scores, the filter, the ground truth
+        // resolved for the scores' map, and the metrics.
         assert_eq!(
             names_of(&nodes),
             [
@@ -530,6 +558,7 @@ mod tests {
                 "location_index",
                 "scores/b",
                 "posteriors/b",
+                "truth/b",
                 "metrics"
             ]
         );

@@ -30,8 +30,9 @@ pub struct KidnapOutcome {
 }
 
 /// Labels of a catalogue's locations: the label map's value for the traversal when there is
-/// one, else the span's own label, else the frame range for windows.
-fn labels(
+/// one, else the span's own label, else the frame range for windows. Equal labels are the same
+/// place (the report names a partition's locations by them too).
+pub fn labels(
     catalog: &LocationCatalog,
     grouping: Grouping,
     map: &BTreeMap<String, String>,
@@ -113,14 +114,29 @@ fn partition(
     }
     let loc_labels = labels(&locations, grouping, map);
     let query_labels = labels(&query_catalog, grouping, map);
-    Ok(larc_metrics::retrieval::kidnap_partition(
+    let (result, metric_rows, truth) = larc_metrics::retrieval::kidnap_partition(
         name,
         &rows,
         &locations,
         &query_catalog,
         &loc_labels,
         &query_labels,
-    )?)
+    )?;
+    if let Some(dir) = out {
+        let prov = Provenance::new(
+            Table::Truth,
+            "kidnap",
+            serde_json::json!({"partition": name, "location": grouping.to_string()}),
+        )
+        .with_traversals(queries.counts().clone())
+        .with_extra(larc_schemas::truth::META_KEY, truth.meta.to_json());
+        tables::write_table(
+            &dir.join(format!("truth_{name}.parquet")),
+            &prov,
+            &[larc_schemas::truth::to_batch(truth.rows())?],
+        )?;
+    }
+    Ok((result, metric_rows))
 }
 
 /// Runs both partitions. With `out`, writes each partition's scores and the metrics table there.
@@ -137,7 +153,13 @@ pub fn kidnap(
     }
     if let Some(dir) = out {
         let inputs: Vec<&Path> = a.iter().chain(b).map(|i| i.path.as_path()).collect();
-        for name in ["scores_A.parquet", "scores_B.parquet", "metrics.parquet"] {
+        for name in [
+            "scores_A.parquet",
+            "scores_B.parquet",
+            "truth_A.parquet",
+            "truth_B.parquet",
+            "metrics.parquet",
+        ] {
             tables::refuse_overwriting_input(&dir.join(name), &inputs)?;
         }
         std::fs::create_dir_all(dir)

@@ -2,17 +2,20 @@
 //! against the ground truth of a run (frame-aligned, a match matrix, a CSV of matches, labels).
 
 use crate::batches::READ_BATCH;
-use crate::score::{ScoresTable, open_scores};
+use crate::score::open_scores;
+use crate::stage::StageId;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use larc_metrics::truth::TruthTable;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::metrics::MetricRow;
 use larc_schemas::scores::{self};
-use larc_schemas::{Table, TraversalCounts, posteriors};
+use larc_schemas::truth::{self, TruthMeta};
+use larc_schemas::{Provenance, Table, TraversalCounts, posteriors};
 
-use larc_io::tables::TableReader;
+use larc_io::tables::{self, Input, TableReader, WrittenTable};
 
 /// How query traversals are aligned with reference traversals, for frame-aligned ground truth:
 /// explicit `query=reference` pairs, else every query traversal against the only reference
@@ -70,9 +73,59 @@ pub enum TruthSpec {
     Labels,
 }
 
+/// What a ground truth is resolved against: the map's locations and every query that was
+/// asked (the query traversals' frames, or the query groups), from a scores or posteriors
+/// table's catalogues.
+struct TruthScope {
+    locations: LocationCatalog,
+    /// Query groups, for group queries.
+    queries: Option<LocationCatalog>,
+    traversals: TraversalCounts,
+}
+
+impl TruthScope {
+    /// The catalogues of a scores table, or of a posteriors table (whose queries are frames).
+    fn of(path: &Path) -> anyhow::Result<TruthScope> {
+        let origin = path.display().to_string();
+        let Some(prov) = tables::peek(path)?.0 else {
+            bail!("{origin}: no larc metadata: the table does not say which locations exist");
+        };
+        if prov.table != Table::Scores && prov.table != Table::Posteriors {
+            bail!(
+                "{origin}: a `{}` table; ground truth is resolved for a scores or posteriors table",
+                prov.table
+            );
+        }
+        let catalog = |key: &str| {
+            prov.extra
+                .get(key)
+                .map(|text| LocationCatalog::from_json(text, &origin))
+                .transpose()
+        };
+        let Some(locations) = catalog("locations")? else {
+            bail!(
+                "{origin}: no larc.locations metadata: the table does not say which locations exist"
+            );
+        };
+        Ok(TruthScope {
+            locations,
+            queries: catalog("queries")?,
+            traversals: prov.traversals.clone(),
+        })
+    }
+
+    fn universe(&self) -> larc_metrics::retrieval::QueryUniverse {
+        use larc_metrics::retrieval::QueryUniverse;
+        match &self.queries {
+            Some(q) => QueryUniverse::Groups(q.clone()),
+            None => QueryUniverse::Frames(self.traversals.clone()),
+        }
+    }
+}
+
 fn truth_for(
     spec: &TruthSpec,
-    t: &ScoresTable,
+    t: &TruthScope,
 ) -> anyhow::Result<larc_metrics::retrieval::GroundTruth> {
     use larc_metrics::retrieval::GroundTruth;
     Ok(match spec {
@@ -81,10 +134,10 @@ fn truth_for(
             settings: s,
         } => GroundTruth::FrameAligned {
             tolerance: *tolerance,
-            reference: settings(s, &t.provenance.traversals, &t.locations)?,
+            reference: settings(s, &t.traversals, &t.locations)?,
         },
         TruthSpec::MatchBmp(path) | TruthSpec::MatchCsv(path) => {
-            match_table(spec, path, &t.provenance.traversals, &t.locations)?
+            match_table(spec, path, &t.traversals, &t.locations)?
         }
         TruthSpec::Labels => GroundTruth::Labels {
             queries: match &t.queries {
@@ -152,19 +205,6 @@ fn single(names: &[String], role: &str) -> anyhow::Result<String> {
     }
 }
 
-/// The ground truth the metrics of a scores table use, per query: written by the metrics
-/// stage as `ground_truth.json` of a run, so that the report draws the metrics' truth instead
-/// of rebuilding it.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct QueryTruth {
-    /// In words, as the metrics say it (`frame-aligned ±2 (day_left → day_right)`, `table`, …).
-    pub description: String,
-    /// The tolerance in frames, for frame-aligned ground truth.
-    pub tolerance: Option<u32>,
-    /// Every query of the table, with its true locations.
-    pub queries: Vec<larc_metrics::retrieval::TrueMatches>,
-}
-
 /// The ground truth in words for a figure's caption: `frame-aligned ±2 frames along day_left`
 /// (one query traversal), `the matches of samples_GT.bmp`, `equal labels`.
 fn describe(
@@ -195,32 +235,57 @@ fn describe(
     }
 }
 
-/// The ground truth of the queries of a scores table under `spec` (its catalogues only are
-/// read, not its rows).
-pub fn query_truth(scores_path: &Path, spec: &TruthSpec) -> anyhow::Result<QueryTruth> {
-    let (t, _) = open_scores(scores_path)?;
-    let truth = truth_for(spec, &t)?;
-    let universe = match &t.queries {
-        Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
-        None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
+/// The ground truth of the queries of a scores (or posteriors) table under `spec`, resolved
+/// against its map: the one resolution every metric, the kidnap page and the report count
+/// against (only the table's catalogues are read, not its rows).
+pub fn resolve_truth(table: &Path, spec: &TruthSpec) -> anyhow::Result<TruthTable> {
+    let scope = TruthScope::of(table)?;
+    let truth = truth_for(spec, &scope)?;
+    let mut resolved = TruthTable::resolve(&truth, &scope.locations, &scope.universe())
+        .with_context(|| table.display().to_string())?;
+    resolved.meta.caption = describe(spec, &truth, &scope.traversals);
+    Ok(resolved)
+}
+
+/// The truth stage: `spec` resolved for the queries of `scores`, written to `out` as a `truth`
+/// table with `params` (the pipeline's `[ground_truth]`) and the scores it was resolved for.
+pub fn truth(
+    scores: &Input,
+    spec: &TruthSpec,
+    params: serde_json::Value,
+    out: &Path,
+) -> anyhow::Result<WrittenTable> {
+    let resolved = resolve_truth(&scores.path, spec)?;
+    let prov = Provenance::new(Table::Truth, StageId::Truth.name(), params)
+        .with_input(scores.name.clone(), scores.hash()?)
+        .with_traversals(scores_traversals(&scores.path)?)
+        .with_extra(truth::META_KEY, resolved.meta.to_json());
+    let batch = truth::to_batch(resolved.rows())?;
+    Ok(tables::write_table(out, &prov, &[batch])?)
+}
+
+fn scores_traversals(path: &Path) -> anyhow::Result<TraversalCounts> {
+    Ok(open_scores(path)?.0.provenance.traversals)
+}
+
+/// A `truth` table read back.
+pub fn read_truth(path: &Path) -> anyhow::Result<TruthTable> {
+    let origin = path.display().to_string();
+    let (prov, rows) = tables::read_rows(path, Table::Truth, truth::from_batch)?;
+    let meta = match prov.extra.get(truth::META_KEY) {
+        Some(text) => TruthMeta::from_json(text, &origin)?,
+        None => bail!("{origin}: no larc.{} metadata", truth::META_KEY),
     };
-    let queries = larc_metrics::retrieval::true_matches(&t.locations, &universe, &truth)
-        .with_context(|| scores_path.display().to_string())?;
-    Ok(QueryTruth {
-        description: describe(spec, &truth, &t.provenance.traversals),
-        tolerance: truth.tolerance(),
-        queries,
-    })
+    Ok(TruthTable::new(meta, rows))
 }
 
 /// LA-R metrics of a scores table.
 pub fn retrieval_metrics(
     scores_path: &Path,
-    spec: &TruthSpec,
+    truth: &TruthTable,
     params: &larc_metrics::retrieval::Params,
 ) -> anyhow::Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
     let (t, mut reader) = open_scores(scores_path)?;
-    let truth = truth_for(spec, &t)?;
     let universe = match &t.queries {
         Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
         None => larc_metrics::retrieval::QueryUniverse::Frames(t.provenance.traversals.clone()),
@@ -229,7 +294,7 @@ pub fn retrieval_metrics(
     // sorted on disk, so that memory follows the map, not the scores table.
     let origin = reader.origin();
     let mut acc =
-        larc_metrics::retrieval::RetrievalAccumulator::new(&t.locations, &universe, &truth, params)
+        larc_metrics::retrieval::RetrievalAccumulator::new(&t.locations, &universe, truth, params)
             .with_context(|| origin.clone())?;
     let mut pairs = crate::spill::PairSort::new();
     let mut push = |p| pairs.push(p);
@@ -260,7 +325,7 @@ pub fn retrieval_metrics(
 pub fn route_metrics(
     posteriors_path: &Path,
     scores_path: Option<&Path>,
-    spec: &TruthSpec,
+    truth: &TruthTable,
 ) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
     let origin = posteriors_path.display().to_string();
     let mut posteriors =
@@ -270,38 +335,12 @@ pub fn route_metrics(
         Some(text) => LocationCatalog::from_json(text, &origin)?,
         None => bail!("{origin}: no larc.locations metadata"),
     };
-    let truth = match spec {
-        TruthSpec::FrameAligned {
-            tolerance,
-            settings: explicit,
-        } => larc_metrics::route::RouteTruth::frame_aligned(
-            *tolerance,
-            settings(explicit, &prov.traversals, &catalog)?,
-        ),
-        TruthSpec::MatchCsv(path) | TruthSpec::MatchBmp(path) => {
-            let table = match_table(spec, path, &prov.traversals, &catalog)?;
-            let larc_metrics::retrieval::GroundTruth::Table { matches } = table else {
-                bail!("{}: not a table of matches", path.display());
-            };
-            // Each query traversal's setting: the reference traversal its matches are on.
-            let mut own: BTreeMap<String, String> = BTreeMap::new();
-            for ((qt, _), refs) in &matches {
-                if let Some((rt, _)) = refs.first() {
-                    own.entry(qt.clone()).or_insert_with(|| rt.clone());
-                }
-            }
-            larc_metrics::route::RouteTruth::table(own, matches)
-        }
-        TruthSpec::Labels => {
-            bail!("route metrics need frame-aligned ground truth or a table of matches, not labels")
-        }
-    };
     // Both tables a batch at a time: the metrics keep counts and the multistart entropies,
     // not the rows.
     let mut acc = larc_metrics::route::RouteAccumulator::new(
         &catalog,
         &prov.traversals,
-        &truth,
+        truth,
         scores_path.is_some(),
     );
     for batch in posteriors.by_ref() {
@@ -322,28 +361,24 @@ pub fn route_metrics(
     // What the ground truth makes of the map (every pair a match, one location) is seen from
     // the scores' catalogues; the filter's numbers share it.
     // (A map of one location is the route metrics' own warning.)
-    if let Some(path) = scores_path
-        && !matches!(spec, TruthSpec::Labels)
-        && catalog.len() >= 2
-    {
-        report.warnings.extend(truth_warnings(path, spec)?);
+    if scores_path.is_some() && catalog.len() >= 2 {
+        report
+            .warnings
+            .extend(truth_warnings(truth, catalog.len() as u64));
     }
     let metric_rows = larc_metrics::route::to_metric_rows(&report);
     Ok((report, metric_rows))
 }
 
-/// What the ground truth `spec` makes of a scores table's queries and map, when it makes
-/// their metrics meaningless ([`larc_metrics::retrieval::truth_warnings`]).
-pub fn truth_warnings(scores_path: &Path, spec: &TruthSpec) -> anyhow::Result<Vec<String>> {
-    let (t, _) = open_scores(scores_path)?;
-    let truth = query_truth(scores_path, spec)?;
-    let queries = truth.queries.len() as u64;
-    let locations = t.locations.len() as u64;
-    let positives: u64 = truth.queries.iter().map(|q| q.locations.len() as u64).sum();
-    Ok(larc_metrics::retrieval::truth_warnings(
+/// What `truth` makes of its queries and a map of `locations`, when it makes their metrics
+/// meaningless ([`larc_metrics::retrieval::truth_warnings`]).
+pub fn truth_warnings(truth: &TruthTable, locations: u64) -> Vec<String> {
+    let queries = truth.rows().len() as u64;
+    let positives: u64 = truth.rows().iter().map(|q| q.locations.len() as u64).sum();
+    larc_metrics::retrieval::truth_warnings(
         queries,
         locations,
         positives,
         (queries * locations).saturating_sub(positives),
-    ))
+    )
 }

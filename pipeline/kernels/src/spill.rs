@@ -334,6 +334,7 @@ mod metrics_on_disk {
         let params = Params::default();
         let want = evaluate_rows(&rows, &catalog, &universe, &truth, &params, None).unwrap();
 
+        let truth = larc_metrics::truth::TruthTable::resolve(&truth, &catalog, &universe).unwrap();
         let mut acc = RetrievalAccumulator::new(&catalog, &universe, &truth, &params).unwrap();
         let mut pairs = PairSort::new();
         let mut push = |p| pairs.push(p);

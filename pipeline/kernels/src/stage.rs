@@ -77,6 +77,9 @@ pub enum StageId {
     Scores,
     /// The filtered estimates along a route (LA-RC), or SeqSLAM's sequence search.
     Posteriors,
+    /// The ground truth of a query traversal resolved against the map: each query's true
+    /// locations, what the metrics and the report count against.
+    Truth,
     /// The thesis' kidnapping experiment.
     Kidnap,
     /// Recall@K, ROC/PR AUC, per-step accuracy, entropy of everything.
@@ -92,7 +95,7 @@ pub struct UnknownStage {
 
 impl StageId {
     /// Every stage, in pipeline order.
-    pub const ALL: [StageId; 11] = [
+    pub const ALL: [StageId; 12] = [
         StageId::Decode,
         StageId::Keypoints,
         StageId::Histograms,
@@ -102,6 +105,7 @@ impl StageId {
         StageId::Global,
         StageId::Scores,
         StageId::Posteriors,
+        StageId::Truth,
         StageId::Kidnap,
         StageId::Metrics,
     ];
@@ -118,6 +122,7 @@ impl StageId {
             StageId::Global => "global",
             StageId::Scores => "scores",
             StageId::Posteriors => "posteriors",
+            StageId::Truth => "truth",
             StageId::Kidnap => "kidnap",
             StageId::Metrics => "metrics",
         }
@@ -132,6 +137,7 @@ impl StageId {
             StageId::Index => &["location_index", "tfidf"],
             StageId::Scores => &["score"],
             StageId::Posteriors => &["filter", "hmm"],
+            StageId::Truth => &["ground_truth"],
             StageId::Keypoints
             | StageId::Vocabulary
             | StageId::Global
@@ -165,9 +171,9 @@ impl StageId {
             StageId::Words => &[Table::Vocabulary, Table::Descriptors],
             StageId::Index => &[Table::Words],
             StageId::Scores => &[Table::LocationIndex, Table::Words, Table::Descriptors],
-            StageId::Posteriors => &[Table::Scores],
+            StageId::Posteriors | StageId::Truth => &[Table::Scores],
             StageId::Kidnap => &[Table::Frames, Table::Words],
-            StageId::Metrics => &[Table::Scores, Table::Posteriors],
+            StageId::Metrics => &[Table::Scores, Table::Posteriors, Table::Truth],
         }
     }
 
@@ -182,6 +188,7 @@ impl StageId {
             StageId::Index => Table::LocationIndex,
             StageId::Scores => Table::Scores,
             StageId::Posteriors => Table::Posteriors,
+            StageId::Truth => Table::Truth,
             StageId::Kidnap | StageId::Metrics => Table::Metrics,
         }
     }
@@ -196,6 +203,7 @@ impl StageId {
             StageId::Index | StageId::Scores => "tfidf",
             StageId::Global => "global",
             StageId::Posteriors => "hmm",
+            StageId::Truth => "ground_truth",
             StageId::Kidnap => "kidnap",
             StageId::Metrics => "metrics",
         }
@@ -211,6 +219,7 @@ impl StageId {
             StageId::Decode
             | StageId::Vocabulary
             | StageId::Index
+            | StageId::Truth
             | StageId::Kidnap
             | StageId::Metrics => None,
         }
@@ -244,6 +253,7 @@ impl StageId {
             StageId::Decode
             | StageId::Vocabulary
             | StageId::Index
+            | StageId::Truth
             | StageId::Kidnap
             | StageId::Metrics => &[],
         }

@@ -1,17 +1,16 @@
 //! What a report reads from a run folder: the manifest (it makes a folder a run folder),
-//! `metrics.json`, `metrics.parquet`, and which tables exist, plus the ground truth
-//! reconstructed from the metrics so that figures can mark true matches.
+//! `metrics.json`, `metrics.parquet`, and which tables exist, plus the ground truth the metrics
+//! counted against (the `truth` tables), so that figures can mark true matches.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use larc_metrics::retrieval::{KidnapPartition, KidnapReport, RetrievalReport, TrueMatches};
+use larc_metrics::retrieval::{KidnapPartition, KidnapReport, RetrievalReport};
 use larc_metrics::route::RouteReport;
 use larc_schemas::Table;
 
 use larc_schemas::metrics::MetricRow;
-use larc_schemas::scores::ScoreRow;
 use serde::Deserialize;
 
 use larc_io::run_folder::{Manifest, RunFolder};
@@ -309,106 +308,28 @@ fn tables_in(dir: &Path) -> anyhow::Result<BTreeMap<String, PathBuf>> {
 }
 
 /// Which locations truly match each query of one query traversal (or kidnap partition), as
-/// the metrics decided it: read from the run's `ground_truth.json`, which the metrics stage
-/// writes with its table, or computed by `larc_metrics` for the kidnap partitions.
-#[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Truth {
-    description: String,
-    /// Query id → ascending true location ids.
-    matches: BTreeMap<u32, Vec<u32>>,
-}
+/// the metrics counted it: the run's `truth/<q>.parquet` (or `kidnap/truth_<partition>.parquet`).
+pub(crate) use larc_metrics::truth::TruthTable as Truth;
 
-impl Truth {
-    pub fn new(description: String, queries: Vec<TrueMatches>) -> Truth {
-        Truth {
-            description,
-            matches: queries
-                .into_iter()
-                .map(|m| (m.query, m.locations))
-                .collect(),
-        }
-    }
-
-    /// The true locations of query `id`, ascending.
-    pub fn matches(&self, id: u32) -> Vec<u32> {
-        self.matches.get(&id).cloned().unwrap_or_default()
-    }
-
-    /// In words, for captions.
-    pub fn describe(&self) -> String {
-        self.description.clone()
-    }
-}
-
-/// The ground truth of the metrics of query traversal `query`, from `ground_truth.json`.
+/// The ground truth the metrics of query traversal `query` counted against.
 pub(crate) fn truth_of(run: &Run, query: &str) -> Result<Truth, String> {
-    let path = run.root.join("ground_truth.json");
-    let text = std::fs::read_to_string(&path).map_err(|_| {
-        "the run has no ground_truth.json (written by the metrics stage of this larc; rerun `larc stage metrics`)"
-            .to_owned()
-    })?;
-    #[derive(serde::Deserialize)]
-    struct File {
-        queries: BTreeMap<String, larc_kernels::metrics::QueryTruth>,
-    }
-    let mut file: File = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not a larc ground truth: {e}", path.display()))?;
-    let t = file
-        .queries
-        .remove(query)
-        .ok_or_else(|| format!("{}: no ground truth of {query}", path.display()))?;
-    Ok(Truth::new(t.description, t.queries))
+    read_truth(&run.root, &format!("truth/{query}.parquet"), "truth")
 }
 
-/// Queries whose rank-1 location is a true match (ties to the lower location id, as the score
-/// stage ranks), to check labels rebuilt for a kidnap partition against its metrics.
-pub(crate) fn rank1_hits(rows: &[ScoreRow], query_traversal: &str, truth: &Truth) -> u64 {
-    let mut best: BTreeMap<u32, (f64, u32)> = BTreeMap::new();
-    for r in rows.iter().filter(|r| r.query_traversal == query_traversal) {
-        let e = best.entry(r.query).or_insert((r.score, r.location));
-        if r.score > e.0 || (r.score == e.0 && r.location < e.1) {
-            *e = (r.score, r.location);
-        }
+/// The truth table `rel` of run `root`, written by `stage`; why not, when it cannot be read.
+pub(crate) fn read_truth(root: &Path, rel: &str, stage: &str) -> Result<Truth, String> {
+    let path = root.join(rel);
+    if !path.is_file() {
+        return Err(format!(
+            "the run has no {rel} (written by the {stage} stage of this larc; rerun `larc stage {stage}`)"
+        ));
     }
-    best.iter()
-        .filter(|(id, (_, loc))| truth.matches(**id).contains(loc))
-        .count() as u64
+    larc_kernels::metrics::read_truth(&path).map_err(|e| format!("{e:#}"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn rank1_hits_count_the_best_score_per_query_ties_to_the_lower_id() {
-        let row = |q: u32, l: u32, s: f64| ScoreRow {
-            query_traversal: "q".into(),
-            query: q,
-            location: l,
-            location_traversal: "ref".into(),
-            location_frame: l,
-            score: s,
-            rank: 0,
-        };
-        let rows = vec![
-            row(0, 2, 1.0),
-            row(0, 0, 1.0),
-            row(1, 2, 0.5),
-            row(1, 1, 0.9),
-        ];
-        let truth = |q: u32| TrueMatches {
-            traversal: "q".into(),
-            query: q,
-            first: q,
-            last: q,
-            locations: vec![q],
-        };
-        let t = Truth::new("by hand".into(), (0..3).map(truth).collect());
-        // Query 0: tie 0/2 → location 0, true. Query 1: location 1, true. Query 2: no rows.
-        assert_eq!(rank1_hits(&rows, "q", &t), 2);
-        assert_eq!(t.matches(2), vec![2]);
-        assert!(t.matches(7).is_empty());
-    }
 
     #[test]
     fn kidnap_numbers_come_from_the_metric_rows() {

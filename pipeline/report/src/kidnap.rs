@@ -1,7 +1,7 @@
 //! The LA-R figures of the kidnapping experiment (thesis §3.2): one query group of partition A
 //! against every known location group (Fig. 3.4), both partitions' ROC curves (Fig. 3.6) and
-//! each partition's score matrix (Fig. 3.7). True locations are rebuilt from the labels by the
-//! metrics' own rule and used only where they reproduce the forced-choice count.
+//! each partition's score matrix (Fig. 3.7). True locations are those the kidnap stage counted
+//! its forced choices against (`kidnap/truth_<partition>.parquet`).
 
 use std::collections::BTreeMap;
 
@@ -54,7 +54,7 @@ pub(crate) fn figures(run: &Run, start: Option<u32>, b: &mut Builder) -> anyhow:
     Ok(())
 }
 
-/// Both partitions' scores, with true locations checked against the forced-choice count.
+/// Both partitions' scores and true locations.
 fn read_partitions(k: &Kidnap) -> anyhow::Result<Vec<Partition>> {
     let dir = &k.dir;
     let kidnap = k.report.as_ref();
@@ -67,83 +67,28 @@ fn read_partitions(k: &Kidnap) -> anyhow::Result<Vec<Partition>> {
                 dir.join(format!("scores_{name}.parquet")).display()
             );
         };
-        let grouping = grouping_of(&t);
-        let truth = kidnap_truth(&qcat, &t.locations, &grouping, &k.labels)?;
-        let qtrav: Vec<String> = t.provenance.traversals.keys().cloned().collect();
-        let hits: u64 = qtrav
-            .iter()
-            .map(|tr| data::rank1_hits(&t.rows, tr, &truth))
-            .sum();
+        let truth = data::read_truth(dir, &format!("truth_{name}.parquet"), "kidnap");
         let partition = kidnap.and_then(|r| r.partitions.iter().find(|p| p.partition == name));
-        let check = match partition {
-            Some(p) if p.correct == hits => Ok(truth),
-            Some(p) => Err(format!(
-                "labels rebuilt from the catalogues and the pipeline file give {hits} correct choices, kidnap/metrics.parquet says {}",
-                p.correct
-            )),
-            None => Err(
-                "kidnap/metrics.parquet has no partition of that name to check the labels against"
-                    .to_owned(),
-            ),
-        };
         parts.push(Partition {
             name,
             scores: t,
             queries: qcat,
-            truth: check,
+            truth,
             metrics: partition.cloned(),
         });
     }
     Ok(parts)
 }
 
-/// Labels of a kidnap partition's locations or queries, as `larc kidnap` assigns them: the
-/// label map's place for the traversal, else the traversal's name (or the span's label) for
-/// whole-traversal groups, else the frame range.
+/// Labels of a kidnap partition's locations or queries, as `larc kidnap` assigns them
+/// ([`larc_kernels::kidnap::labels`]), for the axes.
 fn kidnap_labels(
     catalog: &LocationCatalog,
     grouping: &str,
     map: &BTreeMap<String, String>,
 ) -> Vec<String> {
-    catalog
-        .spans()
-        .iter()
-        .map(|s| {
-            if let Some(l) = map.get(&s.traversal) {
-                l.clone()
-            } else if grouping == "group" {
-                s.label.clone().unwrap_or_else(|| s.traversal.clone())
-            } else {
-                format!("{}-{}", s.first_frame, s.last_frame)
-            }
-        })
-        .collect()
-}
-
-/// The true locations of a kidnap partition's query groups: equal labels, as `larc kidnap`
-/// assigns them ([`kidnap_labels`]), matched by the metrics' own rule.
-fn kidnap_truth(
-    queries: &LocationCatalog,
-    locations: &LocationCatalog,
-    grouping: &str,
-    map: &BTreeMap<String, String>,
-) -> anyhow::Result<Truth> {
-    use larc_metrics::retrieval::{GroundTruth, QueryUniverse, true_matches};
-    let truth = GroundTruth::Labels {
-        queries: queries
-            .spans()
-            .iter()
-            .zip(kidnap_labels(queries, grouping, map))
-            .enumerate()
-            .map(|(i, (s, l))| ((s.traversal.clone(), i as u32), l))
-            .collect(),
-        locations: kidnap_labels(locations, grouping, map)
-            .into_iter()
-            .map(Some)
-            .collect(),
-    };
-    let matches = true_matches(locations, &QueryUniverse::Groups(queries.clone()), &truth)?;
-    Ok(Truth::new("equal labels".to_owned(), matches))
+    let grouping = grouping.parse().unwrap_or(larc_tfidf::Grouping::Group);
+    larc_kernels::kidnap::labels(catalog, grouping, map)
 }
 
 /// What a location of the kidnap scores is (`window:10`, `group`, …), as they record it.
@@ -202,7 +147,7 @@ fn query_scores_figure(
             )
         })
         .unwrap_or_default();
-    let matches = truth.as_ref().ok().map(|tr| tr.matches(id));
+    let matches = truth.as_ref().ok().map(|tr| tr.of_id(id).to_vec());
     let title = format!("Fig. 3.4 — kidnapping, partition {name}: query group {qname}");
     let png = retrieval::query_scores(&retrieval::QueryScores {
         title: title.clone(),
@@ -333,10 +278,11 @@ fn score_matrix_figure(k: &Kidnap, part: &Partition, b: &mut Builder) -> anyhow:
             *x = r.score as f32;
         }
     }
-    let matches = truth
-        .as_ref()
-        .ok()
-        .map(|tr| (0..nq as u32).map(|i| tr.matches(i)).collect::<Vec<_>>());
+    let matches = truth.as_ref().ok().map(|tr| {
+        (0..nq as u32)
+            .map(|i| tr.of_id(i).to_vec())
+            .collect::<Vec<_>>()
+    });
     let grouping = grouping_of(t);
     let ql = kidnap_labels(qcat, &grouping, &k.labels);
     let ll = kidnap_labels(&t.locations, &grouping, &k.labels);

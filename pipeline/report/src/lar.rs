@@ -73,7 +73,7 @@ fn query_scores_figure(
     let v = scores_of_query(t, q, id);
     let labels = Labels::of(&t.locations);
     let label = |j: u32| labels.label(j);
-    let matches = truth.as_ref().ok().map(|tr| tr.matches(id));
+    let matches = truth.as_ref().ok().map(|tr| tr.of_id(id).to_vec());
     let qname = if first == last {
         format!("frame {first}")
     } else {
@@ -86,7 +86,7 @@ fn query_scores_figure(
     );
     let png = retrieval::query_scores(&retrieval::QueryScores {
         subtitle: match &truth {
-            Ok(tr) => format!("true matches ({}) in black", tr.describe()),
+            Ok(tr) => format!("true matches ({}) in black", tr.meta.caption),
             Err(_) => "true matches not marked (see the caption)".to_owned(),
         },
         title: title.clone(),
@@ -167,7 +167,7 @@ fn channel_figures(
         let v = scores_of_query(&t, q, id);
         let labels = Labels::of(&t.locations);
         let label = |j: u32| labels.label(j);
-        let matches = truth.as_ref().ok().map(|tr| tr.matches(id));
+        let matches = truth.as_ref().ok().map(|tr| tr.of_id(id).to_vec());
         let found = retrieval::best_location(&v)
             .map(|j| matches.as_ref().is_some_and(|m| m.contains(&(j as u32))));
         let title = format!(
@@ -259,7 +259,7 @@ fn query_scores_caption(
     }
     match (truth, matches) {
         (Ok(tr), Some(m)) => {
-            caption += &format!("; {} true matches ({}) in black.", m.len(), tr.describe())
+            caption += &format!("; {} true matches ({}) in black.", m.len(), tr.meta.caption)
         }
         (Err(e), _) => caption += &format!("; true matches not marked: {e}."),
         _ => caption += ".",
@@ -354,7 +354,7 @@ fn score_matrix_figure(run: &Run, q: &str, t: &ScoresTable, b: &mut Builder) -> 
     let matches = truth.as_ref().ok().map(|tr| {
         queries
             .iter()
-            .map(|&(id, _, _)| tr.matches(id))
+            .map(|&(id, _, _)| tr.of_id(id).to_vec())
             .collect::<Vec<_>>()
     });
     let labels = Labels::of(&t.locations);
@@ -370,7 +370,7 @@ fn score_matrix_figure(run: &Run, q: &str, t: &ScoresTable, b: &mut Builder) -> 
         subtitle: match &truth {
             Ok(tr) => format!(
                 "darker = higher (each query scaled to its best); red = true matches ({})",
-                tr.describe()
+                tr.meta.caption
             ),
             Err(_) => "darker = higher (each query scaled to its best); true matches not marked"
                 .to_owned(),
@@ -391,13 +391,13 @@ fn score_matrix_figure(run: &Run, q: &str, t: &ScoresTable, b: &mut Builder) -> 
         (Ok(tr), Some(r)) => {
             caption += &format!(
                 "; true matches ({}) outlined in red. Recall@1 {:.3}, ROC AUC {}.",
-                tr.describe(),
+                tr.meta.caption,
                 r.recall_at_1,
                 fmt3(r.roc_auc)
             )
         }
         (Ok(tr), None) => {
-            caption += &format!("; true matches ({}) outlined in red.", tr.describe())
+            caption += &format!("; true matches ({}) outlined in red.", tr.meta.caption)
         }
         (Err(e), _) => caption += &format!("; true matches not marked: {e}."),
     }

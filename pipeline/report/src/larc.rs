@@ -209,7 +209,7 @@ fn convergence_figure(sr: &SingleRun<'_>, b: &mut Builder) -> anyhow::Result<()>
     let truth_steps = truth.as_ref().map(|tr| {
         first
             .iter()
-            .map(|s| tr.matches(s.query))
+            .map(|s| tr.of_id(s.query).to_vec())
             .collect::<Vec<_>>()
     });
     let (pictures, missing) = match first.last() {
@@ -513,7 +513,7 @@ fn maxima_figure(
                     .filter(|s| s + step - 1 < starts)
                     .map(|s| {
                         let f = s + step - 1;
-                        (s, tr.matches(f))
+                        (s, tr.of_id(f).to_vec())
                     })
                     .collect()
             }),

@@ -16,9 +16,9 @@
 //! single-run figures re-run the forward filter ([`larc_hmm::ForwardFilter`]) over the scores
 //! with the parameters recorded in the posteriors table, and the report checks the recomputed
 //! entropies against the table. True matches are marked with the ground truth the metrics
-//! used, read from the run's `ground_truth.json` (the metrics stage writes it with its table);
-//! kidnap partitions' labels are matched by the metrics' own rule and checked against the
-//! forced-choice count. Without them the marks are left out and the caption says why.
+//! counted against, read from the run's `truth/<q>.parquet` (the truth stage writes them) and
+//! `kidnap/truth_A.parquet`, `truth_B.parquet` (the kidnap stage's). Without them the marks are
+//! left out and the caption says why.
 //!
 //! Output is deterministic (no timestamps; fixed fonts, sizes and colours), so the same run
 //! gives the same bytes.

@@ -130,6 +130,12 @@ pub fn compute(
                 progress,
             )
         }
+        NodeKind::Truth(q) => larc_kernels::metrics::truth(
+            &at(format!("scores/{q}.parquet")),
+            &truth_of(p, q),
+            node.params.clone(),
+            out,
+        ),
         NodeKind::Kidnap => kidnap(p, root, out),
         NodeKind::Metrics => metrics(p, root, out),
     }
@@ -230,18 +236,17 @@ fn truth_of(p: &PipelineFile, q: &str) -> larc_kernels::metrics::TruthSpec {
     }
 }
 
-/// The metrics table, `metrics.json` and `ground_truth.json` (written with it, so that the
-/// three always agree).
+/// The metrics table and `metrics.json` (written with it, so that the two always agree), each
+/// query traversal's counted against its `truth/<q>` table.
 fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenTable> {
     let mut rows = Vec::new();
     let (mut lar, mut larc) = (serde_json::Map::new(), serde_json::Map::new());
     let mut filtered = Vec::new();
-    let mut truth = GroundTruthFile::new(p);
     for q in &p.roles.queries {
         let scores = root.join(format!("scores/{q}.parquet"));
         let spec = truth_of(p, q);
-        truth.add(root, q, &spec)?;
-        let (report, r) = larc_kernels::metrics::retrieval_metrics(&scores, &spec, &p.metrics)?;
+        let truth = larc_kernels::metrics::read_truth(&root.join(format!("truth/{q}.parquet")))?;
+        let (report, r) = larc_kernels::metrics::retrieval_metrics(&scores, &truth, &p.metrics)?;
         rows.extend(r);
         lar.insert(q.clone(), serde_json::to_value(&report)?);
         // Route metrics: frame-aligned ground truth or a table of matches.
@@ -249,7 +254,7 @@ fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenT
         if p.tfidf.query == larc_tfidf::Grouping::Image
             && !matches!(spec, larc_kernels::metrics::TruthSpec::Labels)
         {
-            let (report, r) = larc_kernels::metrics::route_metrics(&post, Some(&scores), &spec)?;
+            let (report, r) = larc_kernels::metrics::route_metrics(&post, Some(&scores), &truth)?;
             rows.extend(r);
             larc.insert(q.clone(), serde_json::to_value(&report)?);
         }
@@ -282,56 +287,9 @@ fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenT
         larc_io::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])
             .context("writing the metrics table")?;
     m.insert("kidnap".into(), read_kidnap_json(root, p.kidnap.is_some())?);
-    truth.write(&root.join(crate::plan::GROUND_TRUTH))?;
     write_atomic(
         &root.join("metrics.json"),
         serde_json::to_string_pretty(&serde_json::Value::Object(m))?.as_bytes(),
     )?;
     Ok(written)
-}
-
-/// `ground_truth.json`: the ground truth the metrics used, per query traversal and query, with
-/// its provenance (the pipeline's `[ground_truth]`, the scores tables it was computed for). The
-/// report draws true matches from it.
-struct GroundTruthFile {
-    params: serde_json::Value,
-    inputs: Vec<serde_json::Value>,
-    queries: serde_json::Map<String, serde_json::Value>,
-}
-
-impl GroundTruthFile {
-    fn new(p: &PipelineFile) -> GroundTruthFile {
-        GroundTruthFile {
-            params: serde_json::json!(p.ground_truth),
-            inputs: Vec::new(),
-            queries: serde_json::Map::new(),
-        }
-    }
-
-    /// The truth of query traversal `q` under `spec`.
-    fn add(
-        &mut self,
-        root: &Path,
-        q: &str,
-        spec: &larc_kernels::metrics::TruthSpec,
-    ) -> anyhow::Result<()> {
-        let scores = Input::in_run(root, format!("scores/{q}.parquet"));
-        let truth = larc_kernels::metrics::query_truth(&scores.path, spec)?;
-        self.inputs
-            .push(serde_json::json!({"name": scores.name, "hash": scores.hash()?}));
-        self.queries
-            .insert(q.to_owned(), serde_json::to_value(truth)?);
-        Ok(())
-    }
-
-    fn write(self, path: &Path) -> anyhow::Result<()> {
-        let doc = serde_json::json!({
-            "stage": "metrics",
-            "larc_version": larc_schemas::LARC_VERSION,
-            "params": self.params,
-            "inputs": self.inputs,
-            "queries": self.queries,
-        });
-        write_atomic(path, serde_json::to_string(&doc)?.as_bytes())
-    }
 }

@@ -40,7 +40,10 @@ use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::metrics::MetricRow;
 use larc_schemas::scores::ScoreRow;
+use larc_schemas::truth::TruthRow;
 use serde::{Deserialize, Serialize};
+
+use crate::truth::TruthTable;
 
 /// `Result` with the retrieval [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
@@ -391,6 +394,19 @@ pub fn evaluate_rows<R: std::borrow::Borrow<ScoreRow>>(
     params: &Params,
     group: Option<&str>,
 ) -> Result<Evaluation> {
+    let truth = TruthTable::resolve(truth, locations, universe)?;
+    evaluate_against(scores, locations, universe, &truth, params, group)
+}
+
+/// [`evaluate_rows`] against a resolved truth.
+pub fn evaluate_against<R: std::borrow::Borrow<ScoreRow>>(
+    scores: impl IntoIterator<Item = R>,
+    locations: &LocationCatalog,
+    universe: &QueryUniverse,
+    truth: &TruthTable,
+    params: &Params,
+    group: Option<&str>,
+) -> Result<Evaluation> {
     let mut acc = RetrievalAccumulator::new(locations, universe, truth, params)?;
     // Every row checked in row order first (the first bad row is the one reported), then the
     // rows grouped by query, each keeping its row number.
@@ -444,18 +460,16 @@ pub struct RocGroup {
 /// query for the PR curve; never the pairs.
 pub struct RetrievalAccumulator<'a> {
     locations: &'a LocationCatalog,
-    truth: &'a GroundTruth,
+    truth: &'a TruthTable,
     params: &'a Params,
     queries: Vec<QueryInfo>,
     q_index: QueryIndex<'a>,
-    matcher: Matcher<'a>,
     /// The query whose rows are being collected; every query before it is counted.
     open: usize,
     /// (location, score, row) of the open query.
     rows: Vec<(u32, f64, usize)>,
     next_row: usize,
     tally: Tally,
-    buf: Vec<u32>,
 }
 
 /// What [`RetrievalAccumulator`] counted, ready to be evaluated once the scored pairs are
@@ -488,16 +502,17 @@ struct Tally {
 }
 
 impl<'a> RetrievalAccumulator<'a> {
-    /// Starts counting the queries of `universe` against `locations`.
+    /// Starts counting the queries of `universe` against `locations`, each query's true
+    /// locations those of `truth` (resolved for the same queries and map).
     pub fn new(
         locations: &'a LocationCatalog,
         universe: &'a QueryUniverse,
-        truth: &'a GroundTruth,
+        truth: &'a TruthTable,
         params: &'a Params,
     ) -> Result<RetrievalAccumulator<'a>> {
         params.validate()?;
         let queries = enumerate_queries(universe);
-        let matcher = Matcher::new(truth, locations, &queries)?;
+        truth.check_covers(queries.iter().map(|q| (q.traversal.as_str(), q.id)))?;
         let mut ks: Vec<u32> = [1, 5, 10, 20]
             .into_iter()
             .chain(params.ks.clone())
@@ -509,7 +524,6 @@ impl<'a> RetrievalAccumulator<'a> {
             truth,
             params,
             q_index: QueryIndex::new(universe),
-            matcher,
             queries,
             open: 0,
             rows: Vec::new(),
@@ -518,7 +532,6 @@ impl<'a> RetrievalAccumulator<'a> {
                 hits: ks.into_iter().map(|k| (k, 0)).collect(),
                 ..Tally::default()
             },
-            buf: Vec::new(),
         })
     }
 
@@ -607,8 +620,8 @@ impl<'a> RetrievalAccumulator<'a> {
         Ok(RetrievalTally {
             tally: self.tally,
             params: self.params.clone(),
-            tolerance: self.truth.tolerance(),
-            ground_truth: self.truth.describe(),
+            tolerance: self.truth.meta.tolerance,
+            ground_truth: self.truth.meta.description.clone(),
             query_traversals,
             reference_traversals: unique_in_order(
                 self.locations.spans().iter().map(|s| &s.traversal),
@@ -641,7 +654,7 @@ impl<'a> RetrievalAccumulator<'a> {
         }
         // Ranks as the score stage writes them: score descending, ties by location id.
         rows.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-        let m = self.matcher.matches(q, info, &mut self.buf);
+        let m = self.truth.locations(&info.traversal, info.id);
         let t = &mut self.tally;
         t.positives += m.len() as u64;
         if m.is_empty() {
@@ -862,37 +875,24 @@ fn enumerate_queries(universe: &QueryUniverse) -> Vec<QueryInfo> {
     }
 }
 
-/// The true matches of one query: the location ids the ground truth accepts for it.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct TrueMatches {
-    pub traversal: String,
-    /// The query id: a frame index, or a position in the query catalogue for group queries.
-    pub query: u32,
-    /// The query's first and last frames.
-    pub first: u32,
-    pub last: u32,
-    /// Ascending location ids.
-    pub locations: Vec<u32>,
-}
-
-/// Every query of `universe` with its true locations among `locations`, exactly as the
-/// retrieval metrics decide them (so that a figure drawn from them shows the metrics' truth).
-pub fn true_matches(
+/// Every query of `universe` with its true locations among `locations`, as
+/// [`TruthTable::resolve`] hands them to every metric.
+pub(crate) fn resolve_rows(
     locations: &LocationCatalog,
     universe: &QueryUniverse,
     truth: &GroundTruth,
-) -> Result<Vec<TrueMatches>> {
+) -> Result<Vec<TruthRow>> {
     let queries = enumerate_queries(universe);
     let matcher = Matcher::new(truth, locations, &queries)?;
     let mut buf = Vec::new();
     Ok(queries
         .iter()
         .enumerate()
-        .map(|(q, info)| TrueMatches {
-            traversal: info.traversal.clone(),
+        .map(|(q, info)| TruthRow {
+            query_traversal: info.traversal.clone(),
             query: info.id,
-            first: info.first,
-            last: info.last,
+            first_frame: info.first,
+            last_frame: info.last,
             locations: matcher.matches(q, info, &mut buf).to_vec(),
         })
         .collect())
@@ -1389,7 +1389,8 @@ pub struct KidnapReport {
 /// Forced choice of one partition: scores of query groups (`queries`, as in `larc.queries`)
 /// against location groups, a match when labels are equal (`location_labels[j]`,
 /// `query_labels[q]`, by position; use the catalogues' labels when the groups are named after
-/// their place). Returns the partition's numbers and its metric rows (`group` = the partition).
+/// their place). Returns the partition's numbers, its metric rows (`group` = the partition)
+/// and the truth they counted against.
 pub fn kidnap_partition(
     partition: &str,
     scores: &[ScoreRow],
@@ -1397,7 +1398,7 @@ pub fn kidnap_partition(
     queries: &LocationCatalog,
     location_labels: &[String],
     query_labels: &[String],
-) -> Result<(KidnapPartition, Vec<MetricRow>)> {
+) -> Result<(KidnapPartition, Vec<MetricRow>, TruthTable)> {
     if query_labels.len() != queries.len() {
         return Err(Error::BadTruth(format!(
             "{} query labels for {} query groups",
@@ -1415,10 +1416,12 @@ pub fn kidnap_partition(
             .collect(),
         locations: location_labels.iter().cloned().map(Some).collect(),
     };
-    let eval = evaluate(
+    let universe = QueryUniverse::Groups(queries.clone());
+    let truth = TruthTable::resolve(&truth, locations, &universe)?;
+    let eval = evaluate_against(
         scores,
         locations,
-        &QueryUniverse::Groups(queries.clone()),
+        &universe,
         &truth,
         &Params::default(),
         Some(partition),
@@ -1450,7 +1453,7 @@ pub fn kidnap_partition(
         note: Some("correct forced choices expected at random".into()),
         ..MetricRow::default()
     });
-    Ok((result, rows))
+    Ok((result, rows, truth))
 }
 
 /// The totals over partitions (thesis: 19 of 32 correct over both partitions).

@@ -3,9 +3,10 @@
 //! Inputs are `posteriors` rows (the `route` run over a whole query traversal and the
 //! `multistart` runs of R steps from every query position, thesis Fig. 4.8), optionally the
 //! `scores` rows they were filtered from (for single-image LA-R next to LA-RC), the location
-//! catalogue, the query frame counts, and frame-aligned ground truth ([`RouteTruth`]): each
-//! query traversal was recorded along one reference traversal (its *setting*), and query frame
-//! q matches a location of that reference whose frames come within ±`tolerance` of q.
+//! catalogue, the query frame counts, and the ground truth resolved against the map
+//! ([`TruthTable`]): each query traversal was recorded along one reference traversal (its
+//! *setting*), and each query frame has its true locations (frame alignment: the locations of
+//! that reference whose frames come within ±`tolerance` of the frame).
 //!
 //! Definitions (every number carries its numerator and denominator):
 //!
@@ -34,11 +35,13 @@
 use std::collections::BTreeMap;
 
 use larc_schemas::TraversalCounts;
-use larc_schemas::location_index::{LocationCatalog, LocationSpan};
+use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::metrics::MetricRow;
 use larc_schemas::posteriors::{PosteriorRow, RunKind};
 use larc_schemas::scores::ScoreRow;
 use serde::{Deserialize, Serialize};
+
+use crate::truth::TruthTable;
 
 /// `Result` with the route metrics' [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
@@ -71,85 +74,6 @@ pub enum Error {
         location: u32,
         problem: String,
     },
-}
-
-/// Explicit matches: (query traversal, query frame) → the (reference traversal, frame)s it shows.
-pub type MatchTable = BTreeMap<(String, u32), Vec<(String, u32)>>;
-
-/// Frame-aligned ground truth for route runs.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RouteTruth {
-    /// Query frame q matches reference frames q − tolerance ..= q + tolerance.
-    pub tolerance: u32,
-    /// Query traversal → the reference traversal it was recorded along (its setting).
-    pub settings: BTreeMap<String, String>,
-    /// Explicit matches instead of frame alignment: (query traversal, query frame) → the
-    /// (reference traversal, frame)s it shows, for traversals that are not frame-aligned
-    /// (different speeds, as in the synthetic routes). `tolerance` is then not used.
-    #[serde(skip)]
-    pub table: Option<MatchTable>,
-}
-
-impl RouteTruth {
-    /// Ground truth from (query traversal, reference traversal) pairs.
-    pub fn frame_aligned<Q: Into<String>, R: Into<String>>(
-        tolerance: u32,
-        settings: impl IntoIterator<Item = (Q, R)>,
-    ) -> RouteTruth {
-        RouteTruth {
-            tolerance,
-            settings: settings
-                .into_iter()
-                .map(|(q, r)| (q.into(), r.into()))
-                .collect(),
-            table: None,
-        }
-    }
-
-    /// Ground truth from an explicit table of matches, with each query traversal's setting.
-    pub fn table<Q: Into<String>, R: Into<String>>(
-        settings: impl IntoIterator<Item = (Q, R)>,
-        matches: MatchTable,
-    ) -> RouteTruth {
-        RouteTruth {
-            table: Some(matches),
-            ..RouteTruth::frame_aligned(0, settings)
-        }
-    }
-
-    /// Whether query frame `q` of `query` has any true match.
-    fn has_match(&self, coverage: &Coverage, query: &str, reference: &str, q: u32) -> bool {
-        match &self.table {
-            Some(t) => t.get(&(query.to_owned(), q)).is_some_and(|m| !m.is_empty()),
-            None => coverage.has_match(reference, q),
-        }
-    }
-
-    fn reference(&self, traversal: &str) -> Result<&str> {
-        self.settings
-            .get(traversal)
-            .map(String::as_str)
-            .ok_or_else(|| Error::NoSetting {
-                traversal: traversal.to_owned(),
-                known: join(self.settings.iter().map(|(q, r)| format!("{q} → {r}"))),
-            })
-    }
-
-    /// Whether `span` (a location) matches frame `q` of query traversal `query`, recorded
-    /// along `reference`.
-    pub fn matches(&self, query: &str, reference: &str, q: u32, span: &LocationSpan) -> bool {
-        if let Some(t) = &self.table {
-            return t.get(&(query.to_owned(), q)).is_some_and(|m| {
-                m.iter().any(|(rt, r)| {
-                    *rt == span.traversal && span.first_frame <= *r && *r <= span.last_frame
-                })
-            });
-        }
-        let (q, t) = (u64::from(q), u64::from(self.tolerance));
-        span.traversal == reference
-            && u64::from(span.first_frame) <= q + t
-            && q <= u64::from(span.last_frame) + t
-    }
 }
 
 /// Distribution of values over the runs of one step (a Fig. 4.9 box).
@@ -314,49 +238,6 @@ pub struct MaximaPoint {
     pub miss: bool,
 }
 
-/// Which query frames have a matching location at all: merged frame intervals of each
-/// reference traversal.
-struct Coverage {
-    intervals: BTreeMap<String, Vec<(u64, u64)>>,
-    tolerance: u64,
-}
-
-impl Coverage {
-    fn new(catalog: &LocationCatalog, tolerance: u32) -> Coverage {
-        let mut intervals: BTreeMap<String, Vec<(u64, u64)>> = BTreeMap::new();
-        for s in catalog.spans() {
-            intervals
-                .entry(s.traversal.clone())
-                .or_default()
-                .push((u64::from(s.first_frame), u64::from(s.last_frame)));
-        }
-        for v in intervals.values_mut() {
-            v.sort_unstable();
-            let mut merged: Vec<(u64, u64)> = Vec::with_capacity(v.len());
-            for &(a, b) in v.iter() {
-                match merged.last_mut() {
-                    Some(last) if a <= last.1 + 1 => last.1 = last.1.max(b),
-                    _ => merged.push((a, b)),
-                }
-            }
-            *v = merged;
-        }
-        Coverage {
-            intervals,
-            tolerance: u64::from(tolerance),
-        }
-    }
-
-    fn has_match(&self, reference: &str, q: u32) -> bool {
-        let Some(v) = self.intervals.get(reference) else {
-            return false;
-        };
-        let q = u64::from(q);
-        let at = v.partition_point(|&(a, _)| a <= q + self.tolerance);
-        at > 0 && v[at - 1].1 + self.tolerance >= q
-    }
-}
-
 /// Evaluates route and multistart runs (and single-image LA-R when `scores` are given) against
 /// frame-aligned ground truth. Query traversals are those of the posteriors (and scores); each
 /// needs a frame count in `queries` and a setting in `truth`. Rows may come in any order; a
@@ -366,7 +247,7 @@ pub fn evaluate(
     scores: Option<&[ScoreRow]>,
     catalog: &LocationCatalog,
     queries: &TraversalCounts,
-    truth: &RouteTruth,
+    truth: &TruthTable,
 ) -> Result<RouteReport> {
     let mut acc = RouteAccumulator::new(catalog, queries, truth, scores.is_some());
     // The accumulator takes each traversal's route rows in frame order and its score rows
@@ -413,8 +294,7 @@ fn route_frame(row: &PosteriorRow) -> u32 {
 pub struct RouteAccumulator<'a> {
     catalog: &'a LocationCatalog,
     queries: &'a TraversalCounts,
-    truth: &'a RouteTruth,
-    coverage: Coverage,
+    truth: &'a TruthTable,
     with_scores: bool,
     traversals: BTreeMap<String, TraversalAcc>,
     /// Pooled over all traversals, in row order.
@@ -463,14 +343,13 @@ impl<'a> RouteAccumulator<'a> {
     pub fn new(
         catalog: &'a LocationCatalog,
         queries: &'a TraversalCounts,
-        truth: &'a RouteTruth,
+        truth: &'a TruthTable,
         with_scores: bool,
     ) -> RouteAccumulator<'a> {
         RouteAccumulator {
             catalog,
             queries,
             truth,
-            coverage: Coverage::new(catalog, truth.tolerance),
             with_scores,
             traversals: BTreeMap::new(),
             pooled_route_entropy: 0.0,
@@ -513,7 +392,7 @@ impl<'a> RouteAccumulator<'a> {
                 catalog.len()
             ))
         })?;
-        let correct = truth.matches(&row.query_traversal, &t.reference, row.query, span);
+        let correct = truth.is_match(&row.query_traversal, row.query, row.argmax);
         let miss = span.traversal != t.reference;
         match row.run {
             RunKind::Route => {
@@ -542,10 +421,8 @@ impl<'a> RouteAccumulator<'a> {
                         .iter()
                         .zip(&row.top_probabilities)
                         .take_while(|(_, p)| **p == top)
-                        .filter_map(|(l, _)| catalog.get(*l))
-                        .map(|span| {
-                            truth.matches(&row.query_traversal, &t.reference, row.query, span)
-                        });
+                        .filter(|(l, _)| catalog.get(**l).is_some())
+                        .map(|(l, _)| truth.is_match(&row.query_traversal, row.query, *l));
                     let first = tied.next().unwrap_or(false);
                     if tied.any(|m| m != first) {
                         self.route_tie_decided += 1;
@@ -553,12 +430,7 @@ impl<'a> RouteAccumulator<'a> {
                 }
             }
             RunKind::Multistart => {
-                let without_match = !truth.has_match(
-                    &self.coverage,
-                    &row.query_traversal,
-                    &t.reference,
-                    row.query,
-                );
+                let without_match = truth.locations(&row.query_traversal, row.query).is_empty();
                 let st = t.steps.entry(row.step).or_default();
                 st.runs += 1;
                 st.correct += u64::from(correct);
@@ -623,7 +495,7 @@ impl<'a> RouteAccumulator<'a> {
 
     /// The report.
     pub fn finish(mut self) -> Result<RouteReport> {
-        let (catalog, truth, coverage) = (self.catalog, self.truth, &self.coverage);
+        let (catalog, truth) = (self.catalog, self.truth);
         let mut parts = Vec::with_capacity(self.traversals.len());
         let mut pooled_steps: BTreeMap<u32, StepAcc> = BTreeMap::new();
         for (name, t) in &mut self.traversals {
@@ -633,7 +505,7 @@ impl<'a> RouteAccumulator<'a> {
                 return Err(missing_route_row(name, t));
             }
             let without_match = (0..t.frames)
-                .filter(|&q| !truth.has_match(coverage, name, &t.reference, q))
+                .filter(|&q| truth.locations(name, q).is_empty())
                 .count() as u64;
             let queries = u64::from(t.frames);
             let per_step: Vec<StepStats> =
@@ -702,7 +574,7 @@ impl<'a> RouteAccumulator<'a> {
             ));
         }
         Ok(RouteReport {
-            tolerance: truth.tolerance,
+            tolerance: truth.meta.tolerance.unwrap_or(0),
             all,
             traversals: parts,
             warnings,
@@ -718,7 +590,7 @@ pub const FLAT_WARNING_FRACTION: f64 = 0.5;
 fn traversal_acc<'m>(
     traversals: &'m mut BTreeMap<String, TraversalAcc>,
     queries: &TraversalCounts,
-    truth: &RouteTruth,
+    truth: &TruthTable,
     name: &str,
 ) -> Result<&'m mut TraversalAcc> {
     if !traversals.contains_key(name) {
@@ -728,7 +600,7 @@ fn traversal_acc<'m>(
                 known: join(queries.iter().map(|(k, v)| format!("{k}: {v} frames"))),
             });
         };
-        let reference = truth.reference(name)?.to_owned();
+        let reference = reference_of(truth, name)?.to_owned();
         traversals.insert(
             name.to_owned(),
             TraversalAcc {
@@ -758,7 +630,7 @@ fn traversal_acc<'m>(
 
 impl TraversalAcc {
     /// Counts the best score of the frame being read, if any.
-    fn close_lar_frame(&mut self, name: &str, catalog: &LocationCatalog, truth: &RouteTruth) {
+    fn close_lar_frame(&mut self, name: &str, catalog: &LocationCatalog, truth: &TruthTable) {
         if let Some((best, _)) = self.lar_best
             && self.lar_rows == catalog.len() as u64
             && self.lar_low == best
@@ -768,13 +640,26 @@ impl TraversalAcc {
         self.lar_rows = 0;
         self.lar_low = f64::INFINITY;
         if let (Some(q), Some((_, l))) = (self.lar_frame, self.lar_best.take())
-            && catalog
-                .get(l)
-                .is_some_and(|span| truth.matches(name, &self.reference, q, span))
+            && catalog.get(l).is_some()
+            && truth.is_match(name, q, l)
         {
             self.lar_correct += 1;
         }
     }
+}
+
+/// The setting of query traversal `name`: the reference traversal it was recorded along.
+fn reference_of<'t>(truth: &'t TruthTable, name: &str) -> Result<&'t str> {
+    truth.reference(name).ok_or_else(|| Error::NoSetting {
+        traversal: name.to_owned(),
+        known: join(
+            truth
+                .meta
+                .settings
+                .iter()
+                .map(|(q, r)| format!("{q} → {r}")),
+        ),
+    })
 }
 
 fn missing_route_row(name: &str, t: &TraversalAcc) -> Error {
@@ -855,13 +740,13 @@ fn summary(
 pub fn maxima_map(
     posteriors: &[PosteriorRow],
     catalog: &LocationCatalog,
-    truth: &RouteTruth,
+    truth: &TruthTable,
 ) -> Result<Vec<MaximaPoint>> {
     posteriors
         .iter()
         .filter(|r| r.run == RunKind::Multistart)
         .map(|r| {
-            let reference = truth.reference(&r.query_traversal)?;
+            let reference = reference_of(truth, &r.query_traversal)?;
             let span = catalog.get(r.argmax).ok_or_else(|| Error::BadPosterior {
                 traversal: r.query_traversal.clone(),
                 run: r.run.as_str(),
@@ -881,7 +766,7 @@ pub fn maxima_map(
                 argmax: r.argmax,
                 argmax_traversal: span.traversal.clone(),
                 argmax_frame: span.first_frame,
-                correct: truth.matches(&r.query_traversal, reference, r.query, span),
+                correct: truth.is_match(&r.query_traversal, r.query, r.argmax),
                 miss: span.traversal != reference,
             })
         })

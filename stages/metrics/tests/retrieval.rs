@@ -507,7 +507,7 @@ fn kidnapping_partitions() {
         row(&locs, "office_c", 1, 1, 3.0),
         row(&locs, "office_c", 1, 3, 2.0),
     ];
-    let (p, rows) =
+    let (p, rows, truth) =
         kidnap_partition("A known", &scores, &locs, &queries, &loc_labels, &q_labels).unwrap();
     assert_eq!((p.correct, p.queries), (1, 2));
     assert!(close(p.chance_correct, 1.0));
@@ -515,6 +515,10 @@ fn kidnapping_partitions() {
     // 5 beats all 4; 1 and 2 beat the 2 zeros; 0 ties the 2 zeros: (4 + 2 + 2 + 1) / 16.
     assert!(close(p.roc_auc.unwrap(), 9.0 / 16.0));
     assert!(rows.iter().all(|r| r.group.as_deref() == Some("A known")));
+    // The truth it counted against: each query room's two known panoramas.
+    assert_eq!(truth.locations("lab_c", 0), &[0, 1]);
+    assert_eq!(truth.locations("office_c", 1), &[2, 3]);
+    assert_eq!(truth.meta.description, "labels");
     let p2 = larc_metrics::retrieval::KidnapPartition {
         partition: "B known".into(),
         correct: 2,
@@ -633,7 +637,7 @@ fn window_kidnapping_with_frame_range_labels() {
         .iter()
         .map(|&(q, l)| row(&locs, "day_right", q, l, 1.0))
         .collect::<Vec<_>>();
-    let (p, _) =
+    let (p, _, _) =
         kidnap_partition("left known", &scores, &locs, &queries, &labels, &labels).unwrap();
     assert_eq!((p.correct, p.queries), (3, 4));
     assert!(close(p.chance_correct, 1.0));
@@ -654,21 +658,19 @@ fn true_matches_are_the_metrics_truth_per_query() {
         tolerance: 1,
         reference: BTreeMap::from([("q".to_owned(), "r".to_owned())]),
     };
-    let got =
-        larc_metrics::retrieval::true_matches(&cat, &QueryUniverse::Frames(counts.clone()), &truth)
-            .unwrap();
-    let of = |t: &str, q: u32| {
-        got.iter()
-            .find(|m| m.traversal == t && m.query == q)
-            .map(|m| m.locations.clone())
-            .unwrap()
-    };
+    let got = larc_metrics::truth::TruthTable::resolve(
+        &truth,
+        &cat,
+        &QueryUniverse::Frames(counts.clone()),
+    )
+    .unwrap();
+    let of = |t: &str, q: u32| got.locations(t, q).to_vec();
     assert_eq!(of("q", 0), vec![0, 1]);
     assert_eq!(of("q", 2), vec![1, 2, 3]);
     let mut with_other = counts.clone();
     with_other.insert("other".into(), 1);
     let err =
-        larc_metrics::retrieval::true_matches(&cat, &QueryUniverse::Frames(with_other), &truth)
+        larc_metrics::truth::TruthTable::resolve(&truth, &cat, &QueryUniverse::Frames(with_other))
             .unwrap_err();
     assert!(
         err.to_string().contains("`other` has no reference"),
@@ -680,12 +682,11 @@ fn true_matches_are_the_metrics_truth_per_query() {
             vec![("r".to_owned(), 4), ("r".to_owned(), 0)],
         )]),
     };
-    let got = larc_metrics::retrieval::true_matches(&cat, &QueryUniverse::Frames(counts), &table)
-        .unwrap();
-    let q1 = got
-        .iter()
-        .find(|m| m.traversal == "q" && m.query == 1)
-        .unwrap();
+    let got =
+        larc_metrics::truth::TruthTable::resolve(&table, &cat, &QueryUniverse::Frames(counts))
+            .unwrap();
+    let q1 = got.row("q", 1).unwrap();
     assert_eq!(q1.locations, vec![0, 4]);
-    assert_eq!((q1.first, q1.last), (1, 1));
+    assert_eq!((q1.first_frame, q1.last_frame), (1, 1));
+    assert_eq!(got.rows().len(), 3, "every query has a row, matched or not");
 }

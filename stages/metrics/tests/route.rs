@@ -2,7 +2,11 @@
 
 #![allow(clippy::unwrap_used, clippy::panic)]
 
-use larc_metrics::route::{BoxStats, RouteTruth, evaluate, maxima_map, to_metric_rows};
+use std::collections::BTreeMap;
+
+use larc_metrics::retrieval::{GroundTruth, QueryUniverse};
+use larc_metrics::route::{BoxStats, evaluate, maxima_map, to_metric_rows};
+use larc_metrics::truth::TruthTable;
 use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::{LocationCatalog, LocationSpan};
 use larc_schemas::posteriors::{PosteriorRow, RunKind};
@@ -51,8 +55,35 @@ fn row(
     }
 }
 
-fn truth() -> RouteTruth {
-    RouteTruth::frame_aligned(1, [("qa", "A"), ("qb", "B")])
+/// Frame-aligned ground truth ±`tolerance` along `settings`, resolved for the query
+/// traversals of `counts` against `catalog`.
+fn aligned(
+    tolerance: u32,
+    settings: &[(&str, &str)],
+    catalog: &LocationCatalog,
+    counts: &TraversalCounts,
+) -> TruthTable {
+    let truth = GroundTruth::FrameAligned {
+        tolerance,
+        reference: settings
+            .iter()
+            .map(|(q, r)| ((*q).to_owned(), (*r).to_owned()))
+            .collect(),
+    };
+    TruthTable::resolve(&truth, catalog, &QueryUniverse::Frames(counts.clone())).unwrap()
+}
+
+fn truth() -> TruthTable {
+    aligned(1, &[("qa", "A"), ("qb", "B")], &catalog(), &counts())
+}
+
+fn window(traversal: &str) -> LocationSpan {
+    LocationSpan {
+        traversal: traversal.into(),
+        first_frame: 10,
+        last_frame: 19,
+        label: None,
+    }
 }
 
 fn counts() -> TraversalCounts {
@@ -269,52 +300,52 @@ fn box_stats_by_hand() {
 
 #[test]
 fn window_locations_match_within_the_tolerance_of_their_frames() {
-    let truth = RouteTruth::frame_aligned(2, [("q", "R")]);
-    let span = LocationSpan {
-        traversal: "R".into(),
-        first_frame: 10,
-        last_frame: 19,
-        label: None,
-    };
-    assert!(truth.matches("Q", "R", 8, &span) && truth.matches("Q", "R", 21, &span));
-    assert!(!truth.matches("Q", "R", 7, &span) && !truth.matches("Q", "R", 22, &span));
-    assert!(!truth.matches("Q", "S", 12, &span));
+    // Location 0 is frames 10-19 of R, location 1 the same frames of S.
+    let cat = LocationCatalog::new(vec![window("R"), window("S")]);
+    let counts = TraversalCounts::from([("Q".to_owned(), 30)]);
+    let truth = aligned(2, &[("Q", "R")], &cat, &counts);
+    assert!(truth.is_match("Q", 8, 0) && truth.is_match("Q", 21, 0));
+    assert!(!truth.is_match("Q", 7, 0) && !truth.is_match("Q", 22, 0));
+    assert!(!truth.is_match("Q", 12, 1), "S is not Q's setting");
+    assert_eq!(truth.locations("Q", 12), &[0]);
 }
 
 #[test]
 fn a_table_of_matches_replaces_frame_alignment() {
-    let mut matches = std::collections::BTreeMap::new();
+    let mut matches = BTreeMap::new();
     matches.insert(
         ("q".to_owned(), 5),
         vec![("R".to_owned(), 12), ("R".to_owned(), 13)],
     );
     matches.insert(("q".to_owned(), 6), vec![("R".to_owned(), 30)]);
-    let truth = RouteTruth::table([("q", "R")], matches);
-    let span = LocationSpan {
-        traversal: "R".into(),
-        first_frame: 10,
-        last_frame: 19,
-        label: None,
-    };
+    let cat = LocationCatalog::new(vec![window("R")]);
+    let counts = TraversalCounts::from([("q".to_owned(), 13), ("other".to_owned(), 6)]);
+    let truth = TruthTable::resolve(
+        &GroundTruth::Table { matches },
+        &cat,
+        &QueryUniverse::Frames(counts),
+    )
+    .unwrap();
+    assert!(truth.is_match("q", 5, 0), "frame 5 shows frames 12-13");
+    assert!(!truth.is_match("q", 6, 0), "frame 6 shows frame 30 only");
     assert!(
-        truth.matches("q", "R", 5, &span),
-        "frame 5 shows frames 12-13"
-    );
-    assert!(
-        !truth.matches("q", "R", 6, &span),
-        "frame 6 shows frame 30 only"
-    );
-    assert!(
-        !truth.matches("q", "R", 12, &span),
+        !truth.is_match("q", 12, 0),
         "no entry: no match, whatever the frame numbers"
     );
-    assert!(!truth.matches("other", "R", 5, &span));
+    assert!(!truth.is_match("other", 5, 0));
+    assert_eq!(
+        truth.reference("q"),
+        Some("R"),
+        "the setting of its matches"
+    );
+    assert_eq!(truth.meta.tolerance, None);
 }
 
 #[test]
 fn inputs_that_do_not_fit_are_refused() {
     let rows = route_rows();
-    let only_qa = RouteTruth::frame_aligned(1, [("qa", "A")]);
+    let only = TraversalCounts::from([("qa".to_owned(), 10)]);
+    let only_qa = aligned(1, &[("qa", "A")], &catalog(), &only);
     let err = evaluate(&rows, None, &catalog(), &counts(), &only_qa)
         .unwrap_err()
         .to_string();

@@ -45,14 +45,12 @@ pub fn run(a: MetricsArgs) -> anyhow::Result<()> {
         let tolerance = a
             .tolerance
             .context("route metrics need --tolerance K (frame-aligned ground truth)")?;
-        let (report, r) = larc_kernels::metrics::route_metrics(
-            p,
-            a.scores.as_deref(),
-            &TruthSpec::FrameAligned {
-                tolerance,
-                settings: a.settings.clone(),
-            },
-        )?;
+        let spec = TruthSpec::FrameAligned {
+            tolerance,
+            settings: a.settings.clone(),
+        };
+        let truth = larc_kernels::metrics::resolve_truth(p, &spec)?;
+        let (report, r) = larc_kernels::metrics::route_metrics(p, a.scores.as_deref(), &truth)?;
         rows.extend(r);
         if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
             json.extend(m);
@@ -70,7 +68,8 @@ pub fn run(a: MetricsArgs) -> anyhow::Result<()> {
                 "give exactly one ground truth: --tolerance K, --matches-bmp FILE, --matches-csv FILE or --labels"
             ),
         };
-        let (report, r) = larc_kernels::metrics::retrieval_metrics(s, &spec, &Default::default())?;
+        let truth = larc_kernels::metrics::resolve_truth(s, &spec)?;
+        let (report, r) = larc_kernels::metrics::retrieval_metrics(s, &truth, &Default::default())?;
         rows.extend(r);
         if let serde_json::Value::Object(m) = serde_json::to_value(&report)? {
             json.extend(m);
