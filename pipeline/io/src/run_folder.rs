@@ -31,8 +31,10 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
+
+mod error;
+pub use error::{Error, ReadProblem, Result};
 
 /// The manifest file's name.
 pub const MANIFEST: &str = "manifest.json";
@@ -111,35 +113,44 @@ pub struct RunFolder {
 /// Takes the folder's lock file. The file is removed when the run ends (a finished or failed
 /// run leaves no lock behind), so a lock taken on a file that was removed meanwhile is not a
 /// lock: after locking, the path must still name the locked file, or locking starts again.
-fn lock_folder(root: &Path, lock_path: &Path) -> anyhow::Result<File> {
+fn lock_folder(root: &Path, lock_path: &Path) -> Result<File> {
     for _ in 0..100 {
         let lock = File::options()
             .create(true)
             .truncate(false)
             .write(true)
             .open(lock_path)
-            .with_context(|| format!("{}: cannot create the lock file", lock_path.display()))?;
+            .map_err(|source| Error::CreateLock {
+                path: lock_path.to_path_buf(),
+                source,
+            })?;
         match lock.try_lock() {
             Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => bail!(
-                "{}: another larc is writing this run folder (it holds {}); wait for it to finish or use another --out",
-                root.display(),
-                lock_path.display()
-            ),
-            Err(std::fs::TryLockError::Error(e)) => {
-                return Err(e).with_context(|| format!("{}: cannot lock", lock_path.display()));
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(Error::Locked {
+                    root: root.to_path_buf(),
+                    lock: lock_path.to_path_buf(),
+                });
+            }
+            Err(std::fs::TryLockError::Error(source)) => {
+                return Err(Error::Lock {
+                    path: lock_path.to_path_buf(),
+                    source,
+                });
             }
         }
-        let held = lock.metadata()?;
+        let held = lock.metadata().map_err(|source| Error::LockMetadata {
+            path: lock_path.to_path_buf(),
+            source,
+        })?;
         if std::fs::metadata(lock_path).is_ok_and(|m| crate::tables::same_file(&m, &held)) {
             crate::interrupt::remove_on_interrupt(lock_path);
             return Ok(lock);
         }
     }
-    bail!(
-        "{}: the lock file keeps being replaced; is another larc starting and stopping on this run folder?",
-        lock_path.display()
-    )
+    Err(Error::LockReplaced {
+        path: lock_path.to_path_buf(),
+    })
 }
 
 impl Drop for RunFolder {
@@ -161,16 +172,21 @@ impl Drop for RunFolder {
 impl RunFolder {
     /// Opens (creating if needed) and locks a run folder. Fails with a clear message if another
     /// larc holds it. Removes temporary files left by a run that was killed.
-    pub fn open(root: &Path) -> anyhow::Result<RunFolder> {
-        std::fs::create_dir_all(root)
-            .with_context(|| format!("{}: cannot create the run folder", root.display()))?;
+    pub fn open(root: &Path) -> Result<RunFolder> {
+        std::fs::create_dir_all(root).map_err(|source| Error::CreateFolder {
+            path: root.to_path_buf(),
+            source,
+        })?;
         let lock_path = root.join(LOCK);
         let lock = lock_folder(root, &lock_path)?;
         remove_temporaries(root)?;
         let manifest_path = root.join(MANIFEST);
         let manifest = if manifest_path.is_file() {
-            let text = std::fs::read_to_string(&manifest_path)
-                .with_context(|| format!("{}: cannot read", manifest_path.display()))?;
+            let text =
+                std::fs::read_to_string(&manifest_path).map_err(|source| Error::ReadManifest {
+                    path: manifest_path.clone(),
+                    source,
+                })?;
             parse_manifest(&text, &manifest_path)?
         } else {
             Manifest {
@@ -186,10 +202,12 @@ impl RunFolder {
     }
 
     /// Reads a run folder's manifest without locking it (for `compare`, `report`, `inspect`).
-    pub fn read_manifest(root: &Path) -> anyhow::Result<Manifest> {
+    pub fn read_manifest(root: &Path) -> Result<Manifest> {
         let path = root.join(MANIFEST);
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("{}: not a run folder (no {MANIFEST})", root.display()))?;
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::NoManifest {
+            root: root.to_path_buf(),
+            source,
+        })?;
         parse_manifest(&text, &path)
     }
 
@@ -208,7 +226,7 @@ impl RunFolder {
     }
 
     /// Records a finished artifact and rewrites the manifest atomically.
-    pub fn record(&mut self, name: &str, rec: ArtifactRecord) -> anyhow::Result<()> {
+    pub fn record(&mut self, name: &str, rec: ArtifactRecord) -> Result<()> {
         self.manifest.artifacts.insert(name.to_owned(), rec);
         self.save()
     }
@@ -219,7 +237,7 @@ impl RunFolder {
     /// Returns the names removed, sorted. Only paths inside the run folder are removed: a
     /// record naming anything else (`..`, an absolute path) is dropped from the manifest and
     /// its file left alone.
-    pub fn retain_only(&mut self, keep: &BTreeSet<String>) -> anyhow::Result<Vec<String>> {
+    pub fn retain_only(&mut self, keep: &BTreeSet<String>) -> Result<Vec<String>> {
         let gone: Vec<String> = self
             .manifest
             .artifacts
@@ -241,12 +259,11 @@ impl RunFolder {
                 match std::fs::remove_file(&path) {
                     Ok(()) => {}
                     Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                    Err(e) => {
-                        return Err(e).with_context(|| {
-                            format!(
-                                "{}: cannot remove {name}, an artifact of the folder's previous pipeline",
-                                path.display()
-                            )
+                    Err(source) => {
+                        return Err(Error::RemoveArtifact {
+                            path,
+                            artifact: name.clone(),
+                            source,
                         });
                     }
                 }
@@ -259,21 +276,23 @@ impl RunFolder {
         self.save()?;
         let report = self.root.join("report");
         if report.join("index.html").is_file() {
-            std::fs::remove_dir_all(&report)
-                .with_context(|| format!("{}: cannot remove the old report", report.display()))?;
+            std::fs::remove_dir_all(&report).map_err(|source| Error::RemoveReport {
+                path: report.clone(),
+                source,
+            })?;
         }
         Ok(gone)
     }
 
     /// Removes an artifact from the manifest (its inputs changed and it was not remade).
-    pub fn forget(&mut self, name: &str) -> anyhow::Result<()> {
+    pub fn forget(&mut self, name: &str) -> Result<()> {
         if self.manifest.artifacts.remove(name).is_some() {
             self.save()?;
         }
         Ok(())
     }
 
-    fn save(&self) -> anyhow::Result<()> {
+    fn save(&self) -> Result<()> {
         let text = serde_json::to_string_pretty(&self.manifest)?;
         write_atomic(&self.root.join(MANIFEST), text.as_bytes())
     }
@@ -282,19 +301,17 @@ impl RunFolder {
 /// A manifest's text, or an error that says what is wrong with it and how to recover: the
 /// manifest is larc's only record of how the folder's artifacts were made, so a damaged one
 /// cannot be trusted for any of them.
-fn parse_manifest(text: &str, path: &Path) -> anyhow::Result<Manifest> {
-    serde_json::from_str(text).map_err(|e| {
+fn parse_manifest(text: &str, path: &Path) -> Result<Manifest> {
+    serde_json::from_str(text).map_err(|problem| {
         let root = path
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
-        anyhow::anyhow!(
-            "{}: not a larc manifest ({e}); it was edited or damaged, so the folder's artifacts cannot be checked against it. To recover, move it aside (`mv {} {}.damaged`) and run `larc run PIPELINE --out {}` again: every artifact is then made anew (or give --out a new folder)",
-            path.display(),
-            path.display(),
-            path.display(),
-            root.display()
-        )
+        Error::NotManifest {
+            path: path.to_path_buf(),
+            root: root.to_path_buf(),
+            problem,
+        }
     })
 }
 
@@ -310,38 +327,49 @@ pub fn file_matches(path: &Path, rec: &ArtifactRecord) -> bool {
 
 /// Why file `rel` of run folder `root` is not what the manifest records for artifact `name`
 /// (`expected` is its recorded content identity), or `None` when it is.
-fn mismatch(root: &Path, name: &str, rel: &str, expected: &str) -> Option<String> {
+fn mismatch(root: &Path, name: &str, rel: &str, expected: &str) -> Option<Error> {
     let path = root.join(rel);
     let found = match std::fs::metadata(&path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return Some(format!(
-                "{}: missing; the manifest records it as (part of) artifact `{name}`, with content {expected}",
-                path.display()
-            ));
+            return Some(Error::Missing {
+                path,
+                artifact: name.to_owned(),
+                expected: expected.to_owned(),
+            });
         }
-        Err(e) => return Some(format!("{}: cannot read ({e})", path.display())),
+        Err(e) => {
+            return Some(Error::Unreadable {
+                path,
+                problem: ReadProblem::Metadata(e),
+            });
+        }
         Ok(m) if !m.is_file() => {
-            return Some(format!(
-                "{}: {}, where the manifest records a file of artifact `{name}`",
-                path.display(),
-                crate::tables::file_kind(&m)
-            ));
+            return Some(Error::NotAFile {
+                path,
+                kind: crate::tables::file_kind(&m),
+                artifact: name.to_owned(),
+            });
         }
         Ok(_) => crate::tables::hash_file(&path),
     };
     match found {
         Ok(h) if h == expected => None,
-        Ok(h) => Some(format!(
-            "{}: its content is {h}, but the manifest records {expected} for artifact `{name}`: the file changed after larc wrote it",
-            path.display()
-        )),
-        Err(e) => Some(format!("{}: cannot read ({e})", path.display())),
+        Ok(found) => Some(Error::Changed {
+            path,
+            found,
+            expected: expected.to_owned(),
+            artifact: name.to_owned(),
+        }),
+        Err(e) => Some(Error::Unreadable {
+            path,
+            problem: ReadProblem::Content(Box::new(e)),
+        }),
     }
 }
 
 /// Checks artifact `name`'s file and extra files against the manifest record `rec`: an error
 /// names the first file that is missing or changed, the content recorded and the content found.
-pub fn verify_artifact(root: &Path, name: &str, rec: &ArtifactRecord) -> anyhow::Result<()> {
+pub fn verify_artifact(root: &Path, name: &str, rec: &ArtifactRecord) -> Result<()> {
     let files = std::iter::once((rec.path.as_str(), rec.hash.as_str())).chain(
         rec.extra_files
             .iter()
@@ -349,13 +377,14 @@ pub fn verify_artifact(root: &Path, name: &str, rec: &ArtifactRecord) -> anyhow:
     );
     for (rel, expected) in files {
         if !inside_folder(rel) {
-            bail!(
-                "{}: artifact `{name}` names {rel}, which is not a file inside the run folder",
-                root.join(MANIFEST).display()
-            );
+            return Err(Error::OutsideFolder {
+                manifest: root.join(MANIFEST),
+                artifact: name.to_owned(),
+                rel: rel.to_owned(),
+            });
         }
         if let Some(why) = mismatch(root, name, rel, expected) {
-            bail!("{why}");
+            return Err(why);
         }
     }
     Ok(())
@@ -390,18 +419,20 @@ pub fn remake_hint(root: &Path) -> String {
 /// Checks that each of `files` (relative to run folder `root`) is a file the manifest records,
 /// with its recorded content, before a command uses it; the error names the file, what was
 /// recorded, what was found and how to recover.
-pub fn verify_files(root: &Path, manifest: &Manifest, files: &[String]) -> anyhow::Result<()> {
+pub fn verify_files(root: &Path, manifest: &Manifest, files: &[String]) -> Result<()> {
     for rel in files {
         let Some((name, _, expected)) = manifest.owner_of(rel) else {
-            bail!(
-                "{}: not an artifact of the run (its manifest {} records no such file), so it cannot be checked; {}",
-                root.join(rel).display(),
-                root.join(MANIFEST).display(),
-                remake_hint(root)
-            );
+            return Err(Error::NotRecorded {
+                path: root.join(rel),
+                manifest: root.join(MANIFEST),
+                hint: remake_hint(root),
+            });
         };
         if let Some(why) = mismatch(root, name, rel, expected) {
-            bail!("{why}; {}", remake_hint(root));
+            return Err(Error::Untrusted {
+                problem: Box::new(why),
+                hint: remake_hint(root),
+            });
         }
     }
     Ok(())
@@ -417,7 +448,7 @@ pub fn extras_match(root: &Path, rec: &ArtifactRecord) -> bool {
 }
 
 /// Writes a small file atomically: temporary file in the same folder, sync, rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -426,36 +457,44 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let mut tmp = crate::tables::temporary_output(dir, &name)
-        .with_context(|| format!("{}: cannot create a temporary file", dir.display()))?;
+    let mut tmp =
+        crate::tables::temporary_output(dir, &name).map_err(|source| Error::CreateTemporary {
+            dir: dir.to_path_buf(),
+            source,
+        })?;
     let _registered = crate::interrupt::Registered::new(tmp.path());
-    tmp.write_all(bytes)
-        .with_context(|| format!("{}: cannot write", path.display()))?;
-    tmp.as_file()
-        .sync_all()
-        .with_context(|| format!("{}: cannot sync", path.display()))?;
-    tmp.persist(path)
-        .map_err(|e| e.error)
-        .with_context(|| format!("{}: cannot rename into place", path.display()))?;
+    tmp.write_all(bytes).map_err(|source| Error::Write {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    tmp.as_file().sync_all().map_err(|source| Error::Sync {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    tmp.persist(path).map_err(|e| Error::Rename {
+        path: path.to_path_buf(),
+        source: e.error,
+    })?;
     Ok(())
 }
 
 /// Deletes `.*.tmp` files a killed run left in the folder and its sub-folders.
-fn remove_temporaries(root: &Path) -> anyhow::Result<()> {
+fn remove_temporaries(root: &Path) -> Result<()> {
     let mut dirs = vec![root.to_path_buf()];
     while let Some(dir) = dirs.pop() {
-        for entry in
-            std::fs::read_dir(&dir).with_context(|| format!("{}: cannot list", dir.display()))?
-        {
-            let entry = entry?;
+        let list = |source| Error::List {
+            path: dir.clone(),
+            source,
+        };
+        for entry in std::fs::read_dir(&dir).map_err(list)? {
+            let entry = entry.map_err(list)?;
             let path = entry.path();
             let name = entry.file_name().to_string_lossy().into_owned();
             if path.is_dir() {
                 dirs.push(path);
             } else if name.starts_with('.') && name.ends_with(".tmp") {
-                std::fs::remove_file(&path).with_context(|| {
-                    format!("{}: cannot remove a stale temporary file", path.display())
-                })?;
+                std::fs::remove_file(&path)
+                    .map_err(|source| Error::RemoveTemporary { path, source })?;
             }
         }
     }
@@ -513,6 +552,56 @@ mod tests {
             run.current("frames/a", "k1").is_none(),
             "a changed file is not current"
         );
+    }
+
+    #[test]
+    fn a_missing_or_changed_file_is_named_against_its_record() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("a.parquet"), b"data").unwrap();
+        let rec = ArtifactRecord {
+            stage: "decode".into(),
+            table: "frames".into(),
+            schema_version: 1,
+            path: "a.parquet".into(),
+            params: serde_json::json!({}),
+            inputs: vec![],
+            key: "k".into(),
+            hash: crate::tables::hash_file(&dir.path().join("a.parquet")).unwrap(),
+            rows: 1,
+            bytes: 4,
+            wall_s: 0.0,
+            larc_version: larc_schemas::LARC_VERSION.into(),
+            extra_files: vec![("b.json".into(), "blake3:0".into())],
+            learned: None,
+        };
+        let err = verify_artifact(dir.path(), "frames/a", &rec).unwrap_err();
+        assert!(
+            matches!(&err, Error::Missing { artifact, .. } if artifact == "frames/a"),
+            "{err}"
+        );
+        std::fs::write(dir.path().join("b.json"), b"{}").unwrap();
+        let err = verify_artifact(dir.path(), "frames/a", &rec).unwrap_err();
+        assert!(matches!(err, Error::Changed { .. }), "{err}");
+        assert!(
+            err.to_string()
+                .contains("the file changed after larc wrote it")
+        );
+        let manifest = Manifest {
+            larc_version: larc_schemas::LARC_VERSION.into(),
+            artifacts: BTreeMap::from([("frames/a".to_owned(), rec)]),
+        };
+        verify_files(dir.path(), &manifest, &["a.parquet".into()]).unwrap();
+        let err = verify_files(dir.path(), &manifest, &["b.json".into()]).unwrap_err();
+        assert!(
+            matches!(&err, Error::Untrusted { problem, .. } if matches!(**problem, Error::Changed { .. })),
+            "{err}"
+        );
+        assert!(
+            err.to_string()
+                .contains("; run the pipeline on the folder again")
+        );
+        let err = verify_files(dir.path(), &manifest, &["c.parquet".into()]).unwrap_err();
+        assert!(matches!(err, Error::NotRecorded { .. }), "{err}");
     }
 
     #[test]

@@ -60,6 +60,21 @@ pub enum TableError {
     /// The caller asked the work to stop ([`crate::interrupt::cancel`]); nothing was written.
     #[error("{path}: interrupted; the table was not written")]
     Interrupted { path: String },
+    /// `--out` names one of the command's inputs, which writing would replace
+    /// ([`refuse_overwriting_input`]).
+    #[error(
+        "--out {} names an input of this command{}: writing it would replace the input; write the output elsewhere",
+        out.display(),
+        match input {
+            Some(input) => format!(" ({} and {} are the same file)", out.display(), input.display()),
+            None => String::new(),
+        }
+    )]
+    OverwritesInput {
+        out: PathBuf,
+        /// The input, when it is the same file under another path.
+        input: Option<PathBuf>,
+    },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> TableError + '_ {
@@ -234,7 +249,7 @@ pub fn temporary_output(dir: &Path, name: &str) -> io::Result<tempfile::NamedTem
 /// output would replace. Writing goes through a temporary file renamed over `out`, so the
 /// input would be replaced whole: `larc decode rec.mcap --out rec.mcap` would turn the
 /// recording into Parquet. Checked before anything is written.
-pub fn refuse_overwriting_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
+pub fn refuse_overwriting_input(out: &Path, inputs: &[&Path]) -> Result<()> {
     let Ok(out_meta) = std::fs::metadata(out) else {
         return Ok(());
     };
@@ -243,19 +258,10 @@ pub fn refuse_overwriting_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<
             continue;
         };
         if same_file(&out_meta, &in_meta) {
-            let how = if out == *input {
-                String::new()
-            } else {
-                format!(
-                    " ({} and {} are the same file)",
-                    out.display(),
-                    input.display()
-                )
-            };
-            anyhow::bail!(
-                "--out {} names an input of this command{how}: writing it would replace the input; write the output elsewhere",
-                out.display()
-            );
+            return Err(TableError::OverwritesInput {
+                out: out.to_path_buf(),
+                input: (out != *input).then(|| input.to_path_buf()),
+            });
         }
     }
     Ok(())

@@ -192,5 +192,6 @@ pub fn write_png(path: &Path, img: &image::RgbImage) -> anyhow::Result<()> {
         image::ExtendedColorType::Rgb8,
     )
     .with_context(|| format!("{}: cannot encode", path.display()))?;
-    larc_io::run_folder::write_atomic(path, &bytes)
+    larc_io::run_folder::write_atomic(path, &bytes)?;
+    Ok(())
 }

@@ -5,9 +5,9 @@
 //! the variant's source, so that printing the chain (`{:#}` once the binary holds it as an
 //! `anyhow::Error`) reads `RUN/metrics.json: cannot read: <the I/O error>`.
 //!
-//! The run folder's manifest and atomic writes (`larc_io::run_folder`) and the scores and
-//! filter readers (`larc_kernels`) still return `anyhow::Error`; the variants that carry their
-//! errors hold it as it is, which is why this crate still depends on `anyhow`.
+//! The scores and filter readers (`larc_kernels`) still return `anyhow::Error`; the one
+//! variant that carries their errors ([`Error::Kernels`]) holds it as it is, which is why this
+//! crate still depends on `anyhow`.
 
 use std::path::PathBuf;
 
@@ -29,14 +29,14 @@ pub enum Error {
     NotRunFolder {
         path: PathBuf,
         #[source]
-        source: anyhow::Error,
+        source: larc_io::run_folder::Error,
     },
     /// A file the report reads does not match the manifest's record of it (edited, truncated
     /// or lost). The message is the check's, with how to remake the run after it.
-    #[error("{problem:#}; {hint}")]
+    #[error("{problem}; {hint}")]
     Unverified {
-        /// The manifest check's error (its chain is part of this message).
-        problem: anyhow::Error,
+        /// The manifest check's error (its message is part of this one; it has no source).
+        problem: larc_io::run_folder::Error,
         /// How to remake the run.
         hint: String,
     },
@@ -169,7 +169,7 @@ pub enum Error {
     },
     /// A figure, `report.md` or `index.html` that cannot be written (the message names it).
     #[error(transparent)]
-    Write(anyhow::Error),
+    Write(larc_io::run_folder::Error),
     /// A figure of an earlier report that cannot be removed.
     #[error("{}: cannot remove a stale figure", path.display())]
     RemoveStale {

@@ -64,7 +64,8 @@ pub fn claim_folder(out: &Path) -> anyhow::Result<()> {
         "This folder was made by `larc demo` (larc {}); the demo may write into it again.\n",
         larc_schemas::LARC_VERSION
     );
-    larc_io::run_folder::write_atomic(&marker, text.as_bytes())
+    larc_io::run_folder::write_atomic(&marker, text.as_bytes())?;
+    Ok(())
 }
 
 /// What to run.
@@ -188,7 +189,8 @@ fn write_matches(
             }
         }
     }
-    larc_io::run_folder::write_atomic(path, text.as_bytes())
+    larc_io::run_folder::write_atomic(path, text.as_bytes())?;
+    Ok(())
 }
 
 /// The synthetic experiments.

@@ -484,7 +484,8 @@ impl Records {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
-        write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())
+        write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())?;
+        Ok(())
     }
 
     /// The record of shard task `id` if it has key `key` and its files are intact.
@@ -509,7 +510,8 @@ impl Records {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
-        write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())
+        write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())?;
+        Ok(())
     }
 }
 
