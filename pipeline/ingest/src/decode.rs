@@ -13,13 +13,13 @@
 use std::collections::{BTreeMap, BinaryHeap};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_decode::{DecodedImage, FramePlace, ImageSchema, Params};
 use larc_schemas::frames::{self, Frame};
 use larc_schemas::{Provenance, Table, TraversalCounts};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::error::{Error, ImageTopic, Result};
 use crate::mcap_source::{self, McapMessages, RawMessage};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, TableWriter};
@@ -52,7 +52,7 @@ pub enum TimeBound {
 impl TimeBound {
     /// Parses `1700000000123456789` (ns), `1700000000.5s` or `1700000000.5` (seconds since the
     /// epoch) and `+12.5` / `+12.5s` (seconds after the first selected message).
-    pub fn parse(text: &str) -> anyhow::Result<TimeBound> {
+    pub fn parse(text: &str) -> Result<TimeBound> {
         let t = text.trim();
         let (relative, t) = match t.strip_prefix('+') {
             Some(rest) => (true, rest),
@@ -67,8 +67,8 @@ impl TimeBound {
                 .filter(|s| s.is_finite() && *s >= 0.0)
                 .map(|s| (s * 1e9).round() as u64)
         };
-        let ns = ns.with_context(|| {
-            format!("`{text}` is not a time: give nanoseconds (1700000000123456789), seconds (1700000000.5s) or seconds after the first message (+12.5)")
+        let ns = ns.ok_or_else(|| Error::NotATime {
+            text: text.to_owned(),
         })?;
         Ok(if relative {
             TimeBound::RelativeNs(ns)
@@ -174,14 +174,16 @@ struct Listing {
 /// any other (ordered by their lossy form, stored in `source` that way); hidden images and
 /// images of formats larc does not read are named in warnings; entries that cannot be read
 /// are errors, never silently dropped.
-fn list_folder(dir: &Path) -> anyhow::Result<Listing> {
+fn list_folder(dir: &Path) -> Result<Listing> {
     let mut images = Vec::new();
     let mut dirs = Vec::new();
     let mut warnings = Vec::new();
-    for entry in std::fs::read_dir(dir)
-        .with_context(|| format!("{}: cannot list the folder", dir.display()))?
-    {
-        let entry = entry.with_context(|| format!("{}: cannot list the folder", dir.display()))?;
+    let list = |source| Error::ListFolder {
+        path: dir.to_path_buf(),
+        source,
+    };
+    for entry in std::fs::read_dir(dir).map_err(list)? {
+        let entry = entry.map_err(list)?;
         let path = entry.path();
         let hidden = entry.file_name().as_encoded_bytes().first() == Some(&b'.');
         let meta = std::fs::metadata(&path).ok();
@@ -248,63 +250,53 @@ fn stem(path: &Path) -> String {
 /// The image topics of a recording, for choosing and for error messages.
 /// One line per topic (its channels' schemas and messages together: a recorder makes a second
 /// channel for a topic whose publisher changed), in the order topics first appear.
-fn image_topics(path: &Path) -> anyhow::Result<Vec<(String, String, u64)>> {
+fn image_topics(path: &Path) -> Result<Vec<ImageTopic>> {
     let summary = mcap_source::summarize(path)?;
-    let mut out: Vec<(String, String, u64)> = Vec::new();
+    let mut out: Vec<ImageTopic> = Vec::new();
     for c in summary
         .channels
         .iter()
         .filter(|c| ImageSchema::is_image_name(&c.schema))
     {
-        match out.iter_mut().find(|(t, _, _)| *t == c.topic) {
-            Some((_, schema, n)) => {
-                if !schema.split(" + ").any(|s| s == c.schema) {
-                    schema.push_str(" + ");
-                    schema.push_str(&c.schema);
+        match out.iter_mut().find(|t| t.topic == c.topic) {
+            Some(t) => {
+                if !t.schema.split(" + ").any(|s| s == c.schema) {
+                    t.schema.push_str(" + ");
+                    t.schema.push_str(&c.schema);
                 }
-                *n += c.messages;
+                t.messages += c.messages;
             }
-            None => out.push((c.topic.clone(), c.schema.clone(), c.messages)),
+            None => out.push(ImageTopic {
+                topic: c.topic.clone(),
+                schema: c.schema.clone(),
+                messages: c.messages,
+            }),
         }
     }
     Ok(out)
 }
 
-fn choose_topics(path: &Path, wanted: &[String]) -> anyhow::Result<Vec<String>> {
+fn choose_topics(path: &Path, wanted: &[String]) -> Result<Vec<String>> {
     let topics = image_topics(path)?;
-    let listing = || {
-        topics
-            .iter()
-            .map(|(t, s, n)| format!("  {t}  ({s}, {n} messages)"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    };
     if wanted.is_empty() {
         return match topics.len() {
-            0 => bail!(
-                "{}: no image topics (sensor_msgs/msg/CompressedImage, sensor_msgs/msg/Image, foxglove.CompressedImage or foxglove.RawImage) in this recording; `larc inspect {}` lists what it holds",
-                path.display(),
-                path.display()
-            ),
-            1 => Ok(vec![topics[0].0.clone()]),
-            _ => bail!(
-                "{}: several image topics; choose with --topic:\n{}",
-                path.display(),
-                listing()
-            ),
+            0 => Err(Error::NoImageTopics {
+                path: path.to_path_buf(),
+            }),
+            1 => Ok(vec![topics[0].topic.clone()]),
+            _ => Err(Error::SeveralImageTopics {
+                path: path.to_path_buf(),
+                topics,
+            }),
         };
     }
     for w in wanted {
-        if !topics.iter().any(|(t, _, _)| t == w) {
-            bail!(
-                "{}: topic `{w}` does not exist or holds no images; image topics:\n{}",
-                path.display(),
-                if topics.is_empty() {
-                    "  (none)".to_owned()
-                } else {
-                    listing()
-                }
-            );
+        if !topics.iter().any(|t| t.topic == *w) {
+            return Err(Error::UnknownTopic {
+                path: path.to_path_buf(),
+                topic: w.clone(),
+                topics,
+            });
         }
     }
     Ok(wanted.to_vec())
@@ -316,14 +308,14 @@ struct Plan {
     warnings: Vec<String>,
 }
 
-fn plan(req: &DecodeRequest) -> anyhow::Result<Plan> {
+fn plan(req: &DecodeRequest) -> Result<Plan> {
     let traversals_and_warnings = plan_traversals(req)?;
     check_folder_times(req, &traversals_and_warnings.traversals)?;
     Ok(traversals_and_warnings)
 }
 
 /// Folders carry no time: frame i is at i / fps seconds, which must fit `timestamp_ns`.
-fn check_folder_times(req: &DecodeRequest, plans: &[TraversalPlan]) -> anyhow::Result<()> {
+fn check_folder_times(req: &DecodeRequest, plans: &[TraversalPlan]) -> Result<()> {
     for p in plans {
         let frames: usize = p
             .inputs
@@ -335,37 +327,37 @@ fn check_folder_times(req: &DecodeRequest, plans: &[TraversalPlan]) -> anyhow::R
             .sum();
         let last_ns = frames.saturating_sub(1) as f64 * 1e9 / req.params.folder_fps;
         if last_ns >= i64::MAX as f64 {
-            bail!(
-                "--fps {}: frame {} of traversal `{}` would be at {:.3e} s, beyond what a timestamp in nanoseconds holds (292 years); give at least {:.3e} frames per second",
-                req.params.folder_fps,
-                frames - 1,
-                p.name,
-                last_ns / 1e9,
-                (frames - 1) as f64 * 1e9 / (i64::MAX as f64)
-            );
+            return Err(Error::FpsTooLow {
+                fps: req.params.folder_fps,
+                frame: frames - 1,
+                traversal: p.name.clone(),
+                seconds: last_ns / 1e9,
+                min_fps: (frames - 1) as f64 * 1e9 / (i64::MAX as f64),
+            });
         }
     }
     Ok(())
 }
 
 /// The traversals the inputs make, and warnings about what of them is not read.
-fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
+fn plan_traversals(req: &DecodeRequest) -> Result<Plan> {
     if req.inputs.is_empty() {
-        bail!("no inputs: give MCAP files or image folders");
+        return Err(Error::NoInputs);
     }
     let mut plans: Vec<TraversalPlan> = Vec::new();
     let mut warnings = Vec::new();
     let mut seen: Vec<(&PathBuf, std::fs::Metadata)> = Vec::new();
     for input in &req.inputs {
-        let meta = std::fs::metadata(input)
-            .with_context(|| format!("{}: cannot open input", input.display()))?;
+        let meta = std::fs::metadata(input).map_err(|source| Error::OpenInput {
+            path: input.clone(),
+            source,
+        })?;
         if let Some((first, _)) = seen.iter().find(|(_, m)| tables::same_file(m, &meta)) {
-            bail!(
-                "{} and {} are the same {}: given twice, its frames would be decoded twice",
-                first.display(),
-                input.display(),
-                if meta.is_dir() { "folder" } else { "file" }
-            );
+            return Err(Error::SameInput {
+                first: first.to_path_buf(),
+                second: input.clone(),
+                kind: if meta.is_dir() { "folder" } else { "file" },
+            });
         }
         seen.push((input, meta.clone()));
         if !meta.is_dir() && !meta.is_file() {
@@ -386,15 +378,13 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
                 }],
             });
         } else if is_image_file(input) {
-            bail!(
-                "{}: a single image is not a traversal; give its folder",
-                input.display()
-            );
+            return Err(Error::SingleImage {
+                path: input.clone(),
+            });
         } else {
-            bail!(
-                "{}: not an MCAP file (no MCAP magic) and not a folder of images; larc decodes MCAP recordings and folders of JPEG/PNG files",
-                input.display()
-            );
+            return Err(Error::NotAnInput {
+                path: input.clone(),
+            });
         }
     }
     refuse_selection_without_recording(req, &plans)?;
@@ -412,10 +402,9 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
     let mut seen = std::collections::BTreeSet::new();
     for p in &out {
         if !seen.insert(p.name.clone()) {
-            bail!(
-                "two inputs would both be traversal `{}`; rename one or give --traversal to join them",
-                p.name
-            );
+            return Err(Error::SameTraversal {
+                name: p.name.clone(),
+            });
         }
     }
     Ok(Plan {
@@ -426,7 +415,7 @@ fn plan_traversals(req: &DecodeRequest) -> anyhow::Result<Plan> {
 
 /// The traversals of an input folder: the folder itself if it holds images, else each
 /// sub-folder that does.
-fn plan_folder(input: &Path, warnings: &mut Vec<String>) -> anyhow::Result<Vec<TraversalPlan>> {
+fn plan_folder(input: &Path, warnings: &mut Vec<String>) -> Result<Vec<TraversalPlan>> {
     let listing = list_folder(input)?;
     warnings.extend(listing.warnings);
     if !listing.images.is_empty() {
@@ -474,33 +463,29 @@ fn plan_folder(input: &Path, warnings: &mut Vec<String>) -> anyhow::Result<Vec<T
         }
     }
     if plans.is_empty() {
-        bail!(
-            "{}: the folder holds no JPEG or PNG images (*.jpg, *.jpeg, *.png), neither directly nor in sub-folders",
-            input.display()
-        );
+        return Err(Error::NoImages {
+            path: input.to_path_buf(),
+        });
     }
     Ok(plans)
 }
 
 /// Topics and time ranges select messages of recordings: with only image folders they would
 /// be accepted and do nothing, so they are refused.
-fn refuse_selection_without_recording(
-    req: &DecodeRequest,
-    plans: &[TraversalPlan],
-) -> anyhow::Result<()> {
+fn refuse_selection_without_recording(req: &DecodeRequest, plans: &[TraversalPlan]) -> Result<()> {
     let any_recording = plans
         .iter()
         .flat_map(|p| &p.inputs)
         .any(|i| matches!(i, PlannedInput::Mcap { .. }));
     if !any_recording && (!req.topics.is_empty() || req.start.is_some() || req.end.is_some()) {
-        bail!(
-            "{}: topics and --start/--end select messages of MCAP recordings; an image folder has neither (its frame i is at i / fps seconds): decode a sub-folder, or drop them",
-            req.inputs
+        return Err(Error::SelectionWithoutRecording {
+            inputs: req
+                .inputs
                 .iter()
                 .map(|p| p.display().to_string())
                 .collect::<Vec<_>>()
-                .join(", ")
-        );
+                .join(", "),
+        });
     }
     Ok(())
 }
@@ -618,7 +603,7 @@ struct BatchSink<'a> {
 }
 
 impl BatchSink<'_> {
-    fn push(&mut self, w: FrameJob) -> anyhow::Result<()> {
+    fn push(&mut self, w: FrameJob) -> Result<()> {
         self.work.push(w);
         if self.work.len() >= BATCH {
             self.flush()?;
@@ -626,7 +611,7 @@ impl BatchSink<'_> {
         Ok(())
     }
 
-    fn flush(&mut self) -> anyhow::Result<()> {
+    fn flush(&mut self) -> Result<()> {
         let work = std::mem::take(&mut self.work);
         let n = work.len() as u64;
         let params = self.params;
@@ -672,17 +657,13 @@ impl BatchSink<'_> {
                     good.push(f)
                 }
                 Err((place, reason)) => {
-                    let where_ = match &place.topic {
-                        Some(t) => format!(
-                            "{}, topic {t}, message {}",
-                            place.source, place.message_index
-                        ),
-                        None => place.source.clone(),
-                    };
                     if !self.skip_bad {
-                        bail!(
-                            "{where_}: {reason}\n(--skip-bad keeps the other frames and reports the bad ones; nothing was written)"
-                        );
+                        return Err(Error::BadFrame {
+                            input: place.source,
+                            topic: place.topic,
+                            message_index: place.message_index,
+                            reason,
+                        });
                     }
                     self.skipped.push(Skipped {
                         traversal: place.traversal.clone(),
@@ -704,7 +685,7 @@ impl BatchSink<'_> {
 }
 
 /// Runs `larc decode`.
-pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<DecodeSummary> {
+pub fn decode(req: &DecodeRequest, progress: &Progress) -> Result<DecodeSummary> {
     req.params.validate()?;
     let Plan {
         traversals: plans,
@@ -722,7 +703,7 @@ pub fn decode(req: &DecodeRequest, progress: &Progress) -> anyhow::Result<Decode
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."));
     if !out_dir.is_dir() {
-        bail!("{}: the output folder does not exist", out_dir.display());
+        return Err(Error::NoOutputFolder { path: out_dir });
     }
     progress.start("decode", messages_to_decode(&plans));
     let (mut inputs, input_bytes) = hash_image_folders(&plans)?;
@@ -816,7 +797,7 @@ type InputIdentity = (String, Option<String>);
 /// are hashed up front; recordings while they are streamed (one read), so their identity is
 /// filled in by [`decode_traversals`]. The identities go into the footer with the frame counts
 /// when the table is complete.
-fn hash_image_folders(plans: &[TraversalPlan]) -> anyhow::Result<(Vec<InputIdentity>, u64)> {
+fn hash_image_folders(plans: &[TraversalPlan]) -> Result<(Vec<InputIdentity>, u64)> {
     let mut inputs: Vec<InputIdentity> = Vec::new();
     let mut input_bytes = 0;
     for p in plans {
@@ -829,8 +810,10 @@ fn hash_image_folders(plans: &[TraversalPlan]) -> anyhow::Result<(Vec<InputIdent
                 PlannedInput::Files { folder, files } => {
                     let mut h = blake3::Hasher::new();
                     for f in files {
-                        let bytes = std::fs::read(f)
-                            .with_context(|| format!("{}: cannot read", f.display()))?;
+                        let bytes = std::fs::read(f).map_err(|source| Error::ReadImage {
+                            path: f.clone(),
+                            source,
+                        })?;
                         input_bytes += bytes.len() as u64;
                         h.update(
                             f.file_name()
@@ -861,7 +844,7 @@ fn decode_traversals(
     inputs: &mut [InputIdentity],
     fatal_skips: &mut Vec<Skipped>,
     window: &mut Window,
-) -> anyhow::Result<TraversalCounts> {
+) -> Result<TraversalCounts> {
     let mut input_slot = 0;
     let mut counts = TraversalCounts::new();
     for p in plans {
@@ -928,28 +911,19 @@ fn refuse_empty_output(
     rows: u64,
     window: &Window,
     skipped: &[Skipped],
-) -> anyhow::Result<()> {
+) -> Result<()> {
     if rows == 0 && (req.start.is_some() || req.end.is_some()) && window.selected == 0 {
-        bail!(
-            "no message of the chosen topics lies between --start and --end ({}); the recordings' messages run: {}; nothing was written",
-            match (req.start, req.end) {
-                (Some(s), Some(e)) => format!("{} … {}", bound_text(s), bound_text(e)),
-                (Some(s), None) => format!("from {}", bound_text(s)),
-                (None, Some(e)) => format!("until {}", bound_text(e)),
-                (None, None) => String::new(),
-            },
-            window.ranges.join("; ")
-        );
+        return Err(Error::NothingSelected {
+            start: req.start,
+            end: req.end,
+            ranges: window.ranges.clone(),
+        });
     }
     if rows == 0 {
-        bail!(
-            "no frame could be decoded{}; nothing was written",
-            if skipped.is_empty() {
-                String::new()
-            } else {
-                format!(" ({} skipped: first: {})", skipped.len(), skipped[0].reason)
-            }
-        );
+        return Err(Error::NothingDecoded {
+            skipped: skipped.len(),
+            first_skipped: skipped.first().map(|s| s.reason.clone()),
+        });
     }
     Ok(())
 }
@@ -971,13 +945,6 @@ struct Joined<'w> {
     window: &'w mut Window,
 }
 
-fn bound_text(b: TimeBound) -> String {
-    match b {
-        TimeBound::AbsoluteNs(n) => format!("{n} ns"),
-        TimeBound::RelativeNs(n) => format!("+{} s", n as f64 / 1e9),
-    }
-}
-
 /// Streams one recording's selected topics into the sink; returns the next frame index.
 #[allow(clippy::too_many_arguments)]
 fn decode_mcap(
@@ -989,7 +956,7 @@ fn decode_mcap(
     sink: &mut BatchSink<'_>,
     fatal: &mut Vec<Skipped>,
     joined: &mut Joined<'_>,
-) -> anyhow::Result<(u32, Option<String>)> {
+) -> Result<(u32, Option<String>)> {
     let mut reader = McapMessages::open(path)?;
     // Message indices count the messages of a topic in file order, over all its channels (a
     // recorder makes a second channel for a topic whose publisher changed QoS).
@@ -1013,14 +980,28 @@ fn decode_mcap(
         let message = match next {
             Ok(m) => m,
             Err(e) if e.is_skippable() && req.skip_bad => {
-                fatal.push(Skipped { traversal: traversal.to_owned(), source: source.clone(), topic: None, message_index: None, frame_index: None, reason: e.to_string() });
+                fatal.push(Skipped {
+                    traversal: traversal.to_owned(),
+                    source: source.clone(),
+                    topic: None,
+                    message_index: None,
+                    frame_index: None,
+                    reason: e.to_string(),
+                });
                 continue;
             }
             Err(e @ mcap_source::McapError::Truncated { .. }) if req.skip_bad => {
-                fatal.push(Skipped { traversal: traversal.to_owned(), source: source.clone(), topic: None, message_index: None, frame_index: None, reason: e.to_string() });
+                fatal.push(Skipped {
+                    traversal: traversal.to_owned(),
+                    source: source.clone(),
+                    topic: None,
+                    message_index: None,
+                    frame_index: None,
+                    reason: e.to_string(),
+                });
                 break;
             }
-            Err(e) => return Err(anyhow::Error::new(e).context("(--skip-bad keeps what can be read and reports what was lost; nothing was written)")),
+            Err(e) => return Err(Error::Unreadable(e)),
         };
         if !topics.contains(&message.channel.topic) {
             continue;
@@ -1032,7 +1013,11 @@ fn decode_mcap(
         if let Some(Err(e)) = schemas.get(&id)
             && !req.skip_bad
         {
-            bail!("{source}: topic {}: {e}", message.channel.topic);
+            return Err(Error::TopicSchema {
+                input: source,
+                topic: message.channel.topic.clone(),
+                problem: e.clone(),
+            });
         }
         let index = per_topic.entry(message.channel.topic.clone()).or_insert(0);
         let message_index = *index;
@@ -1127,29 +1112,32 @@ impl Emitter<'_> {
         sink: &mut BatchSink<'_>,
         frame_index: &mut u32,
         schemas: &BTreeMap<u16, Result<ImageSchema, String>>,
-    ) -> anyhow::Result<()> {
+    ) -> Result<()> {
         let (source, traversal) = (self.source, self.traversal);
         if !self.checked_join {
             self.checked_join = true;
             if let Some((before, end)) = self.previous
                 && p.log_time < *end
             {
-                bail!(
-                    "{source}: its first frame (topic {}, log time {} ns) is earlier than the last frame of {before} ({end} ns): --traversal `{traversal}` joins inputs in the order given, and time would run backwards or frames repeat; give the parts of a split recording in time order",
-                    p.message.channel.topic,
-                    p.log_time
-                );
+                return Err(Error::JoinBackwards {
+                    input: source.to_owned(),
+                    topic: p.message.channel.topic.clone(),
+                    log_time: p.log_time,
+                    before: before.clone(),
+                    end: *end,
+                    traversal: traversal.to_owned(),
+                });
             }
         }
         if let Some(l) = self.last_emitted
             && p.log_time < l
         {
-            bail!(
-                "{source}: topic {} message {} (log time {} ns) is earlier than a message {REORDER_WINDOW} or more messages before it: the recording is out of time order beyond what larc reorders; re-index it with `mcap sort`",
-                p.message.channel.topic,
-                p.message_index,
-                p.log_time
-            );
+            return Err(Error::OutOfOrder {
+                input: source.to_owned(),
+                topic: p.message.channel.topic.clone(),
+                message_index: p.message_index,
+                log_time: p.log_time,
+            });
         }
         self.last_emitted = Some(p.log_time);
         let schema = schemas
@@ -1164,9 +1152,7 @@ impl Emitter<'_> {
             topic: Some(p.message.channel.topic.clone()),
             message_index: p.message_index,
         };
-        *frame_index = frame_index
-            .checked_add(1)
-            .context("more than 4 billion frames in one traversal")?;
+        *frame_index = frame_index.checked_add(1).ok_or(Error::TooManyFrames)?;
         sink.push(FrameJob::Message {
             schema,
             message: p.message,
@@ -1203,6 +1189,10 @@ mod tests {
                 .to_string()
                 .contains("not a time")
         );
+        assert!(matches!(
+            TimeBound::parse("+-1"),
+            Err(Error::NotATime { text }) if text == "+-1"
+        ));
         assert_eq!(TimeBound::RelativeNs(5).resolve(10), 15);
     }
 }

@@ -6,7 +6,10 @@
 //!
 //! - [`mcap_source`]: MCAP recordings as a stream of image messages, their summary.
 //! - [`decode`]: recordings and image folders into a frames table (`larc decode`, the run's
-//!   decode nodes, `larc node decode`).
+//!   decode nodes, `larc node decode`); its errors are [`Error`].
 
 pub mod decode;
+mod error;
 pub mod mcap_source;
+
+pub use error::{Error, ImageTopic, Result};
