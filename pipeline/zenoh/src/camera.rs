@@ -11,12 +11,12 @@
 //! ending in `compressed` is tried as `sensor_msgs/msg/CompressedImage` first, anything else as
 //! `sensor_msgs/msg/Image` first, and the other type second.
 
-use anyhow::{Context, bail};
 use larc_decode::{FramePlace, ImageSchema};
 use larc_schemas::Table;
 use larc_schemas::frames::{self, Frame};
 
 use crate::wire::TableMessage;
+use crate::{Error, Result};
 
 /// Where a ROS 2 message came from, read off its key expression.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -87,7 +87,7 @@ pub fn is_cdr(payload: &[u8]) -> bool {
 pub fn decode_ros(
     key: &RosKey,
     payload: &[u8],
-) -> anyhow::Result<(ImageSchema, larc_decode::DecodedImage)> {
+) -> Result<(ImageSchema, larc_decode::DecodedImage)> {
     let order = match key.schema {
         Some(s) => vec![s],
         None if key.topic.ends_with("compressed") => {
@@ -102,11 +102,10 @@ pub fn decode_ros(
             Err(e) => errors.push(format!("as {}: {e}", s.name())),
         }
     }
-    bail!(
-        "{}: not a ROS 2 image message ({})",
-        key.topic,
-        errors.join("; ")
-    )
+    Err(Error::NotRosImage {
+        topic: key.topic.clone(),
+        attempts: errors,
+    })
 }
 
 /// The frames a sample carries: all rows of a larc frames message (none for its end-of-stream),
@@ -118,11 +117,14 @@ pub fn frames_of(
     traversal: &str,
     next_index: u32,
     receive_ns: i64,
-) -> anyhow::Result<Vec<Frame>> {
+) -> Result<Vec<Frame>> {
     if is_arrow(payload) {
         let m = TableMessage::decode(payload, key)?;
         if m.table != Table::Frames {
-            bail!("{key}: a `{}` message, not camera frames", m.table);
+            return Err(Error::NotFrames {
+                key: key.to_owned(),
+                table: m.table,
+            });
         }
         let mut out = Vec::new();
         for b in &m.batches {
@@ -131,7 +133,10 @@ pub fn frames_of(
         return Ok(out);
     }
     let ros = parse_ros_key(key);
-    let (_, image) = decode_ros(&ros, payload).with_context(|| format!("key {key}"))?;
+    let (_, image) = decode_ros(&ros, payload).map_err(|e| Error::RosSample {
+        key: key.to_owned(),
+        source: Box::new(e),
+    })?;
     Ok(vec![image.into_frame(FramePlace {
         traversal: traversal.to_owned(),
         frame_index: next_index,

@@ -37,6 +37,7 @@
 //! multicast scouting off, so nothing leaves the machine unless asked to.
 
 pub mod camera;
+mod error;
 pub mod localize;
 pub mod node;
 pub mod record;
@@ -48,8 +49,9 @@ use std::net::TcpListener;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
 use zenoh::{Config, Session, Wait};
+
+pub use error::{Error, Result, chain};
 
 /// The port larc uses on loopback when nothing else is said (Zenoh's usual router port).
 pub const DEFAULT_PORT: u16 = 7447;
@@ -83,11 +85,6 @@ pub fn encoding_of_mcap(message_encoding: &str) -> zenoh::bytes::Encoding {
     }
 }
 
-/// Turns a Zenoh error (a boxed error) into an `anyhow` error with context.
-pub(crate) fn zerr(what: impl std::fmt::Display) -> impl FnOnce(zenoh::Error) -> anyhow::Error {
-    move |e| anyhow::anyhow!("{what}: {e}")
-}
-
 /// Zenoh session modes larc offers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -108,13 +105,15 @@ impl Mode {
 }
 
 impl std::str::FromStr for Mode {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> anyhow::Result<Mode> {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Mode> {
         match s {
             "peer" => Ok(Mode::Peer),
             "client" => Ok(Mode::Client),
             "router" => Ok(Mode::Router),
-            other => bail!("--mode `{other}`: expected peer, client or router"),
+            other => Err(Error::Mode {
+                given: other.to_owned(),
+            }),
         }
     }
 }
@@ -166,14 +165,17 @@ pub struct Tls {
 
 impl Tls {
     /// Sets Zenoh's TLS keys for listening and connecting with mutual authentication.
-    fn configure(&self, config: &mut Config) -> anyhow::Result<()> {
-        for (what, path) in [
+    fn configure(&self, config: &mut Config) -> Result<()> {
+        for (flag, path) in [
             ("--tls-ca", &self.ca),
             ("--tls-cert", &self.cert),
             ("--tls-key", &self.key),
         ] {
             if !path.exists() {
-                bail!("{what} {}: no such file", path.display());
+                return Err(Error::NoTlsFile {
+                    flag,
+                    path: path.clone(),
+                });
             }
         }
         let tls = "transport/link/tls";
@@ -209,19 +211,24 @@ pub struct Resolved {
 
 /// A free TCP port on loopback, found by binding port 0 and releasing it (Zenoh listeners on
 /// port 0 cannot tell the caller which port they got).
-pub fn free_loopback_port() -> anyhow::Result<u16> {
-    let l = TcpListener::bind(("127.0.0.1", 0)).context("finding a free loopback port")?;
-    Ok(l.local_addr()?.port())
+pub fn free_loopback_port() -> Result<u16> {
+    let l = TcpListener::bind(("127.0.0.1", 0)).map_err(Error::FreePort)?;
+    Ok(l.local_addr().map_err(Error::FreePort)?.port())
 }
 
 fn port_is_free(port: u16) -> bool {
     TcpListener::bind(("127.0.0.1", port)).is_ok()
 }
 
-fn insert(config: &mut Config, key: &str, value: serde_json::Value) -> anyhow::Result<()> {
+fn insert(config: &mut Config, key: &str, value: serde_json::Value) -> Result<()> {
+    let value = value.to_string();
     config
-        .insert_json5(key, &value.to_string())
-        .map_err(zerr(format!("zenoh configuration `{key}` = {value}")))
+        .insert_json5(key, &value)
+        .map_err(|source| Error::ConfigValue {
+            key: key.to_owned(),
+            value,
+            source,
+        })
 }
 
 impl ZenohOptions {
@@ -231,13 +238,13 @@ impl ZenohOptions {
     }
 
     /// The configuration for a process of `role`.
-    pub fn resolve(&self, role: Role) -> anyhow::Result<Resolved> {
+    pub fn resolve(&self, role: Role) -> Result<Resolved> {
         let from_file = self.config.is_some();
         let mut config = match &self.config {
-            Some(path) => Config::from_file(path).map_err(zerr(format!(
-                "{}: not a Zenoh configuration",
-                path.display()
-            )))?,
+            Some(path) => Config::from_file(path).map_err(|source| Error::ConfigFile {
+                path: path.clone(),
+                source,
+            })?,
             None => Config::default(),
         };
         let (mut listen, mut connect) = (self.listen.clone(), self.connect.clone());
@@ -245,18 +252,16 @@ impl ZenohOptions {
             // With certificates, every link is TLS: a tcp/ endpoint next to them would be an
             // open door, and the loopback defaults below are tcp/.
             if listen.is_empty() && connect.is_empty() {
-                bail!(
-                    "TLS certificates were given but no endpoint: say where to listen or connect, e.g. --listen tls/0.0.0.0:7447 or --connect tls/HOST:7447"
-                );
+                return Err(Error::TlsWithoutEndpoint);
             }
             if let Some(e) = listen
                 .iter()
                 .chain(&connect)
                 .find(|e| !e.starts_with("tls/"))
             {
-                bail!(
-                    "`{e}` is not a TLS endpoint: with --tls-ca/--tls-cert/--tls-key every endpoint is tls/HOST:PORT"
-                );
+                return Err(Error::NotTlsEndpoint {
+                    endpoint: e.clone(),
+                });
             }
             tls.configure(&mut config)?;
         }
@@ -280,7 +285,7 @@ impl ZenohOptions {
             (None, _) => Mode::Peer,
         };
         if mode == Mode::Client && !listen.is_empty() {
-            bail!("a Zenoh client does not listen; drop --listen or use --mode peer");
+            return Err(Error::ClientListens);
         }
         if self.mode.is_some() || !from_file {
             insert(&mut config, "mode", serde_json::json!(mode.as_str()))?;
@@ -348,7 +353,7 @@ impl ZenohOptions {
         &self,
         role: Role,
         progress: &larc_io::progress::Progress,
-    ) -> anyhow::Result<(Session, Resolved)> {
+    ) -> Result<(Session, Resolved)> {
         let resolved = self.resolve(role)?;
         if !resolved.connect.is_empty() {
             progress.note(&format!(
@@ -363,19 +368,19 @@ impl ZenohOptions {
 }
 
 /// Opens a session with a resolved configuration.
-pub fn open(resolved: &Resolved) -> anyhow::Result<Session> {
+pub fn open(resolved: &Resolved) -> Result<Session> {
     zenoh::open(resolved.config.clone()).wait().map_err(|e| {
         if resolved.connect.is_empty() {
-            anyhow::anyhow!(
-                "opening a Zenoh session ({}; listen {:?}): {e}",
-                resolved.mode.as_str(),
-                resolved.listen
-            )
+            Error::OpenSession {
+                mode: resolved.mode.as_str(),
+                listen: resolved.listen.clone(),
+                source: e,
+            }
         } else {
-            anyhow::anyhow!(
-                "cannot reach {} ({e}): is a larc router or another peer listening there, with certificates this process trusts? (--connect-timeout waits longer)",
-                resolved.connect.join(", ")
-            )
+            Error::Unreachable {
+                connect: resolved.connect.clone(),
+                problem: e,
+            }
         }
     })
 }
@@ -465,7 +470,7 @@ pub fn wait_for_subscriber(publisher: &zenoh::pubsub::Publisher<'_>, timeout: Du
 /// inputs aside, `localize`, `record`) has one, so that publishers can wait for it ([`flush`]).
 /// Consumers declare it after their subscribers (declarations travel in order), so a flush
 /// point that answers a query is one whose subscribers a router already knows.
-pub fn declare_flush_point(session: &Session) -> anyhow::Result<zenoh::query::Queryable<()>> {
+pub fn declare_flush_point(session: &Session) -> Result<zenoh::query::Queryable<()>> {
     let key = format!("{ROOT}/flush/{}", session.zid());
     session
         .declare_queryable(&key)
@@ -473,7 +478,7 @@ pub fn declare_flush_point(session: &Session) -> anyhow::Result<zenoh::query::Qu
             let _ = q.reply(q.key_expr().clone(), Vec::<u8>::new()).wait();
         })
         .wait()
-        .map_err(zerr(format!("declaring the flush point {key}")))
+        .map_err(|source| Error::FlushPoint { key, source })
 }
 
 /// Waits until every larc consumer on the network has been handed everything this session
@@ -560,6 +565,7 @@ mod tests {
         }
         .resolve(Role::Node)
         .unwrap_err();
+        assert!(matches!(err, Error::ClientListens), "{err}");
         assert!(err.to_string().contains("does not listen"), "{err}");
     }
 }

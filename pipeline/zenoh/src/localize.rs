@@ -28,14 +28,13 @@ use std::path::PathBuf;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
 use larc_schemas::posteriors::{self, PosteriorRow, RunKind};
 use serde::Serialize;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use crate::wire::TableMessage;
-use crate::{now_ns, zerr};
+use crate::{Error, Result, now_ns};
 use larc_io::progress::Progress;
 
 // The map and the per-frame filter are transport-free and live in `larc-runner` (the Python
@@ -52,12 +51,14 @@ pub enum Format {
 }
 
 impl std::str::FromStr for Format {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> anyhow::Result<Format> {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Format> {
         match s {
             "json" => Ok(Format::Json),
             "arrow" => Ok(Format::Arrow),
-            other => bail!("--format `{other}`: expected json or arrow"),
+            other => Err(Error::Format {
+                given: other.to_owned(),
+            }),
         }
     }
 }
@@ -65,7 +66,7 @@ impl std::str::FromStr for Format {
 /// An estimate as a one-row `posteriors` message: the `route` run's row of this step, with
 /// the stamps as metadata (`larc.timestamp_ns`, `larc.receive_ns`, `larc.publish_ns`,
 /// `larc.processing_ns`, `larc.reference_timestamp_ns`, `larc.key`).
-pub fn to_arrow(e: &Estimate) -> anyhow::Result<Vec<u8>> {
+pub fn to_arrow(e: &Estimate) -> Result<Vec<u8>> {
     let row = PosteriorRow {
         query_traversal: e.traversal.clone(),
         run: RunKind::Route,
@@ -302,7 +303,7 @@ impl<'m> Live<'m, '_, '_, '_> {
     }
 
     /// Makes the filter of `source` on its first frame; false past [`MAX_SOURCES`].
-    fn open_source(&mut self, source: &str) -> anyhow::Result<bool> {
+    fn open_source(&mut self, source: &str) -> Result<bool> {
         if !self.localizers.contains_key(source) {
             if self.localizers.len() >= MAX_SOURCES {
                 return Ok(false);
@@ -313,7 +314,9 @@ impl<'m> Live<'m, '_, '_, '_> {
                     self.options.topic
                 ));
             }
-            let l = Localizer::new(self.map)?.relocalise_after(self.options.relocalise_after)?;
+            let l = Localizer::new(self.map)
+                .and_then(|l| l.relocalise_after(self.options.relocalise_after))
+                .map_err(Error::Kernels)?;
             self.localizers.insert(source.to_owned(), l);
         }
         Ok(true)
@@ -347,7 +350,7 @@ impl<'m> Live<'m, '_, '_, '_> {
         receive_ns: i64,
         sample: &zenoh::sample::Sample,
         skipped: u64,
-    ) -> anyhow::Result<()> {
+    ) -> Result<()> {
         let key = sample.key_expr().to_string();
         let payload = sample.payload().to_bytes();
         self.report.frames_skipped += skipped;
@@ -371,7 +374,10 @@ impl<'m> Live<'m, '_, '_, '_> {
             Ok(f) => f,
             Err(e) => {
                 self.next_index = index.wrapping_add(1);
-                self.bad_frame(ros_source.as_deref(), &format!("a message on {key}: {e:#}"));
+                self.bad_frame(
+                    ros_source.as_deref(),
+                    &format!("a message on {key}: {}", crate::chain(&e)),
+                );
                 return Ok(());
             }
         };
@@ -432,7 +438,7 @@ impl<'m> Live<'m, '_, '_, '_> {
         Ok(())
     }
 
-    fn publish(&mut self, mut e: Estimate) -> anyhow::Result<()> {
+    fn publish(&mut self, mut e: Estimate) -> Result<()> {
         e.publish_ns = now_ns();
         e.latency_ns = e.publish_ns - e.receive_ns;
         // The JSON line only when it is published or printed, not per frame for nothing.
@@ -448,7 +454,10 @@ impl<'m> Live<'m, '_, '_, '_> {
         self.publisher
             .put(bytes)
             .wait()
-            .map_err(zerr(format!("publishing on {}", self.options.publish)))?;
+            .map_err(|source| Error::Publish {
+                key: self.options.publish.clone(),
+                source,
+            })?;
         if self.options.print {
             (self.emit)(&json);
         }
@@ -466,16 +475,16 @@ pub fn run_live(
     options: &LiveOptions,
     progress: &Progress,
     mut emit: impl FnMut(&str),
-) -> anyhow::Result<LiveReport> {
-    let map = Map::load(&options.map)?;
+) -> Result<LiveReport> {
+    let map = Map::load(&options.map).map_err(Error::Kernels)?;
     if let Some(t) = options.relocalise_after {
-        larc_hmm::Relocaliser::new(t).context("--relocalise-after")?;
+        larc_hmm::Relocaliser::new(t).map_err(Error::RelocaliseAfter)?;
     }
     // One core: the budget is stated for one, and a robot has other work for the rest.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
-        .context("a one-thread pool for localisation")?;
+        .map_err(Error::ThreadPool)?;
     let publisher = session
         .declare_publisher(options.publish.clone())
         .congestion_control(CongestionControl::Block)
@@ -484,7 +493,10 @@ pub fn run_live(
             Format::Arrow => crate::arrow_encoding(),
         })
         .wait()
-        .map_err(zerr(format!("declaring the publisher {}", options.publish)))?;
+        .map_err(|source| Error::DeclarePublisher {
+            key: options.publish.clone(),
+            source,
+        })?;
     // Arrival is stamped in the callback, before any queueing.
     let inbox = Arc::new(Inbox::new(
         if options.latest { 1 } else { 64 },
@@ -495,7 +507,10 @@ pub fn run_live(
         .declare_subscriber(options.topic.clone())
         .callback(move |s| cb_inbox.push((now_ns(), s)))
         .wait()
-        .map_err(zerr(format!("subscribing to {}", options.topic)))?;
+        .map_err(|source| Error::Subscribe {
+            key: options.topic.clone(),
+            source,
+        })?;
     // Any sample on `<publish>/reset` puts every belief back to uniform before the next frame
     // (the robot was carried elsewhere, and whoever carried it says so).
     let reset_key = format!("{}/reset", options.publish);
@@ -505,7 +520,10 @@ pub fn run_live(
         .declare_subscriber(reset_key.clone())
         .callback(move |_| cb_reset.store(true, std::sync::atomic::Ordering::SeqCst))
         .wait()
-        .map_err(zerr(format!("subscribing to {reset_key}")))?;
+        .map_err(|source| Error::Subscribe {
+            key: reset_key.clone(),
+            source,
+        })?;
     // After the subscribers: a flush point that answers is one whose subscribers are declared.
     let _flush_point = crate::declare_flush_point(session)?;
     // Ctrl-C ends the session with its summary, not the process.

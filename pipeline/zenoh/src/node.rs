@@ -30,7 +30,6 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
 use arrow_array::RecordBatch;
 use larc_schemas::scores::ScoreRow;
 use larc_schemas::{Provenance, Table, TraversalCounts};
@@ -40,7 +39,7 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use crate::wire::{TableMessage, keys};
-use crate::{from_key_chunk, key_chunk, run_prefix, zerr};
+use crate::{Error, Result, from_key_chunk, key_chunk, run_prefix};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, TableReader, TableWriter, WrittenTable};
 
@@ -51,7 +50,7 @@ pub use larc_kernels::stage::StageId;
 use larc_kernels::vocabulary::WordsStage;
 
 /// The stage `larc node NAME` runs (a name or alias of [`StageId`]), refused unless it streams.
-pub fn node_stage(name: &str) -> anyhow::Result<StageId> {
+pub fn node_stage(name: &str) -> Result<StageId> {
     let stage = StageId::parse(name)?;
     if !stage.streams() {
         let nodes: Vec<&str> = StageId::ALL
@@ -59,10 +58,10 @@ pub fn node_stage(name: &str) -> anyhow::Result<StageId> {
             .filter(|s| s.streams())
             .map(StageId::name)
             .collect();
-        bail!(
-            "`{name}` does not run as a node; node stages: {}",
-            nodes.join(", ")
-        );
+        return Err(Error::NotANode {
+            name: name.to_owned(),
+            nodes: nodes.join(", "),
+        });
     }
     Ok(stage)
 }
@@ -153,24 +152,6 @@ pub struct NodeSummary {
     pub bad_samples: u64,
 }
 
-/// A sample (or the traversal it belongs to) that cannot be used: bad input, reported and
-/// counted by the node, which goes on serving. Errors of the node itself (publishing,
-/// persisting) are not this and stop it.
-#[derive(Debug)]
-struct BadInput(String);
-
-impl std::fmt::Display for BadInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for BadInput {}
-
-fn bad_input(e: anyhow::Error) -> anyhow::Error {
-    anyhow::Error::new(BadInput(format!("{e:#}")))
-}
-
 /// The section of a pipeline file a node of `stage` reads its parameters from (the words node
 /// reads none: its vocabulary is the map's, whole).
 fn node_section(stage: StageId) -> Option<&'static str> {
@@ -179,23 +160,22 @@ fn node_section(stage: StageId) -> Option<&'static str> {
 
 /// Refuses a `--set` that would not act: one for a section this node does not read (it would
 /// be another stage's parameter), or not of the form `section.key=value`.
-pub fn check_node_sets(stage: StageId, sets: &[String]) -> anyhow::Result<()> {
+pub fn check_node_sets(stage: StageId, sets: &[String]) -> Result<()> {
     for s in sets {
         let key = s
             .split_once('=')
             .map(|(k, _)| k.trim())
-            .with_context(|| format!("--set `{s}`: expected section.key=value"))?;
+            .ok_or_else(|| Error::SetSyntax { set: s.clone() })?;
         let Some((section, _)) = key.split_once('.') else {
-            bail!("--set `{s}`: the key must name a section and a parameter");
+            return Err(Error::SetKey { set: s.clone() });
         };
         if node_section(stage) != Some(section) {
-            bail!(
-                "--set `{s}`: the {stage} node {}; [{section}] is another stage's, so this would not act",
-                match node_section(stage) {
-                    Some(own) => format!("reads only [{own}]"),
-                    None => "takes no parameters (its vocabulary is the map's)".to_owned(),
-                }
-            );
+            return Err(Error::SetNotRead {
+                set: s.clone(),
+                stage,
+                section: section.to_owned(),
+                own: node_section(stage),
+            });
         }
     }
     Ok(())
@@ -207,13 +187,17 @@ pub fn section_params<T: serde::de::DeserializeOwned>(
     pipeline: Option<&Path>,
     section: &str,
     sets: &[String],
-) -> anyhow::Result<T> {
+) -> Result<T> {
     let mut table = toml::Table::new();
     if let Some(p) = pipeline {
-        let text = std::fs::read_to_string(p)
-            .with_context(|| format!("{}: cannot read the pipeline file", p.display()))?;
-        let doc: toml::Table =
-            toml::from_str(&text).with_context(|| format!("{}: not valid TOML", p.display()))?;
+        let text = std::fs::read_to_string(p).map_err(|source| Error::ReadPipelineFile {
+            path: p.to_path_buf(),
+            source,
+        })?;
+        let doc: toml::Table = toml::from_str(&text).map_err(|source| Error::NotToml {
+            path: p.to_path_buf(),
+            source,
+        })?;
         if let Some(toml::Value::Table(t)) = doc.get(section) {
             table = t.clone();
         }
@@ -221,9 +205,9 @@ pub fn section_params<T: serde::de::DeserializeOwned>(
     for s in sets {
         let (key, value) = s
             .split_once('=')
-            .with_context(|| format!("--set `{s}`: expected section.key=value"))?;
+            .ok_or_else(|| Error::SetSyntax { set: s.clone() })?;
         let Some((sec, param)) = key.trim().split_once('.') else {
-            bail!("--set `{s}`: the key must name a section and a parameter");
+            return Err(Error::SetKey { set: s.clone() });
         };
         if sec != section {
             continue;
@@ -237,18 +221,25 @@ pub fn section_params<T: serde::de::DeserializeOwned>(
     }
     toml::Value::Table(table)
         .try_into()
-        .with_context(|| format!("[{section}]: not valid parameters"))
+        .map_err(|source| Error::NotParameters {
+            section: section.to_owned(),
+            source,
+        })
 }
 
-fn prov_json(p: &Provenance) -> anyhow::Result<String> {
+fn prov_json(p: &Provenance) -> Result<String> {
     Ok(serde_json::to_string(&p.to_metadata())?)
 }
 
-fn prov_from(text: &str, origin: &str) -> anyhow::Result<Provenance> {
-    let map: BTreeMap<String, String> = serde_json::from_str(text)
-        .with_context(|| format!("{origin}: `larc.provenance` is not JSON"))?;
-    Provenance::from_metadata(&map, origin)?
-        .with_context(|| format!("{origin}: `larc.provenance` names no table"))
+fn prov_from(text: &str, origin: &str) -> Result<Provenance> {
+    let map: BTreeMap<String, String> =
+        serde_json::from_str(text).map_err(|source| Error::ProvenanceNotJson {
+            origin: origin.to_owned(),
+            source,
+        })?;
+    Provenance::from_metadata(&map, origin)?.ok_or_else(|| Error::ProvenanceWithoutTable {
+        origin: origin.to_owned(),
+    })
 }
 
 /// Runs a node until `exit_after` traversals are done (or for ever).
@@ -256,7 +247,7 @@ pub fn run_node(
     session: &zenoh::Session,
     options: &NodeOptions,
     progress: &Progress,
-) -> anyhow::Result<NodeSummary> {
+) -> Result<NodeSummary> {
     if options.stage == StageId::Decode {
         return run_decode(session, options, progress);
     }
@@ -306,7 +297,7 @@ fn subscribe_inputs(
     options: &NodeOptions,
     prefix: &str,
     progress: &Progress,
-) -> anyhow::Result<(
+) -> Result<(
     std::sync::mpsc::Receiver<InputSample>,
     Vec<zenoh::pubsub::Subscriber<()>>,
 )> {
@@ -330,7 +321,10 @@ fn subscribe_inputs(
                     ));
                 })
                 .wait()
-                .map_err(zerr(format!("subscribing to {key}")))?,
+                .map_err(|source| Error::Subscribe {
+                    key: key.clone(),
+                    source,
+                })?,
         );
         progress.note(&format!("node {}: subscribed to {key}", options.stage));
     }
@@ -339,21 +333,16 @@ fn subscribe_inputs(
 }
 
 /// Fails when the node has run longer than its timeout.
-fn check_timeout(
-    options: &NodeOptions,
-    started: Instant,
-    report: &NodeSummary,
-) -> anyhow::Result<()> {
+fn check_timeout(options: &NodeOptions, started: Instant, report: &NodeSummary) -> Result<()> {
     if let Some(t) = options.timeout
         && started.elapsed() > t
     {
-        bail!(
-            "node {}: {} of {} traversals complete after {:.0} s",
-            options.stage,
-            report.traversals.len(),
-            options.exit_after.unwrap_or(0),
-            t.as_secs_f64()
-        );
+        return Err(Error::Timeout {
+            stage: options.stage,
+            done: report.traversals.len(),
+            wanted: options.exit_after.unwrap_or(0),
+            seconds: t.as_secs_f64(),
+        });
     }
     Ok(())
 }
@@ -385,11 +374,11 @@ impl Serving<'_> {
     }
 
     /// Takes one input sample into its traversal and advances that traversal.
-    fn sample(&mut self, key: &str, payload: &[u8]) -> anyhow::Result<()> {
+    fn sample(&mut self, key: &str, payload: &[u8]) -> Result<()> {
         let message = match TableMessage::decode(payload, key) {
             Ok(m) => m,
             Err(e) => {
-                self.bad(key, "", &format!("{e:#}"));
+                self.bad(key, "", &crate::chain(&e));
                 return Ok(());
             }
         };
@@ -414,7 +403,7 @@ impl Serving<'_> {
             if new {
                 self.streams.remove(&traversal);
             }
-            self.bad(key, "", &format!("{e:#}"));
+            self.bad(key, "", &crate::chain(&e));
             return Ok(());
         }
         let advanced = stream.advance(
@@ -433,8 +422,8 @@ impl Serving<'_> {
         &mut self,
         key: &str,
         traversal: &str,
-        advanced: anyhow::Result<Option<TraversalDone>>,
-    ) -> anyhow::Result<()> {
+        advanced: Result<Option<TraversalDone>>,
+    ) -> Result<()> {
         match advanced {
             Ok(Some(done)) => {
                 self.progress.note(&format!(
@@ -449,13 +438,13 @@ impl Serving<'_> {
                 self.report.traversals.push(done);
             }
             Ok(None) => {}
-            Err(e) if e.downcast_ref::<BadInput>().is_some() => {
+            Err(Error::BadInput(e)) => {
                 self.streams.remove(traversal);
                 self.dropped.insert(traversal.to_owned());
                 self.bad(
                     key,
                     &format!("traversal {traversal} cannot be processed and is dropped: "),
-                    &e,
+                    &crate::chain(&*e),
                 );
             }
             Err(e) => return Err(e),
@@ -517,20 +506,35 @@ impl Stream {
         }
     }
 
-    fn add(&mut self, m: TableMessage, key: &str) -> anyhow::Result<()> {
+    fn add(&mut self, m: TableMessage, key: &str) -> Result<()> {
         let input = self
             .inputs
             .get_mut(&m.table)
-            .with_context(|| format!("{key}: a `{}` message this node does not take", m.table))?;
-        let shard = u32::try_from(m.number(keys::SHARD)?)?;
+            .ok_or_else(|| Error::NotTaken {
+                key: key.to_owned(),
+                table: m.table,
+            })?;
+        let position = |name: &'static str| -> Result<u32> {
+            let value = m.number(name)?;
+            u32::try_from(value).map_err(|source| Error::PositionRange {
+                key: key.to_owned(),
+                name,
+                value,
+                source,
+            })
+        };
+        let shard = position(keys::SHARD)?;
         if m.is_end() {
             if let Some(s) = m.get(keys::SHARDS) {
-                let shards: u32 = s
-                    .parse()
-                    .with_context(|| format!("{key}: bad larc.shards"))?;
+                let shards: u32 = s.parse().map_err(|source| Error::BadShards {
+                    key: key.to_owned(),
+                    source,
+                })?;
                 // The last shard is `shards - 1`: a traversal has at least one.
                 if shards == 0 {
-                    bail!("{key}: larc.shards is 0");
+                    return Err(Error::NoShards {
+                        key: key.to_owned(),
+                    });
                 }
                 input.shards = Some(shards);
             }
@@ -539,7 +543,7 @@ impl Stream {
             }
             input.ends.insert(shard, m);
         } else {
-            let seq = u32::try_from(m.number(keys::SEQ)?)?;
+            let seq = position(keys::SEQ)?;
             self.messages_in += 1;
             *self.rows_in.entry(m.table).or_insert(0) += m.rows() as u64;
             input.data.insert((shard, seq), m);
@@ -555,7 +559,7 @@ impl Stream {
         compute: &mut Compute,
         options: &NodeOptions,
         progress: &Progress,
-    ) -> anyhow::Result<Option<TraversalDone>> {
+    ) -> Result<Option<TraversalDone>> {
         let out = Output::of(options);
         self.process_ready(session, prefix, out, compute, progress)?;
         let closable = self.closable_shards()?;
@@ -585,12 +589,12 @@ impl Stream {
         out: Output,
         compute: &mut Compute,
         progress: &Progress,
-    ) -> anyhow::Result<()> {
+    ) -> Result<()> {
         let first = self
             .inputs
             .values()
             .next()
-            .context("a node without inputs")?;
+            .ok_or(Error::NodeWithoutInputs)?;
         let ready: Vec<(u32, u32)> = first
             .data
             .keys()
@@ -606,7 +610,7 @@ impl Stream {
                 .collect();
             let batches = compute
                 .process(&parts, k, &mut self.acc, progress)
-                .map_err(bad_input)?;
+                .map_err(Error::bad_input)?;
             self.processed.insert(k);
             for i in self.inputs.values_mut() {
                 // Frames are large: drop them once used.
@@ -631,12 +635,12 @@ impl Stream {
 
     /// Shards whose every input has ended and whose messages are all processed, with the
     /// message count of the first input's end-of-stream.
-    fn closable_shards(&self) -> anyhow::Result<Vec<(u32, u64)>> {
+    fn closable_shards(&self) -> Result<Vec<(u32, u64)>> {
         let first = self
             .inputs
             .values()
             .next()
-            .context("a node without inputs")?;
+            .ok_or(Error::NodeWithoutInputs)?;
         let mut closable = Vec::new();
         for (&shard, end) in &first.ends {
             if self.shards_closed.contains(&shard) {
@@ -676,7 +680,7 @@ impl Stream {
         closable: &[(u32, u64)],
         total: u32,
         filter: bool,
-    ) -> anyhow::Result<()> {
+    ) -> Result<()> {
         for (shard, _) in closable {
             // The last shard's end-of-stream waits until the table is complete, and filter
             // publishes everything at the end.
@@ -703,7 +707,7 @@ impl Stream {
 
     /// The hash and provenance of every input table, from its final end-of-stream, its
     /// declared counts checked against the rows received.
-    fn upstream(&self, prefix: &str) -> anyhow::Result<BTreeMap<Table, (String, Provenance)>> {
+    fn upstream(&self, prefix: &str) -> Result<BTreeMap<Table, (String, Provenance)>> {
         self.inputs
             .iter()
             .filter_map(|(t, i)| i.last.as_ref().map(|m| (*t, m)))
@@ -711,13 +715,13 @@ impl Stream {
                 let origin = format!("{prefix} {} {}", t, self.traversal);
                 let hash = m.get(keys::HASH).unwrap_or_default().to_owned();
                 let prov = prov_from(m.get(keys::PROVENANCE).unwrap_or("{}"), &origin)
-                    .map_err(bad_input)?;
+                    .map_err(Error::bad_input)?;
                 // Counts from a peer are checked against the rows it sent, as a file's are.
                 prov.check_declared(self.rows_in.get(&t).copied().unwrap_or(0), &origin)
-                    .map_err(|e| bad_input(e.into()))?;
+                    .map_err(|e| Error::from(e).bad_input())?;
                 Ok((t, (hash, prov)))
             })
-            .collect::<anyhow::Result<_>>()
+            .collect::<Result<_>>()
     }
 
     /// Writes the complete traversal's table, publishes what is left and the final
@@ -730,7 +734,7 @@ impl Stream {
         options: &NodeOptions,
         upstream: &BTreeMap<Table, (String, Provenance)>,
         total: u32,
-    ) -> anyhow::Result<TraversalDone> {
+    ) -> Result<TraversalDone> {
         let out = Output::of(options);
         let filter = options.stage == StageId::Posteriors;
         let out_key = |shard: u32| shard_key(prefix, out.dir, &self.traversal, shard);
@@ -779,13 +783,16 @@ fn shard_key(prefix: &str, dir: &str, traversal: &str, shard: u32) -> String {
     format!("{prefix}/{dir}/{}/{shard}", key_chunk(traversal))
 }
 
-fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
+fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) -> Result<()> {
     session
         .put(key, bytes)
         .congestion_control(CongestionControl::Block)
         .encoding(crate::arrow_encoding())
         .wait()
-        .map_err(zerr(format!("publishing on {key}")))
+        .map_err(|source| Error::Publish {
+            key: key.to_owned(),
+            source,
+        })
 }
 
 /// A finished table: where it is (if persisted), its identity and provenance.
@@ -802,7 +809,7 @@ struct Finished {
 fn output_path(
     options: &NodeOptions,
     traversal: &str,
-) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
+) -> Result<(PathBuf, Option<tempfile::TempDir>, Option<PathBuf>)> {
     Ok(match &options.persist {
         Some(dir) => {
             let out = Output::of(options);
@@ -810,13 +817,15 @@ fn output_path(
                 .join(out.dir)
                 .join(format!("{}.parquet", larc_io::names::file_part(traversal)));
             if let Some(d) = p.parent() {
-                std::fs::create_dir_all(d)
-                    .with_context(|| format!("{}: cannot create", d.display()))?;
+                std::fs::create_dir_all(d).map_err(|source| Error::CreateFolder {
+                    path: d.to_path_buf(),
+                    source,
+                })?;
             }
             (p.clone(), None, Some(p))
         }
         None => {
-            let t = tempfile::tempdir()?;
+            let t = tempfile::tempdir().map_err(Error::TempFolder)?;
             (
                 t.path()
                     .join(format!("{}.parquet", Output::of(options).dir)),
@@ -833,7 +842,7 @@ fn write_output(
     traversal: &str,
     prov: &Provenance,
     batches: &[RecordBatch],
-) -> anyhow::Result<Finished> {
+) -> Result<Finished> {
     let (path, tmp, persisted) = output_path(options, traversal)?;
     let mut w = TableWriter::create(&path, options.stage.output())?;
     for b in batches {
@@ -862,7 +871,7 @@ struct Compute {
 }
 
 impl Compute {
-    fn new(options: &NodeOptions) -> anyhow::Result<Compute> {
+    fn new(options: &NodeOptions) -> Result<Compute> {
         check_node_sets(options.stage, &options.sets)?;
         let p = options.pipeline.as_deref();
         let s = &options.sets;
@@ -878,33 +887,31 @@ impl Compute {
             let section: larc_config::GlobalSection = section_params(p, "global", s)?;
             let params = section.channel_params(options.channel);
             params.validate()?;
-            let stage = larc_kernels::global::GlobalStage::new(&params, "frames message".into())?;
+            let stage = larc_kernels::global::GlobalStage::new(&params, "frames message".into())
+                .map_err(Error::Kernels)?;
             Some((params, stage))
         } else {
             None
         };
         let vocabulary = match (options.stage, &options.vocabulary) {
             (StageId::Words, Some(v)) => {
-                let (prov, vocab) = larc_kernels::vocabulary::read_vocabulary(v)?;
+                let (prov, vocab) =
+                    larc_kernels::vocabulary::read_vocabulary(v).map_err(Error::Kernels)?;
                 Some((v.clone(), tables::hash_file(v)?, prov, vocab))
             }
-            (StageId::Words, None) => {
-                bail!("the words node needs --vocabulary FILE (or --map RUN)")
-            }
+            (StageId::Words, None) => return Err(Error::WordsWithoutVocabulary),
             _ => None,
         };
         let index = match (options.stage, &options.index) {
             (StageId::Scores, Some(i)) => {
-                let (prov, index) = larc_kernels::index::read_index(i)?;
+                let (prov, index) = larc_kernels::index::read_index(i).map_err(Error::Kernels)?;
                 Some((i.clone(), tables::hash_file(i)?, prov, index))
             }
-            (StageId::Scores, None) => bail!("the score node needs --index FILE (or --map RUN)"),
+            (StageId::Scores, None) => return Err(Error::ScoreWithoutIndex),
             _ => None,
         };
         if options.stage == StageId::Scores && tfidf.query != larc_tfidf::Grouping::Image {
-            bail!(
-                "the score node scores image queries (tfidf.query = \"image\"); group queries need whole traversals: use `larc score`"
-            );
+            return Err(Error::ScoreGroupQueries);
         }
         Ok(Compute {
             stage: options.stage,
@@ -926,7 +933,7 @@ impl Compute {
         at: (u32, u32),
         acc: &mut Accumulated,
         progress: &Progress,
-    ) -> anyhow::Result<Option<Vec<RecordBatch>>> {
+    ) -> Result<Option<Vec<RecordBatch>>> {
         match self.stage {
             StageId::Decode => Ok(None),
             // The stages' own batch work, as the local and Ray engines run it; a message is a
@@ -937,7 +944,9 @@ impl Compute {
                     frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
                 let mut stage = KeypointsStage::new(&self.keypoints, "frames message".into());
-                let rows = stage.process(&frames_in, progress)?;
+                let rows = stage
+                    .process(&frames_in, progress)
+                    .map_err(Error::Kernels)?;
                 acc.fewer.insert(at, stage.notes.fewer);
                 Ok(Some(vec![keypoints::to_batch(&rows)?]))
             }
@@ -953,31 +962,42 @@ impl Compute {
                 }
                 let mut stage =
                     HistogramsStage::new(&self.histograms, "frames and keypoints messages".into());
-                let rows = stage.describe(&f, &k)?;
+                let rows = stage.describe(&f, &k).map_err(Error::Kernels)?;
                 acc.grey_frames += stage.grey_frames;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
             StageId::Global => {
-                let (_, stage) = self.global.as_mut().context("no global channel")?;
+                let (_, stage) = self.global.as_mut().ok_or(Error::NotLoaded {
+                    what: "global channel",
+                })?;
                 let mut frames_in = Vec::new();
                 for b in &parts[0].batches {
                     frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
-                let rows = stage.process(&frames_in, progress)?;
+                let rows = stage
+                    .process(&frames_in, progress)
+                    .map_err(Error::Kernels)?;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
             StageId::Words => {
-                let (_, _, _, vocab) = self.vocabulary.as_ref().context("no vocabulary")?;
+                let (_, _, _, vocab) = self
+                    .vocabulary
+                    .as_ref()
+                    .ok_or(Error::NotLoaded { what: "vocabulary" })?;
                 let mut d = Vec::new();
                 for b in &parts[0].batches {
                     d.extend(descriptors::from_batch(b, "descriptors message")?);
                 }
-                let w =
-                    WordsStage::new(vocab, "descriptors message".into()).process(&d, progress)?;
+                let w = WordsStage::new(vocab, "descriptors message".into())
+                    .process(&d, progress)
+                    .map_err(Error::Kernels)?;
                 Ok(Some(vec![words::to_batch(&w)?]))
             }
             StageId::Scores => {
-                let (_, _, _, index) = self.index.as_ref().context("no index")?;
+                let (_, _, _, index) = self
+                    .index
+                    .as_ref()
+                    .ok_or(Error::NotLoaded { what: "index" })?;
                 let mut w = Vec::new();
                 for b in &parts[0].batches {
                     w.extend(words::from_batch(b, "words message")?);
@@ -987,7 +1007,8 @@ impl Compute {
                     &w,
                     &self.tfidf.score_params(),
                     self.tfidf.exclude_recent,
-                )?;
+                )
+                .map_err(Error::Kernels)?;
                 Ok(Some(vec![scores::to_batch(&rows)?]))
             }
             StageId::Posteriors => {
@@ -996,7 +1017,7 @@ impl Compute {
                 }
                 Ok(None)
             }
-            other => bail!("{other} does not run as a node"),
+            other => Err(Error::NotNodeStage { stage: other }),
         }
     }
 
@@ -1012,21 +1033,21 @@ impl Compute {
         options: &NodeOptions,
         session: &zenoh::Session,
         out_key: &dyn Fn(u32) -> String,
-    ) -> anyhow::Result<(Finished, u64)> {
+    ) -> Result<(Finished, u64)> {
         let up = Upstream {
             tables: upstream,
             traversal,
         };
         let batches: Vec<RecordBatch> = output.values().flatten().cloned().collect();
         match self.stage {
-            StageId::Decode => bail!("decode finishes elsewhere"),
+            StageId::Decode => Err(Error::DecodeFinishes),
             StageId::Keypoints => Ok((self.finish_keypoints(&up, acc, options, &batches)?, 0)),
             StageId::Histograms => Ok((self.finish_histograms(&up, acc, options, &batches)?, 0)),
             StageId::Global => Ok((self.finish_global(&up, options, &batches)?, 0)),
             StageId::Words => Ok((self.finish_words(&up, options, &batches)?, 0)),
             StageId::Scores => Ok((self.finish_scores(&up, options, &batches)?, 0)),
             StageId::Posteriors => self.finish_filter(&up, acc, options, session, out_key),
-            other => bail!("{other} does not run as a node"),
+            other => Err(Error::NotNodeStage { stage: other }),
         }
     }
 
@@ -1037,7 +1058,7 @@ impl Compute {
         acc: &Accumulated,
         options: &NodeOptions,
         batches: &[RecordBatch],
-    ) -> anyhow::Result<Finished> {
+    ) -> Result<Finished> {
         let (hash, fprov) = up.get(Table::Frames)?;
         let fewer: Vec<(String, u32, usize)> = acc.fewer.values().flatten().cloned().collect();
         let prov = larc_kernels::keypoints::keypoints_provenance(
@@ -1045,7 +1066,8 @@ impl Compute {
             (&up.input_name(Table::Frames), hash),
             fprov.traversals.clone(),
             &fewer,
-        )?;
+        )
+        .map_err(Error::Kernels)?;
         write_output(options, up.traversal, &prov, batches)
     }
 
@@ -1055,14 +1077,17 @@ impl Compute {
         up: &Upstream<'_>,
         options: &NodeOptions,
         batches: &[RecordBatch],
-    ) -> anyhow::Result<Finished> {
+    ) -> Result<Finished> {
         let (hash, fprov) = up.get(Table::Frames)?;
-        let (params, _) = self.global.as_ref().context("no global channel")?;
+        let (params, _) = self.global.as_ref().ok_or(Error::NotLoaded {
+            what: "global channel",
+        })?;
         let prov = larc_kernels::global::global_provenance(
             params,
             (&up.input_name(Table::Frames), hash),
             fprov.traversals.clone(),
-        )?;
+        )
+        .map_err(Error::Kernels)?;
         write_output(options, up.traversal, &prov, batches)
     }
 
@@ -1073,7 +1098,7 @@ impl Compute {
         acc: &Accumulated,
         options: &NodeOptions,
         batches: &[RecordBatch],
-    ) -> anyhow::Result<Finished> {
+    ) -> Result<Finished> {
         let (fh, fprov) = up.get(Table::Frames)?;
         let (kh, _) = up.get(Table::Keypoints)?;
         let prov = larc_kernels::histograms::histograms_provenance(
@@ -1082,7 +1107,8 @@ impl Compute {
             (&up.input_name(Table::Keypoints), kh),
             fprov.traversals.clone(),
             acc.grey_frames,
-        )?;
+        )
+        .map_err(Error::Kernels)?;
         write_output(options, up.traversal, &prov, batches)
     }
 
@@ -1092,16 +1118,20 @@ impl Compute {
         up: &Upstream<'_>,
         options: &NodeOptions,
         batches: &[RecordBatch],
-    ) -> anyhow::Result<Finished> {
+    ) -> Result<Finished> {
         let (dh, dprov) = up.get(Table::Descriptors)?;
-        let (vpath, vhash, vprov, vocab) = self.vocabulary.as_ref().context("no vocabulary")?;
+        let (vpath, vhash, vprov, vocab) = self
+            .vocabulary
+            .as_ref()
+            .ok_or(Error::NotLoaded { what: "vocabulary" })?;
         let prov = larc_kernels::vocabulary::words_provenance(
             vocab,
             vprov,
             (&vpath.display().to_string(), vhash),
             (&up.input_name(Table::Descriptors), dh),
             dprov.traversals.clone(),
-        )?;
+        )
+        .map_err(Error::Kernels)?;
         // As the local stage writes them: a words batch per descriptors batch read.
         let rechunked = rechunk(
             batches,
@@ -1118,9 +1148,12 @@ impl Compute {
         up: &Upstream<'_>,
         options: &NodeOptions,
         batches: &[RecordBatch],
-    ) -> anyhow::Result<Finished> {
+    ) -> Result<Finished> {
         let (wh, wprov) = up.get(Table::Words)?;
-        let (ipath, ihash, iprov, index) = self.index.as_ref().context("no index")?;
+        let (ipath, ihash, iprov, index) = self
+            .index
+            .as_ref()
+            .ok_or(Error::NotLoaded { what: "index" })?;
         let prov = larc_kernels::score::scores_provenance(
             &self.tfidf.score_params(),
             self.tfidf.exclude_recent,
@@ -1134,7 +1167,8 @@ impl Compute {
                 &wprov.traversals,
                 None,
             ),
-        )?;
+        )
+        .map_err(Error::Kernels)?;
         // As the local stage writes them: in pieces of WRITE_BATCH rows.
         let one = rechunk(
             batches,
@@ -1154,7 +1188,7 @@ impl Compute {
         options: &NodeOptions,
         session: &zenoh::Session,
         out_key: &dyn Fn(u32) -> String,
-    ) -> anyhow::Result<(Finished, u64)> {
+    ) -> Result<(Finished, u64)> {
         let traversal = up.traversal;
         let out = options.stage.output();
         let (sh, sprov) = up.get(Table::Scores)?;
@@ -1164,12 +1198,15 @@ impl Compute {
         sprov.check_declared(acc.scores.len() as u64, &origin)?;
         let locations = match sprov.extra.get("locations") {
             Some(text) => larc_schemas::location_index::LocationCatalog::from_json(text, &origin)?,
-            None => bail!("{origin}: no larc.locations metadata"),
+            None => return Err(Error::NoLocations { origin }),
         };
         let counts: TraversalCounts = sprov.traversals.clone();
         let (rows, model) =
             larc_kernels::filter::filter_rows(&acc.scores, &locations, &counts, &self.hmm)
-                .with_context(|| origin.clone())?;
+                .map_err(|source| Error::Filter {
+                    origin: origin.clone(),
+                    source,
+                })?;
         let batches = rows
             .chunks(larc_kernels::batches::WRITE_BATCH)
             .map(posteriors::to_batch)
@@ -1180,7 +1217,8 @@ impl Compute {
             &counts,
             &locations,
             &model,
-        )?;
+        )
+        .map_err(Error::Kernels)?;
         let finished = write_output(options, traversal, &prov, &batches)?;
         for (seq, b) in batches.iter().enumerate() {
             let m = TableMessage::new(out, vec![b.clone()])
@@ -1199,7 +1237,7 @@ fn rechunk<T>(
     size: usize,
     from_batch: impl Fn(&RecordBatch) -> larc_schemas::Result<Vec<T>>,
     to_batch: impl Fn(&[T]) -> larc_schemas::Result<RecordBatch>,
-) -> anyhow::Result<Vec<RecordBatch>> {
+) -> Result<Vec<RecordBatch>> {
     let mut rows = Vec::new();
     for b in batches {
         rows.extend(from_batch(b)?);
@@ -1218,10 +1256,11 @@ struct Upstream<'a> {
 
 impl Upstream<'_> {
     /// The hash and provenance of one input table.
-    fn get(&self, t: Table) -> anyhow::Result<&(String, Provenance)> {
-        self.tables
-            .get(&t)
-            .with_context(|| format!("no final end-of-stream of `{t}` for {}", self.traversal))
+    fn get(&self, t: Table) -> Result<&(String, Provenance)> {
+        self.tables.get(&t).ok_or_else(|| Error::NoFinalEnd {
+            table: t,
+            traversal: self.traversal.to_owned(),
+        })
     }
 
     /// An input table's name in the run folder, as the local stage names it.
@@ -1235,9 +1274,9 @@ fn run_decode(
     session: &zenoh::Session,
     options: &NodeOptions,
     progress: &Progress,
-) -> anyhow::Result<NodeSummary> {
+) -> Result<NodeSummary> {
     if options.inputs.is_empty() {
-        bail!("the decode node needs recordings or image folders to decode");
+        return Err(Error::DecodeWithoutInputs);
     }
     check_node_sets(StageId::Decode, &options.sets)?;
     let params: larc_decode::Params =
@@ -1285,7 +1324,7 @@ fn decode_traversal(
     traversal: String,
     inputs: Vec<PathBuf>,
     progress: &Progress,
-) -> anyhow::Result<TraversalDone> {
+) -> Result<TraversalDone> {
     let (path, _tmp, persisted) = output_path(options, &traversal)?;
     let req = larc_ingest::decode::DecodeRequest {
         inputs,
@@ -1338,13 +1377,16 @@ fn declare_first_publisher<'a>(
     options: &NodeOptions,
     key: &str,
     progress: &Progress,
-) -> anyhow::Result<zenoh::pubsub::Publisher<'a>> {
+) -> Result<zenoh::pubsub::Publisher<'a>> {
     let first = session
         .declare_publisher(key.to_owned())
         .congestion_control(CongestionControl::Block)
         .encoding(crate::arrow_encoding())
         .wait()
-        .map_err(zerr(format!("declaring the publisher {key}")))?;
+        .map_err(|source| Error::DeclarePublisher {
+            key: key.to_owned(),
+            source,
+        })?;
     if !crate::wait_for_subscriber(&first, options.wait) {
         progress.note(&format!(
             "node decode: nobody subscribes to {key}; publishing anyway"
@@ -1364,7 +1406,7 @@ struct FramesEnds<'a> {
 impl FramesEnds<'_> {
     /// The end-of-stream of a shard of `n` messages and `rows` rows; the last one carries
     /// the table's hash and provenance.
-    fn encode(&self, shard: u64, n: u64, rows: u64, last: bool) -> anyhow::Result<Vec<u8>> {
+    fn encode(&self, shard: u64, n: u64, rows: u64, last: bool) -> Result<Vec<u8>> {
         let mut m = TableMessage::new(Table::Frames, vec![])
             .with(keys::TRAVERSAL, self.traversal)
             .with(keys::SHARD, shard)
@@ -1390,7 +1432,7 @@ fn publish_frames(
     reader: TableReader,
     per_shard: u64,
     ends: &FramesEnds<'_>,
-) -> anyhow::Result<u64> {
+) -> Result<u64> {
     let (mut seq, mut shard, mut rows_in_shard, mut sent) = (0u64, 0u64, 0u64, 0u64);
     for b in reader {
         let b = b?;
@@ -1446,9 +1488,15 @@ mod set_tests {
             ),
             (StageId::Decode, "decode", "expected section.key=value"),
         ] {
-            let err = check_node_sets(stage, &sets(&[set]))
-                .unwrap_err()
-                .to_string();
+            let err = check_node_sets(stage, &sets(&[set])).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    Error::SetNotRead { .. } | Error::SetSyntax { .. } | Error::SetKey { .. }
+                ),
+                "{err}"
+            );
+            let err = err.to_string();
             assert!(
                 err.contains(says) && err.contains(set.split('=').next().unwrap()),
                 "{err}"

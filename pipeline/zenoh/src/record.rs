@@ -20,7 +20,6 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
 use larc_decode::ImageSchema;
 use larc_schemas::Table;
 use larc_schemas::frames::{self, Frame};
@@ -29,13 +28,13 @@ use zenoh::Wait;
 
 use crate::camera::{decode_ros, is_arrow, is_cdr, parse_ros_key};
 use crate::wire::TableMessage;
-use crate::{now_ns, zerr};
+use crate::{Error, Result, now_ns};
 use larc_io::progress::Progress;
 
 pub use larc_decode::{COMPRESSED_IMAGE_TEXT, IMAGE_TEXT};
 
 /// A larc frame as the ROS 2 message a camera would have sent ([`larc_decode::frame_to_cdr`]).
-pub fn frame_to_cdr(frame: &Frame, frame_id: &str) -> anyhow::Result<(ImageSchema, Vec<u8>)> {
+pub fn frame_to_cdr(frame: &Frame, frame_id: &str) -> Result<(ImageSchema, Vec<u8>)> {
     Ok(larc_decode::frame_to_cdr(frame, frame_id)?)
 }
 
@@ -88,7 +87,7 @@ impl Channels {
         schema: Option<(&str, &str, &[u8])>,
         encoding: &str,
         zenoh_encoding: &zenoh::bytes::Encoding,
-    ) -> anyhow::Result<u16> {
+    ) -> Result<u16> {
         let name = schema.map(|s| s.0).unwrap_or_default().to_owned();
         let k = (topic.to_owned(), name.clone(), encoding.to_owned());
         if let Some(&id) = self.ids.get(&k) {
@@ -152,7 +151,7 @@ struct Recording {
 
 impl Recording {
     /// Writes one message on a known channel and counts it.
-    fn write(&mut self, channel: u16, log_time: u64, data: &[u8]) -> anyhow::Result<()> {
+    fn write(&mut self, channel: u16, log_time: u64, data: &[u8]) -> Result<()> {
         self.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: channel,
@@ -168,7 +167,7 @@ impl Recording {
     }
 
     /// Writes one received sample as one MCAP message, or one per frame for larc frames.
-    fn sample(&mut self, sample: &zenoh::sample::Sample, arrival: u64) -> anyhow::Result<()> {
+    fn sample(&mut self, sample: &zenoh::sample::Sample, arrival: u64) -> Result<()> {
         let key = sample.key_expr().to_string();
         let payload = sample.payload().to_bytes();
         let zenc = sample.encoding().clone();
@@ -196,7 +195,7 @@ impl Recording {
         payload: &[u8],
         zenc: &zenoh::bytes::Encoding,
         arrival: u64,
-    ) -> anyhow::Result<()> {
+    ) -> Result<()> {
         match TableMessage::decode(payload, key) {
             Ok(m) if m.table == Table::Frames => self.frames(key, &m, arrival),
             _ => {
@@ -213,7 +212,7 @@ impl Recording {
     }
 
     /// A larc frames message: one image message per frame, stamped with its capture time.
-    fn frames(&mut self, key: &str, m: &TableMessage, arrival: u64) -> anyhow::Result<()> {
+    fn frames(&mut self, key: &str, m: &TableMessage, arrival: u64) -> Result<()> {
         let topic = larc_topic(key);
         for b in &m.batches {
             for f in frames::from_batch(b, key)? {
@@ -239,7 +238,7 @@ impl Recording {
         payload: &[u8],
         zenc: &zenoh::bytes::Encoding,
         arrival: u64,
-    ) -> anyhow::Result<()> {
+    ) -> Result<()> {
         let ros = parse_ros_key(key);
         let w = &mut self.writer;
         let c = match decode_ros(&ros, payload) {
@@ -260,7 +259,7 @@ impl Recording {
 }
 
 /// A temporary file next to `out`, renamed into place when the recording is complete.
-fn temporary_recording(out: &Path) -> anyhow::Result<tempfile::NamedTempFile> {
+fn temporary_recording(out: &Path) -> Result<tempfile::NamedTempFile> {
     let dir = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -270,25 +269,27 @@ fn temporary_recording(out: &Path) -> anyhow::Result<tempfile::NamedTempFile> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "recording.mcap".into());
-    larc_io::tables::temporary_output(&dir, &name)
-        .with_context(|| format!("{}: cannot create the recording", out.display()))
+    larc_io::tables::temporary_output(&dir, &name).map_err(|source| Error::CreateRecording {
+        path: out.to_path_buf(),
+        source,
+    })
 }
 
 /// Starts a zstd-compressed `ros2` MCAP file.
-fn start_mcap(file: std::fs::File) -> anyhow::Result<McapWriter> {
+fn start_mcap(file: std::fs::File) -> Result<McapWriter> {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("ros2")
         .library(format!("larc {}", larc_schemas::LARC_VERSION))
         .create(BufWriter::with_capacity(1 << 20, file))
-        .context("starting the MCAP file")
+        .map_err(Error::StartMcap)
 }
 
 /// Subscribes to every key, queueing what arrives, with its arrival time, on one queue.
 fn subscribe(
     session: &zenoh::Session,
     keys: &[String],
-) -> anyhow::Result<(
+) -> Result<(
     std::sync::mpsc::Receiver<Received>,
     Vec<zenoh::pubsub::Subscriber<()>>,
 )> {
@@ -305,7 +306,10 @@ fn subscribe(
                     let _ = tx.send((now_ns(), s));
                 })
                 .wait()
-                .map_err(zerr(format!("subscribing to {k}")))?,
+                .map_err(|source| Error::Subscribe {
+                    key: k.clone(),
+                    source,
+                })?,
         );
     }
     drop(tx);
@@ -318,7 +322,7 @@ fn receive(
     rx: &std::sync::mpsc::Receiver<Received>,
     options: &RecordOptions,
     recording: &mut Recording,
-) -> anyhow::Result<(u64, bool)> {
+) -> Result<(u64, bool)> {
     let started = Instant::now();
     let mut samples = 0u64;
     loop {
@@ -342,23 +346,24 @@ fn receive(
 }
 
 /// Finishes the MCAP file, syncs it and renames it into place; returns its size.
-fn finish_recording(
-    writer: McapWriter,
-    tmp: tempfile::NamedTempFile,
-    out: &Path,
-) -> anyhow::Result<u64> {
+fn finish_recording(writer: McapWriter, tmp: tempfile::NamedTempFile, out: &Path) -> Result<u64> {
     let mut writer = writer;
-    writer.finish().context("finishing the MCAP file")?;
+    writer.finish().map_err(Error::FinishMcap)?;
     let inner = writer.into_inner();
+    let cannot_write = |source| Error::WriteRecording {
+        path: out.to_path_buf(),
+        source,
+    };
     let file = inner
         .into_inner()
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {}", out.display(), e.error()))?;
-    file.sync_all()?;
-    let bytes = file.metadata()?.len();
+        .map_err(|e| cannot_write(e.into_error()))?;
+    file.sync_all().map_err(cannot_write)?;
+    let bytes = file.metadata().map_err(cannot_write)?.len();
     drop(file);
-    tmp.persist(out)
-        .map_err(|e| e.error)
-        .with_context(|| format!("{}: cannot rename into place", out.display()))?;
+    tmp.persist(out).map_err(|e| Error::RenameRecording {
+        path: out.to_path_buf(),
+        source: e.error,
+    })?;
     Ok(bytes)
 }
 
@@ -381,14 +386,20 @@ pub fn record(
     session: &zenoh::Session,
     options: &RecordOptions,
     progress: &Progress,
-) -> anyhow::Result<RecordReport> {
+) -> Result<RecordReport> {
     if options.keys.is_empty() {
-        bail!("give at least one --key KEYEXPR to record");
+        return Err(Error::NoKeys);
     }
     let tmp = temporary_recording(&options.out)?;
     // A second signal ends the process at once: the unfinished file goes with it.
     let _registered = larc_io::interrupt::Registered::new(tmp.path());
-    let file = tmp.as_file().try_clone()?;
+    let file = tmp
+        .as_file()
+        .try_clone()
+        .map_err(|source| Error::CreateRecording {
+            path: options.out.clone(),
+            source,
+        })?;
     let mut recording = Recording {
         writer: start_mcap(file)?,
         channels: Channels {
@@ -436,12 +447,14 @@ pub enum KeyStyle {
 }
 
 impl std::str::FromStr for KeyStyle {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> anyhow::Result<KeyStyle> {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<KeyStyle> {
         match s {
             "rmw_zenoh" | "rmw-zenoh" | "rmw" => Ok(KeyStyle::RmwZenoh),
             "bridge" | "zenoh-bridge-ros2dds" => Ok(KeyStyle::Bridge),
-            other => bail!("--as `{other}`: expected rmw_zenoh or bridge"),
+            other => Err(Error::KeyStyle {
+                given: other.to_owned(),
+            }),
         }
     }
 }
@@ -504,7 +517,7 @@ pub fn replay(
     session: &zenoh::Session,
     options: &ReplayOptions,
     progress: &Progress,
-) -> anyhow::Result<ReplayReport> {
+) -> Result<ReplayReport> {
     let mut reader = larc_ingest::mcap_source::McapMessages::open(&options.input)?;
     let mut publishers: BTreeMap<String, zenoh::pubsub::Publisher<'static>> = BTreeMap::new();
     let mut report = ReplayReport {
@@ -535,7 +548,10 @@ pub fn replay(
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .encoding(crate::encoding_of_mcap(&c.message_encoding))
                 .wait()
-                .map_err(zerr(format!("declaring the publisher {key}")))?;
+                .map_err(|source| Error::DeclarePublisher {
+                    key: key.clone(),
+                    source,
+                })?;
             if !crate::wait_for_subscriber(&p, options.wait) {
                 progress.note(&format!(
                     "replay: nobody subscribes to {key}; publishing anyway"
@@ -573,7 +589,10 @@ pub fn replay(
             p.put(m.data)
                 .attachment(crate::sequence::attachment(*seq, stamp, &gid))
                 .wait()
-                .map_err(zerr(format!("publishing on {key}")))?;
+                .map_err(|source| Error::Publish {
+                    key: key.clone(),
+                    source,
+                })?;
             *seq += 1;
             report.messages += 1;
         }
@@ -586,15 +605,10 @@ pub fn replay(
     // Everything published reaches larc subscribers before the session closes.
     crate::flush(session, Duration::from_secs(60));
     if report.messages == 0 {
-        bail!(
-            "{}: no ROS 2 image messages (cdr) to replay{}",
-            options.input.display(),
-            if options.topics.is_empty() {
-                String::new()
-            } else {
-                format!(" on {}", options.topics.join(", "))
-            }
-        );
+        return Err(Error::NothingToReplay {
+            input: options.input.clone(),
+            topics: options.topics.clone(),
+        });
     }
     Ok(report)
 }

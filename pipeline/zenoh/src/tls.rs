@@ -12,10 +12,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use rustls::pki_types::pem::PemObject;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
 use zenoh::Config;
+
+use crate::{Error, Result};
 
 /// The TLS files of a Zenoh configuration, by key (absent keys are `None`).
 struct Files {
@@ -34,7 +35,7 @@ fn path_of(config: &Config, key: &str) -> Option<PathBuf> {
 }
 
 /// Checks every TLS file `config` names.
-pub fn check(config: &Config) -> anyhow::Result<()> {
+pub fn check(config: &Config) -> Result<()> {
     let files = Files {
         ca: path_of(config, "root_ca_certificate"),
         pairs: vec![
@@ -76,17 +77,21 @@ pub fn check(config: &Config) -> anyhow::Result<()> {
 }
 
 /// The bytes of a file larc was given, or an error naming it.
-fn read(path: &Path, what: &str) -> anyhow::Result<Vec<u8>> {
-    let meta = std::fs::metadata(path)
-        .with_context(|| format!("{}: cannot read {what}", path.display()))?;
+fn read(path: &Path, what: &str) -> Result<Vec<u8>> {
+    let cannot_read = |source| Error::ReadTlsFile {
+        path: path.to_path_buf(),
+        what: what.to_owned(),
+        source,
+    };
+    let meta = std::fs::metadata(path).map_err(cannot_read)?;
     if !meta.is_file() {
-        bail!(
-            "{}: {}, not a PEM file ({what})",
-            path.display(),
-            larc_io::tables::file_kind(&meta)
-        );
+        return Err(Error::TlsNotAFile {
+            path: path.to_path_buf(),
+            kind: larc_io::tables::file_kind(&meta),
+            what: what.to_owned(),
+        });
     }
-    std::fs::read(path).with_context(|| format!("{}: cannot read {what}", path.display()))
+    std::fs::read(path).map_err(cannot_read)
 }
 
 /// The PEM sections a file holds (`CERTIFICATE`, `PRIVATE KEY`, …), for messages.
@@ -114,59 +119,69 @@ fn found(bytes: &[u8]) -> String {
 }
 
 /// The certificates of a PEM file, each parsed and valid now.
-fn certificates(path: &Path, what: &str) -> anyhow::Result<Vec<CertificateDer<'static>>> {
+fn certificates(path: &Path, what: &str) -> Result<Vec<CertificateDer<'static>>> {
     let bytes = read(path, what)?;
     let certs: Vec<CertificateDer<'static>> = CertificateDer::pem_slice_iter(&bytes)
         .collect::<Result<_, _>>()
-        .map_err(|e| anyhow::anyhow!("{}: not valid PEM ({what}): {e}", path.display()))?;
+        .map_err(|source| Error::NotPem {
+            path: path.to_path_buf(),
+            what: what.to_owned(),
+            source,
+        })?;
     if certs.is_empty() {
-        bail!(
-            "{}: no certificate in it ({what}; expected a PEM -----BEGIN CERTIFICATE----- section, {})",
-            path.display(),
-            found(&bytes)
-        );
+        return Err(Error::NoCertificate {
+            path: path.to_path_buf(),
+            what: what.to_owned(),
+            found: found(&bytes),
+        });
     }
     let now = x509_parser::time::ASN1Time::now();
     for (i, der) in certs.iter().enumerate() {
-        let (_, cert) = x509_parser::parse_x509_certificate(der.as_ref()).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: certificate {} is not an X.509 certificate ({what}): {e}",
-                path.display(),
-                i + 1
-            )
-        })?;
+        let (_, cert) =
+            x509_parser::parse_x509_certificate(der.as_ref()).map_err(|source| Error::NotX509 {
+                path: path.to_path_buf(),
+                number: i + 1,
+                what: what.to_owned(),
+                source,
+            })?;
         let v = cert.validity();
         let subject = cert.subject().to_string();
         if v.not_after < now {
-            bail!(
-                "{}: the certificate `{subject}` expired on {} ({what}); renew it (a peer would refuse it, and it would refuse its peers)",
-                path.display(),
-                v.not_after
-            );
+            return Err(Error::CertificateExpired {
+                path: path.to_path_buf(),
+                subject,
+                not_after: v.not_after,
+                what: what.to_owned(),
+            });
         }
         if v.not_before > now {
-            bail!(
-                "{}: the certificate `{subject}` is not valid before {} ({what}); check this machine's clock or the certificate",
-                path.display(),
-                v.not_before
-            );
+            return Err(Error::CertificateNotYetValid {
+                path: path.to_path_buf(),
+                subject,
+                not_before: v.not_before,
+                what: what.to_owned(),
+            });
         }
     }
     Ok(certs)
 }
 
 /// The private key of a PEM file.
-fn private_key(path: &Path) -> anyhow::Result<PrivateKeyDer<'static>> {
+fn private_key(path: &Path) -> Result<PrivateKeyDer<'static>> {
     let what = "this process's private key (--tls-key)";
     let bytes = read(path, what)?;
     match PrivateKeyDer::from_pem_slice(&bytes) {
         Ok(k) => Ok(k),
-        Err(rustls::pki_types::pem::Error::NoItemsFound) => bail!(
-            "{}: no private key in it ({what}; expected a PEM PRIVATE KEY, RSA PRIVATE KEY or EC PRIVATE KEY section, {})",
-            path.display(),
-            found(&bytes)
-        ),
-        Err(e) => bail!("{}: not valid PEM ({what}): {e}", path.display()),
+        Err(rustls::pki_types::pem::Error::NoItemsFound) => Err(Error::NoPrivateKey {
+            path: path.to_path_buf(),
+            what,
+            found: found(&bytes),
+        }),
+        Err(source) => Err(Error::NotPem {
+            path: path.to_path_buf(),
+            what: what.to_owned(),
+            source,
+        }),
     }
 }
 
@@ -177,26 +192,27 @@ fn key_matches(
     key: PrivateKeyDer<'static>,
     cert_path: &Path,
     key_path: &Path,
-) -> anyhow::Result<()> {
-    let signing = rustls::crypto::ring::sign::any_supported_type(&key).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: a private key TLS cannot use ({e}); larc takes RSA, ECDSA (P-256, P-384) and Ed25519 keys",
-            key_path.display()
-        )
+) -> Result<()> {
+    let signing = rustls::crypto::ring::sign::any_supported_type(&key).map_err(|problem| {
+        Error::UnusableKey {
+            path: key_path.to_path_buf(),
+            problem,
+        }
     })?;
     match rustls::sign::CertifiedKey::new(certs, signing).keys_match() {
         Ok(()) => Ok(()),
-        Err(rustls::Error::InconsistentKeys(rustls::InconsistentKeys::KeyMismatch)) => bail!(
-            "{} is not the private key of the certificate {} (their public keys differ): give the key that was made with this certificate",
-            key_path.display(),
-            cert_path.display()
-        ),
+        Err(rustls::Error::InconsistentKeys(rustls::InconsistentKeys::KeyMismatch)) => {
+            Err(Error::KeyMismatch {
+                cert: cert_path.to_path_buf(),
+                key: key_path.to_path_buf(),
+            })
+        }
         // A key whose public half cannot be derived is left to the handshake.
         Err(rustls::Error::InconsistentKeys(_)) => Ok(()),
-        Err(e) => bail!(
-            "{} and {}: cannot be used together: {e}",
-            cert_path.display(),
-            key_path.display()
-        ),
+        Err(source) => Err(Error::CertifiedKey {
+            cert: cert_path.to_path_buf(),
+            key: key_path.to_path_buf(),
+            source,
+        }),
     }
 }

@@ -19,10 +19,11 @@ use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::sync::Arc;
 
-use anyhow::{Context, bail};
 use arrow_array::RecordBatch;
 use arrow_schema::Schema;
 use larc_schemas::Table;
+
+use crate::{Error, Result};
 
 /// Metadata keys of stream messages.
 pub mod keys {
@@ -73,12 +74,17 @@ impl TableMessage {
     }
 
     /// A numeric metadata value, with a message naming the key when it is missing or bad.
-    pub fn number(&self, key: &str) -> anyhow::Result<u64> {
-        let v = self
-            .get(key)
-            .with_context(|| format!("{} message without `{key}`", self.table))?;
-        v.parse()
-            .with_context(|| format!("{} message: `{key}` = `{v}` is not a number", self.table))
+    pub fn number(&self, key: &str) -> Result<u64> {
+        let v = self.get(key).ok_or_else(|| Error::MissingKey {
+            table: self.table,
+            key: key.to_owned(),
+        })?;
+        v.parse().map_err(|source| Error::NotANumber {
+            table: self.table,
+            key: key.to_owned(),
+            value: v.to_owned(),
+            source,
+        })
     }
 
     /// Whether this message closes a shard.
@@ -92,7 +98,8 @@ impl TableMessage {
     }
 
     /// The Arrow IPC stream bytes.
-    pub fn encode(&self) -> anyhow::Result<Vec<u8>> {
+    pub fn encode(&self) -> Result<Vec<u8>> {
+        let encode = |step: &'static str| move |source| Error::Encode { step, source };
         let base = self.table.schema();
         let mut metadata: std::collections::HashMap<String, String> = self
             .meta
@@ -106,42 +113,54 @@ impl TableMessage {
         );
         let schema = Arc::new(Schema::new_with_metadata(base.fields().clone(), metadata));
         let mut writer = arrow_ipc::writer::StreamWriter::try_new(Vec::new(), &schema)
-            .context("starting an Arrow IPC stream")?;
+            .map_err(encode("starting an Arrow IPC stream"))?;
         for b in &self.batches {
             if b.schema().fields() != schema.fields() {
-                bail!(
-                    "a `{}` batch whose columns are not the table's schema (a larc bug)",
-                    self.table
-                );
+                return Err(Error::WrongBatch { table: self.table });
             }
             let b = b
                 .clone()
                 .with_schema(schema.clone())
-                .context("attaching the message schema")?;
-            writer.write(&b).context("writing an Arrow IPC batch")?;
+                .map_err(encode("attaching the message schema"))?;
+            writer
+                .write(&b)
+                .map_err(encode("writing an Arrow IPC batch"))?;
         }
-        writer.finish().context("finishing an Arrow IPC stream")?;
-        writer.into_inner().context("finishing an Arrow IPC stream")
+        writer
+            .finish()
+            .map_err(encode("finishing an Arrow IPC stream"))?;
+        writer
+            .into_inner()
+            .map_err(encode("finishing an Arrow IPC stream"))
     }
 
     /// Reads a message, checking that it is a larc table of the version this larc reads.
     /// `origin` (a key expression) names it in errors.
-    pub fn decode(bytes: &[u8], origin: &str) -> anyhow::Result<TableMessage> {
-        let reader = arrow_ipc::reader::StreamReader::try_new(Cursor::new(bytes), None)
-            .with_context(|| format!("{origin}: not an Arrow IPC stream"))?;
+    pub fn decode(bytes: &[u8], origin: &str) -> Result<TableMessage> {
+        let reader = arrow_ipc::reader::StreamReader::try_new(Cursor::new(bytes), None).map_err(
+            |source| Error::NotArrowStream {
+                origin: origin.to_owned(),
+                source,
+            },
+        )?;
         let schema = reader.schema();
         let md = schema.metadata();
-        let name = md.get(keys::TABLE).with_context(|| {
-            format!("{origin}: an Arrow IPC stream without `larc.table` metadata; larc messages say which table they carry")
+        let name = md.get(keys::TABLE).ok_or_else(|| Error::NoTableMetadata {
+            origin: origin.to_owned(),
         })?;
-        let table =
-            Table::from_name(name).with_context(|| format!("{origin}: unknown table `{name}`"))?;
+        let table = Table::from_name(name).ok_or_else(|| Error::UnknownTable {
+            origin: origin.to_owned(),
+            name: name.clone(),
+        })?;
         larc_schemas::validate(table, &schema, origin)?;
         let schema_version = md
             .get(keys::SCHEMA_VERSION)
             .map(|v| v.parse::<u32>())
             .transpose()
-            .with_context(|| format!("{origin}: `larc.schema_version` is not a number"))?
+            .map_err(|source| Error::SchemaVersion {
+                origin: origin.to_owned(),
+                source,
+            })?
             .unwrap_or(table.version());
         let meta = md
             .iter()
@@ -152,7 +171,10 @@ impl TableMessage {
             .collect();
         let mut batches = Vec::new();
         for b in reader {
-            batches.push(b.with_context(|| format!("{origin}: a damaged Arrow IPC batch"))?);
+            batches.push(b.map_err(|source| Error::DamagedBatch {
+                origin: origin.to_owned(),
+                source,
+            })?);
         }
         Ok(TableMessage {
             table,
@@ -217,9 +239,8 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("larc/r/keypoints/t/0"), "{err}");
-        let err = TableMessage::decode(b"not arrow", "k")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("not an Arrow IPC stream"), "{err}");
+        let err = TableMessage::decode(b"not arrow", "k").unwrap_err();
+        assert!(matches!(err, Error::NotArrowStream { .. }), "{err}");
+        assert!(err.to_string().contains("not an Arrow IPC stream"), "{err}");
     }
 }
