@@ -87,15 +87,13 @@ impl TruthScope {
     /// The catalogues of a scores table, or of a posteriors table (whose queries are frames).
     fn of(path: &Path) -> anyhow::Result<TruthScope> {
         let origin = path.display().to_string();
-        let Some(prov) = tables::peek(path)?.0 else {
-            bail!("{origin}: no larc metadata: the table does not say which locations exist");
+        // Opened as what it is, a posteriors or (anything else, refused as not one) a scores
+        // table, so that its schema and the counts it declares are checked before any is used.
+        let kind = match tables::peek(path)?.0.map(|p| p.table) {
+            Some(Table::Posteriors) => Table::Posteriors,
+            _ => Table::Scores,
         };
-        if prov.table != Table::Scores && prov.table != Table::Posteriors {
-            bail!(
-                "{origin}: a `{}` table; ground truth is resolved for a scores or posteriors table",
-                prov.table
-            );
-        }
+        let prov = TableReader::open(path, kind)?.provenance_or_default();
         let catalog = |key: &str| {
             prov.extra
                 .get(key)
