@@ -27,8 +27,8 @@ use rayon::prelude::*;
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
-use crate::batches::{FRAME_BATCH, READ_BATCH, Rebatch};
-use crate::stage::{BatchStage, drive, row_batches};
+use crate::batches::{READ_BATCH, Rebatch};
+use crate::stage::{BatchStage, StageId, drive, row_batches};
 
 /// The global channel's describer, built once for many frames (the shift-HOG tables and the
 /// parameters checked once).
@@ -193,7 +193,11 @@ pub fn global_descriptors(
     progress: &Progress,
 ) -> anyhow::Result<WrittenTable> {
     let hash = frames_table.hash()?;
-    let reader = TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
+    let reader = TableReader::open_with_batch_size(
+        &frames_table.path,
+        Table::Frames,
+        StageId::Global.batch_rows(),
+    )?;
     let fprov = reader.provenance_or_default();
     progress.start("global", reader.rows);
     let mut writer = TableWriter::create(out, Table::Descriptors)?;

@@ -12,8 +12,7 @@ use larc_schemas::{Provenance, Table, descriptors};
 use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
-use crate::batches::FRAME_BATCH;
-use crate::stage::{BatchStage, drive, row_batches};
+use crate::stage::{BatchStage, StageId, drive, row_batches};
 
 /// The provenance of a descriptors table (shared like [`keypoints_provenance`]).
 pub fn histograms_provenance(
@@ -124,8 +123,11 @@ pub fn histograms(
     params.validate()?;
     let frames_hash = frames.hash()?;
     let keypoints_hash = keypoints.hash()?;
-    let frames_reader =
-        TableReader::open_with_batch_size(&frames.path, Table::Frames, FRAME_BATCH)?;
+    let frames_reader = TableReader::open_with_batch_size(
+        &frames.path,
+        Table::Frames,
+        StageId::Histograms.batch_rows(),
+    )?;
     let frames_origin = frames_reader.origin();
     let fprov = frames_reader.provenance_or_default();
     let kreader = TableReader::open(&keypoints.path, Table::Keypoints)?;

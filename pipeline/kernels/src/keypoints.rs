@@ -15,8 +15,7 @@ use rayon::prelude::*;
 use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
-use crate::batches::FRAME_BATCH;
-use crate::stage::{BatchStage, drive, row_batches};
+use crate::stage::{BatchStage, StageId, drive, row_batches};
 
 /// What the keypoints stage noticed about individual frames.
 #[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
@@ -42,7 +41,11 @@ pub fn keypoints(
             .with_context(|| format!("{}: cannot create the drawing folder", dir.display()))?;
     }
     let input = frames_table.hash()?;
-    let reader = TableReader::open_with_batch_size(&frames_table.path, Table::Frames, FRAME_BATCH)?;
+    let reader = TableReader::open_with_batch_size(
+        &frames_table.path,
+        Table::Frames,
+        StageId::Keypoints.batch_rows(),
+    )?;
     let fprov = reader.provenance_or_default();
     progress.start("keypoints", reader.rows);
     let mut writer = TableWriter::create(out, Table::Keypoints)?;
@@ -93,7 +96,7 @@ impl BatchStage for KeypointsStage<'_> {
     }
 }
 
-/// The keypoints stage's work on one batch of frames ([`FRAME_BATCH`] of a frames table, as
+/// The keypoints stage's work on one batch of frames ([`StageId::batch_rows`] of a frames table, as
 /// every writer of keypoints reads them): DoG keypoints of each frame in parallel, rows in frame
 /// order, and what it noticed (frames with fewer keypoints than asked, warnings) added to
 /// `notes`.

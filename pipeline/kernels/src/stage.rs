@@ -209,19 +209,21 @@ impl StageId {
         }
     }
 
-    /// Rows of its input per batch, where its batches decide its table's bytes (every path
-    /// cuts them alike; a Ray shard is whole batches of them).
-    pub fn batch_rows(self) -> Option<usize> {
+    /// Rows of its input per batch. For the stages that stream, the batches decide the
+    /// table's bytes: the local stage, a Ray shard (whole batches of them) and a Zenoh node cut
+    /// them alike, each by this number. The others read their inputs in pieces of this size.
+    pub fn batch_rows(self) -> usize {
         match self {
-            StageId::Keypoints | StageId::Histograms | StageId::Global => Some(FRAME_BATCH),
-            StageId::Words => Some(DESCRIPTOR_BATCH),
-            StageId::Scores | StageId::Posteriors => Some(READ_BATCH),
+            StageId::Keypoints | StageId::Histograms | StageId::Global => FRAME_BATCH,
+            StageId::Words => DESCRIPTOR_BATCH,
             StageId::Decode
             | StageId::Vocabulary
             | StageId::Index
+            | StageId::Scores
+            | StageId::Posteriors
             | StageId::Truth
             | StageId::Kidnap
-            | StageId::Metrics => None,
+            | StageId::Metrics => READ_BATCH,
         }
     }
 

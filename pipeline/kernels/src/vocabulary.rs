@@ -16,7 +16,7 @@ use larc_schemas::{Provenance, Table, descriptors, vocabulary, words};
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
-use crate::stage::{BatchStage, drive, row_batches};
+use crate::stage::{BatchStage, StageId, drive, row_batches};
 
 /// One channel's descriptors as a flat matrix.
 struct Matrix {
@@ -181,7 +181,7 @@ pub fn assign(
     let reader = TableReader::open_with_batch_size(
         &descriptors_table.path,
         Table::Descriptors,
-        crate::batches::DESCRIPTOR_BATCH,
+        StageId::Words.batch_rows(),
     )?;
     let dprov = reader.provenance_or_default();
     progress.start("words", reader.rows);

@@ -25,7 +25,7 @@ use crate::tasks::{STATE, TaskOutcome, TaskPlan, tasks_of};
 use crate::{NodeReport, NodeStatus, RunReport, RunRequest, read_metrics_json, resolve_pipeline};
 use larc_io::progress::Progress;
 use larc_io::run_folder::write_atomic;
-use larc_kernels::batches::FRAME_BATCH;
+use larc_kernels::stage::StageId;
 
 /// The driver, carried in the binary and written into the run folder for each run.
 const DRIVER: &str = include_str!("../ray/larc_ray_driver.py");
@@ -79,9 +79,10 @@ pub fn run(
     if !req.from.is_empty() {
         bail!("--from copies artifacts of another run folder; use it with the local engine");
     }
-    if options.shard_frames == 0 || !(options.shard_frames as usize).is_multiple_of(FRAME_BATCH) {
+    let batch = StageId::Keypoints.batch_rows();
+    if options.shard_frames == 0 || !(options.shard_frames as usize).is_multiple_of(batch) {
         bail!(
-            "--shard-frames {}: shards are whole read batches of {FRAME_BATCH} frames; give a multiple of {FRAME_BATCH}",
+            "--shard-frames {}: shards are whole read batches of {batch} frames; give a multiple of {batch}",
             options.shard_frames
         );
     }

@@ -46,11 +46,10 @@ use crate::{PipelineFile, compute};
 use larc_io::progress::Progress;
 use larc_io::run_folder::{ArtifactRecord, Manifest, RunFolder, artifact_key, write_atomic};
 use larc_io::tables::{self, ShardReader, ShardWriter, TableReader, TableWriter, WrittenTable};
-use larc_kernels::batches::{DESCRIPTOR_BATCH, FRAME_BATCH};
 use larc_kernels::global::GlobalStage;
 use larc_kernels::histograms::HistogramsStage;
 use larc_kernels::keypoints::{KeypointNotes, KeypointsStage};
-use larc_kernels::stage::{drive, row_batches};
+use larc_kernels::stage::{StageId, drive, row_batches};
 use larc_kernels::vocabulary::WordsStage;
 use larc_schemas::Table;
 
@@ -360,6 +359,23 @@ pub fn shard_range(batches: u64, shard: u32, shards: u32) -> std::ops::Range<u64
     let k = u64::from(shards.max(1));
     let s = u64::from(shard);
     (s * batches / k)..((s + 1) * batches / k)
+}
+
+/// Shard `shard` of `shards` of `path`, the table `stage` streams: whole batches of the
+/// stage's [`StageId::batch_rows`], so that the shard's batches are the local stage's and the
+/// merged table is its bytes.
+fn shard_reader(
+    stage: StageId,
+    path: &Path,
+    (shard, shards): (u32, u32),
+) -> anyhow::Result<TableReader> {
+    let ([table, ..], batch) = (stage.stream_inputs(), stage.batch_rows()) else {
+        bail!("the {stage} stage is not sharded by rows");
+    };
+    let rows = tables::peek(path)?.1;
+    let range = shard_range(rows.div_ceil(batch as u64), shard, shards);
+    let (start, end) = (range.start * batch as u64, range.end * batch as u64);
+    Ok(TableReader::open_rows(path, *table, batch, start..end)?)
 }
 
 /// What `larc task` did, printed as one JSON line for the engine.
@@ -747,14 +763,7 @@ fn frontend_shard(
     }
     let frames_path = records.at(frames_of(t));
     let origin = frames_path.display().to_string();
-    let rows = tables::peek(&frames_path)?.1;
-    let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
-    let reader = TableReader::open_rows(
-        &frames_path,
-        Table::Frames,
-        FRAME_BATCH,
-        range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
-    )?;
+    let reader = shard_reader(StageId::Keypoints, &frames_path, (shard, shards))?;
     let (kp_file, desc_file) = (
         shard_file(id, Table::Keypoints),
         shard_file(id, Table::Descriptors),
@@ -938,14 +947,7 @@ fn words_shard(
         let (_, vocab) =
             larc_kernels::vocabulary::read_vocabulary(&records.at("vocabulary.parquet"))?;
         let desc_path = records.at(format!("descriptors/{t}.parquet"));
-        let rows = tables::peek(&desc_path)?.1;
-        let range = shard_range(rows.div_ceil(DESCRIPTOR_BATCH as u64), shard, shards);
-        let reader = TableReader::open_rows(
-            &desc_path,
-            Table::Descriptors,
-            DESCRIPTOR_BATCH,
-            range.start * DESCRIPTOR_BATCH as u64..range.end * DESCRIPTOR_BATCH as u64,
-        )?;
+        let reader = shard_reader(StageId::Words, &desc_path, (shard, shards))?;
         let mut stage = WordsStage::new(
             &vocab,
             format!("{}: applying the vocabulary", reader.origin()),
@@ -1089,14 +1091,7 @@ fn global_shard(
     progress: &Progress,
 ) -> anyhow::Result<u64> {
     let frames_path = records.at(frames_of(t));
-    let rows = tables::peek(&frames_path)?.1;
-    let range = shard_range(rows.div_ceil(FRAME_BATCH as u64), shard, shards);
-    let reader = TableReader::open_rows(
-        &frames_path,
-        Table::Frames,
-        FRAME_BATCH,
-        range.start * FRAME_BATCH as u64..range.end * FRAME_BATCH as u64,
-    )?;
+    let reader = shard_reader(StageId::Global, &frames_path, (shard, shards))?;
     let mut stage = GlobalStage::new(params, reader.origin())?;
     let mut done = 0u64;
     let frames = row_batches(reader, larc_schemas::frames::from_batch);

@@ -1105,7 +1105,7 @@ impl Compute {
         // As the local stage writes them: a words batch per descriptors batch read.
         let rechunked = rechunk(
             batches,
-            larc_kernels::batches::DESCRIPTOR_BATCH,
+            StageId::Words.batch_rows(),
             |b| words::from_batch(b, "words"),
             words::to_batch,
         )?;
