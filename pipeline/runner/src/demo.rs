@@ -112,6 +112,8 @@ pub struct DemoReport {
     pub runs: Vec<PathBuf>,
     pub kidnap: Vec<KidnapRow>,
     pub routes: Vec<RouteRow>,
+    /// Each run's report page, drawn by the caller (`larc demo`: the report is a layer above
+    /// the engines).
     pub reports: Vec<PathBuf>,
 }
 
@@ -508,16 +510,12 @@ pub fn demo(req: &DemoRequest, progress: &Progress) -> anyhow::Result<DemoReport
             misses_at_steps: at("miss_fraction"),
         });
     }
-    let mut reports = Vec::new();
-    for (_, run, _) in &runs {
-        reports.extend(write_report(run, progress));
-    }
     Ok(DemoReport {
         data,
         runs: runs.into_iter().map(|(_, r, _)| r).collect(),
         kidnap,
         routes,
-        reports,
+        reports: Vec::new(),
     })
 }
 
@@ -547,19 +545,6 @@ fn pooled(runs: &BTreeMap<String, serde_json::Value>) -> serde_json::Value {
         "mean_entropy": vector("mean_entropy"),
         "miss_fraction": vector("miss_fraction"),
     })
-}
-
-/// Writes a run's report when the report module can; a failed report is a note, not an error
-/// (the numbers are already in the run folder).
-fn write_report(run: &Path, progress: &Progress) -> Option<PathBuf> {
-    match larc_report::report(run, &larc_report::ReportOptions::default()) {
-        Ok(r) => Some(r.index_html),
-        Err(e) => {
-            let e = anyhow::Error::from(e);
-            progress.note(&format!("demo: no report for {}: {e:#}", run.display()));
-            None
-        }
-    }
 }
 
 /// The report as the short table in the thesis' terms.

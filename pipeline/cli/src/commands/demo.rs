@@ -33,7 +33,18 @@ pub fn run(a: DemoArgs, progress: &Progress) -> anyhow::Result<()> {
         seed: a.seed,
         data: a.data,
     };
-    let report = larc_runner::demo::demo(&req, progress)?;
+    let mut report = larc_runner::demo::demo(&req, progress)?;
+    // Each run's figures; a failed report is a note, not an error (the numbers are already in
+    // the run folders).
+    for run in &report.runs {
+        match larc_report::report(run, &larc_report::ReportOptions::default()) {
+            Ok(r) => report.reports.push(r.index_html),
+            Err(e) => {
+                let e = anyhow::Error::from(e);
+                progress.note(&format!("demo: no report for {}: {e:#}", run.display()));
+            }
+        }
+    }
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
