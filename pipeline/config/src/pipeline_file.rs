@@ -846,15 +846,9 @@ impl PipelineFile {
 mod tests {
     use super::*;
 
-    /// The error and its sources, as the binary prints them (anyhow's `{:#}`).
-    fn chain(e: &Error) -> String {
-        let mut text = e.to_string();
-        let mut source = std::error::Error::source(e);
-        while let Some(s) = source {
-            text.push_str(&format!(": {s}"));
-            source = s.source();
-        }
-        text
+    /// The error and its sources, as the binary prints them.
+    fn chain(e: Error) -> String {
+        format!("{:#}", anyhow::Error::from(e))
     }
 
     const MINIMAL: &str = r#"
@@ -896,10 +890,10 @@ queries = ["b"]
     #[test]
     fn unknown_keys_and_impossible_parameters_are_errors_that_say_where() {
         let err =
-            chain(&PipelineFile::parse(MINIMAL, &["tfidf.nrom=l2".into()], "p.toml").unwrap_err());
+            chain(PipelineFile::parse(MINIMAL, &["tfidf.nrom=l2".into()], "p.toml").unwrap_err());
         assert!(err.contains("p.toml") && err.contains("nrom"), "{err}");
         let err =
-            chain(&PipelineFile::parse(MINIMAL, &["vocabulary.k=0".into()], "p.toml").unwrap_err());
+            chain(PipelineFile::parse(MINIMAL, &["vocabulary.k=0".into()], "p.toml").unwrap_err());
         assert!(err.contains("[vocabulary]"), "{err}");
         // The chain reads as it did with anyhow's contexts: where, then the stage's message.
         assert!(
@@ -907,7 +901,7 @@ queries = ["b"]
             "{err}"
         );
         let err = chain(
-            &PipelineFile::parse(
+            PipelineFile::parse(
                 &MINIMAL.replace("queries = [\"b\"]", "queries = [\"c\"]"),
                 &[],
                 "p.toml",
@@ -915,9 +909,9 @@ queries = ["b"]
             .unwrap_err(),
         );
         assert!(err.contains("`c` is not one of the inputs"), "{err}");
-        let err = chain(&PipelineFile::parse(MINIMAL, &["norm".into()], "p.toml").unwrap_err());
+        let err = chain(PipelineFile::parse(MINIMAL, &["norm".into()], "p.toml").unwrap_err());
         assert!(err.contains("section.key=value"), "{err}");
-        let err = chain(&PipelineFile::parse("[inputs", &[], "p.toml").unwrap_err());
+        let err = chain(PipelineFile::parse("[inputs", &[], "p.toml").unwrap_err());
         assert!(err.contains("not valid TOML"), "{err}");
     }
 }

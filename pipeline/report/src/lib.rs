@@ -338,15 +338,9 @@ fn fmt3(v: Option<f64>) -> String {
 mod tests {
     use super::*;
 
-    /// The error and its sources, as the binary prints them (anyhow's `{:#}`).
-    fn chain(e: &Error) -> String {
-        let mut text = e.to_string();
-        let mut source = std::error::Error::source(e);
-        while let Some(s) = source {
-            text.push_str(&format!(": {s}"));
-            source = s.source();
-        }
-        text
+    /// The error and its sources, as the binary prints them.
+    fn chain(e: Error) -> String {
+        format!("{:#}", anyhow::Error::from(e))
     }
 
     #[test]
@@ -354,12 +348,12 @@ mod tests {
         let missing = Path::new(env!("CARGO_MANIFEST_DIR")).join("no-such-run");
         let err = report(&missing, &ReportOptions::default()).unwrap_err();
         assert!(matches!(err, Error::NoSuchFolder { .. }), "{err:?}");
-        assert!(chain(&err).ends_with(
+        assert!(chain(err).ends_with(
             "not a run folder (no such folder); give the folder `larc run --out` wrote"
         ));
         // The crate's own folder is a folder, but no run folder: nothing is written into it.
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-        let err = chain(&report(&dir, &ReportOptions::default()).unwrap_err());
+        let err = chain(report(&dir, &ReportOptions::default()).unwrap_err());
         assert!(
             err.starts_with(&format!(
                 "{}: `larc report` needs a run folder written by `larc run`: {}: not a run folder (no manifest.json)",
