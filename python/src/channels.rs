@@ -39,24 +39,24 @@ enum Kind {
     Thesis,
 }
 
-/// Every channel, by the name `describe` and `similarity` take. Adding a channel is a line.
-const CHANNELS: &[(&str, Kind)] = &[
-    ("shift_hog", Kind::Global(Channel::ShiftHog)),
-    ("thumbnail", Kind::Global(Channel::Thumbnail)),
-    ("regional", Kind::Global(Channel::Regional)),
-    ("thesis", Kind::Thesis),
-];
+/// Every channel, by the name `describe` and `similarity` take: the whole-image channels'
+/// ([`Channel::ALL`]) and the thesis' local one.
+fn channels() -> impl Iterator<Item = (&'static str, Kind)> {
+    Channel::ALL
+        .into_iter()
+        .map(|c| (c.name(), Kind::Global(c)))
+        .chain([("thesis", Kind::Thesis)])
+}
 
 /// The channel names, in order (`larc.CHANNELS`).
 pub fn names() -> Vec<&'static str> {
-    CHANNELS.iter().map(|(n, _)| *n).collect()
+    channels().map(|(n, _)| n).collect()
 }
 
 fn kind(name: &str) -> PyResult<Kind> {
-    CHANNELS
-        .iter()
+    channels()
         .find(|(n, _)| *n == name)
-        .map(|(_, k)| *k)
+        .map(|(_, k)| k)
         .ok_or_else(|| {
             PyValueError::new_err(format!(
                 "unknown channel `{name}`; larc's channels: {}",

@@ -79,6 +79,9 @@ pub enum Channel {
 }
 
 impl Channel {
+    /// Every channel: the list `--channel`, the pipeline file and Python name them from.
+    pub const ALL: [Channel; 3] = [Channel::ShiftHog, Channel::Thumbnail, Channel::Regional];
+
     /// The channel's name in the descriptors table.
     pub fn name(self) -> &'static str {
         match self {
@@ -86,6 +89,18 @@ impl Channel {
             Channel::Thumbnail => "thumbnail",
             Channel::Regional => "regional",
         }
+    }
+
+    /// The channel called `name` (`shift_hog`, or `shift-hog` as a command-line flag spells
+    /// it); an error lists the channels.
+    pub fn parse(name: &str) -> std::result::Result<Channel, String> {
+        Channel::ALL
+            .into_iter()
+            .find(|c| c.name() == name.replace('-', "_"))
+            .ok_or_else(|| {
+                let names: Vec<&str> = Channel::ALL.into_iter().map(Channel::name).collect();
+                format!("unknown channel `{name}`; channels: {}", names.join(", "))
+            })
     }
 }
 
@@ -205,5 +220,25 @@ pub(crate) fn mismatch(what: &'static str, expected: impl ToString, found: impl 
         what,
         expected: expected.to_string(),
         found: found.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_channel_is_found_by_its_name_and_its_flag_spelling() {
+        for c in Channel::ALL {
+            assert_eq!(Channel::parse(c.name()), Ok(c));
+            assert_eq!(Channel::parse(&c.name().replace('_', "-")), Ok(c));
+            // The name is what serde writes, so pipeline files and the list agree.
+            assert_eq!(serde_json::to_value(c).unwrap(), c.name());
+        }
+        let err = Channel::parse("sift").unwrap_err();
+        assert!(
+            err.contains("`sift`") && err.contains("shift_hog, thumbnail, regional"),
+            "{err}"
+        );
     }
 }

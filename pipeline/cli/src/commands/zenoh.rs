@@ -109,24 +109,6 @@ pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
     }
 }
 
-/// A whole-image channel, as `--channel` names it.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum ChannelArg {
-    ShiftHog,
-    Regional,
-    Thumbnail,
-}
-
-impl ChannelArg {
-    fn channel(self) -> larc_global::Channel {
-        match self {
-            ChannelArg::ShiftHog => larc_global::Channel::ShiftHog,
-            ChannelArg::Regional => larc_global::Channel::Regional,
-            ChannelArg::Thumbnail => larc_global::Channel::Thumbnail,
-        }
-    }
-}
-
 /// `larc node STAGE --run RUN_ID [INPUTS...] [--persist RUN_DIR]`
 #[derive(clap::Args, Debug)]
 pub struct NodeArgs {
@@ -135,8 +117,8 @@ pub struct NodeArgs {
     pub stage: StageId,
     /// global: the whole-image channel (shift_hog, regional, thumbnail), published and
     /// persisted as `larc run` names its descriptors (global/, regional/, thumbnail/).
-    #[arg(long, value_enum)]
-    pub channel: Option<ChannelArg>,
+    #[arg(long, value_parser = larc_global::Channel::parse)]
+    pub channel: Option<larc_global::Channel>,
     /// decode: the recordings (MCAP files or image folders) to decode and publish.
     pub inputs: Vec<PathBuf>,
     /// The run id: tables go on larc/<RUN_ID>/<table>/<traversal>/<shard>.
@@ -248,7 +230,7 @@ pub fn node(a: NodeArgs, progress: &Progress) -> anyhow::Result<()> {
         vocabulary: a.vocabulary.or_else(|| from_map("vocabulary.parquet")),
         index: a.index.or_else(|| from_map("location_index.parquet")),
         channel: match (a.stage, a.channel) {
-            (StageId::Global, c) => c.map(ChannelArg::channel).unwrap_or_default(),
+            (StageId::Global, c) => c.unwrap_or_default(),
             (stage, Some(_)) => {
                 anyhow::bail!("--channel is the global node's; the {stage} node has no channel")
             }
