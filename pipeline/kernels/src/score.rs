@@ -4,6 +4,7 @@
 
 use crate::batches::{READ_BATCH, Rebatch};
 use crate::index::{WordsInput, read_index, read_words, words_counts};
+use crate::stage::{BatchStage, drive};
 use std::path::Path;
 
 use anyhow::{Context, bail};
@@ -81,51 +82,42 @@ impl ScoreJob {
         })
     }
 
-    /// Scores the queries of `range` a piece at a time, handing each piece's rows (in query
-    /// order, ranked) and its number of queries to `sink`. Pieces are sized for the worst case,
-    /// every location scored for every query (dense scores on a large map), so that the rows in
-    /// memory never exceed [`SCORE_ROWS`].
+    /// Scores the queries of `range` a piece at a time ([`ScoreJob::pieces`], through the
+    /// one loop, [`drive`]), handing each piece's rows (in query order, ranked) and its number
+    /// of queries to `sink`.
     pub fn score(
         &self,
         range: std::ops::Range<usize>,
         mut sink: impl FnMut(Vec<ScoreRow>, u64) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
-        let (index, params) = (&self.index, &self.params);
-        let catalog = index.catalog();
-        // With loop closure every score first, so that dropping recent locations cannot leave
-        // fewer than K.
-        let all = ScoreParams {
-            top_k: 0,
-            ..params.clone()
+        let mut stage = TfidfScoreStage {
+            job: self,
+            catalog: self.index.catalog(),
         };
-        let most_rows = match params.top_k {
-            k if k == 0 || self.exclude_recent > 0 => catalog.len(),
-            k => catalog.len().min(k as usize),
+        drive(
+            self.pieces(range).map(Ok),
+            &mut stage,
+            &Progress::hidden(),
+            |piece, scored| sink(scored, piece.len() as u64),
+        )
+    }
+
+    /// The queries of `range` in pieces sized for the worst case, every location scored for
+    /// every query (dense scores on a large map), so that the rows in memory never exceed
+    /// [`SCORE_ROWS`]. A shard's pieces are the whole traversal's from its start on.
+    pub fn pieces(
+        &self,
+        range: std::ops::Range<usize>,
+    ) -> impl Iterator<Item = std::ops::Range<usize>> + use<> {
+        let most_rows = match self.params.top_k {
+            k if k == 0 || self.exclude_recent > 0 => self.index.catalog().len(),
+            k => self.index.catalog().len().min(k as usize),
         };
         let take = (SCORE_ROWS / most_rows.max(1)).clamp(1, SCORE_QUERIES);
         let end = range.end.min(self.queries.len());
-        let mut start = range.start;
-        while start < end {
-            let piece = start..(start + take).min(end);
-            start = piece.end;
-            let n = piece.len() as u64;
-            let scored = if self.exclude_recent > 0 {
-                larc_tfidf::exclude_recent(
-                    index
-                        .score_range(&self.queries, &all, piece)
-                        .context("scoring")?,
-                    &catalog,
-                    self.exclude_recent,
-                    params.top_k,
-                )
-            } else {
-                index
-                    .score_range(&self.queries, params, piece)
-                    .context("scoring")?
-            };
-            sink(scored, n)?;
-        }
-        Ok(())
+        (range.start..end)
+            .step_by(take)
+            .map(move |start| start..(start + take).min(end))
     }
 
     /// The provenance of the scores table.
@@ -141,6 +133,42 @@ impl ScoreJob {
                 self.queries.catalog().as_ref(),
             ),
         )
+    }
+}
+
+/// The TF-IDF score stage: a piece of the queries (a range of them) scored against the index
+/// (thesis eq. 3.4), ranked, with loop closure's recent locations dropped when asked.
+struct TfidfScoreStage<'j> {
+    job: &'j ScoreJob,
+    /// The index's locations, for loop closure.
+    catalog: LocationCatalog,
+}
+
+impl BatchStage for TfidfScoreStage<'_> {
+    type In = std::ops::Range<usize>;
+    type Out = Vec<ScoreRow>;
+    fn process(&mut self, piece: &Self::In, _: &Progress) -> anyhow::Result<Vec<ScoreRow>> {
+        let job = self.job;
+        let (index, params) = (&job.index, &job.params);
+        if job.exclude_recent == 0 {
+            return index
+                .score_range(&job.queries, params, piece.clone())
+                .context("scoring");
+        }
+        // With loop closure every location is scored first, so that dropping recent ones
+        // cannot leave fewer than K.
+        let all = ScoreParams {
+            top_k: 0,
+            ..params.clone()
+        };
+        Ok(larc_tfidf::exclude_recent(
+            index
+                .score_range(&job.queries, &all, piece.clone())
+                .context("scoring")?,
+            &self.catalog,
+            job.exclude_recent,
+            params.top_k,
+        ))
     }
 }
 
