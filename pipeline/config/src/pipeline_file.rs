@@ -233,6 +233,9 @@ pub struct GlobalSection {
     pub thumbnail: larc_global::ThumbnailParams,
     pub seqslam: larc_global::SeqSlamParams,
     pub normalise: larc_global::NormaliseParams,
+    /// How many locations a query is compared with exactly on a large map (shift-HOG and
+    /// regional channels): `candidates` by compact code, plus an even `sample`.
+    pub shortlist: larc_global::ShortlistParams,
 }
 
 impl GlobalSection {
@@ -262,6 +265,11 @@ impl GlobalSection {
                 Default::default()
             },
             normalise: self.normalise.clone(),
+            shortlist: if channel == Channel::Thumbnail {
+                Default::default()
+            } else {
+                self.shortlist
+            },
         }
     }
 }

@@ -14,6 +14,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, bail};
+use larc_global::shortlist::{self, CompactCodes};
 use larc_global::{
     Channel, GlobalParams, HogReference, RegionalDescriber, RegionalDescriptor, ShiftHog, Thumbnail,
 };
@@ -225,6 +226,19 @@ pub struct GlobalMap {
     pub catalog: LocationCatalog,
     /// (name, content identity) of each reference table.
     inputs: Vec<(String, String)>,
+    /// The compact codes a query is shortlisted by, on a map larger than the shortlist.
+    shortlist: Option<Shortlist>,
+}
+
+/// A query's exact similarities to the given locations, into the output (one per id).
+type ExactSimilarities<'m> = dyn Fn(&[u32], &mut [f32]) -> anyhow::Result<()> + 'm;
+
+/// A large map's shortlist ([`larc_global::shortlist`]): every location's compact code, the
+/// sample compared exactly for the normalisation, and how many candidates a query takes.
+struct Shortlist {
+    codes: CompactCodes,
+    sample: Vec<u32>,
+    candidates: usize,
 }
 
 enum References {
@@ -281,24 +295,37 @@ impl GlobalMap {
                 descriptors.push(r.values);
             }
         }
+        let shortlisted = params.shortlist.applies(descriptors.len());
+        let mut codes = Vec::new();
         let references = match (&describer.hog, params.channel) {
-            (_, Channel::Regional) => References::Regional(
-                descriptors
+            (_, Channel::Regional) => {
+                let refs: Vec<RegionalDescriptor> = descriptors
                     .into_iter()
                     .map(|v| RegionalDescriptor::from_values(&params.regional, v))
-                    .collect::<Result<_, _>>()?,
-            ),
+                    .collect::<Result<_, _>>()?;
+                if shortlisted {
+                    codes = refs.iter().map(shortlist::regional_code).collect();
+                }
+                References::Regional(refs)
+            }
             (Some(hog), _) => {
                 let layout = params.shift_hog.layout()?;
-                References::ShiftHog(
-                    descriptors
-                        .into_par_iter()
-                        .map(|cells| {
-                            let d = larc_global::GlobalDescriptor::from_cells(layout, cells)?;
-                            hog.reference(&d)
-                        })
-                        .collect::<Result<_, _>>()?,
-                )
+                let prepared: Vec<(HogReference, Option<Vec<f32>>)> = descriptors
+                    .into_par_iter()
+                    .map(|cells| {
+                        let d = larc_global::GlobalDescriptor::from_cells(layout, cells)?;
+                        Ok((
+                            hog.reference(&d)?,
+                            shortlisted.then(|| shortlist::hog_code(&d)),
+                        ))
+                    })
+                    .collect::<Result<_, larc_global::Error>>()?;
+                let mut refs = Vec::with_capacity(prepared.len());
+                for (r, code) in prepared {
+                    refs.push(r);
+                    codes.extend(code);
+                }
+                References::ShiftHog(refs)
             }
             (None, _) => References::Thumbnail(
                 descriptors
@@ -307,11 +334,22 @@ impl GlobalMap {
                     .collect::<Result<_, _>>()?,
             ),
         };
+        // The thumbnail baseline is compared exhaustively: its SAD is cheap and SeqSLAM needs
+        // every difference.
+        let shortlist = (shortlisted && !codes.is_empty()).then(|| -> anyhow::Result<_> {
+            let n = codes.len();
+            Ok(Shortlist {
+                codes: CompactCodes::new(codes)?,
+                sample: shortlist::sample_ids(n, params.shortlist.sample as usize),
+                candidates: params.shortlist.candidates as usize,
+            })
+        });
         Ok(GlobalMap {
             describer,
             references,
             catalog: LocationCatalog::new(spans),
             inputs: Vec::new(),
+            shortlist: shortlist.transpose()?,
         })
     }
 
@@ -344,6 +382,52 @@ impl GlobalMap {
         }
     }
 
+    /// One query descriptor's observations `(location, score)`: of every location, or on a map
+    /// larger than its shortlist of the shortlisted and sampled locations only (the others
+    /// are unscored).
+    fn observation(&self, values: &[f32]) -> anyhow::Result<Vec<(u32, f64)>> {
+        let normalise = &self.describer.params.normalise;
+        let Some(sl) = &self.shortlist else {
+            let sims = self.similarities(values)?;
+            let obs = larc_global::normalised(&sims, normalise)?;
+            return Ok(obs
+                .into_iter()
+                .enumerate()
+                .map(|(j, s)| (j as u32, s))
+                .collect());
+        };
+        let params = &self.describer.params;
+        let (code, exact): (Vec<f32>, Box<ExactSimilarities<'_>>) =
+            match (&self.references, &self.describer.hog) {
+                (References::ShiftHog(refs), Some(hog)) => {
+                    let layout = params.shift_hog.layout()?;
+                    let d = larc_global::GlobalDescriptor::from_cells(layout, values.to_vec())?;
+                    let q = hog.query(&d)?;
+                    (
+                        shortlist::hog_code(&d),
+                        Box::new(move |ids, out| Ok(hog.similarities_of(&q, refs, ids, out)?)),
+                    )
+                }
+                (References::Regional(refs), _) => {
+                    let d = RegionalDescriptor::from_values(&params.regional, values.to_vec())?;
+                    let q = d.query(&params.regional);
+                    (
+                        shortlist::regional_code(&d),
+                        Box::new(move |ids, out| Ok(q.similarities_of(refs, ids, out)?)),
+                    )
+                }
+                _ => bail!("a shortlist needs a shift-HOG or regional map"),
+            };
+        let candidates = sl.codes.best(&code, sl.candidates)?;
+        let compared = shortlist::compared_ids(&candidates, &sl.sample);
+        let ids: Vec<u32> = compared.iter().map(|(id, _)| *id).collect();
+        let in_sample: Vec<bool> = compared.iter().map(|(_, s)| *s).collect();
+        let mut sims = vec![0.0f32; ids.len()];
+        exact(&ids, &mut sims)?;
+        let obs = shortlist::normalise_shortlist(&sims, &in_sample, sl.codes.len(), normalise)?;
+        Ok(ids.into_iter().zip(obs).collect())
+    }
+
     /// The thumbnail differences (SAD, lower = more alike) of one query descriptor to every
     /// location: what SeqSLAM's sequence search takes. Fails for a map of another channel.
     pub fn differences(&self, values: &[f32]) -> anyhow::Result<Vec<f32>> {
@@ -367,9 +451,7 @@ impl GlobalMap {
         exclude_recent: u32,
         top_k: u32,
     ) -> anyhow::Result<Vec<ScoreRow>> {
-        let sims = self.similarities(values)?;
-        let obs = larc_global::normalised(&sims, &self.describer.params.normalise)?;
-        let observation = obs.into_iter().enumerate().map(|(j, s)| (j as u32, s));
+        let observation = self.observation(values)?;
         Ok(if exclude_recent > 0 {
             // Every location ranked first, so that dropping recent ones leaves the best K.
             let rows = ranked_rows(&self.catalog, traversal, query, observation, 0);
@@ -679,4 +761,74 @@ pub fn global_scores(
     progress.finish();
     let frames = order.finish(&job.declared, &queries.path.display().to_string())?;
     Ok(writer.finish(&job.provenance(frames)?)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A map of `n` shift-HOG frames with pseudo-random cell histograms (seeded).
+    fn rows(n: u32, traversal: &str, seed: u64) -> Vec<DescriptorRow> {
+        let len = larc_global::ShiftHogParams::default()
+            .layout()
+            .unwrap()
+            .cells_len();
+        let mut state = seed;
+        let mut next = move || {
+            // xorshift64*: deterministic values in [0, 1).
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 40) as f32 / (1u64 << 24) as f32
+        };
+        (0..n)
+            .map(|f| DescriptorRow {
+                traversal: traversal.into(),
+                frame_index: f,
+                keypoint: 0,
+                channel: "shift_hog".into(),
+                values: (0..len).map(|_| next()).collect(),
+                radius_px: 0.0,
+                clipped: false,
+                grey: true,
+            })
+            .collect()
+    }
+
+    /// With a shortlist, a query's rows are those of the locations it was compared with
+    /// exactly (its candidates and the sample), ranked as the exhaustive rows rank them.
+    #[test]
+    fn a_shortlisted_query_scores_its_candidates_and_the_sample_in_the_exhaustive_order() {
+        let exhaustive = GlobalParams::default();
+        let shortlisted = GlobalParams {
+            shortlist: larc_global::ShortlistParams {
+                candidates: 8,
+                sample: 16,
+            },
+            ..GlobalParams::default()
+        };
+        let map_rows = rows(60, "map", 7);
+        let full = GlobalMap::from_descriptors(map_rows.clone(), &exhaustive).unwrap();
+        let short = GlobalMap::from_descriptors(map_rows, &shortlisted).unwrap();
+        assert!(full.shortlist.is_none() && short.shortlist.is_some());
+        for q in rows(5, "query", 99) {
+            let all = full
+                .score_rows("query", q.frame_index, &q.values, 0, 0)
+                .unwrap();
+            let some = short
+                .score_rows("query", q.frame_index, &q.values, 0, 0)
+                .unwrap();
+            assert_eq!(all.len(), 60);
+            assert!(some.len() <= 8 + 16 && some.len() >= 16, "{}", some.len());
+            // The same order as the exhaustive ranking, restricted to the compared locations.
+            let kept: Vec<u32> = some.iter().map(|r| r.location).collect();
+            let order: Vec<u32> = all
+                .iter()
+                .map(|r| r.location)
+                .filter(|l| kept.contains(l))
+                .collect();
+            assert_eq!(kept, order);
+            assert_eq!(some[0].score, 1.0, "the best compared location scores 1");
+        }
+    }
 }

@@ -52,6 +52,7 @@ pub mod normalise;
 pub mod preprocess;
 pub mod regional;
 pub mod shift_hog;
+pub mod shortlist;
 pub mod thumbnail;
 
 pub use normalise::{Normalisation, NormaliseParams, fused, normalise, normalised};
@@ -60,6 +61,7 @@ pub use shift_hog::{
     GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
     ShiftMatch, similarity,
 };
+pub use shortlist::ShortlistParams;
 pub use thumbnail::{
     SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, centred_scores, enhance_contrast,
 };
@@ -117,10 +119,19 @@ pub struct GlobalParams {
     pub regional: RegionalParams,
     pub thumbnail: ThumbnailParams,
     pub normalise: NormaliseParams,
+    /// How many locations a query is compared with exactly, on a large shift-HOG or regional
+    /// map ([`shortlist`]). Written only when set, so that the recorded parameters of the
+    /// channels are what they were before the shortlist existed.
+    #[serde(skip_serializing_if = "is_default_shortlist")]
+    pub shortlist: ShortlistParams,
 }
 
 fn is_default_regional(p: &RegionalParams) -> bool {
     *p == RegionalParams::default()
+}
+
+fn is_default_shortlist(p: &ShortlistParams) -> bool {
+    *p == ShortlistParams::default()
 }
 
 impl GlobalParams {
@@ -128,6 +139,7 @@ impl GlobalParams {
     /// their defaults (a parameter that is accepted must act).
     pub fn validate(&self) -> Result<()> {
         self.normalise.validate()?;
+        self.shortlist.validate()?;
         let unused = |param: &'static str, set: bool| {
             if set {
                 Err(invalid(
@@ -158,7 +170,15 @@ impl GlobalParams {
         unused(
             "regional",
             self.channel != Channel::Regional && self.regional != RegionalParams::default(),
-        )
+        )?;
+        if self.channel == Channel::Thumbnail && self.shortlist != ShortlistParams::default() {
+            return Err(invalid(
+                "shortlist",
+                "(set)",
+                "the thumbnail channel compares every location (SeqSLAM needs every difference); a shortlist acts with channel = \"shift_hog\" or \"regional\"",
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -254,6 +254,30 @@ impl RegionalQuery {
         if out.len() != refs.len() {
             return Err(mismatch("similarity output", refs.len(), out.len()));
         }
+        self.similarities_in(&refs.iter().collect::<Vec<_>>(), out)
+    }
+
+    /// The similarity to the references `ids` of `refs` (a shortlist), into `out` (one per id).
+    pub fn similarities_of(
+        &self,
+        refs: &[RegionalDescriptor],
+        ids: &[u32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        if out.len() != ids.len() {
+            return Err(mismatch("similarity output", ids.len(), out.len()));
+        }
+        let chosen = ids
+            .iter()
+            .map(|&id| {
+                refs.get(id as usize)
+                    .ok_or_else(|| mismatch("reference", format!("one of {}", refs.len()), id))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.similarities_in(&chosen, out)
+    }
+
+    fn similarities_in(&self, refs: &[&RegionalDescriptor], out: &mut [f32]) -> Result<()> {
         let Some(first) = refs.first() else {
             return Ok(());
         };

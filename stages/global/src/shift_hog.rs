@@ -860,6 +860,30 @@ impl ShiftHog {
         Ok(())
     }
 
+    /// The similarity of `q` to the references `ids` of `refs` (a shortlist), into `out`
+    /// (one per id), on this thread with one scratch.
+    pub fn similarities_of(
+        &self,
+        q: &HogQuery,
+        refs: &[HogReference],
+        ids: &[u32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        if out.len() != ids.len() {
+            return Err(mismatch("similarity output", ids.len(), out.len()));
+        }
+        self.check_key("query", &q.key)?;
+        let mut scratch = Scratch::new(&self.key);
+        for (o, &id) in out.iter_mut().zip(ids) {
+            let r = refs
+                .get(id as usize)
+                .ok_or_else(|| mismatch("reference", format!("one of {}", refs.len()), id))?;
+            self.check_key("reference", &r.key)?;
+            *o = self.kernel(q, r, &mut scratch).similarity;
+        }
+        Ok(())
+    }
+
     /// [`Self::similarities`] with the references split among the current rayon pool's
     /// threads (a live query against a large map); the same values for any thread count.
     pub fn par_similarities(

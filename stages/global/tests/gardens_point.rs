@@ -190,3 +190,79 @@ fn regional_recall_at_1_day_to_day_and_complements_shift_hog() {
     eprintln!("shift-HOG {s:.3}, fused {f:.3}");
     assert!(f > r.max(s), "fused {f} vs regional {r}, shift-HOG {s}");
 }
+
+/// How often the shortlist's compact codes keep each query's exhaustive best location among
+/// their candidates, on the real frames, day → day and day → night, for both channels it
+/// serves: with `K` candidates of the 200 locations, the share of queries whose exhaustively
+/// best location (the argmax of the exact similarities) is among the codes' best `K`.
+#[test]
+fn the_shortlist_keeps_the_exhaustive_best_location() {
+    use larc_global::shortlist::{CompactCodes, hog_code, regional_code};
+    larc_shared_data::require!();
+    let names = ["day_left", "day_right", "night_right"];
+    let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
+    let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
+    let desc: Vec<_> = frames
+        .iter()
+        .map(|f| hog.describe_all(f).unwrap())
+        .collect();
+    let params = larc_global::RegionalParams::default();
+    let regional: Vec<Vec<larc_global::RegionalDescriptor>> = frames
+        .iter()
+        .map(|f| {
+            f.par_iter()
+                .map_init(
+                    || larc_global::RegionalDescriber::new(&params).unwrap(),
+                    |d, f| d.describe(f).unwrap(),
+                )
+                .collect()
+        })
+        .collect();
+    // The share of queries whose exact argmax is among the codes' best `k`.
+    let kept = |exact: &[f32], codes: &CompactCodes, queries: &[Vec<f32>], k: usize| {
+        let hits = exact
+            .chunks_exact(FRAMES)
+            .zip(queries)
+            .filter(|(row, q)| codes.best(q, k).unwrap().contains(&(argmax(row) as u32)))
+            .count();
+        hits as f64 / queries.len() as f64
+    };
+    for (r, q) in [(0, 1), (1, 2), (0, 2)] {
+        let label = format!("{} → {}", names[r], names[q]);
+        let refs = hog.references(&desc[r]).unwrap();
+        let exact = hog
+            .score_matrix(&hog.queries(&desc[q]).unwrap(), &refs)
+            .unwrap();
+        let codes = CompactCodes::new(desc[r].iter().map(hog_code).collect()).unwrap();
+        let queries: Vec<Vec<f32>> = desc[q].iter().map(hog_code).collect();
+        let hog_kept = [10, 20, 50].map(|k| kept(&exact, &codes, &queries, k));
+
+        let mut exact = vec![0.0f32; FRAMES * FRAMES];
+        for (row, d) in exact.chunks_exact_mut(FRAMES).zip(&regional[q]) {
+            d.query(&params).similarities(&regional[r], row).unwrap();
+        }
+        let codes = CompactCodes::new(regional[r].iter().map(regional_code).collect()).unwrap();
+        let queries: Vec<Vec<f32>> = regional[q].iter().map(regional_code).collect();
+        let regional_kept = [10, 20, 50].map(|k| kept(&exact, &codes, &queries, k));
+        eprintln!(
+            "{label:<24} exhaustive best among the codes' best 10/20/50: shift-HOG {:.3}/{:.3}/{:.3}, regional {:.3}/{:.3}/{:.3}",
+            hog_kept[0],
+            hog_kept[1],
+            hog_kept[2],
+            regional_kept[0],
+            regional_kept[1],
+            regional_kept[2]
+        );
+        // Measured: shift-HOG 0.705/0.795/0.915 (day → day), 0.865/0.935/0.990 (day → night
+        // across the path), 0.480/0.620/0.835; regional 0.560/0.735/0.880, 0.320/0.515/0.770,
+        // 0.335/0.520/0.790. More candidates keep more, and a quarter of the map keeps most:
+        // the bounds guard the codes, which are not yet good enough to be on by default.
+        for kept in [hog_kept, regional_kept] {
+            assert!(
+                kept[0] <= kept[1] && kept[1] <= kept[2],
+                "{label}: {kept:?}"
+            );
+            assert!(kept[2] >= 0.7, "{label}: {kept:?}");
+        }
+    }
+}

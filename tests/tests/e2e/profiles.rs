@@ -241,7 +241,7 @@ fn every_global_key_changes_the_scores() {
     ])
     .success();
     let baseline_scores = scores(&base_baseline);
-    let cases: [(&str, &str, &str); 24] = [
+    let cases: [(&str, &str, &str); 25] = [
         ("robust", "global.shift_hog.width_px=160", "width"),
         ("robust", "global.shift_hog.height_px=80", "height"),
         ("robust", "global.shift_hog.cell_px=16", "cell"),
@@ -274,6 +274,12 @@ fn every_global_key_changes_the_scores() {
             "reg_threshold",
         ),
         ("robust", "global.regional.min_regions=100", "reg_min"),
+        // A shortlist smaller than the 200-location map: some locations go unscored.
+        (
+            "robust",
+            "global.shortlist={candidates = 20, sample = 16}",
+            "shortlist",
+        ),
     ];
     for (profile, set, name) in cases {
         let (from, before) = match profile {
