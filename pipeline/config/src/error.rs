@@ -229,6 +229,12 @@ pub enum Error {
         /// The profile's channels, comma-separated.
         channels: String,
     },
+    /// `[global.shortlist]` with the baseline profile, whose thumbnails are compared with every
+    /// location.
+    #[error(
+        "[global.shortlist] shortlists the shift-HOG and regional channels; the baseline profile's thumbnail channel compares every location (SeqSLAM needs every difference)"
+    )]
+    BaselineShortlist,
     /// `[global.seqslam]` outside the baseline profile.
     #[error(
         "[global.seqslam] is the baseline profile's sequence search; this pipeline's profile is {profile}"

@@ -710,6 +710,9 @@ impl PipelineFile {
         if g.seqslam != Default::default() && self.profile != Profile::Baseline {
             return Err(Error::SeqslamOutsideBaseline { profile: name });
         }
+        if g.shortlist != Default::default() && self.profile == Profile::Baseline {
+            return Err(Error::BaselineShortlist);
+        }
         if self.profile == Profile::Baseline {
             let rows_only = larc_hmm::Params {
                 top_k: self.hmm.top_k,

@@ -186,6 +186,19 @@ fn sections_a_profile_cannot_use_are_refused() {
             "SeqSLAM's centred search",
         ),
         (
+            "profile = \"baseline\"\n",
+            vec!["global.shortlist.candidates=50"],
+            "the baseline profile's thumbnail channel compares every location",
+        ),
+        (
+            "",
+            vec![
+                "global.shortlist.candidates=50",
+                "global.shortlist.sample=4",
+            ],
+            "at least 16 locations estimate the spread",
+        ),
+        (
             "profile = \"robust\"\n",
             vec!["global.channels=[]"],
             "[global] channels is empty",
