@@ -52,6 +52,7 @@ pub mod normalise;
 pub mod preprocess;
 pub mod regional;
 pub mod shift_hog;
+pub mod shortlist;
 pub mod thumbnail;
 
 pub use normalise::{Normalisation, NormaliseParams, fused, normalise, normalised};
@@ -60,6 +61,7 @@ pub use shift_hog::{
     GlobalDescriptor, HogDescriber, HogLayout, HogQuery, HogReference, ShiftHog, ShiftHogParams,
     ShiftMatch, similarity,
 };
+pub use shortlist::ShortlistParams;
 pub use thumbnail::{
     SeqSlam, SeqSlamParams, Thumbnail, ThumbnailParams, centred_scores, enhance_contrast,
 };
@@ -79,6 +81,9 @@ pub enum Channel {
 }
 
 impl Channel {
+    /// Every channel: the list `--channel`, the pipeline file and Python name them from.
+    pub const ALL: [Channel; 3] = [Channel::ShiftHog, Channel::Thumbnail, Channel::Regional];
+
     /// The channel's name in the descriptors table.
     pub fn name(self) -> &'static str {
         match self {
@@ -86,6 +91,18 @@ impl Channel {
             Channel::Thumbnail => "thumbnail",
             Channel::Regional => "regional",
         }
+    }
+
+    /// The channel called `name` (`shift_hog`, or `shift-hog` as a command-line flag spells
+    /// it); an error lists the channels.
+    pub fn parse(name: &str) -> std::result::Result<Channel, String> {
+        Channel::ALL
+            .into_iter()
+            .find(|c| c.name() == name.replace('-', "_"))
+            .ok_or_else(|| {
+                let names: Vec<&str> = Channel::ALL.into_iter().map(Channel::name).collect();
+                format!("unknown channel `{name}`; channels: {}", names.join(", "))
+            })
     }
 }
 
@@ -102,10 +119,19 @@ pub struct GlobalParams {
     pub regional: RegionalParams,
     pub thumbnail: ThumbnailParams,
     pub normalise: NormaliseParams,
+    /// How many locations a query is compared with exactly, on a large shift-HOG or regional
+    /// map ([`shortlist`]). Written only when set, so that the recorded parameters of the
+    /// channels are what they were before the shortlist existed.
+    #[serde(skip_serializing_if = "is_default_shortlist")]
+    pub shortlist: ShortlistParams,
 }
 
 fn is_default_regional(p: &RegionalParams) -> bool {
     *p == RegionalParams::default()
+}
+
+fn is_default_shortlist(p: &ShortlistParams) -> bool {
+    *p == ShortlistParams::default()
 }
 
 impl GlobalParams {
@@ -113,6 +139,7 @@ impl GlobalParams {
     /// their defaults (a parameter that is accepted must act).
     pub fn validate(&self) -> Result<()> {
         self.normalise.validate()?;
+        self.shortlist.validate()?;
         let unused = |param: &'static str, set: bool| {
             if set {
                 Err(invalid(
@@ -143,7 +170,15 @@ impl GlobalParams {
         unused(
             "regional",
             self.channel != Channel::Regional && self.regional != RegionalParams::default(),
-        )
+        )?;
+        if self.channel == Channel::Thumbnail && self.shortlist != ShortlistParams::default() {
+            return Err(invalid(
+                "shortlist",
+                "(set)",
+                "the thumbnail channel compares every location (SeqSLAM needs every difference); a shortlist acts with channel = \"shift_hog\" or \"regional\"",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -205,5 +240,25 @@ pub(crate) fn mismatch(what: &'static str, expected: impl ToString, found: impl 
         what,
         expected: expected.to_string(),
         found: found.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_channel_is_found_by_its_name_and_its_flag_spelling() {
+        for c in Channel::ALL {
+            assert_eq!(Channel::parse(c.name()), Ok(c));
+            assert_eq!(Channel::parse(&c.name().replace('_', "-")), Ok(c));
+            // The name is what serde writes, so pipeline files and the list agree.
+            assert_eq!(serde_json::to_value(c).unwrap(), c.name());
+        }
+        let err = Channel::parse("sift").unwrap_err();
+        assert!(
+            err.contains("`sift`") && err.contains("shift_hog, thumbnail, regional"),
+            "{err}"
+        );
     }
 }

@@ -186,6 +186,19 @@ fn sections_a_profile_cannot_use_are_refused() {
             "SeqSLAM's centred search",
         ),
         (
+            "profile = \"baseline\"\n",
+            vec!["global.shortlist.candidates=50"],
+            "the baseline profile's thumbnail channel compares every location",
+        ),
+        (
+            "",
+            vec![
+                "global.shortlist.candidates=50",
+                "global.shortlist.sample=4",
+            ],
+            "at least 16 locations estimate the spread",
+        ),
+        (
             "profile = \"robust\"\n",
             vec!["global.channels=[]"],
             "[global] channels is empty",
@@ -241,7 +254,7 @@ fn every_global_key_changes_the_scores() {
     ])
     .success();
     let baseline_scores = scores(&base_baseline);
-    let cases: [(&str, &str, &str); 24] = [
+    let cases: [(&str, &str, &str); 25] = [
         ("robust", "global.shift_hog.width_px=160", "width"),
         ("robust", "global.shift_hog.height_px=80", "height"),
         ("robust", "global.shift_hog.cell_px=16", "cell"),
@@ -274,6 +287,12 @@ fn every_global_key_changes_the_scores() {
             "reg_threshold",
         ),
         ("robust", "global.regional.min_regions=100", "reg_min"),
+        // A shortlist smaller than the 200-location map: some locations go unscored.
+        (
+            "robust",
+            "global.shortlist={candidates = 20, sample = 16}",
+            "shortlist",
+        ),
     ];
     for (profile, set, name) in cases {
         let (from, before) = match profile {
