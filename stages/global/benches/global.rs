@@ -13,6 +13,10 @@
 //! - `row_10000`: one query against 10,000 locations on this thread (`ShiftHog::similarities`);
 //!   `row_10000_pool`: the same split over the default rayon pool
 //!   (`ShiftHog::par_similarities`); `normalise_10000`: its z-exp normalisation.
+//! - `shortlist_codes`: one query's compact code against the codes of 10,000 and 100,000
+//!   locations, the best 500 kept; `shortlist_rerank_756`: the exact similarities of 500
+//!   candidates and a 256-location sample (`ShiftHog::similarities_of`), what a shortlisted
+//!   query computes instead of `row_10000`.
 //! - `thumbnail_640x480`, `sad_row_10000`: the SeqSLAM baseline's front end and one query's
 //!   differences to 10,000 thumbnails; `seqslam_step_10000`: one online SeqSLAM step (ds = 10,
 //!   9 velocities, contrast enhancement) over 10,000 locations.
@@ -26,6 +30,7 @@ use std::sync::LazyLock;
 use divan::counter::ItemsCount;
 use divan::{Bencher, black_box};
 use larc_global::preprocess::resize;
+use larc_global::shortlist::{CompactCodes, hog_code};
 use larc_global::{
     HogQuery, HogReference, NormaliseParams, SeqSlam, SeqSlamParams, ShiftHog, ShiftHogParams,
     Thumbnail, ThumbnailParams, normalise,
@@ -149,6 +154,38 @@ fn row_10000_pool(bencher: Bencher<'_, '_>) {
     let mut out = vec![0.0f32; MAP];
     bencher.counter(ItemsCount::new(MAP)).bench_local(|| {
         HOG.par_similarities(black_box(&q[5]), r, &mut out).unwrap();
+        out[7]
+    });
+}
+
+/// The shortlist's compact codes of a map of `n` copies of the 20 frames' descriptors, and
+/// one query's code.
+fn codes(n: usize) -> (CompactCodes, Vec<f32>) {
+    let d = HOG.describe_all(&FRAMES).unwrap();
+    let codes = CompactCodes::new((0..n).map(|j| hog_code(&d[j % d.len()])).collect()).unwrap();
+    (codes, hog_code(&d[5]))
+}
+
+/// The shortlist's first step: one query's compact code against every code of the map, the
+/// best 500 kept (the default candidates of `[global.shortlist]` once it is on).
+#[divan::bench(args = [10_000, 100_000], sample_count = 20, sample_size = 1)]
+fn shortlist_codes(bencher: Bencher<'_, '_>, n: usize) {
+    let (codes, q) = codes(n);
+    bencher
+        .counter(ItemsCount::new(n))
+        .bench_local(|| codes.best(black_box(&q), 500).unwrap());
+}
+
+/// The shortlist's second step: the exact similarities of 500 candidates and a 256-location
+/// sample of a 10,000-location map (what replaces `row_10000`).
+#[divan::bench(sample_count = 20, sample_size = 1)]
+fn shortlist_rerank_756(bencher: Bencher<'_, '_>) {
+    let (q, r) = &*PREPARED;
+    let ids: Vec<u32> = (0..756u32).map(|i| i * 13).collect();
+    let mut out = vec![0.0f32; ids.len()];
+    bencher.counter(ItemsCount::new(ids.len())).bench_local(|| {
+        HOG.similarities_of(black_box(&q[5]), r, &ids, &mut out)
+            .unwrap();
         out[7]
     });
 }
