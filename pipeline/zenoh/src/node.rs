@@ -875,16 +875,18 @@ impl Compute {
         check_node_sets(options.stage, &options.sets)?;
         let p = options.pipeline.as_deref();
         let s = &options.sets;
-        let keypoints: larc_keypoints::Params = section_params(p, "keypoints", s)?;
+        let keypoints: larc_keypoints::Params = section_params(p, StageId::Keypoints.section(), s)?;
         keypoints.validate()?;
-        let histograms: larc_histograms::Params = section_params(p, "histograms", s)?;
+        let histograms: larc_histograms::Params =
+            section_params(p, StageId::Histograms.section(), s)?;
         histograms.validate()?;
-        let tfidf: larc_config::TfidfSection = section_params(p, "tfidf", s)?;
+        let tfidf: larc_config::TfidfSection = section_params(p, StageId::Scores.section(), s)?;
         tfidf.score_params().validate()?;
-        let hmm: larc_hmm::Params = section_params(p, "hmm", s)?;
+        let hmm: larc_hmm::Params = section_params(p, StageId::Posteriors.section(), s)?;
         hmm.validate()?;
         let global = if options.stage == StageId::Global {
-            let section: larc_config::GlobalSection = section_params(p, "global", s)?;
+            let section: larc_config::GlobalSection =
+                section_params(p, StageId::Global.section(), s)?;
             let params = section.channel_params(options.channel);
             params.validate()?;
             let stage = larc_kernels::global::GlobalStage::new(&params, "frames message".into())
