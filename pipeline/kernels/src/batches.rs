@@ -27,11 +27,13 @@ impl<T> Rebatch<T> {
         Rebatch { rows: Vec::new() }
     }
 
-    pub fn push(
+    /// Takes `rows`, writing every batch of [`WRITE_BATCH`] rows that is full; `write`'s error
+    /// is the caller's own.
+    pub fn push<E>(
         &mut self,
         rows: Vec<T>,
-        write: &mut impl FnMut(&[T]) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
+        write: &mut impl FnMut(&[T]) -> Result<(), E>,
+    ) -> Result<(), E> {
         if self.rows.is_empty() && rows.len() < WRITE_BATCH {
             self.rows = rows;
         } else {
@@ -47,7 +49,8 @@ impl<T> Rebatch<T> {
         Ok(())
     }
 
-    pub fn finish(self, write: &mut impl FnMut(&[T]) -> anyhow::Result<()>) -> anyhow::Result<()> {
+    /// Writes the rows left (the last, shorter batch).
+    pub fn finish<E>(self, write: &mut impl FnMut(&[T]) -> Result<(), E>) -> Result<(), E> {
         if !self.rows.is_empty() {
             write(&self.rows)?;
         }

@@ -10,7 +10,6 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
 use larc_keypoints::{Detector, DogPyramid, GrayF32};
 use larc_schemas::pixels::{GrayImage, RgbImage};
 use larc_schemas::{Table, frames};
@@ -18,6 +17,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use larc_io::tables::TableReader;
+
+use crate::{Error, Result};
 
 /// The OpenCV reference script (also used by the keypoints crate's benchmark).
 const OPENCV_SCRIPT: &str = include_str!("../../../stages/keypoints/benches/opencv_sift.py");
@@ -65,9 +66,10 @@ struct Decoded {
 }
 
 /// Centre-crops to the aspect ratio of `size` and resizes (area-like filter) to it.
-fn resized(rgb: RgbImage, size: Option<(u32, u32)>) -> anyhow::Result<RgbImage> {
+fn resized(rgb: RgbImage, size: Option<(u32, u32)>) -> Result<RgbImage> {
     let Some((w, h)) = size else { return Ok(rgb) };
-    let img = image::RgbImage::from_raw(rgb.width, rgb.height, rgb.pixels).context("frame size")?;
+    let img = image::RgbImage::from_raw(rgb.width, rgb.height, rgb.pixels)
+        .ok_or(Error::BenchFrameSize)?;
     let (sw, sh) = (img.width(), img.height());
     let (cw, ch) = if u64::from(sw) * u64::from(h) > u64::from(sh) * u64::from(w) {
         ((u64::from(sh) * u64::from(w) / u64::from(h)) as u32, sh)
@@ -83,7 +85,7 @@ fn resized(rgb: RgbImage, size: Option<(u32, u32)>) -> anyhow::Result<RgbImage> 
     })
 }
 
-fn load(path: &Path, limit: usize, size: Option<(u32, u32)>) -> anyhow::Result<Vec<Decoded>> {
+fn load(path: &Path, limit: usize, size: Option<(u32, u32)>) -> Result<Vec<Decoded>> {
     let mut reader = TableReader::open_with_batch_size(path, Table::Frames, 32)?;
     let origin = reader.origin();
     let mut out = Vec::new();
@@ -93,7 +95,11 @@ fn load(path: &Path, limit: usize, size: Option<(u32, u32)>) -> anyhow::Result<V
                 return Ok(out);
             }
             let rgb = larc_schemas::pixels::decode_rgb(f.format, f.width, f.height, &f.data)
-                .with_context(|| format!("{origin}: frame {}", f.frame_index))?;
+                .map_err(|source| Error::BenchFrame {
+                    origin: origin.clone(),
+                    frame: f.frame_index,
+                    source: Box::new(source),
+                })?;
             let rgb = resized(rgb, size)?;
             let gray = rgb.to_gray();
             let float = GrayF32::from_gray(&gray)?;
@@ -101,7 +107,7 @@ fn load(path: &Path, limit: usize, size: Option<(u32, u32)>) -> anyhow::Result<V
         }
     }
     if out.is_empty() {
-        bail!("{origin}: no frames to measure");
+        return Err(Error::NoFramesToMeasure { origin });
     }
     Ok(out)
 }
@@ -111,7 +117,7 @@ fn front_end(
     det: &mut Detector,
     kp: &larc_keypoints::Params,
     hist: &larc_histograms::Params,
-) -> anyhow::Result<usize> {
+) -> Result<usize> {
     let keypoints = det.detect(&d.gray, kp)?;
     Ok(larc_histograms::describe(&d.rgb, &rows(&keypoints), hist)?.len())
 }
@@ -143,7 +149,7 @@ pub fn frontend(
     repeats: usize,
     size: Option<(u32, u32)>,
     opencv: bool,
-) -> anyhow::Result<FrontendReport> {
+) -> Result<FrontendReport> {
     // At the frames' own size: no working-size downscale.
     let kp = larc_keypoints::Params {
         working_size: 0,
@@ -183,15 +189,15 @@ pub fn frontend(
             refine.push(ms(t));
         }
     }
-    let throughput = |n: usize| -> anyhow::Result<f64> {
+    let throughput = |n: usize| -> Result<f64> {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
-        pool.install(|| -> anyhow::Result<f64> {
+        pool.install(|| -> Result<f64> {
             let t = Instant::now();
             for _ in 0..repeats {
                 frames
                     .par_iter()
                     .map_init(Detector::new, |det, d| front_end(d, det, &kp, &hist))
-                    .collect::<anyhow::Result<Vec<usize>>>()?;
+                    .collect::<Result<Vec<usize>>>()?;
             }
             Ok((frames.len() * repeats) as f64 / t.elapsed().as_secs_f64())
         })
@@ -225,7 +231,7 @@ pub fn frontend(
 }
 
 /// OpenCV's SIFT detector on the same grey images, if Python and `cv2` are there.
-fn opencv_reference(frames: &[Decoded], repeats: usize) -> anyhow::Result<Option<(f64, String)>> {
+fn opencv_reference(frames: &[Decoded], repeats: usize) -> Result<Option<(f64, String)>> {
     let ok = std::process::Command::new("python3")
         .args(["-c", "import cv2"])
         .output()
@@ -234,44 +240,46 @@ fn opencv_reference(frames: &[Decoded], repeats: usize) -> anyhow::Result<Option
     if !ok {
         return Ok(None);
     }
-    let dir = tempfile::tempdir()?;
+    let dir = tempfile::tempdir().map_err(Error::Io)?;
     for (i, d) in frames.iter().enumerate() {
         let img = image::GrayImage::from_raw(d.gray.width, d.gray.height, d.gray.pixels.clone())
-            .context("grey image size")?;
-        img.save(dir.path().join(format!("{i:06}.png")))?;
+            .ok_or(Error::BenchGreySize)?;
+        img.save(dir.path().join(format!("{i:06}.png")))
+            .map_err(Error::SaveImage)?;
     }
     let script = dir.path().join("opencv_sift.py");
-    std::fs::write(&script, OPENCV_SCRIPT)?;
+    std::fs::write(&script, OPENCV_SCRIPT).map_err(Error::Io)?;
     let out = std::process::Command::new("python3")
         .arg(&script)
         .arg(dir.path())
         .arg(repeats.to_string())
-        .output()?;
+        .output()
+        .map_err(Error::Io)?;
     if !out.status.success() {
-        bail!(
-            "the OpenCV reference failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        return Err(Error::OpencvFailed {
+            stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+        });
     }
-    let v: serde_json::Value =
-        serde_json::from_slice(&out.stdout).context("the OpenCV reference printed no JSON")?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(Error::OpencvNoJson)?;
     Ok(v["ms_per_frame"]
         .as_f64()
         .map(|m| (m, v["opencv"].as_str().unwrap_or("?").to_owned())))
 }
 
 /// Parses `640x480`.
-pub fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
+pub fn parse_size(text: &str) -> Result<(u32, u32)> {
     let (w, h) = text
         .split_once(['x', 'X', '×'])
-        .with_context(|| format!("`{text}` is not a size like 640x480"))?;
-    let (w, h): (u32, u32) = (w.trim().parse()?, h.trim().parse()?);
+        .ok_or_else(|| Error::SizeSyntax {
+            text: text.to_owned(),
+        })?;
+    let side = |s: &str| s.trim().parse::<u32>().map_err(Error::SizeSide);
+    let (w, h) = (side(w)?, side(h)?);
     if w < 16 || h < 16 || w > larc_schemas::pixels::MAX_SIDE || h > larc_schemas::pixels::MAX_SIDE
     {
-        bail!(
-            "`{text}`: sides must be between 16 and {} pixels",
-            larc_schemas::pixels::MAX_SIDE
-        );
+        return Err(Error::SizeOutOfRange {
+            text: text.to_owned(),
+        });
     }
     Ok((w, h))
 }

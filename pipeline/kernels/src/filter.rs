@@ -6,13 +6,14 @@ use crate::score::open_scores;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::scores::{self};
 use larc_schemas::{Provenance, Table, TraversalCounts, posteriors};
 
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, WrittenTable};
+
+use crate::{Error, Result};
 
 /// What the filter stage wrote, and the model it filtered with.
 pub struct Filtered {
@@ -36,8 +37,8 @@ impl FilterModel {
     pub fn resolve(
         params: &larc_hmm::Params,
         locations: &LocationCatalog,
-        sequences: impl Fn(usize) -> anyhow::Result<Vec<larc_hmm::QuerySequence>>,
-    ) -> anyhow::Result<FilterModel> {
+        sequences: impl Fn(usize) -> Result<Vec<larc_hmm::QuerySequence>>,
+    ) -> Result<FilterModel> {
         params.validate()?;
         let (routes, n) = (locations.routes(), locations.len());
         let calibration = match &params.calibrate {
@@ -47,10 +48,7 @@ impl FilterModel {
                     .iter()
                     .map(|s| larc_hmm::EvidenceSequence::from_observations(s, n, params.unscored))
                     .collect();
-                Some(
-                    larc_hmm::calibrate(&evidence, &routes, n, params)
-                        .context("calibrating the observations")?,
-                )
+                Some(larc_hmm::calibrate(&evidence, &routes, n, params).map_err(Error::Calibrate)?)
             }
             None => None,
         };
@@ -62,7 +60,7 @@ impl FilterModel {
                 let seqs = sequences(lp.max_frames as usize)?;
                 Some(
                     larc_hmm::learn_sequences(&seqs, &routes, n, &calibrated)
-                        .context("learning the HMM")?,
+                        .map_err(Error::Learn)?,
                 )
             }
             None => None,
@@ -86,13 +84,11 @@ struct FilterInput {
 }
 
 impl FilterInput {
-    fn open(path: &Path) -> anyhow::Result<FilterInput> {
+    fn open(path: &Path) -> Result<FilterInput> {
         let origin = path.display().to_string();
         let (table, _) = open_scores(path)?;
         if table.queries.is_some() {
-            bail!(
-                "{origin}: the scores are of query groups; the filter runs over query frames in time order (score with --query image)"
-            );
+            return Err(Error::FilterGroupQueries { origin });
         }
         Ok(FilterInput {
             path: path.to_path_buf(),
@@ -104,14 +100,11 @@ impl FilterInput {
 
     /// One pass over the scores: every query frame's observation in order, to `emit`, until it
     /// returns `false`.
-    fn frames(
-        &self,
-        mut emit: impl FnMut(&str, u32, &[(u32, f64)]) -> anyhow::Result<bool>,
-    ) -> anyhow::Result<()> {
+    fn frames(&self, mut emit: impl FnMut(&str, u32, &[(u32, f64)]) -> Result<bool>) -> Result<()> {
         let mut reader = TableReader::open_with_batch_size(&self.path, Table::Scores, READ_BATCH)?;
         let mut frames = larc_hmm::FrameObservations::new(&self.locations, &self.queries);
         let more = std::cell::Cell::new(true);
-        let mut sink = |t: &str, q: u32, o: &[(u32, f64)]| -> anyhow::Result<()> {
+        let mut sink = |t: &str, q: u32, o: &[(u32, f64)]| -> Result<()> {
             if more.get() {
                 more.set(emit(t, q, o)?);
             }
@@ -121,19 +114,17 @@ impl FilterInput {
             let rows = scores::from_batch(&batch?, &self.origin)?;
             frames
                 .add(&rows, &mut sink)
-                .with_context(|| self.origin.clone())?;
+                .map_err(|e| e.within(&self.origin))?;
             if !more.get() {
                 return Ok(());
             }
         }
-        frames
-            .finish(&mut sink)
-            .with_context(|| self.origin.clone())
+        frames.finish(&mut sink).map_err(|e| e.within(&self.origin))
     }
 
     /// The first frames of each query traversal, `budget` in all (in traversal order), as
     /// observation sequences for learning.
-    fn sequences(&self, budget: usize) -> anyhow::Result<Vec<larc_hmm::QuerySequence>> {
+    fn sequences(&self, budget: usize) -> Result<Vec<larc_hmm::QuerySequence>> {
         let mut frames: BTreeMap<String, Vec<Vec<(u32, f64)>>> = BTreeMap::new();
         let mut taken = 0usize;
         self.frames(|t, _, o| {
@@ -163,7 +154,7 @@ pub fn filter(
     out: &Path,
     params: &larc_hmm::Params,
     progress: &Progress,
-) -> anyhow::Result<Filtered> {
+) -> Result<Filtered> {
     params.validate()?;
     let input = FilterInput::open(&scores_table.path)?;
     let origin = input.origin.clone();
@@ -171,7 +162,7 @@ pub fn filter(
         progress.start("learn", 1);
     }
     let resolved = FilterModel::resolve(params, &input.locations, |budget| input.sequences(budget))
-        .with_context(|| origin.clone())?;
+        .map_err(|e| e.within(&origin))?;
     if params.calibrate.is_some() || params.learn.is_some() {
         progress.inc(1);
         progress.finish();
@@ -193,7 +184,7 @@ pub fn filter(
         &resolved,
     )?;
     let mut writer = tables::TableWriter::create(out, Table::Posteriors)?;
-    let mut write = |rows: &[posteriors::PosteriorRow]| -> anyhow::Result<()> {
+    let mut write = |rows: &[posteriors::PosteriorRow]| -> Result<()> {
         writer.write(&posteriors::to_batch(rows)?)?;
         Ok(())
     };
@@ -261,7 +252,7 @@ pub fn learned_json(m: &larc_hmm::LearnedModel) -> serde_json::Value {
 pub fn recorded_calibration(
     prov: &Provenance,
     origin: &str,
-) -> anyhow::Result<Option<larc_hmm::Calibration>> {
+) -> Result<Option<larc_hmm::Calibration>> {
     Ok(prov.extra_json("calibration", origin)?)
 }
 
@@ -289,11 +280,14 @@ pub fn calibration_json(
 /// The model a posteriors table was filtered with: its learned model (`larc.learned`) when it
 /// learned one, else its `larc.params` with its calibration (`larc.calibration`) when it
 /// calibrated, else its `larc.params`.
-pub fn filter_model(prov: &Provenance, origin: &str) -> anyhow::Result<FilterModel> {
+pub fn filter_model(prov: &Provenance, origin: &str) -> Result<FilterModel> {
     let learned: Option<larc_hmm::LearnedModel> = prov.extra_json("learned", origin)?;
     let calibration = recorded_calibration(prov, origin)?;
-    let given: larc_hmm::Params = serde_json::from_value(prov.params.clone())
-        .with_context(|| format!("{origin}: the recorded parameters are not HMM parameters"))?;
+    let given: larc_hmm::Params =
+        serde_json::from_value(prov.params.clone()).map_err(|source| Error::NotHmmParams {
+            origin: origin.to_owned(),
+            source,
+        })?;
     let params = match (&learned, &calibration) {
         (Some(m), _) => m.params.clone(),
         (None, Some(c)) => c.filter_params(&given),
@@ -315,7 +309,7 @@ pub fn filter_provenance(
     queries: &TraversalCounts,
     locations: &LocationCatalog,
     model: &FilterModel,
-) -> anyhow::Result<Provenance> {
+) -> Result<Provenance> {
     let mut prov = Provenance::new(Table::Posteriors, "filter", serde_json::to_value(params)?)
         .with_input(scores_name, scores_hash)
         .with_traversals(queries.clone())
@@ -336,7 +330,7 @@ pub fn filter_rows(
     locations: &LocationCatalog,
     queries: &TraversalCounts,
     params: &larc_hmm::Params,
-) -> anyhow::Result<(Vec<posteriors::PosteriorRow>, FilterModel)> {
+) -> Result<(Vec<posteriors::PosteriorRow>, FilterModel)> {
     let resolved = FilterModel::resolve(params, locations, |budget| {
         let seqs = larc_hmm::sequences(scores, locations, queries)?;
         Ok(first_frames(seqs, budget))

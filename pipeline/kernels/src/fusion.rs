@@ -19,7 +19,6 @@
 
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_hmm::ChannelFrame;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::scores::{self, ScoreRow};
@@ -29,6 +28,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::{READ_BATCH, Rebatch};
+use crate::{Error, Result};
 
 /// How a channel's scores become log-ratios.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -55,7 +55,7 @@ struct FrameCursor {
 }
 
 impl FrameCursor {
-    fn open(path: &Path) -> anyhow::Result<FrameCursor> {
+    fn open(path: &Path) -> Result<FrameCursor> {
         let reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
         let origin = reader.origin();
         Ok(FrameCursor {
@@ -66,7 +66,7 @@ impl FrameCursor {
     }
 
     /// The rows of frame `(traversal, query)`, which must not come before the cursor.
-    fn take(&mut self, traversal: &str, query: u32) -> anyhow::Result<Vec<ScoreRow>> {
+    fn take(&mut self, traversal: &str, query: u32) -> Result<Vec<ScoreRow>> {
         let mut out = Vec::new();
         loop {
             if self.pending.is_empty() {
@@ -83,12 +83,11 @@ impl FrameCursor {
             };
             let key = (r.query_traversal.as_str(), r.query);
             if key < (traversal, query) {
-                bail!(
-                    "{}: rows of {} frame {} out of query order",
-                    self.origin,
-                    r.query_traversal,
-                    r.query
-                );
+                return Err(Error::ScoresOutOfOrder {
+                    origin: self.origin.clone(),
+                    traversal: r.query_traversal.clone(),
+                    frame: r.query,
+                });
             }
             if key > (traversal, query) {
                 return Ok(out);
@@ -106,7 +105,7 @@ pub fn observation_channel(
     observation: &[(u32, f64)],
     kind: ChannelScores,
     n: usize,
-) -> anyhow::Result<Option<ChannelFrame>> {
+) -> Result<Option<ChannelFrame>> {
     let rows: Vec<ScoreRow> = observation
         .iter()
         .map(|&(location, score)| ScoreRow {
@@ -124,28 +123,21 @@ pub fn observation_channel(
 
 /// One channel's rows of a frame as log-ratios (module docs); `None` when it says nothing of
 /// the frame (no rows, or every location alike).
-fn channel_frame(
-    rows: &[ScoreRow],
-    kind: ChannelScores,
-    n: usize,
-) -> anyhow::Result<Option<ChannelFrame>> {
+fn channel_frame(rows: &[ScoreRow], kind: ChannelScores, n: usize) -> Result<Option<ChannelFrame>> {
     if let Some(r) = rows
         .iter()
         .find(|r| r.location as usize >= n || !(r.score.is_finite() && r.score >= 0.0))
     {
-        bail!(
-            "location {} score {}: not a location of this map with a finite score ≥ 0",
-            r.location,
-            r.score
-        );
+        return Err(Error::ChannelScore {
+            location: r.location,
+            score: r.score,
+        });
     }
     let observation: Vec<(u32, f64)> = rows.iter().map(|r| (r.location, r.score)).collect();
     match kind {
         ChannelScores::ZExp => {
             if rows.iter().any(|r| r.score <= 0.0) {
-                bail!(
-                    "a score of 0 is not a z-exp score (every location scores exp(z − z_max) > 0)"
-                );
+                return Err(Error::ZeroZExpScore);
             }
             Ok(ChannelFrame::from_scores(
                 &observation,
@@ -184,15 +176,17 @@ struct Opened {
 }
 
 impl Opened {
-    fn open(channels: &[FusionChannel]) -> anyhow::Result<Opened> {
+    fn open(channels: &[FusionChannel]) -> Result<Opened> {
         let Some(first) = channels.first() else {
-            bail!("a fusion needs at least one channel");
+            return Err(Error::NoFusionChannels);
         };
         let mut opened: Option<Opened> = None;
         for c in channels {
             let prov = TableReader::open(&c.table.path, Table::Scores)?.provenance_or_default();
             let Some(text) = prov.extra.get("locations") else {
-                bail!("{}: no larc.locations metadata", c.table.name);
+                return Err(Error::NoLocations {
+                    origin: c.table.name.clone(),
+                });
             };
             let catalog = LocationCatalog::from_json(text, &c.table.name)?;
             match &opened {
@@ -209,16 +203,15 @@ impl Opened {
                 }
                 Some(o) => {
                     if catalog != o.catalog || prov.traversals != o.prov.traversals {
-                        bail!(
-                            "{}: scores of another map or other query frames than {} (every channel must score the same queries against the same locations)",
-                            c.table.name,
-                            first.table.name
-                        );
+                        return Err(Error::FusionMismatch {
+                            table: c.table.name.clone(),
+                            first: first.table.name.clone(),
+                        });
                     }
                 }
             }
         }
-        opened.context("no channel opened")
+        opened.ok_or(Error::NoChannelOpened)
     }
 
     /// Walks every channel's table frame by frame, in the order of the query traversals'
@@ -227,12 +220,12 @@ impl Opened {
     fn each_frame(
         &self,
         channels: &[FusionChannel],
-        mut f: impl FnMut(&str, u32, Vec<Option<ChannelFrame>>) -> anyhow::Result<bool>,
-    ) -> anyhow::Result<()> {
+        mut f: impl FnMut(&str, u32, Vec<Option<ChannelFrame>>) -> Result<bool>,
+    ) -> Result<()> {
         let mut cursors = channels
             .iter()
             .map(|c| FrameCursor::open(&c.table.path))
-            .collect::<anyhow::Result<Vec<_>>>()?;
+            .collect::<Result<Vec<_>>>()?;
         let n = self.catalog.len();
         for (t, &frames) in &self.prov.traversals {
             let mut unscored = vec![0u64; channels.len()];
@@ -245,16 +238,22 @@ impl Opened {
                     if rows.is_empty() && c.kind == ChannelScores::ZExp {
                         *u += 1;
                         if *u > self.unscored_allowed {
-                            bail!(
-                                "{}: larc.traversals declares {frames} frames of {t}, but frame {q} has no scores",
-                                c.table.name
-                            );
+                            return Err(Error::FrameWithoutScores {
+                                table: c.table.name.clone(),
+                                frames,
+                                traversal: t.clone(),
+                                frame: q,
+                            });
                         }
                     }
-                    frame.push(
-                        channel_frame(&rows, c.kind, n)
-                            .with_context(|| format!("{}: {t} frame {q}", c.table.name))?,
-                    );
+                    frame.push(channel_frame(&rows, c.kind, n).map_err(|source| {
+                        Error::QueryFrame {
+                            origin: c.table.name.clone(),
+                            traversal: t.clone(),
+                            frame: q,
+                            source: Box::new(source),
+                        }
+                    })?);
                 }
                 if !f(t, q, frame)? {
                     return Ok(());
@@ -316,12 +315,12 @@ pub fn fuse(
     hmm: &larc_hmm::Params,
     top_k: u32,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let opened = Opened::open(channels)?;
     let calibration = learn_weights(channels, &opened, hmm, progress)?;
     let betas = &calibration.single_frame;
     let mut writer = TableWriter::create(out, Table::Scores)?;
-    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
+    let mut write = |rows: &[ScoreRow]| -> Result<()> {
         writer.write(&scores::to_batch(rows)?)?;
         Ok(())
     };
@@ -365,7 +364,7 @@ fn learn_weights(
     opened: &Opened,
     hmm: &larc_hmm::Params,
     progress: &Progress,
-) -> anyhow::Result<larc_hmm::Calibration> {
+) -> Result<larc_hmm::Calibration> {
     let mut params = hmm.clone();
     let settings = params
         .calibrate
@@ -393,7 +392,7 @@ fn learn_weights(
     })?;
     let catalog = &opened.catalog;
     let c = larc_hmm::calibrate(&seqs, &catalog.routes(), catalog.len(), &params)
-        .context("learning the fusion's channel weights")?;
+        .map_err(Error::FusionWeights)?;
     let parts: Vec<String> = channels
         .iter()
         .zip(&c.single_frame)

@@ -13,7 +13,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_global::{
     Channel, GlobalParams, HogReference, RegionalDescriber, RegionalDescriptor, ShiftHog, Thumbnail,
 };
@@ -29,6 +28,7 @@ use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::{READ_BATCH, Rebatch};
 use crate::stage::{BatchStage, StageId, drive, row_batches};
+use crate::{Error, Result};
 
 /// The global channel's describer, built once for many frames (the shift-HOG tables and the
 /// parameters checked once).
@@ -38,7 +38,7 @@ pub struct GlobalDescriber {
 }
 
 impl GlobalDescriber {
-    pub fn new(params: &GlobalParams) -> anyhow::Result<GlobalDescriber> {
+    pub fn new(params: &GlobalParams) -> Result<GlobalDescriber> {
         params.validate()?;
         let hog = match params.channel {
             Channel::ShiftHog => Some(ShiftHog::new(&params.shift_hog)?),
@@ -52,7 +52,7 @@ impl GlobalDescriber {
 
     /// The global stage's work on one batch of frames: each frame's descriptor row, in frame
     /// order, computed in parallel (each by one thread: the same bytes for any thread count).
-    pub fn describe(&self, frames: &[Frame], origin: &str) -> anyhow::Result<Vec<DescriptorRow>> {
+    pub fn describe(&self, frames: &[Frame], origin: &str) -> Result<Vec<DescriptorRow>> {
         frames
             .par_iter()
             .map_init(
@@ -62,42 +62,59 @@ impl GlobalDescriber {
             .collect()
     }
 
-    /// One thread's describer of the channel (its tables and scratch).
-    fn thread_describer(&self) -> anyhow::Result<ThreadDescriber> {
+    /// One thread's describer of the channel (its tables and scratch); `None` for a shift-HOG
+    /// describer without its tables (a larc bug).
+    fn thread_describer(&self) -> larc_global::Result<Option<ThreadDescriber>> {
         Ok(match (self.params.channel, &self.hog) {
-            (Channel::ShiftHog, Some(hog)) => ThreadDescriber::Hog(Box::new(hog.describer())),
-            (Channel::Regional, _) => {
-                ThreadDescriber::Regional(Box::new(RegionalDescriber::new(&self.params.regional)?))
-            }
-            (Channel::ShiftHog, None) => bail!("a shift-HOG describer without its tables"),
-            (Channel::Thumbnail, _) => ThreadDescriber::Thumbnail,
+            (Channel::ShiftHog, Some(hog)) => Some(ThreadDescriber::Hog(Box::new(hog.describer()))),
+            (Channel::Regional, _) => Some(ThreadDescriber::Regional(Box::new(
+                RegionalDescriber::new(&self.params.regional)?,
+            ))),
+            (Channel::ShiftHog, None) => None,
+            (Channel::Thumbnail, _) => Some(ThreadDescriber::Thumbnail),
         })
     }
 
     fn describe_frame(
         &self,
-        describer: &mut anyhow::Result<ThreadDescriber>,
+        describer: &mut larc_global::Result<Option<ThreadDescriber>>,
         f: &Frame,
         origin: &str,
-    ) -> anyhow::Result<DescriptorRow> {
+    ) -> Result<DescriptorRow> {
         let at = || {
             format!(
                 "{origin}: traversal {}, frame {}",
                 f.traversal, f.frame_index
             )
         };
-        let describer = describer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+        let pixels_at = |source| Error::FramePixels {
+            origin: origin.to_owned(),
+            traversal: f.traversal.clone(),
+            frame: f.frame_index,
+            source: Box::new(source),
+        };
+        let global_at = |source| Error::GlobalFrame {
+            origin: origin.to_owned(),
+            traversal: f.traversal.clone(),
+            frame: f.frame_index,
+            source: Box::new(source),
+        };
+        let describer = match describer {
+            Ok(Some(d)) => d,
+            Ok(None) => return Err(Error::HogWithoutTables),
+            Err(e) => return Err(Error::Global(e.clone())),
+        };
         let (w, h) =
-            pixels::frame_dimensions(f.format, f.width, f.height, &f.data).with_context(at)?;
+            pixels::frame_dimensions(f.format, f.width, f.height, &f.data).map_err(pixels_at)?;
         let _share = budget::reserve(pixels::decode_memory(f.format, w, h), || {
             format!("{}: a global descriptor of a {w}×{h} frame", at())
         })?;
-        let gray = pixels::decode_gray(f.format, f.width, f.height, &f.data).with_context(at)?;
+        let gray = pixels::decode_gray(f.format, f.width, f.height, &f.data).map_err(pixels_at)?;
         let values = match describer {
-            ThreadDescriber::Hog(hog) => hog.describe(&gray).with_context(at)?.cells().to_vec(),
-            ThreadDescriber::Regional(r) => r.describe(&gray).with_context(at)?.to_values(),
+            ThreadDescriber::Hog(hog) => hog.describe(&gray).map_err(global_at)?.cells().to_vec(),
+            ThreadDescriber::Regional(r) => r.describe(&gray).map_err(global_at)?.to_values(),
             ThreadDescriber::Thumbnail => Thumbnail::new(&gray, &self.params.thumbnail)
-                .with_context(at)?
+                .map_err(global_at)?
                 .values()
                 .to_vec(),
         };
@@ -122,7 +139,7 @@ pub struct GlobalStage {
 }
 
 impl GlobalStage {
-    pub fn new(params: &GlobalParams, origin: String) -> anyhow::Result<GlobalStage> {
+    pub fn new(params: &GlobalParams, origin: String) -> Result<GlobalStage> {
         Ok(GlobalStage {
             describer: GlobalDescriber::new(params)?,
             origin,
@@ -133,7 +150,7 @@ impl GlobalStage {
 impl BatchStage for GlobalStage {
     type In = Vec<Frame>;
     type Out = Vec<DescriptorRow>;
-    fn process(&mut self, frames: &Vec<Frame>, _: &Progress) -> anyhow::Result<Self::Out> {
+    fn process(&mut self, frames: &Vec<Frame>, _: &Progress) -> Result<Self::Out> {
         self.describer.describe(frames, &self.origin)
     }
 }
@@ -151,7 +168,7 @@ pub fn global_batch(
     frames: &[Frame],
     params: &GlobalParams,
     origin: &str,
-) -> anyhow::Result<Vec<DescriptorRow>> {
+) -> Result<Vec<DescriptorRow>> {
     GlobalDescriber::new(params)?.describe(frames, origin)
 }
 
@@ -176,7 +193,7 @@ pub fn global_provenance(
     params: &GlobalParams,
     (frames_name, frames_hash): (&str, &str),
     traversals: TraversalCounts,
-) -> anyhow::Result<Provenance> {
+) -> Result<Provenance> {
     Ok(
         Provenance::new(Table::Descriptors, "global", descriptor_params(params))
             .with_input(frames_name, frames_hash)
@@ -191,7 +208,7 @@ pub fn global_descriptors(
     out: &Path,
     params: &GlobalParams,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let hash = frames_table.hash()?;
     let reader = TableReader::open_with_batch_size(
         &frames_table.path,
@@ -236,7 +253,7 @@ enum References {
 impl GlobalMap {
     /// Reads the reference traversals' global descriptors (tables of one channel, made with
     /// `params`).
-    pub fn open(tables_given: &[Input], params: &GlobalParams) -> anyhow::Result<GlobalMap> {
+    pub fn open(tables_given: &[Input], params: &GlobalParams) -> Result<GlobalMap> {
         // The parameters first, as before any table is read.
         params.validate()?;
         let mut rows = Vec::new();
@@ -253,10 +270,7 @@ impl GlobalMap {
     /// The map of reference descriptor rows already in memory (made with `params`, as
     /// [`GlobalDescriber::describe`] makes them): one location per frame, traversals in name
     /// order, each traversal's frames in order from 0.
-    pub fn from_descriptors(
-        rows: Vec<DescriptorRow>,
-        params: &GlobalParams,
-    ) -> anyhow::Result<GlobalMap> {
+    pub fn from_descriptors(rows: Vec<DescriptorRow>, params: &GlobalParams) -> Result<GlobalMap> {
         let describer = GlobalDescriber::new(params)?;
         let mut by_traversal: BTreeMap<String, Vec<DescriptorRow>> = BTreeMap::new();
         for r in rows {
@@ -267,10 +281,11 @@ impl GlobalMap {
         for (t, rows) in by_traversal {
             for (i, r) in rows.into_iter().enumerate() {
                 if r.frame_index as usize != i {
-                    bail!(
-                        "global descriptors of {t}: frame {} where frame {i} was expected (one row per frame, in order)",
-                        r.frame_index
-                    );
+                    return Err(Error::GlobalFrameOrder {
+                        traversal: t,
+                        found: r.frame_index,
+                        expected: i as u32,
+                    });
                 }
                 spans.push(LocationSpan {
                     traversal: t.clone(),
@@ -321,7 +336,7 @@ impl GlobalMap {
     }
 
     /// The similarities (higher = more alike) of one query descriptor to every location.
-    pub fn similarities(&self, values: &[f32]) -> anyhow::Result<Vec<f32>> {
+    pub fn similarities(&self, values: &[f32]) -> Result<Vec<f32>> {
         let params = &self.describer.params;
         match (&self.references, &self.describer.hog) {
             (References::ShiftHog(refs), Some(hog)) => {
@@ -340,15 +355,15 @@ impl GlobalMap {
                 q.similarities(refs, &mut out)?;
                 Ok(out)
             }
-            (References::ShiftHog(_), None) => bail!("a shift-HOG map without its describer"),
+            (References::ShiftHog(_), None) => Err(Error::HogMapWithoutDescriber),
         }
     }
 
     /// The thumbnail differences (SAD, lower = more alike) of one query descriptor to every
     /// location: what SeqSLAM's sequence search takes. Fails for a map of another channel.
-    pub fn differences(&self, values: &[f32]) -> anyhow::Result<Vec<f32>> {
+    pub fn differences(&self, values: &[f32]) -> Result<Vec<f32>> {
         let References::Thumbnail(refs) = &self.references else {
-            bail!("SeqSLAM's differences need a thumbnail map");
+            return Err(Error::DifferencesNeedThumbnails);
         };
         let q = Thumbnail::from_values(&self.describer.params.thumbnail, values.to_vec())?;
         let mut out = vec![0.0f32; refs.len()];
@@ -366,7 +381,7 @@ impl GlobalMap {
         values: &[f32],
         exclude_recent: u32,
         top_k: u32,
-    ) -> anyhow::Result<Vec<ScoreRow>> {
+    ) -> Result<Vec<ScoreRow>> {
         let sims = self.similarities(values)?;
         let obs = larc_global::normalised(&sims, &self.describer.params.normalise)?;
         let observation = obs.into_iter().enumerate().map(|(j, s)| (j as u32, s));
@@ -405,7 +420,7 @@ pub fn ranked_rows(
 }
 
 /// The global descriptors of a table, checked to be of `params`' channel and descriptor length.
-fn read_global(path: &Path, params: &GlobalParams) -> anyhow::Result<Vec<DescriptorRow>> {
+fn read_global(path: &Path, params: &GlobalParams) -> Result<Vec<DescriptorRow>> {
     let origin = path.display().to_string();
     let (prov, rows) = tables::read_rows(path, Table::Descriptors, descriptors::from_batch)?;
     check_global(&prov, params, &origin)?;
@@ -413,25 +428,28 @@ fn read_global(path: &Path, params: &GlobalParams) -> anyhow::Result<Vec<Descrip
 }
 
 /// Refuses a table that is not global descriptors of `params`' channel and descriptor.
-fn check_global(prov: &Provenance, params: &GlobalParams, origin: &str) -> anyhow::Result<()> {
+fn check_global(prov: &Provenance, params: &GlobalParams, origin: &str) -> Result<()> {
     if prov.stage != "global" {
-        bail!(
-            "{origin}: descriptors of stage `{}`, not global descriptors (`larc run` writes them to global/<traversal>.parquet)",
-            prov.stage
-        );
+        return Err(Error::NotGlobalDescriptors {
+            origin: origin.to_owned(),
+            stage: prov.stage.clone(),
+        });
     }
-    let recorded: GlobalParams = serde_json::from_value(prov.params.clone())
-        .with_context(|| format!("{origin}: larc.params are not global parameters"))?;
+    let recorded: GlobalParams =
+        serde_json::from_value(prov.params.clone()).map_err(|source| Error::NotGlobalParams {
+            origin: origin.to_owned(),
+            source,
+        })?;
     if recorded.channel != params.channel
         || recorded.shift_hog != params.shift_hog
         || recorded.thumbnail != params.thumbnail
         || recorded.regional != params.regional
     {
-        bail!(
-            "{origin}: made with other global parameters ({}) than these ({})",
-            serde_json::to_string(&recorded)?,
-            serde_json::to_string(params)?
-        );
+        return Err(Error::OtherGlobalParams {
+            origin: origin.to_owned(),
+            recorded: serde_json::to_string(&recorded)?,
+            given: serde_json::to_string(params)?,
+        });
     }
     Ok(())
 }
@@ -465,7 +483,7 @@ impl GlobalScoreJob {
         queries: &Input,
         params: &GlobalParams,
         (exclude_recent, top_k): (u32, u32),
-    ) -> anyhow::Result<GlobalScoreJob> {
+    ) -> Result<GlobalScoreJob> {
         let map = GlobalMap::open(map_tables, params)?;
         let queries_hash = queries.hash()?;
         let reader =
@@ -484,7 +502,7 @@ impl GlobalScoreJob {
     }
 
     /// The query table's read batches, all of them or a shard's range.
-    pub fn batches(&self) -> anyhow::Result<u64> {
+    pub fn batches(&self) -> Result<u64> {
         Ok(tables::peek(&self.queries.path)?
             .1
             .div_ceil(READ_BATCH as u64))
@@ -497,8 +515,8 @@ impl GlobalScoreJob {
         range: std::ops::Range<u64>,
         mut order: Option<&mut QueryOrder>,
         progress: &Progress,
-        mut sink: impl FnMut(Vec<ScoreRow>) -> anyhow::Result<()>,
-    ) -> anyhow::Result<u64> {
+        mut sink: impl FnMut(Vec<ScoreRow>) -> Result<()>,
+    ) -> Result<u64> {
         let reader = TableReader::open_rows(
             &self.queries.path,
             Table::Descriptors,
@@ -532,7 +550,7 @@ impl GlobalScoreJob {
 
     /// Checks the whole query table's frame order and counts its frames (what a merge of
     /// shards does, since each shard saw a part).
-    pub fn count_queries(&self) -> anyhow::Result<TraversalCounts> {
+    pub fn count_queries(&self) -> Result<TraversalCounts> {
         let mut reader =
             TableReader::open_with_batch_size(&self.queries.path, Table::Descriptors, READ_BATCH)?;
         let origin = reader.origin();
@@ -544,7 +562,7 @@ impl GlobalScoreJob {
     }
 
     /// The scores table's provenance, for the frame counts the rows hold.
-    pub fn provenance(&self, frames: TraversalCounts) -> anyhow::Result<Provenance> {
+    pub fn provenance(&self, frames: TraversalCounts) -> Result<Provenance> {
         let mut prov = Provenance::new(
             Table::Scores,
             "global",
@@ -585,11 +603,11 @@ struct GlobalScoreStage<'j> {
 impl BatchStage for GlobalScoreStage<'_> {
     type In = Vec<DescriptorRow>;
     type Out = Vec<Vec<ScoreRow>>;
-    fn process(&mut self, rows: &Vec<DescriptorRow>, _: &Progress) -> anyhow::Result<Self::Out> {
+    fn process(&mut self, rows: &Vec<DescriptorRow>, _: &Progress) -> Result<Self::Out> {
         let job = self.job;
         // Collected whole, then in order: the error reported is the first query's, whatever
         // the thread count.
-        let scored: Vec<anyhow::Result<Vec<ScoreRow>>> = rows
+        let scored: Vec<Result<Vec<ScoreRow>>> = rows
             .par_iter()
             .map(|r| {
                 job.map
@@ -600,8 +618,11 @@ impl BatchStage for GlobalScoreStage<'_> {
                         job.exclude_recent,
                         job.top_k,
                     )
-                    .with_context(|| {
-                        format!("{}: {} frame {}", self.origin, r.traversal, r.frame_index)
+                    .map_err(|source| Error::QueryFrame {
+                        origin: self.origin.clone(),
+                        traversal: r.traversal.clone(),
+                        frame: r.frame_index,
+                        source: Box::new(source),
                     })
             })
             .collect();
@@ -616,15 +637,16 @@ pub struct QueryOrder {
 }
 
 impl QueryOrder {
-    pub fn push(&mut self, rows: &[DescriptorRow], origin: &str) -> anyhow::Result<()> {
+    pub fn push(&mut self, rows: &[DescriptorRow], origin: &str) -> Result<()> {
         for r in rows {
             let next = self.frames.entry(r.traversal.clone()).or_insert(0);
             if r.frame_index != *next {
-                bail!(
-                    "{origin}: {} frame {} where frame {next} was expected (one row per frame, in order)",
-                    r.traversal,
-                    r.frame_index
-                );
+                return Err(Error::QueryFrameOrder {
+                    origin: origin.to_owned(),
+                    traversal: r.traversal.clone(),
+                    found: r.frame_index,
+                    expected: *next,
+                });
             }
             *next += 1;
         }
@@ -632,20 +654,17 @@ impl QueryOrder {
     }
 
     /// The frames the rows held, never the count the metadata declares (which must agree).
-    pub fn finish(
-        mut self,
-        declared: &TraversalCounts,
-        origin: &str,
-    ) -> anyhow::Result<TraversalCounts> {
+    pub fn finish(mut self, declared: &TraversalCounts, origin: &str) -> Result<TraversalCounts> {
         let agrees = declared
             .iter()
             .all(|(t, &n)| self.frames.get(t).copied().unwrap_or(0) == n)
             && self.frames.keys().all(|t| declared.contains_key(t));
         if !declared.is_empty() && !agrees {
-            bail!(
-                "{origin}: larc.traversals declares {declared:?} frames, the rows hold {:?}",
-                self.frames
-            );
+            return Err(Error::DeclaredFrames {
+                origin: origin.to_owned(),
+                declared: declared.clone(),
+                found: self.frames,
+            });
         }
         for (t, _) in declared.iter().filter(|(_, n)| **n == 0) {
             self.frames.insert(t.clone(), 0);
@@ -662,11 +681,11 @@ pub fn global_scores(
     params: &GlobalParams,
     (exclude_recent, top_k): (u32, u32),
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let job = GlobalScoreJob::open(map_tables, queries, params, (exclude_recent, top_k))?;
     progress.start("scores", tables::peek(&queries.path)?.1);
     let mut writer = TableWriter::create(out, Table::Scores)?;
-    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
+    let mut write = |rows: &[ScoreRow]| -> Result<()> {
         writer.write(&scores::to_batch(rows)?)?;
         Ok(())
     };

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_schemas::frames::{self, Frame};
 use larc_schemas::keypoints::{self, KeypointRow};
 use larc_schemas::{Provenance, Table, descriptors};
@@ -13,6 +12,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::stage::{BatchStage, StageId, drive, row_batches};
+use crate::{Error, Result};
 
 /// The provenance of a descriptors table (shared like [`keypoints_provenance`]).
 pub fn histograms_provenance(
@@ -21,7 +21,7 @@ pub fn histograms_provenance(
     (keypoints_name, keypoints_hash): (&str, &str),
     traversals: larc_schemas::TraversalCounts,
     grey_frames: u64,
-) -> anyhow::Result<Provenance> {
+) -> Result<Provenance> {
     Ok(Provenance::new(
         Table::Descriptors,
         "histograms",
@@ -53,7 +53,7 @@ impl KeypointStream {
     }
 
     /// The next keypoint, without taking it.
-    pub fn peek(&mut self) -> anyhow::Result<Option<&KeypointRow>> {
+    pub fn peek(&mut self) -> Result<Option<&KeypointRow>> {
         while self.buffer.is_empty() {
             match self.reader.next() {
                 Some(b) => self
@@ -66,7 +66,7 @@ impl KeypointStream {
     }
 
     /// The keypoints of one frame (which must come next in the table).
-    pub fn take_frame(&mut self, traversal: &str, frame: u32) -> anyhow::Result<Vec<KeypointRow>> {
+    pub fn take_frame(&mut self, traversal: &str, frame: u32) -> Result<Vec<KeypointRow>> {
         let mut out = Vec::new();
         while let Some(k) = self.peek()? {
             if k.traversal != traversal || k.frame_index != frame {
@@ -81,17 +81,18 @@ impl KeypointStream {
 
     /// Checks that every keypoint was taken: one left over belongs to no frame of
     /// `frames_origin` (the keypoints table came from other frames, or in another order).
-    pub fn expect_end(&mut self, frames_origin: &str) -> anyhow::Result<()> {
+    pub fn expect_end(&mut self, frames_origin: &str) -> Result<()> {
         if self.peek()?.is_none() {
             return Ok(());
         }
-        let (origin, k) = (&self.origin, &self.buffer[0]);
-        bail!(
-            "{origin}: keypoint {} of traversal {} frame {} has no frame in {frames_origin} at its place (the keypoints table must come from these frames, in their order)",
-            k.keypoint,
-            k.traversal,
-            k.frame_index
-        )
+        let k = &self.buffer[0];
+        Err(Error::KeypointWithoutFrame {
+            origin: self.origin.clone(),
+            keypoint: k.keypoint,
+            traversal: k.traversal.clone(),
+            frame: k.frame_index,
+            frames_origin: frames_origin.to_owned(),
+        })
     }
 }
 
@@ -101,7 +102,16 @@ pub fn descriptors_batch(
     frames: &[Frame],
     keypoints: &[KeypointRow],
     params: &larc_histograms::Params,
-) -> anyhow::Result<(Vec<descriptors::DescriptorRow>, u64)> {
+) -> Result<(Vec<descriptors::DescriptorRow>, u64)> {
+    Ok(describe_batch(frames, keypoints, params)?)
+}
+
+/// [`descriptors_batch`] with the stage's own error.
+fn describe_batch(
+    frames: &[Frame],
+    keypoints: &[KeypointRow],
+    params: &larc_histograms::Params,
+) -> larc_histograms::Result<(Vec<descriptors::DescriptorRow>, u64)> {
     let described = larc_histograms::describe_frames(frames, keypoints, params)?;
     let mut rows = Vec::new();
     let mut grey = 0;
@@ -119,7 +129,7 @@ pub fn histograms(
     out: &Path,
     params: &larc_histograms::Params,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     params.validate()?;
     let frames_hash = frames.hash()?;
     let keypoints_hash = keypoints.hash()?;
@@ -191,9 +201,12 @@ impl<'p> HistogramsStage<'p> {
         &mut self,
         frames: &[Frame],
         keypoints: &[KeypointRow],
-    ) -> anyhow::Result<Vec<descriptors::DescriptorRow>> {
-        let (rows, grey) = descriptors_batch(frames, keypoints, self.params)
-            .with_context(|| self.origin.clone())?;
+    ) -> Result<Vec<descriptors::DescriptorRow>> {
+        let (rows, grey) =
+            describe_batch(frames, keypoints, self.params).map_err(|source| Error::Describe {
+                origin: self.origin.clone(),
+                source,
+            })?;
         self.grey_frames += grey;
         Ok(rows)
     }
@@ -202,7 +215,7 @@ impl<'p> HistogramsStage<'p> {
 impl BatchStage for HistogramsStage<'_> {
     type In = FramesWithKeypoints;
     type Out = Vec<descriptors::DescriptorRow>;
-    fn process(&mut self, batch: &FramesWithKeypoints, _: &Progress) -> anyhow::Result<Self::Out> {
+    fn process(&mut self, batch: &FramesWithKeypoints, _: &Progress) -> Result<Self::Out> {
         self.describe(&batch.frames, &batch.keypoints)
     }
 }

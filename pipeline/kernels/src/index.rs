@@ -10,13 +10,14 @@
 use crate::batches::{READ_BATCH, WRITE_BATCH};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_schemas::location_index::{self};
 use larc_schemas::{Provenance, Table, TraversalCounts, frames, words};
 use larc_tfidf::{IndexParams, TfidfIndex, Timestamps};
 
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, WrittenTable};
+
+use crate::{Error, Result};
 
 /// Words read from one or more tables.
 pub struct WordsInput {
@@ -29,7 +30,7 @@ pub struct WordsInput {
 
 /// Reads one or more words tables (several: several reference routes) with their merged frame
 /// counts and input identities.
-pub fn read_words(tables_given: &[Input]) -> anyhow::Result<WordsInput> {
+pub fn read_words(tables_given: &[Input]) -> Result<WordsInput> {
     let mut rows = Vec::new();
     let mut counts = TraversalCounts::new();
     let mut inputs = Vec::new();
@@ -43,10 +44,10 @@ pub fn read_words(tables_given: &[Input]) -> anyhow::Result<WordsInput> {
         }
         for (t, n) in &prov.traversals {
             if counts.insert(t.clone(), *n).is_some() {
-                bail!(
-                    "{}: traversal `{t}` is also in another words table given",
-                    p.display()
-                );
+                return Err(Error::TraversalTwice {
+                    path: p.clone(),
+                    traversal: t.clone(),
+                });
             }
         }
         if prov.traversals.is_empty() {
@@ -68,7 +69,7 @@ pub fn read_words(tables_given: &[Input]) -> anyhow::Result<WordsInput> {
 
 /// Frame timestamps from frames tables, for time-window groupings. Reads only the columns it
 /// needs would be nicer; frames tables are read whole here, batch by batch.
-pub fn read_timestamps(frames_paths: &[PathBuf]) -> anyhow::Result<Timestamps> {
+pub fn read_timestamps(frames_paths: &[PathBuf]) -> Result<Timestamps> {
     let mut out = Timestamps::new();
     for p in frames_paths {
         let mut reader = TableReader::open_with_batch_size(p, Table::Frames, 64)?;
@@ -89,7 +90,7 @@ pub fn index(
     params: &IndexParams,
     timestamps: Option<&Timestamps>,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     params.validate()?;
     let (index, counts, inputs) = build_index_streaming(words_paths, timestamps, params, progress)?;
     progress.finish();
@@ -121,9 +122,7 @@ type Inputs = Vec<(String, String)>;
 /// The frame counts and identities of words tables, from their provenance, checked as
 /// [`read_words`] checks them; `None` when some table has no frame counts (written by another
 /// tool), whose counts then come from its rows.
-pub(crate) fn words_counts(
-    tables_given: &[Input],
-) -> anyhow::Result<Option<(TraversalCounts, Inputs)>> {
+pub(crate) fn words_counts(tables_given: &[Input]) -> Result<Option<(TraversalCounts, Inputs)>> {
     let mut counts = TraversalCounts::new();
     let mut inputs = Vec::new();
     for input in tables_given {
@@ -135,10 +134,10 @@ pub(crate) fn words_counts(
         }
         for (t, n) in &prov.traversals {
             if counts.insert(t.clone(), *n).is_some() {
-                bail!(
-                    "{}: traversal `{t}` is also in another words table given",
-                    p.display()
-                );
+                return Err(Error::TraversalTwice {
+                    path: p.clone(),
+                    traversal: t.clone(),
+                });
             }
         }
         inputs.push((input.name.clone(), tables::hash_file(p)?));
@@ -153,7 +152,7 @@ fn build_index_streaming(
     timestamps: Option<&Timestamps>,
     params: &IndexParams,
     progress: &Progress,
-) -> anyhow::Result<(TfidfIndex, TraversalCounts, Inputs)> {
+) -> Result<(TfidfIndex, TraversalCounts, Inputs)> {
     let Some((counts, inputs)) = words_counts(words_paths)? else {
         let WordsInput {
             rows,
@@ -161,12 +160,12 @@ fn build_index_streaming(
             inputs,
         } = read_words(words_paths)?;
         progress.start("index", counts.values().map(|&n| u64::from(n)).sum());
-        let index = TfidfIndex::build(&rows, &counts, timestamps, params)
-            .context("building the location index")?;
+        let index =
+            TfidfIndex::build(&rows, &counts, timestamps, params).map_err(Error::BuildIndex)?;
         return Ok((index, counts, inputs));
     };
-    let mut builder = larc_tfidf::IndexBuilder::new(&counts, timestamps, params)
-        .context("building the location index")?;
+    let mut builder =
+        larc_tfidf::IndexBuilder::new(&counts, timestamps, params).map_err(Error::BuildIndex)?;
     let total: u64 = words_paths
         .iter()
         .map(|p| tables::peek(&p.path).map(|(_, rows, _)| rows).unwrap_or(0))
@@ -182,23 +181,23 @@ fn build_index_streaming(
             if let Some(shape) = &shape {
                 shape.check(&rows, &origin)?;
             }
-            builder.add(&rows).context("building the location index")?;
+            builder.add(&rows).map_err(Error::BuildIndex)?;
             progress.inc(rows.len() as u64);
         }
     }
-    let index = builder.finish().context("building the location index")?;
+    let index = builder.finish().map_err(Error::BuildIndex)?;
     Ok((index, counts, inputs))
 }
 
 /// Reads a location index table back.
-pub fn read_index(path: &Path) -> anyhow::Result<(Provenance, TfidfIndex)> {
+pub fn read_index(path: &Path) -> Result<(Provenance, TfidfIndex)> {
     let origin = path.display().to_string();
     let (prov, rows) = tables::read_rows(path, Table::LocationIndex, location_index::from_batch)?;
-    let channels: Vec<String> = prov.extra_json("channels", &origin)?.with_context(|| {
-        format!("{origin}: no larc.channels metadata: the term encoding is unknown")
-    })?;
+    let Some(channels): Option<Vec<String>> = prov.extra_json("channels", &origin)? else {
+        return Err(Error::IndexWithoutChannels { origin });
+    };
     let levels: Vec<u8> = prov.extra_json("levels", &origin)?.unwrap_or_default();
     let index = TfidfIndex::from_rows(&rows, &channels, &levels)
-        .with_context(|| format!("{origin}: not a valid location index"))?;
+        .map_err(|source| Error::NotIndex { origin, source })?;
     Ok((prov, index))
 }

@@ -2,16 +2,19 @@
 
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use serde_json::json;
 
 use larc_ingest::mcap_source;
 use larc_io::tables;
 
+use crate::{Error, Result};
+
 /// The description as JSON (printed as text or with `--json`).
-pub fn inspect(path: &Path) -> anyhow::Result<serde_json::Value> {
-    let meta =
-        std::fs::metadata(path).with_context(|| format!("{}: cannot open", path.display()))?;
+pub fn inspect(path: &Path) -> Result<serde_json::Value> {
+    let meta = std::fs::metadata(path).map_err(|source| Error::Open {
+        path: path.to_path_buf(),
+        source,
+    })?;
     if meta.is_dir() {
         return inspect_folder(path);
     }
@@ -22,10 +25,9 @@ pub fn inspect(path: &Path) -> anyhow::Result<serde_json::Value> {
     if is_parquet(path) {
         return inspect_table(path);
     }
-    bail!(
-        "{}: neither an MCAP file, a Parquet file nor a folder; larc inspects those",
-        path.display()
-    )
+    Err(Error::UnknownFileKind {
+        path: path.to_path_buf(),
+    })
 }
 
 fn is_parquet(path: &Path) -> bool {
@@ -37,7 +39,7 @@ fn is_parquet(path: &Path) -> bool {
         .unwrap_or(false)
 }
 
-fn inspect_table(path: &Path) -> anyhow::Result<serde_json::Value> {
+fn inspect_table(path: &Path) -> Result<serde_json::Value> {
     let (provenance, rows, schema) = tables::peek(path)?;
     let columns: Vec<_> = schema
         .fields()
@@ -66,10 +68,11 @@ fn inspect_table(path: &Path) -> anyhow::Result<serde_json::Value> {
     }))
 }
 
-fn inspect_folder(path: &Path) -> anyhow::Result<serde_json::Value> {
+fn inspect_folder(path: &Path) -> Result<serde_json::Value> {
     let manifest = path.join("manifest.json");
     let mut tables = Vec::new();
-    let mut entries: Vec<_> = std::fs::read_dir(path)?
+    let mut entries: Vec<_> = std::fs::read_dir(path)
+        .map_err(Error::Io)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .collect();
     entries.sort();
@@ -82,9 +85,14 @@ fn inspect_folder(path: &Path) -> anyhow::Result<serde_json::Value> {
         }
     }
     let manifest = if manifest.is_file() {
+        let text = std::fs::read_to_string(&manifest).map_err(Error::Io)?;
         Some(
-            serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&manifest)?)
-                .with_context(|| format!("{}: not JSON", manifest.display()))?,
+            serde_json::from_str::<serde_json::Value>(&text).map_err(|source| {
+                Error::ManifestNotJson {
+                    path: manifest.clone(),
+                    source,
+                }
+            })?,
         )
     } else {
         None

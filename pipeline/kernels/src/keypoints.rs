@@ -6,7 +6,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::Context;
 use larc_schemas::frames::{self, Frame};
 use larc_schemas::keypoints::{self, KeypointRow};
 use larc_schemas::{Provenance, Table};
@@ -16,6 +15,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::stage::{BatchStage, StageId, drive, row_batches};
+use crate::{Error, Result};
 
 /// What the keypoints stage noticed about individual frames.
 #[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
@@ -34,11 +34,13 @@ pub fn keypoints(
     params: &larc_keypoints::Params,
     draw: Option<&Path>,
     progress: &Progress,
-) -> anyhow::Result<(WrittenTable, KeypointNotes)> {
+) -> Result<(WrittenTable, KeypointNotes)> {
     params.validate()?;
     if let Some(dir) = draw {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create the drawing folder", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|source| Error::CreateDrawingFolder {
+            path: dir.to_path_buf(),
+            source,
+        })?;
     }
     let input = frames_table.hash()?;
     let reader = TableReader::open_with_batch_size(
@@ -91,7 +93,7 @@ impl<'p> KeypointsStage<'p> {
 impl BatchStage for KeypointsStage<'_> {
     type In = Vec<Frame>;
     type Out = Vec<KeypointRow>;
-    fn process(&mut self, frames: &Vec<Frame>, progress: &Progress) -> anyhow::Result<Self::Out> {
+    fn process(&mut self, frames: &Vec<Frame>, progress: &Progress) -> Result<Self::Out> {
         keypoints_batch(frames, self.params, &self.origin, &mut self.notes, progress)
     }
 }
@@ -106,15 +108,15 @@ pub fn keypoints_batch(
     origin: &str,
     notes: &mut KeypointNotes,
     progress: &Progress,
-) -> anyhow::Result<Vec<KeypointRow>> {
+) -> Result<Vec<KeypointRow>> {
     let results = larc_keypoints::detect_frames(frames, params);
     let mut rows = Vec::new();
     for (frame, r) in frames.iter().zip(results) {
-        let r = r.with_context(|| {
-            format!(
-                "{origin}: traversal {}, frame {}",
-                frame.traversal, frame.frame_index
-            )
+        let r = r.map_err(|source| Error::KeypointsFrame {
+            origin: origin.to_owned(),
+            traversal: frame.traversal.clone(),
+            frame: frame.frame_index,
+            source: Box::new(source),
         })?;
         if let Some(w) = &r.warning {
             progress.note(&format!("warning: {w}"));
@@ -137,7 +139,7 @@ pub fn keypoints_provenance(
     (frames_name, frames_hash): (&str, &str),
     traversals: larc_schemas::TraversalCounts,
     fewer: &[(String, u32, usize)],
-) -> anyhow::Result<Provenance> {
+) -> Result<Provenance> {
     Ok(
         Provenance::new(Table::Keypoints, "keypoints", serde_json::to_value(params)?)
             .with_input(frames_name, frames_hash)
@@ -146,7 +148,7 @@ pub fn keypoints_provenance(
     )
 }
 
-fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Result<()> {
+fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> Result<()> {
     let mut by_frame: BTreeMap<(&str, u32), Vec<KeypointRow>> = BTreeMap::new();
     for r in rows {
         by_frame
@@ -154,7 +156,7 @@ fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Re
             .or_default()
             .push(r.clone());
     }
-    frames.par_iter().try_for_each(|f| -> anyhow::Result<()> {
+    frames.par_iter().try_for_each(|f| -> Result<()> {
         // Decoding, the drawn copy and its PNG: reserved from the budget like the stages.
         let (w, h) = larc_schemas::pixels::frame_dimensions(f.format, f.width, f.height, &f.data)?;
         let _share = larc_schemas::budget::reserve(
@@ -168,7 +170,7 @@ fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Re
             .unwrap_or(&[]);
         let drawn = larc_keypoints::draw(&rgb, kps);
         let img = image::RgbImage::from_raw(drawn.width, drawn.height, drawn.pixels)
-            .context("drawn image has the wrong size")?;
+            .ok_or(Error::DrawnImageSize)?;
         let name = format!(
             "{}_{:06}.png",
             larc_io::names::file_part(&f.traversal),
@@ -180,7 +182,7 @@ fn draw_frames(dir: &Path, frames: &[Frame], rows: &[KeypointRow]) -> anyhow::Re
 }
 
 /// Writes a PNG with fast compression (drawings are for looking at, not for archiving).
-pub fn write_png(path: &Path, img: &image::RgbImage) -> anyhow::Result<()> {
+pub fn write_png(path: &Path, img: &image::RgbImage) -> Result<()> {
     use image::ImageEncoder;
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new_with_quality(
@@ -194,6 +196,9 @@ pub fn write_png(path: &Path, img: &image::RgbImage) -> anyhow::Result<()> {
         img.height(),
         image::ExtendedColorType::Rgb8,
     )
-    .with_context(|| format!("{}: cannot encode", path.display()))?;
-    larc_io::run_folder::write_atomic(path, &bytes)
+    .map_err(|source| Error::EncodePng {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    larc_io::run_folder::write_atomic(path, &bytes).map_err(|e| Error::LarcIo(e.into()))
 }

@@ -10,7 +10,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::metrics::MetricRow;
 use larc_schemas::{Provenance, Table, scores};
@@ -19,6 +18,8 @@ use serde::Serialize;
 
 use crate::index::{WordsInput, read_words};
 use larc_io::tables::{self, Input};
+
+use crate::{Error, Result};
 
 /// What `larc kidnap` reports.
 #[derive(Clone, Debug, Serialize)]
@@ -51,21 +52,20 @@ pub fn labels(
 }
 
 /// Reads a label map CSV: `traversal,label` per line (a header line is allowed).
-pub fn read_label_map(path: &Path) -> anyhow::Result<BTreeMap<String, String>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
+pub fn read_label_map(path: &Path) -> Result<BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut out = BTreeMap::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || (i == 0 && line.eq_ignore_ascii_case("traversal,label")) {
             continue;
         }
-        let (t, l) = line.split_once(',').with_context(|| {
-            format!(
-                "{} line {}: expected `traversal,label`",
-                path.display(),
-                i + 1
-            )
+        let (t, l) = line.split_once(',').ok_or_else(|| Error::LabelMapLine {
+            path: path.to_path_buf(),
+            line: i + 1,
         })?;
         out.insert(t.trim().to_owned(), l.trim().to_owned());
     }
@@ -81,25 +81,31 @@ fn partition(
     norm: larc_tfidf::Norm,
     map: &BTreeMap<String, String>,
     out: Option<&Path>,
-) -> anyhow::Result<(larc_metrics::retrieval::KidnapPartition, Vec<MetricRow>)> {
+) -> Result<(larc_metrics::retrieval::KidnapPartition, Vec<MetricRow>)> {
     let iparams = IndexParams {
         location: grouping,
         ..Default::default()
     };
-    let index = TfidfIndex::build(&known.rows, &known.counts, None, &iparams)
-        .with_context(|| format!("partition {name}: indexing"))?;
+    let index =
+        TfidfIndex::build(&known.rows, &known.counts, None, &iparams).map_err(|source| {
+            Error::KidnapIndex {
+                partition: name.to_owned(),
+                source,
+            }
+        })?;
     let sparams = ScoreParams {
         query: grouping,
         norm,
         ..Default::default()
     };
     let queries = Queries::build(&index, &kidnapped.rows, &kidnapped.counts, None, &sparams)
-        .with_context(|| format!("partition {name}: queries"))?;
+        .map_err(|source| Error::KidnapQueries {
+            partition: name.to_owned(),
+            source,
+        })?;
     let rows = index.score(&queries, &sparams)?;
     let locations = index.catalog();
-    let query_catalog = queries
-        .catalog()
-        .context("kidnapping needs grouped queries")?;
+    let query_catalog = queries.catalog().ok_or(Error::KidnapUngrouped)?;
     if let Some(dir) = out {
         let prov = Provenance::new(Table::Scores, "kidnap", serde_json::json!({"partition": name, "location": grouping.to_string(), "norm": norm.name()}))
             .with_traversals(queries.counts().clone())
@@ -147,9 +153,9 @@ pub fn kidnap(
     norm: larc_tfidf::Norm,
     label_map: &BTreeMap<String, String>,
     out: Option<&Path>,
-) -> anyhow::Result<(KidnapOutcome, Vec<MetricRow>)> {
+) -> Result<(KidnapOutcome, Vec<MetricRow>)> {
     if grouping == Grouping::Image {
-        bail!("kidnapping compares groups of images: use --location group, window:N or time:S");
+        return Err(Error::KidnapImages);
     }
     if let Some(dir) = out {
         let inputs: Vec<&Path> = a.iter().chain(b).map(|i| i.path.as_path()).collect();
@@ -160,10 +166,13 @@ pub fn kidnap(
             "truth_B.parquet",
             "metrics.parquet",
         ] {
-            tables::refuse_overwriting_input(&dir.join(name), &inputs)?;
+            tables::refuse_overwriting_input(&dir.join(name), &inputs)
+                .map_err(|e| Error::LarcIo(e.into()))?;
         }
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|source| Error::Create {
+            path: dir.to_path_buf(),
+            source,
+        })?;
     }
     let wa = read_words(a)?;
     let wb = read_words(b)?;

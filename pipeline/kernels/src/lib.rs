@@ -14,9 +14,11 @@
 //! - [`inspect`]: what a file is.
 //! - [`spill`]: on-disk sorting for the metrics (the ROC's scored pairs).
 //! - [`bench`]: `larc bench frontend`.
+//! - [`Error`]: the one error type of them all.
 
 pub mod batches;
 pub mod bench;
+mod error;
 pub mod filter;
 pub mod fusion;
 pub mod global;
@@ -31,3 +33,5 @@ pub mod sequence;
 pub mod spill;
 pub mod stage;
 pub mod vocabulary;
+
+pub use error::{Error, Result};

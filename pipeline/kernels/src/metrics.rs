@@ -7,7 +7,6 @@ use crate::stage::StageId;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_metrics::truth::TruthTable;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::metrics::MetricRow;
@@ -17,6 +16,8 @@ use larc_schemas::{Provenance, Table, TraversalCounts, posteriors};
 
 use larc_io::tables::{self, Input, TableReader, WrittenTable};
 
+use crate::{Error, Result};
+
 /// How query traversals are aligned with reference traversals, for frame-aligned ground truth:
 /// explicit `query=reference` pairs, else every query traversal against the only reference
 /// traversal.
@@ -24,7 +25,7 @@ pub fn settings(
     explicit: &[(String, String)],
     queries: &TraversalCounts,
     catalog: &LocationCatalog,
-) -> anyhow::Result<BTreeMap<String, String>> {
+) -> Result<BTreeMap<String, String>> {
     if !explicit.is_empty() {
         return Ok(explicit.iter().cloned().collect());
     }
@@ -42,18 +43,17 @@ pub fn settings(
                 .unwrap_or_default();
             Ok(queries.keys().map(|q| (q.clone(), r.clone())).collect())
         }
-        _ => bail!(
-            "the map has several reference traversals ({}); say which one each query traversal follows with --setting QUERY=REFERENCE",
-            refs.into_iter().collect::<Vec<_>>().join(", ")
-        ),
+        _ => Err(Error::SeveralReferences {
+            references: refs.into_iter().collect::<Vec<_>>().join(", "),
+        }),
     }
 }
 
 /// Parses `query=reference`.
-pub fn parse_setting(text: &str) -> anyhow::Result<(String, String)> {
-    let (q, r) = text
-        .split_once('=')
-        .with_context(|| format!("`{text}` is not QUERY=REFERENCE"))?;
+pub fn parse_setting(text: &str) -> Result<(String, String)> {
+    let (q, r) = text.split_once('=').ok_or_else(|| Error::SettingSyntax {
+        text: text.to_owned(),
+    })?;
     Ok((q.trim().to_owned(), r.trim().to_owned()))
 }
 
@@ -85,7 +85,7 @@ struct TruthScope {
 
 impl TruthScope {
     /// The catalogues of a scores table, or of a posteriors table (whose queries are frames).
-    fn of(path: &Path) -> anyhow::Result<TruthScope> {
+    fn of(path: &Path) -> Result<TruthScope> {
         let origin = path.display().to_string();
         // Opened as what it is, a posteriors or (anything else, refused as not one) a scores
         // table, so that its schema and the counts it declares are checked before any is used.
@@ -101,9 +101,7 @@ impl TruthScope {
                 .transpose()
         };
         let Some(locations) = catalog("locations")? else {
-            bail!(
-                "{origin}: no larc.locations metadata: the table does not say which locations exist"
-            );
+            return Err(Error::TableWithoutLocations { origin });
         };
         Ok(TruthScope {
             locations,
@@ -121,10 +119,7 @@ impl TruthScope {
     }
 }
 
-fn truth_for(
-    spec: &TruthSpec,
-    t: &TruthScope,
-) -> anyhow::Result<larc_metrics::retrieval::GroundTruth> {
+fn truth_for(spec: &TruthSpec, t: &TruthScope) -> Result<larc_metrics::retrieval::GroundTruth> {
     use larc_metrics::retrieval::GroundTruth;
     Ok(match spec {
         TruthSpec::FrameAligned {
@@ -149,7 +144,7 @@ fn truth_for(
                             .map(|l| ((s.traversal.clone(), i as u32), l))
                     })
                     .collect(),
-                None => bail!("label ground truth needs group queries (score with --query group)"),
+                None => return Err(Error::LabelsNeedGroups),
             },
             locations: t
                 .locations
@@ -169,14 +164,20 @@ fn match_table(
     path: &Path,
     queries: &TraversalCounts,
     catalog: &LocationCatalog,
-) -> anyhow::Result<larc_metrics::retrieval::GroundTruth> {
+) -> Result<larc_metrics::retrieval::GroundTruth> {
     use larc_metrics::retrieval::GroundTruth;
+    let read_error = |source| Error::Read {
+        path: path.to_path_buf(),
+        source,
+    };
     if let TruthSpec::MatchCsv(_) = spec {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("{}: cannot read", path.display()))?;
-        return GroundTruth::from_csv(&text).with_context(|| path.display().to_string());
+        let text = std::fs::read_to_string(path).map_err(read_error)?;
+        return GroundTruth::from_csv(&text).map_err(|source| Error::MatchCsv {
+            path: path.to_path_buf(),
+            source,
+        });
     }
-    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let bytes = std::fs::read(path).map_err(read_error)?;
     let q = single(&queries.keys().cloned().collect::<Vec<_>>(), "query")?;
     let r = single(
         &catalog
@@ -186,20 +187,22 @@ fn match_table(
             .collect::<Vec<_>>(),
         "reference",
     )?;
-    GroundTruth::from_match_bmp(&bytes, &q, &r)
-        .with_context(|| format!("{}: not a match matrix", path.display()))
+    GroundTruth::from_match_bmp(&bytes, &q, &r).map_err(|source| Error::NotMatchMatrix {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
-fn single(names: &[String], role: &str) -> anyhow::Result<String> {
+fn single(names: &[String], role: &'static str) -> Result<String> {
     let mut uniq: Vec<&String> = names.iter().collect();
     uniq.sort();
     uniq.dedup();
     match uniq.as_slice() {
         [one] => Ok((*one).clone()),
-        _ => bail!(
-            "a match matrix needs exactly one {role} traversal, found {}",
-            uniq.len()
-        ),
+        _ => Err(Error::MatchMatrixTraversals {
+            role,
+            found: uniq.len(),
+        }),
     }
 }
 
@@ -236,11 +239,16 @@ fn describe(
 /// The ground truth of the queries of a scores (or posteriors) table under `spec`, resolved
 /// against its map: the one resolution every metric, the kidnap page and the report count
 /// against (only the table's catalogues are read, not its rows).
-pub fn resolve_truth(table: &Path, spec: &TruthSpec) -> anyhow::Result<TruthTable> {
+pub fn resolve_truth(table: &Path, spec: &TruthSpec) -> Result<TruthTable> {
     let scope = TruthScope::of(table)?;
     let truth = truth_for(spec, &scope)?;
-    let mut resolved = TruthTable::resolve(&truth, &scope.locations, &scope.universe())
-        .with_context(|| table.display().to_string())?;
+    let mut resolved =
+        TruthTable::resolve(&truth, &scope.locations, &scope.universe()).map_err(|source| {
+            Error::ResolveTruth {
+                path: table.to_path_buf(),
+                source,
+            }
+        })?;
     resolved.meta.caption = describe(spec, &truth, &scope.traversals);
     Ok(resolved)
 }
@@ -252,7 +260,7 @@ pub fn truth(
     spec: &TruthSpec,
     params: serde_json::Value,
     out: &Path,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let resolved = resolve_truth(&scores.path, spec)?;
     let prov = Provenance::new(Table::Truth, StageId::Truth.name(), params)
         .with_input(scores.name.clone(), scores.hash()?)
@@ -262,17 +270,17 @@ pub fn truth(
     Ok(tables::write_table(out, &prov, &[batch])?)
 }
 
-fn scores_traversals(path: &Path) -> anyhow::Result<TraversalCounts> {
+fn scores_traversals(path: &Path) -> Result<TraversalCounts> {
     Ok(open_scores(path)?.0.provenance.traversals)
 }
 
 /// A `truth` table read back.
-pub fn read_truth(path: &Path) -> anyhow::Result<TruthTable> {
+pub fn read_truth(path: &Path) -> Result<TruthTable> {
     let origin = path.display().to_string();
     let (prov, rows) = tables::read_rows(path, Table::Truth, truth::from_batch)?;
     let meta = match prov.extra.get(truth::META_KEY) {
         Some(text) => TruthMeta::from_json(text, &origin)?,
-        None => bail!("{origin}: no larc.{} metadata", truth::META_KEY),
+        None => return Err(Error::TruthWithoutMeta { origin }),
     };
     Ok(TruthTable::new(meta, rows))
 }
@@ -282,7 +290,7 @@ pub fn retrieval_metrics(
     scores_path: &Path,
     truth: &TruthTable,
     params: &larc_metrics::retrieval::Params,
-) -> anyhow::Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
+) -> Result<(larc_metrics::retrieval::RetrievalReport, Vec<MetricRow>)> {
     let (t, mut reader) = open_scores(scores_path)?;
     let universe = match &t.queries {
         Some(q) => larc_metrics::retrieval::QueryUniverse::Groups(q.clone()),
@@ -293,20 +301,23 @@ pub fn retrieval_metrics(
     let origin = reader.origin();
     let mut acc =
         larc_metrics::retrieval::RetrievalAccumulator::new(&t.locations, &universe, truth, params)
-            .with_context(|| origin.clone())?;
+            .map_err(|source| Error::RetrievalOf {
+                origin: origin.clone(),
+                source,
+            })?;
     let mut pairs = crate::spill::PairSort::new();
     let mut push = |p| pairs.push(p);
     for batch in reader.by_ref() {
         for row in scores::from_batch(&batch?, &origin)? {
-            acc.add(&row, &mut push).with_context(|| origin.clone())?;
+            acc.add(&row, &mut push).map_err(|e| e.within(&origin))?;
         }
     }
-    let tally = acc.finish(&mut push).with_context(|| origin.clone())?;
+    let tally = acc.finish(&mut push).map_err(|e| e.within(&origin))?;
     let mut groups = crate::spill::GroupFile::new()?;
     let count = tally.group_pairs(pairs.sorted()?, &mut |g| groups.push(g))?;
     let eval = tally
         .evaluate(count, groups.read()?, None)
-        .with_context(|| scores_path.display().to_string())?;
+        .map_err(|e| e.within(scores_path.display().to_string()))?;
     let mut rows = eval.rows;
     for r in &mut rows {
         r.note.get_or_insert_with(|| {
@@ -324,14 +335,14 @@ pub fn route_metrics(
     posteriors_path: &Path,
     scores_path: Option<&Path>,
     truth: &TruthTable,
-) -> anyhow::Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
+) -> Result<(larc_metrics::route::RouteReport, Vec<MetricRow>)> {
     let origin = posteriors_path.display().to_string();
     let mut posteriors =
         TableReader::open_with_batch_size(posteriors_path, Table::Posteriors, READ_BATCH)?;
     let prov = posteriors.provenance_or_default();
     let catalog = match prov.extra.get("locations") {
         Some(text) => LocationCatalog::from_json(text, &origin)?,
-        None => bail!("{origin}: no larc.locations metadata"),
+        None => return Err(Error::NoLocations { origin }),
     };
     // Both tables a batch at a time: the metrics keep counts and the multistart entropies,
     // not the rows.
@@ -343,7 +354,10 @@ pub fn route_metrics(
     );
     for batch in posteriors.by_ref() {
         for row in posteriors::from_batch(&batch?, &origin)? {
-            acc.add_posterior(&row).with_context(|| origin.clone())?;
+            acc.add_posterior(&row).map_err(|source| Error::RouteOf {
+                origin: origin.clone(),
+                source,
+            })?;
         }
     }
     if let Some(path) = scores_path {
@@ -351,11 +365,16 @@ pub fn route_metrics(
         let sorigin = reader.origin();
         for batch in reader.by_ref() {
             for row in scores::from_batch(&batch?, &sorigin)? {
-                acc.add_score(&row).with_context(|| sorigin.clone())?;
+                acc.add_score(&row).map_err(|source| Error::RouteOf {
+                    origin: sorigin.clone(),
+                    source,
+                })?;
             }
         }
     }
-    let mut report = acc.finish().with_context(|| origin.clone())?;
+    let mut report = acc
+        .finish()
+        .map_err(|source| Error::RouteOf { origin, source })?;
     // What the ground truth makes of the map (every pair a match, one location) is seen from
     // the scores' catalogues; the filter's numbers share it.
     // (A map of one location is the route metrics' own warning.)

@@ -7,7 +7,6 @@ use crate::index::{WordsInput, read_index, read_words, words_counts};
 use crate::stage::{BatchStage, drive};
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::scores::{self, ScoreRow};
 use larc_schemas::{Provenance, Table, TraversalCounts, words};
@@ -15,6 +14,8 @@ use larc_tfidf::{Queries, ScoreParams, TfidfIndex, Timestamps};
 
 use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, WrittenTable};
+
+use crate::{Error, Result};
 
 /// Scores every query of a words table against the index (thesis eq. 3.4).
 pub fn score(
@@ -25,11 +26,11 @@ pub fn score(
     timestamps: Option<&Timestamps>,
     exclude_recent: u32,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let job = ScoreJob::open(index_path, words_path, params, timestamps, exclude_recent)?;
     progress.start("score", job.queries.len() as u64);
     let mut writer = tables::TableWriter::create(out, Table::Scores)?;
-    let mut write = |rows: &[ScoreRow]| -> anyhow::Result<()> {
+    let mut write = |rows: &[ScoreRow]| -> Result<()> {
         writer.write(&scores::to_batch(rows)?)?;
         Ok(())
     };
@@ -64,7 +65,7 @@ impl ScoreJob {
         params: &ScoreParams,
         timestamps: Option<&Timestamps>,
         exclude_recent: u32,
-    ) -> anyhow::Result<ScoreJob> {
+    ) -> Result<ScoreJob> {
         params.validate()?;
         let (index_provenance, index) = read_index(&index_path.path)?;
         let queries = read_queries(&index, words_path, timestamps, params)?;
@@ -88,8 +89,8 @@ impl ScoreJob {
     pub fn score(
         &self,
         range: std::ops::Range<usize>,
-        mut sink: impl FnMut(Vec<ScoreRow>, u64) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
+        mut sink: impl FnMut(Vec<ScoreRow>, u64) -> Result<()>,
+    ) -> Result<()> {
         let mut stage = TfidfScoreStage {
             job: self,
             catalog: self.index.catalog(),
@@ -121,7 +122,7 @@ impl ScoreJob {
     }
 
     /// The provenance of the scores table.
-    pub fn provenance(&self) -> anyhow::Result<Provenance> {
+    pub fn provenance(&self) -> Result<Provenance> {
         let [index, words] = &self.inputs;
         scores_provenance(
             &self.params,
@@ -147,13 +148,13 @@ struct TfidfScoreStage<'j> {
 impl BatchStage for TfidfScoreStage<'_> {
     type In = std::ops::Range<usize>;
     type Out = Vec<ScoreRow>;
-    fn process(&mut self, piece: &Self::In, _: &Progress) -> anyhow::Result<Vec<ScoreRow>> {
+    fn process(&mut self, piece: &Self::In, _: &Progress) -> Result<Vec<ScoreRow>> {
         let job = self.job;
         let (index, params) = (&job.index, &job.params);
         if job.exclude_recent == 0 {
             return index
                 .score_range(&job.queries, params, piece.clone())
-                .context("scoring");
+                .map_err(Error::Scoring);
         }
         // With loop closure every location is scored first, so that dropping recent ones
         // cannot leave fewer than K.
@@ -164,7 +165,7 @@ impl BatchStage for TfidfScoreStage<'_> {
         Ok(larc_tfidf::exclude_recent(
             index
                 .score_range(&job.queries, &all, piece.clone())
-                .context("scoring")?,
+                .map_err(Error::Scoring)?,
             &self.catalog,
             job.exclude_recent,
             params.top_k,
@@ -184,14 +185,14 @@ fn read_queries(
     words_path: &Input,
     timestamps: Option<&Timestamps>,
     params: &ScoreParams,
-) -> anyhow::Result<Queries> {
+) -> Result<Queries> {
     let Some((counts, _)) = words_counts(std::slice::from_ref(words_path))? else {
         let WordsInput { rows, counts, .. } = read_words(std::slice::from_ref(words_path))?;
         return Queries::build(index, &rows, &counts, timestamps, params)
-            .context("grouping the queries");
+            .map_err(Error::GroupQueries);
     };
     let mut builder = larc_tfidf::QueriesBuilder::new(index, &counts, timestamps, params)
-        .context("grouping the queries")?;
+        .map_err(Error::GroupQueries)?;
     let mut reader = TableReader::open_with_batch_size(&words_path.path, Table::Words, READ_BATCH)?;
     let origin = reader.origin();
     let shape = words::VocabularyShape::from_provenance(&reader.provenance_or_default(), &origin)?;
@@ -200,9 +201,9 @@ fn read_queries(
         if let Some(shape) = &shape {
             shape.check(&rows, &origin)?;
         }
-        builder.add(&rows).context("grouping the queries")?;
+        builder.add(&rows).map_err(Error::GroupQueries)?;
     }
-    builder.finish().context("grouping the queries")
+    builder.finish().map_err(Error::GroupQueries)
 }
 
 /// A scores table with what travels with it.
@@ -215,22 +216,20 @@ pub struct ScoresTable {
 }
 
 /// Reads a scores table and its catalogues.
-pub fn read_scores(path: &Path) -> anyhow::Result<ScoresTable> {
+pub fn read_scores(path: &Path) -> Result<ScoresTable> {
     let (mut table, mut reader) = open_scores(path)?;
     table.rows = reader.read_rows(scores::from_batch)?;
     Ok(table)
 }
 
 /// Opens a scores table: its catalogues (with no rows yet) and the reader of its rows.
-pub(crate) fn open_scores(path: &Path) -> anyhow::Result<(ScoresTable, TableReader)> {
+pub(crate) fn open_scores(path: &Path) -> Result<(ScoresTable, TableReader)> {
     let origin = path.display().to_string();
     let reader = TableReader::open_with_batch_size(path, Table::Scores, READ_BATCH)?;
     let provenance = reader.provenance_or_default();
     let locations = match provenance.extra.get("locations") {
         Some(text) => LocationCatalog::from_json(text, &origin)?,
-        None => bail!(
-            "{origin}: no larc.locations metadata: the scores do not say which locations exist"
-        ),
+        None => return Err(Error::ScoresWithoutLocations { origin }),
     };
     let queries = provenance
         .extra
@@ -259,7 +258,7 @@ pub fn scores_provenance(
         &TraversalCounts,
         Option<&LocationCatalog>,
     ),
-) -> anyhow::Result<Provenance> {
+) -> Result<Provenance> {
     let mut prov = Provenance::new(Table::Scores, "score", serde_json::to_value(params)?)
         .with_input(index.0.clone(), index.1.clone())
         .with_traversals(queries.clone())
@@ -285,7 +284,7 @@ pub fn score_frames(
     words: &[words::WordRow],
     params: &ScoreParams,
     exclude_recent: u32,
-) -> anyhow::Result<Vec<ScoreRow>> {
+) -> Result<Vec<ScoreRow>> {
     params.validate()?;
     let top_k = if exclude_recent > 0 { 0 } else { params.top_k };
     let mut scorer = larc_tfidf::Scorer::new(index, params.norm, top_k);

@@ -22,7 +22,6 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_global::{GlobalParams, SeqSlam, SeqSlamParams};
 use larc_schemas::descriptors;
 use larc_schemas::posteriors::{self, PosteriorRow, RunKind};
@@ -33,6 +32,7 @@ use larc_io::tables::{Input, TableReader, TableWriter, WrittenTable};
 
 use crate::batches::{READ_BATCH, Rebatch};
 use crate::global::GlobalMap;
+use crate::{Error, Result};
 
 /// SeqSLAM's sequence scores as a distribution over locations (module docs).
 fn distribution(scores: &[f32]) -> Vec<f64> {
@@ -66,7 +66,7 @@ fn enhanced(
     values: &[f32],
     seq: &SeqSlamParams,
     routes: &[std::ops::Range<u32>],
-) -> anyhow::Result<Vec<f32>> {
+) -> Result<Vec<f32>> {
     let d = map.differences(values)?;
     if seq.contrast_window == 0 {
         return Ok(d);
@@ -84,11 +84,7 @@ struct QueryFrames<'a> {
 
 impl QueryFrames<'_> {
     /// Every frame of traversal `t` in order, its thumbnail values to `f`.
-    fn each(
-        &self,
-        t: &str,
-        mut f: impl FnMut(u32, &[f32]) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
+    fn each(&self, t: &str, mut f: impl FnMut(u32, &[f32]) -> Result<()>) -> Result<()> {
         let mut reader =
             TableReader::open_with_batch_size(&self.input.path, Table::Descriptors, READ_BATCH)?;
         let origin = reader.origin();
@@ -99,10 +95,12 @@ impl QueryFrames<'_> {
                     continue;
                 }
                 if r.frame_index != next {
-                    bail!(
-                        "{origin}: {t} frame {} where frame {next} was expected (one row per frame, in order)",
-                        r.frame_index
-                    );
+                    return Err(Error::QueryFrameOrder {
+                        origin,
+                        traversal: t.to_owned(),
+                        found: r.frame_index,
+                        expected: next,
+                    });
                 }
                 f(next, &r.values)?;
                 next += 1;
@@ -121,7 +119,7 @@ pub fn seqslam(
     (gparams, seq): (&GlobalParams, &SeqSlamParams),
     hmm: &larc_hmm::Params,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     seq.validate()?;
     hmm.validate()?;
     let map = GlobalMap::open(map_tables, gparams)?;
@@ -142,7 +140,7 @@ pub fn seqslam(
         larc_hmm::check_full_posterior(&lens, catalog.len(), hmm)?;
     }
     let mut writer = TableWriter::create(out, Table::Posteriors)?;
-    let mut write = |rows: &[PosteriorRow]| -> anyhow::Result<()> {
+    let mut write = |rows: &[PosteriorRow]| -> Result<()> {
         writer.write(&posteriors::to_batch(rows)?)?;
         Ok(())
     };
@@ -172,10 +170,14 @@ pub fn seqslam(
                             first: usize,
                             q: usize,
                             pending: &mut Rebatch<PosteriorRow>|
-             -> anyhow::Result<()> {
+             -> Result<()> {
                 let views: Vec<&[f32]> = window.iter().map(Vec::as_slice).collect();
                 larc_global::centred_scores(&views, q - first, seq, &routes32, &mut scores)
-                    .with_context(|| format!("{t} frame {q}"))?;
+                    .map_err(|source| Error::SeqslamFrame {
+                        traversal: t.clone(),
+                        frame: q,
+                        source,
+                    })?;
                 pending.push(vec![row(t, RunKind::Route, 0, q, q, &scores)], &mut write)?;
                 progress.inc(1);
                 Ok(())
@@ -204,7 +206,11 @@ pub fn seqslam(
             let mut s = fresh()?;
             frames.each(t, |q, values| {
                 let d = map.differences(values)?;
-                let scores = s.step(&d).with_context(|| format!("{t} frame {q}"))?;
+                let scores = s.step(&d).map_err(|source| Error::SeqslamFrame {
+                    traversal: t.clone(),
+                    frame: q as usize,
+                    source,
+                })?;
                 pending.push(
                     vec![row(t, RunKind::Route, 0, q as usize, q as usize, scores)],
                     &mut write,
@@ -220,7 +226,7 @@ pub fn seqslam(
             let mut run_start = |window: &VecDeque<Vec<f32>>,
                                  start: usize,
                                  pending: &mut Rebatch<PosteriorRow>|
-             -> anyhow::Result<()> {
+             -> Result<()> {
                 let mut s = fresh()?;
                 let mut rows = Vec::with_capacity(window.len());
                 for (k, d) in window.iter().enumerate() {

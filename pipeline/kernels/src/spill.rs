@@ -15,8 +15,9 @@ use std::collections::BinaryHeap;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 
-use anyhow::Context;
 use larc_metrics::retrieval::{RocGroup, ScoredPair};
+
+use crate::{Error, Result};
 
 /// Pairs sorted in memory at once before a segment goes to disk (16 MB of them).
 pub const SEGMENT: usize = 1 << 20;
@@ -56,7 +57,7 @@ impl PairSort {
         PairSort::default()
     }
 
-    pub fn push(&mut self, p: ScoredPair) -> anyhow::Result<()> {
+    pub fn push(&mut self, p: ScoredPair) -> Result<()> {
         self.buffer.push(p);
         if self.buffer.len() >= SEGMENT {
             self.spill()?;
@@ -65,25 +66,24 @@ impl PairSort {
     }
 
     /// Sorts the buffer and writes it as one segment.
-    fn spill(&mut self) -> anyhow::Result<()> {
+    fn spill(&mut self) -> Result<()> {
         self.buffer.sort_unstable_by(descending);
-        let file = tempfile::tempfile().context("a temporary file for sorting scores (TMPDIR)")?;
+        let file = tempfile::tempfile().map_err(Error::SortFile)?;
         let mut w = BufWriter::new(file);
         for p in &self.buffer {
-            write_pair(&mut w, p).context("sorting scores on disk (TMPDIR)")?;
+            write_pair(&mut w, p).map_err(Error::SortWrite)?;
         }
         let mut file = w
             .into_inner()
-            .map_err(|e| e.into_error())
-            .context("sorting scores on disk (TMPDIR)")?;
-        file.seek(SeekFrom::Start(0))?;
+            .map_err(|e| Error::SortWrite(e.into_error()))?;
+        file.seek(SeekFrom::Start(0)).map_err(Error::Io)?;
         self.segments.push((file, self.buffer.len() as u64));
         self.buffer.clear();
         Ok(())
     }
 
     /// The pairs, highest score first.
-    pub fn sorted(mut self) -> anyhow::Result<Sorted> {
+    pub fn sorted(mut self) -> Result<Sorted> {
         if self.segments.is_empty() {
             self.buffer.sort_unstable_by(descending);
             return Ok(Sorted(Source::Memory(self.buffer.into_iter())));
@@ -113,14 +113,12 @@ struct Segment {
 }
 
 impl Segment {
-    fn next(&mut self) -> anyhow::Result<Option<ScoredPair>> {
+    fn next(&mut self) -> Result<Option<ScoredPair>> {
         if self.left == 0 {
             return Ok(None);
         }
         self.left -= 1;
-        Ok(Some(
-            read_pair(&mut self.reader).context("reading sorted scores back (TMPDIR)")?,
-        ))
+        Ok(Some(read_pair(&mut self.reader).map_err(Error::SortRead)?))
     }
 }
 
@@ -156,7 +154,7 @@ enum Source {
 }
 
 impl Iterator for Sorted {
-    type Item = anyhow::Result<ScoredPair>;
+    type Item = Result<ScoredPair>;
     fn next(&mut self) -> Option<Self::Item> {
         match &mut self.0 {
             Source::Memory(it) => it.next().map(Ok),
@@ -180,36 +178,34 @@ pub struct GroupFile {
 }
 
 impl GroupFile {
-    pub fn new() -> anyhow::Result<GroupFile> {
-        let file = tempfile::tempfile().context("a temporary file for ROC groups (TMPDIR)")?;
+    pub fn new() -> Result<GroupFile> {
+        let file = tempfile::tempfile().map_err(Error::GroupsFile)?;
         Ok(GroupFile {
             file: BufWriter::new(file),
             count: 0,
         })
     }
 
-    pub fn push(&mut self, g: RocGroup) -> anyhow::Result<()> {
+    pub fn push(&mut self, g: RocGroup) -> Result<()> {
         let w = &mut self.file;
-        w.write_all(&g.score.to_le_bytes())?;
-        w.write_all(&g.positives.to_le_bytes())?;
-        w.write_all(&g.negatives.to_le_bytes())?;
+        w.write_all(&g.score.to_le_bytes()).map_err(Error::Io)?;
+        w.write_all(&g.positives.to_le_bytes()).map_err(Error::Io)?;
+        w.write_all(&g.negatives.to_le_bytes()).map_err(Error::Io)?;
         self.count += 1;
         Ok(())
     }
 
     /// The groups in the order they were pushed.
-    pub fn read(self) -> anyhow::Result<impl Iterator<Item = anyhow::Result<RocGroup>>> {
+    pub fn read(self) -> Result<impl Iterator<Item = Result<RocGroup>>> {
         let mut file = self
             .file
             .into_inner()
-            .map_err(|e| e.into_error())
-            .context("writing ROC groups (TMPDIR)")?;
-        file.seek(SeekFrom::Start(0))?;
+            .map_err(|e| Error::GroupsWrite(e.into_error()))?;
+        file.seek(SeekFrom::Start(0)).map_err(Error::Io)?;
         let mut r = BufReader::new(file);
         Ok((0..self.count).map(move |_| {
             let mut b = [0u8; 24];
-            r.read_exact(&mut b)
-                .context("reading ROC groups back (TMPDIR)")?;
+            r.read_exact(&mut b).map_err(Error::GroupsRead)?;
             let word = |i: usize| {
                 let mut w = [0u8; 8];
                 w.copy_from_slice(&b[i * 8..i * 8 + 8]);

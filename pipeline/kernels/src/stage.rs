@@ -14,6 +14,7 @@ use larc_io::tables::TableReader;
 use larc_schemas::Table;
 use serde::{Deserialize, Serialize};
 
+use crate::Result;
 use crate::batches::{DESCRIPTOR_BATCH, FRAME_BATCH, READ_BATCH};
 
 /// A stage's work on one batch: what every engine runs. The local stage, a Ray shard (a row
@@ -24,18 +25,18 @@ pub trait BatchStage {
     type In;
     /// The rows it makes of that batch, written as one batch.
     type Out;
-    fn process(&mut self, batch: &Self::In, progress: &Progress) -> anyhow::Result<Self::Out>;
+    fn process(&mut self, batch: &Self::In, progress: &Progress) -> Result<Self::Out>;
 }
 
 /// The one loop: every batch of `source` through `stage`, each result to `sink` with the batch
 /// it came from. Engines differ only in their source (a table, a row range of it, messages)
 /// and their sink (a table writer, a shard file, a publisher).
 pub fn drive<S: BatchStage>(
-    source: impl IntoIterator<Item = anyhow::Result<S::In>>,
+    source: impl IntoIterator<Item = Result<S::In>>,
     stage: &mut S,
     progress: &Progress,
-    mut sink: impl FnMut(&S::In, S::Out) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
+    mut sink: impl FnMut(&S::In, S::Out) -> Result<()>,
+) -> Result<()> {
     for batch in source {
         let batch = batch?;
         let out = stage.process(&batch, progress)?;
@@ -49,7 +50,7 @@ pub fn drive<S: BatchStage>(
 pub fn row_batches<T>(
     mut reader: TableReader,
     from_batch: fn(&RecordBatch, &str) -> larc_schemas::Result<Vec<T>>,
-) -> impl Iterator<Item = anyhow::Result<Vec<T>>> {
+) -> impl Iterator<Item = Result<Vec<T>>> {
     let origin = reader.origin();
     std::iter::from_fn(move || reader.next().map(|b| Ok(from_batch(&b?, &origin)?)))
 }
@@ -147,7 +148,7 @@ impl StageId {
     }
 
     /// The stage a name or alias means.
-    pub fn parse(name: &str) -> Result<StageId, UnknownStage> {
+    pub fn parse(name: &str) -> std::result::Result<StageId, UnknownStage> {
         StageId::ALL
             .into_iter()
             .find(|s| s.name() == name || s.aliases().contains(&name))
@@ -270,7 +271,7 @@ impl std::fmt::Display for StageId {
 
 impl std::str::FromStr for StageId {
     type Err = UnknownStage;
-    fn from_str(s: &str) -> Result<StageId, UnknownStage> {
+    fn from_str(s: &str) -> std::result::Result<StageId, UnknownStage> {
         StageId::parse(s)
     }
 }
@@ -305,7 +306,7 @@ mod tests {
     impl BatchStage for Doubling {
         type In = Vec<larc_schemas::scores::ScoreRow>;
         type Out = Vec<f64>;
-        fn process(&mut self, batch: &Self::In, _: &Progress) -> anyhow::Result<Vec<f64>> {
+        fn process(&mut self, batch: &Self::In, _: &Progress) -> Result<Vec<f64>> {
             self.batches += 1;
             Ok(batch.iter().map(|r| 2.0 * r.score).collect())
         }
@@ -356,7 +357,9 @@ mod tests {
         // A source that fails ends the loop with its error; nothing after it is processed.
         let source = vec![
             Ok(vec![score(0, 1.0)]),
-            Err(anyhow::anyhow!("message 2 is not a scores batch")),
+            Err(crate::Error::Io(std::io::Error::other(
+                "message 2 is not a scores batch",
+            ))),
             Ok(vec![score(2, 3.0)]),
         ];
         let mut stage = Doubling { batches: 0 };

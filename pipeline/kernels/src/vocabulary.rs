@@ -8,7 +8,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, bail};
 use larc_clustering::{ChannelVocabulary, Method, Params, Vocabulary};
 use larc_schemas::columns::{Columns, list_range};
 use larc_schemas::{Provenance, Table, descriptors, vocabulary, words};
@@ -17,6 +16,7 @@ use larc_io::progress::Progress;
 use larc_io::tables::{self, Input, TableReader, TableWriter, WrittenTable};
 
 use crate::stage::{BatchStage, StageId, drive, row_batches};
+use crate::{Error, Result};
 
 /// One channel's descriptors as a flat matrix.
 struct Matrix {
@@ -26,7 +26,7 @@ struct Matrix {
 }
 
 /// Reads every descriptor of the tables into one flat matrix per channel.
-fn read_matrices(paths: &[Input]) -> anyhow::Result<BTreeMap<String, Matrix>> {
+fn read_matrices(paths: &[Input]) -> Result<BTreeMap<String, Matrix>> {
     let mut out: BTreeMap<String, Matrix> = BTreeMap::new();
     for path in paths {
         read_into(&path.path, &mut out)?;
@@ -34,7 +34,7 @@ fn read_matrices(paths: &[Input]) -> anyhow::Result<BTreeMap<String, Matrix>> {
     Ok(out)
 }
 
-fn read_into(path: &Path, out: &mut BTreeMap<String, Matrix>) -> anyhow::Result<()> {
+fn read_into(path: &Path, out: &mut BTreeMap<String, Matrix>) -> Result<()> {
     let mut reader = TableReader::open(path, Table::Descriptors)?;
     let origin = reader.origin();
     for batch in reader.by_ref() {
@@ -54,14 +54,20 @@ fn read_into(path: &Path, out: &mut BTreeMap<String, Matrix>) -> anyhow::Result<
                 }),
             };
             if v.len() != m.dim {
-                bail!(
-                    "{origin}: descriptors table, row {i} of a batch: channel `{name}` has {} values here but {} before; every descriptor of a channel must have the same length",
-                    v.len(),
-                    m.dim
-                );
+                return Err(Error::DescriptorLength {
+                    origin: origin.clone(),
+                    row: i,
+                    channel: name.to_owned(),
+                    found: v.len(),
+                    expected: m.dim,
+                });
             }
-            if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
-                bail!("{origin}: descriptors table, channel `{name}`: value {bad} is not finite");
+            if let Some(&bad) = v.iter().find(|x| !x.is_finite()) {
+                return Err(Error::DescriptorNotFinite {
+                    origin: origin.clone(),
+                    channel: name.to_owned(),
+                    value: bad,
+                });
             }
             m.data.extend_from_slice(v);
             m.rows += 1;
@@ -76,7 +82,7 @@ pub fn train(
     out: &Path,
     params: &Params,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     train_many(std::slice::from_ref(descriptors), out, params, progress)
 }
 
@@ -86,7 +92,7 @@ pub fn train_many(
     out: &Path,
     params: &Params,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     params.validate()?;
     let matrices = read_matrices(descriptors)?;
     let total: u64 =
@@ -97,13 +103,14 @@ pub fn train_many(
     for (name, m) in &matrices {
         let base = offset;
         let callback = |p: larc_clustering::Progress<'_>| progress.advance_to(base + p.done, total);
-        let v = larc_clustering::train_channel(name, &m.data, m.dim, params, &callback)
-            .with_context(|| {
-                format!(
-                    "training channel `{name}` ({} descriptors of {} values)",
-                    m.rows, m.dim
-                )
-            })?;
+        let v = larc_clustering::train_channel(name, &m.data, m.dim, params, &callback).map_err(
+            |source| Error::TrainChannel {
+                channel: name.clone(),
+                descriptors: m.rows,
+                values: m.dim,
+                source,
+            },
+        )?;
         offset += m.rows as u64 * u64::from(params.depth);
         channels.push(v);
     }
@@ -145,7 +152,7 @@ pub fn train_many(
 }
 
 /// Reads a vocabulary table back into a [`Vocabulary`].
-pub fn read_vocabulary(path: &Path) -> anyhow::Result<(Provenance, Vocabulary)> {
+pub fn read_vocabulary(path: &Path) -> Result<(Provenance, Vocabulary)> {
     let origin = path.display().to_string();
     let (prov, rows) = tables::read_rows(path, Table::Vocabulary, vocabulary::from_batch)?;
     let method: Method = prov
@@ -153,18 +160,21 @@ pub fn read_vocabulary(path: &Path) -> anyhow::Result<(Provenance, Vocabulary)> 
         .get("method")
         .map(|m| m.parse())
         .transpose()
-        .map_err(|e| anyhow::anyhow!("{origin}: larc.method: {e}"))?
+        .map_err(|problem| Error::VocabularyMethod {
+            origin: origin.clone(),
+            problem,
+        })?
         .unwrap_or(Method::Tree);
     let k: u32 = match prov.extra.get("k") {
-        Some(k) => k
-            .parse()
-            .with_context(|| format!("{origin}: larc.k `{k}` is not a number"))?,
-        None => bail!(
-            "{origin}: the vocabulary table has no larc.k metadata (the branching factor); it cannot be read"
-        ),
+        Some(k) => k.parse().map_err(|source| Error::VocabularyK {
+            origin: origin.clone(),
+            k: k.clone(),
+            source,
+        })?,
+        None => return Err(Error::VocabularyWithoutK { origin }),
     };
     let vocab = Vocabulary::from_rows(&rows, method, k)
-        .with_context(|| format!("{origin}: not a valid vocabulary"))?;
+        .map_err(|source| Error::NotVocabulary { origin, source })?;
     Ok((prov, vocab))
 }
 
@@ -174,7 +184,7 @@ pub fn assign(
     descriptors_table: &Input,
     out: &Path,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let (vprov, vocab) = read_vocabulary(&vocabulary.path)?;
     let vocab_hash = vocabulary.hash()?;
     let desc_hash = descriptors_table.hash()?;
@@ -231,8 +241,11 @@ impl BatchStage for WordsStage<'_> {
         &mut self,
         rows: &Vec<descriptors::DescriptorRow>,
         _: &Progress,
-    ) -> anyhow::Result<Self::Out> {
-        words_batch(self.vocab, rows).with_context(|| self.origin.clone())
+    ) -> Result<Self::Out> {
+        self.vocab.assign(rows).map_err(|source| Error::Assign {
+            origin: self.origin.clone(),
+            source,
+        })
     }
 }
 
@@ -241,7 +254,7 @@ impl BatchStage for WordsStage<'_> {
 pub fn words_batch(
     vocab: &Vocabulary,
     descriptors: &[descriptors::DescriptorRow],
-) -> anyhow::Result<Vec<words::WordRow>> {
+) -> Result<Vec<words::WordRow>> {
     Ok(vocab.assign(descriptors)?)
 }
 
@@ -253,7 +266,7 @@ pub fn words_provenance(
     (vocabulary_name, vocabulary_hash): (&str, &str),
     (descriptors_name, descriptors_hash): (&str, &str),
     traversals: larc_schemas::TraversalCounts,
-) -> anyhow::Result<Provenance> {
+) -> Result<Provenance> {
     let channels: Vec<&str> = vocab.channels().iter().map(|c| c.channel()).collect();
     Ok(
         Provenance::new(Table::Words, "words", serde_json::json!({}))

@@ -328,7 +328,8 @@ pub(crate) fn read_truth(root: &Path, rel: &str, stage: &str) -> Result<Truth, S
             "the run has no {rel} (written by the {stage} stage of this larc; rerun `larc stage {stage}`)"
         ));
     }
-    larc_kernels::metrics::read_truth(&path).map_err(|e| format!("{e:#}"))
+    // The whole chain, as the binary prints it.
+    larc_kernels::metrics::read_truth(&path).map_err(|e| format!("{:#}", anyhow::Error::from(e)))
 }
 
 #[cfg(test)]

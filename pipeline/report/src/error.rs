@@ -5,9 +5,9 @@
 //! the variant's source, so that printing the chain (`{:#}` once the binary holds it as an
 //! `anyhow::Error`) reads `RUN/metrics.json: cannot read: <the I/O error>`.
 //!
-//! The run folder's manifest and atomic writes (`larc_io::run_folder`) and the scores and
-//! filter readers (`larc_kernels`) still return `anyhow::Error`; the variants that carry their
-//! errors hold it as it is, which is why this crate still depends on `anyhow`.
+//! The run folder's manifest and atomic writes (`larc_io::run_folder`) still return
+//! `anyhow::Error`; the variants that carry their errors hold it as it is, which is why this
+//! crate still depends on `anyhow`.
 
 use std::path::PathBuf;
 
@@ -82,7 +82,7 @@ pub enum Error {
     /// A scores table, or the filter model of a posteriors table, as `larc_kernels` reads
     /// them (its messages name the file).
     #[error(transparent)]
-    Kernels(anyhow::Error),
+    Kernels(#[from] larc_kernels::Error),
     /// Kidnap scores without their query groups.
     #[error(
         "{}: kidnap scores without query groups (no larc.queries)",

@@ -59,7 +59,7 @@ fn read_partitions(k: &Kidnap) -> Result<Vec<Partition>> {
     let kidnap = k.report.as_ref();
     let mut parts = Vec::new();
     for name in ["A", "B"] {
-        let t = read_scores(&dir.join(format!("scores_{name}.parquet"))).map_err(Error::Kernels)?;
+        let t = read_scores(&dir.join(format!("scores_{name}.parquet")))?;
         let Some(qcat) = t.queries.clone() else {
             return Err(Error::KidnapWithoutGroups {
                 path: dir.join(format!("scores_{name}.parquet")),

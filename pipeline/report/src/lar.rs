@@ -8,7 +8,7 @@ use larc_kernels::score::ScoresTable;
 
 use crate::data::{self, Run, Truth};
 use crate::retrieval::MAX_MATRIX_CELLS;
-use crate::{Builder, Error, Labels, Result, file_part, fmt3, query_list, retrieval};
+use crate::{Builder, Labels, Result, file_part, fmt3, query_list, retrieval};
 
 /// Figs. 3.4, 3.6 and 3.7 of the run's scores tables, or why they were skipped.
 pub(crate) fn figures(
@@ -163,7 +163,7 @@ fn channel_figures(
         if !path.is_file() {
             continue;
         }
-        let t = larc_kernels::score::read_scores(&path).map_err(Error::Kernels)?;
+        let t = larc_kernels::score::read_scores(&path)?;
         let v = scores_of_query(&t, q, id);
         let labels = Labels::of(&t.locations);
         let label = |j: u32| labels.label(j);

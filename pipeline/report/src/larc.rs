@@ -52,9 +52,7 @@ pub(crate) fn figures(
         return Ok(());
     };
     let (pprov, prows) = tables::read_rows(ppath, Table::Posteriors, posteriors::from_batch)?;
-    let params = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())
-        .map_err(Error::Kernels)?
-        .params;
+    let params = larc_kernels::filter::filter_model(&pprov, &ppath.display().to_string())?.params;
     single_run_figures(run, scores.get(q), q, start, &params, &prows, b)?;
     maxima_figure(run, q, &params, &prows, b)?;
     step_figures(run, b)

@@ -153,7 +153,7 @@ pub fn report(run_dir: &Path, opts: &ReportOptions) -> Result<Report> {
     }
     let mut scores: BTreeMap<String, ScoresTable> = BTreeMap::new();
     for (name, path) in &run.scores {
-        scores.insert(name.clone(), read_scores(path).map_err(Error::Kernels)?);
+        scores.insert(name.clone(), read_scores(path)?);
     }
     let query = select_query(&run, opts)?;
     let start = match &query {

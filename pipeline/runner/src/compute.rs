@@ -26,8 +26,10 @@ pub fn compute(
             .map(|t| at(format!("{kind}/{t}.parquet")))
             .collect()
     };
-    match &node.kind {
-        NodeKind::Decode(t) => decode(p, t, out, progress),
+    // The kernels' stages, each a `larc_kernels::Result`; decode, kidnap and metrics are this
+    // crate's.
+    let written = match &node.kind {
+        NodeKind::Decode(t) => return decode(p, t, out, progress),
         NodeKind::Keypoints(t) => Ok(larc_kernels::keypoints::keypoints(
             &Input::in_run(root, frames_of(t)),
             out,
@@ -136,9 +138,10 @@ pub fn compute(
             node.params.clone(),
             out,
         ),
-        NodeKind::Kidnap => kidnap(p, root, out),
-        NodeKind::Metrics => metrics(p, root, out),
-    }
+        NodeKind::Kidnap => return kidnap(p, root, out),
+        NodeKind::Metrics => return metrics(p, root, out),
+    };
+    Ok(written?)
 }
 
 fn decode(

@@ -455,7 +455,7 @@ impl<'m> Localizer<'m> {
                     .iter()
                     .zip(kinds)
                     .map(|(c, kind)| larc_kernels::fusion::observation_channel(c, kind, n))
-                    .collect::<anyhow::Result<Vec<_>>>()?;
+                    .collect::<larc_kernels::Result<Vec<_>>>()?;
                 let fused = larc_kernels::fusion::fused_observation(&frames, betas);
                 let top_k = self.map.evidence.global.first().map_or(0, |g| g.top_k);
                 let mut ranked = fused;

@@ -670,10 +670,10 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
                 Table::Scores,
                 |out| {
                     let range = shard_range(job.batches()?, *shard, *shards);
-                    job.score(range, None, progress, |rows| {
+                    Ok(job.score(range, None, progress, |rows| {
                         out.write(&larc_schemas::scores::to_batch(&rows)?)?;
                         Ok(())
-                    })
+                    })?)
                 },
             )?
         }
@@ -900,7 +900,12 @@ fn merge_keypoints(
                 .iter()
                 .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
                 .collect();
-            larc_kernels::keypoints::keypoints_provenance(&p.keypoints, frames, traversals, &fewer)
+            Ok(larc_kernels::keypoints::keypoints_provenance(
+                &p.keypoints,
+                frames,
+                traversals,
+                &fewer,
+            )?)
         },
     )
 }
@@ -919,7 +924,7 @@ fn merge_descriptors(
         records,
         out,
         |parts, frames, traversals| {
-            larc_kernels::histograms::histograms_provenance(
+            Ok(larc_kernels::histograms::histograms_provenance(
                 &p.histograms,
                 frames,
                 (
@@ -928,7 +933,7 @@ fn merge_descriptors(
                 ),
                 traversals,
                 parts.iter().map(|(_, r)| r.grey_frames).sum(),
-            )
+            )?)
         },
     )
 }
@@ -1000,13 +1005,13 @@ fn score_job(
     } else {
         None
     };
-    larc_kernels::score::ScoreJob::open(
+    Ok(larc_kernels::score::ScoreJob::open(
         &records.input("location_index.parquet"),
         &records.input(format!("words/{q}.parquet")),
         &sparams,
         ts.as_ref(),
         p.tfidf.exclude_recent,
-    )
+    )?)
 }
 
 /// Scores of shard `shard` of query traversal `q`'s queries.
@@ -1139,12 +1144,12 @@ fn global_score_job(
         .iter()
         .map(|t| records.input(format!("{dir}/{t}.parquet")))
         .collect();
-    larc_kernels::global::GlobalScoreJob::open(
+    Ok(larc_kernels::global::GlobalScoreJob::open(
         &map,
         &records.input(format!("{dir}/{q}.parquet")),
         &p.channel_params(channel),
         (p.tfidf.exclude_recent, p.tfidf.top_k),
-    )
+    )?)
 }
 
 /// The shards' score rows in shard order, re-batched as the local stage writes them (the
