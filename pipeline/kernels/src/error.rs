@@ -38,6 +38,8 @@ pub enum Error {
     /// `anyhow::Error`, held here boxed (its message names the file; its causes follow).
     #[error(transparent)]
     LarcIo(Box<dyn std::error::Error + Send + Sync>),
+    // A stage crate's own error: a parameter check, or its work on rows it was given (its
+    // message names the parameter or the row).
     #[error(transparent)]
     Keypoints(#[from] larc_keypoints::Error),
     #[error(transparent)]
@@ -58,7 +60,8 @@ pub enum Error {
     #[error(transparent)]
     Json(#[from] serde_json::Error),
     /// An I/O error with no more to say than the operating system's (listing a folder
-    /// `larc inspect` was given, the scratch files of the on-disk sort and of `larc bench`).
+    /// `larc inspect` was given and reading its manifest, the scratch files of the on-disk
+    /// sort and of `larc bench`).
     #[error(transparent)]
     Io(std::io::Error),
     /// An error while reading `origin` (a table, or a traversal of it), which the source
@@ -590,5 +593,59 @@ impl From<larc_io::tables::TableError> for Error {
 impl From<larc_schemas::SchemaError> for Error {
     fn from(e: larc_schemas::SchemaError) -> Error {
         Error::Schema(Box::new(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error and its sources joined by `: `, as the binary prints them (`{:#}` of anyhow).
+    fn chain(e: &dyn std::error::Error) -> String {
+        let mut text = e.to_string();
+        let mut source = e.source();
+        while let Some(s) = source {
+            text += &format!(": {s}");
+            source = s.source();
+        }
+        text
+    }
+
+    #[test]
+    fn a_context_reads_before_its_cause() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("labels.csv");
+        let e = crate::kidnap::read_label_map(&missing).unwrap_err();
+        assert!(matches!(e, Error::Read { .. }), "{e:?}");
+        let io = std::fs::read(&missing).unwrap_err();
+        assert_eq!(
+            chain(&e),
+            format!("{}: cannot read: {io}", missing.display())
+        );
+        // A frame of a table: the table, the frame, then what is wrong with it.
+        let e = Error::QueryFrame {
+            origin: "scores/q.parquet".into(),
+            traversal: "q".into(),
+            frame: 3,
+            source: Box::new(Error::ZeroZExpScore),
+        }
+        .within("fusion");
+        assert_eq!(
+            chain(&e),
+            "fusion: scores/q.parquet: q frame 3: a score of 0 is not a z-exp score (every location scores exp(z − z_max) > 0)"
+        );
+    }
+
+    /// larc-io's anyhow errors keep their whole chain inside [`Error::LarcIo`].
+    #[test]
+    fn an_error_of_larc_io_keeps_its_causes() {
+        let dir = tempfile::tempdir().unwrap();
+        let folder = dir.path().join("no-such-folder");
+        let img = image::RgbImage::new(2, 2);
+        let e = crate::keypoints::write_png(&folder.join("f.png"), &img).unwrap_err();
+        assert!(matches!(e, Error::LarcIo(_)), "{e:?}");
+        let text = chain(&e);
+        let top = format!("{}: cannot create a temporary file: ", folder.display());
+        assert!(text.starts_with(&top) && text.len() > top.len(), "{text}");
     }
 }
