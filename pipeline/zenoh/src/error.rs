@@ -9,11 +9,9 @@
 //! the binary holds it as an `anyhow::Error`, or [`chain`] here) reads
 //! `publishing on larc/r/frames/t/0: <Zenoh's error>`.
 //!
-//! The stages' batch work, the map and models they read (`larc_kernels`) and the live
-//! localiser (`larc_runner::live`) still return `anyhow::Error`; [`Error::Kernels`] (and
-//! [`Error::Filter`], which says whose scores) carry those errors as they are, which is why
-//! this crate still depends on `anyhow`. Nothing this crate raises itself is an
-//! `anyhow::Error`.
+//! The live localiser and its map (`larc_runner::live`) still return `anyhow::Error`;
+//! [`Error::Runner`] carries those errors as they are, which is why this crate still depends
+//! on `anyhow`. Nothing this crate raises itself is an `anyhow::Error`.
 
 use std::path::PathBuf;
 
@@ -555,23 +553,32 @@ pub enum Error {
     /// Provenance or an estimate that does not serialise to JSON (a larc bug).
     #[error(transparent)]
     Json(#[from] serde_json::Error),
-    /// An error of `larc_kernels` (a stage's batch work, reading a vocabulary or an index,
-    /// making provenance) or of `larc_runner::live` (the map, the live localiser), which still
-    /// return `anyhow::Error`: only those errors are held here, as they are.
+    /// An error of `larc_kernels`: a stage's batch work, reading a vocabulary or an index,
+    /// making provenance.
     #[error(transparent)]
-    Kernels(anyhow::Error),
-    /// The filter over a traversal's scores failed (`larc_kernels::filter`, an
-    /// `anyhow::Error` like [`Error::Kernels`]); `origin` says whose scores.
+    Kernels(Box<larc_kernels::Error>),
+    /// An error of `larc_runner::live` (the map, the live localiser), which still returns
+    /// `anyhow::Error`: only those errors are held here, as they are.
+    #[error(transparent)]
+    Runner(anyhow::Error),
+    /// The filter over a traversal's scores failed (`larc_kernels::filter`); `origin` says
+    /// whose scores.
     #[error("{origin}")]
     Filter {
         origin: String,
         #[source]
-        source: anyhow::Error,
+        source: Box<larc_kernels::Error>,
     },
 }
 
 // The large errors of other crates are boxed, so that every `Result` of this crate stays
 // small; `?` boxes them.
+impl From<larc_kernels::Error> for Error {
+    fn from(e: larc_kernels::Error) -> Error {
+        Error::Kernels(Box::new(e))
+    }
+}
+
 impl From<larc_io::tables::TableError> for Error {
     fn from(e: larc_io::tables::TableError) -> Self {
         Error::Table(Box::new(e))
@@ -613,9 +620,9 @@ mod tests {
         let text = chain(&e);
         assert_eq!(text, "p.toml: cannot read the pipeline file: gone");
         assert_eq!(format!("{:#}", anyhow::Error::from(e)), text);
-        // A kernels error keeps its own chain, and bad input reads as what it wraps.
-        let kernels = Error::Kernels(anyhow::anyhow!("inner").context("outer"));
-        assert_eq!(chain(&kernels), "outer: inner");
+        // A runner error keeps its own chain, and bad input reads as what it wraps.
+        let runner = Error::Runner(anyhow::anyhow!("inner").context("outer"));
+        assert_eq!(chain(&runner), "outer: inner");
         let bad = Error::NodeWithoutInputs.bad_input().bad_input();
         assert!(matches!(&bad, Error::BadInput(e) if matches!(**e, Error::NodeWithoutInputs)));
         assert_eq!(chain(&bad), "a node without inputs");

@@ -316,7 +316,7 @@ impl<'m> Live<'m, '_, '_, '_> {
             }
             let l = Localizer::new(self.map)
                 .and_then(|l| l.relocalise_after(self.options.relocalise_after))
-                .map_err(Error::Kernels)?;
+                .map_err(Error::Runner)?;
             self.localizers.insert(source.to_owned(), l);
         }
         Ok(true)
@@ -476,7 +476,7 @@ pub fn run_live(
     progress: &Progress,
     mut emit: impl FnMut(&str),
 ) -> Result<LiveReport> {
-    let map = Map::load(&options.map).map_err(Error::Kernels)?;
+    let map = Map::load(&options.map).map_err(Error::Runner)?;
     if let Some(t) = options.relocalise_after {
         larc_hmm::Relocaliser::new(t).map_err(Error::RelocaliseAfter)?;
     }

@@ -889,16 +889,14 @@ impl Compute {
                 section_params(p, StageId::Global.section(), s)?;
             let params = section.channel_params(options.channel);
             params.validate()?;
-            let stage = larc_kernels::global::GlobalStage::new(&params, "frames message".into())
-                .map_err(Error::Kernels)?;
+            let stage = larc_kernels::global::GlobalStage::new(&params, "frames message".into())?;
             Some((params, stage))
         } else {
             None
         };
         let vocabulary = match (options.stage, &options.vocabulary) {
             (StageId::Words, Some(v)) => {
-                let (prov, vocab) =
-                    larc_kernels::vocabulary::read_vocabulary(v).map_err(Error::Kernels)?;
+                let (prov, vocab) = larc_kernels::vocabulary::read_vocabulary(v)?;
                 Some((v.clone(), tables::hash_file(v)?, prov, vocab))
             }
             (StageId::Words, None) => return Err(Error::WordsWithoutVocabulary),
@@ -906,7 +904,7 @@ impl Compute {
         };
         let index = match (options.stage, &options.index) {
             (StageId::Scores, Some(i)) => {
-                let (prov, index) = larc_kernels::index::read_index(i).map_err(Error::Kernels)?;
+                let (prov, index) = larc_kernels::index::read_index(i)?;
                 Some((i.clone(), tables::hash_file(i)?, prov, index))
             }
             (StageId::Scores, None) => return Err(Error::ScoreWithoutIndex),
@@ -946,9 +944,7 @@ impl Compute {
                     frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
                 let mut stage = KeypointsStage::new(&self.keypoints, "frames message".into());
-                let rows = stage
-                    .process(&frames_in, progress)
-                    .map_err(Error::Kernels)?;
+                let rows = stage.process(&frames_in, progress)?;
                 acc.fewer.insert(at, stage.notes.fewer);
                 Ok(Some(vec![keypoints::to_batch(&rows)?]))
             }
@@ -964,7 +960,7 @@ impl Compute {
                 }
                 let mut stage =
                     HistogramsStage::new(&self.histograms, "frames and keypoints messages".into());
-                let rows = stage.describe(&f, &k).map_err(Error::Kernels)?;
+                let rows = stage.describe(&f, &k)?;
                 acc.grey_frames += stage.grey_frames;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
@@ -976,9 +972,7 @@ impl Compute {
                 for b in &parts[0].batches {
                     frames_in.extend(frames::from_batch(b, "frames message")?);
                 }
-                let rows = stage
-                    .process(&frames_in, progress)
-                    .map_err(Error::Kernels)?;
+                let rows = stage.process(&frames_in, progress)?;
                 Ok(Some(vec![descriptors::to_batch(&rows)?]))
             }
             StageId::Words => {
@@ -990,9 +984,8 @@ impl Compute {
                 for b in &parts[0].batches {
                     d.extend(descriptors::from_batch(b, "descriptors message")?);
                 }
-                let w = WordsStage::new(vocab, "descriptors message".into())
-                    .process(&d, progress)
-                    .map_err(Error::Kernels)?;
+                let w =
+                    WordsStage::new(vocab, "descriptors message".into()).process(&d, progress)?;
                 Ok(Some(vec![words::to_batch(&w)?]))
             }
             StageId::Scores => {
@@ -1009,8 +1002,7 @@ impl Compute {
                     &w,
                     &self.tfidf.score_params(),
                     self.tfidf.exclude_recent,
-                )
-                .map_err(Error::Kernels)?;
+                )?;
                 Ok(Some(vec![scores::to_batch(&rows)?]))
             }
             StageId::Posteriors => {
@@ -1068,8 +1060,7 @@ impl Compute {
             (&up.input_name(Table::Frames), hash),
             fprov.traversals.clone(),
             &fewer,
-        )
-        .map_err(Error::Kernels)?;
+        )?;
         write_output(options, up.traversal, &prov, batches)
     }
 
@@ -1088,8 +1079,7 @@ impl Compute {
             params,
             (&up.input_name(Table::Frames), hash),
             fprov.traversals.clone(),
-        )
-        .map_err(Error::Kernels)?;
+        )?;
         write_output(options, up.traversal, &prov, batches)
     }
 
@@ -1109,8 +1099,7 @@ impl Compute {
             (&up.input_name(Table::Keypoints), kh),
             fprov.traversals.clone(),
             acc.grey_frames,
-        )
-        .map_err(Error::Kernels)?;
+        )?;
         write_output(options, up.traversal, &prov, batches)
     }
 
@@ -1132,8 +1121,7 @@ impl Compute {
             (&vpath.display().to_string(), vhash),
             (&up.input_name(Table::Descriptors), dh),
             dprov.traversals.clone(),
-        )
-        .map_err(Error::Kernels)?;
+        )?;
         // As the local stage writes them: a words batch per descriptors batch read.
         let rechunked = rechunk(
             batches,
@@ -1169,8 +1157,7 @@ impl Compute {
                 &wprov.traversals,
                 None,
             ),
-        )
-        .map_err(Error::Kernels)?;
+        )?;
         // As the local stage writes them: in pieces of WRITE_BATCH rows.
         let one = rechunk(
             batches,
@@ -1207,7 +1194,7 @@ impl Compute {
             larc_kernels::filter::filter_rows(&acc.scores, &locations, &counts, &self.hmm)
                 .map_err(|source| Error::Filter {
                     origin: origin.clone(),
-                    source,
+                    source: Box::new(source),
                 })?;
         let batches = rows
             .chunks(larc_kernels::batches::WRITE_BATCH)
@@ -1219,8 +1206,7 @@ impl Compute {
             &counts,
             &locations,
             &model,
-        )
-        .map_err(Error::Kernels)?;
+        )?;
         let finished = write_output(options, traversal, &prov, &batches)?;
         for (seq, b) in batches.iter().enumerate() {
             let m = TableMessage::new(out, vec![b.clone()])
