@@ -64,9 +64,9 @@ impl PyLocalizer {
         let cell = py
             .detach(|| -> anyhow::Result<LiveCell> {
                 let map = Map::load(&run)?;
-                LiveCell::try_new(map, |m| {
+                Ok(LiveCell::try_new(map, |m| {
                     live::Localizer::new(m)?.relocalise_after(relocalise_after)
-                })
+                })?)
             })
             .map_err(|e| larc_error(&e, &[]))?;
         let (locations, hmm_source) = (
@@ -102,7 +102,7 @@ impl PyLocalizer {
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
                 let mut cell = cell.lock().unwrap_or_else(|e| e.into_inner());
-                cell.with_dependent_mut(|_, l| l.step(&frame, "python", receive_ns))
+                Ok(cell.with_dependent_mut(|_, l| l.step(&frame, "python", receive_ns))?)
             })
             .map_err(|e| larc_error(&e, &[]))?;
         self.next_index = index.wrapping_add(1);

@@ -4,10 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
-
 use crate::plan::{Node, NodeKind, frames_of, needs_time};
-use crate::{PipelineFile, read_kidnap_json};
+use crate::{Error, PipelineFile, Result, read_kidnap_json};
 use larc_io::progress::Progress;
 use larc_io::run_folder::write_atomic;
 use larc_io::tables::{Input, WrittenTable};
@@ -19,47 +17,50 @@ pub fn compute(
     root: &Path,
     out: &Path,
     progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let at = |rel: String| Input::in_run(root, rel);
     let all = |kind: &str, ts: &[String]| -> Vec<Input> {
         ts.iter()
             .map(|t| at(format!("{kind}/{t}.parquet")))
             .collect()
     };
-    match &node.kind {
-        NodeKind::Decode(t) => decode(p, t, out, progress),
-        NodeKind::Keypoints(t) => Ok(larc_kernels::keypoints::keypoints(
-            &Input::in_run(root, frames_of(t)),
-            out,
-            &p.keypoints,
-            None,
-            progress,
-        )?
-        .0),
+    // larc-kernels' stage functions return `anyhow::Error`: `?` makes it [`Error::Kernels`].
+    Ok(match &node.kind {
+        NodeKind::Decode(t) => decode(p, t, out, progress)?,
+        NodeKind::Keypoints(t) => {
+            larc_kernels::keypoints::keypoints(
+                &Input::in_run(root, frames_of(t)),
+                out,
+                &p.keypoints,
+                None,
+                progress,
+            )?
+            .0
+        }
         NodeKind::Histograms(t) => larc_kernels::histograms::histograms(
             &Input::in_run(root, frames_of(t)),
             &at(format!("keypoints/{t}.parquet")),
             out,
             &p.histograms,
             progress,
-        ),
+        )?,
         NodeKind::Vocabulary => larc_kernels::vocabulary::train_many(
             &all("descriptors", &p.roles.vocabulary),
             out,
             &p.vocabulary,
             progress,
-        ),
+        )?,
         NodeKind::Words(t) => larc_kernels::vocabulary::assign(
             &at("vocabulary.parquet".into()),
             &at(format!("descriptors/{t}.parquet")),
             out,
             progress,
-        ),
+        )?,
         NodeKind::Index => {
             let iparams = p.tfidf.index_params();
             let words = all("words", &p.roles.reference);
             let ts = timestamps(root, needs_time(iparams.location), &p.roles.reference)?;
-            larc_kernels::index::index(&words, out, &iparams, ts.as_ref(), progress)
+            larc_kernels::index::index(&words, out, &iparams, ts.as_ref(), progress)?
         }
         NodeKind::Scores(q) => {
             let sparams = p.tfidf.score_params();
@@ -72,14 +73,14 @@ pub fn compute(
                 ts.as_ref(),
                 p.tfidf.exclude_recent,
                 progress,
-            )
+            )?
         }
         NodeKind::Global(c, t) => larc_kernels::global::global_descriptors(
             &Input::in_run(root, frames_of(t)),
             out,
             &p.channel_params(*c),
             progress,
-        ),
+        )?,
         NodeKind::GlobalScores(c, q) => {
             let dir = crate::plan::descriptor_dir(*c);
             larc_kernels::global::global_scores(
@@ -89,7 +90,7 @@ pub fn compute(
                 &p.channel_params(*c),
                 (p.tfidf.exclude_recent, p.tfidf.top_k),
                 progress,
-            )
+            )?
         }
         NodeKind::Fusion(q) => {
             use larc_kernels::fusion::{ChannelScores, FusionChannel};
@@ -109,15 +110,12 @@ pub fn compute(
                     kind: ChannelScores::Tfidf,
                 });
             }
-            larc_kernels::fusion::fuse(&channels, out, &p.hmm, p.tfidf.top_k, progress)
+            larc_kernels::fusion::fuse(&channels, out, &p.hmm, p.tfidf.top_k, progress)?
         }
-        NodeKind::Posteriors(q) => Ok(larc_kernels::filter::filter(
-            &at(format!("scores/{q}.parquet")),
-            out,
-            &p.hmm,
-            progress,
-        )?
-        .written),
+        NodeKind::Posteriors(q) => {
+            larc_kernels::filter::filter(&at(format!("scores/{q}.parquet")), out, &p.hmm, progress)?
+                .written
+        }
         NodeKind::Sequence(q) => {
             let c = larc_global::Channel::Thumbnail;
             let dir = crate::plan::descriptor_dir(c);
@@ -128,25 +126,20 @@ pub fn compute(
                 (&p.channel_params(c), &p.global.seqslam),
                 &p.hmm,
                 progress,
-            )
+            )?
         }
         NodeKind::Truth(q) => larc_kernels::metrics::truth(
             &at(format!("scores/{q}.parquet")),
             &truth_of(p, q),
             node.params.clone(),
             out,
-        ),
-        NodeKind::Kidnap => kidnap(p, root, out),
-        NodeKind::Metrics => metrics(p, root, out),
-    }
+        )?,
+        NodeKind::Kidnap => kidnap(p, root, out)?,
+        NodeKind::Metrics => metrics(p, root, out)?,
+    })
 }
 
-fn decode(
-    p: &PipelineFile,
-    t: &str,
-    out: &Path,
-    progress: &Progress,
-) -> anyhow::Result<WrittenTable> {
+fn decode(p: &PipelineFile, t: &str, out: &Path, progress: &Progress) -> Result<WrittenTable> {
     let input = &p.inputs[t];
     let bound = |b: &Option<String>| {
         b.as_deref()
@@ -177,7 +170,7 @@ fn timestamps(
     root: &Path,
     wanted: bool,
     traversals: &[String],
-) -> anyhow::Result<Option<larc_tfidf::Timestamps>> {
+) -> Result<Option<larc_tfidf::Timestamps>> {
     if !wanted {
         return Ok(None);
     }
@@ -185,11 +178,11 @@ fn timestamps(
     Ok(Some(larc_kernels::index::read_timestamps(&paths)?))
 }
 
-fn kidnap(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenTable> {
+fn kidnap(p: &PipelineFile, root: &Path, out: &Path) -> Result<WrittenTable> {
     let Some(k) = &p.kidnap else {
-        anyhow::bail!("the pipeline has no [kidnap] section");
+        return Err(Error::NoKidnap);
     };
-    let grouping: larc_tfidf::Grouping = k.location.parse()?;
+    let grouping: larc_tfidf::Grouping = k.location.parse().map_err(Error::KidnapLocation)?;
     let words = |ts: &[String]| -> Vec<Input> {
         ts.iter()
             .map(|t| Input::in_run(root, format!("words/{t}.parquet")))
@@ -210,7 +203,12 @@ fn kidnap(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenTa
     Ok(WrittenTable {
         path: out.to_path_buf(),
         rows: larc_io::tables::peek(out)?.1,
-        bytes: std::fs::metadata(out)?.len(),
+        bytes: std::fs::metadata(out)
+            .map_err(|source| Error::Read {
+                path: out.to_path_buf(),
+                source,
+            })?
+            .len(),
         hash: larc_io::tables::hash_file(out)?,
     })
 }
@@ -238,7 +236,7 @@ fn truth_of(p: &PipelineFile, q: &str) -> larc_kernels::metrics::TruthSpec {
 
 /// The metrics table and `metrics.json` (written with it, so that the two always agree), each
 /// query traversal's counted against its `truth/<q>` table.
-fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenTable> {
+fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> Result<WrittenTable> {
     let mut rows = Vec::new();
     let (mut lar, mut larc) = (serde_json::Map::new(), serde_json::Map::new());
     let mut filtered = Vec::new();
@@ -285,7 +283,7 @@ fn metrics(p: &PipelineFile, root: &Path, out: &Path) -> anyhow::Result<WrittenT
     );
     let written =
         larc_io::tables::write_table(out, &prov, &[larc_schemas::metrics::to_batch(&rows)?])
-            .context("writing the metrics table")?;
+            .map_err(|e| Error::WriteMetrics(Box::new(e)))?;
     m.insert("kidnap".into(), read_kidnap_json(root, p.kidnap.is_some())?);
     write_atomic(
         &root.join("metrics.json"),

@@ -24,11 +24,10 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use larc_datasets::{Layout, Manifest, Size};
 use serde::Serialize;
 
-use crate::{RunReport, RunRequest};
+use crate::{Error, Result, RunReport, RunRequest, create_dir_all};
 use larc_io::progress::Progress;
 
 /// The file that marks a folder as one `larc demo` made (and may write into again).
@@ -37,29 +36,31 @@ pub const MARKER: &str = ".larc-demo";
 /// Makes `out` the demo's: creates it (or takes it when empty) and writes [`MARKER`]; a folder
 /// that already has the marker is the demo's. Any other folder, or a file, is refused, naming
 /// what would be accepted.
-pub fn claim_folder(out: &Path) -> anyhow::Result<()> {
+pub fn claim_folder(out: &Path) -> Result<()> {
     let marker = out.join(MARKER);
     if marker.is_file() {
         return Ok(());
     }
     if out.exists() {
         if !out.is_dir() {
-            bail!(
-                "--out {}: not a folder; give the demo a new or empty folder",
-                out.display()
-            );
+            return Err(Error::DemoOutNotFolder {
+                out: out.to_path_buf(),
+            });
         }
-        let mut entries = std::fs::read_dir(out)
-            .with_context(|| format!("--out {}: cannot read the folder", out.display()))?;
+        let mut entries = std::fs::read_dir(out).map_err(|source| Error::DemoReadOut {
+            out: out.to_path_buf(),
+            source,
+        })?;
         if entries.next().is_some() {
-            bail!(
-                "--out {}: this folder is not empty and was not made by `larc demo` (it has no {MARKER} file); the demo writes and replaces data/, pipelines/, runs/ and ground_truth/ there, so it only uses a new or empty folder, or one an earlier `larc demo` made: give another --out",
-                out.display()
-            );
+            return Err(Error::DemoOutNotEmpty {
+                out: out.to_path_buf(),
+            });
         }
     }
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("--out {}: cannot create", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|source| Error::DemoCreateOut {
+        out: out.to_path_buf(),
+        source,
+    })?;
     let text = format!(
         "This folder was made by `larc demo` (larc {}); the demo may write into it again.\n",
         larc_schemas::LARC_VERSION
@@ -140,14 +141,14 @@ fn run_one(
     pipeline: &str,
     from: &[PathBuf],
     progress: &Progress,
-) -> anyhow::Result<(PathBuf, RunReport)> {
+) -> Result<(PathBuf, RunReport)> {
     let pipelines = out.join("pipelines");
-    std::fs::create_dir_all(&pipelines)?;
+    create_dir_all(&pipelines)?;
     let file = pipelines.join(format!("{name}.toml"));
     larc_io::run_folder::write_atomic(&file, pipeline.as_bytes())?;
     let run = out.join("runs").join(name);
-    std::fs::create_dir_all(&run)?;
-    let base = std::env::current_dir()?;
+    create_dir_all(&run)?;
+    let base = std::env::current_dir().map_err(Error::CurrentDir)?;
     progress.note(&format!("demo: running {}", file.display()));
     let result = crate::run(
         &RunRequest {
@@ -182,7 +183,7 @@ fn traversal_name(file: &str) -> String {
 fn write_matches(
     path: &Path,
     tables: &[(String, String, larc_datasets::GroundTruth)],
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let mut text = String::from("query_traversal,query,reference_traversal,reference_frame\n");
     for (q, r, gt) in tables {
         for (frame, refs) in &gt.matches {
@@ -201,7 +202,7 @@ fn synthetic(
     data: &Path,
     manifest: &Manifest,
     progress: &Progress,
-) -> anyhow::Result<Vec<(String, PathBuf, RunReport)>> {
+) -> Result<Vec<(String, PathBuf, RunReport)>> {
     let mut runs = Vec::new();
     // The kidnapping experiment.
     let mut inputs = String::new();
@@ -234,7 +235,7 @@ fn synthetic(
 
     // The route experiments, one setting at a time, then combined.
     let gt_dir = req.out.join("ground_truth");
-    std::fs::create_dir_all(&gt_dir)?;
+    create_dir_all(&gt_dir)?;
     let mut combined_tables = Vec::new();
     let mut combined_inputs = String::new();
     let (mut cv, mut cr, mut cq) = (Vec::new(), Vec::new(), Vec::new());
@@ -255,20 +256,20 @@ fn synthetic(
             name_of(larc_datasets::Role::Reference),
             name_of(larc_datasets::Role::Query),
         ) else {
-            bail!(
-                "{}: setting {setting} lacks a train, reference or query traversal",
-                data.display()
-            );
+            return Err(Error::SettingIncomplete {
+                data: data.to_path_buf(),
+                setting: setting.to_owned(),
+            });
         };
         let entry = manifest
             .ground_truth
             .iter()
             .find(|g| g.setting == setting && g.query == q_short && g.reference == ref_short)
-            .with_context(|| {
-                format!(
-                    "{}: no ground truth for {setting} {q_short} → {ref_short}",
-                    data.display()
-                )
+            .ok_or_else(|| Error::NoGroundTruth {
+                data: data.to_path_buf(),
+                setting: setting.to_owned(),
+                query: q_short.clone(),
+                reference: ref_short.clone(),
             })?;
         let gt = manifest.read_ground_truth(data, entry)?;
         let tables = vec![(query.clone(), reference.clone(), gt)];
@@ -318,9 +319,11 @@ fn real(
     req: &DemoRequest,
     dir: &Path,
     progress: &Progress,
-) -> anyhow::Result<Vec<(String, PathBuf, RunReport)>> {
-    let layout = larc_datasets::detect_layout(dir)
-        .with_context(|| format!("{}: not a dataset layout larc knows", dir.display()))?;
+) -> Result<Vec<(String, PathBuf, RunReport)>> {
+    let layout = larc_datasets::detect_layout(dir).map_err(|source| Error::UnknownLayout {
+        dir: dir.to_path_buf(),
+        source: Box::new(source),
+    })?;
     match layout {
         Layout::Synthetic { root, manifest } => synthetic(req, &root, &manifest, progress),
         Layout::Traversals {
@@ -329,10 +332,9 @@ fn real(
             ..
         } => {
             if !frame_aligned || traversals.len() < 2 {
-                bail!(
-                    "{}: the demo needs at least two frame-aligned traversals (like Gardens Point); write a pipeline file for other layouts (see examples/)",
-                    dir.display()
-                );
+                return Err(Error::TooFewTraversals {
+                    dir: dir.to_path_buf(),
+                });
             }
             // Folder names as traversal names, told apart where the characters a traversal
             // name cannot hold made two of them one.
@@ -377,10 +379,11 @@ fn real(
                         toml_str(&g.path.to_string_lossy())
                     )
                 }
-                None => bail!(
-                    "{}: a single sequence needs its ground truth (a samples_GT.bmp next to it)",
-                    dir.display()
-                ),
+                None => {
+                    return Err(Error::SequenceWithoutTruth {
+                        dir: dir.to_path_buf(),
+                    });
+                }
             }
             let (run, report) = run_one(&req.out, "dataset", &text, &[], progress)?;
             Ok(vec![("dataset".to_owned(), run, report)])
@@ -419,10 +422,9 @@ fn real(
                 }
             }
             if a.is_empty() || b.is_empty() {
-                bail!(
-                    "{}: kidnapping needs at least two panoramas of some place",
-                    dir.display()
-                );
+                return Err(Error::TooFewPanoramas {
+                    dir: dir.to_path_buf(),
+                });
             }
             let all: Vec<String> = a.iter().chain(&b).cloned().collect();
             let text = format!(
@@ -435,10 +437,9 @@ fn real(
             let (run, report) = run_one(&req.out, "kidnap", &text, &[], progress)?;
             Ok(vec![("kidnap".to_owned(), run, report)])
         }
-        Layout::Mcap { .. } => bail!(
-            "{}: a folder of recordings has no ground truth the demo can use; write a pipeline file (see examples/) and use larc run",
-            dir.display()
-        ),
+        Layout::Mcap { .. } => Err(Error::RecordingsWithoutTruth {
+            dir: dir.to_path_buf(),
+        }),
     }
 }
 
@@ -447,18 +448,25 @@ fn f(v: &serde_json::Value) -> Option<f64> {
 }
 
 /// Runs the demo.
-pub fn demo(req: &DemoRequest, progress: &Progress) -> anyhow::Result<DemoReport> {
+pub fn demo(req: &DemoRequest, progress: &Progress) -> Result<DemoReport> {
     claim_folder(&req.out)?;
-    let out = req.out.canonicalize()?;
+    let out = req
+        .out
+        .canonicalize()
+        .map_err(|source| Error::DemoResolveOut {
+            out: req.out.clone(),
+            source,
+        })?;
     let req = DemoRequest {
         out: out.clone(),
         ..req.clone()
     };
     let (data, runs) = match &req.data {
         Some(dir) => {
-            let dir = dir
-                .canonicalize()
-                .with_context(|| format!("{}: no such dataset", dir.display()))?;
+            let dir = dir.canonicalize().map_err(|source| Error::NoDataset {
+                dir: dir.clone(),
+                source,
+            })?;
             (dir.clone(), real(&req, &dir, progress)?)
         }
         None => {

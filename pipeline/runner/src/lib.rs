@@ -21,9 +21,11 @@
 //! - [`demo`]: `larc demo`, the thesis' experiments on synthetic data.
 //! - [`live`]: live localisation against a run's map, one frame at a time, without a transport
 //!   (`larc localize` and the Python package call it).
+//! - [`Error`]: why any of these stopped, naming the file, node, task or shard.
 
 pub mod compute;
 pub mod demo;
+mod error;
 pub mod live;
 /// Pipeline files and their plans (the `larc-config` crate, which the report and the Zenoh
 /// nodes read too).
@@ -32,11 +34,12 @@ pub mod quality;
 pub mod ray;
 pub mod tasks;
 
+pub use error::{Error, Result};
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, bail};
 use serde::Serialize;
 
 pub use larc_config::PipelineFile;
@@ -109,8 +112,8 @@ impl Exec<'_> {
         &mut self,
         n: &plan::Node,
         inputs: Vec<String>,
-        compute: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
-    ) -> anyhow::Result<String> {
+        compute: impl FnOnce(&Path) -> Result<WrittenTable>,
+    ) -> Result<String> {
         let (name, stage, rel) = (n.name.as_str(), n.stage, n.rel.as_str());
         let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
         let key = artifact_key(
@@ -159,13 +162,13 @@ impl Exec<'_> {
             let src = root.join(&rec.path);
             let dst = self.folder.root.join(rel);
             if let Some(dir) = dst.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir)?;
+                create_dir_all(dir)?;
             }
             copy_atomic(&src, &dst)?;
             for (extra, _) in &rec.extra_files {
                 let to = self.folder.root.join(extra);
                 if let Some(dir) = to.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir)?;
+                    create_dir_all(dir)?;
                 }
                 copy_atomic(&root.join(extra), &to)?;
             }
@@ -187,11 +190,14 @@ impl Exec<'_> {
         }
         let path = self.folder.root.join(rel);
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("{}: cannot create", dir.display()))?;
+            create_dir_all(dir)?;
         }
         let t = Instant::now();
-        let written = compute(&path).with_context(|| format!("stage {stage}, artifact {name}"))?;
+        let written = compute(&path).map_err(|e| Error::Stage {
+            stage,
+            artifact: name.to_owned(),
+            source: Box::new(e),
+        })?;
         let wall_s = t.elapsed().as_secs_f64();
         let rec = artifact_record(n, &self.folder.root, inputs, key, &written, wall_s)?;
         self.folder.record(name, rec)?;
@@ -210,27 +216,55 @@ impl Exec<'_> {
     }
 }
 
-fn copy_atomic(src: &Path, dst: &Path) -> anyhow::Result<()> {
+/// `std::fs::create_dir_all`, its error naming the folder.
+pub(crate) fn create_dir_all(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::CreateFolder {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+fn copy_atomic(src: &Path, dst: &Path) -> Result<()> {
     let dir = dst
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let tmp = larc_io::tables::temporary_output(dir, "copy")?;
+    let tmp = larc_io::tables::temporary_output(dir, "copy").map_err(|source| {
+        Error::CreateTemporary {
+            dir: dir.to_path_buf(),
+            source,
+        }
+    })?;
     // fs::copy also copies the source's permission bits; the copy keeps a new file's mode.
-    let mode = tmp.as_file().metadata()?.permissions();
-    std::fs::copy(src, tmp.path()).with_context(|| format!("copying {}", src.display()))?;
-    std::fs::set_permissions(tmp.path(), mode)?;
-    tmp.as_file().sync_all()?;
-    tmp.persist(dst)
-        .map_err(|e| e.error)
-        .with_context(|| format!("{}: cannot rename into place", dst.display()))?;
+    let mode_error = |source| Error::CopyMode {
+        path: dst.to_path_buf(),
+        source,
+    };
+    let mode = tmp.as_file().metadata().map_err(mode_error)?.permissions();
+    std::fs::copy(src, tmp.path()).map_err(|source| Error::Copy {
+        src: src.to_path_buf(),
+        source,
+    })?;
+    std::fs::set_permissions(tmp.path(), mode).map_err(mode_error)?;
+    tmp.as_file().sync_all().map_err(|source| Error::Sync {
+        path: dst.to_path_buf(),
+        source,
+    })?;
+    tmp.persist(dst).map_err(|e| Error::Rename {
+        path: dst.to_path_buf(),
+        source: e.error,
+    })?;
     Ok(())
 }
 
-pub(crate) fn file_identity(path: &Path) -> anyhow::Result<String> {
+pub(crate) fn file_identity(path: &Path) -> Result<String> {
     if path.is_dir() {
         // A folder of images: its files' names and contents, in natural order.
-        let mut files: Vec<PathBuf> = std::fs::read_dir(path)?
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|source| Error::List {
+                path: path.to_path_buf(),
+                source,
+            })?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .collect();
         files.sort_by(|a, b| larc_decode::natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
@@ -242,8 +276,10 @@ pub(crate) fn file_identity(path: &Path) -> anyhow::Result<String> {
                     .unwrap_or_default()
                     .as_bytes(),
             );
-            let meta =
-                std::fs::metadata(&f).with_context(|| format!("{}: cannot read", f.display()))?;
+            let meta = std::fs::metadata(&f).map_err(|source| Error::Read {
+                path: f.clone(),
+                source,
+            })?;
             if meta.is_dir() {
                 h.update(file_identity(&f)?.as_bytes());
             } else if meta.is_file() {
@@ -277,7 +313,7 @@ pub(crate) fn artifact_record(
     key: String,
     written: &WrittenTable,
     wall_s: f64,
-) -> anyhow::Result<ArtifactRecord> {
+) -> Result<ArtifactRecord> {
     let provenance = larc_io::tables::peek(&root.join(&n.rel))
         .ok()
         .and_then(|(p, _, _)| p);
@@ -304,7 +340,7 @@ pub(crate) fn artifact_record(
             .extras
             .iter()
             .map(|e| Ok((e.clone(), larc_io::tables::hash_file(&root.join(e))?)))
-            .collect::<anyhow::Result<_>>()?,
+            .collect::<Result<_>>()?,
         learned,
     })
 }
@@ -312,21 +348,21 @@ pub(crate) fn artifact_record(
 /// Refuses a run folder that is one of the pipeline's inputs or holds one: the run writes
 /// and replaces files there (tables, `pipeline.toml`, `manifest.json`, temporaries it cleans
 /// up), so an input inside it could be replaced.
-pub(crate) fn refuse_inputs_in_run_folder(
-    pipeline: &PipelineFile,
-    root: &Path,
-) -> anyhow::Result<()> {
-    let root_meta = std::fs::metadata(root)?;
+pub(crate) fn refuse_inputs_in_run_folder(pipeline: &PipelineFile, root: &Path) -> Result<()> {
+    let root_meta = std::fs::metadata(root).map_err(|source| Error::Read {
+        path: root.to_path_buf(),
+        source,
+    })?;
     for (name, input) in &pipeline.inputs {
         for file in input.files() {
             let mut at = Some(file.as_path());
             while let Some(p) = at {
                 if std::fs::metadata(p).is_ok_and(|m| larc_io::tables::same_file(&m, &root_meta)) {
-                    bail!(
-                        "[inputs.{name}] {} is inside the run folder {} (or is it): a run writes and replaces files in its folder; give --out a folder of its own",
-                        file.display(),
-                        root.display()
-                    );
+                    return Err(Error::InputInRunFolder {
+                        input: name.clone(),
+                        file: file.clone(),
+                        root: root.to_path_buf(),
+                    });
                 }
                 at = p.parent();
             }
@@ -337,7 +373,7 @@ pub(crate) fn refuse_inputs_in_run_folder(
 
 /// Runs a pipeline into the run folder `req.out`; `base` is where relative paths of the pipeline
 /// file (and of `--from`) are resolved from. The working directory is not used.
-pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result<RunReport> {
+pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> Result<RunReport> {
     let mut from = Vec::new();
     for dir in &req.from {
         let dir = absolute(base, dir);
@@ -359,11 +395,16 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
         let mut inputs = Vec::with_capacity(node.inputs.len());
         for i in &node.inputs {
             inputs.push(match i {
-                plan::Source::Node(n) => hashes.get(n).cloned().with_context(|| {
-                    format!("{}: its input {n} is not in the plan before it", node.name)
-                })?,
-                plan::Source::File(f) => file_identity(f)
-                    .with_context(|| format!("{}: input {}", node.name, f.display()))?,
+                plan::Source::Node(n) => {
+                    hashes
+                        .get(n)
+                        .cloned()
+                        .ok_or_else(|| Error::InputNotPlanned {
+                            node: node.name.clone(),
+                            input: n.clone(),
+                        })?
+                }
+                plan::Source::File(f) => input_identity(&node.name, f)?,
             });
         }
         let hash = exec.node(&node, inputs, |out| {
@@ -382,6 +423,15 @@ pub fn run(req: &RunRequest, base: &Path, progress: &Progress) -> anyhow::Result
     })
 }
 
+/// The identity of file `f`, an input of node `node`.
+pub(crate) fn input_identity(node: &str, f: &Path) -> Result<String> {
+    file_identity(f).map_err(|e| Error::Input {
+        node: node.to_owned(),
+        path: f.to_path_buf(),
+        source: Box::new(e),
+    })
+}
+
 /// What every engine does first: opens the run folder of `pipeline` at `out` (relative to
 /// `base`; created if new, refused if it holds an input), writes its `pipeline.toml` and
 /// removes the artifacts of an earlier pipeline that this one does not make. The folder and the
@@ -391,7 +441,7 @@ pub(crate) fn open_run(
     base: &Path,
     out: &Path,
     progress: &Progress,
-) -> anyhow::Result<(RunFolder, Vec<plan::Node>)> {
+) -> Result<(RunFolder, Vec<plan::Node>)> {
     let root = run_root(base, out)?;
     refuse_inputs_in_run_folder(pipeline, &root)?;
     let mut folder = RunFolder::open(&root)?;
@@ -402,12 +452,14 @@ pub(crate) fn open_run(
 }
 
 /// The run folder `out` (relative to `base`), created if new, as an absolute path.
-pub fn run_root(base: &Path, out: &Path) -> anyhow::Result<PathBuf> {
+pub fn run_root(base: &Path, out: &Path) -> Result<PathBuf> {
     let out = absolute(base, out);
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("{}: cannot create the run folder", out.display()))?;
+    std::fs::create_dir_all(&out).map_err(|source| Error::CreateRunFolder {
+        path: out.clone(),
+        source,
+    })?;
     out.canonicalize()
-        .with_context(|| format!("{}: cannot resolve the run folder", out.display()))
+        .map_err(|source| Error::ResolveRunFolder { path: out, source })
 }
 
 /// A run folder belongs to one pipeline: removes (and names) the artifacts of an earlier
@@ -417,7 +469,7 @@ pub(crate) fn drop_other_pipelines_artifacts(
     folder: &mut RunFolder,
     nodes: &[plan::Node],
     progress: &Progress,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let keep = nodes.iter().map(|n| n.name.clone()).collect();
     let gone = folder.retain_only(&keep)?;
     if !gone.is_empty() {
@@ -437,11 +489,11 @@ pub fn resolve_pipeline(
     req: &RunRequest,
     base: &Path,
     from: Option<&Path>,
-) -> anyhow::Result<PipelineFile> {
+) -> Result<PipelineFile> {
     let mut pipeline = match (&req.pipeline, from) {
         (Some(p), _) => PipelineFile::read(&absolute(base, p), &req.sets)?,
         (None, Some(dir)) => PipelineFile::read(&dir.join("pipeline.toml"), &req.sets)?,
-        (None, None) => bail!("give a pipeline file, or --from RUN to start from a run's pipeline"),
+        (None, None) => return Err(Error::NoPipeline),
     };
     pipeline.resolve_paths(base);
     pipeline.check_inputs()?;
@@ -453,7 +505,7 @@ pub fn resolve_pipeline(
 pub(crate) fn filter_models<'a>(
     root: &Path,
     queries: impl Iterator<Item = &'a String>,
-) -> anyhow::Result<serde_json::Value> {
+) -> Result<serde_json::Value> {
     let mut models = serde_json::Map::new();
     for q in queries {
         let rel = format!("posteriors/{q}.parquet");
@@ -496,14 +548,16 @@ pub(crate) fn filter_models<'a>(
     Ok(serde_json::Value::Object(models))
 }
 
-pub(crate) fn read_kidnap_json(root: &Path, wanted: bool) -> anyhow::Result<serde_json::Value> {
+pub(crate) fn read_kidnap_json(root: &Path, wanted: bool) -> Result<serde_json::Value> {
     if !wanted {
         return Ok(serde_json::Value::Null);
     }
     let path = root.join("kidnap/outcome.json");
-    Ok(serde_json::from_str(
-        &std::fs::read_to_string(&path).with_context(|| path.display().to_string())?,
-    )?)
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(source) => return Err(Error::ReadKidnapOutcome { path, source }),
+    };
+    serde_json::from_str(&text).map_err(|source| Error::NotKidnapOutcome { path, source })
 }
 
 pub(crate) fn read_metrics_json(root: &Path) -> Option<serde_json::Value> {

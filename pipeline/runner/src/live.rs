@@ -18,11 +18,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
 use larc_schemas::frames::Frame;
 use larc_schemas::location_index::LocationCatalog;
 use larc_tfidf::{Grouping, Scorer, TfidfIndex};
 use serde::Serialize;
+
+use crate::{Error, Result};
 
 pub struct WordsMap {
     pub vocabulary: larc_clustering::Vocabulary,
@@ -63,16 +64,20 @@ pub struct Map {
 impl Map {
     /// Loads `RUN/vocabulary.parquet`, `RUN/location_index.parquet` and the parameters of
     /// `RUN/pipeline.toml` (and the reference frames' timestamps from `RUN/frames/`).
-    pub fn load(run: &Path) -> anyhow::Result<Map> {
-        let pipeline = crate::PipelineFile::read(&run.join("pipeline.toml"), &[])
-            .with_context(|| format!("{}: not a run folder", run.display()))?;
+    pub fn load(run: &Path) -> Result<Map> {
+        let pipeline =
+            crate::PipelineFile::read(&run.join("pipeline.toml"), &[]).map_err(|source| {
+                Error::NotRunFolder {
+                    path: run.to_path_buf(),
+                    source: Box::new(source),
+                }
+            })?;
         let score = pipeline.tfidf.score_params();
         if score.query != Grouping::Image {
-            bail!(
-                "{}: the run scores `{}` queries; live localisation scores one image at a time (tfidf.query = \"image\")",
-                run.display(),
-                score.query
-            );
+            return Err(Error::MapGroupQueries {
+                run: run.to_path_buf(),
+                query: score.query,
+            });
         }
         verify_map(run, &pipeline)?;
         let (evidence, catalog) = evidence_of(run, &pipeline, score)?;
@@ -102,7 +107,7 @@ impl Map {
 
 /// Checks the map's tables against the run's manifest before any is loaded: a robot must not
 /// localise against a table that changed after the run made it.
-fn verify_map(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Result<()> {
+fn verify_map(run: &Path, pipeline: &crate::PipelineFile) -> Result<()> {
     let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
     let refs = &pipeline.roles.reference;
     let mut files: Vec<String> = if pipeline.profile == crate::pipeline_file::Profile::Thesis {
@@ -126,8 +131,12 @@ fn verify_map(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Result<()> 
                 .filter(present),
         );
     }
-    larc_io::run_folder::verify_files(run, &manifest, &files)
-        .with_context(|| format!("--map {}: the map cannot be trusted", run.display()))
+    larc_io::run_folder::verify_files(run, &manifest, &files).map_err(|source| {
+        Error::UntrustedMap {
+            run: run.to_path_buf(),
+            source: Box::new(source),
+        }
+    })
 }
 
 /// What a run's frames are scored against, by its profile, and the map's locations.
@@ -135,13 +144,12 @@ fn evidence_of(
     run: &Path,
     pipeline: &crate::PipelineFile,
     score: larc_tfidf::ScoreParams,
-) -> anyhow::Result<(Evidence, LocationCatalog)> {
+) -> Result<(Evidence, LocationCatalog)> {
     use crate::pipeline_file::Profile;
     if pipeline.profile == Profile::Baseline {
-        bail!(
-            "{}: the run's profile is baseline, SeqSLAM as published, whose search looks ahead of each frame; live localisation takes a map run of profile robust, fused or thesis",
-            run.display()
-        );
+        return Err(Error::BaselineMap {
+            run: run.to_path_buf(),
+        });
     }
     let mut catalog = None;
     let words = if matches!(pipeline.profile, Profile::Thesis | Profile::Fused) {
@@ -172,11 +180,10 @@ fn evidence_of(
         if let Some(cat) = &catalog
             && *cat != map.catalog
         {
-            bail!(
-                "{}: the {} channel's map has other locations than the run's first channel",
-                run.display(),
-                c.name()
-            );
+            return Err(Error::ChannelLocations {
+                run: run.to_path_buf(),
+                channel: c.name(),
+            });
         }
         catalog.get_or_insert_with(|| map.catalog.clone());
         global.push(GlobalEvidence {
@@ -190,7 +197,7 @@ fn evidence_of(
     } else {
         None
     };
-    let catalog = catalog.context("the run's profile has no channel")?;
+    let catalog = catalog.ok_or(Error::NoChannel)?;
     Ok((
         Evidence {
             words,
@@ -203,7 +210,7 @@ fn evidence_of(
 
 /// The channels' exponents a fused run learned: those of its first query traversal's fused
 /// scores (`larc.calibration`), the robot's own camera against this map.
-fn fusion_weights_of(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Result<Vec<f64>> {
+fn fusion_weights_of(run: &Path, pipeline: &crate::PipelineFile) -> Result<Vec<f64>> {
     for (_, origin, prov) in query_provenances(run, pipeline, "scores", larc_schemas::Table::Scores)
     {
         let prov = prov?;
@@ -212,10 +219,9 @@ fn fusion_weights_of(run: &Path, pipeline: &crate::PipelineFile) -> anyhow::Resu
             return Ok(c.single_frame);
         }
     }
-    bail!(
-        "{}: the run fuses its channels, but no scores table holds the learned channel weights; run `larc run` to the end first",
-        run.display()
-    )
+    Err(Error::NoFusionWeights {
+        run: run.to_path_buf(),
+    })
 }
 
 /// The provenance of each query traversal's `table` in the run folder (`scores/<q>` or
@@ -226,13 +232,18 @@ fn query_provenances<'a>(
     pipeline: &'a crate::PipelineFile,
     folder: &'a str,
     table: larc_schemas::Table,
-) -> impl Iterator<Item = (&'a str, String, anyhow::Result<larc_schemas::Provenance>)> + 'a {
+) -> impl Iterator<
+    Item = (
+        &'a str,
+        String,
+        larc_io::tables::Result<larc_schemas::Provenance>,
+    ),
+> + 'a {
     pipeline.roles.queries.iter().filter_map(move |q| {
         let path = run.join(folder).join(format!("{q}.parquet"));
         path.is_file().then(|| {
-            let prov = larc_io::tables::TableReader::open(&path, table)
-                .map(|r| r.provenance_or_default())
-                .map_err(anyhow::Error::from);
+            let prov =
+                larc_io::tables::TableReader::open(&path, table).map(|r| r.provenance_or_default());
             (q.as_str(), path.display().to_string(), prov)
         })
     })
@@ -244,7 +255,7 @@ fn query_provenances<'a>(
 fn filter_model_of(
     run: &Path,
     pipeline: &crate::PipelineFile,
-) -> anyhow::Result<(larc_hmm::Params, String)> {
+) -> Result<(larc_hmm::Params, String)> {
     if pipeline.hmm.learn.is_none() && pipeline.hmm.calibrate.is_none() {
         return Ok((
             pipeline.hmm.clone(),
@@ -272,10 +283,9 @@ fn filter_model_of(
             return Ok((fm.params, source));
         }
     }
-    bail!(
-        "{}: the run learns its HMM ([hmm.learn]) or calibrates its observations ([hmm.calibrate]) but no posteriors table holds what it learned; run `larc run` to the end first",
-        run.display()
-    )
+    Err(Error::NothingLearned {
+        run: run.to_path_buf(),
+    })
 }
 
 /// One of the most probable locations.
@@ -373,7 +383,7 @@ struct Observed {
 }
 
 impl<'m> Localizer<'m> {
-    pub fn new(map: &'m Map) -> anyhow::Result<Localizer<'m>> {
+    pub fn new(map: &'m Map) -> Result<Localizer<'m>> {
         let filter = larc_hmm::ForwardFilter::new(&map.catalog, &map.hmm)?;
         let words = map.evidence.words.as_deref().map(|w| WordsScorer {
             map: w,
@@ -393,14 +403,14 @@ impl<'m> Localizer<'m> {
     /// Relocalises when the evidence that the robot is lost exceeds `threshold` nats (the
     /// default is [`larc_hmm::DEFAULT_LOST_AFTER`]), or never with `None`: the thesis' filter,
     /// which the offline route run is.
-    pub fn relocalise_after(mut self, threshold: Option<f64>) -> anyhow::Result<Localizer<'m>> {
+    pub fn relocalise_after(mut self, threshold: Option<f64>) -> Result<Localizer<'m>> {
         self.lost = threshold.map(larc_hmm::Relocaliser::new).transpose()?;
         Ok(self)
     }
 
     /// The evidence of one frame, by the map's profile: each channel's scores, fused with the
     /// map run's exponents when it has several ([`larc_kernels::fusion`]).
-    fn observe(&mut self, frame: &Frame, key: &str) -> anyhow::Result<Observed> {
+    fn observe(&mut self, frame: &Frame, key: &str) -> Result<Observed> {
         let n = self.map.catalog.len();
         let mut channels: Vec<Vec<(u32, f64)>> = Vec::new();
         for g in &self.map.evidence.global {
@@ -423,11 +433,20 @@ impl<'m> Localizer<'m> {
             let kps = w
                 .detector
                 .detect_frame(frame, &w.map.keypoints)
-                .with_context(|| format!("{key}: keypoints"))?;
+                .map_err(|source| Error::FrameKeypoints {
+                    key: key.to_owned(),
+                    source,
+                })?;
             let described = larc_histograms::describe_frame(frame, &kps.rows, &w.map.histograms)
-                .with_context(|| format!("{key}: histograms"))?;
+                .map_err(|source| Error::FrameHistograms {
+                    key: key.to_owned(),
+                    source,
+                })?;
             let words = larc_kernels::vocabulary::words_batch(&w.map.vocabulary, &described.rows)
-                .with_context(|| format!("{key}: words"))?;
+                .map_err(|e| Error::FrameWords {
+                key: key.to_owned(),
+                source: Box::new(Error::Kernels(e)),
+            })?;
             channels.push(
                 w.scorer
                     .score_words(&words, &w.terms)
@@ -492,7 +511,7 @@ impl<'m> Localizer<'m> {
     }
 
     /// Localises one frame: returns the estimate without its publish stamps.
-    pub fn step(&mut self, frame: &Frame, key: &str, receive_ns: i64) -> anyhow::Result<Estimate> {
+    pub fn step(&mut self, frame: &Frame, key: &str, receive_ns: i64) -> Result<Estimate> {
         let t0 = Instant::now();
         let observed = self.observe(frame, key)?;
         self.filter.step(&observed.observation)?;

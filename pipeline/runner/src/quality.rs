@@ -13,10 +13,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context;
 use larc_io::progress::Progress;
 
-use crate::{RunReport, RunRequest};
+use crate::{Error, Result, RunReport, RunRequest, create_dir_all};
 
 /// One pipeline of the benchmark: its name, the pipeline text (inputs, roles, ground truth)
 /// and the query traversals to report, with the reference each follows.
@@ -52,11 +51,14 @@ pub fn quality(
     profiles: &[&str],
     sets: &[String],
     progress: &Progress,
-) -> anyhow::Result<Vec<QualityRow>> {
+) -> Result<Vec<QualityRow>> {
     let shared = shared
         .canonicalize()
-        .with_context(|| format!("{}: the shared datasets are not there", shared.display()))?;
-    std::fs::create_dir_all(work)?;
+        .map_err(|source| Error::NoSharedData {
+            path: shared.to_path_buf(),
+            source,
+        })?;
+    create_dir_all(work)?;
     let mut cases = gardens_point_cases(&shared, work, progress)?;
     cases.push(rtab_case(&shared));
     cases.push(combined_case(&shared)?);
@@ -64,8 +66,8 @@ pub fn quality(
     for case in &cases {
         // One pipeline per case; each profile is a --set of it.
         let pipeline = work.join("pipelines").join(format!("{}.toml", case.name));
-        std::fs::create_dir_all(pipeline.parent().unwrap_or(work))?;
-        std::fs::write(&pipeline, &case.text)?;
+        create_dir_all(pipeline.parent().unwrap_or(work))?;
+        write(&pipeline, case.text.as_bytes())?;
         for profile in profiles {
             progress.note(&format!(
                 "bench quality: {} with profile {profile}",
@@ -86,7 +88,11 @@ pub fn quality(
                 work,
                 &Progress::hidden(),
             )
-            .with_context(|| format!("{} with profile {profile}", case.name))?;
+            .map_err(|e| Error::BenchRun {
+                case: case.name.clone(),
+                profile: (*profile).to_owned(),
+                source: Box::new(e),
+            })?;
             let run_s = t.elapsed().as_secs_f64();
             let label = if sets.is_empty() {
                 (*profile).to_owned()
@@ -100,12 +106,7 @@ pub fn quality(
 }
 
 /// The rows of one run: its queries' metrics from `metrics.json`.
-fn rows_of(
-    case: &Case,
-    profile: &str,
-    report: &RunReport,
-    run_s: f64,
-) -> anyhow::Result<Vec<QualityRow>> {
+fn rows_of(case: &Case, profile: &str, report: &RunReport, run_s: f64) -> Result<Vec<QualityRow>> {
     let m = &report.metrics;
     let frontend: f64 = report
         .nodes
@@ -132,8 +133,12 @@ fn rows_of(
             pair: format!("{r} → {q}"),
             size: size.clone(),
             profile: profile.to_owned(),
-            lar_recall_at_1: num(&lar["recall_at_1"]).context("no LA-R Recall@1")?,
-            larc_recall_at_1: num(&m["larc"][q]["recall_at_1"]).context("no LA-RC Recall@1")?,
+            lar_recall_at_1: num(&lar["recall_at_1"]).ok_or(Error::NoMetric {
+                metric: "LA-R Recall@1",
+            })?,
+            larc_recall_at_1: num(&m["larc"][q]["recall_at_1"]).ok_or(Error::NoMetric {
+                metric: "LA-RC Recall@1",
+            })?,
             roc_auc: num(&lar["roc_auc"]),
             pr_auc: num(&lar["pr_auc"]),
             misses_at_10: if case.misses {
@@ -150,16 +155,12 @@ fn rows_of(
 
 /// Gardens Point at its own size and downsampled: day_left the map of day_right and
 /// night_right, day_right the map of night_right.
-fn gardens_point_cases(
-    shared: &Path,
-    work: &Path,
-    progress: &Progress,
-) -> anyhow::Result<Vec<Case>> {
+fn gardens_point_cases(shared: &Path, work: &Path, progress: &Progress) -> Result<Vec<Case>> {
     let mcap = |t: &str| shared.join(format!("fixtures/mcap/gardens_point_{t}.mcap"));
     let mut cases = Vec::new();
     for size in [None, Some((160, 120)), Some((64, 32))] {
         let label = size.map_or("native".to_owned(), |(w, h)| format!("{w}x{h}"));
-        let path = |t: &str| -> anyhow::Result<PathBuf> {
+        let path = |t: &str| -> Result<PathBuf> {
             match size {
                 None => Ok(mcap(t)),
                 Some(wh) => downsampled(
@@ -178,7 +179,7 @@ fn gardens_point_cases(
                     path(t)?.display().to_string()
                 ))
             })
-            .collect::<anyhow::Result<String>>()?;
+            .collect::<Result<String>>()?;
         for (map, queries) in [
             ("day_left", &["day_right", "night_right"][..]),
             ("day_right", &["night_right"][..]),
@@ -220,11 +221,13 @@ fn rtab_case(shared: &Path) -> Case {
 
 /// `examples/combined.toml` (Gardens Point day_left and RTAB-Map lap 1 as two routes of one
 /// map), its paths made absolute and its profile left to the run.
-fn combined_case(shared: &Path) -> anyhow::Result<Case> {
+fn combined_case(shared: &Path) -> Result<Case> {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let example = repo.join("examples/combined.toml");
-    let text = std::fs::read_to_string(&example)
-        .with_context(|| format!("{}: cannot read", example.display()))?;
+    let text = std::fs::read_to_string(&example).map_err(|source| Error::Read {
+        path: example.clone(),
+        source,
+    })?;
     let shared_text = shared.display().to_string();
     let text: String = text
         .lines()
@@ -259,12 +262,12 @@ fn downsampled(
     dir: &Path,
     (w, h): (u32, u32),
     progress: &Progress,
-) -> anyhow::Result<PathBuf> {
+) -> Result<PathBuf> {
     let done = dir.join(".complete");
     if done.is_file() {
         return Ok(dir.to_path_buf());
     }
-    std::fs::create_dir_all(dir)?;
+    create_dir_all(dir)?;
     let frames = dir.with_extension("frames.parquet");
     larc_ingest::decode::decode(
         &larc_ingest::decode::DecodeRequest {
@@ -284,16 +287,30 @@ fn downsampled(
         for f in larc_schemas::frames::from_batch(&batch?, &origin)? {
             let rgb = larc_schemas::pixels::decode_rgb(f.format, f.width, f.height, &f.data)?;
             let img = image::RgbImage::from_raw(rgb.width, rgb.height, rgb.pixels)
-                .context("a decoded frame of the wrong size")?;
+                .ok_or(Error::FrameSize)?;
             let small = image::imageops::thumbnail(&img, w, h);
             small
                 .save(dir.join(format!("{:03}.png", f.frame_index)))
-                .with_context(|| format!("{}: cannot write", dir.display()))?;
+                .map_err(|source| Error::WriteImage {
+                    dir: dir.to_path_buf(),
+                    source,
+                })?;
         }
     }
-    std::fs::remove_file(&frames)?;
-    std::fs::write(&done, b"")?;
+    std::fs::remove_file(&frames).map_err(|source| Error::Remove {
+        path: frames.clone(),
+        source,
+    })?;
+    write(&done, b"")?;
     Ok(dir.to_path_buf())
+}
+
+/// `std::fs::write`, its error naming the file.
+fn write(path: &Path, bytes: &[u8]) -> Result<()> {
+    std::fs::write(path, bytes).map_err(|source| Error::Write {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The rows as one Markdown table.

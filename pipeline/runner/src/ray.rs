@@ -19,10 +19,11 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
-
 use crate::tasks::{STATE, TaskOutcome, TaskPlan, tasks_of};
-use crate::{NodeReport, NodeStatus, RunReport, RunRequest, read_metrics_json, resolve_pipeline};
+use crate::{
+    Error, NodeReport, NodeStatus, Result, RunReport, RunRequest, read_metrics_json,
+    resolve_pipeline,
+};
 use larc_io::progress::Progress;
 use larc_io::run_folder::write_atomic;
 use larc_kernels::stage::StageId;
@@ -75,16 +76,16 @@ pub fn run(
     base: &Path,
     options: &RayOptions,
     progress: &Progress,
-) -> anyhow::Result<RunReport> {
+) -> Result<RunReport> {
     if !req.from.is_empty() {
-        bail!("--from copies artifacts of another run folder; use it with the local engine");
+        return Err(Error::RayFrom);
     }
     let batch = StageId::Keypoints.batch_rows();
     if options.shard_frames == 0 || !(options.shard_frames as usize).is_multiple_of(batch) {
-        bail!(
-            "--shard-frames {}: shards are whole read batches of {batch} frames; give a multiple of {batch}",
-            options.shard_frames
-        );
+        return Err(Error::ShardFrames {
+            given: options.shard_frames,
+            batch,
+        });
     }
     let pipeline = resolve_pipeline(req, base, None)?;
     let (mut folder, nodes) = crate::open_run(&pipeline, base, &req.out, progress)?;
@@ -106,8 +107,7 @@ pub fn run(
         options.shard_frames,
     );
     let state = root.join(STATE);
-    std::fs::create_dir_all(&state)
-        .with_context(|| format!("{}: cannot create", state.display()))?;
+    crate::create_dir_all(&state)?;
     write_atomic(
         &TaskPlan::path(&root),
         serde_json::to_string_pretty(&plan)?.as_bytes(),
@@ -130,12 +130,9 @@ pub fn run(
     let records = crate::tasks::Records::open(&root)?;
     let mut reports = Vec::new();
     for n in &nodes {
-        let rec = records.node(&n.name)?.with_context(|| {
-            format!(
-                "{}: the Ray driver reported its task done, but the artifact has no record whose files match ({}); the run is not complete. Run the same command again: tasks whose outputs are intact are not run again",
-                n.name,
-                root.join(STATE).join("records").display()
-            )
+        let rec = records.node(&n.name)?.ok_or_else(|| Error::NoRecord {
+            node: n.name.clone(),
+            records: root.join(STATE).join("records"),
         })?;
         let outcome = outcomes.iter().find(|o| o.task == n.name);
         reports.push(NodeReport {
@@ -151,8 +148,7 @@ pub fn run(
         folder.record(&n.name, rec)?;
     }
     // The run is in the manifest; the tasks' state is not needed any more.
-    std::fs::remove_dir_all(&state)
-        .with_context(|| format!("{}: cannot remove", state.display()))?;
+    remove_dir_all(&state)?;
     let mut tasks = std::collections::BTreeMap::new();
     for t in &plan.tasks {
         *tasks.entry(t.work.kind().to_owned()).or_insert(0) += 1;
@@ -165,19 +161,33 @@ pub fn run(
     })
 }
 
+/// `std::fs::remove_dir_all`, its error naming the folder.
+fn remove_dir_all(dir: &Path) -> Result<()> {
+    std::fs::remove_dir_all(dir).map_err(|source| Error::Remove {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
 /// Removes the task state of a run that finished nothing; the driver's log, which the error
 /// names, is kept in the temporary folder (the error then names it there).
-fn remove_state(state: &Path, e: anyhow::Error) -> anyhow::Error {
+fn remove_state(state: &Path, mut e: Error) -> Error {
     let log = state.join("driver.log");
-    let mut text = format!("{e:#}");
     if std::fs::metadata(&log).is_ok_and(|m| m.len() > 0) {
         let kept = std::env::temp_dir().join(format!("larc-ray-driver.{}.log", std::process::id()));
         if std::fs::copy(&log, &kept).is_ok() {
-            text = text.replace(&log.display().to_string(), &kept.display().to_string());
+            // Only the errors that quote the log ([`log_tail`]) name it.
+            if let Error::ConnectTimeout { log: tail, .. }
+            | Error::RayFailed { log: tail, .. }
+            | Error::DriverExited { log: tail, .. }
+            | Error::DriverUnfinished { log: tail, .. } = &mut e
+            {
+                *tail = tail.replace(&log.display().to_string(), &kept.display().to_string());
+            }
         }
     }
     let _ = std::fs::remove_dir_all(state);
-    anyhow::anyhow!(text)
+    e
 }
 
 /// Whether a task of the run in `state` has a record (node or shard): its output is worth
@@ -244,17 +254,16 @@ fn drive(
     plan: &TaskPlan,
     options: &RayOptions,
     progress: &Progress,
-) -> anyhow::Result<Vec<TaskOutcome>> {
+) -> Result<Vec<TaskOutcome>> {
     let state = root.join(STATE);
     // Attempt markers count this run's attempts only.
     let attempts = state.join("attempts");
     if attempts.exists() {
-        std::fs::remove_dir_all(&attempts)
-            .with_context(|| format!("{}: cannot remove", attempts.display()))?;
+        remove_dir_all(&attempts)?;
     }
     let larc = match &options.larc {
         Some(p) => p.clone(),
-        None => std::env::current_exe().context("the path of this larc binary")?,
+        None => std::env::current_exe().map_err(Error::CurrentExe)?,
     };
     let driver_plan = write_driver_plan(root, &state, plan, &larc)?;
     let driver = state.join("larc_ray_driver.py");
@@ -272,7 +281,7 @@ fn drive(
             tempfile::Builder::new()
                 .prefix("larc-ray.")
                 .tempdir_in("/tmp")
-                .context("a temporary folder for a local Ray cluster")?,
+                .map_err(Error::RayTempFolder)?,
         )
     } else {
         None
@@ -291,20 +300,20 @@ fn drive(
             .arg(options.retry_failed.to_string());
     }
     let log_path = state.join("driver.log");
-    let log = std::fs::File::create(&log_path)
-        .with_context(|| format!("{}: cannot create", log_path.display()))?;
+    let log = std::fs::File::create(&log_path).map_err(|source| Error::CreateDriverLog {
+        path: log_path.clone(),
+        source,
+    })?;
     let mut child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(log)
         .spawn()
-        .with_context(|| {
-            format!(
-                "cannot start the Ray driver with `{}`: install Ray for it (`python3 -m venv V && V/bin/pip install ray==2.61.0`) and give it with --ray-python V/bin/python or LARC_RAY_PYTHON",
-                python.display()
-            )
+        .map_err(|source| Error::StartDriver {
+            python: python.clone(),
+            source,
         })?;
-    let stdout = child.stdout.take().context("the Ray driver's output")?;
+    let stdout = child.stdout.take().ok_or(Error::NoDriverOutput)?;
     // The driver's lines arrive on a channel, so that every wait below has a bound.
     let (tx, rx) = mpsc::channel::<std::io::Result<String>>();
     std::thread::spawn(move || {
@@ -335,7 +344,7 @@ fn drive(
                     Err(e) => {
                         let _ = child.kill();
                         let _ = child.wait();
-                        return Err(e).context("reading the Ray driver's output");
+                        return Err(Error::ReadDriverOutput(e));
                     }
                 };
                 if let Ok(e) = serde_json::from_str::<Event>(&line) {
@@ -349,17 +358,13 @@ fn drive(
                     let _ = child.kill();
                     let _ = child.wait();
                     progress.finish();
-                    bail!(
-                        "{target} did not start the run within {:.0} s ({}): is it a Ray head's GCS address (HOST:PORT of `ray start --head --port=PORT`), and is {} a Python with Ray? (--connect-timeout waits longer){}",
-                        options.connect_timeout.as_secs_f64(),
-                        if events.connecting {
-                            "it answered, but ray.init did not return"
-                        } else {
-                            "the driver reported nothing"
-                        },
-                        python.display(),
-                        log_tail(&log_path)
-                    );
+                    return Err(Error::ConnectTimeout {
+                        target,
+                        seconds: options.connect_timeout.as_secs_f64(),
+                        answered: events.connecting,
+                        python,
+                        log: log_tail(&log_path),
+                    });
                 }
                 if events.started && quiet_since.elapsed() >= Duration::from_secs(60) {
                     progress.note(&format!(
@@ -378,7 +383,7 @@ fn drive(
             }
         }
     }
-    let status = child.wait().context("waiting for the Ray driver")?;
+    let status = child.wait().map_err(Error::WaitDriver)?;
     progress.finish();
     let DriverEvents {
         outcomes,
@@ -388,33 +393,27 @@ fn drive(
         finished,
         ..
     } = events;
-    if let Some(e) = fatal {
-        bail!("Ray: {e}{}", log_tail(&log_path));
+    if let Some(error) = fatal {
+        return Err(Error::RayFailed {
+            error,
+            log: log_tail(&log_path),
+        });
     }
     if !failures.is_empty() {
-        bail!(
-            "{} task(s) did not finish; the finished ones are kept and a rerun resumes from them:\n  {}",
-            failures.len(),
-            failures.join("\n  ")
-        );
+        return Err(Error::TasksFailed { failures });
     }
     if !status.success() {
-        bail!(
-            "the Ray driver exited with {status} before the run ended{}",
-            log_tail(&log_path)
-        );
+        return Err(Error::DriverExited {
+            status,
+            log: log_tail(&log_path),
+        });
     }
     if !driver_started || !finished {
-        bail!(
-            "the Ray driver (`{}`) exited without {}: no task was run through Ray. Is it a Python with Ray 2.61 (`V/bin/python -c 'import ray'`)?{}",
-            python.display(),
-            if driver_started {
-                "reporting that its tasks finished"
-            } else {
-                "reaching a cluster"
-            },
-            log_tail(&log_path)
-        );
+        return Err(Error::DriverUnfinished {
+            python,
+            reached: driver_started,
+            log: log_tail(&log_path),
+        });
     }
     Ok(outcomes)
 }
@@ -462,12 +461,7 @@ fn log_tail(path: &Path) -> String {
 
 /// Writes the driver's plan: every task with its dependencies and the `larc task` command
 /// line that runs it. Returns the plan's path.
-fn write_driver_plan(
-    root: &Path,
-    state: &Path,
-    plan: &TaskPlan,
-    larc: &Path,
-) -> anyhow::Result<PathBuf> {
+fn write_driver_plan(root: &Path, state: &Path, plan: &TaskPlan, larc: &Path) -> Result<PathBuf> {
     let tasks: Vec<serde_json::Value> = plan
         .tasks
         .iter()

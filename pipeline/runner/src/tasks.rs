@@ -38,11 +38,10 @@ use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
 use crate::plan::{Node, NodeKind, Source, frames_of};
-use crate::{PipelineFile, compute};
+use crate::{Error, PipelineFile, Result, compute};
 use larc_io::progress::Progress;
 use larc_io::run_folder::{ArtifactRecord, Manifest, RunFolder, artifact_key, write_atomic};
 use larc_io::tables::{self, ShardReader, ShardWriter, TableReader, TableWriter, WrittenTable};
@@ -170,32 +169,30 @@ impl TaskPlan {
         run.join(STATE).join("plan.json")
     }
 
-    pub fn read(run: &Path) -> anyhow::Result<TaskPlan> {
+    pub fn read(run: &Path) -> Result<TaskPlan> {
         let path = TaskPlan::path(run);
-        let text = std::fs::read_to_string(&path).with_context(|| {
-            format!(
-                "{}: no task plan (a distributed `larc run` writes it before its tasks run)",
-                path.display()
-            )
-        })?;
-        let plan: TaskPlan = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a larc task plan", path.display()))?;
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(source) => return Err(Error::NoTaskPlan { path, source }),
+        };
+        let plan: TaskPlan = match serde_json::from_str(&text) {
+            Ok(plan) => plan,
+            Err(source) => return Err(Error::NotTaskPlan { path, source }),
+        };
         if plan.larc_version != larc_schemas::LARC_VERSION {
-            bail!(
-                "{}: planned by larc {}, this is larc {}: every machine of a run needs the same larc",
-                path.display(),
-                plan.larc_version,
-                larc_schemas::LARC_VERSION
-            );
+            return Err(Error::PlannedByOtherLarc {
+                path,
+                planned: plan.larc_version,
+            });
         }
         Ok(plan)
     }
 
-    pub fn task(&self, id: &str) -> anyhow::Result<&Task> {
+    pub fn task(&self, id: &str) -> Result<&Task> {
         self.tasks
             .iter()
             .find(|t| t.id == id)
-            .with_context(|| format!("the run's plan has no task `{id}`"))
+            .ok_or_else(|| Error::NoTask { id: id.to_owned() })
     }
 }
 
@@ -364,13 +361,9 @@ pub fn shard_range(batches: u64, shard: u32, shards: u32) -> std::ops::Range<u64
 /// Shard `shard` of `shards` of `path`, the table `stage` streams: whole batches of the
 /// stage's [`StageId::batch_rows`], so that the shard's batches are the local stage's and the
 /// merged table is its bytes.
-fn shard_reader(
-    stage: StageId,
-    path: &Path,
-    (shard, shards): (u32, u32),
-) -> anyhow::Result<TableReader> {
+fn shard_reader(stage: StageId, path: &Path, (shard, shards): (u32, u32)) -> Result<TableReader> {
     let ([table, ..], batch) = (stage.stream_inputs(), stage.batch_rows()) else {
-        bail!("the {stage} stage is not sharded by rows");
+        return Err(Error::NotShardedByRows { stage });
     };
     let rows = tables::peek(path)?.1;
     let range = shard_range(rows.div_ceil(batch as u64), shard, shards);
@@ -421,7 +414,7 @@ fn escaped(id: &str) -> String {
 
 impl Records {
     /// The records of the run folder `root`.
-    pub fn open(root: &Path) -> anyhow::Result<Records> {
+    pub fn open(root: &Path) -> Result<Records> {
         let manifest = if root.join(larc_io::run_folder::MANIFEST).is_file() {
             RunFolder::read_manifest(root)?
         } else {
@@ -459,15 +452,14 @@ impl Records {
     }
 
     /// The record of node `name` if its file is intact: a task's record, or the manifest's.
-    pub fn node(&self, name: &str) -> anyhow::Result<Option<ArtifactRecord>> {
+    pub fn node(&self, name: &str) -> Result<Option<ArtifactRecord>> {
         let path = self.node_path(name);
         let rec = if path.is_file() {
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            Some(
-                serde_json::from_str::<ArtifactRecord>(&text)
-                    .with_context(|| format!("{}: not a task record", path.display()))?,
-            )
+            let text = read_record(&path)?;
+            match serde_json::from_str::<ArtifactRecord>(&text) {
+                Ok(rec) => Some(rec),
+                Err(source) => return Err(Error::NotTaskRecord { path, source }),
+            }
         } else {
             self.manifest.artifacts.get(name).cloned()
         };
@@ -479,14 +471,14 @@ impl Records {
 
     /// The content hash of node `name`, which must be finished (checked once per task: a task
     /// reads its inputs, it does not write them).
-    pub fn hash(&self, name: &str) -> anyhow::Result<String> {
+    pub fn hash(&self, name: &str) -> Result<String> {
         if let Some(hash) = self.hashes.borrow().get(name) {
             return Ok(hash.clone());
         }
         let hash = self
             .node(name)?
-            .with_context(|| {
-                format!("{name} is not finished (its task has not run, or its file changed)")
+            .ok_or_else(|| Error::NotFinished {
+                name: name.to_owned(),
             })?
             .hash;
         self.hashes
@@ -495,25 +487,26 @@ impl Records {
         Ok(hash)
     }
 
-    fn record_node(&self, name: &str, rec: &ArtifactRecord) -> anyhow::Result<()> {
+    fn record_node(&self, name: &str, rec: &ArtifactRecord) -> Result<()> {
         let path = self.node_path(name);
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
+            crate::create_dir_all(dir)?;
         }
         write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())?;
         Ok(())
     }
 
     /// The record of shard task `id` if it has key `key` and its files are intact.
-    fn shard(&self, id: &str, key: &str) -> anyhow::Result<Option<ShardRecord>> {
+    fn shard(&self, id: &str, key: &str) -> Result<Option<ShardRecord>> {
         let path = self.shard_path(id);
         if !path.is_file() {
             return Ok(None);
         }
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("{}: cannot read", path.display()))?;
-        let rec: ShardRecord = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a shard record", path.display()))?;
+        let text = read_record(&path)?;
+        let rec: ShardRecord = match serde_json::from_str(&text) {
+            Ok(rec) => rec,
+            Err(source) => return Err(Error::NotShardRecord { path, source }),
+        };
         let intact = rec
             .files
             .iter()
@@ -521,14 +514,22 @@ impl Records {
         Ok((rec.key == key && intact).then_some(rec))
     }
 
-    fn record_shard(&self, id: &str, rec: &ShardRecord) -> anyhow::Result<()> {
+    fn record_shard(&self, id: &str, rec: &ShardRecord) -> Result<()> {
         let path = self.shard_path(id);
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
+            crate::create_dir_all(dir)?;
         }
         write_atomic(&path, serde_json::to_string_pretty(rec)?.as_bytes())?;
         Ok(())
     }
+}
+
+/// The text of a task's record.
+fn read_record(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| Error::Read {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The shard files of a shard task, relative to the run folder.
@@ -537,13 +538,12 @@ fn shard_file(id: &str, table: Table) -> String {
 }
 
 /// The key inputs of node `n`: its inputs' identities, as the local runner computes them.
-fn key_inputs(n: &Node, records: &Records) -> anyhow::Result<Vec<String>> {
+fn key_inputs(n: &Node, records: &Records) -> Result<Vec<String>> {
     let mut out = Vec::with_capacity(n.inputs.len());
     for i in &n.inputs {
         out.push(match i {
             Source::Node(name) => records.hash(name)?,
-            Source::File(f) => crate::file_identity(f)
-                .with_context(|| format!("{}: input {}", n.name, f.display()))?,
+            Source::File(f) => crate::input_identity(&n.name, f)?,
         });
     }
     Ok(out)
@@ -551,12 +551,16 @@ fn key_inputs(n: &Node, records: &Records) -> anyhow::Result<Vec<String>> {
 
 /// Runs task `id` of the run folder `root`, which must be the working directory (tables name
 /// their inputs relative to it).
-pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<TaskOutcome> {
+pub fn run_task(root: &Path, id: &str, progress: &Progress) -> Result<TaskOutcome> {
     let started = std::time::Instant::now();
     let plan = TaskPlan::read(root)?;
     let task = plan.task(id)?.clone();
-    let pipeline = PipelineFile::read(&root.join("pipeline.toml"), &[])
-        .with_context(|| format!("{}: not a run folder", root.display()))?;
+    let pipeline = PipelineFile::read(&root.join("pipeline.toml"), &[]).map_err(|source| {
+        Error::NotRunFolder {
+            path: root.to_path_buf(),
+            source: Box::new(source),
+        }
+    })?;
     let nodes = crate::plan::plan(&pipeline)?;
     let records = Records::open(root)?;
     let (status, rows) = match &task.work {
@@ -672,10 +676,10 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
                 Table::Scores,
                 |out| {
                     let range = shard_range(job.batches()?, *shard, *shards);
-                    job.score(range, None, progress, |rows| {
+                    Ok(job.score(range, None, progress, |rows| {
                         out.write(&larc_schemas::scores::to_batch(&rows)?)?;
                         Ok(())
-                    })
+                    })?)
                 },
             )?
         }
@@ -703,11 +707,11 @@ pub fn run_task(root: &Path, id: &str, progress: &Progress) -> anyhow::Result<Ta
 
 /// The node of the plan that computes `kind`, whatever the profile names it (the fused profile's
 /// TF-IDF scores are `channels/words/<q>`).
-fn node_of(nodes: &[Node], kind: NodeKind) -> anyhow::Result<&Node> {
+fn node_of(nodes: &[Node], kind: NodeKind) -> Result<&Node> {
     nodes
         .iter()
         .find(|n| n.kind == kind)
-        .with_context(|| format!("the run's plan has no node {kind:?}"))
+        .ok_or(Error::NoNode { kind })
 }
 
 /// A task that makes node `n`'s table: reused when its record is current, else computed with
@@ -715,8 +719,8 @@ fn node_of(nodes: &[Node], kind: NodeKind) -> anyhow::Result<&Node> {
 fn node_task(
     n: &Node,
     records: &Records,
-    make: impl FnOnce(&Path) -> anyhow::Result<WrittenTable>,
-) -> anyhow::Result<(&'static str, u64)> {
+    make: impl FnOnce(&Path) -> Result<WrittenTable>,
+) -> Result<(&'static str, u64)> {
     let inputs = key_inputs(n, records)?;
     let extras: Vec<&str> = n.extras.iter().map(String::as_str).collect();
     let key = artifact_key(
@@ -731,11 +735,14 @@ fn node_task(
     }
     let path = records.at(&n.rel);
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        crate::create_dir_all(dir)?;
     }
     let t = std::time::Instant::now();
-    let written = make(&path).with_context(|| format!("stage {}, artifact {}", n.stage, n.name))?;
+    let written = make(&path).map_err(|e| Error::Stage {
+        stage: n.stage,
+        artifact: n.name.clone(),
+        source: Box::new(e),
+    })?;
     let wall_s = t.elapsed().as_secs_f64();
     let rec = crate::artifact_record(n, &records.root, inputs, key, &written, wall_s)?;
     records.record_node(&n.name, &rec)?;
@@ -752,7 +759,7 @@ fn frontend_shard(
     shards: u32,
     records: &Records,
     progress: &Progress,
-) -> anyhow::Result<(&'static str, u64)> {
+) -> Result<(&'static str, u64)> {
     let frames_hash = records.hash(&format!("frames/{t}"))?;
     let params = serde_json::json!({"keypoints": p.keypoints, "histograms": p.histograms});
     let key = artifact_key(
@@ -793,7 +800,7 @@ fn frontend_shard(
     let files = [kp_file, desc_file]
         .into_iter()
         .map(|f| Ok((f.clone(), tables::hash_file(&records.at(&f))?)))
-        .collect::<anyhow::Result<_>>()?;
+        .collect::<Result<_>>()?;
     records.record_shard(
         id,
         &ShardRecord {
@@ -812,16 +819,19 @@ fn shard_records(
     records: &Records,
     prefix: &str,
     shards: u32,
-) -> anyhow::Result<Vec<(String, ShardRecord)>> {
+) -> Result<Vec<(String, ShardRecord)>> {
     (0..shards)
         .map(|s| {
             let id = format!("{prefix}/{s}");
             let path = records.shard_path(&id);
-            let text = std::fs::read_to_string(&path).with_context(|| {
-                format!("shard {id} is not finished ({} is missing)", path.display())
-            })?;
-            let rec: ShardRecord = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a shard record", path.display()))?;
+            let text = match std::fs::read_to_string(&path) {
+                Ok(text) => text,
+                Err(source) => return Err(Error::ShardNotFinished { id, path, source }),
+            };
+            let rec: ShardRecord = match serde_json::from_str(&text) {
+                Ok(rec) => rec,
+                Err(source) => return Err(Error::NotShardRecord { path, source }),
+            };
             // What is merged is what the shard task wrote: a shard file replaced, truncated or
             // lost since then fails the merge (and the run), naming it; the shard's next run
             // finds its record stale and computes it again.
@@ -829,14 +839,15 @@ fn shard_records(
                 let at = records.at(file);
                 let found = tables::hash_file(&at);
                 if found.as_ref().ok() != Some(expected) {
-                    bail!(
-                        "shard {id}: {} is not the file its task wrote (recorded {expected}, found {}); nothing was merged. Run the same `larc run` again: the shard is computed again and merged",
-                        at.display(),
-                        match found {
+                    return Err(Error::ShardChanged {
+                        id,
+                        path: at,
+                        expected: expected.clone(),
+                        found: match found {
                             Ok(h) => h,
                             Err(e) => format!("an unreadable file: {e}"),
-                        }
-                    );
+                        },
+                    });
                 }
             }
             Ok((id, rec))
@@ -850,7 +861,7 @@ fn copy_shards(
     ids: &[(String, ShardRecord)],
     table: Table,
     out: &Path,
-) -> anyhow::Result<TableWriter> {
+) -> Result<TableWriter> {
     let mut writer = TableWriter::create(out, table)?;
     for (id, _) in ids {
         for batch in ShardReader::open(&records.at(shard_file(id, table)), table)? {
@@ -873,8 +884,8 @@ fn merge_frontend(
         &[(String, ShardRecord)],
         (&str, &str),
         larc_schemas::TraversalCounts,
-    ) -> anyhow::Result<larc_schemas::Provenance>,
-) -> anyhow::Result<WrittenTable> {
+    ) -> Result<larc_schemas::Provenance>,
+) -> Result<WrittenTable> {
     let parts = shard_records(records, &format!("frontend/{t}"), shards)?;
     let writer = copy_shards(records, &parts, table, out)?;
     let frames = records.input(frames_of(t));
@@ -890,7 +901,7 @@ fn merge_keypoints(
     shards: u32,
     records: &Records,
     out: &Path,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     merge_frontend(
         t,
         shards,
@@ -902,7 +913,12 @@ fn merge_keypoints(
                 .iter()
                 .flat_map(|(_, r)| r.keypoints.fewer.iter().cloned())
                 .collect();
-            larc_kernels::keypoints::keypoints_provenance(&p.keypoints, frames, traversals, &fewer)
+            Ok(larc_kernels::keypoints::keypoints_provenance(
+                &p.keypoints,
+                frames,
+                traversals,
+                &fewer,
+            )?)
         },
     )
 }
@@ -913,7 +929,7 @@ fn merge_descriptors(
     shards: u32,
     records: &Records,
     out: &Path,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     merge_frontend(
         t,
         shards,
@@ -921,7 +937,7 @@ fn merge_descriptors(
         records,
         out,
         |parts, frames, traversals| {
-            larc_kernels::histograms::histograms_provenance(
+            Ok(larc_kernels::histograms::histograms_provenance(
                 &p.histograms,
                 frames,
                 (
@@ -930,7 +946,7 @@ fn merge_descriptors(
                 ),
                 traversals,
                 parts.iter().map(|(_, r)| r.grey_frames).sum(),
-            )
+            )?)
         },
     )
 }
@@ -944,7 +960,7 @@ fn words_shard(
     shards: u32,
     records: &Records,
     progress: &Progress,
-) -> anyhow::Result<(&'static str, u64)> {
+) -> Result<(&'static str, u64)> {
     table_shard(id, n, (shard, shards), records, Table::Words, |out| {
         let (_, vocab) =
             larc_kernels::vocabulary::read_vocabulary(&records.at("vocabulary.parquet"))?;
@@ -971,7 +987,7 @@ fn merge_words(
     shards: u32,
     records: &Records,
     out: &Path,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
     let writer = copy_shards(records, &parts, Table::Words, out)?;
     let vocab_table = records.input("vocabulary.parquet");
@@ -993,7 +1009,7 @@ fn score_job(
     p: &PipelineFile,
     q: &str,
     records: &Records,
-) -> anyhow::Result<larc_kernels::score::ScoreJob> {
+) -> Result<larc_kernels::score::ScoreJob> {
     let sparams = p.tfidf.score_params();
     let ts = if crate::plan::needs_time(sparams.query) {
         Some(larc_kernels::index::read_timestamps(&[
@@ -1002,13 +1018,13 @@ fn score_job(
     } else {
         None
     };
-    larc_kernels::score::ScoreJob::open(
+    Ok(larc_kernels::score::ScoreJob::open(
         &records.input("location_index.parquet"),
         &records.input(format!("words/{q}.parquet")),
         &sparams,
         ts.as_ref(),
         p.tfidf.exclude_recent,
-    )
+    )?)
 }
 
 /// Scores of shard `shard` of query traversal `q`'s queries.
@@ -1019,7 +1035,7 @@ fn scores_shard(
     q: &str,
     (shard, shards): (u32, u32),
     records: &Records,
-) -> anyhow::Result<(&'static str, u64)> {
+) -> Result<(&'static str, u64)> {
     table_shard(id, n, (shard, shards), records, Table::Scores, |out| {
         let job = score_job(p, q, records)?;
         let range = shard_range(job.queries.len() as u64, shard, shards);
@@ -1040,7 +1056,7 @@ fn merge_scores(
     shards: u32,
     records: &Records,
     out: &Path,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
     let job = score_job(p, q, records)?;
     let writer = rebatch_shards(records, &parts, out)?;
@@ -1056,8 +1072,8 @@ fn table_shard(
     (shard, shards): (u32, u32),
     records: &Records,
     table: Table,
-    work: impl FnOnce(&mut ShardWriter) -> anyhow::Result<u64>,
-) -> anyhow::Result<(&'static str, u64)> {
+    work: impl FnOnce(&mut ShardWriter) -> Result<u64>,
+) -> Result<(&'static str, u64)> {
     let mut inputs = key_inputs(n, records)?;
     inputs.push(format!("{shard}/{shards}"));
     let key = artifact_key(&format!("{} shard", n.stage), &n.params, &inputs);
@@ -1091,7 +1107,7 @@ fn global_shard(
     records: &Records,
     out: &mut ShardWriter,
     progress: &Progress,
-) -> anyhow::Result<u64> {
+) -> Result<u64> {
     let frames_path = records.at(frames_of(t));
     let reader = shard_reader(StageId::Global, &frames_path, (shard, shards))?;
     let mut stage = GlobalStage::new(params, reader.origin())?;
@@ -1113,7 +1129,7 @@ fn merge_global(
     shards: u32,
     records: &Records,
     out: &Path,
-) -> anyhow::Result<WrittenTable> {
+) -> Result<WrittenTable> {
     let parts = shard_records(records, &n.name, shards)?;
     let writer = copy_shards(records, &parts, Table::Descriptors, out)?;
     let frames = records.input(frames_of(t));
@@ -1133,7 +1149,7 @@ fn global_score_job(
     channel: larc_global::Channel,
     q: &str,
     records: &Records,
-) -> anyhow::Result<larc_kernels::global::GlobalScoreJob> {
+) -> Result<larc_kernels::global::GlobalScoreJob> {
     let dir = crate::plan::descriptor_dir(channel);
     let map: Vec<tables::Input> = p
         .roles
@@ -1141,12 +1157,12 @@ fn global_score_job(
         .iter()
         .map(|t| records.input(format!("{dir}/{t}.parquet")))
         .collect();
-    larc_kernels::global::GlobalScoreJob::open(
+    Ok(larc_kernels::global::GlobalScoreJob::open(
         &map,
         &records.input(format!("{dir}/{q}.parquet")),
         &p.channel_params(channel),
         (p.tfidf.exclude_recent, p.tfidf.top_k),
-    )
+    )?)
 }
 
 /// The shards' score rows in shard order, re-batched as the local stage writes them (the
@@ -1155,8 +1171,9 @@ fn rebatch_shards(
     records: &Records,
     parts: &[(String, ShardRecord)],
     out: &Path,
-) -> anyhow::Result<TableWriter> {
+) -> Result<TableWriter> {
     let mut writer = TableWriter::create(out, Table::Scores)?;
+    // The sink of larc-kernels' re-batching returns its `anyhow::Result`.
     let mut write = |rows: &[larc_schemas::scores::ScoreRow]| -> anyhow::Result<()> {
         writer.write(&larc_schemas::scores::to_batch(rows)?)?;
         Ok(())

@@ -9,11 +9,11 @@
 //! the binary holds it as an `anyhow::Error`, or [`chain`] here) reads
 //! `publishing on larc/r/frames/t/0: <Zenoh's error>`.
 //!
-//! The stages' batch work, the map and models they read (`larc_kernels`) and the live
-//! localiser (`larc_runner::live`) still return `anyhow::Error`; [`Error::Kernels`] (and
-//! [`Error::Filter`], which says whose scores) carry those errors as they are, which is why
-//! this crate still depends on `anyhow`. Nothing this crate raises itself is an
-//! `anyhow::Error`.
+//! The stages' batch work and the map and models they read (`larc_kernels`) still return
+//! `anyhow::Error`; [`Error::Kernels`] (and [`Error::Filter`], which says whose scores) carry
+//! those errors as they are, which is why this crate still depends on `anyhow`. The map and
+//! the live localiser (`larc_runner::live`) return the runner's error, [`Error::Runner`].
+//! Nothing this crate raises itself is an `anyhow::Error`.
 
 use std::path::PathBuf;
 
@@ -555,9 +555,12 @@ pub enum Error {
     /// Provenance or an estimate that does not serialise to JSON (a larc bug).
     #[error(transparent)]
     Json(#[from] serde_json::Error),
+    /// The map of a run folder or the live localiser over it (`larc_runner::live`).
+    #[error(transparent)]
+    Runner(#[from] larc_runner::Error),
     /// An error of `larc_kernels` (a stage's batch work, reading a vocabulary or an index,
-    /// making provenance) or of `larc_runner::live` (the map, the live localiser), which still
-    /// return `anyhow::Error`: only those errors are held here, as they are.
+    /// making provenance), which still returns `anyhow::Error`: only those errors are held
+    /// here, as they are.
     #[error(transparent)]
     Kernels(anyhow::Error),
     /// The filter over a traversal's scores failed (`larc_kernels::filter`, an

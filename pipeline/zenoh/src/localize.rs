@@ -314,9 +314,7 @@ impl<'m> Live<'m, '_, '_, '_> {
                     self.options.topic
                 ));
             }
-            let l = Localizer::new(self.map)
-                .and_then(|l| l.relocalise_after(self.options.relocalise_after))
-                .map_err(Error::Kernels)?;
+            let l = Localizer::new(self.map)?.relocalise_after(self.options.relocalise_after)?;
             self.localizers.insert(source.to_owned(), l);
         }
         Ok(true)
@@ -416,8 +414,9 @@ impl<'m> Live<'m, '_, '_, '_> {
                     self.bad_frame(
                         Some(&source),
                         &format!(
-                            "frame {} of {source}: {err:#}; the filter predicts across it",
-                            frame.frame_index
+                            "frame {} of {source}: {}; the filter predicts across it",
+                            frame.frame_index,
+                            crate::chain(&err)
                         ),
                     );
                     continue;
@@ -476,7 +475,7 @@ pub fn run_live(
     progress: &Progress,
     mut emit: impl FnMut(&str),
 ) -> Result<LiveReport> {
-    let map = Map::load(&options.map).map_err(Error::Kernels)?;
+    let map = Map::load(&options.map)?;
     if let Some(t) = options.relocalise_after {
         larc_hmm::Relocaliser::new(t).map_err(Error::RelocaliseAfter)?;
     }

@@ -266,7 +266,7 @@ pub fn run(a: RunArgs, progress: &Progress) -> anyhow::Result<()> {
             if created {
                 remove_unfinished_run_folder(&out);
             }
-            Err(e)
+            Err(e.into())
         }
     }
 }
