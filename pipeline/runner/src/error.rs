@@ -620,3 +620,37 @@ impl From<larc_ingest::Error> for Error {
         Error::Ingest(Box::new(e))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_chain_reads_as_the_binary_prints_it() {
+        // A stage's failure reads `stage S, artifact A: ` and then larc-kernels' own chain.
+        let e = Error::Stage {
+            stage: StageId::Keypoints,
+            artifact: "keypoints/day".into(),
+            source: Box::new(Error::Kernels(anyhow::anyhow!("inner").context("outer"))),
+        };
+        assert_eq!(
+            format!("{:#}", anyhow::Error::from(e)),
+            "stage keypoints, artifact keypoints/day: outer: inner"
+        );
+        // A wrapped I/O error is the source of a message that names the file.
+        let e = Error::NoTaskPlan {
+            path: "RUN/.larc/plan.json".into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "gone"),
+        };
+        assert_eq!(
+            format!("{:#}", anyhow::Error::from(e)),
+            "RUN/.larc/plan.json: no task plan (a distributed `larc run` writes it before its tasks run): gone"
+        );
+        // The errors of other crates read as they are.
+        let e = Error::from(larc_config::Error::NoInputs);
+        assert_eq!(
+            format!("{:#}", anyhow::Error::from(e)),
+            "[inputs] names no recordings"
+        );
+    }
+}

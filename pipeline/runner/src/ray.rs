@@ -583,3 +583,35 @@ impl DriverEvents {
 fn is_shard(id: &str) -> bool {
     id.matches('/').count() >= 2
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_refused_first_run_keeps_the_driver_log_it_quotes() {
+        let tmp = tempfile::tempdir().unwrap();
+        let state = tmp.path().join(STATE);
+        std::fs::create_dir_all(&state).unwrap();
+        let log = state.join("driver.log");
+        std::fs::write(&log, "ray.exceptions.RaySystemError: the GCS refused\n").unwrap();
+        let e = remove_state(
+            &state,
+            Error::RayFailed {
+                error: "cannot connect".into(),
+                log: log_tail(&log),
+            },
+        );
+        assert!(!state.exists());
+        let text = e.to_string();
+        let kept = std::env::temp_dir().join(format!("larc-ray-driver.{}.log", std::process::id()));
+        assert!(
+            text.starts_with("Ray: cannot connect\n  driver log "),
+            "{text}"
+        );
+        assert!(text.contains(&kept.display().to_string()), "{text}");
+        assert!(!text.contains(&log.display().to_string()), "{text}");
+        assert!(text.ends_with("the GCS refused"), "{text}");
+        let _ = std::fs::remove_file(kept);
+    }
+}

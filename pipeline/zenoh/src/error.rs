@@ -619,6 +619,14 @@ mod tests {
         // A kernels error keeps its own chain, and bad input reads as what it wraps.
         let kernels = Error::Kernels(anyhow::anyhow!("inner").context("outer"));
         assert_eq!(chain(&kernels), "outer: inner");
+        // So does the runner's (a live frame that cannot be localised is noted with it).
+        let runner = Error::from(larc_runner::Error::FrameWords {
+            key: "cam".into(),
+            source: Box::new(larc_runner::Error::Kernels(
+                anyhow::anyhow!("inner").context("outer"),
+            )),
+        });
+        assert_eq!(chain(&runner), "cam: words: outer: inner");
         let bad = Error::NodeWithoutInputs.bad_input().bad_input();
         assert!(matches!(&bad, Error::BadInput(e) if matches!(**e, Error::NodeWithoutInputs)));
         assert_eq!(chain(&bad), "a node without inputs");
