@@ -191,3 +191,16 @@ impl Progress {
         }
     }
 }
+
+/// An error and its sources, `: `-separated, as the binary prints it (anyhow's `{:#}`): for
+/// the notes that report a bad input and go on, and for messages that carry an error as text.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}

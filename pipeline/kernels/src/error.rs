@@ -607,13 +607,7 @@ mod tests {
 
     /// The error and its sources joined by `: `, as the binary prints them (`{:#}` of anyhow).
     fn chain(e: &dyn std::error::Error) -> String {
-        let mut text = e.to_string();
-        let mut source = e.source();
-        while let Some(s) = source {
-            text += &format!(": {s}");
-            source = s.source();
-        }
-        text
+        larc_io::progress::error_chain(e)
     }
 
     #[test]

@@ -329,7 +329,7 @@ pub(crate) fn read_truth(root: &Path, rel: &str, stage: &str) -> Result<Truth, S
         ));
     }
     // The whole chain, as the binary prints it.
-    larc_kernels::metrics::read_truth(&path).map_err(|e| format!("{:#}", anyhow::Error::from(e)))
+    larc_kernels::metrics::read_truth(&path).map_err(|e| larc_io::progress::error_chain(&e))
 }
 
 #[cfg(test)]

@@ -9,9 +9,9 @@
 //! the binary holds it as an `anyhow::Error`, or [`chain`] here) reads
 //! `publishing on larc/r/frames/t/0: <Zenoh's error>`.
 //!
-//! The live localiser and its map (`larc_runner::live`) still return `anyhow::Error`;
-//! [`Error::Runner`] carries those errors as they are, which is why this crate still depends
-//! on `anyhow`. Nothing this crate raises itself is an `anyhow::Error`.
+//! The stages' batch work and the maps and models they read (`larc_kernels`) and the live
+//! localiser (`larc_runner::live`) return their crates' errors: [`Error::Kernels`] (and
+//! [`Error::Filter`], which says whose scores) and [`Error::Runner`] carry them.
 
 use std::path::PathBuf;
 
@@ -22,18 +22,9 @@ use crate::node::StageId;
 /// `Result` with the larc-over-Zenoh [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// An error and its sources, `: `-separated, as the binary prints it (anyhow's `{:#}`): for
-/// the notes of a node or `larc localize` that report a bad sample and go on.
-pub fn chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        source = s.source();
-    }
-    text
-}
+/// An error and its sources, as the binary prints it: for the notes of a node or `larc
+/// localize` that report a bad sample and go on.
+pub use larc_io::progress::error_chain as chain;
 
 /// What can go wrong on the Zenoh side of larc.
 #[derive(Debug, thiserror::Error)]
@@ -553,14 +544,13 @@ pub enum Error {
     /// Provenance or an estimate that does not serialise to JSON (a larc bug).
     #[error(transparent)]
     Json(#[from] serde_json::Error),
+    /// The map of a run folder or the live localiser over it (`larc_runner::live`).
+    #[error(transparent)]
+    Runner(#[from] larc_runner::Error),
     /// An error of `larc_kernels`: a stage's batch work, reading a vocabulary or an index,
     /// making provenance.
     #[error(transparent)]
     Kernels(Box<larc_kernels::Error>),
-    /// An error of `larc_runner::live` (the map, the live localiser), which still returns
-    /// `anyhow::Error`: only those errors are held here, as they are.
-    #[error(transparent)]
-    Runner(anyhow::Error),
     /// The filter over a traversal's scores failed (`larc_kernels::filter`); `origin` says
     /// whose scores.
     #[error("{origin}")]
@@ -620,9 +610,18 @@ mod tests {
         let text = chain(&e);
         assert_eq!(text, "p.toml: cannot read the pipeline file: gone");
         assert_eq!(format!("{:#}", anyhow::Error::from(e)), text);
-        // A runner error keeps its own chain, and bad input reads as what it wraps.
-        let runner = Error::Runner(anyhow::anyhow!("inner").context("outer"));
-        assert_eq!(chain(&runner), "outer: inner");
+        // A runner error keeps its own chain (a live frame that cannot be localised is noted
+        // with it), and bad input reads as what it wraps.
+        let runner = Error::from(larc_runner::Error::FrameWords {
+            key: "cam".into(),
+            source: Box::new(larc_runner::Error::Kernels(Box::new(
+                larc_kernels::Error::ShortlistChannel,
+            ))),
+        });
+        assert_eq!(
+            chain(&runner),
+            "cam: words: a shortlist needs a shift-HOG or regional map"
+        );
         let bad = Error::NodeWithoutInputs.bad_input().bad_input();
         assert!(matches!(&bad, Error::BadInput(e) if matches!(**e, Error::NodeWithoutInputs)));
         assert_eq!(chain(&bad), "a node without inputs");
