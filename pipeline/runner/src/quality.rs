@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use larc_io::progress::Progress;
+use larc_kernels::stage::StageId;
 
 use crate::{Error, Result, RunReport, RunRequest, create_dir_all};
 
@@ -111,13 +112,18 @@ fn rows_of(case: &Case, profile: &str, report: &RunReport, run_s: f64) -> Result
     let frontend: f64 = report
         .nodes
         .iter()
-        .filter(|n| matches!(n.stage.as_str(), "keypoints" | "histograms" | "global"))
+        .filter(|n| {
+            matches!(
+                StageId::parse(&n.stage),
+                Ok(StageId::Keypoints | StageId::Histograms | StageId::Global)
+            )
+        })
         .map(|n| n.wall_s)
         .sum();
     let frames: u64 = report
         .nodes
         .iter()
-        .filter(|n| n.stage == "decode")
+        .filter(|n| StageId::parse(&n.stage).is_ok_and(|s| s == StageId::Decode))
         .map(|n| n.rows)
         .sum();
     let num = |v: &serde_json::Value| v.as_f64();
