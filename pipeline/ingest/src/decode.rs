@@ -85,6 +85,23 @@ impl TimeBound {
     }
 }
 
+/// `--start`/`--end` as the message about them gives them.
+fn window_text(start: Option<TimeBound>, end: Option<TimeBound>) -> String {
+    match (start, end) {
+        (Some(s), Some(e)) => format!("{} … {}", bound_text(s), bound_text(e)),
+        (Some(s), None) => format!("from {}", bound_text(s)),
+        (None, Some(e)) => format!("until {}", bound_text(e)),
+        (None, None) => String::new(),
+    }
+}
+
+fn bound_text(b: TimeBound) -> String {
+    match b {
+        TimeBound::AbsoluteNs(n) => format!("{n} ns"),
+        TimeBound::RelativeNs(n) => format!("+{} s", n as f64 / 1e9),
+    }
+}
+
 /// A message or file that was not decoded, and why.
 #[derive(Clone, Debug, Serialize, PartialEq, Eq)]
 pub struct Skipped {
@@ -914,8 +931,7 @@ fn refuse_empty_output(
 ) -> Result<()> {
     if rows == 0 && (req.start.is_some() || req.end.is_some()) && window.selected == 0 {
         return Err(Error::NothingSelected {
-            start: req.start,
-            end: req.end,
+            window: window_text(req.start, req.end),
             ranges: window.ranges.clone(),
         });
     }
@@ -1137,6 +1153,7 @@ impl Emitter<'_> {
                 topic: p.message.channel.topic.clone(),
                 message_index: p.message_index,
                 log_time: p.log_time,
+                window: REORDER_WINDOW,
             });
         }
         self.last_emitted = Some(p.log_time);

@@ -11,7 +11,6 @@
 
 use std::path::PathBuf;
 
-use crate::decode::TimeBound;
 use crate::mcap_source::McapError;
 
 /// `Result` with the ingestion [`Error`].
@@ -173,8 +172,7 @@ pub enum Error {
     },
     /// A message earlier than the reorder window restores.
     #[error(
-        "{input}: topic {topic} message {message_index} (log time {log_time} ns) is earlier than a message {window} or more messages before it: the recording is out of time order beyond what larc reorders; re-index it with `mcap sort`",
-        window = crate::decode::REORDER_WINDOW
+        "{input}: topic {topic} message {message_index} (log time {log_time} ns) is earlier than a message {window} or more messages before it: the recording is out of time order beyond what larc reorders; re-index it with `mcap sort`"
     )]
     OutOfOrder {
         /// The recording.
@@ -182,6 +180,8 @@ pub enum Error {
         topic: String,
         message_index: u64,
         log_time: u64,
+        /// Messages the decoder reorders (its `REORDER_WINDOW`).
+        window: usize,
     },
     /// A traversal with more frames than a frame index holds.
     #[error("more than 4 billion frames in one traversal")]
@@ -205,12 +205,12 @@ pub enum Error {
     /// `--start`/`--end` selected no message.
     #[error(
         "no message of the chosen topics lies between --start and --end ({}); the recordings' messages run: {}; nothing was written",
-        window_text(*start, *end),
+        window,
         ranges.join("; ")
     )]
     NothingSelected {
-        start: Option<TimeBound>,
-        end: Option<TimeBound>,
+        /// `--start`/`--end` in words (`1700000000 ns … +12.5 s`).
+        window: String,
         /// Per recording, the log times of its messages on the chosen topics.
         ranges: Vec<String>,
     },
@@ -288,22 +288,5 @@ fn frame_place(input: &str, topic: Option<&str>, message_index: u64) -> String {
     match topic {
         Some(t) => format!("{input}, topic {t}, message {message_index}"),
         None => input.to_owned(),
-    }
-}
-
-/// `--start`/`--end` as the message about them gives them.
-fn window_text(start: Option<TimeBound>, end: Option<TimeBound>) -> String {
-    match (start, end) {
-        (Some(s), Some(e)) => format!("{} … {}", bound_text(s), bound_text(e)),
-        (Some(s), None) => format!("from {}", bound_text(s)),
-        (None, Some(e)) => format!("until {}", bound_text(e)),
-        (None, None) => String::new(),
-    }
-}
-
-fn bound_text(b: TimeBound) -> String {
-    match b {
-        TimeBound::AbsoluteNs(n) => format!("{n} ns"),
-        TimeBound::RelativeNs(n) => format!("+{} s", n as f64 / 1e9),
     }
 }

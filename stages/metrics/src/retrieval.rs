@@ -40,7 +40,7 @@ use larc_schemas::TraversalCounts;
 use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::metrics::MetricRow;
 use larc_schemas::scores::ScoreRow;
-use larc_schemas::truth::TruthRow;
+use larc_schemas::truth::{TruthMeta, TruthRow};
 use serde::{Deserialize, Serialize};
 
 use crate::truth::TruthTable;
@@ -872,6 +872,60 @@ fn enumerate_queries(universe: &QueryUniverse) -> Vec<QueryInfo> {
                 last: s.last_frame,
             })
             .collect(),
+    }
+}
+
+// The resolution of a truth table lives beside the matching it shares with these metrics, so
+// that the table itself (`truth.rs`) depends on nothing here.
+impl TruthTable {
+    /// The true locations of every query of `universe` among `locations` under `truth`.
+    pub fn resolve(
+        truth: &GroundTruth,
+        locations: &LocationCatalog,
+        universe: &QueryUniverse,
+    ) -> Result<TruthTable> {
+        let rows = resolve_rows(locations, universe, truth)?;
+        let description = truth.description();
+        let meta = TruthMeta {
+            caption: description.clone(),
+            description,
+            tolerance: truth.tolerance(),
+            settings: settings_of(truth),
+        };
+        Ok(TruthTable::new(meta, rows))
+    }
+
+    /// Checks that the table has a row for every query of `queries` (traversal, id), so that
+    /// a table resolved for other queries is refused instead of counting them as unmatched.
+    pub(crate) fn check_covers<'q>(
+        &self,
+        mut queries: impl Iterator<Item = (&'q str, u32)>,
+    ) -> Result<()> {
+        match queries.find(|(t, q)| self.row(t, *q).is_none()) {
+            None => Ok(()),
+            Some((t, q)) => Err(Error::BadTruth(format!(
+                "the ground truth has no row for query `{t}` {q}: it was resolved for other queries ({} rows)",
+                self.rows().len()
+            ))),
+        }
+    }
+}
+
+/// Each query traversal's reference traversal: the frame alignment's, or for a table of
+/// matches the traversal of each query traversal's first match. Labels have none.
+fn settings_of(truth: &GroundTruth) -> BTreeMap<String, String> {
+    match truth {
+        GroundTruth::FrameAligned { reference, .. } => reference.clone(),
+        GroundTruth::Table { matches } => {
+            let mut own = BTreeMap::new();
+            for ((qt, _), refs) in matches {
+                if let Some((rt, _)) = refs.first() {
+                    own.entry(qt.clone()).or_insert_with(|| rt.clone());
+                }
+            }
+            own
+        }
+        GroundTruth::Labels { .. } => BTreeMap::new(),
     }
 }
 

@@ -1,16 +1,14 @@
 //! The ground truth of a query traversal, resolved once against a map: for every query, the
 //! locations that show its place ([`TruthTable`]). Frame alignment, a table of matches and
-//! labels ([`GroundTruth`]) are ways of knowing the truth; [`TruthTable::resolve`] is the one
-//! place that turns them into true locations, and the retrieval metrics (LA-R, thesis ch. 3),
+//! labels ([`crate::retrieval::GroundTruth`]) are ways of knowing the truth;
+//! [`TruthTable::resolve`] (with the matching it shares with the retrieval metrics, in
+//! [`crate::retrieval`]) is the one place that turns them into true locations, and the retrieval metrics (LA-R, thesis ch. 3),
 //! the route metrics (LA-RC, ch. 4), the kidnapping experiment (§3.2) and the report's figures
 //! all count against its rows.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 
-use larc_schemas::location_index::LocationCatalog;
 use larc_schemas::truth::{TruthMeta, TruthRow};
-
-use crate::retrieval::{Error, GroundTruth, QueryUniverse, Result};
 
 /// Every query's true locations, with how they were known.
 #[derive(Clone, Debug, PartialEq)]
@@ -24,23 +22,6 @@ pub struct TruthTable {
 }
 
 impl TruthTable {
-    /// The true locations of every query of `universe` among `locations` under `truth`.
-    pub fn resolve(
-        truth: &GroundTruth,
-        locations: &LocationCatalog,
-        universe: &QueryUniverse,
-    ) -> Result<TruthTable> {
-        let rows = crate::retrieval::resolve_rows(locations, universe, truth)?;
-        let description = truth.description();
-        let meta = TruthMeta {
-            caption: description.clone(),
-            description,
-            tolerance: truth.tolerance(),
-            settings: settings_of(truth),
-        };
-        Ok(TruthTable::new(meta, rows))
-    }
-
     /// A table from its rows (as read back from a `truth` table).
     pub fn new(meta: TruthMeta, rows: Vec<TruthRow>) -> TruthTable {
         let mut index: HashMap<String, HashMap<u32, usize>> = HashMap::new();
@@ -102,38 +83,5 @@ impl TruthTable {
     /// The reference traversal query traversal `traversal` was recorded along.
     pub fn reference(&self, traversal: &str) -> Option<&str> {
         self.meta.settings.get(traversal).map(String::as_str)
-    }
-
-    /// Checks that the table has a row for every query of `queries` (traversal, id), so that
-    /// a table resolved for other queries is refused instead of counting them as unmatched.
-    pub(crate) fn check_covers<'q>(
-        &self,
-        mut queries: impl Iterator<Item = (&'q str, u32)>,
-    ) -> Result<()> {
-        match queries.find(|(t, q)| self.row(t, *q).is_none()) {
-            None => Ok(()),
-            Some((t, q)) => Err(Error::BadTruth(format!(
-                "the ground truth has no row for query `{t}` {q}: it was resolved for other queries ({} rows)",
-                self.rows.len()
-            ))),
-        }
-    }
-}
-
-/// Each query traversal's reference traversal: the frame alignment's, or for a table of
-/// matches the traversal of each query traversal's first match. Labels have none.
-fn settings_of(truth: &GroundTruth) -> BTreeMap<String, String> {
-    match truth {
-        GroundTruth::FrameAligned { reference, .. } => reference.clone(),
-        GroundTruth::Table { matches } => {
-            let mut own = BTreeMap::new();
-            for ((qt, _), refs) in matches {
-                if let Some((rt, _)) = refs.first() {
-                    own.entry(qt.clone()).or_insert_with(|| rt.clone());
-                }
-            }
-            own
-        }
-        GroundTruth::Labels { .. } => BTreeMap::new(),
     }
 }
