@@ -144,7 +144,7 @@ pub struct TaskArgs {
 /// `larc stage NAME --run RUN_DIR`
 #[derive(clap::Args, Debug)]
 pub struct StageArgs {
-    /// The stage: decode, keypoints, histograms, vocabulary, words, index, scores, posteriors, kidnap, metrics.
+    /// The stage, by its name or an alias (`larc stage nosuch --run RUN` lists them all).
     pub name: String,
     /// The run folder.
     #[arg(long)]

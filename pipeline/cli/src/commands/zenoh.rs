@@ -112,7 +112,8 @@ pub fn router(a: RouterArgs, progress: &Progress) -> anyhow::Result<()> {
 /// `larc node STAGE --run RUN_ID [INPUTS...] [--persist RUN_DIR]`
 #[derive(clap::Args, Debug)]
 pub struct NodeArgs {
-    /// decode, keypoints, histograms, global, words, score or filter.
+    /// A stage that streams, by its name or an alias (an unknown or batch-only stage is
+    /// refused with the list of those that stream).
     #[arg(value_parser = larc_zenoh::node::node_stage)]
     pub stage: StageId,
     /// global: the whole-image channel (shift_hog, regional, thumbnail), published and
