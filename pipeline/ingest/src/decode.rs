@@ -992,29 +992,24 @@ fn decode_mcap(
         last_emitted: None,
     };
 
+    // A record the reader could not read, skipped with `--skip-bad`.
+    let unreadable = |e: &mcap_source::McapError| Skipped {
+        traversal: traversal.to_owned(),
+        source: source.clone(),
+        topic: None,
+        message_index: None,
+        frame_index: None,
+        reason: e.to_string(),
+    };
     while let Some(next) = reader.next_message() {
         let message = match next {
             Ok(m) => m,
             Err(e) if e.is_skippable() && req.skip_bad => {
-                fatal.push(Skipped {
-                    traversal: traversal.to_owned(),
-                    source: source.clone(),
-                    topic: None,
-                    message_index: None,
-                    frame_index: None,
-                    reason: e.to_string(),
-                });
+                fatal.push(unreadable(&e));
                 continue;
             }
             Err(e @ mcap_source::McapError::Truncated { .. }) if req.skip_bad => {
-                fatal.push(Skipped {
-                    traversal: traversal.to_owned(),
-                    source: source.clone(),
-                    topic: None,
-                    message_index: None,
-                    frame_index: None,
-                    reason: e.to_string(),
-                });
+                fatal.push(unreadable(&e));
                 break;
             }
             Err(e) => return Err(Error::Unreadable(e)),

@@ -240,8 +240,12 @@ fn describe(
 /// against its map: the one resolution every metric, the kidnap page and the report count
 /// against (only the table's catalogues are read, not its rows).
 pub fn resolve_truth(table: &Path, spec: &TruthSpec) -> Result<TruthTable> {
-    let scope = TruthScope::of(table)?;
-    let truth = truth_for(spec, &scope)?;
+    resolve_in(&TruthScope::of(table)?, table, spec)
+}
+
+/// `spec` resolved against `scope`, the catalogues of `table`.
+fn resolve_in(scope: &TruthScope, table: &Path, spec: &TruthSpec) -> Result<TruthTable> {
+    let truth = truth_for(spec, scope)?;
     let mut resolved =
         TruthTable::resolve(&truth, &scope.locations, &scope.universe()).map_err(|source| {
             Error::ResolveTruth {
@@ -261,17 +265,15 @@ pub fn truth(
     params: serde_json::Value,
     out: &Path,
 ) -> Result<WrittenTable> {
-    let resolved = resolve_truth(&scores.path, spec)?;
+    // The scores' catalogues read once: for the truth and for its provenance.
+    let scope = TruthScope::of(&scores.path)?;
+    let resolved = resolve_in(&scope, &scores.path, spec)?;
     let prov = Provenance::new(Table::Truth, StageId::Truth.name(), params)
         .with_input(scores.name.clone(), scores.hash()?)
-        .with_traversals(scores_traversals(&scores.path)?)
+        .with_traversals(scope.traversals)
         .with_extra(truth::META_KEY, resolved.meta.to_json());
     let batch = truth::to_batch(resolved.rows())?;
     Ok(tables::write_table(out, &prov, &[batch])?)
-}
-
-fn scores_traversals(path: &Path) -> Result<TraversalCounts> {
-    Ok(open_scores(path)?.0.provenance.traversals)
 }
 
 /// A `truth` table read back.
