@@ -108,7 +108,10 @@ def test_ctrl_c_stops_a_run(tmp_path, recordings):
     folder usable (a rerun completes)."""
     script = textwrap.dedent(
         f"""
-        import sys, larc
+        import signal, sys, larc
+        # A child started in the background of a shell without job control inherits SIGINT
+        # ignored, and Python then keeps it ignored: the test is of larc, not of its launcher.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             larc.run({EXAMPLE!r}, out={str(tmp_path / 'run')!r})
         except KeyboardInterrupt:
