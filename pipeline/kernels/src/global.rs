@@ -254,6 +254,8 @@ type ExactSimilarities<'m> = dyn Fn(&[u32], &mut [f32]) -> Result<()> + 'm;
 /// sample compared exactly for the normalisation, and how many candidates a query takes.
 struct Shortlist {
     codes: CompactCodes,
+    /// The regional channel's words, learned from the map ([`shortlist::RegionVocabulary`]).
+    vocabulary: Option<shortlist::RegionVocabulary>,
     sample: Vec<u32>,
     candidates: usize,
 }
@@ -312,6 +314,7 @@ impl GlobalMap {
         }
         let shortlisted = params.shortlist.applies(descriptors.len());
         let mut codes = Vec::new();
+        let mut vocabulary = None;
         let references = match (&describer.hog, params.channel) {
             (_, Channel::Regional) => {
                 let refs: Vec<RegionalDescriptor> = descriptors
@@ -319,7 +322,12 @@ impl GlobalMap {
                     .map(|v| RegionalDescriptor::from_values(&params.regional, v))
                     .collect::<Result<_, _>>()?;
                 if shortlisted {
-                    codes = refs.iter().map(shortlist::regional_code).collect();
+                    let sample = shortlist::sample_ids(refs.len(), shortlist::VOCABULARY_LOCATIONS);
+                    let learn_from: Vec<&RegionalDescriptor> =
+                        sample.iter().map(|&i| &refs[i as usize]).collect();
+                    let words = shortlist::RegionVocabulary::learn(&learn_from)?;
+                    codes = refs.par_iter().map(|d| words.code(d)).collect();
+                    vocabulary = Some(words);
                 }
                 References::Regional(refs)
             }
@@ -355,6 +363,7 @@ impl GlobalMap {
             let n = codes.len();
             Ok(Shortlist {
                 codes: CompactCodes::new(codes)?,
+                vocabulary,
                 sample: shortlist::sample_ids(n, params.shortlist.sample as usize),
                 candidates: params.shortlist.candidates as usize,
             })
@@ -397,12 +406,61 @@ impl GlobalMap {
         }
     }
 
-    /// One query descriptor's observations `(location, score)`: of every location, or on a map
-    /// larger than its shortlist of the shortlisted and sampled locations only (the others
-    /// are unscored).
-    fn observation(&self, values: &[f32]) -> Result<Vec<(u32, f64)>> {
-        let normalise = &self.describer.params.normalise;
+    /// Whether the map compares a query with its shortlist (else with every location).
+    pub fn shortlisted(&self) -> bool {
+        self.shortlist.is_some()
+    }
+
+    /// A query's own candidates: the locations whose compact codes are most like its code;
+    /// `None` on a map compared exhaustively.
+    pub fn code_candidates(&self, values: &[f32]) -> Result<Option<Vec<u32>>> {
         let Some(sl) = &self.shortlist else {
+            return Ok(None);
+        };
+        let params = &self.describer.params;
+        let code = match &self.references {
+            References::ShiftHog(_) => {
+                let layout = params.shift_hog.layout()?;
+                shortlist::hog_code(&larc_global::GlobalDescriptor::from_cells(
+                    layout,
+                    values.to_vec(),
+                )?)
+            }
+            References::Regional(_) => {
+                let d = RegionalDescriptor::from_values(&params.regional, values.to_vec())?;
+                match &sl.vocabulary {
+                    Some(words) => words.code(&d),
+                    None => return Err(Error::ShortlistChannel),
+                }
+            }
+            References::Thumbnail(_) => return Err(Error::ShortlistChannel),
+        };
+        Ok(Some(sl.codes.best(&code, sl.candidates)?))
+    }
+
+    /// A route's state for [`GlobalMap::route_candidates`]: the candidates of the frames before.
+    pub fn route(&self) -> shortlist::RouteCandidates {
+        shortlist::RouteCandidates::new(self.describer.params.shortlist.follow)
+    }
+
+    /// A query's candidates along its route (its own and those of the frames before it,
+    /// [`shortlist::RouteCandidates`]), from its own ([`GlobalMap::code_candidates`]).
+    pub fn route_candidates(
+        &self,
+        route: &mut shortlist::RouteCandidates,
+        traversal: &str,
+        frame: u32,
+        own: Option<Vec<u32>>,
+    ) -> Option<Vec<u32>> {
+        own.map(|own| route.push(traversal, frame, own, self.catalog.len()))
+    }
+
+    /// One query descriptor's observations `(location, score)`: of every location
+    /// (`candidates` is `None`), or of its candidates and the map's sample only (the others are
+    /// unscored).
+    fn observation(&self, values: &[f32], candidates: Option<&[u32]>) -> Result<Vec<(u32, f64)>> {
+        let normalise = &self.describer.params.normalise;
+        let (Some(sl), Some(candidates)) = (&self.shortlist, candidates) else {
             let sims = self.similarities(values)?;
             let obs = larc_global::normalised(&sims, normalise)?;
             return Ok(obs
@@ -412,29 +470,21 @@ impl GlobalMap {
                 .collect());
         };
         let params = &self.describer.params;
-        let (code, exact): (Vec<f32>, Box<ExactSimilarities<'_>>) =
-            match (&self.references, &self.describer.hog) {
-                (References::ShiftHog(refs), Some(hog)) => {
-                    let layout = params.shift_hog.layout()?;
-                    let d = larc_global::GlobalDescriptor::from_cells(layout, values.to_vec())?;
-                    let q = hog.query(&d)?;
-                    (
-                        shortlist::hog_code(&d),
-                        Box::new(move |ids, out| Ok(hog.similarities_of(&q, refs, ids, out)?)),
-                    )
-                }
-                (References::Regional(refs), _) => {
-                    let d = RegionalDescriptor::from_values(&params.regional, values.to_vec())?;
-                    let q = d.query(&params.regional);
-                    (
-                        shortlist::regional_code(&d),
-                        Box::new(move |ids, out| Ok(q.similarities_of(refs, ids, out)?)),
-                    )
-                }
-                _ => return Err(Error::ShortlistChannel),
-            };
-        let candidates = sl.codes.best(&code, sl.candidates)?;
-        let compared = shortlist::compared_ids(&candidates, &sl.sample);
+        let exact: Box<ExactSimilarities<'_>> = match (&self.references, &self.describer.hog) {
+            (References::ShiftHog(refs), Some(hog)) => {
+                let layout = params.shift_hog.layout()?;
+                let d = larc_global::GlobalDescriptor::from_cells(layout, values.to_vec())?;
+                let q = hog.query(&d)?;
+                Box::new(move |ids, out| Ok(hog.similarities_of(&q, refs, ids, out)?))
+            }
+            (References::Regional(refs), _) => {
+                let d = RegionalDescriptor::from_values(&params.regional, values.to_vec())?;
+                let q = d.query(&params.regional);
+                Box::new(move |ids, out| Ok(q.similarities_of(refs, ids, out)?))
+            }
+            _ => return Err(Error::ShortlistChannel),
+        };
+        let compared = shortlist::compared_ids(candidates, &sl.sample);
         let ids: Vec<u32> = compared.iter().map(|(id, _)| *id).collect();
         let in_sample: Vec<bool> = compared.iter().map(|(_, s)| *s).collect();
         let mut sims = vec![0.0f32; ids.len()];
@@ -457,16 +507,37 @@ impl GlobalMap {
 
     /// The scores rows of one query: its similarities normalised into observations (all
     /// positive, the best 1), ranked (score descending, location id ascending), loop-closure
-    /// exclusion applied, the best `top_k` kept (0: all).
+    /// exclusion applied, the best `top_k` kept (0: all). On a shortlisted map only its route
+    /// candidates (`route`, [`GlobalMap::route_candidates`]) and the sample are scored.
     pub fn score_rows(
+        &self,
+        route: &mut shortlist::RouteCandidates,
+        traversal: &str,
+        query: u32,
+        values: &[f32],
+        (exclude_recent, top_k): (u32, u32),
+    ) -> Result<Vec<ScoreRow>> {
+        let own = self.code_candidates(values)?;
+        let candidates = self.route_candidates(route, traversal, query, own);
+        self.score_rows_among(
+            traversal,
+            query,
+            values,
+            candidates.as_deref(),
+            (exclude_recent, top_k),
+        )
+    }
+
+    /// [`GlobalMap::score_rows`] with the query's candidates given (`None`: every location).
+    pub fn score_rows_among(
         &self,
         traversal: &str,
         query: u32,
         values: &[f32],
-        exclude_recent: u32,
-        top_k: u32,
+        candidates: Option<&[u32]>,
+        (exclude_recent, top_k): (u32, u32),
     ) -> Result<Vec<ScoreRow>> {
-        let observation = self.observation(values)?;
+        let observation = self.observation(values, candidates)?;
         Ok(if exclude_recent > 0 {
             // Every location ranked first, so that dropping recent ones leaves the best K.
             let rows = ranked_rows(&self.catalog, traversal, query, observation, 0);
@@ -609,7 +680,23 @@ impl GlobalScoreJob {
         let mut stage = GlobalScoreStage {
             job: self,
             origin: origin.clone(),
+            route: self.map.route(),
         };
+        // A shard that starts mid-table first pushes the frames before its start, so that its
+        // first queries take the same route candidates as in one whole run.
+        let first = range.start * READ_BATCH as u64;
+        let follow = u64::from(self.params.shortlist.follow);
+        if self.map.shortlisted() && first > 0 && follow > 0 {
+            let before = TableReader::open_rows(
+                &self.queries.path,
+                Table::Descriptors,
+                READ_BATCH,
+                first.saturating_sub(follow)..first,
+            )?;
+            for batch in row_batches(before, descriptors::from_batch) {
+                stage.candidates(&batch?)?;
+            }
+        }
         let mut done = 0u64;
         // Each batch's frame order is checked as it is read, before it is scored.
         let queries = row_batches(reader, descriptors::from_batch).map(|batch| {
@@ -675,37 +762,67 @@ impl GlobalScoreJob {
 }
 
 /// The scores stage of a whole-image channel: each query descriptor of a batch scored against
-/// the map (in parallel over the batch), one list of rows per query, in order.
+/// the map (in parallel over the batch), one list of rows per query, in order. On a
+/// shortlisted map the codes' candidates of the batch come first (in parallel), then each
+/// query's route candidates (in order: they take the frames before), then the exact scores.
 struct GlobalScoreStage<'j> {
     job: &'j GlobalScoreJob,
     /// The query table, for errors.
     origin: String,
+    /// The candidates of the frames before, across batches.
+    route: shortlist::RouteCandidates,
+}
+
+impl GlobalScoreStage<'_> {
+    fn at(&self, r: &DescriptorRow) -> impl Fn(Error) -> Error + '_ {
+        let (origin, traversal, frame) = (self.origin.clone(), r.traversal.clone(), r.frame_index);
+        move |source| Error::QueryFrame {
+            origin: origin.clone(),
+            traversal: traversal.clone(),
+            frame,
+            source: Box::new(source),
+        }
+    }
+
+    /// Each query's candidates along its route, in order (`None` on an exhaustive map).
+    fn candidates(&mut self, rows: &[DescriptorRow]) -> Result<Vec<Option<Vec<u32>>>> {
+        let map = &self.job.map;
+        if !map.shortlisted() {
+            return Ok(vec![None; rows.len()]);
+        }
+        let own: Vec<Result<Option<Vec<u32>>>> = rows
+            .par_iter()
+            .map(|r| map.code_candidates(&r.values).map_err(self.at(r)))
+            .collect();
+        let mut out = Vec::with_capacity(rows.len());
+        for (r, own) in rows.iter().zip(own) {
+            out.push(map.route_candidates(&mut self.route, &r.traversal, r.frame_index, own?));
+        }
+        Ok(out)
+    }
 }
 
 impl BatchStage for GlobalScoreStage<'_> {
     type In = Vec<DescriptorRow>;
     type Out = Vec<Vec<ScoreRow>>;
     fn process(&mut self, rows: &Vec<DescriptorRow>, _: &Progress) -> Result<Self::Out> {
+        let candidates = self.candidates(rows)?;
         let job = self.job;
         // Collected whole, then in order: the error reported is the first query's, whatever
         // the thread count.
         let scored: Vec<Result<Vec<ScoreRow>>> = rows
             .par_iter()
-            .map(|r| {
+            .zip(&candidates)
+            .map(|(r, c)| {
                 job.map
-                    .score_rows(
+                    .score_rows_among(
                         &r.traversal,
                         r.frame_index,
                         &r.values,
-                        job.exclude_recent,
-                        job.top_k,
+                        c.as_deref(),
+                        (job.exclude_recent, job.top_k),
                     )
-                    .map_err(|source| Error::QueryFrame {
-                        origin: self.origin.clone(),
-                        traversal: r.traversal.clone(),
-                        frame: r.frame_index,
-                        source: Box::new(source),
-                    })
+                    .map_err(self.at(r))
             })
             .collect();
         scored.into_iter().collect()
@@ -823,6 +940,7 @@ mod tests {
             shortlist: larc_global::ShortlistParams {
                 candidates: 8,
                 sample: 16,
+                follow: 0,
             },
             ..GlobalParams::default()
         };
@@ -830,15 +948,21 @@ mod tests {
         let full = GlobalMap::from_descriptors(map_rows.clone(), &exhaustive).unwrap();
         let short = GlobalMap::from_descriptors(map_rows, &shortlisted).unwrap();
         assert!(full.shortlist.is_none() && short.shortlist.is_some());
+        let (mut route_full, mut route_short) = (full.route(), short.route());
         for q in rows(5, "query", 99) {
             let all = full
-                .score_rows("query", q.frame_index, &q.values, 0, 0)
+                .score_rows(&mut route_full, "query", q.frame_index, &q.values, (0, 0))
                 .unwrap();
             let some = short
-                .score_rows("query", q.frame_index, &q.values, 0, 0)
+                .score_rows(&mut route_short, "query", q.frame_index, &q.values, (0, 0))
                 .unwrap();
             assert_eq!(all.len(), 60);
-            assert!(some.len() <= 8 + 16 && some.len() >= 16, "{}", some.len());
+            // Eight candidates, each widened by one, and the sample.
+            assert!(
+                some.len() <= 3 * 8 + 16 && some.len() >= 16,
+                "{}",
+                some.len()
+            );
             // The same order as the exhaustive ranking, restricted to the compared locations.
             let kept: Vec<u32> = some.iter().map(|r| r.location).collect();
             let order: Vec<u32> = all

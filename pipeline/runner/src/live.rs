@@ -364,6 +364,8 @@ pub struct Localizer<'m> {
     /// Whether the observations still fit the belief; `None`: never relocalise.
     lost: Option<larc_hmm::Relocaliser>,
     steps: u64,
+    /// Each whole-image channel's route candidates (the frames before), on a shortlisted map.
+    routes: Vec<larc_global::shortlist::RouteCandidates>,
 }
 
 /// The thesis profile's per-frame state: the keypoint detector's buffers and the scorer's.
@@ -397,6 +399,7 @@ impl<'m> Localizer<'m> {
             filter,
             lost: Some(larc_hmm::Relocaliser::new(larc_hmm::DEFAULT_LOST_AFTER)?),
             steps: 0,
+            routes: map.evidence.global.iter().map(|g| g.map.route()).collect(),
         })
     }
 
@@ -413,18 +416,18 @@ impl<'m> Localizer<'m> {
     fn observe(&mut self, frame: &Frame, key: &str) -> Result<Observed> {
         let n = self.map.catalog.len();
         let mut channels: Vec<Vec<(u32, f64)>> = Vec::new();
-        for g in &self.map.evidence.global {
+        for (g, route) in self.map.evidence.global.iter().zip(&mut self.routes) {
             let rows = g
                 .map
                 .describer()
                 .describe(std::slice::from_ref(frame), key)?;
             let values = rows.first().map(|r| r.values.as_slice()).unwrap_or(&[]);
             let scored = g.map.score_rows(
+                route,
                 &frame.traversal,
                 frame.frame_index,
                 values,
-                g.exclude_recent,
-                g.top_k,
+                (g.exclude_recent, g.top_k),
             )?;
             channels.push(scored.iter().map(|r| (r.location, r.score)).collect());
         }

@@ -197,7 +197,7 @@ fn regional_recall_at_1_day_to_day_and_complements_shift_hog() {
 /// best location (the argmax of the exact similarities) is among the codes' best `K`.
 #[test]
 fn the_shortlist_keeps_the_exhaustive_best_location() {
-    use larc_global::shortlist::{CompactCodes, hog_code, regional_code};
+    use larc_global::shortlist::{CompactCodes, RegionVocabulary, hog_code};
     larc_shared_data::require!();
     let names = ["day_left", "day_right", "night_right"];
     let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
@@ -241,8 +241,9 @@ fn the_shortlist_keeps_the_exhaustive_best_location() {
         for (row, d) in exact.chunks_exact_mut(FRAMES).zip(&regional[q]) {
             d.query(&params).similarities(&regional[r], row).unwrap();
         }
-        let codes = CompactCodes::new(regional[r].iter().map(regional_code).collect()).unwrap();
-        let queries: Vec<Vec<f32>> = regional[q].iter().map(regional_code).collect();
+        let words = RegionVocabulary::learn(&regional[r].iter().collect::<Vec<_>>()).unwrap();
+        let codes = CompactCodes::new(regional[r].iter().map(|d| words.code(d)).collect()).unwrap();
+        let queries: Vec<Vec<f32>> = regional[q].iter().map(|d| words.code(d)).collect();
         let regional_kept = [10, 20, 50].map(|k| kept(&exact, &codes, &queries, k));
         eprintln!(
             "{label:<24} exhaustive best among the codes' best 10/20/50: shift-HOG {:.3}/{:.3}/{:.3}, regional {:.3}/{:.3}/{:.3}",
@@ -254,15 +255,91 @@ fn the_shortlist_keeps_the_exhaustive_best_location() {
             regional_kept[2]
         );
         // Measured: shift-HOG 0.705/0.795/0.915 (day → day), 0.865/0.935/0.990 (day → night
-        // across the path), 0.480/0.620/0.835; regional 0.560/0.735/0.880, 0.320/0.515/0.770,
-        // 0.335/0.520/0.790. More candidates keep more, and a quarter of the map keeps most:
-        // the bounds guard the codes, which are not yet good enough to be on by default.
+        // across the path), 0.480/0.620/0.835; regional (VLAD over 16 words learned from the
+        // map) 0.895/0.940/0.970, 0.480/0.675/0.865, 0.585/0.740/0.915 (the regions' mean kept
+        // 0.560/0.735/0.880, 0.320/0.515/0.770, 0.335/0.520/0.790). More candidates keep more,
+        // and a quarter of the map keeps most.
         for kept in [hog_kept, regional_kept] {
             assert!(
                 kept[0] <= kept[1] && kept[1] <= kept[2],
                 "{label}: {kept:?}"
             );
             assert!(kept[2] >= 0.7, "{label}: {kept:?}");
+        }
+    }
+}
+
+/// The shortlist along a route ([`larc_global::shortlist::RouteCandidates`]: 10 candidates a
+/// frame, the default frames followed) on the real frames: the share of queries whose
+/// exhaustively best location is compared exactly, and how many locations of the 200 a query is
+/// compared with. Measured: shift-HOG 0.995 (144 locations), 0.995 (130), 0.990 (141);
+/// regional 0.990 (148), 0.960 (151), 0.975 (148): the frames before find what a frame's code
+/// misses, but the codes are weak enough that the route compares most of a small map.
+#[test]
+fn the_route_shortlist_keeps_the_exhaustive_best_location() {
+    use larc_global::shortlist::{
+        CompactCodes, RegionVocabulary, RouteCandidates, ShortlistParams, hog_code,
+    };
+    larc_shared_data::require!();
+    let follow = ShortlistParams::default().follow;
+    let candidates = 10;
+    let names = ["day_left", "day_right", "night_right"];
+    let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
+    let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
+    let desc: Vec<_> = frames
+        .iter()
+        .map(|f| hog.describe_all(f).unwrap())
+        .collect();
+    let params = larc_global::RegionalParams::default();
+    let regional: Vec<Vec<larc_global::RegionalDescriptor>> = frames
+        .iter()
+        .map(|f| {
+            f.par_iter()
+                .map_init(
+                    || larc_global::RegionalDescriber::new(&params).unwrap(),
+                    |d, f| d.describe(f).unwrap(),
+                )
+                .collect()
+        })
+        .collect();
+    // (share of queries whose exact argmax is compared, mean locations compared).
+    let kept = |exact: &[f32], codes: &CompactCodes, queries: &[Vec<f32>]| {
+        let mut route = RouteCandidates::new(follow);
+        let (mut hits, mut compared) = (0, 0);
+        for (i, (row, q)) in exact.chunks_exact(FRAMES).zip(queries).enumerate() {
+            let own = codes.best(q, candidates).unwrap();
+            let set = route.push("query", i as u32, own, FRAMES);
+            compared += set.len();
+            hits += usize::from(set.contains(&(argmax(row) as u32)));
+        }
+        let n = queries.len() as f64;
+        (hits as f64 / n, compared as f64 / n)
+    };
+    for (r, q) in [(0, 1), (1, 2), (0, 2)] {
+        let label = format!("{} → {}", names[r], names[q]);
+        let refs = hog.references(&desc[r]).unwrap();
+        let exact = hog
+            .score_matrix(&hog.queries(&desc[q]).unwrap(), &refs)
+            .unwrap();
+        let codes = CompactCodes::new(desc[r].iter().map(hog_code).collect()).unwrap();
+        let queries: Vec<Vec<f32>> = desc[q].iter().map(hog_code).collect();
+        let hog_kept = kept(&exact, &codes, &queries);
+
+        let mut exact = vec![0.0f32; FRAMES * FRAMES];
+        for (row, d) in exact.chunks_exact_mut(FRAMES).zip(&regional[q]) {
+            d.query(&params).similarities(&regional[r], row).unwrap();
+        }
+        let words = RegionVocabulary::learn(&regional[r].iter().collect::<Vec<_>>()).unwrap();
+        let codes = CompactCodes::new(regional[r].iter().map(|d| words.code(d)).collect()).unwrap();
+        let queries: Vec<Vec<f32>> = regional[q].iter().map(|d| words.code(d)).collect();
+        let regional_kept = kept(&exact, &codes, &queries);
+        eprintln!(
+            "{label:<24} exhaustive best compared along the route: shift-HOG {:.3} ({:.0} locations), regional {:.3} ({:.0})",
+            hog_kept.0, hog_kept.1, regional_kept.0, regional_kept.1
+        );
+        for (share, compared) in [hog_kept, regional_kept] {
+            assert!(share >= 0.9, "{label}: {hog_kept:?} {regional_kept:?}");
+            assert!(compared < FRAMES as f64, "{label}: every location compared");
         }
     }
 }
