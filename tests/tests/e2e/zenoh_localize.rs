@@ -156,7 +156,7 @@ fn ros2_camera_frames_give_the_offline_route_run_frame_for_frame() {
 #[test]
 fn larc_frames_in_arrow_estimates_out() {
     require!();
-    arrow_estimates_are_the_offline_route_run("thesis");
+    arrow_estimates_are_the_offline_route_run("thesis", "");
 }
 
 /// A map run with the robust profile: the live path describes each frame with both
@@ -164,7 +164,18 @@ fn larc_frames_in_arrow_estimates_out() {
 #[test]
 fn a_robust_map_localises_live_as_offline() {
     require!();
-    arrow_estimates_are_the_offline_route_run("robust");
+    arrow_estimates_are_the_offline_route_run("robust", "");
+}
+
+/// A robust map compared with a shortlist (10 candidates a frame, the frames before them, a
+/// sample of 16): live frames take the same route candidates as the route run's queries.
+#[test]
+fn a_shortlisted_map_localises_live_as_offline() {
+    require!();
+    arrow_estimates_are_the_offline_route_run(
+        "robust",
+        "[global.shortlist]\ncandidates = 10\nsample = 16\n",
+    );
 }
 
 /// A map run with the fused profile (the default): the live path describes each frame with
@@ -173,14 +184,28 @@ fn a_robust_map_localises_live_as_offline() {
 #[test]
 fn a_fused_map_localises_live_as_offline() {
     require!();
-    arrow_estimates_are_the_offline_route_run("fused");
+    arrow_estimates_are_the_offline_route_run("fused", "");
 }
 
-fn arrow_estimates_are_the_offline_route_run(profile: &str) {
+/// `extra`: TOML appended to the map run's pipeline.
+fn arrow_estimates_are_the_offline_route_run(profile: &str, extra: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let pipeline = write_pipeline_with_profile(dir, None, profile);
+    let text = std::fs::read_to_string(&pipeline).unwrap();
+    std::fs::write(&pipeline, format!("{text}{extra}")).unwrap();
     local_run(dir, &pipeline, "map");
+    if !extra.is_empty() {
+        // The shortlist acted: not every query was compared with every location.
+        let scores = larc_io::tables::read_rows(
+            &dir.join("map/scores/day_right.parquet"),
+            Table::Scores,
+            larc_schemas::scores::from_batch,
+        )
+        .unwrap()
+        .1;
+        assert!(scores.len() < 200 * 200, "{} rows", scores.len());
+    }
     let offline = offline_route(&dir.join("map"));
     let ep = endpoint();
     let mut router = Proc::start(
