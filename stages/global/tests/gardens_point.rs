@@ -191,14 +191,18 @@ fn regional_recall_at_1_day_to_day_and_complements_shift_hog() {
     assert!(f > r.max(s), "fused {f} vs regional {r}, shift-HOG {s}");
 }
 
-/// How often the shortlist's compact codes keep each query's exhaustive best location among
-/// their candidates, on the real frames, day → day and day → night, for both channels it
-/// serves: with `K` candidates of the 200 locations, the share of queries whose exhaustively
-/// best location (the argmax of the exact similarities) is among the codes' best `K`.
-#[test]
-fn the_shortlist_keeps_the_exhaustive_best_location() {
+/// One channel of one Gardens Point pair, for the shortlist: the exact similarities (one row of
+/// 200 a query), the map's compact codes and the queries'.
+struct ShortlistCase {
+    exact: Vec<f32>,
+    codes: larc_global::shortlist::CompactCodes,
+    queries: Vec<Vec<f32>>,
+}
+
+/// Each pair (day → day, day → night across the path and on it) as `(label, [shift-HOG,
+/// regional])`.
+fn shortlist_cases() -> Vec<(String, [ShortlistCase; 2])> {
     use larc_global::shortlist::{CompactCodes, RegionVocabulary, hog_code};
-    larc_shared_data::require!();
     let names = ["day_left", "day_right", "night_right"];
     let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
     let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
@@ -218,33 +222,53 @@ fn the_shortlist_keeps_the_exhaustive_best_location() {
                 .collect()
         })
         .collect();
-    // The share of queries whose exact argmax is among the codes' best `k`.
-    let kept = |exact: &[f32], codes: &CompactCodes, queries: &[Vec<f32>], k: usize| {
-        let hits = exact
-            .chunks_exact(FRAMES)
-            .zip(queries)
-            .filter(|(row, q)| codes.best(q, k).unwrap().contains(&(argmax(row) as u32)))
-            .count();
-        hits as f64 / queries.len() as f64
-    };
-    for (r, q) in [(0, 1), (1, 2), (0, 2)] {
-        let label = format!("{} → {}", names[r], names[q]);
-        let refs = hog.references(&desc[r]).unwrap();
-        let exact = hog
-            .score_matrix(&hog.queries(&desc[q]).unwrap(), &refs)
-            .unwrap();
-        let codes = CompactCodes::new(desc[r].iter().map(hog_code).collect()).unwrap();
-        let queries: Vec<Vec<f32>> = desc[q].iter().map(hog_code).collect();
-        let hog_kept = [10, 20, 50].map(|k| kept(&exact, &codes, &queries, k));
+    [(0, 1), (1, 2), (0, 2)]
+        .into_iter()
+        .map(|(r, q)| {
+            let refs = hog.references(&desc[r]).unwrap();
+            let shift = ShortlistCase {
+                exact: hog
+                    .score_matrix(&hog.queries(&desc[q]).unwrap(), &refs)
+                    .unwrap(),
+                codes: CompactCodes::new(desc[r].iter().map(hog_code).collect()).unwrap(),
+                queries: desc[q].iter().map(hog_code).collect(),
+            };
+            let mut exact = vec![0.0f32; FRAMES * FRAMES];
+            for (row, d) in exact.chunks_exact_mut(FRAMES).zip(&regional[q]) {
+                d.query(&params).similarities(&regional[r], row).unwrap();
+            }
+            let words = RegionVocabulary::learn(&regional[r].iter().collect::<Vec<_>>()).unwrap();
+            let region = ShortlistCase {
+                exact,
+                codes: CompactCodes::new(regional[r].iter().map(|d| words.code(d)).collect())
+                    .unwrap(),
+                queries: regional[q].iter().map(|d| words.code(d)).collect(),
+            };
+            (format!("{} → {}", names[r], names[q]), [shift, region])
+        })
+        .collect()
+}
 
-        let mut exact = vec![0.0f32; FRAMES * FRAMES];
-        for (row, d) in exact.chunks_exact_mut(FRAMES).zip(&regional[q]) {
-            d.query(&params).similarities(&regional[r], row).unwrap();
-        }
-        let words = RegionVocabulary::learn(&regional[r].iter().collect::<Vec<_>>()).unwrap();
-        let codes = CompactCodes::new(regional[r].iter().map(|d| words.code(d)).collect()).unwrap();
-        let queries: Vec<Vec<f32>> = regional[q].iter().map(|d| words.code(d)).collect();
-        let regional_kept = [10, 20, 50].map(|k| kept(&exact, &codes, &queries, k));
+/// How often the shortlist's compact codes keep each query's exhaustive best location among
+/// their candidates, on the real frames, day → day and day → night, for both channels it
+/// serves: with `K` candidates of the 200 locations, the share of queries whose exhaustively
+/// best location (the argmax of the exact similarities) is among the codes' best `K`.
+#[test]
+fn the_shortlist_keeps_the_exhaustive_best_location() {
+    larc_shared_data::require!();
+    // The share of queries whose exact argmax is among the codes' best `k`.
+    let kept = |c: &ShortlistCase, k: usize| {
+        let hits = c
+            .exact
+            .chunks_exact(FRAMES)
+            .zip(&c.queries)
+            .filter(|(row, q)| c.codes.best(q, k).unwrap().contains(&(argmax(row) as u32)))
+            .count();
+        hits as f64 / c.queries.len() as f64
+    };
+    for (label, [shift, region]) in shortlist_cases() {
+        let hog_kept = [10, 20, 50].map(|k| kept(&shift, k));
+        let regional_kept = [10, 20, 50].map(|k| kept(&region, k));
         eprintln!(
             "{label:<24} exhaustive best among the codes' best 10/20/50: shift-HOG {:.3}/{:.3}/{:.3}, regional {:.3}/{:.3}/{:.3}",
             hog_kept[0],
@@ -277,62 +301,25 @@ fn the_shortlist_keeps_the_exhaustive_best_location() {
 /// misses, but the codes are weak enough that the route compares most of a small map.
 #[test]
 fn the_route_shortlist_keeps_the_exhaustive_best_location() {
-    use larc_global::shortlist::{
-        CompactCodes, RegionVocabulary, RouteCandidates, ShortlistParams, hog_code,
-    };
+    use larc_global::shortlist::{RouteCandidates, ShortlistParams};
     larc_shared_data::require!();
     let follow = ShortlistParams::default().follow;
     let candidates = 10;
-    let names = ["day_left", "day_right", "night_right"];
-    let frames: Vec<Vec<GrayImage>> = names.iter().map(|t| load(t)).collect();
-    let hog = ShiftHog::new(&ShiftHogParams::default()).unwrap();
-    let desc: Vec<_> = frames
-        .iter()
-        .map(|f| hog.describe_all(f).unwrap())
-        .collect();
-    let params = larc_global::RegionalParams::default();
-    let regional: Vec<Vec<larc_global::RegionalDescriptor>> = frames
-        .iter()
-        .map(|f| {
-            f.par_iter()
-                .map_init(
-                    || larc_global::RegionalDescriber::new(&params).unwrap(),
-                    |d, f| d.describe(f).unwrap(),
-                )
-                .collect()
-        })
-        .collect();
     // (share of queries whose exact argmax is compared, mean locations compared).
-    let kept = |exact: &[f32], codes: &CompactCodes, queries: &[Vec<f32>]| {
+    let kept = |c: &ShortlistCase| {
         let mut route = RouteCandidates::new(follow);
         let (mut hits, mut compared) = (0, 0);
-        for (i, (row, q)) in exact.chunks_exact(FRAMES).zip(queries).enumerate() {
-            let own = codes.best(q, candidates).unwrap();
+        for (i, (row, q)) in c.exact.chunks_exact(FRAMES).zip(&c.queries).enumerate() {
+            let own = c.codes.best(q, candidates).unwrap();
             let set = route.push("query", i as u32, own, FRAMES);
             compared += set.len();
             hits += usize::from(set.contains(&(argmax(row) as u32)));
         }
-        let n = queries.len() as f64;
+        let n = c.queries.len() as f64;
         (hits as f64 / n, compared as f64 / n)
     };
-    for (r, q) in [(0, 1), (1, 2), (0, 2)] {
-        let label = format!("{} → {}", names[r], names[q]);
-        let refs = hog.references(&desc[r]).unwrap();
-        let exact = hog
-            .score_matrix(&hog.queries(&desc[q]).unwrap(), &refs)
-            .unwrap();
-        let codes = CompactCodes::new(desc[r].iter().map(hog_code).collect()).unwrap();
-        let queries: Vec<Vec<f32>> = desc[q].iter().map(hog_code).collect();
-        let hog_kept = kept(&exact, &codes, &queries);
-
-        let mut exact = vec![0.0f32; FRAMES * FRAMES];
-        for (row, d) in exact.chunks_exact_mut(FRAMES).zip(&regional[q]) {
-            d.query(&params).similarities(&regional[r], row).unwrap();
-        }
-        let words = RegionVocabulary::learn(&regional[r].iter().collect::<Vec<_>>()).unwrap();
-        let codes = CompactCodes::new(regional[r].iter().map(|d| words.code(d)).collect()).unwrap();
-        let queries: Vec<Vec<f32>> = regional[q].iter().map(|d| words.code(d)).collect();
-        let regional_kept = kept(&exact, &codes, &queries);
+    for (label, [shift, region]) in shortlist_cases() {
+        let (hog_kept, regional_kept) = (kept(&shift), kept(&region));
         eprintln!(
             "{label:<24} exhaustive best compared along the route: shift-HOG {:.3} ({:.0} locations), regional {:.3} ({:.0})",
             hog_kept.0, hog_kept.1, regional_kept.0, regional_kept.1
