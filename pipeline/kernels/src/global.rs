@@ -905,10 +905,17 @@ mod tests {
 
     /// A map of `n` shift-HOG frames with pseudo-random cell histograms (seeded).
     fn rows(n: u32, traversal: &str, seed: u64) -> Vec<DescriptorRow> {
-        let len = larc_global::ShiftHogParams::default()
-            .layout()
-            .unwrap()
-            .cells_len();
+        rows_of(&larc_global::ShiftHogParams::default(), n, traversal, seed)
+    }
+
+    /// [`rows`] of a shift-HOG layout.
+    fn rows_of(
+        params: &larc_global::ShiftHogParams,
+        n: u32,
+        traversal: &str,
+        seed: u64,
+    ) -> Vec<DescriptorRow> {
+        let len = params.layout().unwrap().cells_len();
         let mut state = seed;
         let mut next = move || {
             // xorshift64*: deterministic values in [0, 1).
@@ -973,5 +980,77 @@ mod tests {
             assert_eq!(kept, order);
             assert_eq!(some[0].score, 1.0, "the best compared location scores 1");
         }
+    }
+
+    /// A shard of the query table that starts mid-table (a Ray task's range of read batches)
+    /// first takes the frames before its start, and scores its queries as one whole run does.
+    #[test]
+    fn a_shard_that_starts_mid_table_scores_as_the_whole_table() {
+        let params = GlobalParams {
+            shift_hog: larc_global::ShiftHogParams {
+                width_px: 48,
+                height_px: 24,
+                shift_x_blocks: 1,
+                shift_y_blocks: 0,
+                ..larc_global::ShiftHogParams::default()
+            },
+            shortlist: larc_global::ShortlistParams {
+                candidates: 2,
+                sample: 16,
+                follow: 4,
+            },
+            ..GlobalParams::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, rows: Vec<DescriptorRow>| {
+            let path = dir.path().join(name);
+            let counts = TraversalCounts::from([(rows[0].traversal.clone(), rows.len() as u32)]);
+            let mut w = TableWriter::create(&path, Table::Descriptors).unwrap();
+            w.write(&descriptors::to_batch(&rows).unwrap()).unwrap();
+            w.finish(&global_provenance(&params, ("frames", "0"), counts).unwrap())
+                .unwrap();
+            Input::given(&path)
+        };
+        let map = write("map.parquet", rows_of(&params.shift_hog, 60, "map", 7));
+        let n = READ_BATCH as u32 + 8;
+        let queries = write("queries.parquet", rows_of(&params.shift_hog, n, "query", 9));
+        let job = GlobalScoreJob::open(&[map], &queries, &params, (0, 0)).unwrap();
+        assert!(job.map.shortlisted());
+        let score = |range| {
+            let mut out = Vec::new();
+            job.score(range, None, &Progress::hidden(), |rows| {
+                out.push(rows);
+                Ok(())
+            })
+            .unwrap();
+            out
+        };
+        let whole = score(0..2);
+        let shard = score(1..2);
+        assert_eq!(whole.len(), n as usize);
+        assert_eq!(shard[..], whole[READ_BATCH..]);
+        // And the frames before mattered: the shard's first query, with its own candidates
+        // alone, is compared with fewer locations.
+        let first = &rows_of(&params.shift_hog, n, "query", 9)[READ_BATCH];
+        let own = job.map.code_candidates(&first.values).unwrap().unwrap();
+        let alone =
+            job.map
+                .route_candidates(&mut job.map.route(), "query", first.frame_index, Some(own));
+        let alone = job
+            .map
+            .score_rows_among(
+                "query",
+                first.frame_index,
+                &first.values,
+                alone.as_deref(),
+                (0, 0),
+            )
+            .unwrap();
+        assert!(
+            alone.len() < shard[0].len(),
+            "{} vs {}",
+            alone.len(),
+            shard[0].len()
+        );
     }
 }
