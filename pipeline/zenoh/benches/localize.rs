@@ -9,6 +9,11 @@
 //! JPEG-encoded (quality 90). It prints the latency distribution over three passes (600 frames:
 //! median, 90th, 99th percentile, largest) with the share of each step, then divan's timing of
 //! the same per-frame path.
+//!
+//! `LARC_LOCALIZE_PROFILE=robust` measures a robust map instead: 50 copies of `day_left`'s
+//! shift-HOG and regional descriptors, fused with equal exponents; `LARC_LOCALIZE_SHORTLIST=K`
+//! compares each frame with a shortlist of `K` candidates a frame (`[global.shortlist]`, the
+//! other keys at their defaults) instead of every location.
 #![allow(
     clippy::unwrap_used,
     clippy::expect_used,
@@ -23,7 +28,7 @@ use std::time::Instant;
 use larc_io::progress::Progress;
 use larc_schemas::frames::Frame;
 use larc_schemas::pixels::PixelFormat;
-use larc_zenoh::localize::{Evidence, Localizer, Map, WordsMap};
+use larc_zenoh::localize::{Evidence, GlobalEvidence, Localizer, Map, WordsMap};
 
 const ROUTES: usize = 50;
 
@@ -37,6 +42,75 @@ fn words_map(map: &Map) -> &WordsMap {
         .words
         .as_deref()
         .expect("the bench builds a thesis map")
+}
+
+/// Whether the bench measures a robust map (`LARC_LOCALIZE_PROFILE=robust`).
+fn robust() -> bool {
+    std::env::var("LARC_LOCALIZE_PROFILE").is_ok_and(|p| p == "robust")
+}
+
+/// A whole-image channel's map: the `day_left` frames' descriptors, `ROUTES` times.
+fn global_map(frames: &[Frame], channel: larc_global::Channel) -> GlobalEvidence {
+    let candidates = std::env::var("LARC_LOCALIZE_SHORTLIST")
+        .map(|k| {
+            k.parse()
+                .expect("LARC_LOCALIZE_SHORTLIST: a number of candidates")
+        })
+        .unwrap_or(0);
+    let params = larc_global::GlobalParams {
+        channel,
+        shortlist: larc_global::ShortlistParams {
+            candidates,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let describer = larc_kernels::global::GlobalDescriber::new(&params).unwrap();
+    let rows = describer.describe(frames, "day_left").unwrap();
+    let copies = (0..ROUTES).flat_map(|r| {
+        rows.iter()
+            .map(move |row| larc_schemas::descriptors::DescriptorRow {
+                traversal: format!("day_left_{r:02}"),
+                ..row.clone()
+            })
+    });
+    GlobalEvidence {
+        map: larc_kernels::global::GlobalMap::from_descriptors(copies.collect(), &params).unwrap(),
+        exclude_recent: 0,
+        top_k: 0,
+    }
+}
+
+/// The robust profile's channels, in the order of its map's evidence.
+const ROBUST_CHANNELS: [larc_global::Channel; 2] = [
+    larc_global::Channel::ShiftHog,
+    larc_global::Channel::Regional,
+];
+
+/// The robust map: shift-HOG and regional, fused with equal exponents.
+fn robust_map(frames_table: &Path) -> Map {
+    let (_, frames) = larc_io::tables::read_rows(
+        frames_table,
+        larc_schemas::Table::Frames,
+        larc_schemas::frames::from_batch,
+    )
+    .unwrap();
+    let global: Vec<GlobalEvidence> = ROBUST_CHANNELS
+        .into_iter()
+        .map(|c| global_map(&frames, c))
+        .collect();
+    let catalog = global[0].map.catalog.clone();
+    Map {
+        evidence: Evidence {
+            words: None,
+            fusion: Some(vec![1.0; global.len()]),
+            global,
+        },
+        catalog,
+        hmm: larc_hmm::Params::default(),
+        hmm_source: "the thesis' HMM".to_owned(),
+        reference_times: Default::default(),
+    }
 }
 
 struct Setup {
@@ -64,6 +138,22 @@ fn setup() -> &'static Setup {
             &p,
         )
         .unwrap();
+        if robust() {
+            let map = robust_map(&frames);
+            let payloads = query_payloads();
+            eprintln!(
+                "robust map: {} locations (shortlist: {}); {} query frames 640×480 (setup {:.1} s)",
+                map.catalog.len(),
+                map.evidence.global[0].map.shortlisted(),
+                payloads.len(),
+                t.elapsed().as_secs_f64()
+            );
+            return Setup {
+                map,
+                payloads,
+                _dir: dir,
+            };
+        }
         let kp = larc_keypoints::Params::default();
         let hp = larc_histograms::Params::default();
         let at = |name: &str| larc_io::tables::Input::in_run(d, name);
@@ -227,7 +317,7 @@ fn main() {
         total.sort_by(f64::total_cmp);
         println!(
             "arrival → estimate, 640×480 JPEG, {} locations, 1 thread, {} frames: median {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms (budget 50 ms; {} of {} over)",
-            words_map(&s.map).index.len(),
+            s.map.catalog.len(),
             total.len(),
             quantile(&total, 0.5),
             quantile(&total, 0.9),
@@ -243,6 +333,10 @@ fn main() {
             .enumerate()
             .map(|(i, p)| larc_zenoh::camera::frames_of(KEY, p, "camera", i as u32, 0).unwrap().remove(0))
             .collect();
+        if robust() {
+            robust_steps(&s.map, &frames);
+            return;
+        }
         let mut det = larc_keypoints::Detector::new();
         let (mut t_kp, mut t_h, mut t_w, mut t_s, mut t_f) = (0.0, 0.0, 0.0, 0.0, 0.0);
         let mut scorer = larc_tfidf::Scorer::new(&words_map(&s.map).index, words_map(&s.map).score.norm, words_map(&s.map).score.top_k);
@@ -282,6 +376,46 @@ fn main() {
         );
     });
     divan::main();
+}
+
+/// Where a robust map's time goes, per channel (describe, score) and for the filter.
+fn robust_steps(map: &Map, frames: &[Frame]) {
+    let channels = &map.evidence.global;
+    let mut routes: Vec<_> = channels.iter().map(|g| g.map.route()).collect();
+    let (mut describe, mut score) = (vec![0.0; channels.len()], vec![0.0; channels.len()]);
+    for f in frames {
+        for (c, g) in channels.iter().enumerate() {
+            let t = Instant::now();
+            let rows = g
+                .map
+                .describer()
+                .describe(std::slice::from_ref(f), "camera")
+                .unwrap();
+            describe[c] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let scored = g
+                .map
+                .score_rows(
+                    &mut routes[c],
+                    &f.traversal,
+                    f.frame_index,
+                    &rows[0].values,
+                    (0, 0),
+                )
+                .unwrap();
+            score[c] += t.elapsed().as_secs_f64();
+            std::hint::black_box(scored);
+        }
+    }
+    let n = frames.len() as f64 / 1e3;
+    for (c, channel) in ROBUST_CHANNELS.iter().enumerate() {
+        println!(
+            "per step, mean ms: {} describe (JPEG decode included) {:.1}, score {:.1}",
+            channel.name(),
+            describe[c] / n,
+            score[c] / n
+        );
+    }
 }
 
 /// The whole per-frame path, as `larc localize` runs it (one thread).
