@@ -5,14 +5,17 @@
 //! correlation over 21 block shifts, the regional channel's best match of every region), so a
 //! query against every location of a 100,000-location map takes a second. Instead each
 //! descriptor has a **compact code** ([`hog_code`], [`RegionVocabulary::code`]: a few hundred
-//! floats, a unit vector) and a query is compared with every location's code first, one dot product a
-//! location ([`CompactCodes::best`]). The `candidates` locations whose codes rank best, and a
-//! fixed `sample` of locations spread evenly over the map ([`sample_ids`]), are then compared
-//! exactly. The normalisation of the channel's similarities into observations needs their
-//! spread over the whole map (z-exp: `exp((s − s_max) / (σ τ))`); the sample's exact
-//! similarities estimate it without bias ([`normalise_shortlist`]), where the candidates alone
-//! would not (they are the best, and alike). Every other location is unscored: the fusion and
-//! the filter give it the query's lowest kept score, as for a location `top_k` did not keep.
+//! floats, a unit vector) and a query is compared with every location's code first, one dot
+//! product a location ([`CompactCodes::best`]). Then these are compared exactly:
+//! - the `candidates` locations whose codes rank best, and those of the `follow` frames before
+//!   the query along its route, each widened by its distance in frames ([`RouteCandidates`]);
+//! - a fixed `sample` of locations spread evenly over the map ([`sample_ids`]).
+//!
+//! The normalisation of the channel's similarities into observations needs their spread over
+//! the whole map (z-exp: `exp((s − s_max) / (σ τ))`); the sample's exact similarities estimate
+//! it without bias ([`normalise_shortlist`]), where the candidates alone would not (they are the
+//! best, and alike). Every other location is unscored: the fusion and the filter give it the
+//! query's lowest kept score, as for a location `top_k` did not keep.
 //!
 //! A map of at most `candidates + sample` locations is compared exhaustively, so small maps
 //! (the thesis' and the shared datasets') score exactly as without a shortlist.
