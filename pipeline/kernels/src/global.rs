@@ -774,12 +774,12 @@ struct GlobalScoreStage<'j> {
 }
 
 impl GlobalScoreStage<'_> {
-    fn at(&self, r: &DescriptorRow) -> impl Fn(Error) -> Error + '_ {
-        let (origin, traversal, frame) = (self.origin.clone(), r.traversal.clone(), r.frame_index);
+    /// The error of a query's row, naming it (built only when there is an error).
+    fn at<'a>(&'a self, r: &'a DescriptorRow) -> impl Fn(Error) -> Error + 'a {
         move |source| Error::QueryFrame {
-            origin: origin.clone(),
-            traversal: traversal.clone(),
-            frame,
+            origin: self.origin.clone(),
+            traversal: r.traversal.clone(),
+            frame: r.frame_index,
             source: Box::new(source),
         }
     }

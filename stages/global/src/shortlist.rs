@@ -361,12 +361,19 @@ impl RouteCandidates {
         own: Vec<u32>,
         locations: usize,
     ) -> Vec<u32> {
-        let follows =
-            matches!(&self.last, Some((t, f)) if t == traversal && f.checked_add(1) == Some(frame));
-        if !follows {
-            self.recent.clear();
+        match &mut self.last {
+            Some((t, f)) if t == traversal => {
+                if f.checked_add(1) != Some(frame) {
+                    self.recent.clear();
+                }
+                *f = frame;
+            }
+            // Another traversal (or the first frame): its name is copied only then.
+            _ => {
+                self.recent.clear();
+                self.last = Some((traversal.to_owned(), frame));
+            }
         }
-        self.last = Some((traversal.to_owned(), frame));
         self.recent.push_front(own);
         self.recent.truncate(self.follow + 1);
         let mut out = Vec::new();
