@@ -42,14 +42,7 @@ impl FilterModel {
         params.validate()?;
         let (routes, n) = (locations.routes(), locations.len());
         let calibration = match &params.calibrate {
-            Some(cp) => {
-                let seqs = sequences(cp.max_frames as usize)?;
-                let evidence: Vec<larc_hmm::EvidenceSequence> = seqs
-                    .iter()
-                    .map(|s| larc_hmm::EvidenceSequence::from_observations(s, n, params.unscored))
-                    .collect();
-                Some(larc_hmm::calibrate(&evidence, &routes, n, params).map_err(Error::Calibrate)?)
-            }
+            Some(cp) => Some(calibration_of(params, cp, locations, &sequences)?),
             None => None,
         };
         let calibrated = calibration
@@ -72,6 +65,21 @@ impl FilterModel {
             learned,
         })
     }
+}
+
+/// [`larc_hmm::calibrate`] of the first `cp.max_frames` query frames.
+fn calibration_of(
+    params: &larc_hmm::Params,
+    cp: &larc_hmm::CalibrateParams,
+    locations: &LocationCatalog,
+    sequences: impl Fn(usize) -> Result<Vec<larc_hmm::QuerySequence>>,
+) -> Result<larc_hmm::Calibration> {
+    let n = locations.len();
+    let evidence: Vec<larc_hmm::EvidenceSequence> = sequences(cp.max_frames as usize)?
+        .iter()
+        .map(|s| larc_hmm::EvidenceSequence::from_observations(s, n, params.unscored))
+        .collect();
+    larc_hmm::calibrate(&evidence, &locations.routes(), n, params).map_err(Error::Calibrate)
 }
 
 /// The scores table the filter reads: its catalogue and query frame counts, refused when its
@@ -140,6 +148,22 @@ impl FilterInput {
             .map(|(t, f)| larc_hmm::QuerySequence::new(t, &f))
             .collect())
     }
+}
+
+/// The calibration of a scores table's observations ([`larc_hmm::calibrate`], with the default
+/// settings when `params` has none), learned from its first query frames as a filter run with
+/// `hmm.calibrate` learns it. For a run that did not calibrate (the thesis profile): what its
+/// scores would have been calibrated to, without changing any table of it.
+pub fn calibrate_scores(
+    scores_table: &Path,
+    params: &larc_hmm::Params,
+) -> Result<larc_hmm::Calibration> {
+    let input = FilterInput::open(scores_table)?;
+    let cp = params.calibrate.clone().unwrap_or_default();
+    calibration_of(params, &cp, &input.locations, |budget| {
+        input.sequences(budget)
+    })
+    .map_err(|e| e.within(&input.origin))
 }
 
 /// Runs the HMM filter (thesis eq. 4.1) over a scores table and writes the posteriors. With

@@ -57,6 +57,11 @@ pub struct Map {
     /// Which HMM that is: the run's `[hmm]` as given, or the model learned from one of its
     /// query traversals.
     pub hmm_source: String,
+    /// The filter parameters the relocaliser weighs the evidence that the robot was moved
+    /// under ([`larc_hmm::relocalise`]) when they are not `hmm` (`None`: `hmm` is calibrated),
+    /// and where they came from.
+    pub lost_model: Option<larc_hmm::Params>,
+    pub lost_model_source: String,
     /// Capture time of each reference frame, when the run has the frames tables.
     pub reference_times: BTreeMap<(String, u32), i64>,
 }
@@ -94,12 +99,15 @@ impl Map {
                 reference_times.extend(larc_kernels::index::read_timestamps(&[path])?);
             }
         }
-        let (hmm, hmm_source) = filter_model_of(run, &pipeline)?;
+        let (hmm, hmm_source, calibration) = filter_model_of(run, &pipeline)?;
+        let (lost_model, lost_model_source) = lost_model_of(run, &pipeline, &hmm, calibration)?;
         Ok(Map {
             evidence,
             catalog,
             hmm,
             hmm_source,
+            lost_model,
+            lost_model_source,
             reference_times,
         })
     }
@@ -249,29 +257,35 @@ fn query_provenances<'a>(
     })
 }
 
+/// A calibration of the map run's observations and the query traversal it was learned from.
+type QueryCalibration = Option<(String, larc_hmm::Calibration)>;
+
 /// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
 /// model learned from its first query traversal that has posteriors (the robot's motion along
-/// the map is what EM learns, and the run's queries are such motion).
+/// the map is what EM learns, and the run's queries are such motion); and that traversal's
+/// calibration, when the run calibrated.
 fn filter_model_of(
     run: &Path,
     pipeline: &crate::PipelineFile,
-) -> Result<(larc_hmm::Params, String)> {
+) -> Result<(larc_hmm::Params, String, QueryCalibration)> {
     if pipeline.hmm.learn.is_none() && pipeline.hmm.calibrate.is_none() {
         return Ok((
             pipeline.hmm.clone(),
             "the run's [hmm] parameters".to_owned(),
+            None,
         ));
     }
     for (q, origin, prov) in
         query_provenances(run, pipeline, "posteriors", larc_schemas::Table::Posteriors)
     {
         let fm = larc_kernels::filter::filter_model(&prov?, &origin)?;
+        let calibration = fm.calibration.clone().map(|c| (q.to_owned(), c));
         if let Some(m) = &fm.learned {
             let source = format!(
                 "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
                 m.initial_log_likelihood, m.log_likelihood
             );
-            return Ok((fm.params, source));
+            return Ok((fm.params, source, calibration));
         }
         if let Some(c) = &fm.calibration {
             let source = format!(
@@ -280,12 +294,56 @@ fn filter_model_of(
                 c.single_frame.first().copied().unwrap_or(f64::NAN),
                 c.tau
             );
-            return Ok((fm.params, source));
+            return Ok((fm.params, source, calibration));
         }
     }
     Err(Error::NothingLearned {
         run: run.to_path_buf(),
     })
+}
+
+/// What the relocaliser weighs its evidence under: the filter's own model when the map run
+/// calibrated it (`recorded`); for a run that did not (the thesis profile), the calibration of its
+/// first query traversal's scores, learned here as a calibrating run would have learned it
+/// (after checking the table against the manifest), without changing the run. The filter's own
+/// model too when the run has no query scores.
+fn lost_model_of(
+    run: &Path,
+    pipeline: &crate::PipelineFile,
+    hmm: &larc_hmm::Params,
+    recorded: QueryCalibration,
+) -> Result<(Option<larc_hmm::Params>, String)> {
+    if let Some((q, _)) = recorded {
+        return Ok((None, format!("the filter's calibration learned from {q}")));
+    }
+    let first_scores = pipeline.roles.queries.iter().find_map(|q| {
+        let rel = format!("scores/{q}.parquet");
+        run.join(&rel).is_file().then_some((q, rel))
+    });
+    let Some((q, rel)) = first_scores else {
+        return Ok((
+            None,
+            "the filter's own model (the map run scored no query traversal to calibrate on)"
+                .to_owned(),
+        ));
+    };
+    let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
+    larc_io::run_folder::verify_files(run, &manifest, std::slice::from_ref(&rel)).map_err(
+        |source| Error::UntrustedMap {
+            run: run.to_path_buf(),
+            source: Box::new(source),
+        },
+    )?;
+    let c = larc_kernels::filter::calibrate_scores(&run.join(&rel), hmm)?;
+    let model = c.filter_params(hmm);
+    let source = format!(
+        "the calibration of {q}'s scores, learned at load (beta {:.3}: single-frame {:.3} over τ {:.2} frames; floor {:.0e})",
+        model.beta,
+        c.single_frame.first().copied().unwrap_or(f64::NAN),
+        c.tau,
+        model.floor
+    );
+    Ok((Some(model), source))
 }
 
 /// One of the most probable locations.
@@ -368,6 +426,20 @@ pub struct Localizer<'m> {
     routes: Vec<larc_global::shortlist::RouteCandidates>,
 }
 
+/// A relocaliser for `filter` over `map` with `threshold`, weighing under the map's evidence
+/// model when it has one.
+fn relocaliser(
+    map: &Map,
+    filter: &larc_hmm::ForwardFilter,
+    threshold: f64,
+) -> Result<larc_hmm::Relocaliser> {
+    let r = larc_hmm::Relocaliser::new(threshold)?;
+    Ok(match &map.lost_model {
+        Some(m) => r.with_evidence_model(m, filter)?,
+        None => r,
+    })
+}
+
 /// The thesis profile's per-frame state: the keypoint detector's buffers and the scorer's.
 struct WordsScorer<'m> {
     map: &'m WordsMap,
@@ -393,11 +465,12 @@ impl<'m> Localizer<'m> {
             scorer: Scorer::new(&w.index, w.score.norm, w.score.top_k),
             terms: larc_tfidf::TermMap::new(&w.index),
         });
+        let lost = Some(relocaliser(map, &filter, larc_hmm::DEFAULT_LOST_AFTER)?);
         Ok(Localizer {
             map,
             words,
             filter,
-            lost: Some(larc_hmm::Relocaliser::new(larc_hmm::DEFAULT_LOST_AFTER)?),
+            lost,
             steps: 0,
             routes: map.evidence.global.iter().map(|g| g.map.route()).collect(),
         })
@@ -407,7 +480,9 @@ impl<'m> Localizer<'m> {
     /// default is [`larc_hmm::DEFAULT_LOST_AFTER`]), or never with `None`: the thesis' filter,
     /// which the offline route run is.
     pub fn relocalise_after(mut self, threshold: Option<f64>) -> Result<Localizer<'m>> {
-        self.lost = threshold.map(larc_hmm::Relocaliser::new).transpose()?;
+        self.lost = threshold
+            .map(|t| relocaliser(self.map, &self.filter, t))
+            .transpose()?;
         Ok(self)
     }
 
@@ -502,6 +577,9 @@ impl<'m> Localizer<'m> {
     /// moved while they passed.
     pub fn predict_frames(&mut self, k: u64) {
         self.filter.predict_frames(k);
+        if let Some(d) = &mut self.lost {
+            d.predict_frames(k);
+        }
     }
 
     /// Back to the uniform belief (a robot put somewhere else).
@@ -517,11 +595,13 @@ impl<'m> Localizer<'m> {
     pub fn step(&mut self, frame: &Frame, key: &str, receive_ns: i64) -> Result<Estimate> {
         let t0 = Instant::now();
         let observed = self.observe(frame, key)?;
-        self.filter.step(&observed.observation)?;
         // Lost: a filter started afresh since the frames stopped fitting takes over.
         let relocalised = match &mut self.lost {
-            Some(r) => r.follow(&mut self.filter, &observed.observation)?,
-            None => false,
+            Some(r) => r.step(&mut self.filter, &observed.observation)?,
+            None => {
+                self.filter.step(&observed.observation)?;
+                false
+            }
         };
         let lost_evidence = self.lost.as_ref().map_or(0.0, |d| d.evidence());
         let s = larc_hmm::summary(&self.filter, &self.map.hmm);

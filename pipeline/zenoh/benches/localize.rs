@@ -109,6 +109,8 @@ fn robust_map(frames_table: &Path) -> Map {
         catalog,
         hmm: larc_hmm::Params::default(),
         hmm_source: "the thesis' HMM".to_owned(),
+        lost_model: None,
+        lost_model_source: "the filter's own model".to_owned(),
         reference_times: Default::default(),
     }
 }
@@ -223,6 +225,8 @@ fn setup() -> &'static Setup {
             catalog,
             hmm: larc_hmm::Params::default(),
             hmm_source: "the thesis' HMM".to_owned(),
+            lost_model: None,
+            lost_model_source: "the filter's own model".to_owned(),
             reference_times: Default::default(),
         };
         let payloads = query_payloads();

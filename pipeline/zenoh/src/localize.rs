@@ -532,7 +532,10 @@ pub fn run_live(
         map.catalog.len(),
         map.hmm_source,
         match options.relocalise_after {
-            Some(t) => format!("relocalising after {t:.2} nats of evidence that the robot is lost"),
+            Some(t) => format!(
+                "relocalising after {t:.2} nats of evidence that the robot is lost, weighed under {}",
+                map.lost_model_source
+            ),
             None => "never relocalising".to_owned(),
         },
         options.topic,

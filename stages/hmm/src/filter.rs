@@ -212,6 +212,13 @@ impl ForwardFilter {
         self.obs_total
     }
 
+    /// How far one step moves belief, in locations: the largest shift of **O**·**T**.
+    pub(crate) fn reach(&self) -> u64 {
+        let (t0, t1) = self.transition.shifts();
+        let (o0, o1) = self.observation.shifts();
+        (t0 + o0).unsigned_abs().max((t1 + o1).unsigned_abs())
+    }
+
     /// Replaces the belief (forward–backward restarts from its checkpoints).
     pub(crate) fn set_posterior(&mut self, p: &[f64]) {
         self.p.copy_from_slice(p);

@@ -34,12 +34,29 @@
 //! route's end. The schedule's constants bound the delay (at most `FRESH_EVERY` frames until a
 //! fresh filter starts after the move) and the cost; none is fitted to a dataset.
 //!
-//! Cost: at most `MAX_FRESH` more filter steps per frame, each O(N · band) — small beside
-//! scoring a frame against the map.
+//! **Whose likelihood.** The belief's filter may not be calibrated (the thesis' `beta = 1` is
+//! not: its TF-IDF scores move it far less than the run's own frames say they should), and a
+//! likelihood ratio under an uncalibrated model is slow to grow. Given an evidence model — the
+//! filter parameters of the run's calibration ([`crate::calibrate`], [`crate::Calibration::filter_params`]),
+//! which counts correlated frames as the fewer independent ones they are — both hypotheses are
+//! weighed under it: "not moved" is the belief's own prediction, weighed by a filter of the
+//! model restarted from the belief at every step; "moved at τ" are the fresh filters, run under
+//! the model. (A filter of the model run on its own beside the belief would not do: a learned
+//! jump term lets it follow a kidnapped robot by itself, and then it predicts as well as any
+//! fresh filter while the belief stays lost.) A hand-over gives the belief the winner's
+//! posterior, and the belief's own model carries on from it; a run that is never handed over is
+//! the belief's filter exactly.
+//!
+//! **A move is a move.** A fresh filter that wins where the belief already has the robot (the
+//! belief was unsure, as in its first frames, not lost) is dropped instead of handed over: a
+//! relocalisation moves the belief further than one step of the motion model would.
+//!
+//! Cost: at most `MAX_FRESH` (+1 with an evidence model) more filter steps per frame, each
+//! O(N · band) — small beside scoring a frame against the map.
 //!
 //! [`ForwardFilter::log_evidence`]: crate::ForwardFilter::log_evidence
 
-use crate::{Error, ForwardFilter, Result};
+use crate::{Error, ForwardFilter, Params, Result};
 
 /// The default threshold, nats: ln 10⁴, one false alarm per ~10,000 frames under a correct
 /// model.
@@ -70,6 +87,9 @@ pub struct Relocaliser {
     spare: Vec<ForwardFilter>,
     /// Frames since the last fresh filter started.
     since_start: u64,
+    /// With an evidence model: the filter that weighs the belief's prediction under it (also
+    /// the fresh filters' prototype).
+    weighed: Option<ForwardFilter>,
 }
 
 impl Relocaliser {
@@ -89,14 +109,42 @@ impl Relocaliser {
             fresh: Vec::new(),
             spare: Vec::new(),
             since_start: FRESH_EVERY,
+            weighed: None,
         })
     }
 
-    /// Takes the observation `main` has just stepped with. Returns true when `main` was lost:
-    /// it now holds the belief of the fresh filter that explained the frames since its start
+    /// Weighs the evidence under the filter parameters `model` instead of the belief's own
+    /// (module docs, "Whose likelihood"), for beliefs over the routes of `main`.
+    pub fn with_evidence_model(
+        mut self,
+        model: &Params,
+        main: &ForwardFilter,
+    ) -> Result<Relocaliser> {
+        let routes: Vec<std::ops::Range<u32>> = main
+            .routes()
+            .iter()
+            .map(|r| r.start as u32..r.end as u32)
+            .collect();
+        self.weighed = Some(ForwardFilter::with_routes(&routes, main.len(), model)?);
+        Ok(self)
+    }
+
+    /// Steps `main` with `observation` and watches it. Returns true when `main` was lost: it
+    /// now holds the belief of the fresh filter that explained the frames since its start
     /// decisively better, and the watch starts again.
-    pub fn follow(&mut self, main: &mut ForwardFilter, observation: &[(u32, f64)]) -> Result<bool> {
-        let main_evidence = main.log_evidence();
+    pub fn step(&mut self, main: &mut ForwardFilter, observation: &[(u32, f64)]) -> Result<bool> {
+        let main_evidence = match &mut self.weighed {
+            Some(shadow) => {
+                shadow.set_posterior(main.posterior());
+                main.step(observation)?;
+                shadow.step(observation)?;
+                shadow.log_evidence()
+            }
+            None => {
+                main.step(observation)?;
+                main.log_evidence()
+            }
+        };
         for f in &mut self.fresh {
             f.filter.step(observation)?;
             f.sum += f.filter.log_evidence() - main_evidence;
@@ -111,7 +159,10 @@ impl Relocaliser {
                 let f = self.fresh.swap_remove(oldest);
                 self.spare.push(f.filter);
             }
-            let mut filter = self.spare.pop().unwrap_or_else(|| main.clone());
+            let mut filter = self.spare.pop().unwrap_or_else(|| match &self.weighed {
+                Some(shadow) => shadow.clone(),
+                None => main.clone(),
+            });
             filter.reset();
             filter.step(observation)?;
             let sum = filter.log_evidence() - main_evidence;
@@ -134,7 +185,17 @@ impl Relocaliser {
             && sum > self.threshold
         {
             let mut winner = self.fresh.swap_remove(i);
-            std::mem::swap(main, &mut winner.filter);
+            if same_place(main, &winner.filter) {
+                // It found the robot where the belief has it: the belief was unsure, not lost.
+                self.spare.push(winner.filter);
+                return Ok(false);
+            }
+            if self.weighed.is_some() {
+                // The belief's own model carries on from where the winner has the robot.
+                main.set_posterior(winner.filter.posterior());
+            } else {
+                std::mem::swap(main, &mut winner.filter);
+            }
             self.spare.push(winner.filter);
             self.stand_down();
             return Ok(true);
@@ -163,10 +224,36 @@ impl Relocaliser {
         self.stand_down();
     }
 
+    /// Predicts across `k` frames that will not be observed, as the main filter does
+    /// ([`ForwardFilter::predict_frames`]): the fresh filters move with the robot too.
+    pub fn predict_frames(&mut self, k: u64) {
+        for f in &mut self.fresh {
+            f.filter.predict_frames(k);
+        }
+    }
+
     fn stand_down(&mut self) {
         self.spare.extend(self.fresh.drain(..).map(|f| f.filter));
         self.since_start = FRESH_EVERY;
     }
+}
+
+/// Whether two beliefs put the robot at the same place: their most probable locations on one
+/// route, no further apart than one step of the motion model moves a belief.
+fn same_place(a: &ForwardFilter, b: &ForwardFilter) -> bool {
+    let (la, lb) = (argmax(a.posterior()), argmax(b.posterior()));
+    let route = |l: usize| a.routes().iter().position(|r| r.contains(&l));
+    route(la) == route(lb) && la.abs_diff(lb) as u64 <= a.reach()
+}
+
+/// The most probable location, ties to the lowest id.
+fn argmax(p: &[f64]) -> usize {
+    p.iter()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |best, (i, &v)| {
+            if v > best.1 { (i, v) } else { best }
+        })
+        .0
 }
 
 #[cfg(test)]
@@ -206,9 +293,8 @@ mod tests {
         // Along the route's second half (the thesis' motion: about one location a frame)...
         for t in 0..60u32 {
             let o = observation(n, 140 + t, &mut seed);
-            main.step(&o).unwrap();
             assert!(
-                !r.follow(&mut main, &o).unwrap(),
+                !r.step(&mut main, &o).unwrap(),
                 "relocalised on the route at {t}"
             );
         }
@@ -218,8 +304,7 @@ mod tests {
         let mut handed_over_at = None;
         for t in 0..30u32 {
             let o = observation(n, t, &mut seed);
-            main.step(&o).unwrap();
-            if r.follow(&mut main, &o).unwrap() {
+            if r.step(&mut main, &o).unwrap() {
                 handed_over_at = Some(t);
                 break;
             }
@@ -243,12 +328,79 @@ mod tests {
             // Every 7th frame shows somewhere else entirely (a passing occluder, a bad match).
             let at = if t % 7 == 3 { (t * 37 + 101) % n } else { t };
             let o = observation(n, at, &mut seed);
-            main.step(&o).unwrap();
             assert!(
-                !r.follow(&mut main, &o).unwrap(),
+                !r.step(&mut main, &o).unwrap(),
                 "relocalised on the route at frame {t}"
             );
         }
+    }
+
+    /// Weak evidence, as the thesis' TF-IDF scores are: the place's bump barely above the
+    /// ripple, so the filter's `beta = 1` makes little of each frame.
+    fn weak_observation(n: u32, at: u32, seed: &mut u64) -> Vec<(u32, f64)> {
+        observation(n, at, seed)
+            .into_iter()
+            .map(|(l, s)| (l, 1.0 + 0.3 * s))
+            .collect()
+    }
+
+    /// What a calibration of such scores learns: each frame is worth a sharper exponent (6),
+    /// and runs of frames count as fewer independent ones (τ = 3): beta 2, about what the
+    /// calibration of the thesis' Gardens Point scores learns (2.19).
+    fn weak_evidence_model() -> Params {
+        crate::Calibration {
+            weights: vec![2.0],
+            single_frame: vec![6.0],
+            floor: 1e-6,
+            tau: 3.0,
+            fit: 0.0,
+            fit_uniform: 0.0,
+            rounds: 1,
+            converged: true,
+            sequences: 1,
+            frames: 200,
+        }
+        .filter_params(&Params::default())
+    }
+
+    #[test]
+    fn weighed_under_the_calibration_a_robot_on_its_route_stays_where_it_is() {
+        let n = 300;
+        let model = weak_evidence_model();
+        let mut main = filter(n);
+        let mut alone = filter(n);
+        let mut r = Relocaliser::new(DEFAULT_LOST_AFTER)
+            .unwrap()
+            .with_evidence_model(&model, &main)
+            .unwrap();
+        let mut seed = 13;
+        for t in 0..280u32 {
+            let at = if t % 7 == 3 { (t * 37 + 101) % n } else { t };
+            let o = weak_observation(n, at, &mut seed);
+            assert!(!r.step(&mut main, &o).unwrap(), "relocalised at frame {t}");
+            alone.step(&o).unwrap();
+            // Never handed over, the belief is its own filter's, bit for bit.
+            assert_eq!(main.posterior(), alone.posterior(), "frame {t}");
+        }
+    }
+
+    #[test]
+    fn a_move_is_further_than_one_step_of_the_motion_model() {
+        let peaked = |n: u32, routes: &[std::ops::Range<u32>], at: usize| {
+            let mut f = ForwardFilter::with_routes(routes, n as usize, &Params::default()).unwrap();
+            let mut p = vec![0.1 / f64::from(n - 1); n as usize];
+            p[at] = 0.9;
+            f.set_posterior(&p);
+            f
+        };
+        // The thesis' motion: T moves 0..=2, O spreads −1..=1, so one step reaches 3.
+        let one = [0..100];
+        assert!(same_place(&peaked(100, &one, 50), &peaked(100, &one, 53)));
+        assert!(same_place(&peaked(100, &one, 53), &peaked(100, &one, 50)));
+        assert!(!same_place(&peaked(100, &one, 50), &peaked(100, &one, 54)));
+        // Neighbouring ids on two routes are two places.
+        let two = [0..50, 50..100];
+        assert!(!same_place(&peaked(100, &two, 49), &peaked(100, &two, 50)));
     }
 
     #[test]

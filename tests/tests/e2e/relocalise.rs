@@ -178,7 +178,8 @@ fn kidnapped_session(map: &Path, dir: &Path, extra: &[&str]) -> (Vec<(i64, bool,
 
 /// Frames to recover after each kidnap, with relocalisation and without (`None`: not within
 /// the stretch up to the next kidnap).
-fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>) {
+/// Also returns the relocalising session's log.
+fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>, String) {
     let (_, truth) = kidnapped();
     let measure = |est: &[(i64, bool, String)]| -> Vec<Option<usize>> {
         KIDNAPS
@@ -190,7 +191,8 @@ fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>
             })
             .collect()
     };
-    let (est, err) = kidnapped_session(map, dir, &[]);
+    let (est, log) = kidnapped_session(map, dir, &[]);
+    let err = &log;
     assert_eq!(est.len(), 200, "one estimate per good frame:\n{err}");
     // Neither bad message ended the session; each is named.
     assert!(err.contains("2 bad message(s)"), "{err}");
@@ -216,7 +218,7 @@ fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>
         "{}: frames to recover after the kidnaps at {KIDNAPS:?}: {with:?} relocalising (at {relocalised:?}), {without:?} without",
         map.display()
     );
-    (with, without)
+    (with, without, log)
 }
 
 /// Kidnapped twice against `map`: found again within [`RECOVER_WITHIN`] frames each time.
@@ -224,7 +226,7 @@ fn recoveries(map: &Path, dir: &Path) -> (Vec<Option<usize>>, Vec<Option<usize>>
 /// later or never: the recovery is the feature, not the data.
 fn assert_found_again_within_a_few_frames(map: &Path) {
     let tmp = tempfile::tempdir().unwrap();
-    let (with, without) = recoveries(map, tmp.path());
+    let (with, without, _) = recoveries(map, tmp.path());
     for (k, (w, wo)) in with.iter().zip(&without).enumerate() {
         assert!(
             w.is_some_and(|w| w <= RECOVER_WITHIN),
@@ -251,16 +253,22 @@ fn a_kidnapped_robot_is_found_again_against_a_default_map() {
     assert_found_again_within_a_few_frames(fused_map());
 }
 
-/// Against a thesis map (the thesis' HMM: no jump, so never found again without). Its local
-/// words see the route's end in its start and its single-frame matches are weak, so the fresh
-/// filter needs longer to outpredict the stuck belief: measured 39 frames after the first
-/// kidnap, and the second not within the 37 frames before the stream ends.
+/// Against a thesis map (the thesis' HMM: no jump, so never found again without). Its
+/// `beta = 1` is not calibrated, so the evidence is weighed under the calibration of the map
+/// run's `day_right` scores, learned at load (beta 2.19): measured 14 frames after each kidnap
+/// (under the thesis' own `beta = 1`: 39 after the first, the second not within the 37 frames
+/// before the stream ends). Its local words see the route's end in its start and its
+/// single-frame matches are weak: the 10 frames are not met.
 #[test]
 fn a_kidnapped_robot_is_found_again_against_a_thesis_map() {
     require!();
     let tmp = tempfile::tempdir().unwrap();
-    let (with, without) = recoveries(thesis_map(), tmp.path());
-    assert!(with[0].is_some_and(|w| w <= 40), "{with:?}");
+    let (with, without, log) = recoveries(thesis_map(), tmp.path());
+    assert!(
+        log.contains("weighed under the calibration of day_right's scores, learned at load"),
+        "{log}"
+    );
+    assert!(with.iter().all(|w| w.is_some_and(|w| w <= 15)), "{with:?}");
     assert!(without.iter().all(Option::is_none), "{without:?}");
 }
 
