@@ -63,7 +63,10 @@ impl instant_distance::Point for Code {
 }
 
 fn build(codes: &[Vec<f32>], threads: usize) -> (HnswMap<Code, u32>, f64) {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
     let t = Instant::now();
     let map = pool.install(|| {
         Builder::default()
@@ -94,7 +97,9 @@ fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
 }
 
 fn main() {
-    println!("| locations | index | build s | query µs p50 | p99 | recall@{K} of exact | same on 1 and 2 threads |");
+    println!(
+        "| locations | index | build s | query µs p50 | p99 | recall@{K} of exact | same on 1 and 2 threads |"
+    );
     println!("|---|---|---|---|---|---|---|");
     for n in [10_000usize, 100_000] {
         let mut noise = Noise(0x9e37_79b9_7f4a_7c15);

@@ -125,7 +125,8 @@ fn an_edited_or_truncated_artifact_is_refused_by_readers_and_made_again_by_a_rer
 }
 
 /// A map whose tables changed after its run: `larc localize` refuses it before localising,
-/// naming the table, and so does a words or score node taking it with `--map`.
+/// naming the table (a thesis map's query scores too, which its relocaliser calibrates on), and
+/// so does a words or score node taking it with `--map`.
 #[test]
 fn a_map_whose_tables_changed_is_refused_by_localize_and_the_nodes() {
     require!();
@@ -139,6 +140,12 @@ fn a_map_whose_tables_changed_is_refused_by_localize_and_the_nodes() {
         ),
         ("thesis", "location_index.parquet", "words/day_left.parquet"),
         ("thesis", "vocabulary.parquet", "frames/day_left.parquet"),
+        // What the relocaliser's calibration is learned from, at load.
+        (
+            "thesis",
+            "scores/day_right.parquet",
+            "posteriors/day_right.parquet",
+        ),
     ] {
         let map = dir.join(format!("map_{profile}"));
         if !map.exists() {
@@ -166,7 +173,8 @@ fn a_map_whose_tables_changed_is_refused_by_localize_and_the_nodes() {
                 && err.contains("the map cannot be trusted"),
             "{profile} {table}: {err}"
         );
-        if profile == "thesis" {
+        // The nodes read no query scores.
+        if profile == "thesis" && !table.starts_with("scores/") {
             let stage = if table == "vocabulary.parquet" {
                 "words"
             } else {
