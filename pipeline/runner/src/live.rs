@@ -334,7 +334,18 @@ fn lost_model_of(
             source: Box::new(source),
         },
     )?;
-    let c = larc_kernels::filter::calibrate_scores(&run.join(&rel), hmm)?;
+    let c = match larc_kernels::filter::calibrate_scores(&run.join(&rel), hmm) {
+        Ok(c) => c,
+        // A map that localises is not refused for what only speeds up relocalising; the log says
+        // why it is slower.
+        Err(e) => {
+            let why = larc_io::progress::error_chain(&e);
+            return Ok((
+                None,
+                format!("the filter's own model (calibrating {q}'s scores failed: {why})"),
+            ));
+        }
+    };
     let model = c.filter_params(hmm);
     let source = format!(
         "the calibration of {q}'s scores, learned at load (beta {:.3}: single-frame {:.3} over τ {:.2} frames; floor {:.0e})",
