@@ -13,7 +13,12 @@
 //!
 //! Run with `cargo bench -p larc-global --bench ann` (release; minutes at 100,000 locations).
 
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::print_stdout
+)]
 
 use std::time::Instant;
 
