@@ -41,6 +41,8 @@ pub struct PyLocalizer {
     run: PathBuf,
     locations: usize,
     hmm_source: String,
+    /// What the relocaliser weighs its evidence under (`None`: it never relocalises).
+    relocalise_source: Option<String>,
     /// The next image's place in the camera's stream (advanced by frames predicted across).
     next_index: u32,
 }
@@ -73,11 +75,14 @@ impl PyLocalizer {
             cell.borrow_owner().catalog.len(),
             cell.borrow_owner().hmm_source.clone(),
         );
+        let relocalise_source =
+            relocalise_after.map(|_| cell.borrow_owner().lost_model_source.clone());
         Ok(PyLocalizer {
             cell: Mutex::new(cell),
             run: map_run,
             locations,
             hmm_source,
+            relocalise_source,
             next_index: 0,
         })
     }
@@ -134,6 +139,14 @@ impl PyLocalizer {
     #[getter]
     fn hmm(&self) -> String {
         self.hmm_source.clone()
+    }
+
+    /// What the relocaliser weighs the evidence that the robot was moved under: the filter's
+    /// calibration, or for a thesis map the calibration of the map run's query scores learned
+    /// at load; `None` with `relocalise_after=None`.
+    #[getter]
+    fn relocalise(&self) -> Option<String> {
+        self.relocalise_source.clone()
     }
 
     fn __repr__(&self) -> String {

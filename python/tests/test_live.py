@@ -113,6 +113,13 @@ def test_a_kidnapped_robot_is_found_again(maps, gardens):
     assert lost_after is None or lost_after > found_after, (found_after, lost_after)
 
 
+def test_the_relocaliser_says_what_it_weighs_under(maps):
+    # A thesis map's filter is not calibrated: its query scores are, at load.
+    assert "calibration of day_right's scores, learned at load" in larc.Localizer(maps["thesis"].path).relocalise
+    assert "calibration learned from day_right" in larc.Localizer(maps["robust"].path).relocalise
+    assert larc.Localizer(maps["thesis"].path, relocalise_after=None).relocalise is None
+
+
 def test_a_threshold_that_is_not_positive_is_refused(maps):
     with pytest.raises(larc.LarcError, match=r"relocalise_after"):
         larc.Localizer(maps["robust"].path, relocalise_after=0.0)
