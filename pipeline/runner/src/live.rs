@@ -99,8 +99,8 @@ impl Map {
                 reference_times.extend(larc_kernels::index::read_timestamps(&[path])?);
             }
         }
-        let (hmm, hmm_source, calibration) = filter_model_of(run, &pipeline)?;
-        let (lost_model, lost_model_source) = lost_model_of(run, &pipeline, &hmm, calibration)?;
+        let (hmm, hmm_source, calibrated_from) = filter_model_of(run, &pipeline)?;
+        let (lost_model, lost_model_source) = lost_model_of(run, &pipeline, &hmm, calibrated_from)?;
         Ok(Map {
             evidence,
             catalog,
@@ -139,6 +139,7 @@ fn verify_map(run: &Path, pipeline: &crate::PipelineFile) -> Result<()> {
                 .filter(present),
         );
     }
+    files.extend(uncalibrated_query_scores(run, pipeline).map(|(_, rel)| rel));
     larc_io::run_folder::verify_files(run, &manifest, &files).map_err(|source| {
         Error::UntrustedMap {
             run: run.to_path_buf(),
@@ -257,17 +258,14 @@ fn query_provenances<'a>(
     })
 }
 
-/// A calibration of the map run's observations and the query traversal it was learned from.
-type QueryCalibration = Option<(String, larc_hmm::Calibration)>;
-
 /// The HMM a run filters with: its `[hmm]` parameters, or, when the run learns its model, the
 /// model learned from its first query traversal that has posteriors (the robot's motion along
-/// the map is what EM learns, and the run's queries are such motion); and that traversal's
-/// calibration, when the run calibrated.
+/// the map is what EM learns, and the run's queries are such motion); and that traversal, when
+/// the run calibrated its observations.
 fn filter_model_of(
     run: &Path,
     pipeline: &crate::PipelineFile,
-) -> Result<(larc_hmm::Params, String, QueryCalibration)> {
+) -> Result<(larc_hmm::Params, String, Option<String>)> {
     if pipeline.hmm.learn.is_none() && pipeline.hmm.calibrate.is_none() {
         return Ok((
             pipeline.hmm.clone(),
@@ -279,13 +277,13 @@ fn filter_model_of(
         query_provenances(run, pipeline, "posteriors", larc_schemas::Table::Posteriors)
     {
         let fm = larc_kernels::filter::filter_model(&prov?, &origin)?;
-        let calibration = fm.calibration.clone().map(|c| (q.to_owned(), c));
+        let calibrated_from = fm.calibration.is_some().then(|| q.to_owned());
         if let Some(m) = &fm.learned {
             let source = format!(
                 "the HMM learned from {q} (log-likelihood {:.1} → {:.1})",
                 m.initial_log_likelihood, m.log_likelihood
             );
-            return Ok((fm.params, source, calibration));
+            return Ok((fm.params, source, calibrated_from));
         }
         if let Some(c) = &fm.calibration {
             let source = format!(
@@ -294,7 +292,7 @@ fn filter_model_of(
                 c.single_frame.first().copied().unwrap_or(f64::NAN),
                 c.tau
             );
-            return Ok((fm.params, source, calibration));
+            return Ok((fm.params, source, calibrated_from));
         }
     }
     Err(Error::NothingLearned {
@@ -302,38 +300,43 @@ fn filter_model_of(
     })
 }
 
+/// The scores table a map run that did not calibrate its filter (the thesis profile) has its
+/// relocaliser calibrated on: its first query traversal's, when it has one (the traversal, and
+/// the table's path in the run). `verify_map` checks it with the map's other tables.
+fn uncalibrated_query_scores<'a>(
+    run: &Path,
+    pipeline: &'a crate::PipelineFile,
+) -> Option<(&'a str, String)> {
+    if pipeline.hmm.calibrate.is_some() {
+        return None;
+    }
+    pipeline.roles.queries.iter().find_map(|q| {
+        let rel = format!("scores/{q}.parquet");
+        run.join(&rel).is_file().then_some((q.as_str(), rel))
+    })
+}
+
 /// What the relocaliser weighs its evidence under: the filter's own model when the map run
-/// calibrated it (`recorded`); for a run that did not (the thesis profile), the calibration of its
-/// first query traversal's scores, learned here as a calibrating run would have learned it
-/// (after checking the table against the manifest), without changing the run. The filter's own
-/// model too when the run has no query scores.
+/// calibrated it (from the query traversal `calibrated_from`); for a run that did not (the
+/// thesis profile), the calibration of its first query traversal's scores, learned here as a
+/// calibrating run would have learned it, without changing the run. The filter's own model too
+/// when the run has no query scores.
 fn lost_model_of(
     run: &Path,
     pipeline: &crate::PipelineFile,
     hmm: &larc_hmm::Params,
-    recorded: QueryCalibration,
+    calibrated_from: Option<String>,
 ) -> Result<(Option<larc_hmm::Params>, String)> {
-    if let Some((q, _)) = recorded {
+    if let Some(q) = calibrated_from {
         return Ok((None, format!("the filter's calibration learned from {q}")));
     }
-    let first_scores = pipeline.roles.queries.iter().find_map(|q| {
-        let rel = format!("scores/{q}.parquet");
-        run.join(&rel).is_file().then_some((q, rel))
-    });
-    let Some((q, rel)) = first_scores else {
+    let Some((q, rel)) = uncalibrated_query_scores(run, pipeline) else {
         return Ok((
             None,
             "the filter's own model (the map run scored no query traversal to calibrate on)"
                 .to_owned(),
         ));
     };
-    let manifest = larc_io::run_folder::RunFolder::read_manifest(run)?;
-    larc_io::run_folder::verify_files(run, &manifest, std::slice::from_ref(&rel)).map_err(
-        |source| Error::UntrustedMap {
-            run: run.to_path_buf(),
-            source: Box::new(source),
-        },
-    )?;
     let c = match larc_kernels::filter::calibrate_scores(&run.join(&rel), hmm) {
         Ok(c) => c,
         // A map that localises is not refused for what only speeds up relocalising; the log says

@@ -277,10 +277,6 @@ mod tests {
             .collect()
     }
 
-    fn argmax(p: &[f64]) -> usize {
-        crate::summarize(p, &[0..p.len()], 1, 20).argmax as usize
-    }
-
     fn filter(n: u32) -> ForwardFilter {
         ForwardFilter::with_routes(&[0..n], n as usize, &Params::default()).unwrap()
     }
