@@ -130,8 +130,7 @@ fn frames_to_recover(est: &[(i64, bool, String)], truth: &[i64], from: usize) ->
         .map(|i| i - from)
 }
 
-/// Positions in the kidnapped stream where the robot was carried elsewhere (off the every-10th
-/// frame at which the relocaliser starts a fresh filter, so that each waits for one).
+/// Positions in the kidnapped stream where the robot was carried elsewhere.
 const KIDNAPS: [usize; 2] = [105, 163];
 
 /// The kidnapped stream: day_right frames 95..199 (the route's second half), then 0..57 (the
@@ -255,9 +254,9 @@ fn a_kidnapped_robot_is_found_again_against_a_default_map() {
 
 /// Against a thesis map (the thesis' HMM: no jump, so never found again without). Its
 /// `beta = 1` is not calibrated, so the evidence is weighed under the calibration of the map
-/// run's `day_right` scores, learned at load (beta 2.19): measured 14 frames after each kidnap
-/// (under the thesis' own `beta = 1`: 39 after the first, the second not within the 37 frames
-/// before the stream ends). Its local words see the route's end in its start and its
+/// run's `day_right` scores, learned at load (beta 2.19): measured 14 and 11 frames after the
+/// kidnaps (under the thesis' own `beta = 1`: 39 after the first, the second not within the 37
+/// frames before the stream ends). Its local words see the route's end in its start and its
 /// single-frame matches are weak: the 10 frames are not met.
 #[test]
 fn a_kidnapped_robot_is_found_again_against_a_thesis_map() {
@@ -292,7 +291,11 @@ fn a_night_traversal_without_a_kidnap_is_never_relocalised() {
     let est = estimates(&loc);
     assert_eq!(est.len(), 200);
     let relocalised: Vec<usize> = (0..200).filter(|&i| est[i].1).collect();
-    assert!(relocalised.is_empty(), "relocalised at {relocalised:?}");
+    assert!(
+        relocalised.is_empty(),
+        "relocalised at {relocalised:?}:\n{}",
+        loc.err_text()
+    );
     let right = est
         .iter()
         .enumerate()
