@@ -123,3 +123,38 @@ def test_the_relocaliser_says_what_it_weighs_under(maps):
 def test_a_threshold_that_is_not_positive_is_refused(maps):
     with pytest.raises(larc.LarcError, match=r"relocalise_after"):
         larc.Localizer(maps["robust"].path, relocalise_after=0.0)
+
+
+@pytest.fixture(scope="module")
+def whole_route(tmp_path_factory, gardens):
+    """A robust map of all of day_left (the default's channels, calibrated from day_right), and
+    day_right's frames."""
+    tmp = tmp_path_factory.mktemp("whole")
+    files = {t: frames(gardens / t, 200) for t in ("day_left", "day_right")}
+    inputs = {t: linked_folder(tmp / t, f) for t, f in files.items()}
+    pipe = pipeline(tmp / "robust.toml", inputs, "day_left", ["day_right"], "robust")
+    return larc.run(pipe, out=tmp / "robust"), [larc.read_image(f, mode="gray") for f in files["day_right"]]
+
+
+def test_kidnaps_from_anywhere_to_anywhere_on_the_route_are_found_again(whole_route):
+    """Beyond the one kidnap of the e2e tests: 30 frames on the route, then carried to each of
+    several other places, forwards and back. Nothing relocalises before the move, and every
+    move is found again, most within the 10 frames issue 26 asks for."""
+    run, images = whole_route
+    found = {}
+    for a in (60, 100, 140, 180):
+        for b in (0, 40, 80, 120, 150):
+            if abs(a - b) < 30:
+                continue
+            order = list(range(a - 30, a)) + list(range(b, min(b + 40, 200)))
+            loc = larc.Localizer(run.path)
+            est = [loc.observe(images[i]) for i in order]
+            early = [i for i in range(30) if est[i].relocalised]
+            assert not early, f"{a} → {b}: relocalised at {early} before the move"
+            ok = [abs(e.reference_frame - order[i]) <= 2 for i, e in enumerate(est)]
+            found[(a, b)] = next((i - 30 for i in range(30, len(est) - 5) if all(ok[i:i + 5])), None)
+    print("frames to recover:", found)
+    missed = [k for k, v in found.items() if v is None]
+    assert not missed, f"never found again: {missed} ({found})"
+    within = sorted(found.values())
+    assert within[len(within) // 2] <= 10, f"frames to recover, sorted: {within}"
