@@ -34,6 +34,17 @@
 //! route's end. The schedule's constants bound the delay (at most `FRESH_EVERY` frames until a
 //! fresh filter starts after the move) and the cost; none is fitted to a dataset.
 //!
+//! **A known limit: floods of surprises.** When every frame is a surprise (a sharp channel
+//! after a move), a fresh filter starts at every frame and the oldest goes first, so the one
+//! that started at the move can be pushed out before it wins: on a synthetic route of sharp
+//! observations, a robot carried back 40 frames was never found (its evidence stalled near 8
+//! nats). Pushing out the filter with the least evidence instead finds it — and then a
+//! correctly localised night traversal of Gardens Point against a robust map relocalises onto
+//! a look-alike stretch (day_left 80–105 for night 165–190, ~0.35 nats a frame under the day
+//! calibration): the surprises of the night push that look-alike's filter out today. The limit
+//! is the evidence, which does not know the map's own look-alikes, not the schedule; the
+//! eviction stays until it does.
+//!
 //! **Whose likelihood.** The belief's filter may not be calibrated (the thesis' `beta = 1` is
 //! not: its TF-IDF scores move it far less than the run's own frames say they should), and a
 //! likelihood ratio under an uncalibrated model is slow to grow. Given an evidence model — the
