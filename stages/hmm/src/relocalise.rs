@@ -72,16 +72,16 @@ use crate::{Error, ForwardFilter, Params, Result};
 /// The default threshold, nats: ln 10⁴, one false alarm per ~10,000 frames under a correct
 /// model.
 pub const DEFAULT_LOST_AFTER: f64 = 9.210_340_371_976_184;
-/// A fresh filter starts every this many frames. With [`MAX_FRESH`] of them alive at once,
-/// the periodic starts alone cover a fresh filter's whole [`FRESH_FOR`]: a move is at most this
-/// many frames from a start. (Every 10 frames, a kidnap on Gardens Point that was not a
-/// surprise waited 6 frames for one: 14 frames to find the robot against a thesis map, 11 now.)
-pub const FRESH_EVERY: u64 = 5;
 /// Frames each fresh filter runs: long enough to localise from nothing along a route.
 pub const FRESH_FOR: u64 = 40;
 /// Fresh filters running at once, at most.
 pub const MAX_FRESH: usize = 8;
-const _: () = assert!(MAX_FRESH as u64 * FRESH_EVERY >= FRESH_FOR);
+/// A fresh filter starts every this many frames: as often as [`MAX_FRESH`] filters of
+/// [`FRESH_FOR`] frames each allow, so that the periodic starts alone cover the whole window
+/// and a move is at most this many frames from a start. (Starting every 10 frames left half
+/// the window to surprises: a kidnap on Gardens Point that was not one waited 6 frames for a
+/// start.)
+pub const FRESH_EVERY: u64 = FRESH_FOR / MAX_FRESH as u64;
 
 /// A filter started from the uniform belief at some frame, and its evidence against the main
 /// filter since then.
